@@ -5,6 +5,10 @@ from __future__ import annotations
 import base64
 import math
 import re
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,14 +20,23 @@ from upright.animation import animate, frame_times
 from upright.cli import main
 
 EXPECTED = ("report.md", "report.html", "response.png", "alternatives.png", "estimate.png",
-            "poles.png", "tradeoff.png", "robot.gif", "run.csv", "run.npz", "metrics.json")
+            "poles.png", "tradeoff.png", "robot.gif", "robot.mp4", "run.csv", "run.npz",
+            "metrics.json")
 
 
-def test_demo_writes_every_file_and_a_self_contained_page(tmp_path: Path,
-                                                         capsys: pytest.CaptureFixture[str]
-                                                         ) -> None:
-    assert main(["demo", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """One `upright demo` for the tests of this module: its folder and what it printed."""
+    folder = tmp_path_factory.mktemp("demo")
+    result = subprocess.run([sys.executable, "-m", "upright.cli", "demo", "--out", str(folder)],
+                            capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr
+    return folder, result.stdout
+
+
+def test_demo_writes_every_file_and_a_self_contained_page(demo: tuple[Path, str]) -> None:
+    tmp_path, out = demo
+    assert (tmp_path / "robot.mp4").read_bytes()[4:8] == b"ftyp"  # an MP4 container
     for name in EXPECTED:
         assert (tmp_path / name).stat().st_size > 0, name
         assert name in out
@@ -50,10 +63,91 @@ def test_the_animation_has_duration_times_fps_frames_and_draws_the_runs_tilt(
             image.seek(k)
             frames[k] = np.asarray(image.convert("RGB")).astype(int)
     for k, frame in frames.items():
-        # the body is drawn in matplotlib's tab:blue (31, 119, 180): fit its pixels' line
-        blue = (np.abs(frame - [31, 119, 180]).sum(axis=2) < 40)
-        rows, cols = np.nonzero(blue)
-        slope = np.polyfit(rows, cols, 1)[0]  # columns per row, rows grow downwards
-        drawn = math.atan(slope)  # θ > 0 leans to −x: top to the left, so +slope
         truth = float(np.interp(k / 20.0, run.t, run.x[:, 2]))
-        assert drawn == pytest.approx(truth, abs=math.radians(3)), (k, drawn, truth)
+        assert drawn_tilt(frame) == pytest.approx(truth, abs=math.radians(3)), k
+
+
+def drawn_tilt(frame: np.ndarray) -> float:
+    """The body's angle as drawn: the line fitted through its tab:blue (31, 119, 180) pixels."""
+    blue = (np.abs(frame - [31, 119, 180]).sum(axis=2) < 40)
+    rows, cols = np.nonzero(blue)
+    slope = np.polyfit(rows, cols, 1)[0]  # columns per row, rows grow downwards
+    return math.atan(slope)  # θ > 0 leans to −x: top to the left, so +slope
+
+
+def _leaning_runs() -> tuple[object, object]:
+    robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
+    gain = StateFeedback.from_design(lqr(robot.linearize(), [1, 1, 10, 1], 1))
+    left = simulate(robot, gain, x0=[0, 0, 0.3, 0], duration=1.0, label="left")
+    right = simulate(robot, gain, x0=[0, 0, -0.2, 0], duration=1.0, label="right")
+    return left, right
+
+
+def test_the_mp4_has_duration_times_fps_frames_and_draws_the_runs_tilt(tmp_path: Path) -> None:
+    import imageio_ffmpeg
+
+    run, _ = _leaning_runs()
+    video = animate(run, tmp_path / "a.mp4", fps=20.0)
+    decoded = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(video), "-f",
+                              "rawvideo", "-pix_fmt", "rgb24", "-"], capture_output=True,
+                             check=True)
+    width, height = 480, 272  # 6 in × 3.4 in at 80 dpi
+    assert re.search(r"\b20 fps\b", decoded.stderr.decode())
+    assert len(decoded.stdout) == 20 * width * height * 3  # 20 frames = 1 s × 20 fps
+    assert len(frame_times(run, 20.0)) == 20
+    frames = np.frombuffer(decoded.stdout, np.uint8).reshape(20, height, width, 3).astype(int)
+    for k in (0, 3, 12):
+        truth = float(np.interp(k / 20.0, run.t, run.x[:, 2]))
+        # H.264 blurs colours a little; the fitted line still gives the angle
+        assert drawn_tilt(frames[k]) == pytest.approx(truth, abs=math.radians(4)), k
+
+
+def test_runs_side_by_side_each_in_its_own_panel(tmp_path: Path) -> None:
+    left, right = _leaning_runs()
+    gif = animate([left, right], tmp_path / "both.gif", fps=10.0)
+    with Image.open(gif) as image:
+        assert image.n_frames == 10
+        image.seek(2)
+        frame = np.asarray(image.convert("RGB")).astype(int)
+    half = frame.shape[1] // 2
+    for run, panel in ((left, frame[:, :half]), (right, frame[:, half:])):
+        truth = float(np.interp(0.2, run.t, run.x[:, 2]))
+        assert drawn_tilt(panel) == pytest.approx(truth, abs=math.radians(3)), run.label
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+REQUIRED = os.environ.get("UPRIGHT_REQUIRE_BROWSER") == "1"  # .ci/run installs Chromium
+
+
+def test_the_html_report_opens_in_headless_chromium_and_every_image_loads(
+        demo: tuple[Path, str]) -> None:
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        sync_playwright = None
+    if CHROMIUM is None or sync_playwright is None:
+        if REQUIRED:
+            pytest.fail("UPRIGHT_REQUIRE_BROWSER=1 but Chromium or playwright is missing")
+        pytest.skip("needs the system's Chromium and playwright (apt install chromium)")
+    folder, _ = demo
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM, headless=True,
+            args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update",
+                  "--disable-sync"])
+        page = browser.new_page()
+        page.on("pageerror", lambda error: errors.append(str(error)))
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("requestfailed", lambda request: errors.append(request.url))
+        page.goto((folder / "report.html").resolve().as_uri(), wait_until="load")
+        images = page.eval_on_selector_all(
+            "img", "els => els.map(e => [e.alt, e.complete, e.naturalWidth, e.naturalHeight])")
+        title = page.title()
+        browser.close()
+    assert errors == []
+    assert title == "upright demo"
+    assert len(images) == 6
+    for alt, complete, width, height in images:
+        assert complete and width > 100 and height > 100, alt

@@ -1,6 +1,9 @@
 """The ``upright`` command: a thin layer over library calls.
 
-Exit codes: 0 success, 2 bad input (one line on stderr, no traceback).
+Exit codes: 0 success, 1 the run failed (``--require-balance``), 2 bad input (one line on
+stderr, no traceback; ``check`` lists every problem, one per line). Quiet by default: the
+result and the files written; ``-v`` adds what was loaded, each step's time, the safety
+events and the estimator's counters.
 """
 
 from __future__ import annotations
@@ -8,14 +11,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
+import numpy as np
 from rich.console import Console
 
 from upright import __version__
-from upright.config import CONTROLLERS, ESTIMATORS, load_config
+from upright.config import CONTROLLERS, ESTIMATORS, DesignConfig, load_config
 from upright.errors import ConfigError, UprightError
 from upright.metrics import metrics
 from upright.report import design_report, metrics_table
@@ -31,13 +36,44 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+class _Log:
+    """What ``-v`` adds: details on stderr, so that stdout stays the result (and --json parses)."""
+
+    def __init__(self, verbose: int) -> None:
+        self.verbose = verbose
+        self.start = time.perf_counter()
+
+    def detail(self, message: str) -> None:
+        if self.verbose:
+            print(f"  [{time.perf_counter() - self.start:6.2f} s] {message}", file=sys.stderr)
+
+
+def _common() -> _Parser:
+    common = _Parser(add_help=False)
+    common.add_argument("-v", "--verbose", action="count", default=0,
+                        help="say more: what was loaded, each step's time, safety events")
+    return common
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="upright", description="From a balancing robot's physical parameters "
-                     "to a controller that keeps it upright.")
+    parser = _Parser(
+        prog="upright", description="From a balancing robot's physical parameters to a "
+        "controller that keeps it upright.",
+        epilog="examples:\n  upright demo                      the whole story, into "
+               "./upright-demo\n  upright init robot.toml           a config to edit\n"
+               "  upright design robot.toml         eigenvalues, controllability, LQR gains\n"
+               "  upright simulate robot.toml -v    one controller through the scenario\n"
+               "  upright compare robot.toml --animate   every controller, side by side\n\n"
+               "exit codes: 0 ok, 1 the run failed (--require-balance), 2 bad input",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"upright {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     commands.required = True
-    design = commands.add_parser(
+    common = _common()
+
+    def sub(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return commands.add_parser(name, parents=[common], **kwargs)
+    design = sub(
         "design", help="linearise, analyse and design the LQR; print the report",
         description="Linearise the robot about upright, read its eigenvalues and "
                     "controllability, design the LQR and print the report.",
@@ -47,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: the seed's worked example)")
     design.add_argument("--json", action="store_true", help="print one JSON object instead")
 
-    simulate = commands.add_parser(
+    simulate = sub(
         "simulate", help="run the scenario with one controller; write the plot, CSV, metrics",
         description="Simulate the nonlinear robot under a digital controller (zero-order hold, "
                     "RK4) through the config's scenario, and write plot.png, run.csv, run.npz "
@@ -62,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--json", action="store_true", help="print the metrics as JSON")
     simulate.add_argument("--require-balance", action="store_true",
                           help="exit 1 when the robot falls or the run diverges")
-    init = commands.add_parser(
+    init = sub(
         "init", help="write a complete, commented config file",
         description="Write every table and key, with its unit and default, for the seed's "
                     "robot or the hobby two-wheeler.",
@@ -71,40 +107,56 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("file", help="the TOML file to write")
     init.add_argument("--robot", default="seed", choices=("seed", "hobby"))
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
-    check = commands.add_parser(
+    init.add_argument("--json", action="store_true", help="print what was written as JSON")
+    check = sub(
         "check", help="validate a config file",
-        description="Read and validate a config: exit 0 when it is good, 2 with the problems "
-                    "(key paths, values, what was expected) when it is not.",
+        description="Read and validate a config: exit 0 when it is good, 2 with every "
+                    "problem (its key path, its value, what was expected), one per line, "
+                    "when it is not.",
         epilog="examples:\n  upright check robot.toml",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     check.add_argument("file", help="the TOML file to check")
-    animate = commands.add_parser(
-        "animate", help="a saved run (run.npz) as an animated GIF",
-        description="Draw a run saved by `upright simulate` or `upright demo` (run.npz): the "
+    check.add_argument("--json", action="store_true",
+                       help='print {"file", "ok", "problems"} as JSON (still exit 2 if bad)')
+    animate = sub(
+        "animate", help="saved runs (.npz) as an animated GIF or MP4, side by side",
+        description="Draw runs saved by `upright simulate`, `compare` or `demo` (.npz): the "
                     "base, the wheel, the body, the pushes, the command, a time readout and "
-                    "the estimated pose as a ghost; one frame every 1/fps s of simulated time.",
+                    "the estimated pose as a ghost; one frame every 1/fps s of simulated time. "
+                    "Several runs are drawn side by side. The --out suffix picks the format "
+                    "(.gif, or .mp4 with the encoder imageio-ffmpeg ships).",
         epilog="examples:\n  upright animate upright-run/run.npz\n"
-               "  upright animate run.npz --out run.gif --fps 30",
+               "  upright animate run.npz --out run.mp4 --fps 30\n"
+               "  upright animate cmp/lqr.npz cmp/pid.npz --out lqr-vs-pid.gif",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    animate.add_argument("run", help="a run.npz")
-    animate.add_argument("--out", default=None, help="the GIF (default: next to the run)")
+    animate.add_argument("run", nargs="+", help="one or more .npz runs")
+    animate.add_argument("--out", default=None,
+                         help="a .gif or .mp4 (default: the first run's name with .gif)")
     animate.add_argument("--fps", type=float, default=25.0, help="frames per second")
-    demo = commands.add_parser(
+    animate.add_argument("--json", action="store_true", help="print what was written as JSON")
+    demo = sub(
         "demo", help="the seed come alive: design, full-stack run, figures, animation, report",
         description="Design the LQR (and its PID and pole-placement alternatives), simulate "
                     "the full stack (IMU + encoder + EKF + controller + actuator limits) "
                     "through pushes, and write the report, figures, animation, CSV and "
                     "metrics to --out.",
-        epilog="examples:\n  upright demo\n  upright demo --robot hobby --out hobby-demo",
+        epilog="examples:\n  upright demo\n  upright demo --robot hobby --out hobby-demo\n"
+               "  upright demo robot.toml --json",
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    demo.add_argument("config", nargs="?",
+                      help="TOML config (default: the built-in --robot's demo setup)")
     demo.add_argument("--out", default="upright-demo", help="output folder")
     demo.add_argument("--robot", default="seed", choices=("seed", "hobby"),
-                      help="the seed's robot or the hobby two-wheeler")
-    compare = commands.add_parser(
+                      help="the seed's robot or the hobby two-wheeler (without a config)")
+    demo.add_argument("--json", action="store_true",
+                      help="print the summary metrics and files as JSON")
+    compare = sub(
         "compare", help="run every controller on the same scenario, side by side",
         description="Run LQR, PID, cascade PID and pole placement through the same scenario; "
-                    "write compare.png, one CSV per controller and metrics.json to --out.",
-        epilog="examples:\n  upright compare --out cmp\n  upright compare robot.toml --json",
+                    "write compare.png, one CSV and one .npz per run and metrics.json to --out "
+                    "(and compare.gif, the runs side by side, with --animate).",
+        epilog="examples:\n  upright compare --out cmp\n  upright compare robot.toml --json\n"
+               "  upright compare --estimators ekf,complementary --animate",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     compare.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
     compare.add_argument("--out", default="upright-compare", help="output folder")
@@ -114,13 +166,27 @@ def build_parser() -> argparse.ArgumentParser:
                               "config's sensors (an MPU-6050 and encoder if it has none)")
     compare.add_argument("--controller", default="lqr", choices=CONTROLLERS,
                          help="the controller for --estimators (default lqr)")
+    compare.add_argument("--animate", action="store_true",
+                         help="also write compare.gif: the runs side by side")
     compare.add_argument("--json", action="store_true", help="print the metrics as JSON")
     return parser
 
 
-def _design(args: argparse.Namespace) -> int:
+def _config(args: argparse.Namespace, log: _Log) -> DesignConfig:
     config = load_config(args.config)
+    scenario = config.scenario
+    assert scenario is not None
+    log.detail(f"config {args.config or '(the seed defaults)'}: {type(config.robot).__name__}, "
+               f"{scenario.rate:g} Hz, {scenario.duration:g} s, "
+               f"{len(scenario.disturbances)} disturbance(s), "
+               f"sensors {'yes' if config.tables and config.tables.sensors else 'ideal'}")
+    return config
+
+
+def _design(args: argparse.Namespace, log: _Log) -> int:
+    config = _config(args, log)
     report = design_report(config.robot, config.Q, config.R, drive=config.drive)
+    log.detail("designed")
     if args.json:
         print(json.dumps(report.to_json(), allow_nan=False))
     else:
@@ -128,18 +194,32 @@ def _design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _simulate(args: argparse.Namespace) -> int:
+def _tell(run: SimResult, log: _Log) -> None:
+    """-v: how the run ended, its safety events and its estimator's counters."""
+    log.detail(f"{run.label}: {run.reason}")
+    for event in run.meta.get("safety_events", []):
+        log.detail(f"{run.label}: safety at t = {event['time']:.3f} s: {event['reason']}")
+    counts = {k: int(np.sum(v)) for k, v in run.diagnostics.items() if k.startswith("count_")}
+    if counts:
+        log.detail(f"{run.label}: estimator " + ", ".join(f"{k[6:]} {v}"
+                                                          for k, v in counts.items()))
+
+
+def _simulate(args: argparse.Namespace, log: _Log) -> int:
     from upright.viz import plot
 
-    config = load_config(args.config)
+    config = _config(args, log)
     folder = output_folder(args.out)
     run = config.run(args.controller)
+    _tell(run, log)
     values = metrics(run, config.Q, config.R).as_dict()
     files = [run.to_csv(folder / "run.csv"), run.save(folder / "run.npz"),
              plot(run, folder / "plot.png"), _json(folder / "metrics.json", values)]
+    log.detail("wrote the files")
     if args.json:
         print(json.dumps({"controller": args.controller, "metrics": values,
-                          "reason": run.reason, "files": [str(f) for f in files]}))
+                          "status": run.status, "reason": run.reason,
+                          "files": [str(f) for f in files]}, allow_nan=False))
     else:
         console = Console()
         console.print(metrics_table({args.controller: values},
@@ -153,38 +233,72 @@ def _simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _init(args: argparse.Namespace) -> int:
+def _init(args: argparse.Namespace, log: _Log) -> int:
     from upright.template import config_template
 
     path = Path(args.file)
     if path.exists() and not args.force:
         raise ConfigError(f"{path}: exists already (use --force to overwrite)")
+    text = config_template(args.robot)
     try:
-        path.write_text(config_template(args.robot))
+        path.write_text(text)
     except OSError as error:
         raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
-    print(f"wrote {path}")
+    log.detail(f"{len(text.splitlines())} lines for the {args.robot} robot")
+    if args.json:
+        print(json.dumps({"file": str(path), "robot": args.robot}))
+    else:
+        print(f"wrote {path}")
     return EXIT_OK
 
 
-def _animate(args: argparse.Namespace) -> int:
+def _check(args: argparse.Namespace, log: _Log) -> int:
+    try:
+        config = load_config(args.file)
+    except ConfigError as error:
+        if args.json:
+            print(json.dumps({"file": args.file, "ok": False, "problems": error.problems}))
+        else:
+            for problem in error.problems:
+                print(f"upright: error: {problem}", file=sys.stderr)
+        return EXIT_USAGE
+    log.detail(f"{type(config.robot).__name__}; every controller, the sensors and the "
+               "estimator built")
+    if args.json:
+        print(json.dumps({"file": args.file, "ok": True, "problems": []}))
+    else:
+        print(f"{args.file}: ok")
+    return EXIT_OK
+
+
+def _animate(args: argparse.Namespace, log: _Log) -> int:
     from upright.animation import animate, frame_times
 
     if not args.fps > 0:
         raise ConfigError(f"--fps {args.fps}: expected a number > 0")
-    run = SimResult.load(args.run)
-    if run.is_batch:
-        raise ConfigError(f"{args.run}: a batch of runs; animate takes a single run")
-    out = Path(args.out) if args.out else Path(args.run).with_suffix(".gif")
-    path = animate(run, out, fps=args.fps)
-    Console().print(f"  wrote {path} ({len(frame_times(run, args.fps))} frames)")
+    runs = []
+    for name in args.run:
+        run = SimResult.load(name)
+        if run.is_batch:
+            raise ConfigError(f"{name}: a batch of runs; animate takes single runs")
+        runs.append(run)
+    out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".gif")
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise ConfigError(f"--out {out}: expected a file ending in .gif or .mp4")
+    log.detail(f"{len(runs)} run(s), {len(frame_times(runs, args.fps))} frames")
+    path = animate(runs, out, fps=args.fps)
+    frames = len(frame_times(runs, args.fps))
+    if args.json:
+        print(json.dumps({"file": str(path), "frames": frames, "fps": args.fps}))
+    else:
+        Console().print(f"  wrote {path} ({frames} frames)")
     return EXIT_OK
 
 
-def _compare(args: argparse.Namespace) -> int:
+def _compare(args: argparse.Namespace, log: _Log) -> int:
     from upright.viz import plot
 
-    config = load_config(args.config)
+    config = _config(args, log)
     folder = output_folder(args.out)
     if args.estimators is not None:
         kinds = [kind.strip() for kind in args.estimators.split(",") if kind.strip()]
@@ -196,12 +310,20 @@ def _compare(args: argparse.Namespace) -> int:
                                  label=f"{args.controller} + {kind}") for kind in kinds}
     else:
         runs = {name: config.run(name) for name in CONTROLLERS}
+    for run in runs.values():
+        _tell(run, log)
     rows = {name: metrics(run, config.Q, config.R).as_dict() for name, run in runs.items()}
     files = [run.to_csv(folder / f"{name}.csv") for name, run in runs.items()]
+    files += [run.save(folder / f"{name}.npz") for name, run in runs.items()]
     files += [plot(list(runs.values()), folder / "compare.png"),
               _json(folder / "metrics.json", rows)]
+    if args.animate:
+        from upright.animation import animate
+
+        files.append(animate(list(runs.values()), folder / "compare.gif"))
+    log.detail("wrote the files")
     if args.json:
-        print(json.dumps({"metrics": rows, "files": [str(f) for f in files]}))
+        print(json.dumps({"metrics": rows, "files": [str(f) for f in files]}, allow_nan=False))
     else:
         console = Console()
         console.print(metrics_table(rows, "upright compare — the same scenario, side by side"))
@@ -210,18 +332,29 @@ def _compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _demo(args: argparse.Namespace) -> int:
+def _demo(args: argparse.Namespace, log: _Log) -> int:
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
     from upright.demo import run_demo
 
-    console = Console()
+    config = _config(args, log) if args.config else None
+    folder = output_folder(args.out)
+    console = Console(stderr=args.json)
+
+    def step(message: str) -> None:
+        bar.update(task, description=message)
+        log.detail(message)
+
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=console,
                   transient=True) as bar:
         task = bar.add_task("starting", total=None)
-        result = run_demo(args.out, args.robot,
-                          progress=lambda message: bar.update(task, description=message))
-    console.print(metrics_table(result.summary, f"upright demo — the {args.robot} robot"))
+        result = run_demo(folder, args.robot, progress=step, config=config)
+    if args.json:
+        print(json.dumps({"metrics": result.summary, "files": [str(f) for f in result.files]},
+                         allow_nan=False))
+        return EXIT_OK
+    name = Path(args.config).stem if args.config else args.robot
+    console.print(metrics_table(result.summary, f"upright demo — the {name} robot"))
     for f in result.files:
         console.print(f"  wrote {f}")
     return EXIT_OK
@@ -239,30 +372,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
+                "animate": _animate, "init": _init, "check": _check}
     try:
-        if args.command == "design":
-            return _design(args)
-        if args.command == "simulate":
-            return _simulate(args)
-        if args.command == "compare":
-            return _compare(args)
-        if args.command == "demo":
-            return _demo(args)
-        if args.command == "animate":
-            return _animate(args)
-        if args.command == "init":
-            return _init(args)
-        if args.command == "check":
-            load_config(args.file)
-            print(f"{args.file}: ok")
-            return EXIT_OK
+        return commands[args.command](args, _Log(args.verbose))
     except UprightError as error:
         print(f"upright: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # the reader (e.g. `head`) closed the pipe: not our failure
         sys.stderr.close()
         return EXIT_OK
-    parser.error(f"unknown command {args.command!r}")  # pragma: no cover - argparse refuses first
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -28,10 +28,12 @@ Unknown keys, wrong types, inf and nan are errors; every error names its path in
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
@@ -272,18 +274,9 @@ class DesignConfig:
             except DesignError as error:
                 raise ConfigError(f"place: {error}") from None
         if name == "pid":
-            t = tables.pid
-            limit = math.inf if t.output_limit is None else t.output_limit
-            return _section("pid", lambda: PID(
-                t.kp, t.ki, t.kd, derivative=t.derivative, derivative_filter=t.derivative_filter,
-                anti_windup=t.anti_windup, output_limits=(-limit, limit)))
+            return _pid(tables.pid)
         if name == "cascade":
-            c = tables.cascade
-            return _section("cascade", lambda: CascadePID(
-                PID(c.inner_kp, c.inner_ki, c.inner_kd, derivative="measured"),
-                PID(c.outer_kp, c.outer_ki, c.outer_kd, state_index=0, rate_index=1,
-                    derivative="measured"),
-                max_tilt=math.radians(c.max_tilt_deg), outer_every=c.outer_every))
+            return _cascade(tables.cascade)
         raise ConfigError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
 
 
@@ -333,6 +326,21 @@ class DesignConfig:
 
 
 CONTROLLERS = ("lqr", "pid", "cascade", "place")
+
+
+def _pid(t: PidTable) -> PID:
+    limit = math.inf if t.output_limit is None else t.output_limit
+    return _section("pid", lambda: PID(
+        t.kp, t.ki, t.kd, derivative=t.derivative, derivative_filter=t.derivative_filter,
+        anti_windup=t.anti_windup, output_limits=(-limit, limit)))
+
+
+def _cascade(c: CascadeTable) -> CascadePID:
+    return _section("cascade", lambda: CascadePID(
+        PID(c.inner_kp, c.inner_ki, c.inner_kd, derivative="measured"),
+        PID(c.outer_kp, c.outer_ki, c.outer_kd, state_index=0, rate_index=1,
+            derivative="measured"),
+        max_tilt=math.radians(c.max_tilt_deg), outer_every=c.outer_every))
 _T = TypeVar("_T")
 
 
@@ -344,60 +352,46 @@ def _section(name: str, build: Callable[[], _T]) -> _T:
 
 
 def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfig:
-    """Validate a parsed TOML document; errors name ``source`` and the key's path."""
+    """Validate a parsed TOML document; errors name ``source`` and the key's path.
+
+    Every problem is looked for, not only the first: the :class:`ConfigError` raised lists
+    them all in ``problems`` (its message is the first, and how many more there are)."""
     try:
         parsed = ConfigFile.model_validate(data)
     except ValidationError as error:
-        raise ConfigError(f"{source}: {_first_problem(error)}") from None
-    drive = None
-    robot: Any
-    if parsed.wheeled_robot is not None:
-        if "robot" in data:
-            raise ConfigError(f"{source}: robot: give [robot] (the seed's cart-pole) or "
-                              "[wheeled_robot], not both")
+        raise _failed(source, _problems(error) + _beyond(data, error, source)) from None
+    found: list[str] = []
+
+    def attempt(build: Callable[[], _T], where: str = "") -> _T | None:
         try:
-            robot, drive = real_robot(parsed.wheeled_robot, parsed.motor, parsed.battery)
+            return build()
         except ParameterError as error:
-            raise ConfigError(f"{source}: {error}") from None
-    else:
-        for table in ("motor", "battery"):
-            if table in data:
-                raise ConfigError(f"{source}: {table}: a [{table}] table drives a "
-                                  "[wheeled_robot]; the seed's robot takes [actuator]")
-        try:
-            robot = Robot(**parsed.robot.model_dump())
-        except ParameterError as error:
-            raise ConfigError(f"{source}: {error.within('robot')}") from None
-    Q = _weight("Q", parsed.lqr.Q, lambda value: weight_Q(value, 4), source)
-    R = _weight("R", parsed.lqr.R, lambda value: weight_R(value, 1), source)
-    try:
-        lqr(robot.linearize(), Q, R)
-    except DesignError as error:
-        raise ConfigError(f"{source}: lqr: {error}") from None
+            found.append(str(error.within(where) if where else error))
+        except ConfigError as error:
+            found.extend(error.problems)
+        except DesignError as error:
+            found.append(f"{where}: {error}" if where else str(error))
+        return None
+
+    built = attempt(lambda: _robot(parsed, data))
+    Q = attempt(lambda: _weight("Q", parsed.lqr.Q, lambda value: weight_Q(value, 4)))
+    R = attempt(lambda: _weight("R", parsed.lqr.R, lambda value: weight_R(value, 1)))
+    if built is not None and Q is not None and R is not None:
+        robot = built[0]
+        attempt(lambda: lqr(robot.linearize(), Q, R), "lqr")
     sc = parsed.scenario
-    try:
-        disturbances = tuple(_disturbance(d, i) for i, d in enumerate(parsed.disturbance))
-        scenario = Scenario(x0=_x0_checked(sc.x0), duration=positive("duration", sc.duration),
-                            rate=positive("rate", sc.rate), substeps=sc.substeps,
-                            disturbances=disturbances)
-        tick_count(scenario.duration, scenario.rate)
-        for i, d in enumerate(disturbances):
-            if d.start >= scenario.duration:
-                key = "time" if isinstance(d, Push) else "start"
-                raise ParameterError(f"disturbance[{i}].{key}", d.start,
-                                     f"a time before the end of the scenario ({sc.duration} s)")
-        if sc.substeps < 1:
-            raise ParameterError("substeps", sc.substeps, "an integer >= 1")
-        if sc.delay_ticks < 0:
-            raise ParameterError("delay_ticks", sc.delay_ticks, "an integer >= 0")
-        tilt = math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg"))
-    except ParameterError as error:
-        where = "scenario" if not error.field.startswith("disturbance") else ""
-        raise ConfigError(f"{source}: {error.within(where) if where else error}") from None
+    scenario = attempt(lambda: _scenario(parsed))
+    tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
+                   "scenario")
     force = parsed.actuator.max_force
     if force < 0:
-        raise ConfigError(f"{source}: actuator.max_force = {force}: expected a number >= 0 "
-                          "(N; 0 means no limit)")
+        found.append(f"actuator.max_force = {force}: expected a number >= 0 (N; 0 means no "
+                     "limit)")
+    if built is None or Q is None or R is None or scenario is None or tilt is None:
+        attempt(lambda: _pid(parsed.pid))  # the tables that need no robot are checked still
+        attempt(lambda: _cascade(parsed.cascade))
+        raise _failed(source, found)
+    robot, drive = built
     actuator: Actuator | None = Saturation(force) if force > 0 else None
     if drive is not None:
         actuator = drive
@@ -405,20 +399,79 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
                           tables=parsed, seed=sc.seed, delay_ticks=sc.delay_ticks,
                           tilt_limit=tilt, drive=drive)
     for name in CONTROLLERS:  # every table is checked, not only the one a command uses
-        try:
-            config.controller(name)
-        except (ConfigError, DesignError) as error:
-            raise ConfigError(f"{source}: {error}") from None
-    try:
+        attempt(partial(config.controller, name))
+
+    def sensing() -> None:
         suite = config.sensors()
         if suite is not None:
             suite.check_rate(scenario.rate)
             config.estimator(parsed.estimator.kind, suite, scenario.rate)
-    except ConfigError as error:
-        raise ConfigError(f"{source}: {error}") from None
-    except ParameterError as error:
-        raise ConfigError(f"{source}: {error.within('sensors')}") from None
+
+    attempt(sensing, "sensors")
+    if found:
+        raise _failed(source, found)
     return config
+
+
+def _failed(source: str, problems: list[str]) -> ConfigError:
+    """One error for every problem: the first in the message, all of them in ``problems``."""
+    lines = [f"{source}: {problem}" for problem in dict.fromkeys(problems)]
+    more = len(lines) - 1
+    message = lines[0] + (f" (and {more} more problem{'s' if more > 1 else ''})" if more else "")
+    return ConfigError(message, lines)
+
+
+def _robot(parsed: ConfigFile, data: dict[str, Any]) -> tuple[Any, MotorDrive | None]:
+    if parsed.wheeled_robot is not None:
+        if "robot" in data:
+            raise ConfigError("robot: give [robot] (the seed's cart-pole) or [wheeled_robot], "
+                              "not both")
+        return real_robot(parsed.wheeled_robot, parsed.motor, parsed.battery)
+    for table in ("motor", "battery"):
+        if table in data:
+            raise ConfigError(f"{table}: a [{table}] table drives a [wheeled_robot]; the "
+                              "seed's robot takes [actuator]")
+    return _section("robot", lambda: Robot(**parsed.robot.model_dump())), None
+
+
+def _scenario(parsed: ConfigFile) -> Scenario:
+    sc = parsed.scenario
+    problems: list[str] = []
+    disturbances: list[Disturbance] = []
+    for i, table in enumerate(parsed.disturbance):
+        try:
+            disturbances.append(_disturbance(table, i))
+        except ParameterError as error:
+            problems.append(str(error))
+    for key, least in (("substeps", 1), ("delay_ticks", 0)):
+        if getattr(sc, key) < least:
+            problems.append(str(ParameterError(f"scenario.{key}", getattr(sc, key),
+                                               f"an integer >= {least}")))
+    fields: dict[str, Any] = {}
+    for key, check in (("x0", lambda: _x0_checked(sc.x0)),
+                       ("duration", lambda: positive("duration", sc.duration)),
+                       ("rate", lambda: positive("rate", sc.rate))):
+        try:
+            fields[key] = check()
+        except ParameterError as error:
+            problems.append(str(error.within("scenario")))
+    if "duration" in fields and "rate" in fields:
+        try:
+            tick_count(sc.duration, sc.rate)
+        except ParameterError as error:
+            problems.insert(0, str(error.within("scenario")))
+    for i, d in enumerate(disturbances):
+        if "duration" in fields and d.start >= sc.duration:
+            key = "time" if isinstance(d, Push) else "start"
+            problems.append(str(ParameterError(
+                f"disturbance[{i}].{key}", d.start,
+                f"a time before the end of the scenario ({sc.duration} s)")))
+    if not problems:
+        try:
+            return Scenario(substeps=sc.substeps, disturbances=tuple(disturbances), **fields)
+        except ParameterError as error:
+            problems.append(str(error.within("scenario")))
+    raise ConfigError(problems[0], problems)
 
 
 def _x0_checked(x0: list[float]) -> list[float]:
@@ -452,18 +505,17 @@ def _disturbance(d: DisturbanceTable, i: int) -> Disturbance:
         raise error.within(where) from None
 
 
-def _weight(name: str, value: Any, check: Callable[[Any], FloatArray], source: str) -> FloatArray:
+def _weight(name: str, value: Any, check: Callable[[Any], FloatArray]) -> FloatArray:
     """A weight from the file, its errors showing the value as written there."""
     try:
         array = np.array(value, dtype=np.float64)
     except ValueError:  # ragged nested lists
-        raise ConfigError(f"{source}: lqr.{name} = {value!r}: expected a list of 4 numbers or a "
+        raise ConfigError(f"lqr.{name} = {value!r}: expected a list of 4 numbers or a "
                           "4x4 nested list") from None
     try:
         return check(array)
     except ParameterError as error:
-        raise ConfigError(f"{source}: {ParameterError(f'lqr.{name}', value, error.expected)}"
-                          ) from None
+        raise ConfigError(str(ParameterError(f"lqr.{name}", value, error.expected))) from None
 
 
 def load_config(path: str | Path | None) -> DesignConfig:
@@ -486,34 +538,65 @@ def load_config(path: str | Path | None) -> DesignConfig:
     return parse_config(data, source=str(path))
 
 
-def _first_problem(error: ValidationError) -> str:
-    """One line from pydantic's report: the path, the value and what was expected."""
-    problems = error.errors(include_url=False)
-    first = problems[0]
-    places = {_path(problem["loc"]) for problem in problems}
-    location = _path(first["loc"])
-    value = first.get("input")
-    kind = first["type"]
-    if kind == "extra_forbidden":
-        text = f"unknown key {location!r}"
-    elif kind == "missing":
-        text = f"{location}: missing"
-    else:
-        text = f"{location} = {value!r}: expected {_expected(kind, first['msg'])}"
-    more = len(places) - 1
-    return text + (f" (and {more} more problem{'s' if more > 1 else ''})" if more else "")
+def _beyond(data: dict[str, Any], error: ValidationError, source: str) -> list[str]:
+    """The problems behind the structural ones: the keys pydantic refused are taken out (their
+    defaults take their place) and the rest is checked again, so that one report names every
+    problem. Problems at a key already reported are not repeated."""
+    pruned = copy.deepcopy(data)
+    places = set()
+    for problem in error.errors(include_url=False):
+        parts = _parts(problem["loc"])
+        places.add(_path(problem["loc"]))
+        node: Any = pruned
+        try:
+            for part in parts[:-1]:
+                node = node[part]
+        except (KeyError, IndexError, TypeError):
+            return []
+        if not parts or not isinstance(node, dict) or parts[-1] not in node:
+            return []  # e.g. a missing key inside a list element: nothing to take out
+        del node[parts[-1]]
+    try:
+        parse_config(pruned, source=source)
+    except ConfigError as more:
+        return [line.removeprefix(f"{source}: ") for line in more.problems
+                if not any(line.removeprefix(f"{source}: ").startswith(place)
+                           for place in places)]
+    return []
+
+
+def _problems(error: ValidationError) -> list[str]:
+    """pydantic's report as lines: each key's path, its value and what was expected (one line
+    per key, where pydantic tried several union branches for it)."""
+    lines: dict[str, str] = {}
+    for problem in error.errors(include_url=False):
+        location = _path(problem["loc"])
+        kind = problem["type"]
+        if kind == "extra_forbidden":
+            text = f"unknown key {location!r}"
+        elif kind == "missing":
+            text = f"{location}: missing"
+        else:
+            text = (f"{location} = {problem.get('input')!r}: expected "
+                    f"{_expected(kind, problem['msg'])}")
+        lines.setdefault(location, text)
+    return list(lines.values())
 
 
 def _path(location: tuple[int | str, ...]) -> str:
     """The key's dotted path (``disturbance[1].time``), without the union branches pydantic
     tried, and without a trailing list index (an element of a list: name the list)."""
+    text = ""
+    for part in _parts(location):
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text
+
+
+def _parts(location: tuple[int | str, ...]) -> list[int | str]:
     parts = [part for part in location if not _is_type_tag(part)]
     while parts and isinstance(parts[-1], int):
         parts.pop()
-    text = ""
-    for part in parts:
-        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
-    return text
+    return parts
 
 
 def _is_type_tag(part: object) -> bool:

@@ -2,7 +2,8 @@
 
 Writes to a folder: ``report.md`` and a self-contained ``report.html`` (figures embedded),
 ``response.png``, ``alternatives.png``, ``estimate.png``, ``poles.png``, ``tradeoff.png``,
-``robot.gif``, ``run.csv``, ``run.npz`` and ``metrics.json``.
+``robot.gif`` (and ``robot.mp4`` when an encoder is installed), ``run.csv``, ``run.npz`` and
+``metrics.json``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from upright.config import CONTROLLERS, DesignConfig, parse_config
+from upright.config import CONTROLLERS, DesignConfig, load_config, parse_config
 from upright.design import lqr, place
 from upright.errors import ConfigError
 from upright.metrics import metrics
@@ -45,13 +46,29 @@ class DemoResult:
 
 
 def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
-             progress: Any = None) -> DemoResult:
-    """Run the demo into folder ``out``; ``progress(message)`` is told each step."""
+             progress: Any = None, *, config: str | Path | DesignConfig | None = None
+             ) -> DemoResult:
+    """Run the demo into folder ``out``; ``progress(message)`` is told each step.
+
+    ``config`` (a TOML file, or one loaded) replaces the built-in ``robot``; without a
+    ``[sensors]`` table the full-stack run uses an MPU-6050 and a wheel encoder."""
     if robot not in ("seed", "hobby"):
         raise ConfigError(f"--robot {robot!r}: expected 'seed' or 'hobby'")
+    if isinstance(config, DesignConfig):
+        setup, name = config, "configured"
+    elif config is not None:
+        setup = load_config(config)
+        name = Path(config).stem
+    else:
+        setup = parse_config(SEED_DEMO if robot == "seed" else HOBBY_DEMO,
+                             source=f"{robot} demo")
+        name = robot
     folder = output_folder(out)
     say = progress or (lambda message: None)
-    config = parse_config(SEED_DEMO if robot == "seed" else HOBBY_DEMO, source=f"{robot} demo")
+    return _demo(setup, name, folder, say)
+
+
+def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResult:
     say("designing the LQR")
     report = design_report(config.robot, config.Q, config.R, drive=config.drive)
     say("simulating the full stack (IMU + encoder + EKF + LQR + actuator)")
@@ -72,9 +89,11 @@ def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
     files.append(_pole_figure(config, folder / "poles.png"))
     files.append(_tradeoff_figure(tradeoff, folder / "tradeoff.png"))
     say("animating the robot")
-    from upright.animation import animate
+    from upright.animation import animate, mp4_available
 
     files.append(animate(full, folder / "robot.gif"))
+    if mp4_available():
+        files.append(animate(full, folder / "robot.mp4"))
     rows = {"full stack (LQR + EKF)": metrics(full, config.Q, config.R).as_dict()}
     for run in alternatives:
         rows[f"{run.label} (ideal sensing)"] = metrics(run, config.Q, config.R).as_dict()

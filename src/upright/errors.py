@@ -47,7 +47,20 @@ class DesignError(UprightError):
 
 
 class ConfigError(UprightError):
-    """A configuration file that cannot be read, parsed or validated."""
+    """A configuration file that cannot be read, parsed or validated.
+
+    Attributes
+    ----------
+    problems : list of str
+        Every problem found, one line each (the message shows the first and how many more).
+    """
+
+    def __init__(self, message: str, problems: list[str] | None = None) -> None:
+        self.problems = list(problems) if problems else [message]
+        super().__init__(message)
+
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, list[str]]]:
+        return (type(self), (str(self), self.problems))
 
 
 def _show(value: Any) -> str:

@@ -1,0 +1,169 @@
+"""Every sub-command's error paths: exit 2 and one clear line, no traceback; `check` lists every
+problem at once; `--json` on every command that has a result; `-v` says more on stderr only."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from upright.cli import main
+
+CONFIG_COMMANDS = ["design", "simulate", "compare", "demo", "check"]
+BAD_FILES = {
+    "missing": (None, "no such file"),
+    "bad_toml": ("[robot\nbase_mass = 1\n", "not valid TOML"),
+    "bad_value": ("[robot]\nbase_mass = -0.5\n", "robot.base_mass = -0.5: expected a finite "
+                                                  "number > 0 (kg)"),
+    "unknown_key": ("[robot]\nbase_mas = 0.5\n", "unknown key 'robot.base_mas'"),
+    "wrong_type": ("[scenario]\nrate = \"fast\"\n", "scenario.rate = 'fast': expected a number"),
+}
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", CONFIG_COMMANDS)
+@pytest.mark.parametrize("case", BAD_FILES)
+def test_every_config_command_refuses_a_bad_file_in_one_line(
+        command: str, case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text, expected = BAD_FILES[case]
+    path = tmp_path / "robot.toml"
+    if text is not None:
+        path.write_text(text)
+    extra = ["--out", str(tmp_path / "out")] if command in ("simulate", "compare", "demo") else []
+    code, out, err = run(capsys, command, str(path), *extra)
+    assert code == 2
+    assert out == ""
+    line = one_line(err)
+    assert line.startswith(f"upright: error: {path}: ")
+    assert expected in line
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize("command", ["simulate", "compare", "demo"])
+def test_an_output_folder_that_cannot_be_written_exits_2(
+        command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    code, out, err = run(capsys, command, "--out", str(blocker / "out"))
+    assert code == 2 and out == ""
+    assert str(blocker / "out") in one_line(err)
+
+
+def test_init_refuses_an_existing_file_and_an_unwritable_place(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "robot.toml"
+    target.write_text("# mine\n")
+    code, _, err = run(capsys, "init", str(target))
+    assert code == 2 and "exists already (use --force to overwrite)" in one_line(err)
+    assert target.read_text() == "# mine\n"
+    code, _, err = run(capsys, "init", str(tmp_path / "no" / "such" / "robot.toml"))
+    assert code == 2 and "cannot write" in one_line(err)
+    with pytest.raises(SystemExit) as caught:  # argparse's usage errors: exit 2, one line
+        main(["init", "--robot", "tank", str(tmp_path / "x.toml")])
+    assert caught.value.code == 2 and "invalid choice: 'tank'" in one_line(capsys.readouterr().err)
+
+
+def test_animate_error_paths(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, "animate", str(tmp_path / "missing.npz"))
+    assert code == 2 and "missing.npz" in one_line(err)
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip file")
+    code, _, err = run(capsys, "animate", str(junk))
+    assert code == 2 and "junk.npz" in one_line(err)
+    assert run(capsys, "simulate", "--out", str(tmp_path / "r"))[0] == 0
+    saved = str(tmp_path / "r" / "run.npz")
+    code, _, err = run(capsys, "animate", saved, "--fps", "0")
+    assert code == 2 and "--fps 0.0: expected a number > 0" in one_line(err)
+    code, _, err = run(capsys, "animate", saved, "--out", str(tmp_path / "run.avi"))
+    assert code == 2 and "expected a file ending in .gif or .mp4" in one_line(err)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for suffix in (".gif", ".mp4"):
+        code, _, err = run(capsys, "animate", saved, "--fps", "2",
+                           "--out", str(blocker / f"run{suffix}"))
+        assert code == 2 and "cannot write" in one_line(err), suffix
+
+
+def test_check_reports_every_problem_at_once_with_its_path(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text('[robot]\nbase_mass = -1.0\ncolour = "red"\ncom_height = "tall"\n\n'
+                    "[pid]\nkp = -3.0\n\n[scenario]\nrate = 0.0\nx0 = [0, 0, 0.1]\n\n"
+                    '[[disturbance]]\nkind = "push"\ntime = 50.0\nimpulse = 0.2\n')
+    code, out, err = run(capsys, "check", str(path))
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    expected = ["robot.com_height = 'tall': expected a number", "unknown key 'robot.colour'",
+                "robot.base_mass = -1.0: expected a finite number > 0",
+                "scenario.x0 = [0.0, 0.0, 0.1]: expected 4 numbers",
+                "scenario.rate = 0.0: expected a finite number > 0",
+                "disturbance[0].time = 50.0: expected a time before the end",
+                "pid.kp = -3.0: expected a finite number >= 0"]
+    assert len(lines) == len(expected)
+    for line, text in zip(lines, expected, strict=True):
+        assert line.startswith(f"upright: error: {path}: ") and text in line
+    code, out, _ = run(capsys, "check", str(path), "--json")
+    report = json.loads(out)
+    assert code == 2 and report["ok"] is False and len(report["problems"]) == len(expected)
+    # the other commands say the first problem and how many more, on one line
+    code, _, err = run(capsys, "design", str(path))
+    assert code == 2 and one_line(err).endswith(f"(and {len(expected) - 1} more problems)")
+
+
+def test_json_on_init_check_and_animate(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "robot.toml"
+    code, out, _ = run(capsys, "init", str(path), "--json")
+    assert code == 0 and json.loads(out) == {"file": str(path), "robot": "seed"}
+    code, out, _ = run(capsys, "check", str(path), "--json")
+    assert code == 0 and json.loads(out) == {"file": str(path), "ok": True, "problems": []}
+    code, out, _ = run(capsys, "simulate", str(path), "--json", "--out", str(tmp_path / "r"))
+    assert code == 0 and json.loads(out)["status"] == "completed"
+    code, out, _ = run(capsys, "animate", str(tmp_path / "r" / "run.npz"), "--fps", "3",
+                       "--json")
+    assert code == 0 and json.loads(out)["frames"] == 30
+
+
+def test_verbose_adds_detail_on_stderr_and_quiet_is_the_default(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "simulate", "--json", "--out", str(tmp_path / "q"))
+    assert code == 0 and err == ""
+    code, out_v, err_v = run(capsys, "simulate", "-v", "--json", "--out", str(tmp_path / "v"))
+    assert code == 0
+    assert json.loads(out_v)["metrics"] == json.loads(out)["metrics"]  # stdout stays the result
+    assert "Robot, 200 Hz, 10 s, 1 disturbance(s)" in err_v
+    assert "lqr: ran the full 10 s" in err_v or "lqr: " in err_v
+
+
+def test_compare_saves_every_run_and_animates_them_side_by_side(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
+
+    config = tmp_path / "short.toml"
+    config.write_text("[scenario]\nduration = 1.0\n")
+    out = tmp_path / "cmp"
+    code, stdout, _ = run(capsys, "compare", str(config), "--animate", "--json", "--out", str(out))
+    assert code == 0
+    files = json.loads(stdout)["files"]
+    for name in ("lqr", "pid", "cascade", "place"):
+        assert str(out / f"{name}.npz") in files
+    with Image.open(out / "compare.gif") as image:
+        assert image.n_frames == 25  # 1 s × 25 fps
+        assert image.size == (4 * 320, 272)  # four panels of 4 in × 80 dpi
+    code, stdout, _ = run(capsys, "animate", str(out / "lqr.npz"), str(out / "pid.npz"),
+                          "--out", str(tmp_path / "two.mp4"), "--json")
+    assert code == 0 and json.loads(stdout)["frames"] == 25
+    assert (tmp_path / "two.mp4").read_bytes()[4:8] == b"ftyp"
