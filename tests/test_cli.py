@@ -220,6 +220,10 @@ def test_design_and_simulate_the_two_wheeled_robot(tmp_path: Path,
     result = json.loads(out)
     assert result["metrics"]["fell"] is False
     assert abs(result["metrics"]["peak_force"]) <= 1.0  # the command is a duty
+    code, out, _ = run(capsys, "simulate", str(config), "--out", str(tmp_path / "o"))
+    assert "peak |duty|" in out and "peak |F|" not in out  # and the table says so
+    seed = run(capsys, "simulate", "--out", str(tmp_path / "s"))[1]
+    assert "peak |F|" in seed and "duty" not in seed
     strong = tmp_path / "strong.toml"
     strong.write_text("[wheeled_robot]\n[lqr]\nR = 0.001\n")
     code, out, _ = run(capsys, "design", str(strong), "--json")

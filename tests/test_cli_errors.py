@@ -153,7 +153,8 @@ def test_compare_saves_every_run_and_animates_them_side_by_side(
     from PIL import Image
 
     config = tmp_path / "short.toml"
-    config.write_text("[scenario]\nduration = 1.0\n")
+    config.write_text("[scenario]\nduration = 1.0\n\n[[disturbance]]\nkind = \"push\"\n"
+                      "time = 0.5\nimpulse = 0.2\n")
     out = tmp_path / "cmp"
     code, stdout, _ = run(capsys, "compare", str(config), "--animate", "--json", "--out", str(out))
     assert code == 0

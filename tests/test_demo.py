@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import base64
 import math
-import re
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -17,7 +17,6 @@ from PIL import Image
 
 from upright import Push, Robot, StateFeedback, lqr, simulate
 from upright.animation import animate, frame_times
-from upright.cli import main
 
 EXPECTED = ("report.md", "report.html", "response.png", "alternatives.png", "estimate.png",
             "poles.png", "tradeoff.png", "robot.gif", "robot.mp4", "run.csv", "run.npz",
@@ -46,7 +45,7 @@ def test_demo_writes_every_file_and_a_self_contained_page(demo: tuple[Path, str]
     for kind, data in images:
         raw = base64.b64decode(data)
         assert raw[:4] == (b"\x89PNG" if kind == "png" else b"GIF8")
-    assert "http" not in page  # nothing to fetch
+    assert not re.search(r'(src|href)="(?!data:)', page)  # nothing to fetch
     assert "upright demo" in out and "fell" in out
 
 

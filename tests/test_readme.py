@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).parents[1] / "README.md"
 
 
@@ -21,3 +23,23 @@ def test_python_blocks_run() -> None:
     assert len(blocks) >= 2
     for block in blocks:
         exec(compile(block, "README.md", "exec"), {})
+
+
+def test_the_quick_start_shows_a_figure_that_exists_and_the_docs_it_links() -> None:
+    text = README.read_text()
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    links = re.findall(r"\]\((docs/[^)]+\.md)\)", text)
+    assert images and links
+    for target in images + links:
+        assert (README.parent / target).is_file(), target
+
+
+def test_the_quick_start_commands_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from .test_docs import run_sh
+
+    quick = re.findall(r"```sh\n(.*?)```", README.read_text(), flags=re.S)
+    block = next(b for b in quick if b.startswith("upright init"))
+    monkeypatch.chdir(tmp_path)
+    run_sh(block, capsys)
+    assert (tmp_path / "upright-compare" / "compare.gif").is_file()

@@ -29,11 +29,12 @@ def frame_times(run: SimResult | Sequence[SimResult], fps: float) -> FloatArray:
 FORMATS = (".gif", ".mp4")
 
 
-def animate(run: SimResult | Sequence[SimResult], path: str | Path, *, fps: float = 25.0,
-            dpi: int = 80) -> Path:
+def animate(run: SimResult | Sequence[SimResult], path: str | Path | Sequence[str | Path], *,
+            fps: float = 25.0, dpi: int = 80) -> Path:
     """Write ``run`` (or several runs, side by side) as an animated GIF or, for a ``.mp4``
     path, an H.264 video (the encoder that ``imageio-ffmpeg`` ships). Frame k shows
-    simulated time k/fps."""
+    simulated time k/fps. Several paths (a GIF and an MP4) get the same frames, drawn once;
+    the first path is returned."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,34 +45,39 @@ def animate(run: SimResult | Sequence[SimResult], path: str | Path, *, fps: floa
         raise ValueError("animate() takes one or more single runs")
     if not fps > 0 or not math.isfinite(fps):
         raise ParameterError("fps", fps, "a number > 0 (frames per second)")
-    path = Path(path)
-    if path.suffix.lower() not in FORMATS:
-        raise ParameterError("out", str(path), "a file ending in .gif or .mp4")
+    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
+    for target in paths:
+        if target.suffix.lower() not in FORMATS:
+            raise ParameterError("out", str(target), "a file ending in .gif or .mp4")
     times = frame_times(runs, fps)
-    panels = [_Panel(r, times) for r in runs]
-    # 4 in × 80 dpi per panel and 3.4 in tall: pixel sizes that are multiples of 16 (for H.264)
+    # 4 in × 80 dpi per panel (6 in alone) and 3.4 in tall: pixel sizes that are multiples of
+    # 16, as H.264 wants
     fig, axes = plt.subplots(1, len(runs), figsize=(4.0 * len(runs) + 2.0 * (len(runs) == 1),
                                                     3.4), dpi=dpi, squeeze=False)
+    panels = [_Panel(r, times, ax, title=len(runs) > 1) for r, ax in zip(runs, axes[0],
+                                                                          strict=True)]
+    fig.tight_layout()
     frames = []
+    canvas: Any = fig.canvas  # the Agg canvas, which has buffer_rgba
     for k, t in enumerate(times):
-        for panel, ax in zip(panels, axes[0], strict=True):
-            panel.draw(ax, k, t, title=len(runs) > 1)
-        fig.canvas.draw()
-        canvas: Any = fig.canvas  # the Agg canvas, which has buffer_rgba
+        for panel in panels:
+            panel.draw(k, t)
+        canvas.draw()
         frames.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
     plt.close(fig)
-    try:
-        if path.suffix.lower() == ".mp4":
-            _write_mp4(frames, path, fps)
-        else:
-            from PIL import Image
+    for target in paths:
+        try:
+            if target.suffix.lower() == ".mp4":
+                _write_mp4(frames, target, fps)
+            else:
+                from PIL import Image
 
-            images = [Image.fromarray(frame) for frame in frames]
-            images[0].save(path, save_all=True, append_images=images[1:],
-                           duration=round(1000 / fps), loop=0)
-    except OSError as error:
-        raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
-    return path
+                images = [Image.fromarray(frame) for frame in frames]
+                images[0].save(target, save_all=True, append_images=images[1:],
+                               duration=round(1000 / fps), loop=0)
+        except OSError as error:
+            raise ConfigError(f"{target}: cannot write: {error.strerror or error}") from None
+    return paths[0]
 
 
 def mp4_available() -> bool:
@@ -103,10 +109,15 @@ def _write_mp4(frames: list[Any], path: Path, fps: float) -> None:
 
 
 class _Panel:
-    """One run drawn in one axes: its trajectory sampled at the frame times."""
+    """One run drawn in one axes: its artists made once, moved to each frame's pose (the view
+    follows the base; ground marks every 10^n m show that it moves)."""
 
-    def __init__(self, run: SimResult, times: FloatArray) -> None:
-        self.label = run.label
+    def __init__(self, run: SimResult, times: FloatArray, ax: Any, *, title: bool) -> None:
+        from matplotlib.collections import LineCollection
+        from matplotlib.patches import Circle, FancyArrowPatch
+
+        self.ax = ax
+        self.label = f"{run.label}\n" if title else ""
         self.x = np.interp(times, run.t, run.x[:, 0])
         self.theta = np.interp(times, run.t, run.x[:, 2])
         self.force = np.interp(times, run.t, run.u[:, 0])
@@ -119,36 +130,48 @@ class _Panel:
         self.limit = float(run.meta.get("force_limit") or max(1e-9, np.abs(run.u).max()))
         self.pushes = [d["time"] for d in run.meta.get("disturbances", [])
                        if d["kind"] == "push"]
-
-    def draw(self, ax: Any, k: int, t: float, *, title: bool) -> None:
-        from matplotlib.patches import Circle
-
-        l, r, base, theta = self.l, self.r, self.x[k], self.theta[k]
-        half = 3.0 * l  # the view follows the base; ground marks show that it moves
-        ax.clear()
-        ax.set_xlim(base - half, base + half)
+        l, r = self.l, self.r
+        self.half = 3.0 * l
         ax.set_ylim(-r - 0.3 * l, 2.3 * l)
         ax.set_aspect("equal")
-        ax.axhline(-r, color="black", linewidth=1)
-        step = 10 ** math.floor(math.log10(half))  # a ground mark every 10^n m
-        for mark in np.arange(math.floor((base - half) / step), math.ceil((base + half) / step)):
-            ax.plot([mark * step] * 2, [-r, -r - 0.1 * l], color="gray", linewidth=1)
-        ax.add_patch(Circle((base, 0.0), r, fill=False, color="dimgray", linewidth=2))
-        top = (base - 2 * l * math.sin(theta), 2 * l * math.cos(theta))
-        if self.ghost is not None:
-            g = (base - 2 * l * math.sin(self.ghost[k]), 2 * l * math.cos(self.ghost[k]))
-            ax.plot([base, g[0]], [0, g[1]], color="tab:orange", alpha=0.35, linewidth=6)
-        ax.plot([base, top[0]], [0, top[1]], color="tab:blue", linewidth=6,
-                solid_capstyle="round")
-        ax.annotate("", xy=(base + 0.6 * l * self.force[k] / self.limit, -0.1 * l),
-                    xytext=(base, -0.1 * l),
-                    arrowprops={"arrowstyle": "->", "color": "tab:green", "linewidth": 2})
-        for when in self.pushes:
-            if 0.0 <= t - when < 0.2:
-                mid = (base - l * math.sin(theta), l * math.cos(theta))
-                ax.annotate("push", xy=mid, xytext=(mid[0] - 0.8 * l, mid[1]), color="tab:red",
-                            arrowprops={"arrowstyle": "->", "color": "tab:red", "linewidth": 2})
-        head = f"{self.label}\n" if title else ""
-        ax.set_title(f"{head}t = {t:5.2f} s   θ = {math.degrees(theta):+6.1f}°", fontsize=10)
         ax.set_xticks([])
         ax.set_yticks([])
+        ax.axhline(-r, color="black", linewidth=1)
+        self.marks = LineCollection([], colors="gray", linewidths=1)
+        ax.add_collection(self.marks)
+        self.wheel = Circle((0.0, 0.0), r, fill=False, color="dimgray", linewidth=2)
+        ax.add_patch(self.wheel)
+        self.ghost_line = ax.plot([], [], color="tab:orange", alpha=0.35, linewidth=6)[0]
+        self.body = ax.plot([], [], color="tab:blue", linewidth=6, solid_capstyle="round")[0]
+        self.arrow = FancyArrowPatch((0, 0), (0, 0), arrowstyle="->", color="tab:green",
+                                     linewidth=2, mutation_scale=12)
+        ax.add_patch(self.arrow)
+        self.push = ax.annotate("push", xy=(0, 0), xytext=(0, 0), color="tab:red",
+                                arrowprops={"arrowstyle": "->", "color": "tab:red",
+                                            "linewidth": 2})
+        self.title = ax.set_title("", fontsize=10)
+
+    def draw(self, k: int, t: float) -> None:
+        l, base, theta = self.l, float(self.x[k]), float(self.theta[k])
+        half = self.half
+        self.ax.set_xlim(base - half, base + half)
+        step = 10 ** math.floor(math.log10(half))
+        ground = -self.r
+        self.marks.set_segments([[(m * step, ground), (m * step, ground - 0.1 * l)] for m in
+                                 range(math.floor((base - half) / step),
+                                       math.ceil((base + half) / step) + 1)])
+        self.wheel.set_center((base, 0.0))
+        top = (base - 2 * l * math.sin(theta), 2 * l * math.cos(theta))
+        self.body.set_data([base, top[0]], [0, top[1]])
+        if self.ghost is not None:
+            g = float(self.ghost[k])
+            self.ghost_line.set_data([base, base - 2 * l * math.sin(g)], [0, 2 * l * math.cos(g)])
+        self.arrow.set_positions((base, -0.1 * l),
+                                 (base + 0.6 * l * float(self.force[k]) / self.limit, -0.1 * l))
+        pushed = any(0.0 <= t - when < 0.2 for when in self.pushes)
+        self.push.set_visible(pushed)
+        if pushed:
+            mid = (base - l * math.sin(theta), l * math.cos(theta))
+            self.push.xy = mid
+            self.push.set_position((mid[0] - 0.8 * l, mid[1]))
+        self.title.set_text(f"{self.label}t = {t:5.2f} s   θ = {math.degrees(theta):+6.1f}°")

@@ -223,7 +223,8 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
     else:
         console = Console()
         console.print(metrics_table({args.controller: values},
-                                    f"upright simulate — {args.controller}"))
+                                    f"upright simulate — {args.controller}",
+                                    command=run.meta["input"]))
         console.print(f"  {args.controller}: {run.reason}")
         for f in files:
             console.print(f"  wrote {f}")
@@ -326,7 +327,8 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
         print(json.dumps({"metrics": rows, "files": [str(f) for f in files]}, allow_nan=False))
     else:
         console = Console()
-        console.print(metrics_table(rows, "upright compare — the same scenario, side by side"))
+        console.print(metrics_table(rows, "upright compare — the same scenario, side by side",
+                                    command=next(iter(runs.values())).meta["input"]))
         for f in files:
             console.print(f"  wrote {f}")
     return EXIT_OK
@@ -354,7 +356,8 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
                          allow_nan=False))
         return EXIT_OK
     name = Path(args.config).stem if args.config else args.robot
-    console.print(metrics_table(result.summary, f"upright demo — the {name} robot"))
+    console.print(metrics_table(result.summary, f"upright demo — the {name} robot",
+                                command=result.command))
     for f in result.files:
         console.print(f"  wrote {f}")
     return EXIT_OK

@@ -43,6 +43,7 @@ class DemoResult:
 
     files: list[Path]
     summary: dict[str, dict[str, Any]]
+    command: str = "force"  # what the runs' command is: "force" (N) or PWM "duty"
 
 
 def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
@@ -91,9 +92,9 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResul
     say("animating the robot")
     from upright.animation import animate, mp4_available
 
-    files.append(animate(full, folder / "robot.gif"))
-    if mp4_available():
-        files.append(animate(full, folder / "robot.mp4"))
+    videos = [folder / "robot.gif"] + ([folder / "robot.mp4"] if mp4_available() else [])
+    animate(full, videos)
+    files += videos
     rows = {"full stack (LQR + EKF)": metrics(full, config.Q, config.R).as_dict()}
     for run in alternatives:
         rows[f"{run.label} (ideal sensing)"] = metrics(run, config.Q, config.R).as_dict()
@@ -102,7 +103,7 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResul
     files.append(metrics_path)
     say("writing the report")
     files += _reports(folder, robot, report, full, rows)
-    return DemoResult(files=files, summary=rows)
+    return DemoResult(files=files, summary=rows, command=full.meta["input"])
 
 
 def _tradeoff(config: DesignConfig) -> list[tuple[float, float | None, float]]:
@@ -209,7 +210,8 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
         f"- Full stack run: {full.reason}; peak tilt {math.degrees(m['peak_tilt']):.2f}°, "
         f"tilt estimation RMS {math.degrees(m['estimation_rms'][2]):.3f}°.",
         "",
-        "| run | fell | peak tilt (deg) | peak |x| (m) | peak command | settles in (s) |",
+        f"| run | fell | peak tilt (deg) | peak |x| (m) | peak command "
+        f"({'PWM duty' if full.meta['input'] == 'duty' else 'N'}) | settles in (s) |",
         "|---|---|---|---|---|---|",
     ]
     for name, row in rows.items():

@@ -279,9 +279,14 @@ METRIC_ROWS = (
 DEGREES = {"peak_tilt", "overshoot", "rms_tilt"}
 PER_STATE = {"estimation_rms", "estimation_peak"}  # lists over the state: show θ's entry
 
+DUTY_ROWS = {"peak_force": ("peak |duty|", "1"), "rms_force": ("RMS duty", "1"),
+             "effort": ("∫duty² dt", "s")}
 
-def metrics_table(rows: dict[str, dict[str, Any]], title: str = "Metrics") -> Table:
-    """One column per run: the metrics with their units, angles shown in degrees."""
+
+def metrics_table(rows: dict[str, dict[str, Any]], title: str = "Metrics", *,
+                  command: str = "force") -> Table:
+    """One column per run: the metrics with their units, angles shown in degrees.
+    ``command = "duty"`` labels the command rows as PWM duty (a motor-driven robot)."""
     table = Table(title=title, title_justify="left")
     table.add_column("metric")
     table.add_column("unit")
@@ -303,5 +308,7 @@ def metrics_table(rows: dict[str, dict[str, Any]], title: str = "Metrics") -> Ta
                 cells.append(f"{100 * value:.3g}")
             else:
                 cells.append(f"{value:.4g}")
+        if command == "duty":
+            label, unit = DUTY_ROWS.get(key, (label, unit))
         table.add_row(label, unit, *cells)
     return table

@@ -295,6 +295,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                     "tilt_limit": None if tilt_limit is None else floor,
                     "disturbances": [describe(d) for d in disturbances],
                     "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
+                    "input": "force" if drive is None else "duty",
                     "ticks_run": k_done})
     events = getattr(controller, "events", None)  # a safety layer's trips and re-arms
     if events is not None:

@@ -51,7 +51,8 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
                 ax.axvspan(d["start"], d["end"], color="tab:red", alpha=0.12)
     ax_t.set_ylabel("tilt θ (deg)")
     ax_x.set_ylabel("base position x (m)")
-    ax_u.set_ylabel("force F (N)")
+    duty = all(run.meta.get("input") == "duty" for run in runs)
+    ax_u.set_ylabel("PWM duty (−1…1)" if duty else "force F (N)")
     ax_u.set_xlabel("time (s)")
     for ax in (ax_t, ax_x, ax_u):
         ax.grid(True, alpha=0.3)
