@@ -189,26 +189,24 @@ class PythonLoop(StateFeedback):
 
 @pytest.mark.parametrize("delay", [0, 1])
 def test_the_compiled_full_stack_is_the_python_loop(seed_robot: Robot, delay: int) -> None:
-    """The same steps: the two agree to the last digits (the compiled control law sums K x in
-    another order, and a last-bit difference is amplified where encoder counts or the gate
-    switch); over 1.5 s with a push, to 1e-8."""
+    """The same steps, bit for bit, over 6 s with a push: the compiled law sums K x̂ in
+    StateFeedback's order (a last-bit difference would be amplified where an encoder count
+    or the gate switches: it once grew to 7 cm after 2.8 s)."""
     from upright import Saturation
 
     design = lqr(seed_robot.linearize(), SEED_Q, SEED_R)
     runs = []
     for law in (StateFeedback, PythonLoop):
         suite = acceptance_suite()
-        runs.append(simulate(seed_robot, law(design.K), x0=[0, 0, 0.05, 0], duration=1.5,
+        runs.append(simulate(seed_robot, law(design.K), x0=[0, 0, 0.05, 0], duration=6.0,
                              rate=200.0, sensors=suite, estimator=ekf_for(seed_robot, suite),
                              seed=9, disturbances=[Push(1.0, 0.3)], delay_ticks=delay,
                              actuator=Saturation(5.0)))
     fused, python = runs
     for name in ("x", "u", "x_hat", "u_cmd", "u_held", "y"):
-        np.testing.assert_allclose(getattr(fused, name), getattr(python, name), rtol=0,
-                                   atol=1e-8, err_msg=name)
+        np.testing.assert_array_equal(getattr(fused, name), getattr(python, name), name)
     for name in ("nis", "z", "P", "innovation", "x_true", "gyro_bias_true"):
-        np.testing.assert_allclose(fused.diagnostics[name], python.diagnostics[name],
-                                   rtol=1e-8, atol=1e-8, err_msg=name)
+        np.testing.assert_array_equal(fused.diagnostics[name], python.diagnostics[name], name)
     np.testing.assert_array_equal(fused.diagnostics["count_gated"],
                                   python.diagnostics["count_gated"])
     assert fused.reason == python.reason

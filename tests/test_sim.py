@@ -115,9 +115,8 @@ def test_fused_and_python_loops_agree(seed_robot: Robot, design) -> None:  # typ
                                ConstantTorque(0.01)], "delay_ticks": 1}
     fused = simulate(seed_robot, StateFeedback(design.K), **kwargs)
     python = simulate(seed_robot, Generic(design.K), **kwargs)
-    for name in ("x", "u", "x_hat", "u_cmd", "u_held"):
-        np.testing.assert_allclose(getattr(fused, name), getattr(python, name),
-                                   rtol=1e-12, atol=1e-12)
+    for name in ("x", "u", "x_hat", "u_cmd", "u_held"):  # the same sums: the same bits
+        np.testing.assert_array_equal(getattr(fused, name), getattr(python, name), name)
 
 
 def test_same_seed_same_arrays_bit_for_bit(seed_robot: Robot) -> None:

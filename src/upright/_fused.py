@@ -155,7 +155,7 @@ def run_fused_stack(compiled: Any, accel: Any, p: Any, x: Any,
     flags = np.zeros(1, dtype=np.int64)
     run = stack_kernel(compiled.substeps, accel, ekf._step)
     k_done = run(p, x, np.ascontiguousarray(controller._KT[:, 0]),
-                 float(controller._offset[0]), float(bounds.lower[0]), float(bounds.upper[0]),
+                 float(controller.offset[0]), float(bounds.lower[0]), float(bounds.upper[0]),
                  N, S, h, floor, delay, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
                  imu_state, normals, encoder, sensing.y, sensing.x_true, sensing.bias_true,
                  ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections, ekf._repeats,

@@ -118,21 +118,23 @@ class Kernels:
                         status[i] = code
                         event[i] = g
 
-        def feedback(P: Any, X: Any, K: Any, x_ref: Any, u_eq: float, lo: float, hi: float,
+        def feedback(P: Any, X: Any, K: Any, offset: float, lo: float, hi: float,
                      N: int, S: int, h: float, floor: float, delay: int, alive: Any,
                      status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
                      ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
-            """A whole run of each robot under u = u_eq − K(x − x_ref), clipped to [lo, hi],
-            delayed by ``delay`` ticks: the same steps as the Python loop, compiled."""
+            """A whole run of each robot under u = offset − K x (offset = u_eq + K x_ref, as
+            StateFeedback computes it), clipped to [lo, hi], delayed by ``delay`` ticks: the
+            same steps as the Python loop, compiled."""
             keep_ticks = xhat_rec.shape[1] > 0
             record = rec.shape[1] > 1
             for i in numba.prange(X.shape[0]):
                 queue = np.zeros(delay + 1)
                 s = X[i]
                 for k in range(N):
-                    u = u_eq
+                    acc = 0.0  # the sum in StateFeedback.step's order
                     for n in range(4):
-                        u -= K[n] * (s[n] - x_ref[n])
+                        acc += s[n] * K[n]
+                    u = offset - acc
                     if not math.isfinite(u):
                         alive[i] = False
                         status[i] = NONFINITE

@@ -55,6 +55,11 @@ class StateFeedback:
         self._KT = np.ascontiguousarray(self.K.T)
         self._offset = self.u_eq + self.x_ref @ self._KT  # u = offset − x̂ Kᵀ
 
+    @property
+    def offset(self) -> FloatArray:
+        """u_eq + K x_ref, so that u = offset − K x̂ (what the compiled loops are given)."""
+        return self._offset
+
     @classmethod
     def from_design(cls, design: Any, x_ref: ArrayLike | None = None) -> StateFeedback:
         """The controller of an ``lqr``, ``dlqr`` or ``place`` result (a discrete design
@@ -68,7 +73,13 @@ class StateFeedback:
         """u = u_eq − K (x̂ − x_ref)."""
         if self.dt is not None and abs(dt - self.dt) > 1e-12 * self.dt:
             raise ParameterError("dt", dt, f"the period the gain was designed for, {self.dt} s")
-        u: FloatArray = self._offset - x_hat @ self._KT
+        # Σ_n x̂_n K_n summed in order n = 0, 1, …: the compiled loops sum the same way, so that
+        # a run is the same to the last bit whichever loop runs it
+        KT = self._KT
+        acc = x_hat[..., 0:1] * KT[0]
+        for n in range(1, KT.shape[0]):
+            acc = acc + x_hat[..., n:n + 1] * KT[n]
+        u: FloatArray = self._offset - acc
         return u
 
 

@@ -220,8 +220,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     elif sensing is None and feedback_fusable(controller, actuator):
         assert isinstance(controller, StateFeedback)
         run = compiled.feedback_parallel if parallel else compiled.feedback
-        run(P, X, np.ascontiguousarray(controller.K[0]), controller.x_ref,
-            float(controller.u_eq[0]), float(bounds.lower[0]), float(bounds.upper[0]), N, S,
+        run(P, X, np.ascontiguousarray(controller.K[0]), float(controller.offset[0]),
+            float(bounds.lower[0]), float(bounds.upper[0]), N, S,
             h, floor, delay_ticks, alive, status, event, dist, kernel_rec, kernel_u,
             xhat_rec, ucmd_rec, uheld_rec, q)
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
