@@ -141,7 +141,7 @@ def run_fused_stack(compiled: Any, accel: Any, p: Any, x: Any,
     """The compiled full-stack loop (:mod:`upright._fused`): the same draws, steps, records."""
     suite, ekf = sensing.sensors, sensing.estimator
     normals = rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
-    imu = np.array([suite.imu.height, sensing.gravity, math.sqrt(h * S)])
+    imu = np.array([suite.imu.height, sensing.sampler.gravity, math.sqrt(h * S)])
     imu_state = np.stack([suite._scale, suite._bias, suite._walk, suite._sigma,
                           suite._full_scale, suite._lsb])
     enc = suite.encoder

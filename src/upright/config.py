@@ -50,6 +50,7 @@ from upright.config_real import (
     real_robot,
     wrap,
 )
+from upright.config_runtime import HardwareTable, RuntimeTable, check_hardware, check_runtime
 from upright.controllers import PID, CascadePID, StateFeedback
 from upright.design import lqr, place, weight_Q, weight_R
 from upright.disturbances import ConstantForce, ConstantTorque, Disturbance, Push
@@ -217,6 +218,8 @@ class ConfigFile(_Table):
     estimator: EstimatorTable = Field(default_factory=EstimatorTable)
     disturbance: list[DisturbanceTable] = Field(
         default_factory=lambda: [DisturbanceTable(kind="push", time=5.0, impulse=0.5)])
+    runtime: RuntimeTable = Field(default_factory=RuntimeTable)
+    hardware: HardwareTable | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -383,6 +386,10 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     scenario = attempt(lambda: _scenario(parsed))
     tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
                    "scenario")
+    attempt(lambda: check_runtime(parsed.runtime), "runtime")
+    if parsed.hardware is not None:
+        hardware = parsed.hardware
+        attempt(lambda: check_hardware(hardware), "hardware")
     force = parsed.actuator.max_force
     if force < 0:
         found.append(f"actuator.max_force = {force}: expected a number >= 0 (N; 0 means no "

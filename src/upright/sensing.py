@@ -23,7 +23,46 @@ from upright.estimators import PassThrough
 from upright.interfaces import Plant
 from upright.sensors import SensorSuite
 
-__all__ = ["SenseEstimate"]
+__all__ = ["SenseEstimate", "SensorSampler"]
+
+
+class SensorSampler:
+    """y_k of a simulated robot: its sensors sampled from the true state at t_k, with the
+    state's derivative under the force that acted just before t_k (u_{k−1} and the constant
+    disturbances active then). The simulator and the runtime's simulated backend both sample
+    through this one class."""
+
+    def __init__(self, robot: Plant, sensors: SensorSuite, disturbances: Sequence[Disturbance],
+                 rng: np.random.Generator) -> None:
+        self.robot, self.sensors, self.rng = robot, sensors, rng
+        self.forces = [d for d in disturbances if isinstance(d, ConstantForce | ConstantTorque)]
+        self.gravity = float(robot.parameters.get("gravity", 9.81))
+        self._accel = kernels(type(robot).accel).accel
+        self._p = robot.kernel_params
+
+    def reset(self) -> None:
+        """Draw the sensors' per-run errors (biases, scale factors)."""
+        self.sensors.reset(self.rng)
+
+    def sample(self, t: float, x: FloatArray, u_prev: float, dt: float) -> FloatArray:
+        """The measurement vector at time t of the true state x."""
+        Qx, Qth = self._generalised_forces(t, x) if self.forces else (0.0, 0.0)
+        xdd, thdd = self._accel(self._p, x[1], x[2], x[3], u_prev, Qx, Qth)
+        xdot = np.array([x[1], xdd, x[3], thdd])
+        return self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng)
+
+    def _generalised_forces(self, t: float, x: FloatArray) -> tuple[float, float]:
+        Qx = Qth = 0.0
+        height = float(self.robot.com_height)
+        for d in self.forces:
+            if d.start <= t < d.end:
+                if isinstance(d, ConstantForce):
+                    h = height if d.height is None else d.height
+                    Qx += float(d.force)
+                    Qth -= float(d.force) * h * math.cos(x[2])
+                else:
+                    Qth += float(d.torque)
+        return Qx, Qth
 
 
 class SenseEstimate:
@@ -45,23 +84,19 @@ class SenseEstimate:
         if not (hasattr(estimator, "reset") and hasattr(estimator, "step")):
             raise ParameterError("estimator", estimator, "an Estimator (reset(x0), step())")
         self.robot, self.sensors, self.estimator = robot, sensors, estimator
-        self.forces = [d for d in disturbances if isinstance(d, ConstantForce | ConstantTorque)]
-        self.rng = rng
+        self.sampler = SensorSampler(robot, sensors, disturbances, rng)
         self.channels = sensors.channels
         self.y = np.full((N, len(self.channels)), np.nan)
         self.x_true = np.full((N, 4), np.nan)
         self.bias_true = np.full(N, np.nan)
         self.N = N
         self.diagnostics: dict[str, FloatArray] = {}
-        self.gravity = float(robot.parameters.get("gravity", 9.81))
-        self._accel = kernels(type(robot).accel).accel
-        self._p = robot.kernel_params
         self._has_diagnostics = hasattr(estimator, "diagnostics")
         self._has_imu = sensors.imu is not None
 
     def reset(self, x0: FloatArray) -> None:
         """Draw the sensors' per-run errors and start the estimator at x0."""
-        self.sensors.reset(self.rng)
+        self.sampler.reset()
         self.estimator.reset(x0.copy())
 
     def __call__(self, k: int, t: float, x: FloatArray, u_prev: float, u_known: float,
@@ -71,10 +106,7 @@ class SenseEstimate:
         ``u_prev`` is the force that acted on the plant over the last period (for the true
         accelerations); ``u_known`` what the controller knows of it (its command, limited to
         the actuator's bounds), which is all the estimator is told."""
-        Qx, Qth = self._generalised_forces(t, x) if self.forces else (0.0, 0.0)
-        xdd, thdd = self._accel(self._p, x[1], x[2], x[3], u_prev, Qx, Qth)
-        xdot = np.array([x[1], xdd, x[3], thdd])
-        y = self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng)
+        y = self.sampler.sample(t, x, u_prev, dt)
         self.y[k] = y
         self.x_true[k] = x
         if self._has_imu:
@@ -112,16 +144,3 @@ class SenseEstimate:
                 diag[f"count_{name}"] = np.array([table.get(c, 0) for c in self.channels])
             diag["count_repaired_covariance"] = np.array([counters.repaired_covariance])
         return self.y[:ticks], diag
-
-    def _generalised_forces(self, t: float, x: FloatArray) -> tuple[float, float]:
-        Qx = Qth = 0.0
-        height = float(self.robot.com_height)
-        for d in self.forces:
-            if d.start <= t < d.end:
-                if isinstance(d, ConstantForce):
-                    h = height if d.height is None else d.height
-                    Qx += float(d.force)
-                    Qth -= float(d.force) * h * math.cos(x[2])
-                else:
-                    Qth += float(d.torque)
-        return Qx, Qth

@@ -19,6 +19,7 @@ from upright.config import (
     ScenarioTable,
 )
 from upright.config_real import BatteryTable, MotorTable, SafetyTable, WheeledRobotTable
+from upright.config_runtime import HardwareTable, RuntimeTable
 
 __all__ = ["config_template"]
 
@@ -52,6 +53,18 @@ UNITS = {
     "voltage": "V, full", "internal_resistance": "Ω", "empty_voltage": "V",
     "charge": "(0, 1]", "tilt_cutoff_deg": "deg", "hold_time": "s", "rearm_tilt_deg": "deg",
     "rearm_time": "s", "low_battery": "V (0: none)",
+    "max_late": "periods a tick may start late before the watchdog stops the motors",
+    "sensor_timeout": "s without an IMU reading before the watchdog stops the motors",
+    "block_rows": "telemetry rows per crash-safe block", "spin": "s busy-waited per deadline",
+    "i2c_bus": "the MPU-6050's I²C bus", "imu_address": "0x68 (AD0 low) or 0x69",
+    "forward_axis": 'the IMU axis along the body\'s forward: "+x" … "-z"',
+    "up_axis": "the IMU axis along the body's up", "pitch_axis": "the IMU axis a lean to −x "
+    "turns positively about", "calibration_samples": "gyro samples averaged at start-up",
+    "left_encoder": "GPIO [A, B]", "right_encoder": "GPIO [A, B]",
+    "wheel_counts_per_rev": "encoder counts per wheel turn", "left_motor":
+    "GPIO [forward, backward, pwm]", "right_motor": "GPIO [forward, backward, pwm]",
+    "pwm_frequency": "Hz", "battery_monitor": '"fixed" | "ina219"',
+    "battery_voltage": "V (fixed)", "battery_address": "the INA219's I²C address",
 }
 
 
@@ -96,5 +109,8 @@ def config_template(robot: Literal["seed", "hobby"] = "seed") -> str:
                      else EstimatorTable(force_sigma=0.02))
             + ["[[disturbance]]", 'kind = "push"   # "push" | "force" | "torque"',
                "time = 5.0   # s", f"impulse = {0.5 if robot == 'seed' else 0.3}   # N·s",
-               "# height =   # m above the axle (default the centre of mass)", ""])
+               "# height =   # m above the axle (default the centre of mass)", ""]
+            + _table("runtime", RuntimeTable())
+            + ["# [hardware]: `upright run` on the robot (not --sim) reads it"]
+            + _table("hardware", HardwareTable()))
     return "\n".join(head + body)

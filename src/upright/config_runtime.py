@@ -1,0 +1,100 @@
+"""The config tables of the runtime and the robot's wiring: ``[runtime]`` and ``[hardware]``.
+
+- ``[runtime]``: ``rate`` (Hz; default the scenario's, and it must be the rate the design and
+  filters were made for), ``max_late`` (periods a tick may start late before the watchdog stops
+  the motors), ``sensor_timeout`` (s without an IMU reading before it does), ``block_rows``
+  (telemetry rows per crash-safe block), ``spin`` (s of busy-waiting before each deadline).
+- ``[hardware]`` (``upright run`` without ``--sim``): the MPU-6050's ``i2c_bus``,
+  ``imu_address`` and mounting (``forward_axis``, ``up_axis``, ``pitch_axis``: "+x", "-z", ...;
+  the pitch axis's positive rotation must lean the body towards −x), ``calibration_samples``;
+  the quadrature encoders' GPIO pins ``left_encoder`` and ``right_encoder`` ([A, B]) and
+  ``wheel_counts_per_rev`` (motor counts × gear ratio); the H-bridge's pins ``left_motor`` and
+  ``right_motor`` ([forward, backward, pwm]) and ``pwm_frequency`` (Hz); ``battery_monitor``
+  ("fixed", reading ``battery_voltage`` V, or "ina219" at ``battery_address``).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict
+
+from upright._checks import nonnegative, positive
+from upright.errors import ParameterError
+
+__all__ = ["HardwareTable", "RuntimeTable", "check_hardware", "check_runtime"]
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
+
+
+class RuntimeTable(_Table):
+    """``[runtime]``."""
+
+    rate: float | None = None
+    max_late: float = 2.0
+    sensor_timeout: float = 0.02
+    block_rows: int = 50
+    spin: float = 0.001
+
+
+class HardwareTable(_Table):
+    """``[hardware]`` (defaults: a Raspberry Pi with an MPU-6050 on I²C bus 1)."""
+
+    i2c_bus: int = 1
+    imu_address: int = 0x68
+    forward_axis: str = "+x"
+    up_axis: str = "+z"
+    pitch_axis: str = "+y"
+    calibration_samples: int = 200
+    left_encoder: list[int] = [17, 27]
+    right_encoder: list[int] = [22, 23]
+    wheel_counts_per_rev: float = 48 * 46.85
+    left_motor: list[int] = [5, 6, 12]
+    right_motor: list[int] = [20, 21, 13]
+    pwm_frequency: float = 20000.0
+    battery_monitor: Literal["fixed", "ina219"] = "fixed"
+    battery_voltage: float = 11.1
+    battery_address: int = 0x40
+
+
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def check_runtime(table: RuntimeTable) -> None:
+    """The ``[runtime]`` values; errors name the key."""
+    if table.rate is not None:
+        positive("rate", table.rate, "Hz")
+    positive("max_late", table.max_late, "periods")
+    positive("sensor_timeout", table.sensor_timeout, "s")
+    if table.block_rows < 1:
+        raise ParameterError("block_rows", table.block_rows, "an integer >= 1")
+    nonnegative("spin", table.spin, "s")
+
+
+def check_hardware(table: HardwareTable) -> None:
+    """The ``[hardware]`` values; errors name the key."""
+    axes = {}
+    for key in ("forward_axis", "up_axis", "pitch_axis"):
+        value = getattr(table, key)
+        if value not in AXES:
+            raise ParameterError(key, value, f"one of {', '.join(AXES)}")
+        axes[key] = value[1]
+    if len(set(axes.values())) != 3:
+        raise ParameterError("pitch_axis", table.pitch_axis, "three different axes for "
+                             "forward, up and pitch")
+    for key, count in (("left_encoder", 2), ("right_encoder", 2), ("left_motor", 3),
+                       ("right_motor", 3)):
+        pins = getattr(table, key)
+        if len(pins) != count or any(p < 0 for p in pins):
+            raise ParameterError(key, pins, f"{count} GPIO numbers")
+    for key in ("imu_address", "battery_address"):
+        if not 0x08 <= getattr(table, key) <= 0x77:
+            raise ParameterError(key, getattr(table, key), "a 7-bit I²C address 0x08–0x77")
+    if table.calibration_samples < 1:
+        raise ParameterError("calibration_samples", table.calibration_samples,
+                             "an integer >= 1")
+    positive("wheel_counts_per_rev", table.wheel_counts_per_rev, "counts")
+    positive("pwm_frequency", table.pwm_frequency, "Hz")
+    positive("battery_voltage", table.battery_voltage, "V")

@@ -1,0 +1,83 @@
+"""A runtime from a config: the simulated robot (``upright run --sim``) or the real one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from upright.config import DesignConfig
+from upright.disturbances import describe
+from upright.errors import ConfigError
+from upright.runtime.clock import Clock, RealClock, VirtualClock
+from upright.runtime.hal import Backend, HardwareBackend
+from upright.runtime.loop import Runtime, Watchdog
+from upright.runtime.simulated import SimulatedBackend
+
+__all__ = ["hardware_runtime", "runtime_rate", "simulated_runtime"]
+
+
+def runtime_rate(config: DesignConfig) -> float:
+    """The runtime's rate: ``[runtime] rate``, which must be the rate the gains and filters
+    were designed for (the scenario's)."""
+    assert config.scenario is not None and config.tables is not None
+    design = config.scenario.rate
+    rate = config.tables.runtime.rate
+    if rate is not None and abs(rate - design) > 1e-9 * design:
+        raise ConfigError(f"runtime.rate = {rate:g}: expected the rate the design and the "
+                          f"filters were made for (scenario.rate = {design:g} Hz); run at "
+                          "that rate or design at this one")
+    return design
+
+
+def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual: bool = False,
+                      log: str | Path | None = None, estimator: str | None = None) -> Runtime:
+    """The config's scenario, through the runtime, on a simulated robot (its ``[sensors]``,
+    or an MPU-6050 and an encoder)."""
+    scenario, tables = config.scenario, config.tables
+    assert scenario is not None and tables is not None
+    rate = runtime_rate(config)
+    suite = config.sensors(default=True)
+    assert suite is not None
+    backend = SimulatedBackend(config.robot, suite, x0=scenario.x0, rate=rate,
+                               duration=scenario.duration, substeps=scenario.substeps,
+                               actuator=config.actuator, disturbances=scenario.disturbances,
+                               seed=config.seed, tilt_limit=config.tilt_limit)
+    clock: Clock = VirtualClock() if virtual else RealClock(tables.runtime.spin)
+    kind = estimator or tables.estimator.kind
+    return _runtime(config, backend, config.estimator(kind, suite, rate), controller, clock,
+                    log, x0=list(scenario.x0), label=f"{controller} (runtime, simulated)")
+
+
+def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
+                     log: str | Path | None = None) -> Runtime:
+    """The robot itself, wired as ``[hardware]`` says (needs the ``hardware`` extra)."""
+    from upright.drivers import build_backend
+
+    tables = config.tables
+    assert tables is not None
+    if tables.hardware is None:
+        raise ConfigError("hardware: a [hardware] table (pins, I²C bus) is needed to run on "
+                          "the robot; or use --sim")
+    rate = runtime_rate(config)
+    suite = config.sensors(default=True)
+    assert suite is not None
+    backend: HardwareBackend = build_backend(tables.hardware)
+    return _runtime(config, backend, config.estimator(tables.estimator.kind, suite, rate),
+                    controller, RealClock(tables.runtime.spin), log, x0=[0.0] * 4,
+                    label=f"{controller} (robot)")
+
+
+def _runtime(config: DesignConfig, backend: Backend, estimator: Any, controller: str,
+             clock: Clock, log: str | Path | None, *, x0: list[float], label: str) -> Runtime:
+    assert config.scenario is not None and config.tables is not None
+    t = config.tables.runtime
+    bounds = backend.bounds()
+    meta = {"label": label, "robot": config.robot.parameters,
+            "plant": type(config.robot).__name__,
+            "input": "duty" if config.drive is not None else "force",
+            "force_limit": float(bounds.upper[0]) if float(bounds.upper[0]) < 1e300 else None,
+            "disturbances": [describe(d) for d in config.scenario.disturbances]}
+    return Runtime(backend, estimator, config.controller(controller), rate=runtime_rate(config),
+                   x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
+                   log=log, block_rows=t.block_rows, meta=meta)
+

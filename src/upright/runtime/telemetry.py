@@ -1,0 +1,185 @@
+"""The runtime's telemetry log: written as it goes, readable after a crash.
+
+Layout: a header (``UPRIGHT-LOG 1``, then the length and the JSON of the meta: columns, rate,
+channels, robot), then blocks. A block is a kind (``D`` rows of float64, ``E`` one JSON event),
+its payload's length and CRC-32, then the payload. A data block is written and flushed to the
+disk (``fsync``) every ``block_rows`` rows, and an event at once, so a process killed mid-write
+loses at most the rows since the last block: :func:`read_log` stops at the first block that is
+cut short or does not match its CRC.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from upright._checks import FloatArray
+from upright.errors import ConfigError, ParameterError
+from upright.results import SimResult
+
+__all__ = ["MAGIC", "Telemetry", "TelemetryLog", "read_log"]
+
+MAGIC = b"UPRIGHT-LOG 1\n"
+_BLOCK = struct.Struct("<cII")  # kind, payload bytes, crc32
+
+
+class TelemetryLog:
+    """Append rows (one per tick) and events to ``path``; a block reaches the disk every
+    ``block_rows`` rows."""
+
+    def __init__(self, path: str | Path, columns: list[str], meta: dict[str, Any], *,
+                 block_rows: int = 50) -> None:
+        if isinstance(block_rows, bool) or not isinstance(block_rows, int) or block_rows < 1:
+            raise ParameterError("block_rows", block_rows, "an integer >= 1")
+        self.path = Path(path)
+        self.columns = list(columns)
+        self.block_rows = block_rows
+        self._rows = np.empty((block_rows, len(columns)))
+        self._n = 0
+        header = json.dumps({"columns": self.columns, **meta}, allow_nan=False).encode()
+        try:
+            self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed by close()
+        except OSError as error:
+            raise ConfigError(f"{self.path}: cannot write: {error.strerror or error}") from None
+        self._file.write(MAGIC + struct.pack("<I", len(header)) + header)
+        self._sync()
+
+    def row(self, values: FloatArray) -> None:
+        """One tick's values, in ``columns`` order."""
+        self._rows[self._n] = values
+        self._n += 1
+        if self._n == self.block_rows:
+            self._flush_rows()
+
+    def event(self, record: dict[str, Any]) -> None:
+        """An event (a watchdog trip, a safety cut-off), written to the disk at once."""
+        self._flush_rows()
+        self._block(b"E", json.dumps(record, allow_nan=False).encode())
+
+    def close(self) -> None:
+        """Write the rows still buffered, and close."""
+        if not self._file.closed:
+            self._flush_rows()
+            self._file.close()
+
+    def _flush_rows(self) -> None:
+        if self._n:
+            self._block(b"D", self._rows[:self._n].astype("<f8").tobytes())
+            self._n = 0
+
+    def _block(self, kind: bytes, payload: bytes) -> None:
+        self._file.write(_BLOCK.pack(kind, len(payload), zlib.crc32(payload)) + payload)
+        self._sync()
+
+    def _sync(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def __enter__(self) -> TelemetryLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class Telemetry:
+    """A log read back: its meta, one array per column, the events, and whether it ended
+    cleanly (``complete``) or was cut (a crash: the rows up to the last whole block)."""
+
+    meta: dict[str, Any]
+    data: dict[str, FloatArray]
+    events: list[dict[str, Any]] = field(default_factory=list)
+    complete: bool = True
+
+    @property
+    def rows(self) -> int:
+        """How many ticks the log holds."""
+        return int(next(iter(self.data.values())).size) if self.data else 0
+
+    def columns(self, prefix: str) -> FloatArray:
+        """The columns named ``prefix[i]`` side by side, shape (rows, n)."""
+        names = [c for c in self.meta["columns"] if c.startswith(prefix + "[")]
+        return np.column_stack([self.data[c] for c in names]) if names else np.zeros(
+            (self.rows, 0))
+
+    def to_result(self) -> SimResult:
+        """The log as a run, for ``plot`` and ``animate``: the true state where the log has
+        it (a simulated robot), else the estimate (a real one)."""
+        tk = self.data["t"]
+        x_hat = self.columns("x_hat")
+        x_true = self.columns("x_true")
+        x = x_true if x_true.shape[1] == 4 else x_hat
+        u = self.columns("u_applied")
+        dt = 1.0 / float(self.meta["rate"])
+        t = np.append(tk, tk[-1] + dt) if tk.size else np.zeros(1)
+        x_end = x if x.shape[0] else np.zeros((1, 4))
+        stops = [e for e in self.events if e.get("kind") == "stop"]
+        if stops:
+            status, reason = "stopped", str(stops[-1]["reason"])
+        elif self.complete:
+            status, reason = "completed", str(self.meta.get("reason", ""))
+        else:
+            status, reason = "cut", (f"the log was cut (the process stopped) after "
+                                     f"{self.rows} ticks")
+        meta = {key: value for key, value in self.meta.items() if key != "columns"}
+        meta.setdefault("label", "runtime")
+        meta["safety_events"] = [e for e in self.events if e.get("kind") in ("trip", "rearm")]
+        return SimResult(t=t, x=np.vstack([x_end, x_end[-1:]]), u=np.vstack([u, u[-1:]])
+                         if u.shape[0] else np.zeros((1, 1)),
+                         tk=tk, x_hat=x_hat, u_cmd=self.columns("u_cmd"), u_held=u,
+                         fell=False, fell_at=None, status=status, reason=reason, meta=meta,
+                         y=self.columns("y"))
+
+
+def read_log(path: str | Path) -> Telemetry:
+    """Read a telemetry log up to its last whole block."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read: {error.strerror or error}") from None
+    if not raw.startswith(MAGIC) or len(raw) < len(MAGIC) + 4:
+        raise ConfigError(f"{path}: not an upright telemetry log")
+    at = len(MAGIC)
+    (size,) = struct.unpack_from("<I", raw, at)
+    at += 4
+    try:
+        meta = json.loads(raw[at:at + size].decode())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise ConfigError(f"{path}: the log's header is damaged") from None
+    at += size
+    columns = meta["columns"]
+    chunks: list[FloatArray] = []
+    events: list[dict[str, Any]] = []
+    complete = False
+    while at + _BLOCK.size <= len(raw):
+        kind, length, crc = _BLOCK.unpack_from(raw, at)
+        payload = raw[at + _BLOCK.size:at + _BLOCK.size + length]
+        if len(payload) < length or zlib.crc32(payload) != crc:
+            break  # cut mid-write: everything before it is whole
+        at += _BLOCK.size + length
+        if kind == b"D":
+            chunks.append(np.frombuffer(payload, "<f8").reshape(-1, len(columns)))
+        elif kind == b"E":
+            event = json.loads(payload.decode())
+            events.append(event)
+            complete = complete or event.get("kind") == "end"
+        else:
+            break
+    table = np.vstack(chunks) if chunks else np.zeros((0, len(columns)))
+    data = {name: table[:, i].copy() for i, name in enumerate(columns)}
+    ends = [e for e in events if e.get("kind") == "end"]
+    if ends:
+        meta["reason"] = ends[-1].get("reason", "")
+    return Telemetry(meta=meta, data=data, events=[e for e in events if e.get("kind") != "end"],
+                     complete=complete)
