@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -150,6 +151,36 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the seed's robot or the hobby two-wheeler (without a config)")
     demo.add_argument("--json", action="store_true",
                       help="print the summary metrics and files as JSON")
+    run = sub(
+        "run", help="run the loop in real time: the simulated robot (--sim) or the real one",
+        description="Run sense → estimate → control → actuate at the config's rate through "
+                    "upright.runtime: on the simulated robot with --sim (in real time, or "
+                    "as fast as possible with --virtual), or on the robot that [hardware] "
+                    "wires. Writes the crash-safe telemetry log and prints the timing table "
+                    "(period, lateness percentiles, overruns, each stage's compute time).",
+        epilog="examples:\n  upright run --sim --duration 10\n"
+               "  upright run robot.toml --sim --virtual --log run.uplog --json\n"
+               "  upright run robot.toml --duration 60        (on the robot)",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
+    run.add_argument("--sim", action="store_true", help="the simulated robot, not hardware")
+    run.add_argument("--virtual", action="store_true",
+                     help="with --sim: a virtual clock, as fast as possible")
+    run.add_argument("--duration", type=float, default=None,
+                     help="seconds (default: the scenario's duration)")
+    run.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    run.add_argument("--log", default="upright-run.uplog", help="the telemetry log to write")
+    run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
+    plot_cmd = sub(
+        "plot", help="plot saved runs or telemetry logs",
+        description="Tilt, position and command over time of runs saved by simulate, "
+                    "compare or demo (.npz) or logged by run (.uplog).",
+        epilog="examples:\n  upright plot upright-run.uplog\n"
+               "  upright plot cmp/lqr.npz cmp/pid.npz --out both.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    plot_cmd.add_argument("run", nargs="+", help=".npz runs or .uplog logs")
+    plot_cmd.add_argument("--out", default=None, help="the PNG (default: next to the first)")
+    plot_cmd.add_argument("--json", action="store_true", help="print what was written as JSON")
     compare = sub(
         "compare", help="run every controller on the same scenario, side by side",
         description="Run LQR, PID, cascade PID and pole placement through the same scenario; "
@@ -279,7 +310,7 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
         raise ConfigError(f"--fps {args.fps}: expected a number > 0")
     runs = []
     for name in args.run:
-        run = SimResult.load(name)
+        run = load_run(name)
         if run.is_batch:
             raise ConfigError(f"{name}: a batch of runs; animate takes single runs")
         runs.append(run)
@@ -294,6 +325,66 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
     else:
         Console().print(f"  wrote {path} ({frames} frames)")
     return EXIT_OK
+
+
+def load_run(path: str) -> SimResult:
+    """A run saved by ``simulate`` (.npz) or a telemetry log of ``run`` (any name)."""
+    from upright.runtime.telemetry import MAGIC, read_log
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError:
+        head = b""
+    return read_log(path).to_result() if head == MAGIC else SimResult.load(path)
+
+
+def _plot(args: argparse.Namespace, log: _Log) -> int:
+    from upright.viz import plot
+
+    runs = [load_run(name) for name in args.run]
+    if any(run.is_batch for run in runs):
+        raise ConfigError("plot takes single runs, not a batch")
+    out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".png")
+    path = plot(runs, out)
+    if args.json:
+        print(json.dumps({"file": str(path)}))
+    else:
+        print(f"  wrote {path}")
+    return EXIT_OK
+
+
+def _run(args: argparse.Namespace, log: _Log) -> int:
+    from upright.report import timing_table
+    from upright.runtime.setup import hardware_runtime, simulated_runtime
+
+    config = _config(args, log)
+    assert config.scenario is not None
+    duration = config.scenario.duration if args.duration is None else args.duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
+    if args.virtual and not args.sim:
+        raise ConfigError("--virtual: a virtual clock runs the simulated robot; add --sim")
+    if args.sim:
+        runtime = simulated_runtime(config, args.controller, virtual=args.virtual, log=args.log)
+    else:
+        runtime = hardware_runtime(config, args.controller, log=args.log)
+    log.detail(f"{'simulated' if args.sim else 'hardware'} backend, {runtime.rate:g} Hz, "
+               f"{'virtual' if args.virtual else 'real'} clock, log {args.log}")
+    result = runtime.run(duration)
+    for event in result.events:
+        log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
+    timing = result.timing()
+    if args.json:
+        print(json.dumps({"timing": timing, "reason": result.reason, "stopped": result.stopped,
+                          "events": result.events, "log": args.log},
+                         allow_nan=True).replace("NaN", "null"))
+    else:
+        console = Console()
+        console.print(timing_table(timing, virtual=args.virtual))
+        console.print(f"  {result.reason}")
+        console.print(f"  wrote {args.log}")
+    return EXIT_FAILED if result.stopped else EXIT_OK
 
 
 def _compare(args: argparse.Namespace, log: _Log) -> int:
@@ -376,7 +467,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
-                "animate": _animate, "init": _init, "check": _check}
+                "animate": _animate, "init": _init, "check": _check, "run": _run,
+                "plot": _plot}
     try:
         return commands[args.command](args, _Log(args.verbose))
     except UprightError as error:

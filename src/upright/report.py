@@ -312,3 +312,27 @@ def metrics_table(rows: dict[str, dict[str, Any]], title: str = "Metrics", *,
             label, unit = DUTY_ROWS.get(key, (label, unit))
         table.add_row(label, unit, *cells)
     return table
+
+
+def timing_table(timing: dict[str, Any], *, virtual: bool = False) -> Table:
+    """The runtime's timing: period, lateness percentiles, overruns, each stage's time."""
+    ms, us = 1e3, 1e6
+    title = (f"upright run — {timing['ticks']} ticks at {timing['rate']:g} Hz"
+             + (" (virtual clock: lateness is 0 by construction)" if virtual else ""))
+    table = Table(title=title, title_justify="left")
+    for column in ("what", "unit", "value"):
+        table.add_column(column, justify="right" if column == "value" else "left")
+    rows = [("period, mean", "ms", timing["period_mean"] * ms),
+            ("period, std", "ms", timing["period_std"] * ms),
+            ("lateness p50", "ms", timing["lateness_p50"] * ms),
+            ("lateness p90", "ms", timing["lateness_p90"] * ms),
+            ("lateness p99", "ms", timing["lateness_p99"] * ms),
+            ("lateness max", "ms", timing["lateness_max"] * ms),
+            ("overruns (late > 1 period)", "", timing["overruns"])]
+    for name, stage in timing["stages"].items():
+        rows.append((f"{name}: mean / p99 / max", "µs",
+                     f"{stage['mean'] * us:.0f} / {stage['p99'] * us:.0f} / "
+                     f"{stage['max'] * us:.0f}"))
+    for what, unit, value in rows:
+        table.add_row(what, unit, value if isinstance(value, str) else f"{value:.4g}")
+    return table

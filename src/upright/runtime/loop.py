@@ -17,6 +17,7 @@ with its time and reason.
 
 from __future__ import annotations
 
+import gc
 import math
 import threading
 import time
@@ -182,10 +183,11 @@ class Runtime:
             if log is not None:
                 log.event(event)
 
+        bounds = backend.bounds()
+        self._warm_up(bounds, ny)
         controller.reset()
         backend.start()
         estimator.reset(self.x0.copy())
-        bounds = backend.bounds()
         lower, upper = float(bounds.lower[0]), float(bounds.upper[0])
         expected = getattr(controller, "expected_input", None)
         measure = getattr(controller, "measure", None)
@@ -200,6 +202,8 @@ class Runtime:
         previous = t0
         if guard is not None:
             guard.start(t0)
+        collecting = gc.isenabled()
+        gc.disable()  # no collector pause inside a period; collected after the run
         try:
             for k in range(N):
                 deadline = t0 + k * dt
@@ -294,6 +298,8 @@ class Runtime:
                     stopped = True
                     break
         finally:
+            if collecting:
+                gc.enable()
             if guard is not None:
                 guard.stop()
             backend.stop_motors()
@@ -309,6 +315,16 @@ class Runtime:
                           flags=flag_rec[:n],
                           x_true=None if xtrue_rec is None else xtrue_rec[:n], events=events,
                           reason=reason, stopped=stopped)
+
+
+    def _warm_up(self, bounds: Any, ny: int) -> None:
+        """One step of the estimator and the controller before the clock starts (compiled
+        code compiles on its first call); both are reset afterwards."""
+        self.estimator.reset(self.x0.copy())
+        nominal = np.zeros(ny)
+        nominal[1] = 9.81  # at rest upright: a_up = g
+        self.estimator.step(nominal, 0.0, self.dt)
+        self.controller.step(self.x0[np.newaxis], self.dt, bounds)
 
 
 class _Guard:
@@ -338,10 +354,15 @@ class _Guard:
 
     def _watch(self) -> None:
         while not self._done.wait(self.every):
-            now = time.perf_counter()
-            if self.tripped is None and now - self._last > self.limit:
-                self.backend.stop_motors()
-                self.stopped_at = now
-                self.tripped = (f"cycle overrun: the loop finished no tick for "
-                                f"{(now - self._last) * 1e3:.1f} ms (limit "
-                                f"{self.limit * 1e3:.1f} ms); the watchdog stopped the motors")
+            self.check(time.perf_counter())
+
+    def check(self, now: float) -> bool:
+        """Stop the motors if the loop's last tick ended more than the limit ago (True then).
+        Checked every half period, so the motors stop within a period of the limit."""
+        if self.tripped is None and now - self._last > self.limit:
+            self.backend.stop_motors()
+            self.stopped_at = now
+            self.tripped = (f"cycle overrun: the loop finished no tick for "
+                            f"{(now - self._last) * 1e3:.1f} ms (limit {self.limit * 1e3:.1f} "
+                            "ms); the watchdog stopped the motors")
+        return self.tripped is not None

@@ -8,6 +8,7 @@ runtime is therefore the simulator's run, to the last bit; on the real clock it 
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -62,7 +63,25 @@ class SimulatedBackend:
         self._kernels = kernels(type(robot).accel, drive)
         self._dist = _tables(self.disturbances, np.array([robot.com_height]), self.h)
         self._P = np.ascontiguousarray(robot.kernel_params[np.newaxis])
+        self._warm_up()
         self.start()
+
+    def _warm_up(self) -> None:
+        """Compile the sampler's and the integrator's kernels now, on scratch copies, so that
+        the first tick of a real-time run is not late by the compile time."""
+        scratch = SensorSampler(self.robot, copy.deepcopy(self.sensors), self.disturbances,
+                                np.random.default_rng(0))
+        scratch.reset()
+        scratch.sample(0.0, self.x0.copy(), 0.0, self.dt)
+        X = self.x0[np.newaxis].copy()
+        self._kernels.advance(self._P, X, np.zeros(1), 0, self.S, self.h, math.inf,
+                              np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int8),
+                              np.zeros(1, dtype=np.int64), self._dist, np.empty((1, 1, 4)),
+                              self._drive_params())
+
+    def _drive_params(self) -> FloatArray:
+        params = getattr(self.actuator, "drive_params", None)
+        return np.asarray(params() if params is not None else np.zeros(1), dtype=np.float64)
 
     def start(self) -> None:
         """Back to x0 with a fresh generator: the actuator's and the sensors' per-run draws
@@ -75,10 +94,8 @@ class SimulatedBackend:
         self.event = np.zeros(1, dtype=np.int64)
         self._rec = np.empty((1, 1, 4))
         self._stopped = False
+        self._q = self._drive_params()  # read before the reset, as the simulator does
         self.actuator.reset(self.rng)
-        drive_params = getattr(self.actuator, "drive_params", None)
-        self._q = np.asarray(drive_params() if drive_params is not None else np.zeros(1),
-                             dtype=np.float64)
         self.sampler = SensorSampler(self.robot, self.sensors, self.disturbances, self.rng)
         self.sampler.reset()
 

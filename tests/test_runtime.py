@@ -1,0 +1,274 @@
+"""upright.runtime: on a virtual clock the runtime is the simulator (the same objects, the same
+seed, the same arrays); the watchdog and the safety layer stop the motors within a period and
+log why; the telemetry log survives a crash."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright.cli import main
+from upright.config import parse_config
+from upright.errors import ConfigError, ParameterError
+from upright.runtime import (
+    Runtime,
+    SimulatedBackend,
+    TelemetryLog,
+    VirtualClock,
+    Watchdog,
+    read_log,
+)
+from upright.runtime.loop import _Guard
+from upright.runtime.setup import simulated_runtime
+
+SEED = {"sensors": {"imu": {}, "encoder": {}}}
+HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+         "sensors": {"imu": {"height": 0.12},
+                     "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
+                                 "wheel_radius": 0.04}},
+         "estimator": {"force_sigma": 0.02},
+         "disturbance": [{"kind": "push", "time": 2.0, "impulse": 0.3}],
+         "scenario": {"duration": 4.0}}
+
+
+@pytest.mark.parametrize(("setup", "controller"), [(SEED, "lqr"), (SEED, "pid"),
+                                                   (HOBBY, "lqr")],
+                         ids=["seed-lqr-ekf", "seed-pid-ekf", "hobby-pwm-safety-motors"])
+def test_on_a_virtual_clock_the_runtime_is_the_simulator(setup: dict[str, Any],
+                                                         controller: str,
+                                                         tmp_path: Path) -> None:
+    config = parse_config(setup)
+    reference = config.run(controller)
+    runtime = simulated_runtime(config, controller, virtual=True, log=tmp_path / "r.uplog")
+    run = runtime.run(config.scenario.duration)
+    assert run.reason == f"ran the full {config.scenario.duration:g} s"
+    assert run.ticks == reference.tk.size
+    for name, ours, theirs in (("x_hat", run.x_hat, reference.x_hat),
+                               ("u_cmd", run.u_cmd, reference.u_cmd),
+                               ("u_applied", run.u_applied, reference.u_held),
+                               ("x_true", run.x_true, reference.diagnostics["x_true"])):
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9, err_msg=name)
+    np.testing.assert_allclose(run.y, reference.y, rtol=0, atol=1e-9, equal_nan=True)
+    logged = read_log(tmp_path / "r.uplog")
+    assert logged.complete and logged.rows == run.ticks
+    np.testing.assert_array_equal(logged.columns("u_cmd"), run.u_cmd)
+    np.testing.assert_array_equal(logged.columns("x_hat"), run.x_hat)
+
+
+class Slow:
+    """A controller that, at one tick, takes ``periods`` control periods of (virtual) time."""
+
+    def __init__(self, inner: Any, clock: VirtualClock, at: int, periods: float) -> None:
+        self.inner, self.clock, self.at, self.periods, self.k = inner, clock, at, periods, 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.k = 0
+
+    def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+        if self.k == self.at:
+            self.clock.advance(self.periods * dt)
+        self.k += 1
+        return self.inner.step(x_hat, dt, bounds)
+
+
+def seed_backend(config: Any, **changes: Any) -> SimulatedBackend:
+    sc = config.scenario
+    return SimulatedBackend(config.robot, changes.pop("sensors", config.sensors(default=True)),
+                            x0=sc.x0, rate=sc.rate, duration=sc.duration,
+                            substeps=sc.substeps, actuator=config.actuator,
+                            disturbances=sc.disturbances, seed=config.seed)
+
+
+def test_a_cycle_overrun_stops_the_motors_within_a_period_and_is_logged(tmp_path: Path) -> None:
+    config = parse_config(SEED)
+    suite = config.sensors()
+    clock = VirtualClock()
+    dt = 1.0 / config.scenario.rate
+    slow = Slow(config.controller("lqr"), clock, at=50, periods=3.5)
+    backend = seed_backend(config, sensors=suite)
+    runtime = Runtime(backend, config.estimator("ekf", suite, 200.0), slow, rate=200.0,
+                      x0=config.scenario.x0, clock=clock, watchdog=Watchdog(max_late=2.0),
+                      log=tmp_path / "o.uplog")
+    run = runtime.run(2.0)
+    assert run.stopped and run.ticks == 51  # tick 51 found it late and did nothing else
+    assert run.reason.startswith("cycle overrun: tick 51 started 12.50 ms after its deadline")
+    threshold = 51 * dt + 2.0 * dt  # when tick 51 became more than 2 periods late
+    detected = 51 * dt + run.lateness[-1] if run.lateness.size == 52 else 50 * dt + 3.5 * dt
+    assert 0.0 <= detected - threshold <= dt
+    assert backend._stopped
+    events = read_log(tmp_path / "o.uplog").events
+    assert events == [{"kind": "stop", "tick": 51, "time": pytest.approx(51 * dt),
+                       "reason": run.reason}]
+
+
+def test_the_watchdog_thread_stops_a_hung_loop_within_a_period() -> None:
+    class Motors:
+        stops = 0
+
+        def stop_motors(self) -> None:
+            self.stops += 1
+
+    runtime = Runtime.__new__(Runtime)
+    runtime.dt, runtime.watchdog = 0.005, Watchdog(max_late=2.0)
+    motors = Motors()
+    guard = _Guard(runtime, motors)  # type: ignore[arg-type]
+    guard.kick(10.0)
+    limit = 3 * 0.005  # the period being run plus the 2 late ones allowed
+    checks = np.arange(10.0, 10.1, guard.every)  # the thread looks every half period
+    stopped = next(t for t in checks if guard.check(float(t)))
+    assert motors.stops == 1
+    assert 0.0 < stopped - (10.0 + limit) <= 0.005
+    assert "the watchdog stopped the motors" in (guard.tripped or "")
+
+
+def test_a_sensor_that_stops_answering_stops_the_motors_within_a_period(
+        tmp_path: Path) -> None:
+    config = parse_config(SEED)
+    suite = config.sensors()
+    for channel in ("accel_fwd", "accel_up", "gyro"):
+        suite.dropouts[channel] = [(2.0, 99.0)]  # the I²C bus goes quiet at 2 s
+    backend = seed_backend(config, sensors=suite)
+    runtime = Runtime(backend, config.estimator("ekf", suite, 200.0), config.controller("lqr"),
+                      rate=200.0, x0=config.scenario.x0, clock=VirtualClock(),
+                      watchdog=Watchdog(sensor_timeout=0.02), log=tmp_path / "s.uplog")
+    run = runtime.run(5.0)
+    assert run.stopped and run.reason.startswith("sensor timeout: no IMU reading for 20 ms")
+    last_reading = 1.995
+    stopped_at = (run.ticks) * 0.005  # the tick that found the silence too long
+    assert 0.0 <= stopped_at - (last_reading + 0.02) <= 0.005
+    assert read_log(tmp_path / "s.uplog").events[-1]["reason"] == run.reason
+
+
+def test_the_tilt_cut_off_stops_the_motors_within_a_period_and_is_logged(
+        tmp_path: Path) -> None:
+    # a push it cannot recover from: past the 15° cut-off for the hold time, motors off, and
+    # then the body reaches the floor
+    setup = {**HOBBY, "safety": {"tilt_cutoff_deg": 15.0},
+             "disturbance": [{"kind": "push", "time": 1.0, "impulse": 0.5}],
+             "scenario": {"duration": 3.0}}
+    config = parse_config(setup)
+    runtime = simulated_runtime(config, virtual=True, log=tmp_path / "t.uplog")
+    run = runtime.run(3.0)
+    trips = [e for e in run.events if e["kind"] == "trip"]
+    assert len(trips) == 1 and trips[0]["reason"].startswith("tilt")
+    assert run.reason.startswith("the simulated robot fell")
+    cutoff, hold, dt = math.radians(15.0), 0.05, 0.005
+    over = np.abs(run.x_hat[:, 2]) > cutoff
+    first = int(np.argmax(over))
+    trip_tick = trips[0]["tick"]
+    assert -1e-9 <= trip_tick * dt - (first * dt + hold) <= dt  # the hold, within a period
+    assert np.all(run.u_cmd[trip_tick:] == 0.0) and np.all(run.u_applied[trip_tick:] == 0.0)
+    assert run.u_cmd[trip_tick - 1, 0] != 0.0
+    logged = read_log(tmp_path / "t.uplog")
+    assert logged.events[0]["kind"] == "trip" and logged.events[0]["tick"] == trip_tick
+    assert logged.events[0]["reason"] == trips[0]["reason"]
+    assert int(logged.data["flags"][trip_tick]) & 2  # the safety-off flag
+
+
+def test_a_log_cut_mid_write_loads_up_to_its_last_whole_block(tmp_path: Path) -> None:
+    path = tmp_path / "cut.uplog"
+    with TelemetryLog(path, ["t", "u"], {"rate": 100.0}, block_rows=10) as log:
+        for k in range(35):
+            log.row(np.array([k * 0.01, float(k)]))
+    whole = read_log(path)
+    assert whole.complete is False  # no end event was written: not a runtime's log
+    assert whole.rows == 35
+    raw = path.read_bytes()
+    for cut in range(len(raw) - 1, len(raw) - 60, -7):
+        path.write_bytes(raw[:cut])
+        partial = read_log(path)
+        assert partial.rows == 30  # the last block (5 rows) was cut: the 3 before are whole
+        np.testing.assert_array_equal(partial.data["u"], np.arange(30.0))
+    damaged = bytearray(raw)
+    damaged[-3] ^= 0xFF  # a flipped byte in the last block: its CRC fails
+    path.write_bytes(bytes(damaged))
+    assert read_log(path).rows == 30
+    path.write_bytes(b"not a log")
+    with pytest.raises(ConfigError, match="not an upright telemetry log"):
+        read_log(path)
+
+
+def test_a_killed_run_leaves_a_log_that_loads_up_to_its_last_whole_block(
+        tmp_path: Path) -> None:
+    config = tmp_path / "long.toml"
+    # no watchdog trips from this shared machine's pauses: the test is about the log
+    config.write_text("[sensors.imu]\n[sensors.encoder]\n[scenario]\nduration = 60.0\n"
+                      "[runtime]\nmax_late = 10000.0\nblock_rows = 20\n")
+    log = tmp_path / "killed.uplog"
+    errors = tmp_path / "stderr.txt"
+    with open(errors, "wb") as stderr:
+        process = subprocess.Popen([sys.executable, "-m", "upright.cli", "run", str(config),
+                                    "--sim", "--log", str(log)], stdout=subprocess.DEVNULL,
+                                   stderr=stderr)
+        try:
+            deadline = time.monotonic() + 60
+            while (time.monotonic() < deadline and process.poll() is None
+                   and (not log.exists() or log.stat().st_size < 40000)):
+                time.sleep(0.05)
+            assert process.poll() is None, errors.read_text()  # still running: kill it
+            os.kill(process.pid, signal.SIGKILL)
+        finally:
+            process.wait()
+    assert process.returncode == -signal.SIGKILL
+    telemetry = read_log(log)
+    assert not telemetry.complete
+    assert telemetry.rows >= 20 and telemetry.rows % 20 == 0
+    np.testing.assert_allclose(np.diff(telemetry.data["t"]), 0.005)
+    result = telemetry.to_result()
+    assert result.status == "cut" and "cut" in result.reason
+
+
+def test_run_from_the_command_line_and_its_log_through_plot_and_animate(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "seed.toml"
+    config.write_text("[sensors.imu]\n[sensors.encoder]\n[scenario]\nduration = 2.0\n"
+                      "[[disturbance]]\nkind = \"push\"\ntime = 1.0\nimpulse = 0.3\n")
+    log = tmp_path / "run.uplog"
+    code = main(["run", str(config), "--sim", "--virtual", "--log", str(log), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0 and report["reason"] == "ran the full 2 s"
+    assert report["timing"]["ticks"] == 400 and report["timing"]["lateness_max"] == 0.0
+    assert set(report["timing"]["stages"]) == {"sense", "estimate", "control", "actuate", "log"}
+    assert main(["simulate", str(config), "--out", str(tmp_path / "sim")]) == 0
+    capsys.readouterr()
+    from upright.results import SimResult
+
+    simulated = SimResult.load(tmp_path / "sim" / "run.npz")
+    np.testing.assert_allclose(read_log(log).columns("u_cmd"), simulated.u_cmd, atol=1e-9,
+                               rtol=0)
+    assert main(["plot", str(log), "--out", str(tmp_path / "p.png")]) == 0
+    assert main(["animate", str(log), "--fps", "5", "--out", str(tmp_path / "a.gif"),
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["frames"] == 10
+    code = main(["run", str(config), "--sim", "--virtual", "--log", str(log)])
+    out = capsys.readouterr().out
+    assert code == 0 and "lateness p99" in out and "sense: mean / p99 / max" in out
+
+
+def test_runtime_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "fast.toml"
+    config.write_text("[runtime]\nrate = 100.0\n")
+    code = main(["run", str(config), "--sim"])
+    err = capsys.readouterr().err
+    assert code == 2 and "runtime.rate = 100: expected the rate the design and the filters " \
+                          "were made for (scenario.rate = 200 Hz)" in err
+    assert main(["run", "--virtual"]) == 2
+    assert "add --sim" in capsys.readouterr().err
+    assert main(["run", "--sim", "--duration", "-1"]) == 2
+    assert "--duration -1.0: expected" in capsys.readouterr().err
+    code = main(["run"])  # on hardware, without a [hardware] table
+    assert code == 2 and "a [hardware] table" in capsys.readouterr().err
+    base = parse_config(SEED)
+    with pytest.raises(ParameterError, match="rate = 100.0: expected the simulated robot's"):
+        Runtime(seed_backend(base), None, None, rate=100.0)
