@@ -171,6 +171,27 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", default="lqr", choices=CONTROLLERS)
     run.add_argument("--log", default="upright-run.uplog", help="the telemetry log to write")
     run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
+    export = sub(
+        "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",
+        description="Generate the estimator, the controller (with its anti-windup and "
+                    "derivative filter), the PWM mapper and the safety layer of a config as "
+                    "C99 (header + source, no heap, fixed-size arrays, float or double), an "
+                    "Arduino sketch that wires them to an MPU-6050 and an H-bridge, or the "
+                    "JSON design record they are generated from. Same input, same bytes.",
+        epilog="examples:\n  upright export robot.toml --target c --out firmware\n"
+               "  upright export hobby.toml --target arduino --out sketch\n"
+               "  upright export --target json --out design --estimator tilt_kalman",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    export.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
+    export.add_argument("--target", required=True, metavar="{c,arduino,json}",
+                        help="what to write")
+    export.add_argument("--out", default="upright-export", help="output folder")
+    export.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    export.add_argument("--estimator", default=None, metavar="{kalman,tilt_kalman}",
+                        help="the estimator to export (default: the config's)")
+    export.add_argument("--precision", default=None, metavar="{double,float}",
+                        help="the C type (default double; float for arduino)")
+    export.add_argument("--json", action="store_true", help="print the files as JSON")
     plot_cmd = sub(
         "plot", help="plot saved runs or telemetry logs",
         description="Tilt, position and command over time of runs saved by simulate, "
@@ -354,6 +375,24 @@ def _plot(args: argparse.Namespace, log: _Log) -> int:
     return EXIT_OK
 
 
+def _export(args: argparse.Namespace, log: _Log) -> int:
+    from upright.export import export
+
+    config = _config(args, log)
+    assert config.tables is not None
+    if args.estimator is None and config.tables.estimator.kind == "ekf":
+        print("upright: note: the EKF is not exported; the Kalman filter on its linearisation "
+              "about upright is (--estimator kalman|tilt_kalman to choose)", file=sys.stderr)
+    files = export(config, args.target, args.out, controller=args.controller,
+                   estimator=args.estimator, precision=args.precision)
+    if args.json:
+        print(json.dumps({"target": args.target, "files": [str(f) for f in files]}))
+    else:
+        for f in files:
+            print(f"  wrote {f}")
+    return EXIT_OK
+
+
 def _run(args: argparse.Namespace, log: _Log) -> int:
     from upright.report import timing_table
     from upright.runtime.setup import hardware_runtime, simulated_runtime
@@ -468,7 +507,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
-                "plot": _plot}
+                "plot": _plot, "export": _export}
     try:
         return commands[args.command](args, _Log(args.verbose))
     except UprightError as error:

@@ -16,7 +16,8 @@ Tables (every key optional; the defaults are the seed's worked example and a pus
 - ``[sensors.imu]``: ``part`` ("mpu6050"), ``height`` (m), ``bandwidth`` (Hz), ``calibrated``;
   ``[sensors.encoder]``: ``counts_per_rev``, ``gear_ratio``, ``wheel_radius`` (m), ``mount``
   ("motor" | "rail"). Without ``[sensors]`` the controller sees the true state.
-- ``[estimator]``: ``kind`` ("ekf" | "kalman" | "complementary" | "tilt_kalman" | "raw"),
+- ``[estimator]``: ``kind`` ("ekf" | "kalman" | "steady_kalman" | "complementary" |
+  "tilt_kalman" | "raw"),
   ``tau`` (s, complementary), ``force_sigma`` (N, the Kalman filters' process noise).
 - ``[[disturbance]]``: ``kind`` = "push" (``time``, ``impulse`` N·s), "force" (``start``,
   ``end``, ``force`` N) or "torque" (``start``, ``end``, ``torque`` N·m); pushes and forces
@@ -62,6 +63,7 @@ from upright.kalman import (
     KalmanFilter,
     LinearFilterModel,
     RobotFilterModel,
+    SteadyStateKalman,
     noise_covariances,
 )
 from upright.motors import MotorDrive
@@ -189,13 +191,13 @@ class SensorsTable(_Table):
     encoder: EncoderTable | None = Field(default_factory=EncoderTable)
 
 
-ESTIMATORS = ("ekf", "kalman", "complementary", "tilt_kalman", "raw")
+ESTIMATORS = ("ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw")
 
 
 class EstimatorTable(_Table):
     """``[estimator]``."""
 
-    kind: Literal["ekf", "kalman", "complementary", "tilt_kalman", "raw"] = "ekf"
+    kind: Literal["ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw"] = "ekf"
     tau: float = 1.0
     force_sigma: float = 0.3
 
@@ -319,6 +321,10 @@ class DesignConfig:
                 return ExtendedKalmanFilter(RobotFilterModel(self.robot, suite), Q, R,
                                             channels=suite.channels)
             return KalmanFilter(LinearFilterModel.from_robot(self.robot, suite, 1.0 / rate), Q, R)
+        if kind == "steady_kalman":
+            Q, R = noise_covariances(suite, self.robot, rate, force_sigma=t.force_sigma)
+            return SteadyStateKalman(LinearFilterModel.from_robot(self.robot, suite, 1.0 / rate),
+                                     Q, R)
         if kind == "complementary":
             return _section("estimator", lambda: ComplementaryFilter(suite, tau=t.tau))
         if kind == "tilt_kalman":

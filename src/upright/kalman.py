@@ -38,6 +38,7 @@ from upright._ekf import (
     linear_model_kernels,
     robot_model_kernels,
 )
+from upright._kf import kf_step, steady_step
 from upright.errors import ParameterError
 from upright.plants.robot import Robot
 from upright.sensors import SensorSuite
@@ -47,6 +48,7 @@ __all__ = [
     "KalmanFilter",
     "LinearFilterModel",
     "RobotFilterModel",
+    "SteadyStateKalman",
     "kf_predict",
     "kf_update",
     "noise_covariances",
@@ -224,22 +226,56 @@ class KalmanFilter:
 
     def __init__(self, model: LinearFilterModel, Q: FloatArray, R: FloatArray,
                  P0: FloatArray | None = None) -> None:
-        self.model, self.Q, self.R = model, np.asarray(Q), np.asarray(R)
+        self.model = model
+        self.Q = np.ascontiguousarray(Q, dtype=np.float64)
+        self.R = np.ascontiguousarray(R, dtype=np.float64)
         self.P0 = default_P0() if P0 is None else np.asarray(P0)
         self.reset(np.zeros(4))
 
     def reset(self, x0: FloatArray) -> None:
         """Start at x0 (zero bias, zero disturbance) with covariance P0."""
         self.z = np.concatenate([np.asarray(x0, dtype=np.float64), [0.0, 0.0]])
-        self.P = self.P0.copy()
+        self.P = np.ascontiguousarray(self.P0, dtype=np.float64).copy()
 
     def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
-        """Predict with u over dt, update with y; returns [x, ẋ, θ, θ̇]."""
+        """Predict with u over dt, update with y; returns [x, ẋ, θ, θ̇].
+
+        The same arithmetic as :func:`kf_predict` then :func:`kf_update`, as plain loops in a
+        fixed order (:mod:`upright._kf`): the exported C repeats it to the last bit."""
         m = self.model
-        self.z = m.f(self.z, u, dt)
-        self.P = kf_predict(m.Ad, self.P, self.Q)
-        nu = y - m.h(self.z, u)
-        self.z, self.P = kf_update(self.z, self.P, nu, m.C, self.R)
+        m._check(dt)
+        kf_step(self.z, self.P, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
+                m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.Q, self.R)
+        return self.z[:4].copy()
+
+
+class SteadyStateKalman:
+    """The Kalman filter with its gain at steady state: K∞ = P Cᵀ (C P Cᵀ + R)⁻¹ with P the
+    prior covariance of the discrete Riccati equation's solution. What microcontrollers run:
+    a fixed gain, no covariance to propagate (and no loss of precision in float arithmetic).
+    The full :class:`KalmanFilter` reaches this gain within a second or so."""
+
+    def __init__(self, model: LinearFilterModel, Q: FloatArray, R: FloatArray) -> None:
+        from scipy.linalg import solve_discrete_are
+
+        self.model = model
+        self.Q = np.ascontiguousarray(Q, dtype=np.float64)
+        self.R = np.ascontiguousarray(R, dtype=np.float64)
+        P = solve_discrete_are(model.Ad.T, model.C.T, self.Q, self.R)
+        S = model.C @ P @ model.C.T + self.R
+        self.K = np.ascontiguousarray(np.linalg.solve(S, model.C @ P).T)
+        self.reset(np.zeros(4))
+
+    def reset(self, x0: FloatArray) -> None:
+        """Start at x0 (zero bias, zero disturbance)."""
+        self.z = np.concatenate([np.asarray(x0, dtype=np.float64), [0.0, 0.0]])
+
+    def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
+        """Predict with u over dt, correct with the fixed gain; returns [x, ẋ, θ, θ̇]."""
+        m = self.model
+        m._check(dt)
+        steady_step(self.z, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
+                    m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.K)
         return self.z[:4].copy()
 
 

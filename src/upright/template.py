@@ -41,7 +41,8 @@ UNITS = {
     "accel_noise_density": "m/s²/√Hz (default: the datasheet's)",
     "counts_per_rev": "counts per motor revolution", "gear_ratio": "motor turns per wheel turn",
     "wheel_radius": "m", "mount": '"motor" | "rail"',
-    "kind": '"ekf" | "kalman" | "complementary" | "tilt_kalman" | "raw"', "tau": "s",
+    "kind": '"ekf" | "kalman" | "steady_kalman" | "complementary" | "tilt_kalman" | '
+            '"raw"', "tau": "s",
     "force_sigma": "N (N·m on a two-wheeler): the filters' unmodelled force",
     "wheel_mass": "kg, all wheels", "wheel_inertia": "kg·m², all wheels (default m_w r²/2)",
     "rotor_inertia": "kg·m² a motor", "motors": "how many", "rolling_friction": "N·s/m",

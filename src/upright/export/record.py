@@ -1,0 +1,108 @@
+"""The design record an export is generated from: every number the exported loop needs, taken
+from the same objects the simulator and the runtime run (no second design)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from upright.config import DesignConfig
+from upright.controllers import PID, StateFeedback
+from upright.errors import ConfigError
+from upright.estimators import TiltKalman
+from upright.kalman import KalmanFilter, SteadyStateKalman
+from upright.pwm import PwmMapper, Safety
+from upright.runtime.setup import runtime_rate
+
+__all__ = ["ESTIMATORS", "design_record"]
+
+ESTIMATORS = ("kalman", "steady_kalman", "tilt_kalman")
+
+
+def design_record(config: DesignConfig, controller: str = "lqr",
+                  estimator: str | None = None) -> dict[str, Any]:
+    """The record of ``controller`` and ``estimator`` of this config, at its rate."""
+    assert config.tables is not None and config.scenario is not None
+    rate = runtime_rate(config)
+    dt = 1.0 / rate
+    kind = estimator or config.tables.estimator.kind
+    if estimator is None and kind == "ekf":
+        kind = "kalman"  # the EKF's linearisation about upright: what a microcontroller runs
+    if kind not in ESTIMATORS:
+        raise ConfigError(f"estimator = {kind!r}: the export has {', '.join(ESTIMATORS)} "
+                          f"(the EKF is not exported); choose one with --estimator")
+    suite = config.sensors(default=True)
+    assert suite is not None and suite.imu is not None
+    enc = suite.encoder
+    record: dict[str, Any] = {
+        "format": "upright-design-1", "rate": rate, "dt": dt, "controller_name": controller,
+        "robot": type(config.robot).__name__, "channels": list(suite.channels),
+        "x0": [float(v) for v in config.scenario.x0],
+        "encoder": None if enc is None else {"mount": enc.mount,
+                                             "wheel_radius": enc.wheel_radius},
+    }
+    law = config.controller(controller)
+    safety = law if isinstance(law, Safety) else None
+    inner = safety.inner if safety is not None else law
+    mapper = inner if isinstance(inner, PwmMapper) else None
+    core = mapper.inner if mapper is not None else inner
+    bounds = (config.actuator.bounds(1) if config.actuator is not None else None)
+    record["bounds"] = ([_num(bounds.lower[0]), _num(bounds.upper[0])] if bounds is not None
+                        else [-math.inf, math.inf])
+    record["controller"] = _controller(controller, core)
+    record["estimator"] = _estimator(kind, config.estimator(kind, suite, rate))
+    record["pwm"] = None if mapper is None else {
+        "motors": mapper.motors, "resistance": mapper.motor.resistance,
+        "torque_constant": mapper.motor.torque_constant, "efficiency": mapper.motor.efficiency,
+        "friction_torque": mapper.motor.friction_torque,
+        "current_limit": _num(mapper.motor.current_limit), "deadband": mapper.motor.deadband,
+        "battery_voltage": mapper.voltage, "wheel_radius": mapper.wheel_radius}
+    record["safety"] = None if safety is None else {
+        "tilt_cutoff": safety.tilt_cutoff, "hold_time": safety.hold_time,
+        "rearm_tilt": safety.rearm_tilt, "rearm_time": safety.rearm_time,
+        "low_battery": safety.low_battery}
+    return record
+
+
+def _num(value: float) -> float:
+    return float(value)
+
+
+def _controller(name: str, law: Any) -> dict[str, Any]:
+    if isinstance(law, StateFeedback):
+        return {"kind": "state_feedback", "name": name, "K": law.K[0].tolist(),
+                "offset": float(law.offset[0])}
+    if isinstance(law, PID):
+        return {"kind": "pid", "name": name, "kp": law.kp, "ki": law.ki, "kd": law.kd,
+                "setpoint": law.setpoint, "state_index": law.state_index,
+                "rate_index": law.rate_index, "derivative": law.derivative,
+                "filter_time": law._filter_time(), "anti_windup": law.anti_windup,
+                "tracking_time": law.tracking_time or 0.0,
+                "output_limits": [float(v) for v in law.output_limits],
+                "integral_limits": [float(v) for v in law.integral_limits]}
+    raise ConfigError(f"controller = {name!r}: the export has lqr, place and pid (a cascade "
+                      "runs two PIDs at two rates; export its loops separately)")
+
+
+def _estimator(kind: str, filt: Any) -> dict[str, Any]:
+    if isinstance(filt, KalmanFilter):
+        m = filt.model
+        return {"kind": "kalman", "Ad": m.Ad.tolist(), "Bd": m.Bd[:, 0].tolist(),
+                "C": m.C.tolist(), "D": m.D[:, 0].tolist(), "y0": m.y0.tolist(),
+                "Q": filt.Q.tolist(), "R": filt.R.tolist(), "P0": filt.P0.tolist()}
+    if isinstance(filt, SteadyStateKalman):
+        m = filt.model
+        return {"kind": "steady_kalman", "Ad": m.Ad.tolist(), "Bd": m.Bd[:, 0].tolist(),
+                "C": m.C.tolist(), "D": m.D[:, 0].tolist(), "y0": m.y0.tolist(),
+                "K": filt.K.tolist()}
+    assert isinstance(filt, TiltKalman)
+    return {"kind": "tilt_kalman", "q_angle": filt.q_angle, "q_bias": filt.q_bias,
+            "r_measure": filt.r_measure,
+            "velocity_filter": filt._position.velocity_filter}
+
+
+def as_array(value: Any) -> np.ndarray:
+    """A record's matrix as an array."""
+    return np.asarray(value, dtype=np.float64)

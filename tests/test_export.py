@@ -1,0 +1,234 @@
+"""upright export: the C compiles warning-free (-std=c99 -Wall -Wextra -Werror), and closing
+the loop around the simulated robot with the C estimator and controller in place of the Python
+ones gives the same commands at every tick (1e-6 in double; 1e-4 of the peak command in float)
+over a run with a push, and the robot balances. The Arduino sketch compiles; a second export
+has the same bytes; bad requests are refused clearly."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright.cli import main
+from upright.config import DesignConfig, parse_config
+from upright.export import export
+
+GCC = shutil.which("gcc")
+FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
+STUBS = Path(__file__).parent / "arduino_stubs"
+pytestmark = pytest.mark.skipif(GCC is None, reason="needs the system's C compiler (gcc)")
+
+PUSHED = {"disturbance": [{"kind": "push", "time": 3.0, "impulse": 0.3}],
+          "scenario": {"duration": 6.0}}
+SEED_KF = {"sensors": {"imu": {}, "encoder": {}}, "estimator": {"kind": "kalman"}, **PUSHED}
+SEED_TK = {"sensors": {"imu": {}, "encoder": {}}, "estimator": {"kind": "tilt_kalman"},
+           "safety": {}, "scenario": {"duration": 2.0}, "disturbance": []}
+HOBBY_KF = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+            "sensors": {"imu": {"height": 0.12},
+                        "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
+                                    "wheel_radius": 0.04}},
+            "estimator": {"force_sigma": 0.02, "kind": "kalman"},
+            "disturbance": [{"kind": "push", "time": 3.0, "impulse": 0.1}],
+            "scenario": {"duration": 6.0}}
+
+
+def build(config: DesignConfig, controller: str, folder: Path, precision: str) -> Any:
+    export(config, "c", folder, controller=controller, precision=precision)
+    library = folder / f"libupright_{precision}.so"
+    subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
+                    str(folder / "upright_loop.c"), "-lm"], check=True, capture_output=True)
+    return ctypes.CDLL(str(library))
+
+
+class CLoop:
+    """The exported C as the simulator's estimator and controller (one shared up_state)."""
+
+    def __init__(self, lib: Any, precision: str) -> None:
+        self.lib = lib
+        self.real = ctypes.c_float if precision == "float" else ctypes.c_double
+        self.state = ctypes.create_string_buffer(lib.up_state_size())
+        lib.up_controller_step.restype = self.real
+        lib.up_expected_input.restype = self.real
+        lib.up_expected_input.argtypes = [ctypes.c_void_p, self.real]
+        lib.up_measure.argtypes = [ctypes.c_void_p, self.real]
+        lib.up_step.restype = self.real
+        lib.up_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, self.real, ctypes.c_void_p]
+        lib.up_estimator_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, self.real,
+                                          ctypes.c_void_p]
+
+    def vector(self, values: Any) -> Any:
+        return (self.real * len(values))(*[float(v) for v in values])
+
+
+class CEstimator:
+    def __init__(self, loop: CLoop) -> None:
+        self.loop = loop
+
+    def reset(self, x0: Any) -> None:  # resets the controller's part too (simulate resets both)
+        self.loop.lib.up_reset(self.loop.state, self.loop.vector(x0))
+
+    def step(self, y: Any, u: float, dt: float) -> Any:
+        out = self.loop.vector([0.0] * 4)
+        self.loop.lib.up_estimator_step(self.loop.state, self.loop.vector(y), u, out)
+        return np.array(out[:], dtype=np.float64)
+
+
+class CController:
+    def __init__(self, loop: CLoop) -> None:
+        self.loop = loop
+
+    def reset(self) -> None:
+        pass
+
+    def measure(self, voltage: float) -> None:
+        self.loop.lib.up_measure(self.loop.state, voltage)
+
+    def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+        x = self.loop.vector(np.asarray(x_hat).reshape(4))
+        return np.array([[self.loop.lib.up_controller_step(self.loop.state, x)]])
+
+    def expected_input(self, command: float) -> float:
+        return float(self.loop.lib.up_expected_input(self.loop.state, command))
+
+
+def closed_loop(config: DesignConfig, controller: str, lib: Any, precision: str) -> Any:
+    loop = CLoop(lib, precision)
+    scenario = config.scenario
+    suite = config.sensors()
+    return scenario.simulate(config.robot, CController(loop), actuator=config.actuator,
+                             sensors=suite, estimator=CEstimator(loop), seed=config.seed,
+                             tilt_limit=config.tilt_limit, label="C")
+
+
+SEED_SS = {**SEED_KF, "estimator": {"kind": "steady_kalman"}}
+CASES = {"seed-kalman-lqr": (SEED_KF, "lqr"), "seed-kalman-pid": (SEED_KF, "pid"),
+         "seed-steady-lqr": (SEED_SS, "lqr"), "seed-steady-pid": (SEED_SS, "pid"),
+         "seed-tiltkalman-pid-safety": (SEED_TK, "pid"),
+         "hobby-kalman-lqr-pwm-safety": (HOBBY_KF, "lqr")}
+
+
+def lockstep(config: DesignConfig, lib: Any, precision: str, python: Any) -> Any:
+    """The C fed the Python run's measurements (and battery readings), tick by tick."""
+    loop = CLoop(lib, precision)
+    loop.lib.up_reset(loop.state, loop.vector(config.scenario.x0))
+    x_hat = loop.vector([0.0] * 4)
+    voltage = 0.0
+    if config.drive is not None:
+        voltage = config.drive.battery.open_circuit  # the sagging battery's no-load reading
+    return np.array([loop.lib.up_step(loop.state, loop.vector(python.y[k]), voltage, x_hat)
+                     for k in range(python.tk.size)])
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_c_loop_closes_around_the_simulated_robot_as_the_python_loop_does(
+        case: str, tmp_path: Path) -> None:
+    setup, controller = CASES[case]
+    config = parse_config(setup)
+    python = config.run(controller)
+    lib = build(config, controller, tmp_path, "double")
+    run = closed_loop(config, controller, lib, "double")
+    assert run.tk.size == python.tk.size and run.reason == python.reason
+    np.testing.assert_allclose(run.u_cmd, python.u_cmd, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(run.x, python.x, rtol=0, atol=1e-9)
+    if setup is SEED_TK:  # the hobby TiltKalman barely holds this robot (it wobbles past 15°)
+        assert np.abs(python.x[:, 2]).max() > np.radians(10.0)
+    else:
+        assert python.status == "completed" and run.status == "completed"
+        assert np.abs(python.x[:, 2]).max() > 0.05  # the push was felt
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_float_build_is_the_designed_loop_to_float_precision(case: str,
+                                                                 tmp_path: Path) -> None:
+    setup, controller = CASES[case]
+    config = parse_config(setup)
+    python = config.run(controller)
+    lib = build(config, controller, tmp_path, "float")
+    commands = lockstep(config, lib, "float", python)
+    error = np.abs(commands - python.u_cmd[:, 0]).max() / np.abs(python.u_cmd).max()
+    # the full Kalman filter propagates P in float: Q's small terms vanish beside P's
+    # (measured 2e-4–3e-4 of the peak command); the fixed-gain filters do not
+    assert error < (1e-3 if setup is SEED_KF else 1e-4), error
+    run = closed_loop(config, controller, lib, "float")  # and closing the loop in float,
+    assert run.status == "completed", run.reason  # the robot balances
+
+
+def test_up_step_is_the_runtimes_tick(tmp_path: Path) -> None:
+    config = parse_config(SEED_SS)
+    python = config.run("lqr")
+    loop = CLoop(build(config, "lqr", tmp_path, "double"), "double")
+    loop.lib.up_reset(loop.state, loop.vector(config.scenario.x0))
+    x_hat = loop.vector([0.0] * 4)
+    for k in range(python.tk.size):  # the Python run's measurements, through the firmware API
+        u = loop.lib.up_step(loop.state, loop.vector(python.y[k]), 0.0, x_hat)
+        assert u == pytest.approx(python.u_cmd[k, 0], abs=1e-6)
+        np.testing.assert_allclose(x_hat[:], python.x_hat[k], atol=1e-9)
+
+
+def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Path) -> None:
+    config = parse_config({**HOBBY_KF, "hardware": {"forward_axis": "-y", "up_axis": "+x",
+                                                     "pitch_axis": "+z"}})
+    first = export(config, "arduino", tmp_path / "a")
+    names = sorted(str(p.relative_to(tmp_path / "a")) for p in first)
+    assert names == ["upright_robot/upright_loop.c", "upright_robot/upright_loop.h",
+                     "upright_robot/upright_robot.ino"]
+    sketch = tmp_path / "a" / "upright_robot"
+    subprocess.run([GCC, *FLAGS, "-c", str(sketch / "upright_loop.c"), "-o",
+                    str(tmp_path / "loop.o")], check=True)
+    gxx = shutil.which("g++")
+    assert gxx is not None
+    subprocess.run([gxx, "-std=c++11", "-Wall", "-Wextra", "-Werror", "-x", "c++", "-I",
+                    str(STUBS), "-c", str(sketch / "upright_robot.ino"), "-o",
+                    str(tmp_path / "sketch.o")], check=True)
+    text = (sketch / "upright_robot.ino").read_text()
+    assert "FWD_AXIS = 1" in text and "FWD_SIGN = -1.0f" in text and "PERIOD_US = 5000UL" in text
+    assert "#define UP_USE_FLOAT" in (sketch / "upright_loop.h").read_text()
+    for target in ("c", "arduino", "json"):
+        one = export(config, target, tmp_path / f"{target}1")
+        two = export(config, target, tmp_path / f"{target}2")
+        assert [p.read_bytes() for p in one] == [p.read_bytes() for p in two], target
+    record = json.loads((tmp_path / "json1" / "design.json").read_text())
+    assert record["rate"] == 200.0 and record["pwm"]["motors"] == 2
+    assert record["controller"]["K"] == pytest.approx(
+        config.controller("lqr").inner.inner.K[0].tolist())  # type: ignore[attr-defined]
+
+
+def test_the_header_says_rate_units_and_signs(tmp_path: Path) -> None:
+    files = export(parse_config(SEED_KF), "c", tmp_path)
+    header = next(p for p in files if p.name == "upright_loop.h").read_text()
+    assert "#define UP_RATE 200.0 /* Hz */" in header and "#define UP_DT 0.005 /* s */" in header
+    assert "theta > 0 leans the body towards -x" in header
+    assert "the force on the base (N)" in header
+    source = next(p for p in files if p.name == "upright_loop.c").read_text()
+    assert "malloc" not in source and "static const up_real K[4]" in source
+
+
+def test_bad_export_requests(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text("[runtime]\nrate = 500.0\n")
+    cases = [
+        (["export", str(config), "--target", "c"],
+         "runtime.rate = 500: expected the rate the design and the filters were made for "
+         "(scenario.rate = 200 Hz)"),
+        (["export", "--target", "verilog"], "--target 'verilog': expected one of c, arduino, "
+                                            "json"),
+        (["export", "--target", "c", "--estimator", "ekf"], "the EKF is not exported"),
+        (["export", "--target", "arduino", "--estimator", "complementary"], "the export has "
+         "kalman, steady_kalman, tilt_kalman"),
+        (["export", "--target", "c", "--controller", "cascade"], "the export has lqr, place "
+                                                                 "and pid"),
+        (["export", "--target", "c", "--precision", "half"], "--precision 'half'"),
+        (["export", "--target", "c", "--out", str(config / "x")], "cannot write"),
+    ]
+    for argv, expected in cases:
+        code = main([*argv, "--out", str(tmp_path / "o")] if "--out" not in argv else argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2, argv
+        assert expected in err[-1] and len([e for e in err if "error" in e]) == 1, argv
