@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import struct
+import threading
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +34,9 @@ _BLOCK = struct.Struct("<cII")  # kind, payload bytes, crc32
 
 class TelemetryLog:
     """Append rows (one per tick) and events to ``path``; a block reaches the disk every
-    ``block_rows`` rows."""
+    ``block_rows`` rows. The writing (and its ``fsync``, which can take tens of milliseconds)
+    happens on a writer thread, so the control loop never waits for the disk; a block is
+    handed over whole, so a crash can lose only blocks not yet written, never half of one."""
 
     def __init__(self, path: str | Path, columns: list[str], meta: dict[str, Any], *,
                  block_rows: int = 50) -> None:
@@ -50,6 +54,10 @@ class TelemetryLog:
             raise ConfigError(f"{self.path}: cannot write: {error.strerror or error}") from None
         self._file.write(MAGIC + struct.pack("<I", len(header)) + header)
         self._sync()
+        self._queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._writer = threading.Thread(target=self._write, daemon=True,
+                                        name="upright-telemetry")
+        self._writer.start()
 
     def row(self, values: FloatArray) -> None:
         """One tick's values, in ``columns`` order."""
@@ -64,9 +72,11 @@ class TelemetryLog:
         self._block(b"E", json.dumps(record, allow_nan=False).encode())
 
     def close(self) -> None:
-        """Write the rows still buffered, and close."""
+        """Write the rows still buffered, wait for the writer, and close."""
         if not self._file.closed:
             self._flush_rows()
+            self._queue.put(None)
+            self._writer.join()
             self._file.close()
 
     def _flush_rows(self) -> None:
@@ -75,8 +85,12 @@ class TelemetryLog:
             self._n = 0
 
     def _block(self, kind: bytes, payload: bytes) -> None:
-        self._file.write(_BLOCK.pack(kind, len(payload), zlib.crc32(payload)) + payload)
-        self._sync()
+        self._queue.put(_BLOCK.pack(kind, len(payload), zlib.crc32(payload)) + payload)
+
+    def _write(self) -> None:
+        while (block := self._queue.get()) is not None:
+            self._file.write(block)
+            self._sync()
 
     def _sync(self) -> None:
         self._file.flush()
