@@ -24,7 +24,8 @@ def blocks(page: Path, language: str) -> list[str]:
 def test_the_docs_have_a_tutorial_a_how_to_and_the_conventions() -> None:
     assert {page.name for page in PAGES} >= {"tutorial.md", "cli.md", "conventions.md"}
     how_to = (DOCS / "cli.md").read_text()
-    for command in ("init", "check", "design", "simulate", "compare", "animate", "demo"):
+    for command in ("init", "check", "design", "simulate", "compare", "animate", "demo", "run",
+                    "export"):
         assert f"`upright {command}`" in how_to, command
     tutorial = (DOCS / "tutorial.md").read_text()
     order = ["The model", "unstable", "PID", "LQR", "Estimation", "real robot"]

@@ -64,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
                "./upright-demo\n  upright init robot.toml           a config to edit\n"
                "  upright design robot.toml         eigenvalues, controllability, LQR gains\n"
                "  upright simulate robot.toml -v    one controller through the scenario\n"
-               "  upright compare robot.toml --animate   every controller, side by side\n\n"
+               "  upright compare robot.toml --animate   every controller, side by side\n"
+               "  upright run robot.toml --sim      the loop in real time, simulated robot\n"
+               "  upright export robot.toml --target c   the loop as C99\n\n"
                "exit codes: 0 ok, 1 the run failed (--require-balance), 2 bad input",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"upright {__version__}")
