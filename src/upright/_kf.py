@@ -41,16 +41,37 @@ def _solve(A: Any, b: Any) -> None:
 
 
 @numba.njit(cache=True)
-def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any, y0: Any,
-            Q: Any, R: Any) -> None:
-    """One predict + Joseph-form update of z (in place) and P (in place)."""
-    n, ny = zs.shape[0], y.shape[0]
+def _predict(zs: Any, u: float, Ad: Any, Bd: Any) -> Any:
+    """Ad z + Bd u."""
+    n = zs.shape[0]
     z = np.empty(n)
-    for i in range(n):  # predict
+    for i in range(n):
         v = 0.0
         for j in range(n):
             v += Ad[i, j] * zs[j]
         z[i] = v + Bd[i] * u
+    return z
+
+
+@numba.njit(cache=True)
+def _innovation(z: Any, y: Any, u: float, C: Any, D: Any, y0: Any) -> Any:
+    """y − (C z + D u + y0)."""
+    ny, n = y.shape[0], z.shape[0]
+    nu = np.empty(ny)
+    for i in range(ny):
+        v = 0.0
+        for j in range(n):
+            v += C[i, j] * z[j]
+        nu[i] = y[i] - (v + D[i] * u + y0[i])
+    return nu
+
+
+@numba.njit(cache=True)
+def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any, y0: Any,
+            Q: Any, R: Any) -> None:
+    """One predict + Joseph-form update of z (in place) and P (in place)."""
+    n, ny = zs.shape[0], y.shape[0]
+    z = _predict(zs, u, Ad, Bd)
     T = np.empty((n, n))
     P = np.empty((n, n))
     for i in range(n):
@@ -68,12 +89,7 @@ def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any
     for i in range(n):
         for j in range(i):
             P[i, j] = P[j, i] = 0.5 * (P[i, j] + P[j, i])
-    nu = np.empty(ny)
-    for i in range(ny):  # innovation
-        v = 0.0
-        for j in range(n):
-            v += C[i, j] * z[j]
-        nu[i] = y[i] - (v + D[i] * u + y0[i])
+    nu = _innovation(z, y, u, C, D, y0)
     PCt = np.empty((n, ny))
     for i in range(n):
         for j in range(ny):
@@ -137,18 +153,8 @@ def steady_step(zs: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any, y0:
                 K: Any) -> None:
     """z ← Ad z + Bd u, then z += K (y − C z − D u − y0): the steady-state filter, in place."""
     n, ny = zs.shape[0], y.shape[0]
-    z = np.empty(n)
-    for i in range(n):
-        v = 0.0
-        for j in range(n):
-            v += Ad[i, j] * zs[j]
-        z[i] = v + Bd[i] * u
-    nu = np.empty(ny)
-    for i in range(ny):
-        v = 0.0
-        for j in range(n):
-            v += C[i, j] * z[j]
-        nu[i] = y[i] - (v + D[i] * u + y0[i])
+    z = _predict(zs, u, Ad, Bd)
+    nu = _innovation(z, y, u, C, D, y0)
     for i in range(n):
         v = 0.0
         for j in range(ny):

@@ -145,23 +145,31 @@ static up_real clip(up_real v, up_real lo, up_real hi) {
     return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
+def _linear_model(est: dict[str, Any], ny: int, extra: list[tuple[str, str, str]],
+                  reset: str = "") -> str:
+    """The linearised model's arrays, the filter's own, and the reset to x0."""
+    arrays = [_array("AD", est["Ad"], "Ad, 6 x 6"), _array("BD", est["Bd"], "Bd, 6"),
+              _array("CM", est["C"], f"C, {ny} x 6"), _array("DM", est["D"], f"D, {ny}"),
+              _array("Y0", est["y0"], f"y0, {ny}")]
+    arrays += [_array(name, est[key], comment) for name, key, comment in extra]
+    return "\n".join(arrays) + f"""
+static void estimator_reset(up_state *s, const up_real x0[4]) {{
+    int i;
+    for (i = 0; i < 4; ++i) s->z[i] = x0[i];
+    s->z[4] = C(0.0);
+    s->z[5] = C(0.0);
+{reset}}}
+"""
+
+
 def _estimator_c(est: dict[str, Any], record: dict[str, Any], ny: int) -> str:
     if est["kind"] == "steady_kalman":
         return "\n".join([
             "/* Kalman filter at steady state (fixed gain K, from the discrete Riccati\n"
             "   equation) on the linearised robot:\n"
             "   z' = Ad z + Bd u, z += K (y - C z - D u - y0). */",
-            _array("AD", est["Ad"], "Ad, 6 x 6"), _array("BD", est["Bd"], "Bd, 6"),
-            _array("CM", est["C"], f"C, {ny} x 6"), _array("DM", est["D"], f"D, {ny}"),
-            _array("Y0", est["y0"], f"y0, {ny}"), _array("KG", est["K"], f"K, 6 x {ny}"),
+            _linear_model(est, ny, extra=[("KG", "K", f"K, 6 x {ny}")]),
             f"""
-static void estimator_reset(up_state *s, const up_real x0[4]) {{
-    int i;
-    for (i = 0; i < 4; ++i) s->z[i] = x0[i];
-    s->z[4] = C(0.0);
-    s->z[5] = C(0.0);
-}}
-
 void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x_hat[4]) {{
     up_real z[6], nu[{ny}], v;
     int i, j;
@@ -187,19 +195,10 @@ void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x
         return "\n".join([
             "/* Kalman filter on the linearised robot, discretised at dt (ZOH):\n"
             "   z' = Ad z + Bd u,  y = C z + D u + y0. Joseph-form batch update. */",
-            _array("AD", est["Ad"], "Ad, 6 x 6"), _array("BD", est["Bd"], "Bd, 6"),
-            _array("CM", est["C"], f"C, {ny} x 6"), _array("DM", est["D"], f"D, {ny}"),
-            _array("Y0", est["y0"], f"y0, {ny}"), _array("QN", est["Q"], "Q, 6 x 6"),
-            _array("RN", est["R"], f"R, {ny} x {ny}"), _array("P0", est["P0"], "P0, 6 x 6"),
+            _linear_model(est, ny, extra=[("QN", "Q", "Q, 6 x 6"), ("RN", "R", f"R, {ny} x {ny}"),
+                                          ("P0", "P0", "P0, 6 x 6")],
+                          reset="    for (i = 0; i < 36; ++i) s->P[i] = P0[i];\n"),
             f"""
-static void estimator_reset(up_state *s, const up_real x0[4]) {{
-    int i;
-    for (i = 0; i < 4; ++i) s->z[i] = x0[i];
-    s->z[4] = C(0.0);
-    s->z[5] = C(0.0);
-    for (i = 0; i < 36; ++i) s->P[i] = P0[i];
-}}
-
 /* x = A^-1 b for the small symmetric S (Gaussian elimination, partial pivoting). */
 static void solve(up_real A[{ny * ny}], up_real b[{ny * 6}]) {{
     int i, j, k, c, pivot;
