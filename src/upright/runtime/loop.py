@@ -151,151 +151,31 @@ class Runtime:
     def run(self, duration: float) -> RuntimeRun:
         """Run for ``duration`` seconds (duration·rate ticks), or until the watchdog stops it."""
         N = round(nonnegative("duration", duration, "s") * self.rate)
-        backend, estimator, controller, dt = self.backend, self.estimator, self.controller, \
-            self.dt
-        channels = tuple(backend.channels)
-        ny = len(channels)
-        y_rec = np.full((N, ny), np.nan)
-        xhat_rec = np.full((N, 4), np.nan)
-        ucmd_rec = np.full((N, 1), np.nan)
-        uapp_rec = np.full((N, 1), np.nan)
-        late_rec = np.zeros(N)
-        period_rec = np.zeros(N)
-        flag_rec = np.zeros(N)
-        stage_rec = {name: np.zeros(N) for name in STAGES}
-        truth = hasattr(backend, "state")
-        xtrue_rec = np.full((N, 4), np.nan) if truth else None
-        columns = (["t", "lateness", "period", *[f"stage_{s}" for s in STAGES], "flags"]
-                   + [f"y[{c}]" for c in channels] + [f"x_hat[{i}]" for i in range(4)]
-                   + ["u_cmd[0]", "u_applied[0]", "battery"]
-                   + ([f"x_true[{i}]" for i in range(4)] if truth else []))
-        meta = {"rate": self.rate, "channels": list(channels), **self.meta}
-        log = (TelemetryLog(self.log_path, columns, meta, block_rows=self.block_rows)
-               if self.log_path is not None else None)
-        events: list[dict[str, Any]] = []
-        safety_seen = 0
-        guard = _Guard(self, backend) if isinstance(self.clock, RealClock) else None
-
-        def stop(k: int, why: str) -> None:
-            backend.stop_motors()
-            event = {"kind": "stop", "tick": k, "time": k * dt, "reason": why}
-            events.append(event)
-            if log is not None:
-                log.event(event)
-
+        backend = self.backend
+        record = _Record(N, tuple(backend.channels), truth=hasattr(backend, "state"))
+        log = (TelemetryLog(self.log_path, record.columns,
+                            {"rate": self.rate, "channels": list(record.channels), **self.meta},
+                            block_rows=self.block_rows) if self.log_path is not None else None)
         bounds = backend.bounds()
-        self._warm_up(bounds, ny)
-        controller.reset()
+        self._warm_up(bounds, len(record.channels))
+        self.controller.reset()
         backend.start()
-        estimator.reset(self.x0.copy())
-        lower, upper = float(bounds.lower[0]), float(bounds.upper[0])
-        expected = getattr(controller, "expected_input", None)
-        measure = getattr(controller, "measure", None)
-        imu = [i for i, c in enumerate(channels) if c in ("accel_fwd", "accel_up", "gyro")]
-        believed = 0.0
-        last_imu = 0
+        self.estimator.reset(self.x0.copy())
+        loop = _Loop(bounds, record, log, self.controller)
+        guard = _Guard(self, backend) if isinstance(self.clock, RealClock) else None
         reason = f"ran the full {duration:g} s"
-        stopped = False
-        k_done = 0
-        clock = self.clock
-        t0 = clock.now()
-        previous = t0
-        if guard is not None:
-            guard.start(t0)
         collecting = gc.isenabled()
         gc.disable()  # no collector pause inside a period; collected after the run
+        t0 = self.clock.now()
+        loop.previous = t0
+        if guard is not None:
+            guard.start(t0)
         try:
             for k in range(N):
-                deadline = t0 + k * dt
-                clock.sleep_until(deadline)
-                start = clock.now()
-                late_rec[k] = start - deadline
-                period_rec[k] = start - previous
-                previous = start
-                if guard is not None and guard.tripped is not None:
-                    reason, stopped = guard.tripped, True
-                    events.append({"kind": "stop", "tick": k, "time": k * dt, "reason": reason})
-                    if log is not None:
-                        log.event(events[-1])
-                    break
-                if late_rec[k] > self.watchdog.max_late * dt:
-                    reason = (f"cycle overrun: tick {k} started {late_rec[k] * 1e3:.2f} ms "
-                              f"after its deadline (limit {self.watchdog.max_late:g} periods "
-                              f"= {self.watchdog.max_late * dt * 1e3:.2f} ms); motors stopped")
-                    stop(k, reason)
-                    stopped = True
-                    break
-                s0 = time.perf_counter()
-                y = np.asarray(backend.sense(k), dtype=np.float64)
-                s1 = time.perf_counter()
-                y_rec[k] = y
-                if all(math.isfinite(y[i]) for i in imu):
-                    last_imu = k
-                else:
-                    flag_rec[k] += FLAG_IMU_MISSING
-                    if (k - last_imu) * dt >= self.watchdog.sensor_timeout - 1e-12:
-                        silent = (k - last_imu) * dt * 1e3
-                        reason = (f"sensor timeout: no IMU reading for {silent:.0f} ms (limit "
-                                  f"{self.watchdog.sensor_timeout * 1e3:.0f} ms) at "
-                                  f"t = {k * dt:.3f} s; motors stopped")
-                        stop(k, reason)
-                        stopped = True
-                        break
-                if xtrue_rec is not None:
-                    xtrue_rec[k] = backend.state  # type: ignore[attr-defined]
-                x_hat = (self.x0.copy() if k == 0 else
-                         np.asarray(estimator.step(y, believed, dt), dtype=np.float64))
-                s2 = time.perf_counter()
-                xhat_rec[k] = x_hat
-                voltage = backend.battery_voltage()
-                if measure is not None and voltage is not None:
-                    measure(voltage)
-                u_cmd = np.asarray(controller.step(x_hat[np.newaxis], dt, bounds),
-                                   dtype=np.float64).reshape(1, 1)
-                s3 = time.perf_counter()
-                ucmd_rec[k] = u_cmd[0]
-                if not (math.isfinite(x_hat.sum()) and math.isfinite(u_cmd[0, 0])):
-                    what = "estimate" if not math.isfinite(x_hat.sum()) else "command"
-                    reason = (f"a non-finite {what} at t = {k * dt:.3f} s was not applied; "
-                              "motors stopped")
-                    stop(k, reason)
-                    stopped = True
-                    k_done = k + 1
-                    break
-                applied = backend.actuate(k, u_cmd)
-                s4 = time.perf_counter()
-                uapp_rec[k] = applied[0]
-                believed = (expected(float(u_cmd[0, 0])) if expected is not None
-                            else min(max(float(u_cmd[0, 0]), lower), upper))
-                if guard is not None:
-                    guard.kick(clock.now())
-                trips = getattr(controller, "events", None)
-                if trips is not None and len(trips) > safety_seen:
-                    for e in trips[safety_seen:]:
-                        event = {"kind": e.kind, "tick": k, "time": e.time, "reason": e.reason}
-                        events.append(event)
-                        if log is not None:
-                            log.event(event)
-                    safety_seen = len(trips)
-                if getattr(controller, "tripped", False):
-                    flag_rec[k] += FLAG_SAFETY_OFF
-                stage_rec["sense"][k] = s1 - s0
-                stage_rec["estimate"][k] = s2 - s1
-                stage_rec["control"][k] = s3 - s2
-                stage_rec["actuate"][k] = s4 - s3
-                if log is not None:
-                    log.row(np.concatenate([
-                        [k * dt, late_rec[k], period_rec[k]],
-                        [stage_rec[name][k] for name in STAGES], [flag_rec[k]], y, x_hat,
-                        u_cmd[0], applied[0], [math.nan if voltage is None else voltage],
-                        xtrue_rec[k] if xtrue_rec is not None else []]))
-                    stage_rec["log"][k] = time.perf_counter() - s4
-                k_done = k + 1
-                health = backend.health()
-                if health is not None:
-                    reason = health
-                    stop(k, reason)
-                    stopped = True
+                why = self._tick(k, t0 + k * self.dt, loop, guard)
+                if why is not None:
+                    reason = why
+                    loop.stop(k, why, backend, self.dt)
                     break
         finally:
             if collecting:
@@ -304,18 +184,68 @@ class Runtime:
                 guard.stop()
             backend.stop_motors()
             if log is not None:
-                log.event({"kind": "end", "ticks": k_done, "reason": reason})
+                log.event({"kind": "end", "ticks": loop.done, "reason": reason})
                 log.close()
-        n = k_done
-        return RuntimeRun(rate=self.rate, t=np.arange(n, dtype=np.float64) * dt, y=y_rec[:n],
-                          x_hat=xhat_rec[:n],
-                          u_cmd=ucmd_rec[:n], u_applied=uapp_rec[:n], lateness=late_rec[:n],
-                          period=period_rec[:n],
-                          stage_times={name: v[:n] for name, v in stage_rec.items()},
-                          flags=flag_rec[:n],
-                          x_true=None if xtrue_rec is None else xtrue_rec[:n], events=events,
-                          reason=reason, stopped=stopped)
+        return record.result(self.rate, loop.done, loop.events, reason, loop.stopped)
 
+    def _tick(self, k: int, deadline: float, loop: _Loop, guard: _Guard | None) -> str | None:
+        """Tick k, as the simulator's: None, or why the motors must stop."""
+        backend, dt, rec = self.backend, self.dt, loop.record
+        self.clock.sleep_until(deadline)
+        start = self.clock.now()
+        rec.late[k], rec.period[k] = start - deadline, start - loop.previous
+        loop.previous = start
+        if guard is not None and guard.tripped is not None:
+            return guard.tripped
+        if rec.late[k] > self.watchdog.max_late * dt:
+            return (f"cycle overrun: tick {k} started {rec.late[k] * 1e3:.2f} ms after its "
+                    f"deadline (limit {self.watchdog.max_late:g} periods = "
+                    f"{self.watchdog.max_late * dt * 1e3:.2f} ms); motors stopped")
+        s0 = time.perf_counter()
+        y = np.asarray(backend.sense(k), dtype=np.float64)
+        s1 = time.perf_counter()
+        rec.y[k] = y
+        if all(math.isfinite(y[i]) for i in rec.imu):
+            loop.last_imu = k
+        else:
+            rec.flags[k] += FLAG_IMU_MISSING
+            silent = (k - loop.last_imu) * dt
+            if silent >= self.watchdog.sensor_timeout - 1e-12:
+                return (f"sensor timeout: no IMU reading for {silent * 1e3:.0f} ms (limit "
+                        f"{self.watchdog.sensor_timeout * 1e3:.0f} ms) at t = {k * dt:.3f} s; "
+                        "motors stopped")
+        if rec.x_true is not None:
+            rec.x_true[k] = backend.state  # type: ignore[attr-defined]
+        x_hat = (self.x0.copy() if k == 0 else
+                 np.asarray(self.estimator.step(y, loop.believed, dt), dtype=np.float64))
+        s2 = time.perf_counter()
+        rec.x_hat[k] = x_hat
+        voltage = backend.battery_voltage()
+        if loop.measure is not None and voltage is not None:
+            loop.measure(voltage)
+        u = np.asarray(self.controller.step(x_hat[np.newaxis], dt, loop.bounds),
+                       dtype=np.float64).reshape(1, 1)
+        s3 = time.perf_counter()
+        rec.u_cmd[k] = u[0]
+        if not (math.isfinite(x_hat.sum()) and math.isfinite(u[0, 0])):
+            loop.done = k + 1
+            what = "estimate" if not math.isfinite(x_hat.sum()) else "command"
+            return f"a non-finite {what} at t = {k * dt:.3f} s was not applied; motors stopped"
+        applied = backend.actuate(k, u)
+        s4 = time.perf_counter()
+        rec.u_applied[k] = applied[0]
+        loop.believed = (loop.expected(float(u[0, 0])) if loop.expected is not None
+                         else min(max(float(u[0, 0]), loop.lower), loop.upper))
+        if guard is not None:
+            guard.kick(self.clock.now())
+        loop.safety(k)
+        for name, value in zip(STAGES, (s1 - s0, s2 - s1, s3 - s2, s4 - s3), strict=False):
+            rec.stages[name][k] = value
+        if loop.log is not None:
+            loop.log.row(rec.row(k, dt, voltage))
+            rec.stages["log"][k] = time.perf_counter() - s4
+        loop.done = k + 1
+        return backend.health()
 
     def _warm_up(self, bounds: Any, ny: int) -> None:
         """One step of the estimator and the controller before the clock starts (compiled
@@ -325,6 +255,83 @@ class Runtime:
         nominal[1] = 9.81  # at rest upright: a_up = g
         self.estimator.step(nominal, 0.0, self.dt)
         self.controller.step(self.x0[np.newaxis], self.dt, bounds)
+
+
+class _Record:
+    """The arrays of a run, filled tick by tick, and the telemetry row of a tick."""
+
+    def __init__(self, N: int, channels: tuple[str, ...], *, truth: bool) -> None:
+        self.channels = channels
+        self.imu = [i for i, c in enumerate(channels) if c in ("accel_fwd", "accel_up", "gyro")]
+        self.y = np.full((N, len(channels)), np.nan)
+        self.x_hat = np.full((N, 4), np.nan)
+        self.u_cmd = np.full((N, 1), np.nan)
+        self.u_applied = np.full((N, 1), np.nan)
+        self.late, self.period, self.flags = np.zeros(N), np.zeros(N), np.zeros(N)
+        self.stages = {name: np.zeros(N) for name in STAGES}
+        self.x_true = np.full((N, 4), np.nan) if truth else None
+        self.columns = (["t", "lateness", "period", *[f"stage_{s}" for s in STAGES], "flags"]
+                        + [f"y[{c}]" for c in channels] + [f"x_hat[{i}]" for i in range(4)]
+                        + ["u_cmd[0]", "u_applied[0]", "battery"]
+                        + ([f"x_true[{i}]" for i in range(4)] if truth else []))
+
+    def row(self, k: int, dt: float, voltage: float | None) -> FloatArray:
+        return np.concatenate([
+            [k * dt, self.late[k], self.period[k]], [self.stages[n][k] for n in STAGES],
+            [self.flags[k]], self.y[k], self.x_hat[k], self.u_cmd[k], self.u_applied[k],
+            [math.nan if voltage is None else voltage],
+            self.x_true[k] if self.x_true is not None else []])
+
+    def result(self, rate: float, n: int, events: list[dict[str, Any]], reason: str,
+               stopped: bool) -> RuntimeRun:
+        return RuntimeRun(rate=rate, t=np.arange(n, dtype=np.float64) / rate, y=self.y[:n],
+                          x_hat=self.x_hat[:n], u_cmd=self.u_cmd[:n],
+                          u_applied=self.u_applied[:n], lateness=self.late[:n],
+                          period=self.period[:n],
+                          stage_times={name: v[:n] for name, v in self.stages.items()},
+                          flags=self.flags[:n],
+                          x_true=None if self.x_true is None else self.x_true[:n],
+                          events=events, reason=reason, stopped=stopped)
+
+
+class _Loop:
+    """What carries from tick to tick: what the estimator is told, the last IMU reading, the
+    safety layer's events seen, the telemetry log."""
+
+    def __init__(self, bounds: Any, record: _Record, log: TelemetryLog | None,
+                 controller: Any) -> None:
+        self.bounds, self.record, self.log, self.controller = bounds, record, log, controller
+        self.lower, self.upper = float(bounds.lower[0]), float(bounds.upper[0])
+        self.expected = getattr(controller, "expected_input", None)
+        self.measure = getattr(controller, "measure", None)
+        self.believed = 0.0
+        self.last_imu = 0
+        self.previous = 0.0
+        self.done = 0
+        self.stopped = False
+        self.events: list[dict[str, Any]] = []
+        self._safety_seen = 0
+
+    def event(self, event: dict[str, Any]) -> None:
+        self.events.append(event)
+        if self.log is not None:
+            self.log.event(event)
+
+    def stop(self, k: int, why: str, backend: Backend, dt: float) -> None:
+        """Motors off, and the reason logged."""
+        backend.stop_motors()
+        self.stopped = True
+        self.event({"kind": "stop", "tick": k, "time": k * dt, "reason": why})
+
+    def safety(self, k: int) -> None:
+        """Log the safety layer's new trips and re-arms; flag the ticks it holds the motors."""
+        trips = getattr(self.controller, "events", None)
+        if trips is not None and len(trips) > self._safety_seen:
+            for e in trips[self._safety_seen:]:
+                self.event({"kind": e.kind, "tick": k, "time": e.time, "reason": e.reason})
+            self._safety_seen = len(trips)
+        if getattr(self.controller, "tripped", False):
+            self.record.flags[k] += FLAG_SAFETY_OFF
 
 
 class _Guard:
