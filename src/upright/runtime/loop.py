@@ -37,7 +37,7 @@ from upright.runtime.telemetry import TelemetryLog
 __all__ = ["Runtime", "RuntimeRun", "Watchdog"]
 
 STAGES = ("sense", "estimate", "control", "actuate", "log")
-FLAG_IMU_MISSING, FLAG_SAFETY_OFF, FLAG_STOPPED = 1, 2, 4
+FLAG_IMU_MISSING, FLAG_SAFETY_OFF = 1, 2  # telemetry "flags": bits
 
 
 @dataclass(frozen=True)
