@@ -6,7 +6,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel
 
-from upright.config import (
+from upright.config_real import BatteryTable, MotorTable, SafetyTable, WheeledRobotTable
+from upright.config_runtime import HardwareTable, RuntimeTable
+from upright.config_tables import (
     ActuatorTable,
     CascadeTable,
     EncoderTable,
@@ -18,8 +20,6 @@ from upright.config import (
     RobotTable,
     ScenarioTable,
 )
-from upright.config_real import BatteryTable, MotorTable, SafetyTable, WheeledRobotTable
-from upright.config_runtime import HardwareTable, RuntimeTable
 
 __all__ = ["config_template"]
 

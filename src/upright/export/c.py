@@ -10,27 +10,13 @@ with its anti-windup and derivative filter), the :class:`~upright.pwm.PwmMapper`
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from upright import __version__
+from upright.export.c_estimators import estimator_c
+from upright.export.c_text import c_array, c_number
 
 __all__ = ["c_sources"]
-
-
-def _f(value: float) -> str:
-    """A constant, to the last bit (repr round-trips), in C syntax."""
-    if math.isinf(value):
-        return "UP_INF" if value > 0 else "(-UP_INF)"
-    text = repr(float(value))
-    return text if ("e" in text or "." in text) else text + ".0"
-
-
-def _array(name: str, values: Any, comment: str) -> str:
-    flat = [_f(v) for row in values for v in (row if isinstance(row, list) else [row])]
-    rows = [", ".join(flat[i:i + 4]) for i in range(0, len(flat), 4)]
-    body = ",\n    ".join(rows)
-    return f"/* {comment} */\nstatic const up_real {name}[{len(flat)}] = {{\n    {body}\n}};\n"
 
 
 def c_sources(record: dict[str, Any], precision: str = "double") -> dict[str, str]:
@@ -67,8 +53,8 @@ typedef float up_real;
 typedef double up_real;
 #endif
 
-#define UP_RATE {_f(record['rate'])} /* Hz */
-#define UP_DT {_f(record['dt'])} /* s */
+#define UP_RATE {c_number(record['rate'])} /* Hz */
+#define UP_DT {c_number(record['dt'])} /* s */
 #define UP_NY {ny} /* measurements: {', '.join(record['channels'])} */
 
 typedef struct {{
@@ -135,9 +121,9 @@ static up_real clip(up_real v, up_real lo, up_real hi) {
 """]
     if pwm is None:
         parts.append(f"/* the actuator's bounds on the command */\n"
-                     f"static const up_real BOUND_LO = {_f(lo)};\n"
-                     f"static const up_real BOUND_HI = {_f(hi)};\n")
-    parts.append(_estimator_c(est, record, ny))
+                     f"static const up_real BOUND_LO = {c_number(lo)};\n"
+                     f"static const up_real BOUND_HI = {c_number(hi)};\n")
+    parts.append(estimator_c(est, record, ny))
     parts.append(_controller_c(ctl))
     parts.append(_pwm_c(pwm))
     parts.append(_safety_c(safety, pwm is not None))
@@ -145,234 +131,12 @@ static up_real clip(up_real v, up_real lo, up_real hi) {
     return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
-def _linear_model(est: dict[str, Any], ny: int, extra: list[tuple[str, str, str]],
-                  reset: str = "") -> str:
-    """The linearised model's arrays, the filter's own, and the reset to x0."""
-    arrays = [_array("AD", est["Ad"], "Ad, 6 x 6"), _array("BD", est["Bd"], "Bd, 6"),
-              _array("CM", est["C"], f"C, {ny} x 6"), _array("DM", est["D"], f"D, {ny}"),
-              _array("Y0", est["y0"], f"y0, {ny}")]
-    arrays += [_array(name, est[key], comment) for name, key, comment in extra]
-    return "\n".join(arrays) + f"""
-static void estimator_reset(up_state *s, const up_real x0[4]) {{
-    int i;
-    for (i = 0; i < 4; ++i) s->z[i] = x0[i];
-    s->z[4] = C(0.0);
-    s->z[5] = C(0.0);
-{reset}}}
-"""
-
-
-def _estimator_c(est: dict[str, Any], record: dict[str, Any], ny: int) -> str:
-    if est["kind"] == "steady_kalman":
-        return "\n".join([
-            "/* Kalman filter at steady state (fixed gain K, from the discrete Riccati\n"
-            "   equation) on the linearised robot:\n"
-            "   z' = Ad z + Bd u, z += K (y - C z - D u - y0). */",
-            _linear_model(est, ny, extra=[("KG", "K", f"K, 6 x {ny}")]),
-            f"""
-void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x_hat[4]) {{
-    up_real z[6], nu[{ny}], v;
-    int i, j;
-    for (i = 0; i < 6; ++i) {{
-        v = C(0.0);
-        for (j = 0; j < 6; ++j) v += AD[i * 6 + j] * s->z[j];
-        z[i] = v + BD[i] * u;
-    }}
-    for (i = 0; i < {ny}; ++i) {{
-        v = C(0.0);
-        for (j = 0; j < 6; ++j) v += CM[i * 6 + j] * z[j];
-        nu[i] = y[i] - (v + DM[i] * u + Y0[i]);
-    }}
-    for (i = 0; i < 6; ++i) {{
-        v = C(0.0);
-        for (j = 0; j < {ny}; ++j) v += KG[i * {ny} + j] * nu[j];
-        s->z[i] = z[i] + v;
-    }}
-    for (i = 0; i < 4; ++i) x_hat[i] = s->z[i];
-}}
-"""])
-    if est["kind"] == "kalman":
-        return "\n".join([
-            "/* Kalman filter on the linearised robot, discretised at dt (ZOH):\n"
-            "   z' = Ad z + Bd u,  y = C z + D u + y0. Joseph-form batch update. */",
-            _linear_model(est, ny, extra=[("QN", "Q", "Q, 6 x 6"), ("RN", "R", f"R, {ny} x {ny}"),
-                                          ("P0", "P0", "P0, 6 x 6")],
-                          reset="    for (i = 0; i < 36; ++i) s->P[i] = P0[i];\n"),
-            f"""
-/* x = A^-1 b for the small symmetric S (Gaussian elimination, partial pivoting). */
-static void solve(up_real A[{ny * ny}], up_real b[{ny * 6}]) {{
-    int i, j, k, c, pivot;
-    for (k = 0; k < {ny}; ++k) {{
-        pivot = k;
-        for (i = k + 1; i < {ny}; ++i)
-            if (UP_FABS(A[i * {ny} + k]) > UP_FABS(A[pivot * {ny} + k])) pivot = i;
-        if (pivot != k) {{
-            for (j = 0; j < {ny}; ++j) {{
-                up_real t = A[k * {ny} + j]; A[k * {ny} + j] = A[pivot * {ny} + j];
-                A[pivot * {ny} + j] = t;
-            }}
-            for (c = 0; c < 6; ++c) {{
-                up_real t = b[k * 6 + c]; b[k * 6 + c] = b[pivot * 6 + c]; b[pivot * 6 + c] = t;
-            }}
-        }}
-        for (i = k + 1; i < {ny}; ++i) {{
-            up_real f = A[i * {ny} + k] / A[k * {ny} + k];
-            for (j = k; j < {ny}; ++j) A[i * {ny} + j] -= f * A[k * {ny} + j];
-            for (c = 0; c < 6; ++c) b[i * 6 + c] -= f * b[k * 6 + c];
-        }}
-    }}
-    for (k = {ny} - 1; k >= 0; --k) {{
-        for (c = 0; c < 6; ++c) {{
-            up_real v = b[k * 6 + c];
-            for (j = k + 1; j < {ny}; ++j) v -= A[k * {ny} + j] * b[j * 6 + c];
-            b[k * 6 + c] = v / A[k * {ny} + k];
-        }}
-    }}
-}}
-
-void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x_hat[4]) {{
-    up_real z[6], T[36], P[36], S[{ny * ny}], PCt[{6 * ny}], Kt[{ny * 6}], K[{6 * ny}];
-    up_real IKH[36], nu[{ny}], v;
-    int i, j, k;
-    for (i = 0; i < 6; ++i) {{                          /* predict */
-        v = C(0.0);
-        for (j = 0; j < 6; ++j) v += AD[i * 6 + j] * s->z[j];
-        z[i] = v + BD[i] * u;
-    }}
-    for (i = 0; i < 6; ++i)
-        for (j = 0; j < 6; ++j) {{
-            v = C(0.0);
-            for (k = 0; k < 6; ++k) v += AD[i * 6 + k] * s->P[k * 6 + j];
-            T[i * 6 + j] = v;
-        }}
-    for (i = 0; i < 6; ++i)
-        for (j = 0; j < 6; ++j) {{
-            v = C(0.0);
-            for (k = 0; k < 6; ++k) v += T[i * 6 + k] * AD[j * 6 + k];
-            P[i * 6 + j] = v + QN[i * 6 + j];
-        }}
-    for (i = 0; i < 6; ++i)
-        for (j = 0; j < i; ++j)
-            P[i * 6 + j] = P[j * 6 + i] = C(0.5) * (P[i * 6 + j] + P[j * 6 + i]);
-    for (i = 0; i < {ny}; ++i) {{                       /* innovation */
-        v = C(0.0);
-        for (j = 0; j < 6; ++j) v += CM[i * 6 + j] * z[j];
-        nu[i] = y[i] - (v + DM[i] * u + Y0[i]);
-    }}
-    for (i = 0; i < 6; ++i)                             /* P C^T */
-        for (j = 0; j < {ny}; ++j) {{
-            v = C(0.0);
-            for (k = 0; k < 6; ++k) v += P[i * 6 + k] * CM[j * 6 + k];
-            PCt[i * {ny} + j] = v;
-        }}
-    for (i = 0; i < {ny}; ++i)                          /* S = C P C^T + R */
-        for (j = 0; j < {ny}; ++j) {{
-            v = C(0.0);
-            for (k = 0; k < 6; ++k) v += CM[i * 6 + k] * PCt[k * {ny} + j];
-            S[i * {ny} + j] = v + RN[i * {ny} + j];
-        }}
-    for (i = 0; i < {ny}; ++i)
-        for (j = 0; j < 6; ++j) Kt[i * 6 + j] = PCt[j * {ny} + i];
-    solve(S, Kt);                                       /* K^T = S^-1 (P C^T)^T */
-    for (i = 0; i < 6; ++i)
-        for (j = 0; j < {ny}; ++j) K[i * {ny} + j] = Kt[j * 6 + i];
-    for (i = 0; i < 6; ++i)                             /* I - K C */
-        for (j = 0; j < 6; ++j) {{
-            v = C(0.0);
-            for (k = 0; k < {ny}; ++k) v += K[i * {ny} + k] * CM[k * 6 + j];
-            IKH[i * 6 + j] = (i == j ? C(1.0) : C(0.0)) - v;
-        }}
-    for (i = 0; i < 6; ++i)                             /* (I - KC) P (I - KC)^T + K R K^T */
-        for (j = 0; j < 6; ++j) {{
-            v = C(0.0);
-            for (k = 0; k < 6; ++k) v += IKH[i * 6 + k] * P[k * 6 + j];
-            T[i * 6 + j] = v;
-        }}
-    for (i = 0; i < 6; ++i)
-        for (j = 0; j < 6; ++j) {{
-            up_real a = C(0.0), b = C(0.0);
-            for (k = 0; k < 6; ++k) a += T[i * 6 + k] * IKH[j * 6 + k];
-            for (k = 0; k < {ny}; ++k) {{
-                up_real kr = C(0.0);
-                int m;
-                for (m = 0; m < {ny}; ++m) kr += K[i * {ny} + m] * RN[m * {ny} + k];
-                b += kr * K[j * {ny} + k];
-            }}
-            s->P[i * 6 + j] = a + b;
-        }}
-    for (i = 0; i < 6; ++i)
-        for (j = 0; j < i; ++j)
-            s->P[i * 6 + j] = s->P[j * 6 + i] = C(0.5) * (s->P[i * 6 + j] + s->P[j * 6 + i]);
-    for (i = 0; i < 6; ++i) {{
-        v = C(0.0);
-        for (j = 0; j < {ny}; ++j) v += K[i * {ny} + j] * nu[j];
-        s->z[i] = z[i] + v;
-    }}
-    for (i = 0; i < 4; ++i) x_hat[i] = s->z[i];
-}}
-"""])
-    enc = record["encoder"]
-    if enc is None:
-        position = "    (void)s; (void)y;  /* no encoder: the position is not known */"
-    else:
-        measure = ("y[3]" if enc["mount"] == "rail"
-                   else f"C({_f(enc['wheel_radius'])}) * (y[3] - s->angle)")
-        position = (f"    up_real x, alpha;\n"
-                    f"    if (!isfinite(y[3])) return;  /* no reading: position held */\n"
-                    f"    x = {measure};\n"
-                    f"    alpha = VF / (VF + C(UP_DT));\n"
-                    f"    s->pv = alpha * s->pv + (C(1.0) - alpha) * (x - s->px) / C(UP_DT);\n"
-                    f"    s->px = x;")
-    return f"""/* TiltKalman (TKJ Electronics' filter, radians): angle and gyro bias; x, x_dot
-   from the encoder through a first-order velocity filter. */
-static const up_real QA = {_f(est['q_angle'])};  /* rad^2/s */
-static const up_real QB = {_f(est['q_bias'])};  /* rad^2/s^3 */
-static const up_real RM = {_f(est['r_measure'])};  /* rad^2 */
-static const up_real VF = {_f(est['velocity_filter'])};  /* s */
-
-static void estimator_reset(up_state *s, const up_real x0[4]) {{
-    s->angle = x0[2]; s->bias = C(0.0); s->rate = x0[3];
-    s->P2[0] = s->P2[1] = s->P2[2] = s->P2[3] = C(0.0);
-    s->px = x0[0]; s->pv = x0[1];
-}}
-
-static void position(up_state *s, const up_real y[UP_NY]) {{
-{position}
-}}
-
-void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x_hat[4]) {{
-    up_real gyro = isfinite(y[2]) ? y[2] : s->rate + s->bias;
-    up_real *P = s->P2;
-    (void)u;
-    s->rate = gyro - s->bias;
-    s->angle += C(UP_DT) * s->rate;
-    P[0] += C(UP_DT) * (C(UP_DT) * P[3] - P[1] - P[2] + QA);
-    P[1] -= C(UP_DT) * P[3];
-    P[2] -= C(UP_DT) * P[3];
-    P[3] += QB * C(UP_DT);
-    if (isfinite(y[0]) && isfinite(y[1])) {{
-        up_real S = P[0] + RM, K0 = P[0] / S, K1 = P[2] / S;
-        up_real innovation = UP_ATAN2(y[0], y[1]) - s->angle;
-        up_real P00 = P[0], P01 = P[1];
-        s->angle += K0 * innovation;
-        s->bias += K1 * innovation;
-        P[0] -= K0 * P00;
-        P[1] -= K0 * P01;
-        P[2] -= K1 * P00;
-        P[3] -= K1 * P01;
-    }}
-    position(s, y);
-    x_hat[0] = s->px; x_hat[1] = s->pv; x_hat[2] = s->angle; x_hat[3] = s->rate;
-}}
-"""
-
-
 def _controller_c(ctl: dict[str, Any]) -> str:
     if ctl["kind"] == "state_feedback":
         K = ctl["K"]
         sum_terms = "\n".join(f"    acc = acc + x[{n}] * K[{n}];" for n in range(1, len(K)))
-        return (_array("K", K, "the gain: u = offset - K x (N or N*m per state unit)")
-                + f"""static const up_real OFFSET = {_f(ctl['offset'])};  /* u_eq + K x_ref */
+        return (c_array("K", K, "the gain: u = offset - K x (N or N*m per state unit)")
+                + f"""static const up_real OFFSET = {c_number(ctl['offset'])};  /* u_eq + K x_ref */
 
 static void law_reset(up_state *s) {{ (void)s; }}
 
@@ -407,12 +171,14 @@ static up_real law_step(up_state *s, const up_real x[4], up_real lo, up_real hi)
                      "    s->integral = clip(s->integral + inc, ILO, IHI);")
     return f"""/* PID on x[{ctl['state_index']}] (derivative {ctl['derivative']} on the measurement,
    anti-windup {ctl['anti_windup']}); the integrator holds the integral term. */
-static const up_real KP = {_f(ctl['kp'])}, KI = {_f(ctl['ki'])}, KD = {_f(ctl['kd'])};
-static const up_real SETPOINT = {_f(ctl['setpoint'])};
-static const up_real TF = {_f(ctl['filter_time'])};  /* s, derivative filter */
-static const up_real TT = {_f(ctl['tracking_time'])};  /* s, back-calculation */
-static const up_real OUT_LO = {_f(lo)}, OUT_HI = {_f(hi)};
-static const up_real ILO = {_f(ilo)}, IHI = {_f(ihi)};
+static const up_real KP = {c_number(ctl['kp'])};
+static const up_real KI = {c_number(ctl['ki'])};
+static const up_real KD = {c_number(ctl['kd'])};
+static const up_real SETPOINT = {c_number(ctl['setpoint'])};
+static const up_real TF = {c_number(ctl['filter_time'])};  /* s, derivative filter */
+static const up_real TT = {c_number(ctl['tracking_time'])};  /* s, back-calculation */
+static const up_real OUT_LO = {c_number(lo)}, OUT_HI = {c_number(hi)};
+static const up_real ILO = {c_number(ilo)}, IHI = {c_number(ihi)};
 
 static void law_reset(up_state *s) {{
     s->integral = C(0.0); s->y_prev = C(0.0); s->d_rate = C(0.0); s->has_prev = 0;
@@ -447,16 +213,16 @@ static up_real mapper_expected(const up_state *s, up_real u) {
 }
 """
     return f"""/* PWM mapper: the inverse of the DC motor model (n motors, battery measured). */
-static const up_real NM = {_f(float(pwm['motors']))};
-static const up_real RES = {_f(pwm['resistance'])};  /* ohm */
-static const up_real KT = {_f(pwm['torque_constant'])};  /* N*m/A at the output */
-static const up_real ETA = {_f(pwm['efficiency'])};
-static const up_real TC = {_f(pwm['friction_torque'])};  /* N*m */
-static const up_real ILIM = {_f(pwm['current_limit'])};  /* A */
-static const up_real DB = {_f(pwm['deadband'])};  /* duty */
+static const up_real NM = {c_number(float(pwm['motors']))};
+static const up_real RES = {c_number(pwm['resistance'])};  /* ohm */
+static const up_real KT = {c_number(pwm['torque_constant'])};  /* N*m/A at the output */
+static const up_real ETA = {c_number(pwm['efficiency'])};
+static const up_real TC = {c_number(pwm['friction_torque'])};  /* N*m */
+static const up_real ILIM = {c_number(pwm['current_limit'])};  /* A */
+static const up_real DB = {c_number(pwm['deadband'])};  /* duty */
 static const up_real RB = C(0.0);  /* the mapper's model: no battery sag */
-static const up_real WR = {_f(pwm['wheel_radius'])};  /* m */
-static const up_real V_START = {_f(pwm['battery_voltage'])};  /* V until measured */
+static const up_real WR = {c_number(pwm['wheel_radius'])};  /* m */
+static const up_real V_START = {c_number(pwm['battery_voltage'])};  /* V until measured */
 
 static up_real motor_torque(up_real V, up_real duty, up_real speed) {{
     up_real d = clip(duty, C(-1.0), C(1.0)), i, drive, torque;
@@ -509,11 +275,11 @@ static up_real guard_expected(const up_state *s, up_real u) { return mapper_expe
 """
     return f"""/* Safety: motors off when |theta| > cut-off for the hold time (latched until held
    near upright for the re-arm time), on a low battery, or on a non-finite command. */
-static const up_real CUTOFF = {_f(safety['tilt_cutoff'])};  /* rad */
-static const up_real HOLD = {_f(safety['hold_time'])};  /* s */
-static const up_real REARM_TILT = {_f(safety['rearm_tilt'])};  /* rad */
-static const up_real REARM_TIME = {_f(safety['rearm_time'])};  /* s */
-static const up_real LOW_BATTERY = {_f(safety['low_battery'])};  /* V (0: none) */
+static const up_real CUTOFF = {c_number(safety['tilt_cutoff'])};  /* rad */
+static const up_real HOLD = {c_number(safety['hold_time'])};  /* s */
+static const up_real REARM_TILT = {c_number(safety['rearm_tilt'])};  /* rad */
+static const up_real REARM_TIME = {c_number(safety['rearm_time'])};  /* s */
+static const up_real LOW_BATTERY = {c_number(safety['low_battery'])};  /* V (0: none) */
 
 static void guard_reset(up_state *s) {{
     mapper_reset(s);
@@ -553,7 +319,7 @@ static up_real guard_expected(const up_state *s, up_real u) {{
 
 def _loop_c(record: dict[str, Any], pwm: dict[str, Any] | None,
             safety: dict[str, Any] | None) -> str:
-    x0 = ", ".join(_f(v) for v in record["x0"])
+    x0 = ", ".join(c_number(v) for v in record["x0"])
     voltage = f"s->voltage = {'V_START' if pwm else 'C(0.0)'};"
     return f"""/* the loop */
 static const up_real X0_DEFAULT[4] = {{{x0}}};  /* the config's initial state */
