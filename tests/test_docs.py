@@ -28,7 +28,7 @@ def test_the_docs_have_a_tutorial_a_how_to_and_the_conventions() -> None:
                     "export"):
         assert f"`upright {command}`" in how_to, command
     tutorial = (DOCS / "tutorial.md").read_text()
-    order = ["The model", "unstable", "PID", "LQR", "Estimation", "real robot"]
+    order = ["The model", "unstable", "PID", "LQR", "Estimation", "real robot", "On the robot"]
     places = [tutorial.index(heading) for heading in order]
     assert places == sorted(places)  # the seed's order
 
