@@ -272,3 +272,38 @@ def test_runtime_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     base = parse_config(SEED)
     with pytest.raises(ParameterError, match="rate = 100.0: expected the simulated robot's"):
         Runtime(seed_backend(base), None, None, rate=100.0)
+
+
+def test_deadlines_are_absolute_so_slow_ticks_do_not_drift() -> None:
+    config = parse_config(SEED)
+    suite = config.sensors()
+    dt = 0.005
+
+    def runtime_with(periods: float) -> Any:
+        clock = VirtualClock()
+
+        class Busy(Slow):
+            def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+                self.clock.advance(self.periods * dt)  # every tick takes this long
+                return self.inner.step(x_hat, dt, bounds)
+
+        law = Busy(config.controller("lqr"), clock, at=0, periods=periods)
+        return Runtime(seed_backend(config, sensors=suite), config.estimator("ekf", suite, 200.0),
+                       law, rate=200.0, x0=config.scenario.x0, clock=clock).run(1.0)
+
+    steady = runtime_with(0.8)  # 80% of the period busy: every tick on its deadline
+    assert steady.ticks == 200 and np.all(steady.lateness == 0.0)
+    np.testing.assert_allclose(steady.period[1:], dt, rtol=0, atol=1e-12)
+    late = runtime_with(1.25)  # 125%: each tick later than the last, until the watchdog
+    assert np.all(np.diff(late.lateness[1:]) > 0)
+    assert late.reason.startswith("cycle overrun") and late.ticks == 9
+
+
+def test_the_hardware_packages_are_imported_only_when_a_driver_is_used() -> None:
+    code = ("import sys, upright, upright.runtime, upright.drivers, upright.drivers.mpu6050, "
+            "upright.drivers.gpio, upright.drivers.battery, upright.cli; "
+            "print(sorted(m for m in ('smbus2', 'gpiozero', 'lgpio', 'pigpio') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
