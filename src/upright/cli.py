@@ -15,6 +15,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -229,15 +230,26 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
     timing = result.timing()
     if args.json:
-        print(json.dumps({"timing": timing, "reason": result.reason, "stopped": result.stopped,
-                          "events": result.events, "log": args.log},
-                         allow_nan=True).replace("NaN", "null"))
+        print(json.dumps(_no_nan({"timing": timing, "reason": result.reason,
+                                  "stopped": result.stopped, "events": result.events,
+                                  "log": args.log}), allow_nan=False))
     else:
         console = Console()
         console.print(timing_table(timing, virtual=args.virtual))
         console.print(f"  {result.reason}")
         console.print(f"  wrote {args.log}")
     return EXIT_FAILED if result.stopped else EXIT_OK
+
+
+def _no_nan(value: Any) -> Any:
+    """JSON has no nan: null where a number is undefined (a period of a one-tick run)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_no_nan(v) for v in value]
+    return value
 
 
 def _compare(args: argparse.Namespace, log: _Log) -> int:
