@@ -115,7 +115,7 @@ def test_the_hobby_robot_recovers_from_a_push_to_10_degrees() -> None:
     mapper = PwmMapper(StateFeedback.from_design(design), h.motor, battery.open_circuit,
                        h.robot.wheel_radius, h.motors)
     run = simulate(h.robot, Safety(mapper), x0=[0, 0, 0, 0], duration=6.0, rate=h.rate,
-                   sensors=suite, estimator=ekf, seed=1, disturbances=[Push(1.0, 0.3)],
+                   sensors=suite, estimator=ekf, seed=1, disturbances=[Push(1.0, 0.7)],
                    actuator=MotorDrive(h.motor, battery, h.robot.wheel_radius, h.motors))
     m = metrics(run)
     assert not run.fell
@@ -193,3 +193,45 @@ def test_every_design_works_on_the_duty_input() -> None:
     assert np.all(continuous.poles.real < 0) and np.all(np.abs(sampled.poles) < 1)
     np.testing.assert_allclose(np.sort_complex(placed.poles),
                                np.sort_complex(np.array([-8, -6, -2 + 1j, -2 - 1j])), rtol=1e-8)
+
+
+def test_a_motor_driven_robots_accelerometer_feels_the_motors_torque_not_the_duty() -> None:
+    """The sensors are sampled with the accelerations the drive law's torque gives (a duty of
+    0.6 is not 0.6 N·m): checked against the accelerometer's formula at three heights."""
+    from upright.sensing import SensorSampler
+    from upright.sensors import Axis, Imu
+
+    h = HOBBY
+    drive = MotorDrive(h.motor, h.battery, h.robot.wheel_radius, h.motors)
+    x = np.array([0.0, 0.3, 0.08, -0.5])
+    duty = 0.6
+    torque = MotorDrive.drive(drive.drive_params(), duty, x[1], x[2], x[3])
+    assert abs(torque - duty) > 0.1  # the mistake this test guards against would show
+    xdot = h.robot.dynamics(x, [torque])
+    for height in (0.05, 0.10, 0.15):
+        perfect = Imu(accel=Axis(0.0), gyro=Axis(0.0), height=height)
+        suite = SensorSuite(imu=perfect)
+        sampler = SensorSampler(h.robot, suite, (), np.random.default_rng(0), drive)
+        sampler.reset()
+        y = sampler.sample(0.0, x, duty, 0.005)
+        g = h.robot.gravity
+        a_fwd = xdot[1] * math.cos(x[2]) - height * xdot[3] + g * math.sin(x[2])
+        a_up = -xdot[1] * math.sin(x[2]) - height * x[3] ** 2 + g * math.cos(x[2])
+        assert y[0] == pytest.approx(a_fwd, abs=1e-9) and y[1] == pytest.approx(a_up, abs=1e-9)
+
+
+@pytest.mark.parametrize("height", [0.08, 0.10, 0.15])
+def test_the_hobby_ekf_holds_the_robot_with_the_imu_near_its_centre_of_mass(
+        height: float) -> None:
+    from upright.config import parse_config
+
+    config = parse_config({
+        "wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+        "sensors": {"imu": {"height": height},
+                    "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
+                                "wheel_radius": 0.04}},
+        "estimator": {"force_sigma": 0.02}, "scenario": {"duration": 6.0},
+        "disturbance": [{"kind": "push", "time": 3.0, "impulse": 0.3}]})
+    run = config.run("lqr")
+    assert run.status == "completed", run.reason
+    assert metrics(run).estimation_rms[2] < math.radians(0.5)

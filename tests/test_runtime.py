@@ -155,7 +155,7 @@ def test_the_tilt_cut_off_stops_the_motors_within_a_period_and_is_logged(
     # a push it cannot recover from: past the 15° cut-off for the hold time, motors off, and
     # then the body reaches the floor
     setup = {**HOBBY, "safety": {"tilt_cutoff_deg": 15.0},
-             "disturbance": [{"kind": "push", "time": 1.0, "impulse": 0.5}],
+             "disturbance": [{"kind": "push", "time": 1.0, "impulse": 0.9}],
              "scenario": {"duration": 3.0}}
     config = parse_config(setup)
     runtime = simulated_runtime(config, virtual=True, log=tmp_path / "t.uplog")

@@ -33,11 +33,17 @@ class SensorSampler:
     through this one class."""
 
     def __init__(self, robot: Plant, sensors: SensorSuite, disturbances: Sequence[Disturbance],
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, actuator: Any = None) -> None:
         self.robot, self.sensors, self.rng = robot, sensors, rng
         self.forces = [d for d in disturbances if isinstance(d, ConstantForce | ConstantTorque)]
         self.gravity = float(robot.parameters.get("gravity", 9.81))
-        self._accel = kernels(type(robot).accel).accel
+        compiled = kernels(type(robot).accel, getattr(actuator, "drive", None))
+        self._accel = compiled.accel
+        # an actuator with a drive law (DC motors): its held command is a duty, and the plant's
+        # input is the torque the law gives at this state
+        self._drive = compiled.drive if getattr(actuator, "drive", None) is not None else None
+        self._q = (np.asarray(actuator.drive_params(), dtype=np.float64)
+                   if self._drive is not None else None)
         self._p = robot.kernel_params
 
     def reset(self) -> None:
@@ -47,7 +53,9 @@ class SensorSampler:
     def sample(self, t: float, x: FloatArray, u_prev: float, dt: float) -> FloatArray:
         """The measurement vector at time t of the true state x."""
         Qx, Qth = self._generalised_forces(t, x) if self.forces else (0.0, 0.0)
-        xdd, thdd = self._accel(self._p, x[1], x[2], x[3], u_prev, Qx, Qth)
+        u = (u_prev if self._drive is None
+             else float(self._drive(self._q, u_prev, x[1], x[2], x[3])))
+        xdd, thdd = self._accel(self._p, x[1], x[2], x[3], u, Qx, Qth)
         xdot = np.array([x[1], xdd, x[3], thdd])
         return self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng)
 
@@ -70,7 +78,7 @@ class SenseEstimate:
 
     def __init__(self, robot: Plant, sensors: SensorSuite | None, estimator: Any,
                  disturbances: Sequence[Disturbance], rate: float, N: int,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, actuator: Any = None) -> None:
         if sensors is None:
             raise ParameterError("sensors", None, "a SensorSuite when an estimator is given")
         if not isinstance(sensors, SensorSuite):
@@ -84,7 +92,7 @@ class SenseEstimate:
         if not (hasattr(estimator, "reset") and hasattr(estimator, "step")):
             raise ParameterError("estimator", estimator, "an Estimator (reset(x0), step())")
         self.robot, self.sensors, self.estimator = robot, sensors, estimator
-        self.sampler = SensorSampler(robot, sensors, disturbances, rng)
+        self.sampler = SensorSampler(robot, sensors, disturbances, rng, actuator)
         self.channels = sensors.channels
         self.y = np.full((N, len(self.channels)), np.nan)
         self.x_true = np.full((N, 4), np.nan)

@@ -184,7 +184,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         if B != 1:
             raise ParameterError("x0", f"{B} robots", "one robot when sensors and an estimator "
                                  "are simulated")
-        sensing = SenseEstimate(plants[0], sensors, estimator, disturbances, rate, N, rng)
+        sensing = SenseEstimate(plants[0], sensors, estimator, disturbances, rate, N, rng,
+                                actuator)
 
     # -- records ------------------------------------------------------------------------------
     X = X0.copy()

@@ -70,7 +70,7 @@ class SimulatedBackend:
         """Compile the sampler's and the integrator's kernels now, on scratch copies, so that
         the first tick of a real-time run is not late by the compile time."""
         scratch = SensorSampler(self.robot, copy.deepcopy(self.sensors), self.disturbances,
-                                np.random.default_rng(0))
+                                np.random.default_rng(0), self.actuator)
         scratch.reset()
         scratch.sample(0.0, self.x0.copy(), 0.0, self.dt)
         X = self.x0[np.newaxis].copy()
@@ -96,7 +96,8 @@ class SimulatedBackend:
         self._stopped = False
         self._q = self._drive_params()  # read before the reset, as the simulator does
         self.actuator.reset(self.rng)
-        self.sampler = SensorSampler(self.robot, self.sensors, self.disturbances, self.rng)
+        self.sampler = SensorSampler(self.robot, self.sensors, self.disturbances, self.rng,
+                                     self.actuator)
         self.sampler.reset()
 
     @property
