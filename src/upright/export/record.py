@@ -6,8 +6,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
 from upright.config import DesignConfig
 from upright.controllers import PID, StateFeedback
 from upright.errors import ConfigError
@@ -49,7 +47,7 @@ def design_record(config: DesignConfig, controller: str = "lqr",
     mapper = inner if isinstance(inner, PwmMapper) else None
     core = mapper.inner if mapper is not None else inner
     bounds = (config.actuator.bounds(1) if config.actuator is not None else None)
-    record["bounds"] = ([_num(bounds.lower[0]), _num(bounds.upper[0])] if bounds is not None
+    record["bounds"] = ([float(bounds.lower[0]), float(bounds.upper[0])] if bounds is not None
                         else [-math.inf, math.inf])
     record["controller"] = _controller(controller, core)
     record["estimator"] = _estimator(kind, config.estimator(kind, suite, rate))
@@ -57,17 +55,13 @@ def design_record(config: DesignConfig, controller: str = "lqr",
         "motors": mapper.motors, "resistance": mapper.motor.resistance,
         "torque_constant": mapper.motor.torque_constant, "efficiency": mapper.motor.efficiency,
         "friction_torque": mapper.motor.friction_torque,
-        "current_limit": _num(mapper.motor.current_limit), "deadband": mapper.motor.deadband,
+        "current_limit": float(mapper.motor.current_limit), "deadband": mapper.motor.deadband,
         "battery_voltage": mapper.voltage, "wheel_radius": mapper.wheel_radius}
     record["safety"] = None if safety is None else {
         "tilt_cutoff": safety.tilt_cutoff, "hold_time": safety.hold_time,
         "rearm_tilt": safety.rearm_tilt, "rearm_time": safety.rearm_time,
         "low_battery": safety.low_battery}
     return record
-
-
-def _num(value: float) -> float:
-    return float(value)
 
 
 def _controller(name: str, law: Any) -> dict[str, Any]:
@@ -102,7 +96,3 @@ def _estimator(kind: str, filt: Any) -> dict[str, Any]:
             "r_measure": filt.r_measure,
             "velocity_filter": filt._position.velocity_filter}
 
-
-def as_array(value: Any) -> np.ndarray:
-    """A record's matrix as an array."""
-    return np.asarray(value, dtype=np.float64)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +76,8 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Any, controller:
     meta = {"label": label, "robot": config.robot.parameters,
             "plant": type(config.robot).__name__,
             "input": "duty" if config.drive is not None else "force",
-            "force_limit": float(bounds.upper[0]) if float(bounds.upper[0]) < 1e300 else None,
+            "force_limit": (float(bounds.upper[0]) if math.isfinite(bounds.upper[0])
+                            else None),
             "disturbances": [describe(d) for d in config.scenario.disturbances]}
     return Runtime(backend, estimator, config.controller(controller), rate=runtime_rate(config),
                    x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
