@@ -113,9 +113,10 @@ class HardwareBackend:
         self._stopped = False
 
     def start(self) -> None:
-        """Motors off, then the IMU configured and calibrated."""
+        """Motors off, then the IMU configured and calibrated; commands are taken again."""
         self.motors.stop()
         self.imu.start()
+        self._stopped = False
 
     def sense(self, k: int) -> FloatArray:
         """The IMU (nan if it did not answer) and the encoders' mean angle."""
