@@ -67,85 +67,44 @@ def _innovation(z: Any, y: Any, u: float, C: Any, D: Any, y0: Any) -> Any:
 
 
 @numba.njit(cache=True)
+def _mul(A: Any, B: Any, transpose_b: bool) -> Any:
+    """A B (or A Bᵀ), each element summed over k in order from 0.0, as the C sums it."""
+    n, m = A.shape[0], (B.shape[0] if transpose_b else B.shape[1])
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            v = 0.0
+            for k in range(A.shape[1]):
+                v += A[i, k] * (B[j, k] if transpose_b else B[k, j])
+            out[i, j] = v
+    return out
+
+
+@numba.njit(cache=True)
+def _symmetrise(P: Any) -> None:
+    for i in range(P.shape[0]):
+        for j in range(i):
+            P[i, j] = P[j, i] = 0.5 * (P[i, j] + P[j, i])
+
+
+@numba.njit(cache=True)
 def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any, y0: Any,
             Q: Any, R: Any) -> None:
     """One predict + Joseph-form update of z (in place) and P (in place)."""
-    n, ny = zs.shape[0], y.shape[0]
     z = _predict(zs, u, Ad, Bd)
-    T = np.empty((n, n))
-    P = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            v = 0.0
-            for k in range(n):
-                v += Ad[i, k] * Ps[k, j]
-            T[i, j] = v
-    for i in range(n):
-        for j in range(n):
-            v = 0.0
-            for k in range(n):
-                v += T[i, k] * Ad[j, k]
-            P[i, j] = v + Q[i, j]
-    for i in range(n):
-        for j in range(i):
-            P[i, j] = P[j, i] = 0.5 * (P[i, j] + P[j, i])
+    P = _mul(_mul(Ad, Ps, False), Ad, True) + Q  # Ad P Adᵀ + Q
+    _symmetrise(P)
     nu = _innovation(z, y, u, C, D, y0)
-    PCt = np.empty((n, ny))
-    for i in range(n):
-        for j in range(ny):
-            v = 0.0
-            for k in range(n):
-                v += P[i, k] * C[j, k]
-            PCt[i, j] = v
-    S = np.empty((ny, ny))
-    for i in range(ny):
-        for j in range(ny):
-            v = 0.0
-            for k in range(n):
-                v += C[i, k] * PCt[k, j]
-            S[i, j] = v + R[i, j]
-    Kt = np.empty((ny, n))
-    for i in range(ny):
-        for j in range(n):
-            Kt[i, j] = PCt[j, i]
+    PCt = _mul(P, C, True)
+    S = _mul(C, PCt, False) + R
+    Kt = PCt.T.copy()
     _solve(S, Kt)  # Kᵀ = S⁻¹ (P Cᵀ)ᵀ
-    K = np.empty((n, ny))
-    for i in range(n):
-        for j in range(ny):
-            K[i, j] = Kt[j, i]
-    IKH = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            v = 0.0
-            for k in range(ny):
-                v += K[i, k] * C[k, j]
-            IKH[i, j] = (1.0 if i == j else 0.0) - v
-    for i in range(n):
-        for j in range(n):
-            v = 0.0
-            for k in range(n):
-                v += IKH[i, k] * P[k, j]
-            T[i, j] = v
-    for i in range(n):
-        for j in range(n):
-            a = 0.0
-            b = 0.0
-            for k in range(n):
-                a += T[i, k] * IKH[j, k]
-            for k in range(ny):
-                kr = 0.0
-                for m in range(ny):
-                    kr += K[i, m] * R[m, k]
-                b += kr * K[j, k]
-            Ps[i, j] = a + b
-    for i in range(n):
-        for j in range(i):
-            Ps[i, j] = Ps[j, i] = 0.5 * (Ps[i, j] + Ps[j, i])
-    for i in range(n):
-        v = 0.0
-        for j in range(ny):
-            v += K[i, j] * nu[j]
-        zs[i] = z[i] + v
+    K = Kt.T.copy()
+    IKH = np.eye(zs.shape[0]) - _mul(K, C, False)
+    Ps[:, :] = (_mul(_mul(IKH, P, False), IKH, True)
+                + _mul(_mul(K, R, False), K, True))  # (I − KC) P (I − KC)ᵀ + K R Kᵀ
+    _symmetrise(Ps)
+    zs[:] = z + _mul(K, nu.reshape(-1, 1), False)[:, 0]
 
 
 @numba.njit(cache=True)
