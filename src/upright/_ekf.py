@@ -17,6 +17,8 @@ from typing import Any
 import numba
 import numpy as np
 
+from upright._kf import solve_in_place
+
 __all__ = ["ekf_kernel", "linear_model_kernels", "robot_model_kernels"]
 
 NZ = 6
@@ -80,32 +82,11 @@ def _quad(h: Any, P: Any) -> float:
 @numba.njit(cache=True)
 def _solve_quadratic_form(S: Any, v: Any) -> float:
     """vᵀ S⁻¹ v by Gaussian elimination with partial pivoting (S small, symmetric PD)."""
-    n = S.shape[0]
-    A = S.copy()
-    b = v.copy()
-    for col in range(n):
-        pivot = col
-        for r in range(col + 1, n):
-            if abs(A[r, col]) > abs(A[pivot, col]):
-                pivot = r
-        if pivot != col:
-            for c in range(n):
-                A[col, c], A[pivot, c] = A[pivot, c], A[col, c]
-            b[col], b[pivot] = b[pivot], b[col]
-        for r in range(col + 1, n):
-            factor = A[r, col] / A[col, col]
-            for c in range(col, n):
-                A[r, c] -= factor * A[col, c]
-            b[r] -= factor * b[col]
-    x = np.zeros(n)
-    for r in range(n - 1, -1, -1):
-        acc = b[r]
-        for c in range(r + 1, n):
-            acc -= A[r, c] * x[c]
-        x[r] = acc / A[r, r]
+    x = v.copy().reshape(-1, 1)
+    solve_in_place(S.copy(), x)
     out = 0.0
-    for i in range(n):
-        out += v[i] * x[i]
+    for i in range(v.shape[0]):
+        out += v[i] * x[i, 0]
     return out
 
 

@@ -9,11 +9,11 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["kf_step"]
+__all__ = ["kf_step", "solve_in_place", "steady_step"]
 
 
 @numba.njit(cache=True)
-def _solve(A: Any, b: Any) -> None:
+def solve_in_place(A: Any, b: Any) -> None:
     """b ← A⁻¹ b for a small A (Gaussian elimination with partial pivoting), in place."""
     n, m = A.shape[0], b.shape[1]
     for k in range(n):
@@ -98,7 +98,7 @@ def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any
     PCt = _mul(P, C, True)
     S = _mul(C, PCt, False) + R
     Kt = PCt.T.copy()
-    _solve(S, Kt)  # Kᵀ = S⁻¹ (P Cᵀ)ᵀ
+    solve_in_place(S, Kt)  # Kᵀ = S⁻¹ (P Cᵀ)ᵀ
     K = Kt.T.copy()
     IKH = np.eye(zs.shape[0]) - _mul(K, C, False)
     Ps[:, :] = (_mul(_mul(IKH, P, False), IKH, True)
