@@ -272,6 +272,16 @@ def test_runtime_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     base = parse_config(SEED)
     with pytest.raises(ParameterError, match="rate = 100.0: expected the simulated robot's"):
         Runtime(seed_backend(base), None, None, rate=100.0)
+    from upright import StateFeedback, dlqr
+    from upright.presets import HOBBY
+    from upright.pwm import PwmMapper, Safety
+
+    h = HOBBY
+    at_100_hz = StateFeedback.from_design(dlqr(h.robot.linearize(), [1, 1, 10, 1], 100.0,
+                                               dt=0.01))
+    guarded = Safety(PwmMapper(at_100_hz, h.motor, 12.0, h.robot.wheel_radius))
+    with pytest.raises(ParameterError, match="the rate the controller was designed for, 100 Hz"):
+        Runtime(seed_backend(base), None, guarded, rate=200.0)  # found under both wrappers
 
 
 def test_deadlines_are_absolute_so_slow_ticks_do_not_drift() -> None:

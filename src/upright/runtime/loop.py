@@ -137,7 +137,10 @@ class Runtime:
         backend_rate = getattr(backend, "rate", None)
         if backend_rate is not None and abs(backend_rate - self.rate) > 1e-9 * self.rate:
             raise ParameterError("rate", rate, f"the simulated robot's rate, {backend_rate} Hz")
-        design_dt = getattr(getattr(controller, "inner", controller), "dt", None)
+        law = controller
+        while hasattr(law, "inner"):  # through a safety layer and a PWM mapper to the law
+            law = law.inner
+        design_dt = getattr(law, "dt", None)
         if isinstance(design_dt, float) and abs(design_dt - self.dt) > 1e-12 * self.dt:
             raise ParameterError("rate", rate, f"the rate the controller was designed for, "
                                  f"{1.0 / design_dt:g} Hz")
