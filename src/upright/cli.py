@@ -140,7 +140,7 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
 
 
 def _animate(args: argparse.Namespace, log: _Log) -> int:
-    from upright.animation import animate, frame_times
+    from upright.animation import FORMATS, animate, frame_times
 
     if not args.fps > 0:
         raise ConfigError(f"--fps {args.fps}: expected a number > 0")
@@ -151,11 +151,11 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
             raise ConfigError(f"{name}: a batch of runs; animate takes single runs")
         runs.append(run)
     out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".gif")
-    if out.suffix.lower() not in (".gif", ".mp4"):
+    if out.suffix.lower() not in FORMATS:
         raise ConfigError(f"--out {out}: expected a file ending in .gif or .mp4")
-    log.detail(f"{len(runs)} run(s), {len(frame_times(runs, args.fps))} frames")
-    path = animate(runs, out, fps=args.fps)
     frames = len(frame_times(runs, args.fps))
+    log.detail(f"{len(runs)} run(s), {frames} frames")
+    path = animate(runs, out, fps=args.fps)
     if args.json:
         print(json.dumps({"file": str(path), "frames": frames, "fps": args.fps}))
     else:

@@ -46,7 +46,8 @@ def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual:
     clock: Clock = VirtualClock() if virtual else RealClock(tables.runtime.spin)
     kind = estimator or tables.estimator.kind
     return _runtime(config, backend, config.estimator(kind, suite, rate), controller, clock,
-                    log, x0=list(scenario.x0), label=f"{controller} (runtime, simulated)")
+                    log, rate=rate, x0=list(scenario.x0),
+                    label=f"{controller} (runtime, simulated)")
 
 
 def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
@@ -64,12 +65,13 @@ def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
     assert suite is not None
     backend: HardwareBackend = build_backend(tables.hardware)
     return _runtime(config, backend, config.estimator(tables.estimator.kind, suite, rate),
-                    controller, RealClock(tables.runtime.spin), log, x0=[0.0] * 4,
+                    controller, RealClock(tables.runtime.spin), log, rate=rate, x0=[0.0] * 4,
                     label=f"{controller} (robot)")
 
 
 def _runtime(config: DesignConfig, backend: Backend, estimator: Any, controller: str,
-             clock: Clock, log: str | Path | None, *, x0: list[float], label: str) -> Runtime:
+             clock: Clock, log: str | Path | None, *, rate: float, x0: list[float],
+             label: str) -> Runtime:
     assert config.scenario is not None and config.tables is not None
     t = config.tables.runtime
     bounds = backend.bounds()
@@ -79,7 +81,7 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Any, controller:
             "force_limit": (float(bounds.upper[0]) if math.isfinite(bounds.upper[0])
                             else None),
             "disturbances": [describe(d) for d in config.scenario.disturbances]}
-    return Runtime(backend, estimator, config.controller(controller), rate=runtime_rate(config),
+    return Runtime(backend, estimator, config.controller(controller), rate=rate,
                    x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
                    log=log, block_rows=t.block_rows, meta=meta)
 
