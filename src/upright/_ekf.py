@@ -1,25 +1,27 @@
 """The extended Kalman filter's step, compiled: one implementation for every filter model.
 
-A model is five plain functions of (z, u, dt or nothing, prm) — f, F, h, H and impulse — that
-numba compiles; :func:`ekf_kernel` closes the step over them (closures keep the call cheap:
-passing functions as arguments costs ~10 µs a call). The robot's model uses the plant's own
-``accel`` and closed-form Jacobian, so the EKF, the simulator and ``Robot.dynamics`` share one
-source of physics.
+A model is five module-level functions of (z, u, dt or nothing, prm) — :func:`model_f`,
+:func:`model_F`, :func:`model_h`, :func:`model_H` and :func:`model_impulse` — that branch on the
+model's kind, ``prm[0]`` (:data:`ROBOT_MODEL`: the plant's own ``accel``, RK4 and closed-form
+Jacobian, so the EKF, the simulator and ``Robot.dynamics`` share one source of physics;
+:data:`LINEAR_MODEL`: z' = Ad z + Bd u). Every function is cached on disk (``cache=True``): no
+process after the first compiles them. ``prm`` is one tuple type for both kinds
+(:func:`robot_prm`, :func:`linear_prm`), so one compiled step serves every filter.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from functools import cache
 from typing import Any
 
 import numba
 import numpy as np
 
+from upright._integrate import PASS, plant_accel, plant_jacobian, substeps
 from upright._kf import solve_in_place
 
-__all__ = ["ekf_kernel", "linear_model_kernels", "robot_model_kernels"]
+__all__ = ["LINEAR_MODEL", "ROBOT_MODEL", "ekf_step", "linear_prm", "model_F", "model_H",
+           "model_f", "model_h", "model_impulse", "robot_prm"]
 
 NZ = 6
 ENC_NONE, ENC_MOTOR, ENC_RAIL = 0, 1, 2
@@ -114,145 +116,145 @@ def _is_positive_definite(P: Any) -> bool:
     return True
 
 
-@cache
-def robot_model_kernels(accel: Callable[..., Any], jacobian: Callable[..., Any]
-                        ) -> tuple[Callable[..., Any], ...]:
-    """f, F, h, H, impulse of the robot with an IMU (+ encoder); prm = (p, meas, substeps) with
-    meas = [imu height, g, encoder kind, wheel radius, centre-of-mass height]."""
-    acc = numba.njit(accel)
-    jac = numba.njit(jacobian)
+ROBOT_MODEL, LINEAR_MODEL = 0, 1
 
-    @numba.njit
-    def deriv(p: Any, v: float, th: float, om: float, F: float) -> tuple[float, float]:
-        return acc(p, v, th, om, F, 0.0, 0.0)  # type: ignore[no-any-return]
 
-    @numba.njit
-    def f(z: Any, u: float, dt: float, prm: Any) -> Any:
-        p, _, substeps = prm
-        x, v, th, om = z[0], z[1], z[2], z[3]
-        h = dt / substeps
-        for _ in range(substeps):
-            a1, b1 = deriv(p, v, th, om, u)
-            v2, th2, om2 = v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1
-            a2, b2 = deriv(p, v2, th2, om2, u)
-            v3, th3, om3 = v + 0.5 * h * a2, th + 0.5 * h * om2, om + 0.5 * h * b2
-            a3, b3 = deriv(p, v3, th3, om3, u)
-            v4, th4, om4 = v + h * a3, th + h * om3, om + h * b3
-            a4, b4 = deriv(p, v4, th4, om4, u)
-            x = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-            th = th + h / 6.0 * (om + 2.0 * om2 + 2.0 * om3 + om4)
-            v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            om = om + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-        out = np.empty(NZ)
-        out[0], out[1], out[2], out[3], out[4], out[5] = x, v, th, om, z[4], 0.0
+def robot_prm(plant_kind: int, p: Any, meas: Any, substeps: int) -> tuple[Any, ...]:
+    """The parameters of the robot's model with an IMU (+ encoder): meas = [imu height, g,
+    encoder kind, wheel radius, centre-of-mass height]; f integrates over ``substeps``."""
+    none2 = np.zeros((1, 1))
+    return (ROBOT_MODEL, int(plant_kind), np.ascontiguousarray(p, dtype=np.float64),
+            np.ascontiguousarray(meas, dtype=np.float64), int(substeps), none2, none2, none2,
+            none2, np.zeros(1), _NO_DISTURBANCE, np.zeros((1, 1, 4)), np.zeros(1))
+
+
+def linear_prm(Ad: Any, Bd: Any, C: Any, D: Any, y0: Any) -> tuple[Any, ...]:
+    """The parameters of z' = Ad z + Bd u, y = C z + D u + y0."""
+    def a(M: Any) -> Any:
+        return np.ascontiguousarray(M, dtype=np.float64)
+
+    return (LINEAR_MODEL, 0, np.zeros(1), np.zeros(5), 1, a(Ad), a(Bd), a(C), a(D), a(y0),
+            _NO_DISTURBANCE, np.zeros((1, 1, 4)), np.zeros(1))
+
+
+_NO_DISTURBANCE = (np.zeros((0, 2)), np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((0, 2)),
+                   np.zeros((0, 1)), np.zeros(0, dtype=np.int64), np.zeros((0, 1)),
+                   np.zeros((0, 1)))
+
+
+@numba.njit(cache=True)
+def _deriv(pk: int, p: Any, v: float, th: float, om: float, F: float) -> tuple[float, float]:
+    return plant_accel(pk, p, v, th, om, F, 0.0, 0.0)  # type: ignore[no-any-return]  # numba dispatcher
+
+
+@numba.njit(cache=True)
+def model_f(z: Any, u: float, dt: float, prm: Any) -> Any:
+    """z one period later: Ad z + Bd u, or the plant's RK4 (the simulator's own
+    :func:`~upright._integrate.substeps`) under the held force u; the bias carries over and
+    the new period's disturbance has mean 0."""
+    if prm[0] == LINEAR_MODEL:
+        out = _matvec(prm[5], z)
+        for i in range(out.shape[0]):
+            out[i] += prm[6][i, 0] * u
         return out
+    pk, p, n = prm[1], prm[2], prm[4]
+    s = z[:4].copy()
+    substeps(pk, PASS, p, s, u, 0, n, dt / n, math.inf, 0, prm[10], prm[11], prm[12])
+    out = np.empty(NZ)
+    out[0], out[1], out[2], out[3], out[4], out[5] = s[0], s[1], s[2], s[3], z[4], 0.0
+    return out
 
-    @numba.njit
-    def F(z: Any, u: float, dt: float, prm: Any) -> Any:
-        p = prm[0]
-        A = np.zeros((4, 4))
-        B = np.zeros((4, 1))
-        jac(p, z[1], z[2], z[3], u, A, B)
-        for i in range(4):
-            for j in range(4):
-                A[i, j] *= dt
-        Ad = A
-        Ad2 = _matmul(Ad, Ad)
-        out = np.eye(NZ)
-        for i in range(4):
-            for j in range(4):
-                out[i, j] += Ad[i, j] + 0.5 * Ad2[i, j]
-        out[5, 5] = 0.0
-        return out
 
-    @numba.njit
-    def h(z: Any, u: float, prm: Any) -> Any:
-        p, meas, _ = prm
-        height, g, kind, r = meas[0], meas[1], int(meas[2]), meas[3]
-        xdd, thdd = deriv(p, z[1], z[2], z[3], u + z[5])
-        s, c = math.sin(z[2]), math.cos(z[2])
-        out = np.empty(3 if kind == ENC_NONE else 4)
-        out[0] = xdd * c - height * thdd + g * s
-        out[1] = -xdd * s - height * z[3] * z[3] + g * c
-        out[2] = z[3] + z[4]
-        if kind == ENC_MOTOR:
-            out[3] = z[0] / r + z[2]
-        elif kind == ENC_RAIL:
-            out[3] = z[0]
-        return out
-
-    @numba.njit
-    def H(z: Any, u: float, prm: Any) -> Any:
-        p, meas, _ = prm
-        height, g, kind, r = meas[0], meas[1], int(meas[2]), meas[3]
-        force = u + z[5]
-        xdd, _ = deriv(p, z[1], z[2], z[3], force)
-        A = np.zeros((4, 4))
-        B = np.zeros((4, 1))
-        jac(p, z[1], z[2], z[3], force, A, B)
-        s, c = math.sin(z[2]), math.cos(z[2])
-        out = np.zeros((3 if kind == ENC_NONE else 4, NZ))
+@numba.njit(cache=True)
+def model_F(z: Any, u: float, dt: float, prm: Any) -> Any:
+    """∂f/∂z: Ad, or I + A dt + (A dt)²/2 with the closed-form A at z (the last period's
+    disturbance does not carry over)."""
+    if prm[0] == LINEAR_MODEL:
+        return prm[5].copy()
+    A = np.zeros((4, 4))
+    B = np.zeros((4, 1))
+    plant_jacobian(prm[1], prm[2], z[1], z[2], z[3], u, A, B)
+    for i in range(4):
         for j in range(4):
-            out[0, j] = A[1, j] * c - height * A[3, j]
-            out[1, j] = -A[1, j] * s
-        out[0, 2] += -xdd * s + g * c
-        out[1, 2] += -xdd * c - g * s
-        out[1, 3] += -2.0 * height * z[3]
-        out[0, 5] = B[1, 0] * c - height * B[3, 0]
-        out[1, 5] = -B[1, 0] * s
-        out[2, 3] = 1.0
-        out[2, 4] = 1.0
-        if kind == ENC_MOTOR:
-            out[3, 0] = 1.0 / r
-            out[3, 2] = 1.0
-        elif kind == ENC_RAIL:
-            out[3, 0] = 1.0
-        return out
-
-    @numba.njit
-    def impulse(z: Any, prm: Any) -> Any:
-        p, meas = prm[0], prm[1]
-        l = meas[4]
-        a0, b0 = acc(p, z[1], z[2], z[3], 0.0, 0.0, 0.0)
-        a1, b1 = acc(p, z[1], z[2], z[3], 0.0, 1.0, -l * math.cos(z[2]))
-        out = np.zeros(NZ)
-        out[1], out[3] = a1 - a0, b1 - b0
-        return out
-
-    return f, F, h, H, impulse
+            A[i, j] *= dt
+    Ad = A
+    Ad2 = _matmul(Ad, Ad)
+    out = np.eye(NZ)
+    for i in range(4):
+        for j in range(4):
+            out[i, j] += Ad[i, j] + 0.5 * Ad2[i, j]
+    out[5, 5] = 0.0
+    return out
 
 
-@cache
-def linear_model_kernels() -> tuple[Callable[..., Any], ...]:
-    """f, F, h, H, impulse of z' = Ad z + Bd u, y = C z + D u + y0; prm = (Ad, Bd, C, D, y0)."""
-
-    @numba.njit
-    def f(z: Any, u: float, dt: float, prm: Any) -> Any:
-        out = _matvec(prm[0], z)
+@numba.njit(cache=True)
+def model_h(z: Any, u: float, prm: Any) -> Any:
+    """The measurement at z: C z + D u + y0, or the accelerometer (with ẍ, θ̈ under u + d),
+    the gyro + bias and the encoder."""
+    if prm[0] == LINEAR_MODEL:
+        out = _matvec(prm[7], z)
         for i in range(out.shape[0]):
-            out[i] += prm[1][i, 0] * u
+            out[i] += prm[8][i, 0] * u + prm[9][i]
         return out
+    pk, p, meas = prm[1], prm[2], prm[3]
+    height, g, kind, r = meas[0], meas[1], int(meas[2]), meas[3]
+    xdd, thdd = _deriv(pk, p, z[1], z[2], z[3], u + z[5])
+    s, c = math.sin(z[2]), math.cos(z[2])
+    out = np.empty(3 if kind == ENC_NONE else 4)
+    out[0] = xdd * c - height * thdd + g * s
+    out[1] = -xdd * s - height * z[3] * z[3] + g * c
+    out[2] = z[3] + z[4]
+    if kind == ENC_MOTOR:
+        out[3] = z[0] / r + z[2]
+    elif kind == ENC_RAIL:
+        out[3] = z[0]
+    return out
 
-    @numba.njit
-    def F(z: Any, u: float, dt: float, prm: Any) -> Any:
-        return prm[0].copy()
 
-    @numba.njit
-    def h(z: Any, u: float, prm: Any) -> Any:
-        out = _matvec(prm[2], z)
-        for i in range(out.shape[0]):
-            out[i] += prm[3][i, 0] * u + prm[4][i]
+@numba.njit(cache=True)
+def model_H(z: Any, u: float, prm: Any) -> Any:
+    """∂h/∂z: C, or by the chain rule through ẍ(x, u + d) and θ̈(x, u + d)."""
+    if prm[0] == LINEAR_MODEL:
+        return prm[7].copy()
+    pk, p, meas = prm[1], prm[2], prm[3]
+    height, g, kind, r = meas[0], meas[1], int(meas[2]), meas[3]
+    force = u + z[5]
+    xdd, _ = _deriv(pk, p, z[1], z[2], z[3], force)
+    A = np.zeros((4, 4))
+    B = np.zeros((4, 1))
+    plant_jacobian(pk, p, z[1], z[2], z[3], force, A, B)
+    s, c = math.sin(z[2]), math.cos(z[2])
+    out = np.zeros((3 if kind == ENC_NONE else 4, NZ))
+    for j in range(4):
+        out[0, j] = A[1, j] * c - height * A[3, j]
+        out[1, j] = -A[1, j] * s
+    out[0, 2] += -xdd * s + g * c
+    out[1, 2] += -xdd * c - g * s
+    out[1, 3] += -2.0 * height * z[3]
+    out[0, 5] = B[1, 0] * c - height * B[3, 0]
+    out[1, 5] = -B[1, 0] * s
+    out[2, 3] = 1.0
+    out[2, 4] = 1.0
+    if kind == ENC_MOTOR:
+        out[3, 0] = 1.0 / r
+        out[3, 2] = 1.0
+    elif kind == ENC_RAIL:
+        out[3, 0] = 1.0
+    return out
+
+
+@numba.njit(cache=True)
+def model_impulse(z: Any, prm: Any) -> Any:
+    """dz per N·s of a horizontal impulse at the centre of mass: M(θ)⁻¹(1, −l cos θ) (zero for
+    the linear model)."""
+    out = np.zeros(NZ)
+    if prm[0] == LINEAR_MODEL:
         return out
-
-    @numba.njit
-    def H(z: Any, u: float, prm: Any) -> Any:
-        return prm[2].copy()
-
-    @numba.njit
-    def impulse(z: Any, prm: Any) -> Any:
-        return np.zeros(NZ)
-
-    return f, F, h, H, impulse
+    pk, p, l = prm[1], prm[2], prm[3][4]
+    a0, b0 = plant_accel(pk, p, z[1], z[2], z[3], 0.0, 0.0, 0.0)
+    a1, b1 = plant_accel(pk, p, z[1], z[2], z[3], 0.0, 1.0, -l * math.cos(z[2]))
+    out[1], out[3] = a1 - a0, b1 - b0
+    return out
 
 
 @numba.njit(cache=True)
@@ -378,63 +380,56 @@ def _sequential_update(z: Any, z_pred: Any, Pp: Any, Hz: Any, nu_pred: Any, Rd: 
     return Pp
 
 
-@cache
-def ekf_kernel(model: tuple[Callable[..., Any], ...]) -> Callable[..., float]:
-    """The compiled EKF step over a model's five functions (see ExtendedKalmanFilter)."""
-    f, F, h, H, impulse = model
-
-    @numba.njit
-    def step(prm: Any, z: Any, P: Any, y: Any, u: float, dt: float, Q: Any, Rd: Any,
+@numba.njit(cache=True)
+def ekf_step(prm: Any, z: Any, P: Any, y: Any, u: float, dt: float, Q: Any, Rd: Any,
              threshold: float, max_rejections: int, push_var: float, rejections: Any,
              repeats: Any, previous: Any, stuck_mask: Any, stuck_samples: int,
              innovation: Any, counts: Any) -> float:
-        """One predict + update; z, P and the bookkeeping arrays change in place. Returns the
-        joint NIS (nan when no channel was usable); counts[3, 1] counts the times P lost
-        positive definiteness and was repaired (its diagonal raised until it is again)."""
-        Fz = F(z, u, dt, prm)
-        z_pred = f(z, u, dt, prm)
-        Pp = _sandwich(Fz, P)
-        _add_into(Pp, Q)
-        Hz = H(z_pred, u, prm)
-        nu_pred = h(z_pred, u, prm)
+    """One predict + update; z, P and the bookkeeping arrays change in place. Returns the
+    joint NIS (nan when no channel was usable); counts[3, 1] counts the times P lost
+    positive definiteness and was repaired (its diagonal raised until it is again)."""
+    Fz = model_F(z, u, dt, prm)
+    z_pred = model_f(z, u, dt, prm)
+    Pp = _sandwich(Fz, P)
+    _add_into(Pp, Q)
+    Hz = model_H(z_pred, u, prm)
+    nu_pred = model_h(z_pred, u, prm)
+    for i in range(y.shape[0]):
+        nu_pred[i] = y[i] - nu_pred[i]
+    idx = _usable(y, previous, repeats, stuck_mask, stuck_samples, counts)
+    nis = _joint_nis(Hz, Pp, Rd, nu_pred, idx)
+    outlier, model_wrong = _gate(Hz, Pp, Rd, nu_pred, idx, threshold, rejections,
+                                 max_rejections)
+    if model_wrong:
+        _widen(Pp, model_impulse(z_pred, prm), dt, push_var)
+        counts[3, 0] += 1
         for i in range(y.shape[0]):
-            nu_pred[i] = y[i] - nu_pred[i]
-        idx = _usable(y, previous, repeats, stuck_mask, stuck_samples, counts)
-        nis = _joint_nis(Hz, Pp, Rd, nu_pred, idx)
-        outlier, model_wrong = _gate(Hz, Pp, Rd, nu_pred, idx, threshold, rejections,
-                                     max_rejections)
-        if model_wrong:
-            _widen(Pp, impulse(z_pred, prm), dt, push_var)
-            counts[3, 0] += 1
-            for i in range(y.shape[0]):
-                outlier[i] = False
-        used = np.zeros(y.shape[0], dtype=np.bool_)
-        for a in range(idx.shape[0]):
-            used[idx[a]] = True
-        for i in range(y.shape[0]):
-            innovation[i] = nu_pred[i] if used[i] and not outlier[i] else math.nan
-            if outlier[i]:
-                rejections[i] += 1
-                counts[1, i] += 1
-            elif used[i]:
-                rejections[i] = 0
-        for i in range(z.shape[0]):
-            z[i] = z_pred[i]
-        _copy_into(P, _sequential_update(z, z_pred, Pp, Hz, nu_pred, Rd, idx, outlier))
-        if not _is_positive_definite(P):  # add to the diagonal until it is again
-            counts[3, 1] += 1
-            bump = 1e-12
+            outlier[i] = False
+    used = np.zeros(y.shape[0], dtype=np.bool_)
+    for a in range(idx.shape[0]):
+        used[idx[a]] = True
+    for i in range(y.shape[0]):
+        innovation[i] = nu_pred[i] if used[i] and not outlier[i] else math.nan
+        if outlier[i]:
+            rejections[i] += 1
+            counts[1, i] += 1
+        elif used[i]:
+            rejections[i] = 0
+    for i in range(z.shape[0]):
+        z[i] = z_pred[i]
+    _copy_into(P, _sequential_update(z, z_pred, Pp, Hz, nu_pred, Rd, idx, outlier))
+    if not _is_positive_definite(P):  # add to the diagonal until it is again
+        counts[3, 1] += 1
+        bump = 1e-12
+        for i in range(P.shape[0]):
+            bump = max(bump, 1e-12 * P[i, i])
+        for _ in range(40):  # a non-finite P can never be repaired: give up on it
+            finite = True
             for i in range(P.shape[0]):
-                bump = max(bump, 1e-12 * P[i, i])
-            for _ in range(40):  # a non-finite P can never be repaired: give up on it
-                finite = True
-                for i in range(P.shape[0]):
-                    finite = finite and math.isfinite(P[i, i])
-                if not finite or _is_positive_definite(P):
-                    break
-                for i in range(P.shape[0]):
-                    P[i, i] += bump
-                bump *= 10.0
-        return nis
-
-    return step  # type: ignore[no-any-return]
+                finite = finite and math.isfinite(P[i, i])
+            if not finite or _is_positive_definite(P):
+                break
+            for i in range(P.shape[0]):
+                P[i, i] += bump
+            bump *= 10.0
+    return nis

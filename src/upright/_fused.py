@@ -12,127 +12,118 @@ tick). Tests hold it to the Python loop.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from functools import cache
 from typing import Any
 
 import numba
 import numpy as np
 
-from upright._integrate import NONFINITE, OK
+from upright._ekf import ekf_step
+from upright._integrate import (
+    NONFINITE,
+    OK,
+    drive_input,
+    generalised_forces,
+    plant_accel,
+    substeps,
+)
 from upright.sensors import _sample_imu
 
-__all__ = ["feedback_fusable", "fusable", "run_fused_stack", "stack_kernel"]
+__all__ = ["feedback_fusable", "fusable", "run_fused_stack", "stack_run"]
 
 
-@cache
-def stack_kernel(substeps: Callable[..., Any], accel: Callable[..., Any],
-                 ekf_step: Callable[..., float]) -> Callable[..., int]:
-    """A compiled full-stack run over a plant's physics and an EKF model's step."""
-    acc = numba.njit(accel)
-
-    @numba.njit(nogil=True)
-    def run(P: Any, X: Any, K: Any, offset: float, lo: float, hi: float, N: int, S: int,
-            h: float, floor: float, delay: int, dist: Any, rec: Any, u_rec: Any,
-            xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any, imu_state: Any,
-            normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any, bias_rec: Any,
-            prm: Any, z: Any, Pz: Any, Q: Any, Rd: Any, gate: Any, rejections: Any,
-            repeats: Any, previous: Any, stuck_mask: Any, innovation: Any, counts: Any,
-            nis_rec: Any, z_rec: Any, P_rec: Any, innov_rec: Any, status: Any, event: Any,
-            flags: Any, q: Any) -> int:
-        """Returns the number of ticks run; status/event as in the physics kernels;
-        flags[0] = 1 when the estimator's output was non-finite."""
-        height, g, root_dt = imu[0], imu[1], imu[2]
-        scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
-        sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
-        kind, enc_step, radius = int(encoder[0]), encoder[1], encoder[2]
-        threshold, push_var = gate[0], gate[1]
-        max_rejections, stuck_samples = int(gate[2]), int(gate[3])
-        f_on, f_mag, f_arm, q_on, q_mag = dist[0], dist[1], dist[2], dist[3], dist[4]
-        dt = h * S
-        queue = np.zeros(delay + 1)
-        F = 0.0
-        believed = 0.0
-        x_hat = np.zeros(4)
-        y = np.empty(y_rec.shape[1])
-        for k in range(N):
-            # sense: the state and its derivative under the force of the last period
-            t = k * dt
-            Qx = 0.0
-            Qth = 0.0
-            for n in range(f_on.shape[0]):
-                if f_on[n, 0] <= t < f_on[n, 1]:
-                    Qx += f_mag[n, 0]
-                    Qth -= f_mag[n, 0] * f_arm[n, 0] * math.cos(X[2])
-            for n in range(q_on.shape[0]):
-                if q_on[n, 0] <= t < q_on[n, 1]:
-                    Qth += q_mag[n, 0]
-            xdd, thdd = acc(P, X[1], X[2], X[3], F, Qx, Qth)
-            _sample_imu(X[2], X[3], xdd, thdd, g, height, scale, bias, walk, sigma,
-                        full_scale, lsb, normals[k], root_dt, y)
-            if kind != 0:
-                reading = X[0] if kind == 2 else X[0] / radius + X[2]
-                y[3] = math.floor(reading / enc_step + 0.5) * enc_step
-            for n in range(y.shape[0]):
-                y_rec[k, n] = y[n]
+@numba.njit(cache=True, nogil=True)
+def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, lo: float,
+              hi: float, N: int, S: int, h: float, floor: float, delay: int, dist: Any,
+              rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
+              imu_state: Any, normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any,
+              bias_rec: Any, prm: Any, z: Any, Pz: Any, Q: Any, Rd: Any, gate: Any,
+              rejections: Any, repeats: Any, previous: Any, stuck_mask: Any, innovation: Any,
+              counts: Any, nis_rec: Any, z_rec: Any, P_rec: Any, innov_rec: Any, status: Any,
+              event: Any, flags: Any) -> int:
+    """A compiled full-stack run of one robot. Returns the number of ticks run; status/event
+    as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite."""
+    height, g, root_dt = imu[0], imu[1], imu[2]
+    scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
+    sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
+    kind, enc_step, radius = int(encoder[0]), encoder[1], encoder[2]
+    threshold, push_var = gate[0], gate[1]
+    max_rejections, stuck_samples = int(gate[2]), int(gate[3])
+    dt = h * S
+    queue = np.zeros(delay + 1)
+    F = 0.0
+    believed = 0.0
+    x_hat = np.zeros(4)
+    y = np.empty(y_rec.shape[1])
+    for k in range(N):
+        # sense: the state and its derivative under the force of the last period
+        t = k * dt
+        qx, tau, qh = generalised_forces(dist, 0, t)
+        u_in = drive_input(dk, q, F, X[1], X[2], X[3])
+        xdd, thdd = plant_accel(pk, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
+        _sample_imu(X[2], X[3], xdd, thdd, g, height, scale, bias, walk, sigma,
+                    full_scale, lsb, normals[k], root_dt, y)
+        if kind != 0:
+            reading = X[0] if kind == 2 else X[0] / radius + X[2]
+            y[3] = math.floor(reading / enc_step + 0.5) * enc_step
+        for n in range(y.shape[0]):
+            y_rec[k, n] = y[n]
+        for n in range(4):
+            xtrue_rec[k, n] = X[n]
+        bias_rec[k] = bias[2]
+        # estimate
+        if k == 0:
             for n in range(4):
-                xtrue_rec[k, n] = X[n]
-            bias_rec[k] = bias[2]
-            # estimate
-            if k == 0:
-                for n in range(4):
-                    x_hat[n] = X[n]
-                nis = math.nan
-            else:
-                nis = ekf_step(prm, z, Pz, y, believed, dt, Q, Rd, threshold, max_rejections,
-                               push_var, rejections, repeats, previous, stuck_mask,
-                               stuck_samples, innovation, counts)
-                for n in range(4):
-                    x_hat[n] = z[n]
-            nis_rec[k] = nis
-            for n in range(z.shape[0]):
-                z_rec[k, n] = z[n]
-                for c in range(z.shape[0]):
-                    P_rec[k, n, c] = Pz[n, c]
-            for n in range(innovation.shape[0]):
-                innov_rec[k, n] = innovation[n]
-            if not (math.isfinite(x_hat[0]) and math.isfinite(x_hat[1])
-                    and math.isfinite(x_hat[2]) and math.isfinite(x_hat[3])):
-                status[0] = NONFINITE
-                event[0] = -1 - k
-                flags[0] = 1
-                return k
-            # control, hold, limit
-            acc_u = 0.0
+                x_hat[n] = X[n]
+            nis = math.nan
+        else:
+            nis = ekf_step(prm, z, Pz, y, believed, dt, Q, Rd, threshold, max_rejections,
+                           push_var, rejections, repeats, previous, stuck_mask,
+                           stuck_samples, innovation, counts)
             for n in range(4):
-                acc_u += x_hat[n] * K[n]
-            u = offset - acc_u
-            if not math.isfinite(u):
-                status[0] = NONFINITE
-                event[0] = -1 - k
-                return k
-            queue[k % (delay + 1)] = u
-            held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0
-            F = min(max(held, lo), hi)
-            believed = F
-            for n in range(4):
-                xhat_rec[0, k, n] = x_hat[n]
-            ucmd_rec[0, k, 0] = u
-            uheld_rec[0, k, 0] = F
-            for j in range(k * S, (k + 1) * S):
-                u_rec[0, j, 0] = F
-            # the plant
-            code, gstop = substeps(P, X, F, k * S, (k + 1) * S, h, floor, 0, dist, rec, q)
-            if code != OK:
-                status[0] = code
-                event[0] = gstop
-                return k + 1
-        return N
+                x_hat[n] = z[n]
+        nis_rec[k] = nis
+        for n in range(z.shape[0]):
+            z_rec[k, n] = z[n]
+            for c in range(z.shape[0]):
+                P_rec[k, n, c] = Pz[n, c]
+        for n in range(innovation.shape[0]):
+            innov_rec[k, n] = innovation[n]
+        if not (math.isfinite(x_hat[0]) and math.isfinite(x_hat[1])
+                and math.isfinite(x_hat[2]) and math.isfinite(x_hat[3])):
+            status[0] = NONFINITE
+            event[0] = -1 - k
+            flags[0] = 1
+            return k
+        # control, hold, limit
+        acc_u = 0.0
+        for n in range(4):
+            acc_u += x_hat[n] * K[n]
+        u = offset - acc_u
+        if not math.isfinite(u):
+            status[0] = NONFINITE
+            event[0] = -1 - k
+            return k
+        queue[k % (delay + 1)] = u
+        held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0
+        F = min(max(held, lo), hi)
+        believed = F
+        for n in range(4):
+            xhat_rec[0, k, n] = x_hat[n]
+        ucmd_rec[0, k, 0] = u
+        uheld_rec[0, k, 0] = F
+        for j in range(k * S, (k + 1) * S):
+            u_rec[0, j, 0] = F
+        # the plant
+        code, gstop = substeps(pk, dk, P, X, F, k * S, (k + 1) * S, h, floor, 0, dist, rec, q)
+        if code != OK:
+            status[0] = code
+            event[0] = gstop
+            return k + 1
+    return N
 
-    return run
 
 
-def run_fused_stack(compiled: Any, accel: Any, p: Any, x: Any,
+def run_fused_stack(pk: int, dk: int, q: Any, p: Any, x: Any,
                      controller: Any, bounds: Any, N: int, S: int, h: float,
                      floor: float, delay: int, dist: Any, rec: Any, u_rec: Any,
                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any,
@@ -153,14 +144,13 @@ def run_fused_stack(compiled: Any, accel: Any, p: Any, x: Any,
     gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections, ekf.stuck_samples],
                     dtype=np.float64)
     flags = np.zeros(1, dtype=np.int64)
-    run = stack_kernel(compiled.substeps, accel, ekf._step)
-    k_done = run(p, x, np.ascontiguousarray(controller._KT[:, 0]),
+    k_done = stack_run(pk, dk, q, p, x, np.ascontiguousarray(controller._KT[:, 0]),
                  float(controller.offset[0]), float(bounds.lower[0]), float(bounds.upper[0]),
                  N, S, h, floor, delay, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
                  imu_state, normals, encoder, sensing.y, sensing.x_true, sensing.bias_true,
                  ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections, ekf._repeats,
                  ekf._previous, ekf._stuck_mask, ekf.innovation, ekf._counts, diag["nis"],
-                 diag["z"], diag["P"], diag["innovation"], status, event, flags, np.zeros(1))
+                 diag["z"], diag["P"], diag["innovation"], status, event, flags)
     suite._bias[:] = imu_state[1]
     sensing.diagnostics.update(diag)
     reason = None

@@ -5,12 +5,20 @@ from __future__ import annotations
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
-from upright.interfaces import Bounds
+from upright.interfaces import PASS_THROUGH, Bounds, DriveLaw
 
 __all__ = ["ForceNoise", "Ideal", "Saturation"]
 
 
-class Ideal:
+class _Static:
+    """An actuator whose output is the held command (possibly limited) on every substep."""
+
+    def drive_law(self) -> DriveLaw:
+        """The held command is the plant's input."""
+        return PASS_THROUGH
+
+
+class Ideal(_Static):
     """The command is the force: no limit."""
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
@@ -25,7 +33,7 @@ class Ideal:
         return u
 
 
-class Saturation:
+class Saturation(_Static):
     """A symmetric force limit |F| ≤ ``max_force`` (N), reported to the controller.
 
     A static limit: clipping the held command once per tick equals clipping it at every
@@ -47,7 +55,7 @@ class Saturation:
         return np.minimum(np.maximum(u, -self.max_force), self.max_force)
 
 
-class ForceNoise:
+class ForceNoise(_Static):
     """White force noise of ``sigma`` N, drawn once per control period from the run's generator,
     added to what ``inner`` delivers: the unmodelled forces (ground, cable, torque ripple) the
     Kalman filters' process noise stands for. The controller is told ``inner``'s bounds.

@@ -10,6 +10,7 @@ differently.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,7 +19,7 @@ import numpy as np
 from upright._checks import nonnegative
 from upright.errors import ParameterError
 
-__all__ = ["ConstantForce", "ConstantTorque", "Disturbance", "Push"]
+__all__ = ["ConstantForce", "ConstantTorque", "Disturbance", "Push", "force_tables", "tables"]
 
 
 def _magnitude(field: str, value: Any, unit: str) -> Any:
@@ -108,3 +109,39 @@ def describe(d: Disturbance) -> dict[str, Any]:
                 "height": d.height}
     return {"kind": "torque", "start": d.start, "end": d.end if math.isfinite(d.end) else None,
             "torque": plain(d.torque)}
+
+
+def _per_robot(value: Any, B: int) -> Any:
+    return np.broadcast_to(np.asarray(value, dtype=np.float64), (B,)).copy()
+
+
+def _arm(height: float | None, heights: Any) -> Any:
+    return heights.copy() if height is None else np.full(heights.size, height)
+
+
+def force_tables(disturbances: Sequence[Disturbance], heights: Any) -> tuple[Any, ...]:
+    """The constant forces and torques as the tables of
+    :func:`upright._integrate.generalised_forces`: ``f_on (nF, 2)`` [start, end) s,
+    ``f_mag (nF, B)`` N, ``f_arm (nF, B)`` m, ``q_on (nT, 2)`` s, ``q_mag (nT, B)`` N·m, for
+    robots whose centres of mass are at ``heights`` (B,)."""
+    B = heights.size
+    forces = [d for d in disturbances if isinstance(d, ConstantForce)]
+    torques = [d for d in disturbances if isinstance(d, ConstantTorque)]
+    f_on = np.array([[d.start, d.end] for d in forces]).reshape(-1, 2)
+    f_mag = np.array([_per_robot(d.force, B) for d in forces]).reshape(-1, B)
+    f_arm = np.array([_arm(d.height, heights) for d in forces]).reshape(-1, B)
+    q_on = np.array([[d.start, d.end] for d in torques]).reshape(-1, 2)
+    q_mag = np.array([_per_robot(d.torque, B) for d in torques]).reshape(-1, B)
+    return (f_on, f_mag, f_arm, q_on, q_mag)
+
+
+def tables(disturbances: Sequence[Disturbance], heights: Any, h: float) -> tuple[Any, ...]:
+    """:func:`force_tables` and the impulses on the physics grid of step h: ``j_at (nJ,)``
+    the physics index (the first instant ≥ the push's time), ``j_mag (nJ, B)`` N·s,
+    ``j_arm (nJ, B)`` m (the tables of :func:`upright._integrate.substeps`)."""
+    B = heights.size
+    pushes = [d for d in disturbances if isinstance(d, Push)]
+    j_at = np.array([math.ceil(d.time / h - 1e-9) for d in pushes], dtype=np.int64)
+    j_mag = np.array([_per_robot(d.impulse, B) for d in pushes]).reshape(-1, B)
+    j_arm = np.array([_arm(d.height, heights) for d in pushes]).reshape(-1, B)
+    return (*force_tables(disturbances, heights), j_at, j_mag, j_arm)

@@ -209,13 +209,38 @@ class Controller(Protocol):
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray: ...
 
 
+@dataclass(frozen=True, eq=False)
+class DriveLaw:
+    """How the held command becomes the plant's input at every RK4 stage of a tick.
+
+    ``kind`` 0: the command is the input (a force, or a torque), the same on every stage;
+    ``kind`` 1: DC motors on a battery, the command a PWM duty whose torque falls with the
+    wheels' speed (:func:`~upright.motors.motor_torque` with ``q``; q[9] the wheel radius).
+    The compiled integrator evaluates the law by its kind (:mod:`upright._integrate`)."""
+
+    kind: int = 0
+    q: FloatArray = field(default_factory=lambda: np.zeros(1))
+
+    @property
+    def input(self) -> str:
+        """What the command is: ``"force"`` or ``"duty"``."""
+        return "duty" if self.kind == 1 else "force"
+
+
+PASS_THROUGH = DriveLaw()
+"""The drive law of a static actuator."""
+
+
 @runtime_checkable
 class Actuator(Protocol):
     """Turns the held command into what acts on the plant, and says what it can deliver.
-    ``reset`` receives the run's random generator (for actuators with noise)."""
+    ``reset`` receives the run's random generator (for actuators with noise); ``drive_law``
+    says how the held command acts at every physics stage."""
 
     def reset(self, rng: Any = None) -> None: ...
 
     def bounds(self, m: int) -> Bounds: ...
 
     def apply(self, u: FloatArray) -> FloatArray: ...
+
+    def drive_law(self) -> DriveLaw: ...

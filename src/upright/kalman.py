@@ -34,9 +34,14 @@ from upright._ekf import (
     ENC_MOTOR,
     ENC_NONE,
     ENC_RAIL,
-    ekf_kernel,
-    linear_model_kernels,
-    robot_model_kernels,
+    ekf_step,
+    linear_prm,
+    model_F,
+    model_f,
+    model_H,
+    model_h,
+    model_impulse,
+    robot_prm,
 )
 from upright._kf import kf_step, steady_step
 from upright.errors import ParameterError
@@ -97,32 +102,29 @@ class RobotFilterModel:
         kind = ENC_NONE if enc is None else (ENC_RAIL if enc.mount == "rail" else ENC_MOTOR)
         meas = np.array([imu.height, self.robot.gravity, float(kind),
                          enc.wheel_radius if enc is not None else 1.0, self.robot.com_height])
-        object.__setattr__(self, "prm", (self.robot.kernel_params, meas, int(self.substeps)))
-
-    def kernels(self) -> tuple[tuple[Any, ...], Any]:
-        """The compiled (f, F, h, H, impulse) and their parameters."""
-        robot = type(self.robot)
-        return robot_model_kernels(robot.accel, robot.jacobian_fn), self.prm
+        object.__setattr__(self, "prm", robot_prm(self.robot.kernel_kind,
+                                                  self.robot.kernel_params, meas,
+                                                  int(self.substeps)))
 
     def f(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """z one period later."""
-        return self.kernels()[0][0](np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]
+        return model_f(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def F(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """∂f/∂z."""
-        return self.kernels()[0][1](np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]
+        return model_F(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def h(self, z: FloatArray, u: float) -> FloatArray:
         """The measurement the sensors would give at z (no noise, no bias but the gyro's)."""
-        return self.kernels()[0][2](np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]
+        return model_h(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def H(self, z: FloatArray, u: float) -> FloatArray:
         """∂h/∂z."""
-        return self.kernels()[0][3](np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]
+        return model_H(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def impulse(self, z: FloatArray) -> FloatArray:
         """dz per N·s of a horizontal impulse at the centre of mass: M(θ)⁻¹(1, −l cos θ)."""
-        return self.kernels()[0][4](np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]
+        return model_impulse(np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,9 +158,10 @@ class LinearFilterModel:
         D = ((nonlinear.h(zero, eps) - nonlinear.h(zero, -eps)) / (2 * eps)).reshape(-1, 1)
         return cls(Ad=Ad, Bd=Bd, C=C, D=D, y0=y0, dt=dt)
 
-    def kernels(self) -> tuple[tuple[Any, ...], Any]:
-        """The compiled (f, F, h, H, impulse) and their parameters."""
-        return linear_model_kernels(), (self.Ad, self.Bd, self.C, self.D, self.y0)
+    @property
+    def prm(self) -> tuple[Any, ...]:
+        """The parameters of the compiled model functions (:func:`upright._ekf.linear_prm`)."""
+        return linear_prm(self.Ad, self.Bd, self.C, self.D, self.y0)
 
     def f(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """Ad z + Bd u."""
@@ -304,7 +307,7 @@ class ExtendedKalmanFilter:
     the last period (velocities and the positions they moved) and every channel is taken
     (counted as ``widened``). P is kept symmetric and positive definite.
 
-    The step is compiled (:mod:`upright._ekf`) for any model with ``kernels()``
+    The step is compiled (:mod:`upright._ekf`) for any model with a ``prm`` record
     (:class:`RobotFilterModel`, :class:`LinearFilterModel`). Diagnostics per step:
     ``innovation`` (nan where skipped), ``nis`` = νᵀS⁻¹ν over the channels used, ``P``, ``z``.
     """
@@ -335,8 +338,7 @@ class ExtendedKalmanFilter:
         self.stuck_samples = int(stuck_samples)
         self._stuck_mask = np.array([c in stuck_channels for c in channels])
         self._Rd = np.ascontiguousarray(np.diag(self.R))
-        functions, self._prm = model.kernels()
-        self._step = ekf_kernel(functions)
+        self._prm = model.prm
         self.reset(np.zeros(4))
 
     def reset(self, x0: FloatArray) -> None:
@@ -356,7 +358,7 @@ class ExtendedKalmanFilter:
         if y.shape != self._y_shape or y.dtype != np.float64:
             raise ParameterError("y", getattr(y, "shape", y),
                                  f"float64 values, one per channel {self.channels}")
-        self.nis = self._step(self._prm, self.z, self.P, y, float(u), float(dt), self.Q,
+        self.nis = ekf_step(self._prm, self.z, self.P, y, float(u), float(dt), self.Q,
                               self._Rd, self.threshold, self.max_rejections,
                               self.push_sigma**2, self._rejections, self._repeats,
                               self._previous, self._stuck_mask, self.stuck_samples,

@@ -21,6 +21,7 @@ import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
+from upright.interfaces import Bounds, DriveLaw
 
 __all__ = [
     "POLOLU_25D_HP_12V_47",
@@ -201,8 +202,12 @@ class MotorDrive:
             raise ParameterError("motors", motors, "an integer >= 1")
         self.motors = motors
 
+    def drive_law(self) -> DriveLaw:
+        """DC motors on the battery (:class:`~upright.interfaces.DriveLaw` kind 1)."""
+        return DriveLaw(kind=1, q=self.drive_params())
+
     def drive_params(self) -> FloatArray:
-        """q of :func:`motor_drive`."""
+        """q of :func:`motor_torque`, and the wheel radius."""
         m, b = self.motor, self.battery
         return np.array([self.motors, m.resistance, m.torque_constant, m.efficiency,
                          m.friction_torque, m.current_limit, m.deadband, b.open_circuit,
@@ -221,10 +226,8 @@ class MotorDrive:
         charge; the sag under load is in the drive law)."""
         return self.battery.open_circuit
 
-    def bounds(self, m: int) -> Any:
+    def bounds(self, m: int) -> Bounds:
         """Duty in [−1, 1]."""
-        from upright.interfaces import Bounds
-
         return Bounds(lower=np.full(m, -1.0), upper=np.full(m, 1.0))
 
     def apply(self, u: FloatArray) -> FloatArray:

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray
-from upright._integrate import kernels
-from upright.disturbances import ConstantForce, ConstantTorque, Disturbance
+from upright._integrate import drive_input, generalised_forces, plant_accel
+from upright.actuators import Ideal
+from upright.disturbances import Disturbance, force_tables
 from upright.errors import ParameterError
 from upright.estimators import PassThrough
 from upright.interfaces import Plant
@@ -35,15 +36,10 @@ class SensorSampler:
     def __init__(self, robot: Plant, sensors: SensorSuite, disturbances: Sequence[Disturbance],
                  rng: np.random.Generator, actuator: Any = None) -> None:
         self.robot, self.sensors, self.rng = robot, sensors, rng
-        self.forces = [d for d in disturbances if isinstance(d, ConstantForce | ConstantTorque)]
         self.gravity = float(robot.parameters.get("gravity", 9.81))
-        compiled = kernels(type(robot).accel, getattr(actuator, "drive", None))
-        self._accel = compiled.accel
-        # an actuator with a drive law (DC motors): its held command is a duty, and the plant's
-        # input is the torque the law gives at this state
-        self._drive = compiled.drive if getattr(actuator, "drive", None) is not None else None
-        self._q = (np.asarray(actuator.drive_params(), dtype=np.float64)
-                   if self._drive is not None else None)
+        self._dist = force_tables(disturbances, np.array([float(robot.com_height)]))
+        law = (actuator if actuator is not None else Ideal()).drive_law()
+        self._pk, self._dk, self._q = int(robot.kernel_kind), int(law.kind), law.q
         self._p = robot.kernel_params
 
     def reset(self) -> None:
@@ -52,25 +48,12 @@ class SensorSampler:
 
     def sample(self, t: float, x: FloatArray, u_prev: float, dt: float) -> FloatArray:
         """The measurement vector at time t of the true state x."""
-        Qx, Qth = self._generalised_forces(t, x) if self.forces else (0.0, 0.0)
-        u = (u_prev if self._drive is None
-             else float(self._drive(self._q, u_prev, x[1], x[2], x[3])))
-        xdd, thdd = self._accel(self._p, x[1], x[2], x[3], u, Qx, Qth)
+        qx, tau, qh = generalised_forces(self._dist, 0, t)
+        u = drive_input(self._dk, self._q, u_prev, x[1], x[2], x[3])
+        xdd, thdd = plant_accel(self._pk, self._p, x[1], x[2], x[3], u, qx,
+                                tau - qh * math.cos(x[2]))
         xdot = np.array([x[1], xdd, x[3], thdd])
         return self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng)
-
-    def _generalised_forces(self, t: float, x: FloatArray) -> tuple[float, float]:
-        Qx = Qth = 0.0
-        height = float(self.robot.com_height)
-        for d in self.forces:
-            if d.start <= t < d.end:
-                if isinstance(d, ConstantForce):
-                    h = height if d.height is None else d.height
-                    Qx += float(d.force)
-                    Qth -= float(d.force) * h * math.cos(x[2])
-                else:
-                    Qth += float(d.torque)
-        return Qx, Qth
 
 
 class SenseEstimate:

@@ -34,10 +34,26 @@ from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive
 from upright._fused import feedback_fusable, fusable, run_fused_stack
-from upright._integrate import FELL, NONFINITE, OK, flush_subnormal, kernels
+from upright._integrate import (
+    FELL,
+    NONFINITE,
+    OK,
+    advance,
+    advance_parallel,
+    feedback,
+    feedback_parallel,
+    flush_subnormal,
+)
 from upright.actuators import Ideal
 from upright.controllers import StateFeedback
-from upright.disturbances import ConstantForce, ConstantTorque, Disturbance, Push, describe
+from upright.disturbances import (
+    ConstantForce,
+    ConstantTorque,
+    Disturbance,
+    Push,
+    describe,
+    tables,
+)
 from upright.errors import ParameterError
 from upright.interfaces import Actuator, Controller, Plant
 from upright.results import SimResult
@@ -172,12 +188,11 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     m = 1
     P = np.ascontiguousarray(np.stack([plant.kernel_params for plant in plants]))
     heights = np.array([plant.com_height for plant in plants])
-    drive = getattr(actuator, "drive", None)  # a law evaluated at every RK4 stage, or none
-    drive_params = getattr(actuator, "drive_params", None)
-    compiled = kernels(type(plants[0]).accel, drive)
-    q = np.asarray(drive_params() if drive_params is not None else np.zeros(1), dtype=np.float64)
+    law = actuator.drive_law()  # how the held command acts at every RK4 stage
+    pk, dk = int(plants[0].kernel_kind), int(law.kind)
+    q = np.ascontiguousarray(law.q, dtype=np.float64)
     parallel = B >= PARALLEL_FROM
-    dist = _tables(disturbances, heights, h)
+    dist = tables(disturbances, heights, h)
     rng = np.random.default_rng(seed)
     sensing = None
     if sensors is not None or estimator is not None:
@@ -211,7 +226,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
 
     if sensing is not None and B == 1 and fusable(controller, actuator, sensing):
         assert isinstance(controller, StateFeedback)
-        k_done, stop_reason = run_fused_stack(compiled, type(plants[0]).accel, P[0], X[0],
+        k_done, stop_reason = run_fused_stack(pk, dk, q, P[0], X[0],
                                                controller, bounds, N, S, h, floor,
                                                delay_ticks, dist, kernel_rec, kernel_u,
                                                xhat_rec, ucmd_rec, uheld_rec, sensing, rng,
@@ -220,8 +235,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
     elif sensing is None and feedback_fusable(controller, actuator):
         assert isinstance(controller, StateFeedback)
-        run = compiled.feedback_parallel if parallel else compiled.feedback
-        run(P, X, np.ascontiguousarray(controller.K[0]), float(controller.offset[0]),
+        run = feedback_parallel if parallel else feedback
+        run(pk, dk, P, X, np.ascontiguousarray(controller.K[0]), float(controller.offset[0]),
             float(bounds.lower[0]), float(bounds.upper[0]), N, S,
             h, floor, delay_ticks, alive, status, event, dist, kernel_rec, kernel_u,
             xhat_rec, ucmd_rec, uheld_rec, q)
@@ -230,7 +245,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         if record == "ticks":
             _tick_record_after_fused(x_rec, u_rec, xhat_rec, uheld_rec, X, alive, stop_tick)
     else:
-        step = compiled.advance_parallel if parallel else compiled.advance
+        step = advance_parallel if parallel else advance
         queue: deque[FloatArray] = deque(np.zeros((B, m)) for _ in range(delay_ticks))
         F = np.zeros(B)
         believed = 0.0
@@ -275,7 +290,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                 uheld_rec[:, k] = u_app
             if record == "substeps":
                 u_rec[:, k * S:(k + 1) * S] = u_app[:, np.newaxis, :]
-            step(P, X, F, k * S, S, h, floor, alive, status, event, dist, kernel_rec, q)
+            step(pk, dk, P, X, F, k * S, S, h, floor, alive, status, event, dist, kernel_rec, q)
             if record == "ticks":
                 x_rec[:, k + 1] = X
                 u_rec[:, k] = u_app
@@ -296,7 +311,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                     "tilt_limit": None if tilt_limit is None else floor,
                     "disturbances": [describe(d) for d in disturbances],
                     "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
-                    "input": "force" if drive is None else "duty",
+                    "input": law.input,
                     "ticks_run": k_done})
     events = getattr(controller, "events", None)  # a safety layer's trips and re-arms
     if events is not None:
@@ -446,31 +461,6 @@ def _check_disturbance(d: Disturbance, duration: float, B: int) -> None:
     for value in (getattr(d, name) for name in ("impulse", "force", "torque") if hasattr(d, name)):
         if np.ndim(value) == 1 and np.shape(value) != (B,):
             raise ParameterError(type(d).__name__, np.shape(value), f"a number or shape ({B},)")
-
-
-def _tables(disturbances: Sequence[Disturbance], heights: FloatArray, h: float
-            ) -> tuple[Any, ...]:  # float tables and one int64 table
-    """The disturbance tables of :mod:`upright._integrate`."""
-    B = heights.size
-
-    def per_robot(value: Any) -> FloatArray:
-        return np.broadcast_to(np.asarray(value, dtype=np.float64), (B,)).copy()
-
-    def arm(height: float | None) -> FloatArray:
-        return heights.copy() if height is None else np.full(B, height)
-
-    forces = [d for d in disturbances if isinstance(d, ConstantForce)]
-    torques = [d for d in disturbances if isinstance(d, ConstantTorque)]
-    pushes = [d for d in disturbances if isinstance(d, Push)]
-    f_on = np.array([[d.start, d.end] for d in forces]).reshape(-1, 2)
-    f_mag = np.array([per_robot(d.force) for d in forces]).reshape(-1, B)
-    f_arm = np.array([arm(d.height) for d in forces]).reshape(-1, B)
-    q_on = np.array([[d.start, d.end] for d in torques]).reshape(-1, 2)
-    q_mag = np.array([per_robot(d.torque) for d in torques]).reshape(-1, B)
-    j_at = np.array([math.ceil(d.time / h - 1e-9) for d in pushes], dtype=np.int64)
-    j_mag = np.array([per_robot(d.impulse) for d in pushes]).reshape(-1, B)
-    j_arm = np.array([arm(d.height) for d in pushes]).reshape(-1, B)
-    return (f_on, f_mag, f_arm, q_on, q_mag, j_at, j_mag, j_arm)
 
 
 def _command_shape(u: FloatArray, B: int, m: int) -> FloatArray:

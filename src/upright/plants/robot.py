@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -139,6 +139,7 @@ class Robot:
     base_friction: float = 0.0
     pivot_friction: float = 0.0
 
+    kernel_kind: ClassVar[int] = 0  # upright._integrate.CARTPOLE
     accel = staticmethod(cartpole_accel)
     jacobian_fn = staticmethod(cartpole_jacobian)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -125,6 +125,7 @@ class WheeledRobot:
     rolling_friction: float = 0.0
     gear_friction: float = 0.0
 
+    kernel_kind: ClassVar[int] = 1  # upright._integrate.WHEELED
     accel = staticmethod(wheeled_accel)
     jacobian_fn = staticmethod(wheeled_jacobian)
 

@@ -16,14 +16,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive
-from upright._integrate import FELL, NONFINITE, flush_subnormal, kernels
+from upright._integrate import FELL, NONFINITE, advance, flush_subnormal
 from upright.actuators import Ideal
-from upright.disturbances import Disturbance
+from upright.disturbances import Disturbance, tables
 from upright.errors import ParameterError
 from upright.interfaces import Actuator, Bounds, Plant
 from upright.sensing import SensorSampler
 from upright.sensors import SensorSuite
-from upright.sim import _check_disturbance, _tables, _x0
+from upright.sim import _check_disturbance, _x0
 
 __all__ = ["SimulatedBackend"]
 
@@ -59,9 +59,9 @@ class SimulatedBackend:
         sensors.check_rate(self.rate)
         self.sensors = sensors
         self.channels = sensors.channels
-        drive = getattr(self.actuator, "drive", None)
-        self._kernels = kernels(type(robot).accel, drive)
-        self._dist = _tables(self.disturbances, np.array([robot.com_height]), self.h)
+        self._pk = int(robot.kernel_kind)
+        self._dk = int(self.actuator.drive_law().kind)
+        self._dist = tables(self.disturbances, np.array([robot.com_height]), self.h)
         self._P = np.ascontiguousarray(robot.kernel_params[np.newaxis])
         self._warm_up()
         self.start()
@@ -74,14 +74,13 @@ class SimulatedBackend:
         scratch.reset()
         scratch.sample(0.0, self.x0.copy(), 0.0, self.dt)
         X = self.x0[np.newaxis].copy()
-        self._kernels.advance(self._P, X, np.zeros(1), 0, self.S, self.h, math.inf,
+        advance(self._pk, self._dk, self._P, X, np.zeros(1), 0, self.S, self.h, math.inf,
                               np.ones(1, dtype=np.bool_), np.zeros(1, dtype=np.int8),
                               np.zeros(1, dtype=np.int64), self._dist, np.empty((1, 1, 4)),
                               self._drive_params())
 
     def _drive_params(self) -> FloatArray:
-        params = getattr(self.actuator, "drive_params", None)
-        return np.asarray(params() if params is not None else np.zeros(1), dtype=np.float64)
+        return np.ascontiguousarray(self.actuator.drive_law().q, dtype=np.float64)
 
     def start(self) -> None:
         """Back to x0 with a fresh generator: the actuator's and the sensors' per-run draws
@@ -127,7 +126,7 @@ class SimulatedBackend:
         due = np.zeros((1, 1)) if self._stopped else np.asarray(command, dtype=np.float64)
         applied = np.asarray(self.actuator.apply(due), dtype=np.float64)
         self.F[:] = applied[:, 0]
-        self._kernels.advance(self._P, self.X, self.F, k * self.S, self.S, self.h, self.floor,
+        advance(self._pk, self._dk, self._P, self.X, self.F, k * self.S, self.S, self.h, self.floor,
                               self.alive, self.status, self.event, self._dist, self._rec,
                               self._q)
         if k % 1000 == 999:
