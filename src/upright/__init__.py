@@ -5,11 +5,13 @@ its reading (:func:`analyze`), and the design (:func:`lqr`, :func:`dlqr`, :func:
 """
 
 from collections.abc import Sequence as _Sequence
+from importlib import import_module as _import_module
 from pathlib import Path as _Path
+from typing import TYPE_CHECKING as _TYPE_CHECKING
+from typing import Any as _Any
 
 from upright.actuators import ForceNoise, Ideal, Saturation
 from upright.analysis import Analysis, Controllability, Mode, analyze, controllability_matrix
-from upright.config import DesignConfig, load_config
 from upright.controllers import PID, CascadePID, StateFeedback
 from upright.design import (
     LqrDesign,
@@ -45,12 +47,33 @@ from upright.kalman import (
 )
 from upright.metrics import Metrics, metrics
 from upright.plants import Robot, WheeledRobot
-from upright.report import DesignReport, design_report
 from upright.results import SimResult
 from upright.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
 from upright.sim import Scenario, simulate, simulate_batch
 
+if _TYPE_CHECKING:
+    from upright.config import DesignConfig, load_config
+    from upright.report import DesignReport, design_report
+
 __version__ = "0.1.0"
+
+# Imported on first use: the config's schema needs pydantic, the report rich (together
+# ≈ 0.15 s that `import upright` need not pay).
+_LAZY = {"DesignConfig": "upright.config", "load_config": "upright.config",
+         "DesignReport": "upright.report", "design_report": "upright.report"}
+
+
+def __getattr__(name: str) -> _Any:
+    where = _LAZY.get(name)
+    if where is None:
+        raise AttributeError(f"module 'upright' has no attribute {name!r}")
+    value = getattr(_import_module(where), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 def plot(results: SimResult | _Sequence[SimResult], path: str | _Path, *,

@@ -17,14 +17,14 @@ from typing import Any
 import numba
 import numpy as np
 
-from upright._integrate import PASS, plant_accel, plant_jacobian, substeps
+from upright._codes import ENC_MOTOR, ENC_NONE, ENC_RAIL, LINEAR_MODEL, PASS, ROBOT_MODEL
+from upright._integrate import plant_accel, plant_jacobian, substeps
 from upright._kf import solve_in_place
 
-__all__ = ["LINEAR_MODEL", "ROBOT_MODEL", "ekf_step", "linear_prm", "model_F", "model_H",
+__all__ = ["ekf_step", "linear_prm", "model_F", "model_H",
            "model_f", "model_h", "model_impulse", "robot_prm"]
 
 NZ = 6
-ENC_NONE, ENC_MOTOR, ENC_RAIL = 0, 1, 2
 
 # Small dense algebra written as loops: numba compiles these in a fraction of the time its
 # numpy.linalg and @ support takes (seconds each), and at n = 6 they are as fast.
@@ -114,9 +114,6 @@ def _is_positive_definite(P: Any) -> bool:
                 acc -= L[i, k] * L[j, k]
             L[i, j] = acc / L[j, j]
     return True
-
-
-ROBOT_MODEL, LINEAR_MODEL = 0, 1
 
 
 def robot_prm(plant_kind: int, p: Any, meas: Any, substeps: int) -> tuple[Any, ...]:

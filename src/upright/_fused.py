@@ -26,7 +26,7 @@ from upright._integrate import (
     plant_accel,
     substeps,
 )
-from upright.sensors import _sample_imu
+from upright._sense import sample_imu_encoder
 
 __all__ = ["feedback_fusable", "fusable", "run_fused_stack", "stack_run"]
 
@@ -45,7 +45,6 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, l
     height, g, root_dt = imu[0], imu[1], imu[2]
     scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
     sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
-    kind, enc_step, radius = int(encoder[0]), encoder[1], encoder[2]
     threshold, push_var = gate[0], gate[1]
     max_rejections, stuck_samples = int(gate[2]), int(gate[3])
     dt = h * S
@@ -60,11 +59,8 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, l
         qx, tau, qh = generalised_forces(dist, 0, t)
         u_in = drive_input(dk, q, F, X[1], X[2], X[3])
         xdd, thdd = plant_accel(pk, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
-        _sample_imu(X[2], X[3], xdd, thdd, g, height, scale, bias, walk, sigma,
-                    full_scale, lsb, normals[k], root_dt, y)
-        if kind != 0:
-            reading = X[0] if kind == 2 else X[0] / radius + X[2]
-            y[3] = math.floor(reading / enc_step + 0.5) * enc_step
+        sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, sigma, full_scale, lsb,
+                           normals[k], root_dt, encoder, y)
         for n in range(y.shape[0]):
             y_rec[k, n] = y[n]
         for n in range(4):
@@ -135,9 +131,7 @@ def run_fused_stack(pk: int, dk: int, q: Any, p: Any, x: Any,
     imu = np.array([suite.imu.height, sensing.sampler.gravity, math.sqrt(h * S)])
     imu_state = np.stack([suite._scale, suite._bias, suite._walk, suite._sigma,
                           suite._full_scale, suite._lsb])
-    enc = suite.encoder
-    encoder = np.array([0.0, 1.0, 1.0]) if enc is None else np.array(
-        [2.0 if suite._rail else 1.0, suite._encoder_step, suite._radius])
+    encoder = suite.encoder_params
     nz, ny = ekf.z.size, len(sensing.channels)
     diag = {"innovation": np.full((N, ny), np.nan), "nis": np.full(N, np.nan),
             "z": np.full((N, nz), np.nan), "P": np.full((N, nz, nz), np.nan)}

@@ -27,6 +27,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from upright._codes import CARTPOLE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
 from upright.motors import motor_torque
 from upright.plants.robot import cartpole_accel, cartpole_jacobian
 from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
@@ -36,13 +37,7 @@ __all__ = ["CARTPOLE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED", "a
            "flush_subnormal", "generalised_forces", "plant_accel", "plant_jacobian",
            "substeps"]
 
-OK, FELL, NONFINITE = 0, 1, 2
-"""Status codes of one robot in the batch."""
-CARTPOLE, WHEELED = 0, 1
-"""Plant kinds (``Robot.kernel_kind``, ``WheeledRobot.kernel_kind``)."""
-PASS, MOTOR = 0, 1
-"""Drive-law kinds: the command is the plant's input; DC motors on a battery."""
-
+_motor_torque = numba.njit(cache=True)(motor_torque)
 _cartpole_accel = numba.njit(cache=True)(cartpole_accel)
 _wheeled_accel = numba.njit(cache=True)(wheeled_accel)
 _cartpole_jacobian = numba.njit(cache=True)(cartpole_jacobian)
@@ -74,7 +69,7 @@ def drive_input(kind: int, q: Any, u: float, v: float, th: float, om: float) -> 
     wheels' torque of DC motors at duty u and the wheels' speed relative to the body (MOTOR;
     q[9] is the wheel radius)."""
     if kind == MOTOR:
-        return motor_torque(q, u, v / q[9] + om)  # type: ignore[no-any-return]  # numba dispatcher
+        return _motor_torque(q, u, v / q[9] + om)  # type: ignore[no-any-return]  # numba dispatcher
     return u
 
 

@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive, readonly
@@ -291,6 +290,8 @@ def place(model: LinearModel, poles: ArrayLike) -> PlaceDesign:
     if not reach.controllable:
         raise DesignError(f"model (A, B) is not controllable: controllability matrix rank "
                           f"{reach.rank} of {n}, so place() cannot move every pole")
+    import scipy.signal  # imported when first used: it costs 0.5 s
+
     result = scipy.signal.place_poles(model.A, model.B, _scipy_pole_order(wanted))
     K = np.asarray(result.gain_matrix, dtype=np.float64).reshape(m, n)
     achieved = sort_eigenvalues(np.linalg.eigvals(model.A - model.B @ K))

@@ -23,27 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.stats import chi2
 
 from upright._checks import FloatArray, positive
-from upright._ekf import (
-    ENC_MOTOR,
-    ENC_NONE,
-    ENC_RAIL,
-    ekf_step,
-    linear_prm,
-    model_F,
-    model_f,
-    model_H,
-    model_h,
-    model_impulse,
-    robot_prm,
-)
-from upright._kf import kf_step, steady_step
+from upright._codes import ENC_MOTOR, ENC_NONE, ENC_RAIL
 from upright.errors import ParameterError
 from upright.plants.robot import Robot
 from upright.sensors import SensorSuite
@@ -102,28 +89,40 @@ class RobotFilterModel:
         kind = ENC_NONE if enc is None else (ENC_RAIL if enc.mount == "rail" else ENC_MOTOR)
         meas = np.array([imu.height, self.robot.gravity, float(kind),
                          enc.wheel_radius if enc is not None else 1.0, self.robot.com_height])
+        from upright._ekf import robot_prm  # numba: imported when first used
+
         object.__setattr__(self, "prm", robot_prm(self.robot.kernel_kind,
                                                   self.robot.kernel_params, meas,
                                                   int(self.substeps)))
 
     def f(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """z one period later."""
+        from upright._ekf import model_f
+
         return model_f(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def F(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """∂f/∂z."""
+        from upright._ekf import model_F
+
         return model_F(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def h(self, z: FloatArray, u: float) -> FloatArray:
         """The measurement the sensors would give at z (no noise, no bias but the gyro's)."""
+        from upright._ekf import model_h
+
         return model_h(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def H(self, z: FloatArray, u: float) -> FloatArray:
         """∂h/∂z."""
+        from upright._ekf import model_H
+
         return model_H(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def impulse(self, z: FloatArray) -> FloatArray:
         """dz per N·s of a horizontal impulse at the centre of mass: M(θ)⁻¹(1, −l cos θ)."""
+        from upright._ekf import model_impulse
+
         return model_impulse(np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
 
@@ -161,6 +160,8 @@ class LinearFilterModel:
     @property
     def prm(self) -> tuple[Any, ...]:
         """The parameters of the compiled model functions (:func:`upright._ekf.linear_prm`)."""
+        from upright._ekf import linear_prm
+
         return linear_prm(self.Ad, self.Bd, self.C, self.D, self.y0)
 
     def f(self, z: FloatArray, u: float, dt: float) -> FloatArray:
@@ -183,6 +184,12 @@ class LinearFilterModel:
     def _check(self, dt: float) -> None:
         if abs(dt - self.dt) > 1e-12 * self.dt:
             raise ParameterError("dt", dt, f"the period the model was discretised at, {self.dt}")
+
+
+def chi2_1_quantile(p: float) -> float:
+    """The p-quantile of χ² with one degree of freedom: (Φ⁻¹((1 + p)/2))², a squared standard
+    normal (the standard library's inverse normal CDF; no scipy.stats at import)."""
+    return NormalDist().inv_cdf(0.5 * (1.0 + p)) ** 2
 
 
 def noise_covariances(suite: SensorSuite, robot: Robot, rate: float, *,
@@ -247,6 +254,8 @@ class KalmanFilter:
         fixed order (:mod:`upright._kf`): the exported C repeats it to the last bit."""
         m = self.model
         m._check(dt)
+        from upright._kf import kf_step
+
         kf_step(self.z, self.P, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
                 m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.Q, self.R)
         return self.z[:4].copy()
@@ -277,6 +286,8 @@ class SteadyStateKalman:
         """Predict with u over dt, correct with the fixed gain; returns [x, ẋ, θ, θ̇]."""
         m = self.model
         m._check(dt)
+        from upright._kf import steady_step
+
         steady_step(self.z, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
                     m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.K)
         return self.z[:4].copy()
@@ -332,13 +343,16 @@ class ExtendedKalmanFilter:
         self.channels = tuple(channels)
         self._y_shape = (len(self.channels),)
         self.P0 = default_P0() if P0 is None else np.asarray(P0, dtype=np.float64)
-        self.threshold = float(chi2.ppf(gate, 1))
+        self.threshold = chi2_1_quantile(gate)
         self.max_rejections = int(max_rejections)
         self.push_sigma = positive("push_sigma", push_sigma, "N*s")
         self.stuck_samples = int(stuck_samples)
         self._stuck_mask = np.array([c in stuck_channels for c in channels])
         self._Rd = np.ascontiguousarray(np.diag(self.R))
         self._prm = model.prm
+        from upright._ekf import ekf_step  # numba: imported when first used
+
+        self._ekf_step = ekf_step
         self.reset(np.zeros(4))
 
     def reset(self, x0: FloatArray) -> None:
@@ -358,7 +372,7 @@ class ExtendedKalmanFilter:
         if y.shape != self._y_shape or y.dtype != np.float64:
             raise ParameterError("y", getattr(y, "shape", y),
                                  f"float64 values, one per channel {self.channels}")
-        self.nis = ekf_step(self._prm, self.z, self.P, y, float(u), float(dt), self.Q,
+        self.nis = self._ekf_step(self._prm, self.z, self.P, y, float(u), float(dt), self.Q,
                               self._Rd, self.threshold, self.max_rejections,
                               self.push_sigma**2, self._rejections, self._repeats,
                               self._previous, self._stuck_mask, self.stuck_samples,

@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
@@ -163,14 +162,14 @@ and 80 mA free, 1.0 kg·cm and 0.75 A at stall, and states that the 6 V HPCB per
 6 V with twice the current (pololu.com/product/5215)."""
 
 
-@numba.njit(cache=True)
 def motor_torque(q: Any, duty: float, speed: float) -> float:
     """Total output torque (N·m) of n identical motors at PWM duty and output speed ω (rad/s).
 
     q = [n, R, K, η, τ_c, current limit, deadband, V_open-circuit, R_battery]. The battery's
     terminal voltage sags with the current the PWM draws (duty × motor current, for n motors):
     i = (d V_oc − K ω) / (R + n R_b d²), limited, then τ = n(η K i ∓ τ_c). Plain float arithmetic
-    for numba: the simulator's drive law and :meth:`DCMotor.torque` share it.
+    for numba: the simulator's drive law (compiled in :mod:`upright._integrate`) and
+    :meth:`DCMotor.torque` share it.
     """
     n, R, K, eta, tc, ilim, db, Voc, Rb = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]
     d = min(max(duty, -1.0), 1.0)

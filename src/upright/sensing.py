@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray
-from upright._integrate import drive_input, generalised_forces, plant_accel
 from upright.actuators import Ideal
 from upright.disturbances import Disturbance, force_tables
 from upright.errors import ParameterError
@@ -41,6 +40,9 @@ class SensorSampler:
         law = (actuator if actuator is not None else Ideal()).drive_law()
         self._pk, self._dk, self._q = int(robot.kernel_kind), int(law.kind), law.q
         self._p = robot.kernel_params
+        from upright import _integrate  # numba: imported when first used
+
+        self._kernels = _integrate
 
     def reset(self) -> None:
         """Draw the sensors' per-run errors (biases, scale factors)."""
@@ -48,9 +50,10 @@ class SensorSampler:
 
     def sample(self, t: float, x: FloatArray, u_prev: float, dt: float) -> FloatArray:
         """The measurement vector at time t of the true state x."""
-        qx, tau, qh = generalised_forces(self._dist, 0, t)
-        u = drive_input(self._dk, self._q, u_prev, x[1], x[2], x[3])
-        xdd, thdd = plant_accel(self._pk, self._p, x[1], x[2], x[3], u, qx,
+        kernels = self._kernels
+        qx, tau, qh = kernels.generalised_forces(self._dist, 0, t)
+        u = kernels.drive_input(self._dk, self._q, u_prev, x[1], x[2], x[3])
+        xdd, thdd = kernels.plant_accel(self._pk, self._p, x[1], x[2], x[3], u, qx,
                                 tau - qh * math.cos(x[2]))
         xdot = np.array([x[1], xdd, x[3], thdd])
         return self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng)

@@ -22,49 +22,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
-import numba
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
 
-__all__ = ["MPU6050", "Axis", "FullState", "Imu", "SensorSuite", "WheelEncoder", "imu_geometry"]
+__all__ = ["MPU6050", "Axis", "FullState", "Imu", "SensorSuite", "WheelEncoder"]
 
 G0 = 9.80665  # m/s² per g (the datasheet's g)
-
-
-def imu_geometry(x: FloatArray, xdot: FloatArray, g: float, h: float) -> FloatArray:
-    """The ideal (a_fwd, a_up, gyro) of an IMU at height h, from the state and its derivative."""
-    out = np.empty(3)
-    _ideal_imu(x[2], x[3], xdot[1], xdot[3], g, h, out)
-    return out
-
-
-@numba.njit(cache=True)
-def _ideal_imu(theta: float, omega: float, xdd: float, thdd: float, g: float, h: float,
-               out: Any) -> None:
-    s, c = math.sin(theta), math.cos(theta)
-    out[0] = xdd * c - h * thdd + g * s
-    out[1] = -xdd * s - h * omega * omega + g * c
-    out[2] = omega
-
-
-@numba.njit(cache=True)
-def _sample_imu(theta: float, omega: float, xdd: float, thdd: float, g: float, h: float,
-                scale: Any, bias: Any, walk: Any, sigma: Any, full_scale: Any, lsb: Any,
-                normals: Any, root_dt: float, y: Any) -> None:
-    """The three IMU channels into y[:3]: the biases walk, then scale, bias, noise, clip, LSB."""
-    ideal = np.empty(3)
-    _ideal_imu(theta, omega, xdd, thdd, g, h, ideal)
-    for i in range(3):
-        bias[i] += walk[i] * root_dt * normals[i]
-        value = scale[i] * ideal[i] + bias[i] + sigma[i] * normals[3 + i]
-        value = min(max(value, -full_scale[i]), full_scale[i])
-        if lsb[i] > 0:
-            value = math.floor(value / lsb[i] + 0.5) * lsb[i]
-        y[i] = value
 
 
 @dataclass(frozen=True)
@@ -248,6 +215,15 @@ class SensorSuite:
             self._encoder_step = enc.radians_per_count * (enc.wheel_radius if self._rail else 1.0)
 
     @property
+    def encoder_params(self) -> FloatArray:
+        """[kind, wheel radius, step] of :func:`upright._sense.sample_imu_encoder` (kind 0: no
+        encoder, 1: on a motor shaft, 2: on a rail)."""
+        enc = self.encoder
+        if enc is None:
+            return np.array([0.0, 1.0, 1.0])
+        return np.array([2.0 if self._rail else 1.0, self._radius, self._encoder_step])
+
+    @property
     def gyro_bias(self) -> float:
         """This run's true gyro bias (rad/s), for checking an estimator."""
         return float(self._bias[2])
@@ -261,13 +237,13 @@ class SensorSuite:
             y = np.asarray(x + rng.normal(0.0, 1.0, 4) * np.asarray(self.full_state.sigma),
                            dtype=np.float64)
         else:
+            from upright._sense import sample_imu_encoder  # numba: imported when first used
+
             y = np.empty(3 if self.encoder is None else 4)
-            _sample_imu(float(x[2]), float(x[3]), float(xdot[1]), float(xdot[3]), g,
-                        self._height, self._scale, self._bias, self._walk, self._sigma,
-                        self._full_scale, self._lsb, rng.standard_normal(6), math.sqrt(dt), y)
-            if self.encoder is not None:
-                reading = x[0] if self._rail else x[0] / self._radius + x[2]
-                y[3] = math.floor(reading / self._encoder_step + 0.5) * self._encoder_step
+            sample_imu_encoder(x, float(xdot[1]), float(xdot[3]), g, self._height,
+                               self._scale, self._bias, self._walk, self._sigma,
+                               self._full_scale, self._lsb, rng.standard_normal(6),
+                               math.sqrt(dt), self.encoder_params, y)
         if self.dropouts or self.stuck or self.outliers:
             y = self._faults(t, y)
             self._last = y.copy()

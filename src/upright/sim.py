@@ -33,17 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive
-from upright._fused import feedback_fusable, fusable, run_fused_stack
-from upright._integrate import (
-    FELL,
-    NONFINITE,
-    OK,
-    advance,
-    advance_parallel,
-    feedback,
-    feedback_parallel,
-    flush_subnormal,
-)
+from upright._codes import FELL, NONFINITE, OK
 from upright.actuators import Ideal
 from upright.controllers import StateFeedback
 from upright.disturbances import (
@@ -188,6 +178,16 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     m = 1
     P = np.ascontiguousarray(np.stack([plant.kernel_params for plant in plants]))
     heights = np.array([plant.com_height for plant in plants])
+    # numba's kernels, imported when the first run starts (compiled once, cached on disk)
+    from upright._fused import feedback_fusable, fusable, run_fused_stack
+    from upright._integrate import (
+        advance,
+        advance_parallel,
+        feedback,
+        feedback_parallel,
+        flush_subnormal,
+    )
+
     law = actuator.drive_law()  # how the held command acts at every RK4 stage
     pk, dk = int(plants[0].kernel_kind), int(law.kind)
     q = np.ascontiguousarray(law.q, dtype=np.float64)

@@ -1,0 +1,13 @@
+"""The integer codes shared by the compiled kernels and the Python that calls them (plain
+constants: importing them costs nothing, and numba reads them as compile-time constants)."""
+
+OK, FELL, NONFINITE = 0, 1, 2
+"""Status of one robot in a run: running or completed, on the floor, non-finite state."""
+CARTPOLE, WHEELED = 0, 1
+"""Plant kinds (``Robot.kernel_kind``, ``WheeledRobot.kernel_kind``)."""
+PASS, MOTOR = 0, 1
+"""Drive-law kinds: the held command is the plant's input; DC motors on a battery."""
+ENC_NONE, ENC_MOTOR, ENC_RAIL = 0, 1, 2
+"""Encoder kinds: none, on a motor shaft (x/r + θ), on a rail (x)."""
+ROBOT_MODEL, LINEAR_MODEL = 0, 1
+"""Kinds of the EKF's model: the nonlinear robot with its sensors; z' = Ad z + Bd u."""
