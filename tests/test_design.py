@@ -271,3 +271,27 @@ def test_lqr_and_dlqr_refuse_a_discrete_model(seed_robot: Robot) -> None:
         dlqr(sampled, SEED_Q, SEED_R, 0.01)
     with pytest.raises(ParameterError, match=r"^dt = 0"):
         dlqr(seed_robot.linearize(), SEED_Q, SEED_R, 0.0)
+
+
+def test_single_input_placement_equals_scipys_and_falls_back_on_open_loop_poles() -> None:
+    """The determinant-lemma gain is the unique single-input gain: scipy's place_poles gives
+    the same one on random controllable systems; a wanted pole at an eigenvalue of A (the
+    seed's double 0) cannot use it and goes to scipy, still placing every pole."""
+    import scipy.signal
+
+    from upright.design import _single_input_gain
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        A = rng.normal(size=(4, 4))
+        B = rng.normal(size=(4, 1))
+        model = LinearModel(A=A, B=B)
+        poles = np.array([-1.0, -2.5, -0.7 + 1.3j, -0.7 - 1.3j])
+        ours = place(model, poles).K
+        theirs = scipy.signal.place_poles(A, B, poles).gain_matrix
+        assert np.allclose(ours, theirs, rtol=1e-7, atol=1e-9)
+    seed = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15).linearize()
+    wanted = np.array([0.0, -2.0, -3.0, -4.0])
+    assert _single_input_gain(seed.A, seed.B, wanted.astype(np.complex128)) is None
+    achieved = np.sort(np.linalg.eigvals(seed.A - seed.B @ place(seed, wanted).K).real)
+    assert np.allclose(achieved, np.sort(wanted), atol=1e-6)

@@ -260,7 +260,12 @@ def _riccati(name: str, solve: Callable[[], Any]) -> FloatArray:
 
 # -- pole placement ---------------------------------------------------------------------------
 def place(model: LinearModel, poles: ArrayLike) -> PlaceDesign:
-    """Pole placement with scipy's ``place_poles``: K such that eig(A − BK) = ``poles``.
+    """Pole placement: K such that eig(A − BK) = ``poles``.
+
+    With one input the gain is unique, and found from the determinant lemma:
+    det(λI − A + BK) = det(λI − A)(1 + K(λI − A)⁻¹B), so each wanted λ gives one linear equation
+    K (λI − A)⁻¹B = −1 (its real and imaginary parts for a complex pair). A pole that is also an
+    eigenvalue of A, or more inputs, go to scipy's ``place_poles`` (Kautz–Nichols–Van Dooren).
 
     The pair (A, B) must be controllable. Complex poles must come in conjugate pairs, and no pole
     may be requested more often than rank(B) (once, for the robot's single input). The achieved
@@ -290,10 +295,12 @@ def place(model: LinearModel, poles: ArrayLike) -> PlaceDesign:
     if not reach.controllable:
         raise DesignError(f"model (A, B) is not controllable: controllability matrix rank "
                           f"{reach.rank} of {n}, so place() cannot move every pole")
-    import scipy.signal  # imported when first used: it costs 0.5 s
+    K = _single_input_gain(model.A, model.B, wanted) if m == 1 else None
+    if K is None:
+        import scipy.signal  # imported when first needed: it costs about a second
 
-    result = scipy.signal.place_poles(model.A, model.B, _scipy_pole_order(wanted))
-    K = np.asarray(result.gain_matrix, dtype=np.float64).reshape(m, n)
+        result = scipy.signal.place_poles(model.A, model.B, _scipy_pole_order(wanted))
+        K = np.asarray(result.gain_matrix, dtype=np.float64).reshape(m, n)
     achieved = sort_eigenvalues(np.linalg.eigvals(model.A - model.B @ K))
     error = _match_error(wanted, achieved)
     if error > 1e-6:
@@ -427,6 +434,36 @@ def _real_array(name: str, value: ArrayLike, *, allow_inf: bool = False) -> Floa
     if np.any(bad):
         raise ParameterError(name, value, "finite numbers (no inf or nan)")
     return array
+
+
+def _single_input_gain(A: FloatArray, B: FloatArray, poles: ComplexArray) -> FloatArray | None:
+    """The single-input gain placing ``poles`` (see :func:`place`), or None where a pole is
+    (nearly) an eigenvalue of A and the equations do not hold."""
+    n = A.shape[0]
+    scale = max(1.0, float(np.max(np.abs(np.linalg.eigvals(A)))))
+    rows: list[FloatArray] = []
+    rhs: list[float] = []
+    for value in poles:
+        if value.imag < -1e-12 * max(1.0, abs(value)):
+            continue  # its conjugate gives the same two equations
+        try:
+            w = np.linalg.solve(value * np.eye(n) - A, B[:, 0].astype(np.complex128))
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(w)) or np.linalg.norm(w) > 1e8 * scale:
+            return None
+        rows.append(w.real)
+        rhs.append(-1.0)
+        if abs(value.imag) > 1e-12 * max(1.0, abs(value)):
+            rows.append(w.imag)
+            rhs.append(0.0)
+    if len(rows) != n:
+        return None
+    try:
+        k = np.linalg.solve(np.array(rows), np.array(rhs))
+    except np.linalg.LinAlgError:
+        return None
+    return k.reshape(1, n)
 
 
 def _conjugate_closed(values: ComplexArray) -> bool:
