@@ -208,7 +208,8 @@ def test_batch_is_the_same_code_as_single_runs(seed_robot: Robot, design) -> Non
     X0 = np.array([[0, 0, 0.1, 0], [0.2, 0, -0.05, 0.3], [0, 0, 0.7, 0]], dtype=float)
     for ctrl in (StateFeedback(design.K), Generic(design.K)):
         batch = simulate_batch(seed_robot, ctrl, x0=X0, duration=2.0, actuator=Saturation(5.0),
-                               disturbances=[Push(time=0.5, impulse=np.array([0.1, 0.2, 0.0]))])
+                               disturbances=[Push(time=0.5, impulse=np.array([0.1, 0.2, 0.0]))],
+                               record="substeps")
         assert batch.x.shape == (3, 4001, 4) and batch.is_batch
         for i in range(3):
             one = simulate(seed_robot, ctrl, x0=X0[i], duration=2.0, actuator=Saturation(5.0),
@@ -260,3 +261,83 @@ def test_bad_input_is_a_clear_error(seed_robot: Robot, kwargs: dict, match: str)
     args = {"x0": [0, 0, 0.1, 0], "duration": 2.0, **kwargs}
     with pytest.raises(ParameterError, match=match):
         simulate(seed_robot, ZERO, **args)
+
+
+def test_record_ticks_and_none_keep_the_same_run(seed_robot: Robot, design) -> None:  # type: ignore[no-untyped-def]
+    """The record only chooses what is kept: the states at the control instants, the
+    estimates and the commands are those of the full record, bit for bit."""
+    for ctrl in (StateFeedback(design.K), Generic(design.K)):
+        kwargs = dict(x0=[0, 0, 0.1, 0], duration=1.0, actuator=Saturation(5.0),
+                      disturbances=[Push(time=0.5, impulse=0.2)])
+        full = simulate(seed_robot, ctrl, **kwargs)  # type: ignore[arg-type]
+        ticks = simulate(seed_robot, ctrl, record="ticks", **kwargs)  # type: ignore[arg-type]
+        none = simulate(seed_robot, ctrl, record="none", **kwargs)  # type: ignore[arg-type]
+        assert ticks.t.size == 201 and np.array_equal(ticks.t, full.t[::10])
+        # at t = 0.5 s the substep record holds the velocities just after the push, the tick
+        # record the state the controller sampled just before it
+        kept = np.arange(201) != 100
+        assert np.array_equal(ticks.x[kept], full.x[::10][kept])
+        assert np.array_equal(ticks.x[100], full.x_hat[100])
+        assert np.array_equal(ticks.x[100, [0, 2]], full.x[1000, [0, 2]])
+        assert np.array_equal(ticks.x_hat, full.x_hat) and np.array_equal(ticks.u_cmd, full.u_cmd)
+        assert none.x.shape == (1, 4) and np.array_equal(none.x[0], full.x[-1])
+
+
+def test_a_record_beyond_the_memory_limit_is_refused_before_it_is_allocated(
+        seed_robot: Robot, design) -> None:  # type: ignore[no-untyped-def]
+    from upright.errors import ParameterError
+    from upright.sim import record_bytes
+
+    ctrl = StateFeedback(design.K)
+    # 1000 s at 2 kHz with 10 substeps: 2e7 states, 0.8 GB
+    assert record_bytes("substeps", 1, 2_000_000, 10) > 8e8
+    with pytest.raises(ParameterError, match=r"^substeps = .*record='substeps'.*memory_limit"):
+        simulate(seed_robot, ctrl, x0=[0, 0, 0.1, 0], duration=1000.0, rate=2000.0,
+                 memory_limit=1e8)
+    with pytest.raises(ParameterError, match=r"^x0 = \"100000 robots × 2000 ticks"):
+        simulate_batch(seed_robot, ctrl, x0=np.zeros((100_000, 4)), duration=10.0,
+                       memory_limit=1e9)
+    with pytest.raises(ParameterError, match="memory_limit"):
+        simulate(seed_robot, ctrl, x0=[0, 0, 0.1, 0], duration=1.0, memory_limit=-1)
+    # the default (a quarter of the memory) lets 100,000 robots x 10 s through with no record
+    assert record_bytes("none", 100_000, 2000, 10) < 2**30
+
+
+def test_the_record_estimate_bounds_what_a_run_allocates(seed_robot: Robot, design) -> None:  # type: ignore[no-untyped-def]
+    import tracemalloc
+
+    from upright.sim import record_bytes
+
+    ctrl = Generic(design.K)
+    simulate(seed_robot, ctrl, x0=[0, 0, 0.1, 0], duration=0.1)  # compile outside the trace
+    for record in ("substeps", "ticks"):
+        tracemalloc.start()
+        simulate(seed_robot, ctrl, x0=[0, 0, 0.1, 0], duration=20.0, record=record)  # type: ignore[arg-type]
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        estimate = record_bytes(record, 1, 4000, 10)  # type: ignore[arg-type]
+        assert 0.5 * estimate < peak < 2.5 * estimate + 2e6
+
+
+def test_record_ticks_with_sensors_keeps_the_true_states(seed_robot: Robot, design) -> None:  # type: ignore[no-untyped-def]
+    from upright import (
+        MPU6050,
+        ExtendedKalmanFilter,
+        RobotFilterModel,
+        SensorSuite,
+        WheelEncoder,
+        noise_covariances,
+    )
+
+    suite = SensorSuite(imu=MPU6050(height=0.1), encoder=WheelEncoder(1000, 1.0, 0.04))
+    Qn, Rn = noise_covariances(suite, seed_robot, rate=200.0)
+
+    def run(record: str):  # type: ignore[no-untyped-def]
+        ekf = ExtendedKalmanFilter(RobotFilterModel(seed_robot, suite), Qn, Rn,
+                                   channels=suite.channels)
+        return simulate(seed_robot, StateFeedback(design.K), x0=[0, 0, 0.05, 0], duration=1.0,
+                        sensors=suite, estimator=ekf, seed=3, record=record)  # type: ignore[arg-type]
+
+    full, ticks = run("substeps"), run("ticks")
+    assert np.array_equal(ticks.x, full.x[::10]) and np.array_equal(ticks.x_hat, full.x_hat)
+    assert np.array_equal(ticks.y, full.y)

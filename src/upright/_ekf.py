@@ -141,7 +141,7 @@ _NO_DISTURBANCE = (np.zeros((0, 2)), np.zeros((0, 1)), np.zeros((0, 1)), np.zero
 
 @numba.njit(cache=True)
 def _deriv(pk: int, p: Any, v: float, th: float, om: float, F: float) -> tuple[float, float]:
-    return plant_accel(pk, p, v, th, om, F, 0.0, 0.0)  # type: ignore[no-any-return]  # numba dispatcher
+    return plant_accel(pk, p, v, th, om, F, 0.0, 0.0)
 
 
 @numba.njit(cache=True)

@@ -107,8 +107,9 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, l
             xhat_rec[0, k, n] = x_hat[n]
         ucmd_rec[0, k, 0] = u
         uheld_rec[0, k, 0] = F
-        for j in range(k * S, (k + 1) * S):
-            u_rec[0, j, 0] = F
+        if u_rec.shape[1] > 1:  # the substep record
+            for j in range(k * S, (k + 1) * S):
+                u_rec[0, j, 0] = F
         # the plant
         code, gstop = substeps(pk, dk, P, X, F, k * S, (k + 1) * S, h, floor, 0, dist, rec, q)
         if code != OK:

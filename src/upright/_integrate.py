@@ -49,8 +49,8 @@ def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx:
                 Qth: float) -> tuple[float, float]:
     """(ẍ, θ̈) of plant ``kind`` with parameters p under input u and generalised forces."""
     if kind == WHEELED:
-        return _wheeled_accel(p, v, th, om, u, Qx, Qth)  # type: ignore[no-any-return]  # numba dispatcher
-    return _cartpole_accel(p, v, th, om, u, Qx, Qth)  # type: ignore[no-any-return]  # numba dispatcher
+        return _wheeled_accel(p, v, th, om, u, Qx, Qth)
+    return _cartpole_accel(p, v, th, om, u, Qx, Qth)
 
 
 @numba.njit(cache=True)
@@ -69,7 +69,7 @@ def drive_input(kind: int, q: Any, u: float, v: float, th: float, om: float) -> 
     wheels' torque of DC motors at duty u and the wheels' speed relative to the body (MOTOR;
     q[9] is the wheel radius)."""
     if kind == MOTOR:
-        return _motor_torque(q, u, v / q[9] + om)  # type: ignore[no-any-return]  # numba dispatcher
+        return _motor_torque(q, u, v / q[9] + om)
     return u
 
 

@@ -154,6 +154,9 @@ class Plant(Protocol):
     """A nonlinear robot x' = f(x, u) with state (x, ẋ, θ, θ̇) and generalised coordinates
     (x, θ): one dynamics source, ``accel``, used by ``dynamics`` and the compiled integrator."""
 
+    kernel_kind: int
+    """Which compiled ``accel`` the integrator calls (:mod:`upright._codes`)."""
+
     @property
     def kernel_params(self) -> FloatArray: ...
 

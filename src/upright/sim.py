@@ -24,6 +24,7 @@ Timing (DESIGN.md), exactly:
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -69,19 +70,22 @@ class Scenario:
     def simulate(self, robot: Plant, controller: Controller, *, actuator: Actuator | None = None,
                  sensors: SensorSuite | None = None, estimator: Any = None,
                  seed: int | None = None, delay_ticks: int = 0,
-                 tilt_limit: float | None = math.pi / 2, label: str | None = None) -> SimResult:
+                 tilt_limit: float | None = math.pi / 2, label: str | None = None,
+                 record: Record = "substeps", memory_limit: float | None = None) -> SimResult:
         """:func:`simulate` this scenario."""
         return simulate(robot, controller, x0=self.x0, duration=self.duration, rate=self.rate,
                         substeps=self.substeps, disturbances=self.disturbances,
                         actuator=actuator, sensors=sensors, estimator=estimator, seed=seed,
-                        delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label)
+                        delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
+                        record=record, memory_limit=memory_limit)
 
 
 def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: float,
              rate: float = 200.0, substeps: int = 10, disturbances: Sequence[Disturbance] = (),
              actuator: Actuator | None = None, sensors: SensorSuite | None = None,
              estimator: Any = None, seed: int | None = None, delay_ticks: int = 0,
-             tilt_limit: float | None = math.pi / 2, label: str | None = None) -> SimResult:
+             tilt_limit: float | None = math.pi / 2, label: str | None = None,
+             record: Record = "substeps", memory_limit: float | None = None) -> SimResult:
     """Run one robot under ``controller`` (the timing is in this module's docstring).
 
     Parameters
@@ -114,6 +118,15 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
         |θ| (rad) at which the body is on the floor and the run ends; None: no floor.
     label : str, optional
         The name for legends (default: the controller's class name).
+    record : {"substeps", "ticks", "none"}
+        Keep the state at every physics step, at the control instants only (``t`` is then
+        the control instants and the end), or only the final state. The per-tick arrays
+        (x̂, commands, measurements) are kept unless ``"none"``. At a push's instant the
+        substep record holds the velocities just after the impulse; the tick record holds
+        the state the controller sampled, just before it.
+    memory_limit : float, optional
+        Bytes the records may take (default: a quarter of the machine's memory). A run whose
+        records would need more is refused before anything is allocated.
 
     Returns
     -------
@@ -134,7 +147,8 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
                            substeps=substeps, disturbances=disturbances, actuator=actuator,
                            sensors=sensors, estimator=estimator, seed=seed,
                            delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
-                           record="substeps", stop_when_all_stopped=True)
+                           record=record, memory_limit=memory_limit,
+                           stop_when_all_stopped=True)
     return _single(batch)
 
 
@@ -144,14 +158,16 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                    sensors: SensorSuite | None = None, estimator: Any = None,
                    seed: int | None = None, delay_ticks: int = 0,
                    tilt_limit: float | None = math.pi / 2, label: str | None = None,
-                   record: Record = "substeps", stop_when_all_stopped: bool = True) -> SimResult:
+                   record: Record = "ticks", memory_limit: float | None = None,
+                   stop_when_all_stopped: bool = True) -> SimResult:
     """Run B robots at once: the same loop as :func:`simulate`, arrays with a leading axis B.
 
     ``robots`` is one plant for all, or B plants of one type (a parameter study); ``x0`` has
     shape (B, 4); disturbance magnitudes may be (B,) arrays. The controller and actuator must
     work on (B, ...) arrays (state feedback and PID do). ``record`` keeps every substep, only
-    the control instants (``"ticks"``: ``t`` equals the control instants plus the end), or
-    nothing but the final state (``"none"``, for throughput).
+    the control instants (``"ticks"``, the default: ``t`` equals the control instants plus the
+    end), or nothing but the final state (``"none"``, for throughput). ``memory_limit`` is as
+    in :func:`simulate`: the records' size is computed first and a run beyond it refused.
     """
     X0 = _x0(x0, batch=True)
     B = X0.shape[0]
@@ -166,6 +182,9 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         raise ParameterError("record", record, "'substeps', 'ticks' or 'none'")
     floor = math.inf if tilt_limit is None else positive("tilt_limit", tilt_limit, "rad")
     N = tick_count(duration, rate)
+    channels = len(sensors.channels) if isinstance(sensors, SensorSuite) else 0
+    _check_memory(record_bytes(record, B, N, int(substeps), channels),
+                   memory_limit, record, B, N, int(substeps))
     if not (hasattr(controller, "step") and hasattr(controller, "reset")):
         raise ParameterError("controller", controller, "a Controller (reset() and step())")
     disturbances = tuple(disturbances)
@@ -233,6 +252,9 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                                                status, event)
         alive[0] = status[0] == OK
         stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
+        if record == "ticks":
+            _tick_record_after_fused(x_rec, u_rec, sensing.x_true[np.newaxis], uheld_rec, X,
+                                     alive, stop_tick)
     elif sensing is None and feedback_fusable(controller, actuator):
         assert isinstance(controller, StateFeedback)
         run = feedback_parallel if parallel else feedback
@@ -243,7 +265,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
         k_done = int(stop_tick.max())
         if record == "ticks":
-            _tick_record_after_fused(x_rec, u_rec, xhat_rec, uheld_rec, X, alive, stop_tick)
+            _tick_record_after_fused(x_rec, u_rec, xhat_rec, uheld_rec, X, alive,
+                                     stop_tick)  # without sensors x̂_k is the state
     else:
         step = advance_parallel if parallel else advance
         queue: deque[FloatArray] = deque(np.zeros((B, m)) for _ in range(delay_ticks))
@@ -325,6 +348,43 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     return replace(result, y=y[np.newaxis], diagnostics=diagnostics, reason=reason)
 
 
+def record_bytes(record: Record, B: int, N: int, S: int, channels: int = 0) -> int:
+    """What a run's records take (bytes): states and force on the recorded grid; x̂, command
+    and held command per tick; with sensors (``channels`` > 0) the measurements, the true
+    state and bias, and an EKF's diagnostics per tick (6-state z and P, innovation, NIS)."""
+    points = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
+    ticks = 0 if record == "none" else N
+    per_tick = 4 + 1 + 1
+    if channels:
+        per_tick += channels + 4 + 1 + 6 + 36 + channels + 1 + channels  # y, x, b, z, P, ν, NIS, y
+        ticks = N  # the sensing records are kept whatever ``record`` says
+    return 8 * B * (points * 5 + ticks * per_tick)
+
+
+def default_memory_limit() -> float:
+    """A quarter of the machine's physical memory (bytes)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 4.0
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: assume 16 GiB
+        return 4.0 * 2**30
+
+
+def _check_memory(need: int, limit: float | None, record: Record, B: int, N: int,
+                  S: int) -> None:
+    cap = default_memory_limit() if limit is None else positive("memory_limit", limit, "bytes")
+    if need <= cap:
+        return
+    gib = need / 2**30
+    shape = f"{B} robot{'s' if B > 1 else ''} × {N} ticks" + (
+        f" × {S} substeps" if record == "substeps" else "")
+    field = "x0" if B > 1 else ("substeps" if record == "substeps" and S > 1 else "duration")
+    what = (f"a batch whose records fit in {cap / 2**30:.3g} GiB" if B > 1
+            else f"a run whose records fit in {cap / 2**30:.3g} GiB")
+    raise ParameterError(field, f"{shape} with record={record!r} ({gib:.3g} GiB)",
+                         f"{what} (memory_limit): record='ticks' or 'none', fewer robots, "
+                         "a shorter duration, a lower rate or fewer substeps")
+
+
 def t_grid(record: Record, N: int, S: int, h: float, dt: float, k_done: int) -> FloatArray:
     """The instants of the recorded states."""
     if record == "substeps":
@@ -387,12 +447,13 @@ def _finish(t: FloatArray, x_rec: FloatArray, u_rec: FloatArray, xhat_rec: Float
                      reason=tuple(reasons), meta=meta)
 
 
-def _tick_record_after_fused(x_rec: FloatArray, u_rec: FloatArray, xhat_rec: FloatArray,
+def _tick_record_after_fused(x_rec: FloatArray, u_rec: FloatArray, states: FloatArray,
                              uheld_rec: FloatArray, X: FloatArray, alive: Any,
                              stop_tick: Any) -> None:
-    """The fused loop keeps x̂_k (the state at t_k): the tick record is that, then the end."""
-    N = xhat_rec.shape[1]
-    x_rec[:, 1:N] = xhat_rec[:, 1:]
+    """The compiled loops keep the true state at each t_k (``states``, (B, N, 4)): the tick
+    record is that, then the end."""
+    N = states.shape[1]
+    x_rec[:, 1:N] = states[:, 1:]
     x_rec[:, N] = X
     u_rec[:, :N] = uheld_rec
     for i in np.flatnonzero(~alive):
