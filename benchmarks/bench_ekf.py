@@ -14,9 +14,9 @@ import time
 import numpy as np
 
 from upright import Push, Robot, StateFeedback, lqr, simulate
+from upright.estimate.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
 from upright.interfaces import Bounds
-from upright.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
-from upright.sensors import MPU6050, SensorSuite, WheelEncoder
+from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
 
 ROBOT = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 DESIGN = lqr(ROBOT.linearize(), [1, 1, 10, 1], 1)

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from upright import Robot, StateFeedback, lqr, simulate
-from upright.metrics import metrics
-from upright.viz import plot
+from upright.app.viz import plot
+from upright.sim.metrics import metrics
 
 robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 model = robot.linearize()

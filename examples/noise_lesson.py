@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from upright import PID, Push, Robot, Saturation, simulate
-from upright.estimators import ComplementaryFilter
-from upright.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
-from upright.sensors import MPU6050, SensorSuite, WheelEncoder
+from upright.estimate.filters import ComplementaryFilter
+from upright.estimate.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
+from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
 
 
 class Recording(PID):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from upright import PID, ConstantTorque, Robot, simulate
-from upright.viz import plot
+from upright.app.viz import plot
 
 robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 start = [0.0, 0.0, 0.1, 0.0]  # 0.1 rad (5.7°) of tilt

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from upright import PID, ConstantForce, Robot, Saturation, simulate
-from upright.metrics import metrics
-from upright.viz import plot
+from upright.app.viz import plot
+from upright.sim.metrics import metrics
 
 robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 push = [ConstantForce(start=0.5, end=0.7, force=4.0)]  # 4 N on the body for 0.2 s

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from upright import LinearModel, ParameterError, Robot, analyze, controllability_matrix, discretize
-from upright.analysis import modes, sort_eigenvalues
+from upright.control.analysis import modes, sort_eigenvalues
 
 
 def test_mode_reading_of_known_eigenvalues() -> None:

@@ -41,3 +41,30 @@ def test_docstring_examples_run(name: str) -> None:
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0
+
+
+@pytest.mark.parametrize("old", sorted(__import__("upright._moved").
+                                       _moved.MOVED))
+def test_the_old_module_paths_import_and_name_the_new_one(old: str) -> None:
+    """Every module path of 0.1 still imports, warns with the new path, and holds the same
+    objects as the new module."""
+    import sys
+
+    from upright._moved import MOVED
+
+    sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning, match=f"^{old} moved to {MOVED[old]}"):
+        module = importlib.import_module(old)
+    new = importlib.import_module(MOVED[old])
+    names = getattr(new, "__all__", None) or [n for n in vars(new) if not n.startswith("_")]
+    assert names and all(getattr(module, name) is getattr(new, name) for name in names)
+
+
+def test_the_package_is_laid_out_by_loop_stage() -> None:
+    root = Path(upright.__file__).parent
+    packages = {p.name for p in root.iterdir() if (p / "__init__.py").is_file()}
+    assert {"plants", "sense", "estimate", "control", "actuate", "sim", "runtime", "drivers",
+            "export", "config", "app"} <= packages
+    flat = {p.stem for p in root.glob("*.py")}
+    assert flat <= {"__init__", "__main__", "_checks", "_codes", "_moved", "_version", "errors",
+                    "interfaces", "presets"}

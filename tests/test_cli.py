@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from upright import Robot, lqr
-from upright.cli import main
+from upright.app.cli import main
 
 from .conftest import SEED_Q, SEED_R
 
@@ -133,7 +133,7 @@ def test_simulate_writes_the_run_and_its_metrics(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     from upright import SimResult
     from upright.config import load_config
-    from upright.metrics import metrics
+    from upright.sim.metrics import metrics
 
     out = tmp_path / "run"
     code, text, _ = run(capsys, "simulate", "--controller", "pid", "--out", str(out), "--json")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from upright.cli import main
+from upright.app.cli import main
 
 CONFIG_COMMANDS = ["design", "simulate", "compare", "demo", "check"]
 BAD_FILES = {

@@ -21,7 +21,7 @@ from upright import (
     simulate,
 )
 from upright.interfaces import Bounds
-from upright.metrics import metrics
+from upright.sim.metrics import metrics
 
 from .conftest import SEED_Q, SEED_R
 

@@ -16,7 +16,7 @@ import pytest
 from PIL import Image
 
 from upright import Push, Robot, StateFeedback, lqr, simulate
-from upright.animation import animate, frame_times
+from upright.app.animation import animate, frame_times
 
 EXPECTED = ("report.md", "report.html", "response.png", "alternatives.png", "estimate.png",
             "poles.png", "tradeoff.png", "robot.gif", "robot.mp4", "run.csv", "run.npz",
@@ -27,7 +27,7 @@ EXPECTED = ("report.md", "report.html", "response.png", "alternatives.png", "est
 def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     """One `upright demo` for the tests of this module: its folder and what it printed."""
     folder = tmp_path_factory.mktemp("demo")
-    result = subprocess.run([sys.executable, "-m", "upright.cli", "demo", "--out", str(folder)],
+    result = subprocess.run([sys.executable, "-m", "upright.app.cli", "demo", "--out", str(folder)],
                             capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr
     return folder, result.stdout

@@ -279,7 +279,7 @@ def test_single_input_placement_equals_scipys_and_falls_back_on_open_loop_poles(
     seed's double 0) cannot use it and goes to scipy, still placing every pole."""
     import scipy.signal
 
-    from upright.design import _single_input_gain
+    from upright.control.design import _single_input_gain
 
     rng = np.random.default_rng(7)
     for _ in range(20):

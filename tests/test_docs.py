@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from upright.cli import main
+from upright.app.cli import main
 
 DOCS = Path(__file__).parents[1] / "docs"
 PAGES = sorted(DOCS.glob("*.md"))

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from upright.cli import main
+from upright.app.cli import main
 from upright.drivers._extras import DriverMissingError, require
 from upright.drivers.battery import INA219, FixedBattery
 from upright.drivers.mpu6050 import MPU6050Driver

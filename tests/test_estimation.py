@@ -10,18 +10,18 @@ import pytest
 from scipy.stats import chi2
 
 from upright import Push, Robot, StateFeedback, lqr, simulate
-from upright.actuators import ForceNoise
+from upright.actuate.saturation import ForceNoise
 from upright.errors import ParameterError
-from upright.estimators import ComplementaryFilter, TiltKalman
-from upright.kalman import (
+from upright.estimate.filters import ComplementaryFilter, TiltKalman
+from upright.estimate.kalman import (
     ExtendedKalmanFilter,
     KalmanFilter,
     LinearFilterModel,
     RobotFilterModel,
     noise_covariances,
 )
-from upright.metrics import metrics
-from upright.sensors import MPU6050, Axis, Imu, SensorSuite, WheelEncoder
+from upright.sense.sensors import MPU6050, Axis, Imu, SensorSuite, WheelEncoder
+from upright.sim.metrics import metrics
 
 from .conftest import SEED_Q, SEED_R
 

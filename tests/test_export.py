@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from upright.cli import main
+from upright.app.cli import main
 from upright.config import DesignConfig, parse_config
 from upright.export import export
 

@@ -7,14 +7,14 @@ import math
 import pytest
 from scipy.integrate import solve_ivp
 
-from upright.errors import ParameterError
-from upright.motors import (
+from upright.actuate.motors import (
     KG_CM,
     POLOLU_25D_HP_12V_47,
     POLOLU_MICRO_HPCB_6V_75,
     Battery,
     DCMotor,
 )
+from upright.errors import ParameterError
 
 DATASHEETS = [
     (POLOLU_25D_HP_12V_47, 12.0, 220.0, 15.0),

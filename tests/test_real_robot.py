@@ -21,10 +21,11 @@ from upright import (
     noise_covariances,
     simulate,
 )
+from upright.actuate.motors import POLOLU_25D_HP_12V_47, MotorDrive, motor_torque
+from upright.actuate.pwm import PwmMapper, duty_model
+from upright.actuate.safety import Safety
 from upright.interfaces import Bounds
-from upright.motors import POLOLU_25D_HP_12V_47, MotorDrive, motor_torque
 from upright.presets import HOBBY
-from upright.pwm import PwmMapper, Safety, duty_model
 
 FREE = Bounds.unbounded(1)
 
@@ -198,8 +199,8 @@ def test_every_design_works_on_the_duty_input() -> None:
 def test_a_motor_driven_robots_accelerometer_feels_the_motors_torque_not_the_duty() -> None:
     """The sensors are sampled with the accelerations the drive law's torque gives (a duty of
     0.6 is not 0.6 N·m): checked against the accelerometer's formula at three heights."""
-    from upright.sensing import SensorSampler
-    from upright.sensors import Axis, Imu
+    from upright.sense.sampler import SensorSampler
+    from upright.sense.sensors import Axis, Imu
 
     h = HOBBY
     drive = MotorDrive(h.motor, h.battery, h.robot.wheel_radius, h.motors)

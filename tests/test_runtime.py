@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from upright.cli import main
+from upright.app.cli import main
 from upright.config import parse_config
 from upright.errors import ConfigError, ParameterError
 from upright.runtime import (
@@ -208,7 +208,7 @@ def test_a_killed_run_leaves_a_log_that_loads_up_to_its_last_whole_block(
     log = tmp_path / "killed.uplog"
     errors = tmp_path / "stderr.txt"
     with open(errors, "wb") as stderr:
-        process = subprocess.Popen([sys.executable, "-m", "upright.cli", "run", str(config),
+        process = subprocess.Popen([sys.executable, "-m", "upright.app.cli", "run", str(config),
                                     "--sim", "--log", str(log)], stdout=subprocess.DEVNULL,
                                    stderr=stderr)
         try:
@@ -242,7 +242,7 @@ def test_run_from_the_command_line_and_its_log_through_plot_and_animate(
     assert set(report["timing"]["stages"]) == {"sense", "estimate", "control", "actuate", "log"}
     assert main(["simulate", str(config), "--out", str(tmp_path / "sim")]) == 0
     capsys.readouterr()
-    from upright.results import SimResult
+    from upright.sim.results import SimResult
 
     simulated = SimResult.load(tmp_path / "sim" / "run.npz")
     np.testing.assert_allclose(read_log(log).columns("u_cmd"), simulated.u_cmd, atol=1e-9,
@@ -273,8 +273,9 @@ def test_runtime_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     with pytest.raises(ParameterError, match="rate = 100.0: expected the simulated robot's"):
         Runtime(seed_backend(base), None, None, rate=100.0)
     from upright import StateFeedback, dlqr
+    from upright.actuate.pwm import PwmMapper
+    from upright.actuate.safety import Safety
     from upright.presets import HOBBY
-    from upright.pwm import PwmMapper, Safety
 
     h = HOBBY
     at_100_hz = StateFeedback.from_design(dlqr(h.robot.linearize(), [1, 1, 10, 1], 100.0,
@@ -311,7 +312,7 @@ def test_deadlines_are_absolute_so_slow_ticks_do_not_drift() -> None:
 
 def test_the_hardware_packages_are_imported_only_when_a_driver_is_used() -> None:
     code = ("import sys, upright, upright.runtime, upright.drivers, upright.drivers.mpu6050, "
-            "upright.drivers.gpio, upright.drivers.battery, upright.cli; "
+            "upright.drivers.gpio, upright.drivers.battery, upright.app.cli; "
             "print(sorted(m for m in ('smbus2', 'gpiozero', 'lgpio', 'pigpio') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -68,7 +68,7 @@ def test_full_precision_against_scipy(seed_robot: Robot) -> None:
 def test_step_six_reading(seed_robot: Robot) -> None:
     """The seed reads −0.84 ± 0.50i as decaying in about 1/0.84 ≈ 1.2 s at 0.5 rad/s."""
     design = lqr(seed_robot.linearize(), SEED_Q, SEED_R)
-    from upright.analysis import modes
+    from upright.control.analysis import modes
 
     slow = [mode for mode in modes(design.poles) if mode.frequency > 0]
     assert len(slow) == 2

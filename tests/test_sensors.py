@@ -9,9 +9,9 @@ import pytest
 
 from upright import Push, Robot, StateFeedback, lqr, simulate
 from upright.errors import ParameterError
-from upright.estimators import PassThrough
-from upright.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
-from upright.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
+from upright.estimate.filters import PassThrough
+from upright.estimate.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
+from upright.sense.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
 
 DEG = math.pi / 180
 NOISY = Imu(accel=Axis(400e-6 * 9.80665), gyro=Axis(0.005 * DEG), height=0.1, bandwidth=94.0)

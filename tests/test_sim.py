@@ -25,7 +25,7 @@ from upright import (
     simulate_batch,
 )
 from upright.interfaces import Bounds
-from upright.metrics import metrics
+from upright.sim.metrics import metrics
 
 from .conftest import SEED_Q, SEED_R
 
@@ -286,7 +286,7 @@ def test_record_ticks_and_none_keep_the_same_run(seed_robot: Robot, design) -> N
 def test_a_record_beyond_the_memory_limit_is_refused_before_it_is_allocated(
         seed_robot: Robot, design) -> None:  # type: ignore[no-untyped-def]
     from upright.errors import ParameterError
-    from upright.sim import record_bytes
+    from upright.sim.simulate import record_bytes
 
     ctrl = StateFeedback(design.K)
     # 1000 s at 2 kHz with 10 substeps: 2e7 states, 0.8 GB
@@ -306,7 +306,7 @@ def test_a_record_beyond_the_memory_limit_is_refused_before_it_is_allocated(
 def test_the_record_estimate_bounds_what_a_run_allocates(seed_robot: Robot, design) -> None:  # type: ignore[no-untyped-def]
     import tracemalloc
 
-    from upright.sim import record_bytes
+    from upright.sim.simulate import record_bytes
 
     ctrl = Generic(design.K)
     simulate(seed_robot, ctrl, x0=[0, 0, 0.1, 0], duration=0.1)  # compile outside the trace

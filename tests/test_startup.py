@@ -10,7 +10,7 @@ import sys
 import pytest
 from scipy.stats import chi2
 
-from upright.kalman import chi2_1_quantile
+from upright.estimate.kalman import chi2_1_quantile
 
 HEAVY = ("numba", "scipy.signal", "scipy.stats", "matplotlib", "pydantic", "rich",
          "upright.drivers", "upright.runtime", "upright.config")
@@ -37,13 +37,16 @@ RUN = """
 import json, numba
 from numba.core.registry import CPUDispatcher
 import upright
-from upright import _ekf, _fused, _integrate, _kf, _sense
+from upright.estimate import _ekf, _kf
+from upright.plants import integrate
+from upright.sense import _kernels
+from upright.sim import _compiled
 from upright.config import load_config
 config = load_config({path!r})
 for name in ("lqr", "pid"):
     config.run(name)
 stats = {{}}
-for module in (_ekf, _fused, _integrate, _kf, _sense):
+for module in (_ekf, _compiled, integrate, _kf, _kernels):
     for key, value in vars(module).items():
         if isinstance(value, CPUDispatcher) and value.signatures:
             stats[module.__name__ + "." + key] = [sum(value.stats.cache_hits.values()),
@@ -54,7 +57,7 @@ print(json.dumps(stats))
 
 @pytest.mark.slow
 def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from upright.cli import main
+    from upright.app.cli import main
 
     config = tmp_path / "robot.toml"
     assert main(["init", str(config)]) == 0
@@ -62,8 +65,8 @@ def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no
     _fresh(code)  # the first process may compile (a cold cache), and writes the cache
     stats = json.loads(_fresh(code))
     used = {name for name, (hits, misses) in stats.items() if hits or misses}
-    assert "upright._fused.stack_run" in used and "upright._ekf.ekf_step" in used
-    assert "upright._integrate.advance" in used  # the PID runs through the per-tick loop
+    assert "upright.sim._compiled.stack_run" in used and "upright.estimate._ekf.ekf_step" in used
+    assert "upright.plants.integrate.advance" in used  # the PID runs through the per-tick loop
     compiled = {name: misses for name, (hits, misses) in stats.items() if misses}
     assert compiled == {}
 

@@ -170,9 +170,9 @@ def test_bad_parameters(field: str, value: object) -> None:
 
 def test_the_ekf_and_the_compiled_stack_work_on_it() -> None:
     from upright import Push
-    from upright.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
-    from upright.metrics import metrics
-    from upright.sensors import MPU6050, SensorSuite, WheelEncoder
+    from upright.estimate.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
+    from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
+    from upright.sim.metrics import metrics
 
     robot = WheeledRobot(body_mass=1.2, com_height=0.12, wheel_radius=0.04, wheel_mass=0.15,
                          rotor_inertia=2e-6, gear_ratio=47.0)

@@ -10,10 +10,17 @@ from pathlib import Path as _Path
 from typing import TYPE_CHECKING as _TYPE_CHECKING
 from typing import Any as _Any
 
-from upright.actuators import ForceNoise, Ideal, Saturation
-from upright.analysis import Analysis, Controllability, Mode, analyze, controllability_matrix
-from upright.controllers import PID, CascadePID, StateFeedback
-from upright.design import (
+from upright import _moved
+from upright.actuate.saturation import ForceNoise, Ideal, Saturation
+from upright.control.analysis import (
+    Analysis,
+    Controllability,
+    Mode,
+    analyze,
+    controllability_matrix,
+)
+from upright.control.controllers import PID, CascadePID, StateFeedback
+from upright.control.design import (
     LqrDesign,
     PlaceDesign,
     PoleSensitivity,
@@ -26,9 +33,15 @@ from upright.design import (
     place,
     pole_sensitivity,
 )
-from upright.disturbances import ConstantForce, ConstantTorque, Push
 from upright.errors import ConfigError, DesignError, ParameterError, UprightError
-from upright.estimators import ComplementaryFilter, PassThrough, RawTilt, TiltKalman
+from upright.estimate.filters import ComplementaryFilter, PassThrough, RawTilt, TiltKalman
+from upright.estimate.kalman import (
+    ExtendedKalmanFilter,
+    KalmanFilter,
+    LinearFilterModel,
+    RobotFilterModel,
+    noise_covariances,
+)
 from upright.interfaces import (
     Actuator,
     Bounds,
@@ -38,29 +51,25 @@ from upright.interfaces import (
     Plant,
     Sensor,
 )
-from upright.kalman import (
-    ExtendedKalmanFilter,
-    KalmanFilter,
-    LinearFilterModel,
-    RobotFilterModel,
-    noise_covariances,
-)
-from upright.metrics import Metrics, metrics
 from upright.plants import Robot, WheeledRobot
-from upright.results import SimResult
-from upright.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
+from upright.plants.disturbances import ConstantForce, ConstantTorque, Push
+from upright.sense.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
 from upright.sim import Scenario, simulate, simulate_batch
+from upright.sim.metrics import Metrics, metrics
+from upright.sim.results import SimResult
 
 if _TYPE_CHECKING:
-    from upright.config import DesignConfig, load_config
-    from upright.report import DesignReport, design_report
+    from upright.app.report import DesignReport, design_report
+    from upright.config.build import DesignConfig, load_config
 
-__version__ = "0.1.0"
+from upright._version import __version__
+
+_moved.install()  # the module paths of 0.1 (upright.metrics, upright.motors, ...) still import
 
 # Imported on first use: the config's schema needs pydantic, the report rich (together
 # ≈ 0.15 s that `import upright` need not pay).
 _LAZY = {"DesignConfig": "upright.config", "load_config": "upright.config",
-         "DesignReport": "upright.report", "design_report": "upright.report"}
+         "DesignReport": "upright.app.report", "design_report": "upright.app.report"}
 
 
 def __getattr__(name: str) -> _Any:
@@ -78,9 +87,9 @@ def __dir__() -> list[str]:
 
 def plot(results: SimResult | _Sequence[SimResult], path: str | _Path, *,
          title: str | None = None) -> _Path:
-    """Tilt, position and force of one or several runs to a PNG (:func:`upright.viz.plot`;
+    """Tilt, position and force of one or several runs to a PNG (:func:`upright.app.viz.plot`;
     matplotlib is imported on the first call, not with upright)."""
-    from upright.viz import plot as draw
+    from upright.app.viz import plot as draw
 
     return draw(results, path, title=title)
 

@@ -2,6 +2,6 @@
 
 import sys
 
-from upright.cli import main
+from upright.app.cli import main
 
 sys.exit(main())

@@ -218,8 +218,8 @@ class DriveLaw:
 
     ``kind`` 0: the command is the input (a force, or a torque), the same on every stage;
     ``kind`` 1: DC motors on a battery, the command a PWM duty whose torque falls with the
-    wheels' speed (:func:`~upright.motors.motor_torque` with ``q``; q[9] the wheel radius).
-    The compiled integrator evaluates the law by its kind (:mod:`upright._integrate`)."""
+    wheels' speed (:func:`~upright.actuate.motors.motor_torque` with ``q``; q[9] the wheel radius).
+    The compiled integrator evaluates the law by its kind (:mod:`upright.plants.integrate`)."""
 
     kind: int = 0
     q: FloatArray = field(default_factory=lambda: np.zeros(1))

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from upright.motors import POLOLU_25D_HP_12V_47, Battery, DCMotor
+from upright.actuate.motors import POLOLU_25D_HP_12V_47, Battery, DCMotor
 from upright.plants import Robot, WheeledRobot
-from upright.sensors import MPU6050, Imu, WheelEncoder
+from upright.sense.sensors import MPU6050, Imu, WheelEncoder
 
 __all__ = ["HOBBY", "SEED", "HobbyRobot"]
 

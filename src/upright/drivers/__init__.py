@@ -4,7 +4,7 @@ H-bridge on GPIO, an INA219 battery monitor. Each needs the ``hardware`` extra
 
 from __future__ import annotations
 
-from upright.config_runtime import HardwareTable
+from upright.config.runtime import HardwareTable
 from upright.runtime.hal import HardwareBackend
 
 __all__ = ["build_backend"]

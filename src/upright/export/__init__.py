@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from upright.config import DesignConfig
+from upright.config.build import DesignConfig
 from upright.errors import ConfigError
 from upright.export.arduino import arduino_sketch
 from upright.export.c import c_sources

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from upright import __version__
-from upright.config_runtime import HardwareTable
+from upright._version import __version__
+from upright.config.runtime import HardwareTable
 
 __all__ = ["arduino_sketch"]
 

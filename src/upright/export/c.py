@@ -2,17 +2,18 @@
 
 ``upright_loop.h`` / ``upright_loop.c`` mirror the Python objects step for step (the same
 operations in the same order, so that double agrees to rounding): the estimator
-(:class:`~upright.kalman.KalmanFilter` or :class:`~upright.estimators.TiltKalman`), the
-controller (:class:`~upright.controllers.StateFeedback` or :class:`~upright.controllers.PID`
-with its anti-windup and derivative filter), the :class:`~upright.pwm.PwmMapper` and the
-:class:`~upright.pwm.Safety` layer. ``up_step`` is one tick of the runtime's loop.
+(:class:`~upright.estimate.kalman.KalmanFilter` or
+:class:`~upright.estimate.filters.TiltKalman`), the controller
+(:class:`~upright.control.controllers.StateFeedback` or :class:`~upright.control.controllers.PID`
+with its anti-windup and derivative filter), the :class:`~upright.actuate.pwm.PwmMapper` and the
+:class:`~upright.actuate.pwm.Safety` layer. ``up_step`` is one tick of the runtime's loop.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from upright import __version__
+from upright._version import __version__
 from upright.export.c_estimators import estimator_c
 from upright.export.c_text import c_array, c_number
 

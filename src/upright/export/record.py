@@ -6,12 +6,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from upright.config import DesignConfig
-from upright.controllers import PID, StateFeedback
+from upright.actuate.pwm import PwmMapper
+from upright.actuate.safety import Safety
+from upright.config.build import DesignConfig
+from upright.control.controllers import PID, StateFeedback
 from upright.errors import ConfigError
-from upright.estimators import TiltKalman
-from upright.kalman import KalmanFilter, SteadyStateKalman
-from upright.pwm import PwmMapper, Safety
+from upright.estimate.filters import TiltKalman
+from upright.estimate.kalman import KalmanFilter, SteadyStateKalman
 from upright.runtime.setup import runtime_rate
 
 __all__ = ["ESTIMATORS", "design_record"]

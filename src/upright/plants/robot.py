@@ -139,7 +139,7 @@ class Robot:
     base_friction: float = 0.0
     pivot_friction: float = 0.0
 
-    kernel_kind: ClassVar[int] = 0  # upright._integrate.CARTPOLE
+    kernel_kind: ClassVar[int] = 0  # upright.plants.integrate.CARTPOLE
     accel = staticmethod(cartpole_accel)
     jacobian_fn = staticmethod(cartpole_jacobian)
 

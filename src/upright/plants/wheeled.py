@@ -125,7 +125,7 @@ class WheeledRobot:
     rolling_friction: float = 0.0
     gear_friction: float = 0.0
 
-    kernel_kind: ClassVar[int] = 1  # upright._integrate.WHEELED
+    kernel_kind: ClassVar[int] = 1  # upright.plants.integrate.WHEELED
     accel = staticmethod(wheeled_accel)
     jacobian_fn = staticmethod(wheeled_jacobian)
 

@@ -6,9 +6,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from upright.config import DesignConfig
-from upright.disturbances import describe
+from upright.config.build import DesignConfig
 from upright.errors import ConfigError
+from upright.plants.disturbances import describe
 from upright.runtime.clock import Clock, RealClock, VirtualClock
 from upright.runtime.hal import Backend, HardwareBackend
 from upright.runtime.loop import Runtime, Watchdog

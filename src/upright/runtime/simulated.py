@@ -16,14 +16,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive
-from upright._integrate import FELL, NONFINITE, advance, flush_subnormal
-from upright.actuators import Ideal
-from upright.disturbances import Disturbance, tables
+from upright.actuate.saturation import Ideal
 from upright.errors import ParameterError
 from upright.interfaces import Actuator, Bounds, Plant
-from upright.sensing import SensorSampler
-from upright.sensors import SensorSuite
-from upright.sim import _check_disturbance, _x0
+from upright.plants.disturbances import Disturbance, tables
+from upright.plants.integrate import FELL, NONFINITE, advance, flush_subnormal
+from upright.sense.sampler import SensorSampler
+from upright.sense.sensors import SensorSuite
+from upright.sim.simulate import _check_disturbance, _x0
 
 __all__ = ["SimulatedBackend"]
 

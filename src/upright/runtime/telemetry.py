@@ -24,7 +24,7 @@ import numpy as np
 
 from upright._checks import FloatArray
 from upright.errors import ConfigError, ParameterError
-from upright.results import SimResult
+from upright.sim.results import SimResult
 
 __all__ = ["MAGIC", "Telemetry", "TelemetryLog", "read_log"]
 

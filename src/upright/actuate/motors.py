@@ -1,0 +1,234 @@
+"""DC gearmotors and batteries, from the datasheet to wheel torque (issue 5's first part).
+
+Model (per motor; inductance neglected, L/R ≪ the loop period): the terminal voltage is
+duty·V_battery, the current i = (V − K_e ω)/R through the winding's resistance against the
+back-EMF of the output-shaft speed ω, and the output torque is η K_t i less a Coulomb friction
+τ_c (opposing motion; at standstill it only holds up to τ_c). K_t = K_e in SI units, both at
+the output shaft (the motor's constants × the gear ratio). With several motors and a battery
+of internal resistance R_b, the terminal voltage sags with the total current.
+
+:class:`MotorDrive` is the simulator's actuator: its drive law runs at every RK4 stage.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from upright._checks import FloatArray, nonnegative, positive
+from upright.errors import ParameterError
+from upright.interfaces import Bounds, DriveLaw
+
+__all__ = [
+    "POLOLU_25D_HP_12V_47",
+    "POLOLU_MICRO_HPCB_6V_75",
+    "Battery",
+    "DCMotor",
+    "MotorDrive",
+    "from_datasheet",
+    "motor_torque",
+]
+
+KG_CM = 9.80665e-2  # N·m per kg·cm
+WHEEL_80MM = 0.040  # m: the radius of Pololu's 80 × 10 mm wheel, for the 25D gearmotors
+WHEEL_42MM = 0.021  # m: the radius of Pololu's 42 × 19 mm wheel, for micro metal gearmotors
+
+
+@dataclass(frozen=True)
+class DCMotor:
+    """One brushed DC gearmotor, constants at the output shaft.
+
+    Parameters
+    ----------
+    resistance : float
+        R (Ω), > 0.
+    torque_constant : float
+        K_t = K_e at the output shaft (N·m/A = V·s/rad), > 0.
+    efficiency : float
+        η of the gearbox, in (0, 1].
+    friction_torque : float
+        Coulomb friction τ_c at the output (N·m), ≥ 0.
+    rated_voltage : float
+        The datasheet's voltage (V), > 0.
+    current_limit : float
+        |i| ≤ this (A), > 0 (inf: none).
+    deadband : float
+        |duty| below this gives no voltage (fraction of full duty, in [0, 1)).
+    """
+
+    resistance: float
+    torque_constant: float
+    efficiency: float
+    friction_torque: float
+    rated_voltage: float
+    current_limit: float = math.inf
+    deadband: float = 0.0
+
+    def __post_init__(self) -> None:
+        positive("resistance", self.resistance, "ohm")
+        positive("torque_constant", self.torque_constant, "N*m/A")
+        positive("rated_voltage", self.rated_voltage, "V")
+        nonnegative("friction_torque", self.friction_torque, "N*m")
+        if not (isinstance(self.efficiency, int | float) and 0.0 < self.efficiency <= 1.0):
+            raise ParameterError("efficiency", self.efficiency, "a number in (0, 1]")
+        if not (isinstance(self.current_limit, int | float) and self.current_limit > 0):
+            raise ParameterError("current_limit", self.current_limit, "a number > 0 (A)")
+        if not (isinstance(self.deadband, int | float) and 0.0 <= self.deadband < 1.0):
+            raise ParameterError("deadband", self.deadband, "a fraction in [0, 1)")
+
+    def current(self, voltage: float, speed: float) -> float:
+        """i (A) at terminal voltage V and output speed ω (rad/s), within the current limit."""
+        i = (voltage - self.torque_constant * speed) / self.resistance
+        return min(max(i, -self.current_limit), self.current_limit)
+
+    def torque(self, duty: float, speed: float, battery_voltage: float) -> float:
+        """Output torque (N·m) at PWM duty ∈ [−1, 1] and output speed ω (rad/s)."""
+        if not math.isfinite(duty):
+            raise ParameterError("duty", duty, "a finite number in [-1, 1]")
+        q = np.array([1.0, self.resistance, self.torque_constant, self.efficiency,
+                      self.friction_torque, self.current_limit, self.deadband, battery_voltage,
+                      0.0])
+        return float(motor_torque(q, float(duty), float(speed)))
+
+    def free_speed(self, voltage: float) -> float:
+        """The no-load output speed (rad/s): η K_t i = τ_c with i = (V − K_e ω)/R."""
+        K, R = self.torque_constant, self.resistance
+        return (voltage - R * self.friction_torque / (self.efficiency * K)) / K
+
+    def stall_torque(self, voltage: float) -> float:
+        """The output torque at standstill (N·m)."""
+        return max(self.torque(1.0, 0.0, voltage), 0.0)
+
+
+@dataclass(frozen=True)
+class Battery:
+    """A battery: open-circuit voltage ``voltage`` (V) sagging through ``internal_resistance``
+    (Ω) with the current drawn; ``charge`` ∈ (0, 1] scales the open-circuit voltage linearly
+    between ``empty_voltage`` and ``voltage`` (a simple state-of-charge model)."""
+
+    voltage: float
+    internal_resistance: float = 0.0
+    empty_voltage: float | None = None
+    charge: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive("voltage", self.voltage, "V")
+        nonnegative("internal_resistance", self.internal_resistance, "ohm")
+        if not (isinstance(self.charge, int | float) and 0.0 < self.charge <= 1.0):
+            raise ParameterError("charge", self.charge, "a fraction in (0, 1]")
+        if self.empty_voltage is not None:
+            empty = positive("empty_voltage", self.empty_voltage, "V")
+            if empty >= self.voltage:
+                raise ParameterError("empty_voltage", empty, f"below voltage = {self.voltage}")
+
+    @property
+    def open_circuit(self) -> float:
+        """The open-circuit voltage at this charge (V)."""
+        empty = self.voltage if self.empty_voltage is None else self.empty_voltage
+        return empty + self.charge * (self.voltage - empty)
+
+    def terminal(self, current: float) -> float:
+        """The voltage at the terminals while ``current`` (A) is drawn."""
+        return self.open_circuit - self.internal_resistance * current
+
+
+def from_datasheet(*, voltage: float, free_rpm: float, free_current: float, stall_kg_cm: float,
+                   stall_current: float) -> DCMotor:
+    """A :class:`DCMotor` that reproduces a datasheet's no-load and stall points exactly.
+
+    R = V/I_stall; K = (V − R I_free)/ω_free; the no-load current is what friction costs,
+    τ_c = η K I_free; and the stall torque η K I_stall − τ_c gives η.
+    """
+    R = voltage / stall_current
+    w_free = free_rpm * 2.0 * math.pi / 60.0
+    K = (voltage - R * free_current) / w_free
+    eta = stall_kg_cm * KG_CM / (K * (stall_current - free_current))
+    return DCMotor(resistance=R, torque_constant=K, efficiency=min(eta, 1.0),
+                   friction_torque=eta * K * free_current, rated_voltage=voltage)
+
+
+POLOLU_25D_HP_12V_47 = from_datasheet(voltage=12.0, free_rpm=220.0, free_current=0.30,
+                                      stall_kg_cm=15.0, stall_current=5.0)
+"""Pololu #4845, 47:1 (46.85:1) 25D HP 12 V with a 48 CPR encoder: 220 RPM and 300 mA free,
+15 kg·cm and 5.0 A at stall, at 12 V (pololu.com/product/4845)."""
+
+POLOLU_MICRO_HPCB_6V_75 = from_datasheet(voltage=6.0, free_rpm=450.0, free_current=0.16,
+                                         stall_kg_cm=1.0, stall_current=1.5)
+"""Pololu 75:1 (75.81:1) micro metal gearmotor HPCB 6 V: Pololu gives the 12 V #5215 as 450 RPM
+and 80 mA free, 1.0 kg·cm and 0.75 A at stall, and states that the 6 V HPCB performs the same at
+6 V with twice the current (pololu.com/product/5215)."""
+
+
+def motor_torque(q: Any, duty: float, speed: float) -> float:
+    """Total output torque (N·m) of n identical motors at PWM duty and output speed ω (rad/s).
+
+    q = [n, R, K, η, τ_c, current limit, deadband, V_open-circuit, R_battery]. The battery's
+    terminal voltage sags with the current the PWM draws (duty × motor current, for n motors):
+    i = (d V_oc − K ω) / (R + n R_b d²), limited, then τ = n(η K i ∓ τ_c). Plain float arithmetic
+    for numba: the simulator's drive law (compiled in :mod:`upright.plants.integrate`) and
+    :meth:`DCMotor.torque` share it.
+    """
+    n, R, K, eta, tc, ilim, db, Voc, Rb = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]
+    d = min(max(duty, -1.0), 1.0)
+    if abs(d) < db:
+        d = 0.0
+    i = (d * Voc - K * speed) / (R + n * Rb * d * d)
+    i = min(max(i, -ilim), ilim)
+    drive = eta * K * i
+    if speed > 0.0:
+        torque = drive - tc
+    elif speed < 0.0:
+        torque = drive + tc
+    else:
+        torque = math.copysign(max(abs(drive) - tc, 0.0), drive)
+    return float(n * torque)
+
+
+class MotorDrive:
+    """The actuator of a two-wheeled robot: n DC gearmotors on a battery, commanded by PWM duty
+    ∈ [−1, 1]; at every physics substep the wheels' torque follows from the duty and the
+    wheels' speed relative to the body, (ẋ/r + θ̇) (so the available torque falls with speed:
+    saturation is a voltage limit, not a torque limit)."""
+
+    def __init__(self, motor: DCMotor, battery: Battery, wheel_radius: float,
+                 motors: int = 2) -> None:
+        self.motor, self.battery = motor, battery
+        self.wheel_radius = positive("wheel_radius", wheel_radius, "m")
+        if isinstance(motors, bool) or not isinstance(motors, int) or motors < 1:
+            raise ParameterError("motors", motors, "an integer >= 1")
+        self.motors = motors
+
+    def drive_law(self) -> DriveLaw:
+        """DC motors on the battery (:class:`~upright.interfaces.DriveLaw` kind 1)."""
+        return DriveLaw(kind=1, q=self.drive_params())
+
+    def drive_params(self) -> FloatArray:
+        """q of :func:`motor_torque`, and the wheel radius."""
+        m, b = self.motor, self.battery
+        return np.array([self.motors, m.resistance, m.torque_constant, m.efficiency,
+                         m.friction_torque, m.current_limit, m.deadband, b.open_circuit,
+                         b.internal_resistance, self.wheel_radius])
+
+    @staticmethod
+    def drive(q: Any, duty: float, v: float, theta: float, omega: float) -> float:
+        """The wheels' total torque at this stage of the integration."""
+        return motor_torque(q, duty, v / q[9] + omega)
+
+    def reset(self, rng: Any = None) -> None:
+        """No run state."""
+
+    def battery_voltage(self) -> float:
+        """What a voltage divider on the battery reads (its open-circuit voltage at this
+        charge; the sag under load is in the drive law)."""
+        return self.battery.open_circuit
+
+    def bounds(self, m: int) -> Bounds:
+        """Duty in [−1, 1]."""
+        return Bounds(lower=np.full(m, -1.0), upper=np.full(m, 1.0))
+
+    def apply(self, u: FloatArray) -> FloatArray:
+        """The duty, clipped to [−1, 1]."""
+        return np.asarray(np.minimum(np.maximum(u, -1.0), 1.0), dtype=np.float64)

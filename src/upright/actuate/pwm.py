@@ -1,0 +1,119 @@
+"""The last arrow of the seed's loop, u → PWM.
+
+:class:`PwmMapper` wraps a torque controller: it tells it the torque the motors can give at the
+wheels' present speed (the saturation it must respect, e.g. for anti-windup), and turns its
+torque command into a duty by inverting the motor model — friction, back-EMF feed-forward from
+the estimated wheel speed, the measured battery voltage, the PWM deadband — then clips to
+[−1, 1]. :func:`duty_model` is the robot's linear model with the duty as its input (the back-EMF
+becomes damping), for designing on the real input.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from upright._checks import FloatArray, positive
+from upright.actuate.motors import DCMotor, motor_torque
+from upright.errors import ParameterError
+from upright.interfaces import Bounds, Controller, LinearModel
+
+__all__ = ["PwmMapper", "duty_model"]
+
+
+class PwmMapper:
+    """Torque command (N·m, all motors) → PWM duty, the inverse of :class:`DCMotor`.
+
+    Parameters
+    ----------
+    inner : Controller
+        Commands the wheels' total torque.
+    motor : DCMotor
+        The motors' model (n identical ones).
+    battery_voltage : float
+        The measured battery voltage (V); :meth:`measure` updates it.
+    wheel_radius : float
+        r (m): the wheels turn at ẋ/r + θ̇ relative to the body.
+    motors : int
+        n.
+    """
+
+    def __init__(self, inner: Controller, motor: DCMotor, battery_voltage: float,
+                 wheel_radius: float, motors: int = 2) -> None:
+        self.inner, self.motor = inner, motor
+        self.voltage = positive("battery_voltage", battery_voltage, "V")
+        self.wheel_radius = positive("wheel_radius", wheel_radius, "m")
+        self.motors = motors
+        self.saturated = False  # the last command was beyond the torque range
+        self._speed = 0.0  # the output speed the last command was mapped at (rad/s)
+
+    def measure(self, battery_voltage: float) -> None:
+        """A new battery-voltage reading (V)."""
+        self.voltage = positive("battery_voltage", battery_voltage, "V")
+
+    def reset(self) -> None:
+        """Reset the inner controller."""
+        self.inner.reset()
+        self.saturated = False
+        self._speed = 0.0
+
+    def _q(self) -> FloatArray:
+        m = self.motor
+        return np.array([self.motors, m.resistance, m.torque_constant, m.efficiency,
+                         m.friction_torque, m.current_limit, m.deadband, self.voltage, 0.0])
+
+    def torque_range(self, speed: float) -> tuple[float, float]:
+        """The least and greatest torque (N·m) the motors give at output speed ω (rad/s)."""
+        q = self._q()
+        return float(motor_torque(q, -1.0, speed)), float(motor_torque(q, 1.0, speed))
+
+    def duty(self, torque: float, speed: float) -> float:
+        """The duty that gives ``torque`` at ``speed`` (clipped to [−1, 1])."""
+        m = self.motor
+        per_motor = torque / self.motors
+        direction = math.copysign(1.0, speed) if speed != 0.0 else math.copysign(1.0, per_motor)
+        if per_motor != 0.0 or speed != 0.0:
+            per_motor += m.friction_torque * direction  # friction to overcome
+        current = per_motor / (m.efficiency * m.torque_constant)
+        volts = m.resistance * current + m.torque_constant * speed  # back-EMF feed-forward
+        d = volts / self.voltage
+        if 0.0 < abs(d) < m.deadband:
+            d = math.copysign(m.deadband, d)  # past the deadband
+        return min(max(d, -1.0), 1.0)
+
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
+        """The inner controller's torque at the available range, as a duty of shape (..., 1)."""
+        x = np.asarray(x_hat, dtype=np.float64).reshape(-1, 4)
+        if x.shape[0] != 1:
+            raise ParameterError("x_hat", x.shape, "one robot (PwmMapper runs per robot)")
+        speed = float(x[0, 1] / self.wheel_radius + x[0, 3])
+        low, high = self.torque_range(speed)
+        inner = Bounds(lower=np.array([low]), upper=np.array([high]))
+        torque = float(np.asarray(self.inner.step(x, dt, inner)).reshape(-1)[0])
+        self._speed = speed
+        if not math.isfinite(torque):
+            return np.array([[math.nan]])
+        self.saturated = not (low <= torque <= high)
+        return np.array([[self.duty(torque, speed)]])
+
+    def expected_input(self, duty: float) -> float:
+        """The torque (N·m) the mapper expects ``duty`` to give (what the estimator is told)."""
+        return float(motor_torque(self._q(), duty, self._speed))
+
+
+def duty_model(robot: Any, motor: DCMotor, battery_voltage: float, motors: int = 2
+               ) -> LinearModel:
+    """The robot's linear model with the PWM duty as input (friction neglected).
+
+    τ = n η K (V d − K w)/R with w = ẋ/r + θ̇: B_d = B_τ n η K V/R, and the back-EMF adds
+    −B_τ n η K²/R (0, 1/r, 0, 1) to A — damping the torque model does not have.
+    """
+    V = positive("battery_voltage", battery_voltage, "V")
+    base: LinearModel = robot.linearize()
+    gain = motors * motor.efficiency * motor.torque_constant / motor.resistance
+    speed = np.array([[0.0, 1.0 / robot.wheel_radius, 0.0, 1.0]])
+    A = base.A - base.B @ speed * gain * motor.torque_constant
+    model: LinearModel = base.replace(A=A, B=base.B * gain * V, input_names=("duty",))
+    return model

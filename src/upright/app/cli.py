@@ -1,0 +1,348 @@
+"""The ``upright`` command: a thin layer over library calls.
+
+Exit codes: 0 success, 1 the run failed (``--require-balance``), 2 bad input (one line on
+stderr, no traceback; ``check`` lists every problem, one per line). Quiet by default: the
+result and the files written; ``-v`` adds what was loaded, each step's time, the safety
+events and the estimator's counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+
+from upright.app.parser import EXIT_FAILED, EXIT_OK, EXIT_USAGE, build_parser
+from upright.app.report import design_report, metrics_table
+from upright.config.build import CONTROLLERS, ESTIMATORS, DesignConfig, load_config
+from upright.errors import ConfigError, UprightError
+from upright.sim.metrics import metrics
+from upright.sim.results import SimResult, output_folder
+
+
+class _Log:
+    """What ``-v`` adds: details on stderr, so that stdout stays the result (and --json parses)."""
+
+    def __init__(self, verbose: int) -> None:
+        self.verbose = verbose
+        self.start = time.perf_counter()
+
+    def detail(self, message: str) -> None:
+        if self.verbose:
+            print(f"  [{time.perf_counter() - self.start:6.2f} s] {message}", file=sys.stderr)
+
+def _config(args: argparse.Namespace, log: _Log) -> DesignConfig:
+    config = load_config(args.config)
+    scenario = config.scenario
+    assert scenario is not None
+    log.detail(f"config {args.config or '(the seed defaults)'}: {type(config.robot).__name__}, "
+               f"{scenario.rate:g} Hz, {scenario.duration:g} s, "
+               f"{len(scenario.disturbances)} disturbance(s), "
+               f"sensors {'yes' if config.tables and config.tables.sensors else 'ideal'}")
+    return config
+
+
+def _design(args: argparse.Namespace, log: _Log) -> int:
+    config = _config(args, log)
+    report = design_report(config.robot, config.Q, config.R, drive=config.drive)
+    log.detail("designed")
+    if args.json:
+        print(json.dumps(report.to_json(), allow_nan=False))
+    else:
+        report.print()
+    return EXIT_OK
+
+
+def _tell(run: SimResult, log: _Log) -> None:
+    """-v: how the run ended, its safety events and its estimator's counters."""
+    log.detail(f"{run.label}: {run.reason}")
+    for event in run.meta.get("safety_events", []):
+        log.detail(f"{run.label}: safety at t = {event['time']:.3f} s: {event['reason']}")
+    counts = {k: int(np.sum(v)) for k, v in run.diagnostics.items() if k.startswith("count_")}
+    if counts:
+        log.detail(f"{run.label}: estimator " + ", ".join(f"{k[6:]} {v}"
+                                                          for k, v in counts.items()))
+
+
+def _simulate(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.viz import plot
+
+    config = _config(args, log)
+    folder = output_folder(args.out)
+    run = config.run(args.controller)
+    _tell(run, log)
+    values = metrics(run, config.Q, config.R).as_dict()
+    files = [run.to_csv(folder / "run.csv"), run.save(folder / "run.npz"),
+             plot(run, folder / "plot.png"), _json(folder / "metrics.json", values)]
+    log.detail("wrote the files")
+    if args.json:
+        print(json.dumps({"controller": args.controller, "metrics": values,
+                          "status": run.status, "reason": run.reason,
+                          "files": [str(f) for f in files]}, allow_nan=False))
+    else:
+        console = Console()
+        console.print(metrics_table({args.controller: values},
+                                    f"upright simulate — {args.controller}",
+                                    command=run.meta["input"]))
+        console.print(f"  {args.controller}: {run.reason}")
+        for f in files:
+            console.print(f"  wrote {f}")
+    if args.require_balance and run.status != "completed":
+        print(f"upright: the run failed: {run.reason}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _init(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.template import config_template
+
+    path = Path(args.file)
+    if path.exists() and not args.force:
+        raise ConfigError(f"{path}: exists already (use --force to overwrite)")
+    text = config_template(args.robot)
+    try:
+        path.write_text(text)
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
+    log.detail(f"{len(text.splitlines())} lines for the {args.robot} robot")
+    if args.json:
+        print(json.dumps({"file": str(path), "robot": args.robot}))
+    else:
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _check(args: argparse.Namespace, log: _Log) -> int:
+    try:
+        config = load_config(args.file)
+    except ConfigError as error:
+        if args.json:
+            print(json.dumps({"file": args.file, "ok": False, "problems": error.problems}))
+        else:
+            for problem in error.problems:
+                print(f"upright: error: {problem}", file=sys.stderr)
+        return EXIT_USAGE
+    log.detail(f"{type(config.robot).__name__}; every controller, the sensors and the "
+               "estimator built")
+    if args.json:
+        print(json.dumps({"file": args.file, "ok": True, "problems": []}))
+    else:
+        print(f"{args.file}: ok")
+    return EXIT_OK
+
+
+def _animate(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.animation import FORMATS, animate, frame_times
+
+    if not args.fps > 0:
+        raise ConfigError(f"--fps {args.fps}: expected a number > 0")
+    runs = []
+    for name in args.run:
+        run = load_run(name)
+        if run.is_batch:
+            raise ConfigError(f"{name}: a batch of runs; animate takes single runs")
+        runs.append(run)
+    out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".gif")
+    if out.suffix.lower() not in FORMATS:
+        raise ConfigError(f"--out {out}: expected a file ending in .gif or .mp4")
+    frames = len(frame_times(runs, args.fps))
+    log.detail(f"{len(runs)} run(s), {frames} frames")
+    path = animate(runs, out, fps=args.fps)
+    if args.json:
+        print(json.dumps({"file": str(path), "frames": frames, "fps": args.fps}))
+    else:
+        Console().print(f"  wrote {path} ({frames} frames)")
+    return EXIT_OK
+
+
+def load_run(path: str) -> SimResult:
+    """A run saved by ``simulate`` (.npz) or a telemetry log of ``run`` (any name)."""
+    from upright.runtime.telemetry import MAGIC, read_log
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError:
+        head = b""
+    return read_log(path).to_result() if head == MAGIC else SimResult.load(path)
+
+
+def _plot(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.viz import plot
+
+    runs = [load_run(name) for name in args.run]
+    if any(run.is_batch for run in runs):
+        raise ConfigError("plot takes single runs, not a batch")
+    out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".png")
+    path = plot(runs, out)
+    if args.json:
+        print(json.dumps({"file": str(path)}))
+    else:
+        print(f"  wrote {path}")
+    return EXIT_OK
+
+
+def _export(args: argparse.Namespace, log: _Log) -> int:
+    from upright.export import export
+
+    config = _config(args, log)
+    assert config.tables is not None
+    if args.estimator is None and config.tables.estimator.kind == "ekf":
+        print("upright: note: the EKF is not exported; the Kalman filter on its linearisation "
+              "about upright is (--estimator kalman|tilt_kalman to choose)", file=sys.stderr)
+    files = export(config, args.target, args.out, controller=args.controller,
+                   estimator=args.estimator, precision=args.precision)
+    if args.json:
+        print(json.dumps({"target": args.target, "files": [str(f) for f in files]}))
+    else:
+        for f in files:
+            print(f"  wrote {f}")
+    return EXIT_OK
+
+
+def _run(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.report import timing_table
+    from upright.runtime.setup import hardware_runtime, simulated_runtime
+
+    config = _config(args, log)
+    assert config.scenario is not None
+    duration = config.scenario.duration if args.duration is None else args.duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
+    if args.virtual and not args.sim:
+        raise ConfigError("--virtual: a virtual clock runs the simulated robot; add --sim")
+    if args.sim:
+        runtime = simulated_runtime(config, args.controller, virtual=args.virtual, log=args.log)
+    else:
+        runtime = hardware_runtime(config, args.controller, log=args.log)
+    log.detail(f"{'simulated' if args.sim else 'hardware'} backend, {runtime.rate:g} Hz, "
+               f"{'virtual' if args.virtual else 'real'} clock, log {args.log}")
+    result = runtime.run(duration)
+    for event in result.events:
+        log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
+    timing = result.timing()
+    if args.json:
+        print(json.dumps(_no_nan({"timing": timing, "reason": result.reason,
+                                  "stopped": result.stopped, "events": result.events,
+                                  "log": args.log}), allow_nan=False))
+    else:
+        console = Console()
+        console.print(timing_table(timing, virtual=args.virtual))
+        console.print(f"  {result.reason}")
+        console.print(f"  wrote {args.log}")
+    return EXIT_FAILED if result.stopped else EXIT_OK
+
+
+def _no_nan(value: Any) -> Any:
+    """JSON has no nan: null where a number is undefined (a period of a one-tick run)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_no_nan(v) for v in value]
+    return value
+
+
+def _compare(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.viz import plot
+
+    config = _config(args, log)
+    folder = output_folder(args.out)
+    if args.estimators is not None:
+        kinds = [kind.strip() for kind in args.estimators.split(",") if kind.strip()]
+        for kind in kinds:
+            if kind not in ESTIMATORS:
+                raise ConfigError(f"--estimators {kind!r}: expected names from "
+                                  f"{', '.join(ESTIMATORS)}")
+        runs = {kind: config.run(args.controller, estimator=kind,
+                                 label=f"{args.controller} + {kind}") for kind in kinds}
+    else:
+        runs = {name: config.run(name) for name in CONTROLLERS}
+    for run in runs.values():
+        _tell(run, log)
+    rows = {name: metrics(run, config.Q, config.R).as_dict() for name, run in runs.items()}
+    files = [run.to_csv(folder / f"{name}.csv") for name, run in runs.items()]
+    files += [run.save(folder / f"{name}.npz") for name, run in runs.items()]
+    files += [plot(list(runs.values()), folder / "compare.png"),
+              _json(folder / "metrics.json", rows)]
+    if args.animate:
+        from upright.app.animation import animate
+
+        files.append(animate(list(runs.values()), folder / "compare.gif"))
+    log.detail("wrote the files")
+    if args.json:
+        print(json.dumps({"metrics": rows, "files": [str(f) for f in files]}, allow_nan=False))
+    else:
+        console = Console()
+        console.print(metrics_table(rows, "upright compare — the same scenario, side by side",
+                                    command=next(iter(runs.values())).meta["input"]))
+        for f in files:
+            console.print(f"  wrote {f}")
+    return EXIT_OK
+
+
+def _demo(args: argparse.Namespace, log: _Log) -> int:
+    from rich.progress import Progress, SpinnerColumn, TextColumn
+
+    from upright.app.demo import run_demo
+
+    config = _config(args, log) if args.config else None
+    folder = output_folder(args.out)
+    console = Console(stderr=args.json)
+
+    def step(message: str) -> None:
+        bar.update(task, description=message)
+        log.detail(message)
+
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=console,
+                  transient=True) as bar:
+        task = bar.add_task("starting", total=None)
+        result = run_demo(folder, args.robot, progress=step, config=config)
+    if args.json:
+        print(json.dumps({"metrics": result.summary, "files": [str(f) for f in result.files]},
+                         allow_nan=False))
+        return EXIT_OK
+    name = Path(args.config).stem if args.config else args.robot
+    console.print(metrics_table(result.summary, f"upright demo — the {name} robot",
+                                command=result.command))
+    for f in result.files:
+        console.print(f"  wrote {f}")
+    return EXIT_OK
+
+
+def _json(path: Path, data: object) -> Path:
+    try:
+        path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
+                "animate": _animate, "init": _init, "check": _check, "run": _run,
+                "plot": _plot, "export": _export}
+    try:
+        return commands[args.command](args, _Log(args.verbose))
+    except UprightError as error:
+        print(f"upright: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:  # the reader (e.g. `head`) closed the pipe: not our failure
+        sys.stderr.close()
+        return EXIT_OK
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,268 @@
+"""``upright demo``: the seed come alive — design, simulate the full stack, explain, animate.
+
+Writes to a folder: ``report.md`` and a self-contained ``report.html`` (figures embedded),
+``response.png``, ``alternatives.png``, ``estimate.png``, ``poles.png``, ``tradeoff.png``,
+``robot.gif`` (and ``robot.mp4`` when an encoder is installed), ``run.csv``, ``run.npz`` and
+``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from upright.app.report import design_report
+from upright.config.build import CONTROLLERS, DesignConfig, load_config, parse_config
+from upright.control.design import lqr, place
+from upright.errors import ConfigError
+from upright.sim.metrics import metrics
+from upright.sim.results import SimResult, output_folder
+
+__all__ = ["DemoResult", "run_demo"]
+
+SEED_DEMO: dict[str, Any] = {"sensors": {"imu": {}, "encoder": {}}}
+HOBBY_DEMO: dict[str, Any] = {
+    "wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+    "sensors": {"imu": {"height": 0.12},
+                "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85, "wheel_radius": 0.04}},
+    "estimator": {"force_sigma": 0.02},
+    "disturbance": [{"kind": "push", "time": 5.0, "impulse": 0.3}],
+}
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """What the demo wrote and the numbers of its summary table."""
+
+    files: list[Path]
+    summary: dict[str, dict[str, Any]]
+    command: str = "force"  # what the runs' command is: "force" (N) or PWM "duty"
+
+
+def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
+             progress: Any = None, *, config: str | Path | DesignConfig | None = None
+             ) -> DemoResult:
+    """Run the demo into folder ``out``; ``progress(message)`` is told each step.
+
+    ``config`` (a TOML file, or one loaded) replaces the built-in ``robot``; without a
+    ``[sensors]`` table the full-stack run uses an MPU-6050 and a wheel encoder."""
+    if robot not in ("seed", "hobby"):
+        raise ConfigError(f"--robot {robot!r}: expected 'seed' or 'hobby'")
+    if isinstance(config, DesignConfig):
+        setup, name = config, "configured"
+    elif config is not None:
+        setup = load_config(config)
+        name = Path(config).stem
+    else:
+        setup = parse_config(SEED_DEMO if robot == "seed" else HOBBY_DEMO,
+                             source=f"{robot} demo")
+        name = robot
+    folder = output_folder(out)
+    say = progress or (lambda message: None)
+    return _demo(setup, name, folder, say)
+
+
+def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResult:
+    say("designing the LQR")
+    report = design_report(config.robot, config.Q, config.R, drive=config.drive)
+    say("simulating the full stack (IMU + encoder + EKF + LQR + actuator)")
+    full = config.run("lqr", estimator="ekf")
+    say("simulating the alternatives (PID, cascade PID, pole placement)")
+    alternatives = [config.run(name, sensed=False) for name in CONTROLLERS]
+    say("measuring the Q/R trade-off")
+    tradeoff = _tradeoff(config)
+    say("drawing the figures")
+    from upright.app.viz import plot
+
+    files = [full.to_csv(folder / "run.csv"), full.save(folder / "run.npz")]
+    files.append(plot(full, folder / "response.png",
+                      title=f"The full stack on the {robot} robot: what the robot did"))
+    files.append(plot(alternatives, folder / "alternatives.png",
+                      title="LQR and its alternatives (ideal sensing, the same limits)"))
+    files.append(_estimate_figure(full, folder / "estimate.png"))
+    files.append(_pole_figure(config, folder / "poles.png"))
+    files.append(_tradeoff_figure(tradeoff, folder / "tradeoff.png"))
+    say("animating the robot")
+    from upright.app.animation import animate, mp4_available
+
+    videos = [folder / "robot.gif"] + ([folder / "robot.mp4"] if mp4_available() else [])
+    animate(full, videos)
+    files += videos
+    rows = {"full stack (LQR + EKF)": metrics(full, config.Q, config.R).as_dict()}
+    for run in alternatives:
+        rows[f"{run.label} (ideal sensing)"] = metrics(run, config.Q, config.R).as_dict()
+    metrics_path = folder / "metrics.json"
+    metrics_path.write_text(json.dumps(rows, indent=2, allow_nan=False) + "\n")
+    files.append(metrics_path)
+    say("writing the report")
+    files += _reports(folder, robot, report, full, rows)
+    return DemoResult(files=files, summary=rows, command=full.meta["input"])
+
+
+def _tradeoff(config: DesignConfig) -> list[tuple[float, float | None, float]]:
+    from upright.control.controllers import StateFeedback
+    from upright.sim import simulate
+
+    rows = []
+    for scale in (0.1, 1.0, 10.0, 100.0):
+        gain = StateFeedback.from_design(lqr(config.robot.linearize(), config.Q * scale,
+                                             config.R))
+        run = simulate(config.robot, gain, x0=[0, 0, 0.1, 0], duration=10.0)
+        m = metrics(run)
+        rows.append((scale, m.position_settling_time, m.peak_force))
+    return rows
+
+
+def _figure() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _finish(fig: Any, ax: Any, title: str, path: Path) -> Path:
+    """Grid, legend, title, save, close: how every demo figure ends."""
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    _figure().close(fig)
+    return path
+
+
+def _estimate_figure(run: SimResult, path: Path) -> Path:
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(9, 4))
+    measured = np.degrees(np.arctan2(run.y[:, 0], run.y[:, 1]))
+    ax.plot(run.tk, measured, ".", markersize=2, color="grey",
+            label="measured: atan2(a_fwd, a_up)")
+    ax.plot(run.tk, np.degrees(run.diagnostics["x_true"][:, 2]), linewidth=2, label="true θ")
+    ax.plot(run.tk, np.degrees(run.x_hat[:, 2]), "--", label="EKF estimate")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("tilt (deg)")
+    return _finish(fig, ax, "What the sensors see and what the filter makes of it", path)
+
+
+def _pole_figure(config: DesignConfig, path: Path) -> Path:
+    plt = _figure()
+    model = config.robot.linearize()
+    open_loop = np.linalg.eigvals(model.A)
+    closed = lqr(model, config.Q, config.R).poles
+    poles = (config.tables.place.poles if config.tables else [])
+    placed = place(model, [complex(p[0], p[1]) if isinstance(p, list) else complex(p)
+                           for p in poles]).poles
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.axvline(0, color="black", linewidth=1)
+    ax.axhline(0, color="black", linewidth=0.5)
+    ax.plot(open_loop.real, open_loop.imag, "x", markersize=10, label="open loop (A)")
+    ax.plot(closed.real, closed.imag, "o", label="LQR (A − BK)")
+    ax.plot(placed.real, placed.imag, "s", fillstyle="none", label="pole placement")
+    ax.set_xlabel("Re λ (1/s)")
+    ax.set_ylabel("Im λ (rad/s)")
+    return _finish(fig, ax, "Eigenvalues: right of the axis grows, left decays", path)
+
+
+def _tradeoff_figure(rows: list[tuple[float, float | None, float]], path: Path) -> Path:
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    settle = [math.nan if s is None else s for _, s, _ in rows]
+    peak = [p for _, _, p in rows]
+    ax.plot(peak, settle, "o-")
+    for (scale, _, _), px, sy in zip(rows, peak, settle, strict=True):
+        ax.annotate(f"Q/R × {scale:g}", (px, sy), textcoords="offset points", xytext=(5, 5))
+    ax.set_xlabel("peak command from a 0.1 rad tilt")
+    ax.set_ylabel("base settles in (s)")
+    return _finish(fig, ax, "Large Q/R: fast and aggressive; small: gentle and slow", path)
+
+
+FIGURES = (("response.png", "The full stack: tilt, position and command over time"),
+           ("estimate.png", "True, measured and estimated tilt"),
+           ("alternatives.png", "LQR against PID, cascade PID and pole placement"),
+           ("poles.png", "Open- and closed-loop eigenvalues"),
+           ("tradeoff.png", "The Q/R trade-off"))
+
+
+def _reports(folder: Path, robot: str, report: Any, full: SimResult,
+             rows: dict[str, dict[str, Any]]) -> list[Path]:
+    data = report.to_json()
+    K = np.round(np.asarray(data["lqr"]["K"])[0], 3).tolist()
+    poles = ", ".join(f"{re:.3g}{im:+.3g}i" if im else f"{re:.3g}"
+                      for re, im in data["lqr"]["closed_loop_eigenvalues"])
+    open_poles = ", ".join(f"{re:.3g}" for re, _ in data["open_loop"]["eigenvalues"])
+    m = rows["full stack (LQR + EKF)"]
+    lines = [
+        f"# upright demo — the {robot} robot",
+        "",
+        f"- Open-loop eigenvalues: {open_poles} (1/s): upright is unstable.",
+        f"- Controllability rank: {data['controllability']['rank']} of 4.",
+        f"- LQR gain K = {K}; closed-loop eigenvalues {poles}.",
+        f"- Full stack run: {full.reason}; peak tilt {math.degrees(m['peak_tilt']):.2f}°, "
+        f"tilt estimation RMS {math.degrees(m['estimation_rms'][2]):.3f}°.",
+        "",
+        f"| run | fell | peak tilt (deg) | peak |x| (m) | peak command "
+        f"({'PWM duty' if full.meta['input'] == 'duty' else 'N'}) | settles in (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, row in rows.items():
+        settle = "—" if row["settling_time"] is None else f"{row['settling_time']:.2f}"
+        lines.append(f"| {name} | {'yes' if row['fell'] else 'no'} | "
+                     f"{math.degrees(row['peak_tilt']):.2f} | {row['peak_position']:.3f} | "
+                     f"{row['peak_force']:.3f} | {settle} |")
+    lines.append("")
+    for name, caption in FIGURES:
+        lines += [f"## {caption}", "", f"![{caption}]({name})", ""]
+    lines += ["## The robot", "", "![the robot](robot.gif)", ""]
+    markdown = folder / "report.md"
+    markdown.write_text("\n".join(lines))
+    body = []
+    for line in lines:
+        if line.startswith("![") and "](" in line:
+            caption, name = line[2:].split("](")
+            name = name.rstrip(")")
+            kind = "gif" if name.endswith(".gif") else "png"
+            encoded = base64.b64encode((folder / name).read_bytes()).decode()
+            body.append(f'<img alt="{html.escape(caption)}" '
+                        f'src="data:image/{kind};base64,{encoded}">')
+        elif line.startswith("## "):
+            body.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("# "):
+            body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.startswith("|"):
+            if set(line) <= set("|-"):
+                continue
+            cells = [html.escape(c.strip()) for c in line.strip("|").split("|")]
+            body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+        elif line.startswith("- "):
+            body.append(f"<p>{html.escape(line[2:])}</p>")
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>upright demo</title>"
+            "<style>body{font-family:sans-serif;max-width:60em;margin:auto}"
+            "img{max-width:100%}td{border:1px solid #ccc;padding:2px 6px}</style></head>"
+            "<body>" + "\n".join(_tables(body)) + "</body></html>")
+    page_path = folder / "report.html"
+    page_path.write_text(page)
+    return [markdown, page_path]
+
+
+def _tables(body: list[str]) -> list[str]:
+    """Wrap runs of <tr> rows in a <table>."""
+    out: list[str] = []
+    for item in body:
+        if item.startswith("<tr>") and (not out or not out[-1].endswith("</tr>")):
+            out.append("<table>")
+        if not item.startswith("<tr>") and out and out[-1].endswith("</tr>"):
+            out.append("</table>")
+        out.append(item)
+    if out and out[-1].endswith("</tr>"):
+        out.append("</table>")
+    return out

@@ -1,0 +1,197 @@
+"""The ``upright`` command's arguments: every sub-command, its options, help and examples."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, NoReturn
+
+from upright._version import __version__
+from upright.config.build import CONTROLLERS, ESTIMATORS
+
+__all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit 2), like every other bad input."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _common() -> _Parser:
+    common = _Parser(add_help=False)
+    common.add_argument("-v", "--verbose", action="count", default=0,
+                        help="say more: what was loaded, each step's time, safety events")
+    return common
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="upright", description="From a balancing robot's physical parameters to a "
+        "controller that keeps it upright.",
+        epilog="examples:\n  upright demo                      the whole story, into "
+               "./upright-demo\n  upright init robot.toml           a config to edit\n"
+               "  upright design robot.toml         eigenvalues, controllability, LQR gains\n"
+               "  upright simulate robot.toml -v    one controller through the scenario\n"
+               "  upright compare robot.toml --animate   every controller, side by side\n"
+               "  upright run robot.toml --sim      the loop in real time, simulated robot\n"
+               "  upright export robot.toml --target c   the loop as C99\n\n"
+               "exit codes: 0 ok, 1 the run failed (--require-balance), 2 bad input",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"upright {__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    commands.required = True
+    common = _common()
+
+    def sub(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return commands.add_parser(name, parents=[common], **kwargs)
+    design = sub(
+        "design", help="linearise, analyse and design the LQR; print the report",
+        description="Linearise the robot about upright, read its eigenvalues and "
+                    "controllability, design the LQR and print the report.",
+        epilog="examples:\n  upright design\n  upright design robot.toml --json",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    design.add_argument("config", nargs="?", help="TOML file with [robot] and [lqr] tables "
+                        "(default: the seed's worked example)")
+    design.add_argument("--json", action="store_true", help="print one JSON object instead")
+
+    simulate = sub(
+        "simulate", help="run the scenario with one controller; write the plot, CSV, metrics",
+        description="Simulate the nonlinear robot under a digital controller (zero-order hold, "
+                    "RK4) through the config's scenario, and write plot.png, run.csv, run.npz "
+                    "and metrics.json to --out.",
+        epilog="examples:\n  upright simulate\n  upright simulate robot.toml --controller pid "
+               "--out runs/pid",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    simulate.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
+    simulate.add_argument("--controller", default="lqr", choices=CONTROLLERS,
+                          help="which controller (default lqr)")
+    simulate.add_argument("--out", default="upright-run", help="output folder")
+    simulate.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    simulate.add_argument("--require-balance", action="store_true",
+                          help="exit 1 when the robot falls or the run diverges")
+    init = sub(
+        "init", help="write a complete, commented config file",
+        description="Write every table and key, with its unit and default, for the seed's "
+                    "robot or the hobby two-wheeler.",
+        epilog="examples:\n  upright init robot.toml\n  upright init --robot hobby hobby.toml",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    init.add_argument("file", help="the TOML file to write")
+    init.add_argument("--robot", default="seed", choices=("seed", "hobby"))
+    init.add_argument("--force", action="store_true", help="overwrite an existing file")
+    init.add_argument("--json", action="store_true", help="print what was written as JSON")
+    check = sub(
+        "check", help="validate a config file",
+        description="Read and validate a config: exit 0 when it is good, 2 with every "
+                    "problem (its key path, its value, what was expected), one per line, "
+                    "when it is not.",
+        epilog="examples:\n  upright check robot.toml",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    check.add_argument("file", help="the TOML file to check")
+    check.add_argument("--json", action="store_true",
+                       help='print {"file", "ok", "problems"} as JSON (still exit 2 if bad)')
+    animate = sub(
+        "animate", help="saved runs (.npz) as an animated GIF or MP4, side by side",
+        description="Draw runs saved by `upright simulate`, `compare` or `demo` (.npz): the "
+                    "base, the wheel, the body, the pushes, the command, a time readout and "
+                    "the estimated pose as a ghost; one frame every 1/fps s of simulated time. "
+                    "Several runs are drawn side by side. The --out suffix picks the format "
+                    "(.gif, or .mp4 with the encoder imageio-ffmpeg ships).",
+        epilog="examples:\n  upright animate upright-run/run.npz\n"
+               "  upright animate run.npz --out run.mp4 --fps 30\n"
+               "  upright animate cmp/lqr.npz cmp/pid.npz --out lqr-vs-pid.gif",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    animate.add_argument("run", nargs="+", help="one or more .npz runs")
+    animate.add_argument("--out", default=None,
+                         help="a .gif or .mp4 (default: the first run's name with .gif)")
+    animate.add_argument("--fps", type=float, default=25.0, help="frames per second")
+    animate.add_argument("--json", action="store_true", help="print what was written as JSON")
+    demo = sub(
+        "demo", help="the seed come alive: design, full-stack run, figures, animation, report",
+        description="Design the LQR (and its PID and pole-placement alternatives), simulate "
+                    "the full stack (IMU + encoder + EKF + controller + actuator limits) "
+                    "through pushes, and write the report, figures, animation, CSV and "
+                    "metrics to --out.",
+        epilog="examples:\n  upright demo\n  upright demo --robot hobby --out hobby-demo\n"
+               "  upright demo robot.toml --json",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    demo.add_argument("config", nargs="?",
+                      help="TOML config (default: the built-in --robot's demo setup)")
+    demo.add_argument("--out", default="upright-demo", help="output folder")
+    demo.add_argument("--robot", default="seed", choices=("seed", "hobby"),
+                      help="the seed's robot or the hobby two-wheeler (without a config)")
+    demo.add_argument("--json", action="store_true",
+                      help="print the summary metrics and files as JSON")
+    run = sub(
+        "run", help="run the loop in real time: the simulated robot (--sim) or the real one",
+        description="Run sense → estimate → control → actuate at the config's rate through "
+                    "upright.runtime: on the simulated robot with --sim (in real time, or "
+                    "as fast as possible with --virtual), or on the robot that [hardware] "
+                    "wires. Writes the crash-safe telemetry log and prints the timing table "
+                    "(period, lateness percentiles, overruns, each stage's compute time).",
+        epilog="examples:\n  upright run --sim --duration 10\n"
+               "  upright run robot.toml --sim --virtual --log run.uplog --json\n"
+               "  upright run robot.toml --duration 60        (on the robot)",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
+    run.add_argument("--sim", action="store_true", help="the simulated robot, not hardware")
+    run.add_argument("--virtual", action="store_true",
+                     help="with --sim: a virtual clock, as fast as possible")
+    run.add_argument("--duration", type=float, default=None,
+                     help="seconds (default: the scenario's duration)")
+    run.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    run.add_argument("--log", default="upright-run.uplog", help="the telemetry log to write")
+    run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
+    export = sub(
+        "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",
+        description="Generate the estimator, the controller (with its anti-windup and "
+                    "derivative filter), the PWM mapper and the safety layer of a config as "
+                    "C99 (header + source, no heap, fixed-size arrays, float or double), an "
+                    "Arduino sketch that wires them to an MPU-6050 and an H-bridge, or the "
+                    "JSON design record they are generated from. Same input, same bytes.",
+        epilog="examples:\n  upright export robot.toml --target c --out firmware\n"
+               "  upright export hobby.toml --target arduino --out sketch\n"
+               "  upright export --target json --out design --estimator tilt_kalman",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    export.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
+    export.add_argument("--target", required=True, metavar="{c,arduino,json}",
+                        help="what to write")
+    export.add_argument("--out", default="upright-export", help="output folder")
+    export.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    export.add_argument("--estimator", default=None, metavar="{kalman,tilt_kalman}",
+                        help="the estimator to export (default: the config's)")
+    export.add_argument("--precision", default=None, metavar="{double,float}",
+                        help="the C type (default double; float for arduino)")
+    export.add_argument("--json", action="store_true", help="print the files as JSON")
+    plot_cmd = sub(
+        "plot", help="plot saved runs or telemetry logs",
+        description="Tilt, position and command over time of runs saved by simulate, "
+                    "compare or demo (.npz) or logged by run (.uplog).",
+        epilog="examples:\n  upright plot upright-run.uplog\n"
+               "  upright plot cmp/lqr.npz cmp/pid.npz --out both.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    plot_cmd.add_argument("run", nargs="+", help=".npz runs or .uplog logs")
+    plot_cmd.add_argument("--out", default=None, help="the PNG (default: next to the first)")
+    plot_cmd.add_argument("--json", action="store_true", help="print what was written as JSON")
+    compare = sub(
+        "compare", help="run every controller on the same scenario, side by side",
+        description="Run LQR, PID, cascade PID and pole placement through the same scenario; "
+                    "write compare.png, one CSV and one .npz per run and metrics.json to --out "
+                    "(and compare.gif, the runs side by side, with --animate).",
+        epilog="examples:\n  upright compare --out cmp\n  upright compare robot.toml --json\n"
+               "  upright compare --estimators ekf,complementary --animate",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    compare.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
+    compare.add_argument("--out", default="upright-compare", help="output folder")
+    compare.add_argument("--estimators", default=None, metavar="LIST",
+                         help="compare estimators instead (comma-separated from "
+                              f"{', '.join(ESTIMATORS)}) on one controller's loop, with the "
+                              "config's sensors (an MPU-6050 and encoder if it has none)")
+    compare.add_argument("--controller", default="lqr", choices=CONTROLLERS,
+                         help="the controller for --estimators (default lqr)")
+    compare.add_argument("--animate", action="store_true",
+                         help="also write compare.gif: the runs side by side")
+    compare.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    return parser

@@ -1,0 +1,117 @@
+"""``upright init``: a complete, commented config — every table, every key, its unit and default."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel
+
+from upright.config.real import BatteryTable, MotorTable, SafetyTable, WheeledRobotTable
+from upright.config.runtime import HardwareTable, RuntimeTable
+from upright.config.tables import (
+    ActuatorTable,
+    CascadeTable,
+    EncoderTable,
+    EstimatorTable,
+    ImuTable,
+    LqrTable,
+    PidTable,
+    PlaceTable,
+    RobotTable,
+    ScenarioTable,
+)
+
+__all__ = ["config_template"]
+
+UNITS = {
+    "base_mass": "kg", "body_mass": "kg", "com_height": "m, centre of mass above the axle",
+    "body_inertia": "kg·m² about the centre of mass (default m l²/3)", "gravity": "m/s²",
+    "base_friction": "N·s/m", "pivot_friction": "N·m·s/rad", "Q": "state weights (diagonal)",
+    "R": "input weight", "x0": "[m, m/s, rad, rad/s]", "duration": "s", "rate": "Hz",
+    "substeps": "physics steps per control period", "delay_ticks": "control periods",
+    "seed": "the run's random seed", "tilt_limit_deg": "deg: the floor",
+    "max_force": "N (0: no limit)", "kp": "per rad", "ki": "per rad·s", "kd": "per rad/s",
+    "derivative": '"filtered" | "measured"', "derivative_filter": "s (default T_d/10)",
+    "anti_windup": '"clamping" | "back-calculation" | "none"',
+    "output_limit": "N or N·m (default none)", "max_tilt_deg": "deg",
+    "outer_every": "control periods", "poles": "1/s; [re, im] for a complex pair",
+    "part": '"mpu6050"', "height": "m above the axle", "bandwidth": "Hz (the DLPF)",
+    "calibrated": "gyro bias after start-up calibration",
+    "gyro_noise_density": "rad/s/√Hz (default: the datasheet's)",
+    "accel_noise_density": "m/s²/√Hz (default: the datasheet's)",
+    "counts_per_rev": "counts per motor revolution", "gear_ratio": "motor turns per wheel turn",
+    "wheel_radius": "m", "mount": '"motor" | "rail"',
+    "kind": '"ekf" | "kalman" | "steady_kalman" | "complementary" | "tilt_kalman" | '
+            '"raw"', "tau": "s",
+    "force_sigma": "N (N·m on a two-wheeler): the filters' unmodelled force",
+    "wheel_mass": "kg, all wheels", "wheel_inertia": "kg·m², all wheels (default m_w r²/2)",
+    "rotor_inertia": "kg·m² a motor", "motors": "how many", "rolling_friction": "N·s/m",
+    "gear_friction": "N·m·s/rad", "preset": '"pololu_25d_hp_12v_47" | '
+    '"pololu_micro_hpcb_6v_75" | "custom"', "resistance": "Ω (custom)",
+    "torque_constant": "N·m/A at the output (custom)", "efficiency": "(0, 1] (custom)",
+    "friction_torque": "N·m (custom)", "rated_voltage": "V (custom)",
+    "current_limit": "A (default none)", "deadband": "duty fraction",
+    "voltage": "V, full", "internal_resistance": "Ω", "empty_voltage": "V",
+    "charge": "(0, 1]", "tilt_cutoff_deg": "deg", "hold_time": "s", "rearm_tilt_deg": "deg",
+    "rearm_time": "s", "low_battery": "V (0: none)",
+    "max_late": "periods a tick may start late before the watchdog stops the motors",
+    "sensor_timeout": "s without an IMU reading before the watchdog stops the motors",
+    "block_rows": "telemetry rows per crash-safe block", "spin": "s busy-waited per deadline",
+    "i2c_bus": "the MPU-6050's I²C bus", "imu_address": "0x68 (AD0 low) or 0x69",
+    "forward_axis": 'the IMU axis along the body\'s forward: "+x" … "-z"',
+    "up_axis": "the IMU axis along the body's up", "pitch_axis": "the IMU axis a lean to −x "
+    "turns positively about", "calibration_samples": "gyro samples averaged at start-up",
+    "left_encoder": "GPIO [A, B]", "right_encoder": "GPIO [A, B]",
+    "wheel_counts_per_rev": "encoder counts per wheel turn", "left_motor":
+    "GPIO [forward, backward, pwm]", "right_motor": "GPIO [forward, backward, pwm]",
+    "pwm_frequency": "Hz", "battery_monitor": '"fixed" | "ina219"',
+    "battery_voltage": "V (fixed)", "battery_address": "the INA219's I²C address",
+}
+
+
+def _value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_value(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def _table(name: str, model: BaseModel) -> list[str]:
+    lines = [f"[{name}]"]
+    for key, value in model.model_dump().items():
+        unit = UNITS.get(key, "")
+        if value is None:
+            lines.append(f"# {key} =   # {unit}")
+        else:
+            lines.append(f"{key} = {_value(value)}   # {unit}")
+    return [*lines, ""]
+
+
+def config_template(robot: Literal["seed", "hobby"] = "seed") -> str:
+    """The text of a complete config for the seed's robot or the hobby two-wheeler."""
+    head = [f"# upright config — the {robot} robot. Every key is optional; the values shown",
+            "# are the defaults. Units are SI unless the key says otherwise (…_deg).", ""]
+    if robot == "seed":
+        plant = _table("robot", RobotTable()) + _table("actuator", ActuatorTable())
+    else:
+        plant = (_table("wheeled_robot", WheeledRobotTable()) + _table("motor", MotorTable())
+                 + _table("battery", BatteryTable()) + _table("safety", SafetyTable()))
+    lqr = LqrTable() if robot == "seed" else LqrTable(R=100.0)
+    body = (plant + _table("lqr", lqr) + _table("scenario", ScenarioTable())
+            + _table("pid", PidTable()) + _table("cascade", CascadeTable())
+            + _table("place", PlaceTable())
+            + _table("sensors.imu", ImuTable() if robot == "seed" else ImuTable(height=0.12))
+            + _table("sensors.encoder", EncoderTable() if robot == "seed" else EncoderTable(
+                counts_per_rev=48.0, gear_ratio=46.85, wheel_radius=0.04))
+            + _table("estimator", EstimatorTable() if robot == "seed"
+                     else EstimatorTable(force_sigma=0.02))
+            + ["[[disturbance]]", 'kind = "push"   # "push" | "force" | "torque"',
+               "time = 5.0   # s", f"impulse = {0.5 if robot == 'seed' else 0.3}   # N·s",
+               "# height =   # m above the axle (default the centre of mass)", ""]
+            + _table("runtime", RuntimeTable())
+            + ["# [hardware]: `upright run` on the robot (not --sim) reads it"]
+            + _table("hardware", HardwareTable()))
+    return "\n".join(head + body)

@@ -1,0 +1,489 @@
+"""TOML configuration → validated objects.
+
+Tables (every key optional; the defaults are the seed's worked example and a pushed scenario):
+
+- ``[robot]``: the :class:`~upright.Robot` parameters, SI.
+- ``[lqr]``: ``Q`` (its diagonal, or a 4 × 4 nested list) and ``R`` (a number or [[R]]).
+- ``[scenario]``: ``x0`` (4 numbers, SI), ``duration`` (s), ``rate`` (Hz), ``substeps``,
+  ``delay_ticks``, ``seed``, ``tilt_limit_deg`` (the floor).
+- ``[actuator]``: ``max_force`` (N); absent table or ``max_force = 0``: no limit.
+- ``[pid]``: ``kp``, ``ki``, ``kd``, ``derivative`` ("filtered" | "measured"),
+  ``derivative_filter`` (s), ``anti_windup`` ("clamping" | "back-calculation" | "none"),
+  ``output_limit`` (N, symmetric).
+- ``[cascade]``: ``inner_kp``, ``inner_ki``, ``inner_kd``, ``outer_kp``, ``outer_ki``,
+  ``outer_kd``, ``max_tilt_deg``, ``outer_every``.
+- ``[place]``: ``poles`` (4 real numbers, or [re, im] pairs for a conjugate pair).
+- ``[sensors.imu]``: ``part`` ("mpu6050"), ``height`` (m), ``bandwidth`` (Hz), ``calibrated``;
+  ``[sensors.encoder]``: ``counts_per_rev``, ``gear_ratio``, ``wheel_radius`` (m), ``mount``
+  ("motor" | "rail"). Without ``[sensors]`` the controller sees the true state.
+- ``[estimator]``: ``kind`` ("ekf" | "kalman" | "steady_kalman" | "complementary" |
+  "tilt_kalman" | "raw"),
+  ``tau`` (s, complementary), ``force_sigma`` (N, the Kalman filters' process noise).
+- ``[[disturbance]]``: ``kind`` = "push" (``time``, ``impulse`` N·s), "force" (``start``,
+  ``end``, ``force`` N) or "torque" (``start``, ``end``, ``torque`` N·m); pushes and forces
+  take ``height`` (m above the axle, default the centre of mass).
+
+Unknown keys, wrong types, inf and nan are errors; every error names its path in the file
+(``robot.base_mass``, ``disturbance[1].time``) and the value it had.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from functools import partial
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from pydantic import ValidationError
+
+from upright._checks import FloatArray, nonnegative, positive
+from upright.actuate.motors import MotorDrive
+from upright.actuate.saturation import Saturation
+from upright.config.real import (
+    real_robot,
+    wrap,
+)
+from upright.config.runtime import check_hardware, check_runtime
+from upright.control.controllers import PID, CascadePID, StateFeedback
+from upright.control.design import lqr, place, weight_Q, weight_R
+from upright.errors import ConfigError, DesignError, ParameterError
+from upright.estimate.filters import ComplementaryFilter, RawTilt, TiltKalman
+from upright.estimate.kalman import (
+    ExtendedKalmanFilter,
+    KalmanFilter,
+    LinearFilterModel,
+    RobotFilterModel,
+    SteadyStateKalman,
+    noise_covariances,
+)
+from upright.interfaces import Actuator, Controller
+from upright.plants.disturbances import ConstantForce, ConstantTorque, Disturbance, Push
+from upright.plants.robot import Robot
+from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
+from upright.sim.results import SimResult
+from upright.sim.simulate import Scenario, tick_count
+
+__all__ = ["CONTROLLERS", "ESTIMATORS", "DesignConfig", "load_config", "parse_config"]
+
+from upright.config.tables import (
+    ESTIMATORS,
+    CascadeTable,
+    ConfigFile,
+    DisturbanceTable,
+    PidTable,
+    SensorsTable,
+)
+
+
+@dataclass(frozen=True, eq=False)
+class DesignConfig:
+    """A validated config: the robot, the LQR weights, and what a run needs."""
+
+    robot: Any  # Robot or WheeledRobot
+    Q: FloatArray
+    R: FloatArray
+    scenario: Scenario | None = None
+    actuator: Actuator | None = None
+    tables: ConfigFile | None = None
+    seed: int = 0
+    delay_ticks: int = 0
+    tilt_limit: float = math.pi / 2
+    drive: MotorDrive | None = None
+
+    def run(self, name: str, *, estimator: str | None = None, sensed: bool = True,
+            label: str | None = None) -> SimResult:
+        """The scenario under controller ``name``. With ``sensed``, through the config's
+        sensors and estimator; ``estimator`` names one (and supplies the default sensors if
+        the config has none); ``sensed=False`` gives the controller the true state."""
+        scenario = self.scenario
+        assert scenario is not None
+        suite = self.sensors(default=estimator is not None) if sensed else None
+        tables = self.tables or ConfigFile()
+        kind = estimator or tables.estimator.kind
+        return scenario.simulate(
+            self.robot, self.controller(name), actuator=self.actuator, sensors=suite,
+            estimator=None if suite is None else self.estimator(kind, suite, scenario.rate),
+            seed=self.seed, delay_ticks=self.delay_ticks, tilt_limit=self.tilt_limit,
+            label=label or name)
+
+    def controller(self, name: str) -> Controller:
+        """The controller ``name`` ("lqr", "pid", "cascade" or "place") of this config, as
+        it runs on the robot (through the PWM mapper and the safety layer when configured)."""
+        tables = self.tables or ConfigFile()
+        try:
+            return wrap(self._law(name), self.drive, tables.safety)  # type: ignore[no-any-return]
+        except ParameterError as error:
+            raise ConfigError(str(error)) from None
+
+    def _law(self, name: str) -> Controller:
+        tables = self.tables or ConfigFile()
+        if name == "lqr":
+            return StateFeedback.from_design(lqr(self.robot.linearize(), self.Q, self.R))
+        if name == "place":
+            poles = [complex(p[0], p[1]) if isinstance(p, list) else complex(p)
+                     for p in tables.place.poles]
+            try:
+                return StateFeedback.from_design(place(self.robot.linearize(), poles))
+            except ParameterError as error:
+                raise ConfigError(str(ParameterError("place.poles", tables.place.poles,
+                                                     error.expected))) from None
+            except DesignError as error:
+                raise ConfigError(f"place: {error}") from None
+        if name == "pid":
+            return _pid(tables.pid)
+        if name == "cascade":
+            return _cascade(tables.cascade)
+        raise ConfigError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
+
+
+    def sensors(self, *, default: bool = False) -> SensorSuite | None:
+        """The ``[sensors]`` suite; with ``default``, an MPU-6050 and encoder when absent."""
+        tables = self.tables or ConfigFile()
+        table = tables.sensors if tables.sensors is not None else (
+            SensorsTable() if default else None)
+        if table is None:
+            return None
+        imu, enc = table.imu, table.encoder
+
+        def build() -> SensorSuite:
+            part = MPU6050(height=imu.height, bandwidth=imu.bandwidth, calibrated=imu.calibrated)
+            if imu.gyro_noise_density is not None:
+                density = nonnegative("imu.gyro_noise_density", imu.gyro_noise_density, "rad/s/√Hz")
+                part = replace(part, gyro=replace(part.gyro, noise_density=density))
+            if imu.accel_noise_density is not None:
+                density = nonnegative("imu.accel_noise_density", imu.accel_noise_density,
+                                      "m/s²/√Hz")
+                part = replace(part, accel=replace(part.accel, noise_density=density))
+            try:
+                encoder = None if enc is None else WheelEncoder(
+                    enc.counts_per_rev, enc.gear_ratio, enc.wheel_radius, enc.mount)
+            except ParameterError as error:
+                raise error.within("encoder") from None
+            return SensorSuite(imu=part, encoder=encoder)
+
+        return _section("sensors", build)
+
+    def estimator(self, kind: str, suite: SensorSuite, rate: float) -> Any:
+        """A fresh estimator ``kind`` for ``suite`` at the loop ``rate``."""
+        t = (self.tables or ConfigFile()).estimator
+        if kind in ("ekf", "kalman"):
+            Q, R = noise_covariances(suite, self.robot, rate, force_sigma=t.force_sigma)
+            if kind == "ekf":
+                return ExtendedKalmanFilter(RobotFilterModel(self.robot, suite), Q, R,
+                                            channels=suite.channels)
+            return KalmanFilter(LinearFilterModel.from_robot(self.robot, suite, 1.0 / rate), Q, R)
+        if kind == "steady_kalman":
+            Q, R = noise_covariances(suite, self.robot, rate, force_sigma=t.force_sigma)
+            return SteadyStateKalman(LinearFilterModel.from_robot(self.robot, suite, 1.0 / rate),
+                                     Q, R)
+        if kind == "complementary":
+            return _section("estimator", lambda: ComplementaryFilter(suite, tau=t.tau))
+        if kind == "tilt_kalman":
+            return TiltKalman(suite)
+        if kind == "raw":
+            return RawTilt(suite)
+        raise ConfigError(f"estimator = {kind!r}: expected one of {', '.join(ESTIMATORS)}")
+
+
+CONTROLLERS = ("lqr", "pid", "cascade", "place")
+
+
+def _pid(t: PidTable) -> PID:
+    limit = math.inf if t.output_limit is None else t.output_limit
+    return _section("pid", lambda: PID(
+        t.kp, t.ki, t.kd, derivative=t.derivative, derivative_filter=t.derivative_filter,
+        anti_windup=t.anti_windup, output_limits=(-limit, limit)))
+
+
+def _cascade(c: CascadeTable) -> CascadePID:
+    return _section("cascade", lambda: CascadePID(
+        PID(c.inner_kp, c.inner_ki, c.inner_kd, derivative="measured"),
+        PID(c.outer_kp, c.outer_ki, c.outer_kd, state_index=0, rate_index=1,
+            derivative="measured"),
+        max_tilt=math.radians(c.max_tilt_deg), outer_every=c.outer_every))
+_T = TypeVar("_T")
+
+
+def _section(name: str, build: Callable[[], _T]) -> _T:
+    try:
+        return build()
+    except ParameterError as error:
+        raise ConfigError(str(error.within(name))) from None
+
+
+def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfig:
+    """Validate a parsed TOML document; errors name ``source`` and the key's path.
+
+    Every problem is looked for, not only the first: the :class:`ConfigError` raised lists
+    them all in ``problems`` (its message is the first, and how many more there are)."""
+    try:
+        parsed = ConfigFile.model_validate(data)
+    except ValidationError as error:
+        raise _failed(source, _problems(error) + _beyond(data, error, source)) from None
+    found: list[str] = []
+
+    def attempt(build: Callable[[], _T], where: str = "") -> _T | None:
+        try:
+            return build()
+        except ParameterError as error:
+            found.append(str(error.within(where) if where else error))
+        except ConfigError as error:
+            found.extend(error.problems)
+        except DesignError as error:
+            found.append(f"{where}: {error}" if where else str(error))
+        return None
+
+    built = attempt(lambda: _robot(parsed, data))
+    Q = attempt(lambda: _weight("Q", parsed.lqr.Q, lambda value: weight_Q(value, 4)))
+    R = attempt(lambda: _weight("R", parsed.lqr.R, lambda value: weight_R(value, 1)))
+    if built is not None and Q is not None and R is not None:
+        robot = built[0]
+        attempt(lambda: lqr(robot.linearize(), Q, R), "lqr")
+    sc = parsed.scenario
+    scenario = attempt(lambda: _scenario(parsed))
+    tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
+                   "scenario")
+    attempt(lambda: check_runtime(parsed.runtime), "runtime")
+    if parsed.hardware is not None:
+        hardware = parsed.hardware
+        attempt(lambda: check_hardware(hardware), "hardware")
+    force = parsed.actuator.max_force
+    if force < 0:
+        found.append(f"actuator.max_force = {force}: expected a number >= 0 (N; 0 means no "
+                     "limit)")
+    if built is None or Q is None or R is None or scenario is None or tilt is None:
+        attempt(lambda: _pid(parsed.pid))  # the tables that need no robot are checked still
+        attempt(lambda: _cascade(parsed.cascade))
+        raise _failed(source, found)
+    robot, drive = built
+    actuator: Actuator | None = Saturation(force) if force > 0 else None
+    if drive is not None:
+        actuator = drive
+    config = DesignConfig(robot=robot, Q=Q, R=R, scenario=scenario, actuator=actuator,
+                          tables=parsed, seed=sc.seed, delay_ticks=sc.delay_ticks,
+                          tilt_limit=tilt, drive=drive)
+    for name in CONTROLLERS:  # every table is checked, not only the one a command uses
+        attempt(partial(config.controller, name))
+
+    def sensing() -> None:
+        suite = config.sensors()
+        if suite is not None:
+            suite.check_rate(scenario.rate)
+            config.estimator(parsed.estimator.kind, suite, scenario.rate)
+
+    attempt(sensing, "sensors")
+    if found:
+        raise _failed(source, found)
+    return config
+
+
+def _failed(source: str, problems: list[str]) -> ConfigError:
+    """One error for every problem: the first in the message, all of them in ``problems``."""
+    lines = [f"{source}: {problem}" for problem in dict.fromkeys(problems)]
+    more = len(lines) - 1
+    message = lines[0] + (f" (and {more} more problem{'s' if more > 1 else ''})" if more else "")
+    return ConfigError(message, lines)
+
+
+def _robot(parsed: ConfigFile, data: dict[str, Any]) -> tuple[Any, MotorDrive | None]:
+    if parsed.wheeled_robot is not None:
+        if "robot" in data:
+            raise ConfigError("robot: give [robot] (the seed's cart-pole) or [wheeled_robot], "
+                              "not both")
+        return real_robot(parsed.wheeled_robot, parsed.motor, parsed.battery)
+    for table in ("motor", "battery"):
+        if table in data:
+            raise ConfigError(f"{table}: a [{table}] table drives a [wheeled_robot]; the "
+                              "seed's robot takes [actuator]")
+    return _section("robot", lambda: Robot(**parsed.robot.model_dump())), None
+
+
+def _scenario(parsed: ConfigFile) -> Scenario:
+    sc = parsed.scenario
+    problems: list[str] = []
+    disturbances: list[Disturbance] = []
+    for i, table in enumerate(parsed.disturbance):
+        try:
+            disturbances.append(_disturbance(table, i))
+        except ParameterError as error:
+            problems.append(str(error))
+    for key, least in (("substeps", 1), ("delay_ticks", 0)):
+        if getattr(sc, key) < least:
+            problems.append(str(ParameterError(f"scenario.{key}", getattr(sc, key),
+                                               f"an integer >= {least}")))
+    fields: dict[str, Any] = {}
+    for key, check in (("x0", lambda: _x0_checked(sc.x0)),
+                       ("duration", lambda: positive("duration", sc.duration)),
+                       ("rate", lambda: positive("rate", sc.rate))):
+        try:
+            fields[key] = check()
+        except ParameterError as error:
+            problems.append(str(error.within("scenario")))
+    if "duration" in fields and "rate" in fields:
+        try:
+            tick_count(sc.duration, sc.rate)
+        except ParameterError as error:
+            problems.insert(0, str(error.within("scenario")))
+    for i, d in enumerate(disturbances):
+        if "duration" in fields and d.start >= sc.duration:
+            key = "time" if isinstance(d, Push) else "start"
+            problems.append(str(ParameterError(
+                f"disturbance[{i}].{key}", d.start,
+                f"a time before the end of the scenario ({sc.duration} s)")))
+    if not problems:
+        try:
+            return Scenario(substeps=sc.substeps, disturbances=tuple(disturbances), **fields)
+        except ParameterError as error:
+            problems.append(str(error.within("scenario")))
+    raise ConfigError(problems[0], problems)
+
+
+def _x0_checked(x0: list[float]) -> list[float]:
+    if len(x0) != 4:
+        raise ParameterError("x0", x0, "4 numbers [x, x_dot, theta, theta_dot] (SI)")
+    return x0
+
+
+def _disturbance(d: DisturbanceTable, i: int) -> Disturbance:
+    where = f"disturbance[{i}]"
+    need = {"push": ("time", "impulse"), "force": ("start", "end", "force"),
+            "torque": ("torque",)}[d.kind]
+    allowed = {"push": {"time", "impulse", "height"}, "force": {"start", "end", "force", "height"},
+               "torque": {"start", "end", "torque"}}[d.kind]
+    given = {key for key, value in d.model_dump().items() if value is not None} - {"kind"}
+    for key in need:
+        if getattr(d, key) is None:
+            raise ParameterError(f"{where}.{key}", None, f"a number for kind = {d.kind!r}")
+    for key in sorted(given - allowed):
+        raise ParameterError(f"{where}.{key}", getattr(d, key),
+                             f"no {key} for kind = {d.kind!r} (it takes {sorted(allowed)})")
+    try:
+        if d.kind == "push":
+            return Push(time=d.time, impulse=d.impulse, height=d.height)  # type: ignore[arg-type]
+        if d.kind == "force":
+            return ConstantForce(start=d.start, end=d.end, force=d.force,  # type: ignore[arg-type]
+                                 height=d.height)
+        return ConstantTorque(torque=d.torque, start=0.0 if d.start is None else d.start,
+                              end=math.inf if d.end is None else d.end)
+    except ParameterError as error:
+        raise error.within(where) from None
+
+
+def _weight(name: str, value: Any, check: Callable[[Any], FloatArray]) -> FloatArray:
+    """A weight from the file, its errors showing the value as written there."""
+    try:
+        array = np.array(value, dtype=np.float64)
+    except ValueError:  # ragged nested lists
+        raise ConfigError(f"lqr.{name} = {value!r}: expected a list of 4 numbers or a "
+                          "4x4 nested list") from None
+    try:
+        return check(array)
+    except ParameterError as error:
+        raise ConfigError(str(ParameterError(f"lqr.{name}", value, error.expected))) from None
+
+
+def load_config(path: str | Path | None) -> DesignConfig:
+    """Read and validate a TOML config; ``None`` gives the seed's defaults."""
+    if path is None:
+        return parse_config({}, source="defaults")
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, expected a TOML file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: cannot read: {error}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML: {error}") from None
+    return parse_config(data, source=str(path))
+
+
+def _beyond(data: dict[str, Any], error: ValidationError, source: str) -> list[str]:
+    """The problems behind the structural ones: the keys pydantic refused are taken out (their
+    defaults take their place) and the rest is checked again, so that one report names every
+    problem. Problems at a key already reported are not repeated."""
+    pruned = copy.deepcopy(data)
+    places = set()
+    for problem in error.errors(include_url=False):
+        parts = _parts(problem["loc"])
+        places.add(_path(problem["loc"]))
+        node: Any = pruned
+        try:
+            for part in parts[:-1]:
+                node = node[part]
+        except (KeyError, IndexError, TypeError):
+            return []
+        if not parts or not isinstance(node, dict) or parts[-1] not in node:
+            return []  # e.g. a missing key inside a list element: nothing to take out
+        del node[parts[-1]]
+    try:
+        parse_config(pruned, source=source)
+    except ConfigError as more:
+        return [line.removeprefix(f"{source}: ") for line in more.problems
+                if not any(line.removeprefix(f"{source}: ").startswith(place)
+                           for place in places)]
+    return []
+
+
+def _problems(error: ValidationError) -> list[str]:
+    """pydantic's report as lines: each key's path, its value and what was expected (one line
+    per key, where pydantic tried several union branches for it)."""
+    lines: dict[str, str] = {}
+    for problem in error.errors(include_url=False):
+        location = _path(problem["loc"])
+        kind = problem["type"]
+        if kind == "extra_forbidden":
+            text = f"unknown key {location!r}"
+        elif kind == "missing":
+            text = f"{location}: missing"
+        else:
+            text = (f"{location} = {problem.get('input')!r}: expected "
+                    f"{_expected(kind, problem['msg'])}")
+        lines.setdefault(location, text)
+    return list(lines.values())
+
+
+def _path(location: tuple[int | str, ...]) -> str:
+    """The key's dotted path (``disturbance[1].time``), without the union branches pydantic
+    tried, and without a trailing list index (an element of a list: name the list)."""
+    text = ""
+    for part in _parts(location):
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text
+
+
+def _parts(location: tuple[int | str, ...]) -> list[int | str]:
+    parts = [part for part in location if not _is_type_tag(part)]
+    while parts and isinstance(parts[-1], int):
+        parts.pop()
+    return parts
+
+
+def _is_type_tag(part: object) -> bool:
+    # pydantic names the union branch it tried (e.g. "list[float]"); it is not part of the path
+    return isinstance(part, str) and ("[" in part or part in {"float", "int", "str"})
+
+
+def _expected(kind: str, message: str) -> str:
+    if kind in {"finite_number"}:
+        return "a finite number (no inf or nan)"
+    if kind.startswith("int"):
+        return "an integer"
+    if kind.startswith("float"):
+        return "a number"
+    if kind == "literal_error":
+        return message.removeprefix("Input should be ")
+    if kind.startswith("list"):
+        return "a list"
+    if kind.startswith("model") or kind.startswith("dict"):
+        return "a table"
+    return message[0].lower() + message[1:] if message else kind

@@ -1,0 +1,149 @@
+"""The config tables of the real robot: ``[wheeled_robot]``, ``[motor]``, ``[battery]``,
+``[safety]`` (the defaults are :data:`upright.presets.HOBBY`'s parts).
+
+- ``[wheeled_robot]``: the :class:`~upright.WheeledRobot` parameters, SI. Given, it replaces the
+  seed's ``[robot]``, and the robot is driven by DC motors through a PWM mapper.
+- ``[motor]``: ``preset`` ("pololu_25d_hp_12v_47" | "pololu_micro_hpcb_6v_75" | "custom"), and
+  for "custom" ``resistance`` (Ω), ``torque_constant`` (N·m/A at the output), ``efficiency``,
+  ``friction_torque`` (N·m), ``rated_voltage`` (V); ``current_limit`` (A), ``deadband``
+  (duty fraction) and ``motors`` (how many) for any.
+- ``[battery]``: ``voltage`` (V, full), ``internal_resistance`` (Ω), ``empty_voltage`` (V),
+  ``charge`` (0–1].
+- ``[safety]``: ``tilt_cutoff_deg``, ``hold_time`` (s), ``rearm_tilt_deg``, ``rearm_time`` (s),
+  ``low_battery`` (V; 0 none).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict
+
+from upright._checks import positive
+from upright.actuate.motors import (
+    POLOLU_25D_HP_12V_47,
+    POLOLU_MICRO_HPCB_6V_75,
+    Battery,
+    DCMotor,
+    MotorDrive,
+)
+from upright.actuate.pwm import PwmMapper
+from upright.actuate.safety import Safety
+from upright.errors import ParameterError
+from upright.plants import WheeledRobot
+from upright.presets import HOBBY
+
+__all__ = ["BatteryTable", "MotorTable", "SafetyTable", "WheeledRobotTable", "real_robot"]
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
+
+
+class WheeledRobotTable(_Table):
+    """``[wheeled_robot]`` (defaults: the hobby robot)."""
+
+    body_mass: float = HOBBY.robot.body_mass
+    com_height: float = HOBBY.robot.com_height
+    wheel_radius: float = HOBBY.robot.wheel_radius
+    wheel_mass: float = HOBBY.robot.wheel_mass
+    body_inertia: float | None = None
+    wheel_inertia: float | None = None
+    rotor_inertia: float = HOBBY.robot.rotor_inertia
+    gear_ratio: float = HOBBY.robot.gear_ratio
+    motors: int = HOBBY.robot.motors
+    gravity: float = 9.81
+    rolling_friction: float = 0.0
+    gear_friction: float = 0.0
+
+
+class MotorTable(_Table):
+    """``[motor]``."""
+
+    preset: Literal["pololu_25d_hp_12v_47", "pololu_micro_hpcb_6v_75", "custom"] = (
+        "pololu_25d_hp_12v_47")
+    resistance: float | None = None
+    torque_constant: float | None = None
+    efficiency: float | None = None
+    friction_torque: float | None = None
+    rated_voltage: float | None = None
+    current_limit: float | None = None
+    deadband: float = 0.0
+
+
+class BatteryTable(_Table):
+    """``[battery]`` (defaults: a 3S LiPo)."""
+
+    voltage: float = HOBBY.battery.voltage
+    internal_resistance: float = HOBBY.battery.internal_resistance
+    empty_voltage: float | None = HOBBY.battery.empty_voltage
+    charge: float = 1.0
+
+
+class SafetyTable(_Table):
+    """``[safety]``."""
+
+    tilt_cutoff_deg: float = 45.0
+    hold_time: float = 0.05
+    rearm_tilt_deg: float = 5.0
+    rearm_time: float = 1.0
+    low_battery: float = 0.0
+
+
+PRESETS = {"pololu_25d_hp_12v_47": POLOLU_25D_HP_12V_47,
+           "pololu_micro_hpcb_6v_75": POLOLU_MICRO_HPCB_6V_75}
+
+
+def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: BatteryTable | None
+               ) -> tuple[WheeledRobot, MotorDrive]:
+    """The robot and its drive from the tables; errors name the table and the key."""
+    try:
+        plant = WheeledRobot(**robot.model_dump())
+    except ParameterError as error:
+        raise error.within("wheeled_robot") from None
+    m = motor or MotorTable()
+    try:
+        if m.preset == "custom":
+            missing = [k for k in ("resistance", "torque_constant", "efficiency",
+                                   "friction_torque", "rated_voltage") if getattr(m, k) is None]
+            if missing:
+                raise ParameterError(missing[0], None, "a number for preset = 'custom'")
+            base = DCMotor(resistance=m.resistance, torque_constant=m.torque_constant,  # type: ignore[arg-type]
+                           efficiency=m.efficiency, friction_torque=m.friction_torque,  # type: ignore[arg-type]
+                           rated_voltage=m.rated_voltage)  # type: ignore[arg-type]
+        else:
+            base = PRESETS[m.preset]
+        changes: dict[str, Any] = {"deadband": m.deadband}
+        if m.current_limit is not None:
+            changes["current_limit"] = m.current_limit
+        dc = dataclasses.replace(base, **changes)
+    except ParameterError as error:
+        raise error.within("motor") from None
+    b = battery or BatteryTable()
+    try:
+        cell = Battery(voltage=b.voltage, internal_resistance=b.internal_resistance,
+                       empty_voltage=b.empty_voltage, charge=b.charge)
+    except ParameterError as error:
+        raise error.within("battery") from None
+    return plant, MotorDrive(dc, cell, plant.wheel_radius, plant.motors)
+
+
+def wrap(inner: Any, drive: MotorDrive | None, safety: SafetyTable | None) -> Any:
+    """The controller as it runs on the real robot: through the PWM mapper, then the safety."""
+    controller = inner
+    if drive is not None:
+        controller = PwmMapper(inner, drive.motor, drive.battery.open_circuit,
+                               drive.wheel_radius, drive.motors)
+    if safety is not None:
+        try:
+            positive("tilt_cutoff_deg", safety.tilt_cutoff_deg, "deg")
+            positive("rearm_tilt_deg", safety.rearm_tilt_deg, "deg")
+            controller = Safety(controller, tilt_cutoff=math.radians(safety.tilt_cutoff_deg),
+                                hold_time=safety.hold_time,
+                                rearm_tilt=math.radians(safety.rearm_tilt_deg),
+                                rearm_time=safety.rearm_time, low_battery=safety.low_battery)
+        except ParameterError as error:
+            raise error.within("safety") from None
+    return controller

@@ -1,0 +1,165 @@
+"""The config file's tables as pydantic models: the structure, the types, the defaults (the
+seed's worked example and a pushed scenario). What the values mean together is checked by
+:func:`upright.config.parse_config`."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from upright.config.real import BatteryTable, MotorTable, SafetyTable, WheeledRobotTable
+from upright.config.runtime import HardwareTable, RuntimeTable
+
+__all__ = ["ESTIMATORS", "SEED_Q", "SEED_R", "ActuatorTable", "CascadeTable", "ConfigFile",
+           "DisturbanceTable", "EncoderTable", "EstimatorTable", "ImuTable", "LqrTable",
+           "PidTable", "PlaceTable", "RobotTable", "ScenarioTable", "SensorsTable"]
+
+SEED_Q = (1.0, 1.0, 10.0, 1.0)
+SEED_R = 1.0
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
+
+
+class RobotTable(_Table):
+    """The ``[robot]`` table (defaults: the seed's worked example)."""
+
+    base_mass: float = 0.5
+    body_mass: float = 0.5
+    com_height: float = 0.15
+    body_inertia: float | None = None
+    gravity: float = 9.81
+    base_friction: float = 0.0
+    pivot_friction: float = 0.0
+
+
+class LqrTable(_Table):
+    """The ``[lqr]`` table (defaults: the seed's Q = diag(1, 1, 10, 1), R = 1)."""
+
+    Q: list[float] | list[list[float]] = Field(default_factory=lambda: list(SEED_Q))
+    R: float | list[float] | list[list[float]] = SEED_R
+
+
+class ScenarioTable(_Table):
+    """The ``[scenario]`` table."""
+
+    x0: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.1, 0.0])
+    duration: float = 10.0
+    rate: float = 200.0
+    substeps: int = 10
+    delay_ticks: int = 0
+    seed: int = 0
+    tilt_limit_deg: float = 90.0
+
+
+class ActuatorTable(_Table):
+    """The ``[actuator]`` table: 5 N is what two small gearmotors give (see the README)."""
+
+    max_force: float = 5.0
+
+
+class PidTable(_Table):
+    """The ``[pid]`` table (a PID on the tilt)."""
+
+    kp: float = 30.0
+    ki: float = 10.0
+    kd: float = 2.5
+    derivative: Literal["filtered", "measured"] = "filtered"
+    derivative_filter: float | None = None
+    anti_windup: Literal["clamping", "back-calculation", "none"] = "clamping"
+    output_limit: float | None = None
+
+
+class CascadeTable(_Table):
+    """The ``[cascade]`` table: inner PD on the tilt, outer PD on the base position."""
+
+    inner_kp: float = 40.0
+    inner_ki: float = 0.0
+    inner_kd: float = 5.0
+    outer_kp: float = 0.25
+    outer_ki: float = 0.0
+    outer_kd: float = 0.3
+    max_tilt_deg: float = 15.0
+    outer_every: int = 1
+
+
+class PlaceTable(_Table):
+    """The ``[place]`` table."""
+
+    poles: list[float | list[float]] = Field(
+        default_factory=lambda: list[float | list[float]]([-10.0, -8.0, [-2.0, 1.0], [-2.0, -1.0]]))
+
+
+class DisturbanceTable(_Table):
+    """One ``[[disturbance]]``."""
+
+    kind: Literal["push", "force", "torque"]
+    time: float | None = None
+    start: float | None = None
+    end: float | None = None
+    impulse: float | None = None
+    force: float | None = None
+    torque: float | None = None
+    height: float | None = None
+
+
+class ImuTable(_Table):
+    """``[sensors.imu]``."""
+
+    part: Literal["mpu6050"] = "mpu6050"
+    height: float = 0.1
+    bandwidth: float = 94.0
+    calibrated: bool = True
+    gyro_noise_density: float | None = None
+    accel_noise_density: float | None = None
+
+
+class EncoderTable(_Table):
+    """``[sensors.encoder]``."""
+
+    counts_per_rev: float = 1000.0
+    gear_ratio: float = 1.0
+    wheel_radius: float = 0.04
+    mount: Literal["motor", "rail"] = "motor"
+
+
+class SensorsTable(_Table):
+    """``[sensors]``."""
+
+    imu: ImuTable = Field(default_factory=ImuTable)
+    encoder: EncoderTable | None = Field(default_factory=EncoderTable)
+
+
+ESTIMATORS = ("ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw")
+
+
+class EstimatorTable(_Table):
+    """``[estimator]``."""
+
+    kind: Literal["ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw"] = "ekf"
+    tau: float = 1.0
+    force_sigma: float = 0.3
+
+
+class ConfigFile(_Table):
+    """The whole file."""
+
+    robot: RobotTable = Field(default_factory=RobotTable)
+    lqr: LqrTable = Field(default_factory=LqrTable)
+    scenario: ScenarioTable = Field(default_factory=ScenarioTable)
+    actuator: ActuatorTable = Field(default_factory=ActuatorTable)
+    pid: PidTable = Field(default_factory=PidTable)
+    cascade: CascadeTable = Field(default_factory=CascadeTable)
+    place: PlaceTable = Field(default_factory=PlaceTable)
+    wheeled_robot: WheeledRobotTable | None = None
+    motor: MotorTable | None = None
+    battery: BatteryTable | None = None
+    safety: SafetyTable | None = None
+    sensors: SensorsTable | None = None
+    estimator: EstimatorTable = Field(default_factory=EstimatorTable)
+    disturbance: list[DisturbanceTable] = Field(
+        default_factory=lambda: [DisturbanceTable(kind="push", time=5.0, impulse=0.5)])
+    runtime: RuntimeTable = Field(default_factory=RuntimeTable)
+    hardware: HardwareTable | None = None

@@ -1,0 +1,253 @@
+"""The compiled physics: fixed-step RK4 on a batch of robots under a held command.
+
+Every function here is a module-level numba function cached on disk (``cache=True``): a second
+process loads the machine code instead of compiling it. A plant is named by an integer kind
+(:data:`CARTPOLE`, :data:`WHEELED`: the plant class's ``kernel_kind``) and its parameter vector
+``p``; an actuator's drive law by :data:`PASS` (the held command is the plant's input) or
+:data:`MOTOR` (DC motors on a battery, :func:`~upright.actuate.motors.motor_torque`) and its vector
+``q``. :func:`plant_accel` calls the plant's own ``accel`` (the function ``Robot.dynamics``
+evaluates on arrays), compiled: the simulator, the EKF and the plant share one source of
+physics.
+
+Disturbances are passed as small tables (DESIGN.md's generalised forces):
+
+- forces ``f_on (nF, 2)`` [start, end) in s, ``f_mag (nF, B)`` N, ``f_arm (nF, B)`` m: on the
+  substeps that begin inside [start, end), Q_x += P and Q_θ −= P·h·cos θ;
+- torques ``q_on (nT, 2)``, ``q_mag (nT, B)`` N·m: Q_θ += τ;
+- impulses ``j_at (nJ,)`` physics index g, ``j_mag (nJ, B)`` N·s, ``j_arm (nJ, B)`` m: before
+  substep g the velocities jump by M(θ)⁻¹(J, −J h cos θ). Because ẍ, θ̈ = M⁻¹(Q − C − G) is linear
+  in Q, that jump is accel(…, J, −J h cos θ) − accel(…, 0, 0): no mass matrix needed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+
+from upright._codes import CARTPOLE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
+from upright.actuate.motors import motor_torque
+from upright.plants.robot import cartpole_accel, cartpole_jacobian
+from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
+
+__all__ = ["CARTPOLE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED", "advance",
+           "advance_parallel", "drive_input", "feedback", "feedback_parallel",
+           "flush_subnormal", "generalised_forces", "plant_accel", "plant_jacobian",
+           "substeps"]
+
+_motor_torque = numba.njit(cache=True)(motor_torque)
+_cartpole_accel = numba.njit(cache=True)(cartpole_accel)
+_wheeled_accel = numba.njit(cache=True)(wheeled_accel)
+_cartpole_jacobian = numba.njit(cache=True)(cartpole_jacobian)
+_wheeled_jacobian = numba.njit(cache=True)(wheeled_jacobian)
+
+
+@numba.njit(cache=True)
+def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
+                Qth: float) -> tuple[float, float]:
+    """(ẍ, θ̈) of plant ``kind`` with parameters p under input u and generalised forces."""
+    if kind == WHEELED:
+        return _wheeled_accel(p, v, th, om, u, Qx, Qth)
+    return _cartpole_accel(p, v, th, om, u, Qx, Qth)
+
+
+@numba.njit(cache=True)
+def plant_jacobian(kind: int, p: Any, v: float, th: float, om: float, u: float, A: Any,
+                   B: Any) -> None:
+    """∂f/∂x into A (4 × 4), ∂f/∂u into B (4 × 1), in closed form."""
+    if kind == WHEELED:
+        _wheeled_jacobian(p, v, th, om, u, A, B)
+    else:
+        _cartpole_jacobian(p, v, th, om, u, A, B)
+
+
+@numba.njit(cache=True)
+def drive_input(kind: int, q: Any, u: float, v: float, th: float, om: float) -> float:
+    """The plant's input under the held command u at this state: u itself (PASS), or the
+    wheels' torque of DC motors at duty u and the wheels' speed relative to the body (MOTOR;
+    q[9] is the wheel radius)."""
+    if kind == MOTOR:
+        return _motor_torque(q, u, v / q[9] + om)
+    return u
+
+
+@numba.njit(cache=True)
+def generalised_forces(dist: Any, i: int, t: float) -> tuple[float, float, float]:
+    """(ΣP, Στ, ΣP·h) of the constant forces and torques acting on robot i at time t: its
+    generalised forces at tilt θ are Q_x = ΣP, Q_θ = Στ − ΣP·h·cos θ. The one generalised-force
+    function of the integrator, the sensor model and the runtime."""
+    f_on, f_mag, f_arm, q_on, q_mag = dist[0], dist[1], dist[2], dist[3], dist[4]
+    qx = 0.0
+    qh = 0.0
+    tau = 0.0
+    for n in range(f_on.shape[0]):
+        if f_on[n, 0] <= t < f_on[n, 1]:
+            qx += f_mag[n, i]
+            qh += f_mag[n, i] * f_arm[n, i]
+    for n in range(q_on.shape[0]):
+        if q_on[n, 0] <= t < q_on[n, 1]:
+            tau += q_mag[n, i]
+    return qx, tau, qh
+
+
+@numba.njit(cache=True)
+def _rates(pk: int, dk: int, p: Any, q: Any, held: float, v: float, th: float, om: float,
+           qx: float, tau: float, qh: float) -> tuple[float, float]:
+    f = drive_input(dk, q, held, v, th, om)
+    return plant_accel(pk, p, v, th, om, f, qx, tau - qh * math.cos(th))
+
+
+@numba.njit(cache=True)
+def substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int, h: float,
+             floor: float, i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
+    """Advance robot i's state s (4,) in place over physics steps g0 … g1−1 under the held
+    command, which the drive law turns into the plant's input at every RK4 stage (a static
+    limit: the command itself; a DC motor: its torque at that stage's speed).
+
+    Returns (status, g) with g the step at which it stopped (FELL/NONFINITE)."""
+    j_at, j_mag, j_arm = dist[5], dist[6], dist[7]
+    x, v, th, om = s[0], s[1], s[2], s[3]
+    record = rec.shape[1] > 1
+    for g in range(g0, g1):
+        for n in range(j_at.shape[0]):
+            if j_at[n] == g:
+                J = j_mag[n, i]
+                c = math.cos(th)
+                f = drive_input(dk, q, held, v, th, om)
+                a0, b0 = plant_accel(pk, p, v, th, om, f, 0.0, 0.0)
+                aj, bj = plant_accel(pk, p, v, th, om, f, J, -J * j_arm[n, i] * c)
+                v += aj - a0
+                om += bj - b0
+                if record:
+                    rec[i, g, 1] = v
+                    rec[i, g, 3] = om
+        qx, tau, qh = generalised_forces(dist, i, g * h)
+        a1, b1 = _rates(pk, dk, p, q, held, v, th, om, qx, tau, qh)
+        v2, th2, om2 = v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1
+        a2, b2 = _rates(pk, dk, p, q, held, v2, th2, om2, qx, tau, qh)
+        v3, th3, om3 = v + 0.5 * h * a2, th + 0.5 * h * om2, om + 0.5 * h * b2
+        a3, b3 = _rates(pk, dk, p, q, held, v3, th3, om3, qx, tau, qh)
+        v4, th4, om4 = v + h * a3, th + h * om3, om + h * b3
+        a4, b4 = _rates(pk, dk, p, q, held, v4, th4, om4, qx, tau, qh)
+        x = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        th = th + h / 6.0 * (om + 2.0 * om2 + 2.0 * om3 + om4)
+        v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        om = om + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        if not (math.isfinite(x) and math.isfinite(v) and math.isfinite(th)
+                and math.isfinite(om)):
+            return NONFINITE, g
+        s[0], s[1], s[2], s[3] = x, v, th, om
+        if record:
+            rec[i, g + 1, 0] = x
+            rec[i, g + 1, 1] = v
+            rec[i, g + 1, 2] = th
+            rec[i, g + 1, 3] = om
+        if abs(th) >= floor:
+            return FELL, g
+    return OK, g1
+
+
+@numba.njit(cache=True)
+def _advance_one(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, h: float,
+                 floor: float, alive: Any, status: Any, event: Any, dist: Any, rec: Any,
+                 q: Any, i: int) -> None:
+    if alive[i]:
+        code, g = substeps(pk, dk, P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
+        if code != OK:
+            alive[i] = False
+            status[i] = code
+            event[i] = g
+
+
+@numba.njit(cache=True, nogil=True)
+def advance(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, h: float,
+            floor: float, alive: Any, status: Any, event: Any, dist: Any, rec: Any,
+            q: Any) -> None:
+    """One tick for every live robot: physics steps g0 … g0+S−1 under held command F."""
+    for i in range(X.shape[0]):
+        _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, h: float,
+                     floor: float, alive: Any, status: Any, event: Any, dist: Any, rec: Any,
+                     q: Any) -> None:
+    """:func:`advance` with the robots spread over the cores."""
+    for i in numba.prange(X.shape[0]):
+        _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
+
+
+@numba.njit(cache=True)
+def _feedback_one(pk: int, dk: int, P: Any, X: Any, K: Any, offset: float, lo: float,
+                  hi: float, N: int, S: int, h: float, floor: float, delay: int, alive: Any,
+                  status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
+                  ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
+    keep_ticks = xhat_rec.shape[1] > 0
+    record = rec.shape[1] > 1
+    queue = np.zeros(delay + 1)
+    s = X[i]
+    for k in range(N):
+        acc = 0.0  # the sum in StateFeedback.step's order
+        for n in range(4):
+            acc += s[n] * K[n]
+        u = offset - acc
+        if not math.isfinite(u):
+            alive[i] = False
+            status[i] = NONFINITE
+            event[i] = -1 - k
+            break
+        queue[k % (delay + 1)] = u
+        held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0  # u_{k−delay}
+        applied = min(max(held, lo), hi)
+        if keep_ticks:
+            for n in range(4):
+                xhat_rec[i, k, n] = s[n]
+            ucmd_rec[i, k, 0] = u
+            uheld_rec[i, k, 0] = applied
+        if record:
+            for g in range(k * S, (k + 1) * S):
+                u_rec[i, g, 0] = applied
+        code, g = substeps(pk, dk, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
+                           rec, q)
+        if k % 1000 == 999:  # subnormal floats slow everything (DESIGN.md)
+            for n in range(4):
+                if abs(s[n]) < 1e-300:
+                    s[n] = 0.0
+        if code != OK:
+            alive[i] = False
+            status[i] = code
+            event[i] = g
+            break
+
+
+@numba.njit(cache=True, nogil=True)
+def feedback(pk: int, dk: int, P: Any, X: Any, K: Any, offset: float, lo: float, hi: float,
+             N: int, S: int, h: float, floor: float, delay: int, alive: Any, status: Any,
+             event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any,
+             uheld_rec: Any, q: Any) -> None:
+    """A whole run of each robot under u = offset − K x (offset = u_eq + K x_ref, as
+    StateFeedback computes it), clipped to [lo, hi], delayed by ``delay`` ticks: the same
+    steps as the Python loop, compiled."""
+    for i in range(X.shape[0]):
+        _feedback_one(pk, dk, P, X, K, offset, lo, hi, N, S, h, floor, delay, alive, status,
+                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def feedback_parallel(pk: int, dk: int, P: Any, X: Any, K: Any, offset: float, lo: float,
+                      hi: float, N: int, S: int, h: float, floor: float, delay: int,
+                      alive: Any, status: Any, event: Any, dist: Any, rec: Any, u_rec: Any,
+                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
+    """:func:`feedback` with the robots spread over the cores."""
+    for i in numba.prange(X.shape[0]):
+        _feedback_one(pk, dk, P, X, K, offset, lo, hi, N, S, h, floor, delay, alive, status,
+                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+
+
+def flush_subnormal(X: np.ndarray) -> None:
+    """Set subnormal state entries to 0 (they slow the arithmetic by 2–30×; DESIGN.md)."""
+    tiny = np.abs(X) < 1e-300
+    if tiny.any():
+        X[tiny] = 0.0

@@ -1,0 +1,267 @@
+"""Sensors, sampled at the control instants from the true state, its derivative and the input.
+
+A sensor suite returns one measurement vector per tick, its channels named in ``channels``; a
+channel that has no value this tick (a dropout) is ``nan``. Randomness comes only from the run's
+generator, passed to ``reset`` (per-run draws: biases, scale errors) and ``sample`` (noise).
+
+IMU geometry (DESIGN.md): an IMU at height h above the axle along the body, axes forward/up,
+measures the specific force of that point,
+
+    a_fwd = ẍ cos θ − h θ̈ + g sin θ,     a_up = −ẍ sin θ − h θ̇² + g cos θ,
+
+so that at rest atan2(a_fwd, a_up) = θ, and the gyroscope reads θ̇ (+ bias + noise). A wheel
+encoder on the motor reads the wheel's rotation relative to the body, x/r + θ; on a rail it reads
+x itself.
+
+Noise: a white-noise density N (unit/√Hz) sampled through a low-pass of bandwidth B gives a
+standard deviation N·√B per sample (MPU-6050: 0.005 °/s/√Hz × √100 Hz = 0.05 °/s RMS, as its
+datasheet states for DLPF_CFG = 2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from upright._checks import FloatArray, nonnegative, positive
+from upright.errors import ParameterError
+
+__all__ = ["MPU6050", "Axis", "FullState", "Imu", "SensorSuite", "WheelEncoder"]
+
+G0 = 9.80665  # m/s² per g (the datasheet's g)
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One sensing axis: what the datasheet says about it.
+
+    Parameters
+    ----------
+    noise_density : float
+        White noise, unit/√Hz (≥ 0).
+    bias_sigma : float
+        Standard deviation of the constant bias drawn per run (unit, ≥ 0).
+    bias_walk : float
+        Bias random walk, unit/√s (≥ 0).
+    scale_sigma : float
+        Standard deviation of the scale-factor error drawn per run (fraction, ≥ 0).
+    full_scale : float
+        The reading clips at ±full_scale (unit, > 0).
+    lsb : float
+        Quantisation step (unit, ≥ 0; 0 = none).
+    """
+
+    noise_density: float
+    bias_sigma: float = 0.0
+    bias_walk: float = 0.0
+    scale_sigma: float = 0.0
+    full_scale: float = math.inf
+    lsb: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("noise_density", "bias_sigma", "bias_walk", "scale_sigma", "lsb"):
+            object.__setattr__(self, name, nonnegative(name, getattr(self, name)))
+        if not (isinstance(self.full_scale, int | float) and self.full_scale > 0):
+            raise ParameterError("full_scale", self.full_scale, "a number > 0 (inf: no clip)")
+
+    def sigma(self, bandwidth: float) -> float:
+        """Per-sample white-noise standard deviation at this bandwidth (Hz)."""
+        return self.noise_density * math.sqrt(bandwidth)
+
+
+@dataclass(frozen=True)
+class Imu:
+    """A two-axis accelerometer and a gyroscope on the body at ``height`` above the axle.
+
+    ``bandwidth`` is the low-pass bandwidth in Hz (the MPU-6050's DLPF setting); the noise per
+    sample is noise_density·√bandwidth. It must not exceed half the sample rate of the loop.
+    """
+
+    accel: Axis
+    gyro: Axis
+    height: float = 0.1
+    bandwidth: float = 94.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "height", nonnegative("height", self.height, "m"))
+        object.__setattr__(self, "bandwidth", positive("bandwidth", self.bandwidth, "Hz"))
+
+
+def MPU6050(*, height: float = 0.1, bandwidth: float = 94.0, calibrated: bool = True) -> Imu:
+    """The InvenSense MPU-6050 at ±2 g and ±250 °/s (Product Specification rev 3.4).
+
+    Gyro: rate noise 0.005 °/s/√Hz, sensitivity 131 LSB/(°/s), scale tolerance ±3 % (σ = 1 %),
+    zero-rate output ±20 °/s. Accelerometer: noise 400 µg/√Hz, 16384 LSB/g, scale ±3 %,
+    zero-g offset ±50 mg. ``calibrated=True`` (the default, and normal practice) models the
+    residual after start-up calibration: gyro bias σ = 1 °/s, accelerometer bias σ = 1 mg;
+    ``False`` uses the raw tolerances as 2σ (10 °/s, 25 mg). Bias random walks: gyro
+    0.01 °/s/√s, accelerometer 0.05 mg/√s (typical for this class of part; not in the
+    datasheet). DLPF default 94 Hz (DLPF_CFG = 2).
+    """
+    deg = math.pi / 180.0
+    gyro = Axis(noise_density=0.005 * deg, bias_sigma=(1.0 if calibrated else 10.0) * deg,
+                bias_walk=0.01 * deg, scale_sigma=0.01, full_scale=250.0 * deg,
+                lsb=deg / 131.0)
+    accel = Axis(noise_density=400e-6 * G0, bias_sigma=(1e-3 if calibrated else 25e-3) * G0,
+                 bias_walk=0.05e-3 * G0, scale_sigma=0.01, full_scale=2.0 * G0,
+                 lsb=G0 / 16384.0)
+    return Imu(accel=accel, gyro=gyro, height=height, bandwidth=bandwidth)
+
+
+@dataclass(frozen=True)
+class WheelEncoder:
+    """A quadrature encoder: ``counts_per_rev`` counts per motor revolution, through
+    ``gear_ratio`` to a wheel of ``wheel_radius`` (m). ``mount="motor"`` reads x/r + θ (the
+    wheel relative to the body), ``"rail"`` reads x. Counts are whole numbers (quantised)."""
+
+    counts_per_rev: float = 1000.0
+    gear_ratio: float = 1.0
+    wheel_radius: float = 0.04
+    mount: Literal["motor", "rail"] = "motor"
+
+    def __post_init__(self) -> None:
+        positive("counts_per_rev", self.counts_per_rev)
+        positive("gear_ratio", self.gear_ratio)
+        positive("wheel_radius", self.wheel_radius, "m")
+        if self.mount not in ("motor", "rail"):
+            raise ParameterError("mount", self.mount, "'motor' or 'rail'")
+
+    @property
+    def radians_per_count(self) -> float:
+        """The wheel angle of one count (rad)."""
+        return 2.0 * math.pi / (self.counts_per_rev * self.gear_ratio)
+
+    def angle(self, x: FloatArray) -> float:
+        """The ideal reading in wheel radians (motor) or metres (rail)."""
+        if self.mount == "rail":
+            return float(x[0])
+        return float(x[0] / self.wheel_radius + x[2])
+
+    def counts(self, x: FloatArray) -> int:
+        """The quantised count."""
+        step = self.radians_per_count if self.mount == "motor" else (
+            self.radians_per_count * self.wheel_radius)
+        return math.floor(self.angle(x) / step + 0.5)
+
+
+@dataclass(frozen=True)
+class FullState:
+    """The true state, optionally with white noise of ``sigma`` (4 numbers, SI) per sample."""
+
+    sigma: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass
+class SensorSuite:
+    """What the robot measures each tick: channels ``accel_fwd, accel_up, gyro, encoder`` (IMU
+    and encoder; m/s², m/s², rad/s, and rad or m), or ``x, x_dot, theta, theta_dot``
+    (FullState). Faults can be injected per channel: ``dropouts`` (t0, t1) give nan, ``stuck``
+    (t0, t1) hold the last value, ``outliers`` (t, value) replace one sample."""
+
+    imu: Imu | None = None
+    encoder: WheelEncoder | None = None
+    full_state: FullState | None = None
+    dropouts: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
+    stuck: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
+    outliers: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.full_state is None and self.imu is None:
+            raise ParameterError("sensors", self, "an IMU (and an encoder), or FullState")
+        if self.full_state is not None and (self.imu or self.encoder):
+            raise ParameterError("sensors", self, "either FullState or IMU + encoder")
+        for faults in (self.dropouts, self.stuck, self.outliers):
+            for name in faults:
+                if name not in self.channels:
+                    raise ParameterError("fault channel", name, f"one of {self.channels}")
+        self._last: FloatArray | None = None
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The names of the measurement vector's entries."""
+        if self.full_state is not None:
+            return ("x", "x_dot", "theta", "theta_dot")
+        names = ("accel_fwd", "accel_up", "gyro")
+        return (*names, "encoder") if self.encoder is not None else names
+
+    def check_rate(self, rate: float) -> None:
+        """The IMU's bandwidth must fit below the loop's Nyquist frequency."""
+        if self.imu is not None and self.imu.bandwidth > rate / 2 + 1e-9:
+            raise ParameterError("imu.bandwidth", self.imu.bandwidth,
+                                 f"at most half the loop rate ({rate / 2:g} Hz) so the samples "
+                                 "do not alias; lower the DLPF bandwidth or raise the rate")
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Draw this run's biases and scale errors."""
+        self._last = None
+        if self.imu is None:
+            return
+        imu = self.imu
+        axes = (imu.accel, imu.accel, imu.gyro)
+        self._bias = np.array([rng.normal(0.0, a.bias_sigma) for a in axes])
+        self._scale = np.array([1.0 + rng.normal(0.0, a.scale_sigma) for a in axes])
+        self._height = imu.height
+        self._walk = np.array([a.bias_walk for a in axes])
+        self._sigma = np.array([a.sigma(imu.bandwidth) for a in axes])
+        self._full_scale = np.array([a.full_scale for a in axes])
+        self._lsb = np.array([a.lsb for a in axes])
+        enc = self.encoder
+        if enc is not None:
+            self._rail = enc.mount == "rail"
+            self._radius = enc.wheel_radius
+            self._encoder_step = enc.radians_per_count * (enc.wheel_radius if self._rail else 1.0)
+
+    @property
+    def encoder_params(self) -> FloatArray:
+        """[kind, wheel radius, step] of :func:`upright.sense._kernels.sample_imu_encoder`
+        (kind 0: no
+        encoder, 1: on a motor shaft, 2: on a rail)."""
+        enc = self.encoder
+        if enc is None:
+            return np.array([0.0, 1.0, 1.0])
+        return np.array([2.0 if self._rail else 1.0, self._radius, self._encoder_step])
+
+    @property
+    def gyro_bias(self) -> float:
+        """This run's true gyro bias (rad/s), for checking an estimator."""
+        return float(self._bias[2])
+
+    def sample(self, t: float, x: FloatArray, xdot: FloatArray, g: float, dt: float,
+               rng: np.random.Generator) -> FloatArray:
+        """The measurement at time t of state x with derivative xdot (g: the plant's gravity).
+
+        Per tick the generator gives 3 normals for the bias walks, then 3 for the noise."""
+        if self.full_state is not None:
+            y = np.asarray(x + rng.normal(0.0, 1.0, 4) * np.asarray(self.full_state.sigma),
+                           dtype=np.float64)
+        else:
+            from upright.sense._kernels import sample_imu_encoder  # numba: imported when first used
+
+            y = np.empty(3 if self.encoder is None else 4)
+            sample_imu_encoder(x, float(xdot[1]), float(xdot[3]), g, self._height,
+                               self._scale, self._bias, self._walk, self._sigma,
+                               self._full_scale, self._lsb, rng.standard_normal(6),
+                               math.sqrt(dt), self.encoder_params, y)
+        if self.dropouts or self.stuck or self.outliers:
+            y = self._faults(t, y)
+            self._last = y.copy()
+        return y
+
+    def _faults(self, t: float, y: FloatArray) -> FloatArray:
+        for name, spans in self.stuck.items():
+            i = self.channels.index(name)
+            if self._last is not None and any(a <= t < b for a, b in spans):
+                y[i] = self._last[i]
+        for name, hits in self.outliers.items():
+            i = self.channels.index(name)
+            for when, value in hits:
+                if abs(t - when) < 1e-9:
+                    y[i] = value
+        for name, spans in self.dropouts.items():
+            i = self.channels.index(name)
+            if any(a <= t < b for a, b in spans):
+                y[i] = math.nan
+        return y

@@ -1,0 +1,178 @@
+"""The whole loop of one robot compiled: IMU + encoder → EKF → u = −Kx → limit → RK4.
+
+The same steps, in the same order, with the same compiled pieces as the Python loop of
+:mod:`upright.sim` with :mod:`upright.sim.sensing` (the sampler of :mod:`upright.sense.sampler`,
+the EKF step of :mod:`upright.estimate._ekf`, the physics of :mod:`upright.plants.integrate`):
+only the glue between
+them is compiled too. The simulator takes this path when the run is exactly state feedback on
+an EKF's estimate from fault-free IMU and encoder samples, through a static force limit; its
+noise is the run generator's, drawn in the same order (biases and scales, then six normals a
+tick). Tests hold it to the Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+
+from upright.estimate._ekf import ekf_step
+from upright.plants.integrate import (
+    NONFINITE,
+    OK,
+    drive_input,
+    generalised_forces,
+    plant_accel,
+    substeps,
+)
+from upright.sense._kernels import sample_imu_encoder
+
+__all__ = ["feedback_fusable", "fusable", "run_fused_stack", "stack_run"]
+
+
+@numba.njit(cache=True, nogil=True)
+def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, lo: float,
+              hi: float, N: int, S: int, h: float, floor: float, delay: int, dist: Any,
+              rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
+              imu_state: Any, normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any,
+              bias_rec: Any, prm: Any, z: Any, Pz: Any, Q: Any, Rd: Any, gate: Any,
+              rejections: Any, repeats: Any, previous: Any, stuck_mask: Any, innovation: Any,
+              counts: Any, nis_rec: Any, z_rec: Any, P_rec: Any, innov_rec: Any, status: Any,
+              event: Any, flags: Any) -> int:
+    """A compiled full-stack run of one robot. Returns the number of ticks run; status/event
+    as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite."""
+    height, g, root_dt = imu[0], imu[1], imu[2]
+    scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
+    sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
+    threshold, push_var = gate[0], gate[1]
+    max_rejections, stuck_samples = int(gate[2]), int(gate[3])
+    dt = h * S
+    queue = np.zeros(delay + 1)
+    F = 0.0
+    believed = 0.0
+    x_hat = np.zeros(4)
+    y = np.empty(y_rec.shape[1])
+    for k in range(N):
+        # sense: the state and its derivative under the force of the last period
+        t = k * dt
+        qx, tau, qh = generalised_forces(dist, 0, t)
+        u_in = drive_input(dk, q, F, X[1], X[2], X[3])
+        xdd, thdd = plant_accel(pk, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
+        sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, sigma, full_scale, lsb,
+                           normals[k], root_dt, encoder, y)
+        for n in range(y.shape[0]):
+            y_rec[k, n] = y[n]
+        for n in range(4):
+            xtrue_rec[k, n] = X[n]
+        bias_rec[k] = bias[2]
+        # estimate
+        if k == 0:
+            for n in range(4):
+                x_hat[n] = X[n]
+            nis = math.nan
+        else:
+            nis = ekf_step(prm, z, Pz, y, believed, dt, Q, Rd, threshold, max_rejections,
+                           push_var, rejections, repeats, previous, stuck_mask,
+                           stuck_samples, innovation, counts)
+            for n in range(4):
+                x_hat[n] = z[n]
+        nis_rec[k] = nis
+        for n in range(z.shape[0]):
+            z_rec[k, n] = z[n]
+            for c in range(z.shape[0]):
+                P_rec[k, n, c] = Pz[n, c]
+        for n in range(innovation.shape[0]):
+            innov_rec[k, n] = innovation[n]
+        if not (math.isfinite(x_hat[0]) and math.isfinite(x_hat[1])
+                and math.isfinite(x_hat[2]) and math.isfinite(x_hat[3])):
+            status[0] = NONFINITE
+            event[0] = -1 - k
+            flags[0] = 1
+            return k
+        # control, hold, limit
+        acc_u = 0.0
+        for n in range(4):
+            acc_u += x_hat[n] * K[n]
+        u = offset - acc_u
+        if not math.isfinite(u):
+            status[0] = NONFINITE
+            event[0] = -1 - k
+            return k
+        queue[k % (delay + 1)] = u
+        held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0
+        F = min(max(held, lo), hi)
+        believed = F
+        for n in range(4):
+            xhat_rec[0, k, n] = x_hat[n]
+        ucmd_rec[0, k, 0] = u
+        uheld_rec[0, k, 0] = F
+        if u_rec.shape[1] > 1:  # the substep record
+            for j in range(k * S, (k + 1) * S):
+                u_rec[0, j, 0] = F
+        # the plant
+        code, gstop = substeps(pk, dk, P, X, F, k * S, (k + 1) * S, h, floor, 0, dist, rec, q)
+        if code != OK:
+            status[0] = code
+            event[0] = gstop
+            return k + 1
+    return N
+
+
+
+def run_fused_stack(pk: int, dk: int, q: Any, p: Any, x: Any,
+                     controller: Any, bounds: Any, N: int, S: int, h: float,
+                     floor: float, delay: int, dist: Any, rec: Any, u_rec: Any,
+                     xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any,
+                     sensing: Any, rng: np.random.Generator, status: Any,
+                     event: Any) -> tuple[int, str | None]:
+    """The compiled full-stack loop: the same draws, steps and records as the Python loop."""
+    suite, ekf = sensing.sensors, sensing.estimator
+    normals = rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
+    imu = np.array([suite.imu.height, sensing.sampler.gravity, math.sqrt(h * S)])
+    imu_state = np.stack([suite._scale, suite._bias, suite._walk, suite._sigma,
+                          suite._full_scale, suite._lsb])
+    encoder = suite.encoder_params
+    nz, ny = ekf.z.size, len(sensing.channels)
+    diag = {"innovation": np.full((N, ny), np.nan), "nis": np.full(N, np.nan),
+            "z": np.full((N, nz), np.nan), "P": np.full((N, nz, nz), np.nan)}
+    gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections, ekf.stuck_samples],
+                    dtype=np.float64)
+    flags = np.zeros(1, dtype=np.int64)
+    k_done = stack_run(pk, dk, q, p, x, np.ascontiguousarray(controller._KT[:, 0]),
+                 float(controller.offset[0]), float(bounds.lower[0]), float(bounds.upper[0]),
+                 N, S, h, floor, delay, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
+                 imu_state, normals, encoder, sensing.y, sensing.x_true, sensing.bias_true,
+                 ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections, ekf._repeats,
+                 ekf._previous, ekf._stuck_mask, ekf.innovation, ekf._counts, diag["nis"],
+                 diag["z"], diag["P"], diag["innovation"], status, event, flags)
+    suite._bias[:] = imu_state[1]
+    sensing.diagnostics.update(diag)
+    reason = None
+    if flags[0]:
+        reason = (f"the estimator produced a non-finite estimate at t = {k_done * h * S:.6g} "
+                  "s; it was not passed to the controller, and the run stopped there")
+    return int(k_done), reason
+
+
+def feedback_fusable(controller: Any, actuator: Any) -> bool:
+    """State feedback u = u_eq − K(x − x_ref) through a static limit: what the compiled
+    loops (with or without sensing) implement."""
+    from upright.actuate.saturation import Ideal, Saturation
+    from upright.control.controllers import StateFeedback
+
+    return (type(controller) is StateFeedback and controller.dt is None
+            and controller.K.shape == (1, 4) and type(actuator) in (Ideal, Saturation))
+
+
+def fusable(controller: Any, actuator: Any, sensing: Any) -> bool:
+    """The run is state feedback on an EKF from fault-free IMU + encoder, a static limit."""
+    from upright.estimate.kalman import ExtendedKalmanFilter
+
+    suite = sensing.sensors
+    return (feedback_fusable(controller, actuator)
+            and type(sensing.estimator) is ExtendedKalmanFilter and suite.imu is not None
+            and suite.full_state is None
+            and not (suite.dropouts or suite.stuck or suite.outliers))
+

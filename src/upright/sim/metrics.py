@@ -1,0 +1,140 @@
+"""Numbers that judge a run: how far it leaned and drifted, how long it took, what it cost.
+
+Definitions (all on the physics grid of a single run):
+
+- **settling time**: the time from the last disturbance (or from 0) until the tilt stays
+  inside its band for good, |θ| ≤ ``tilt_band`` (default 1° = 0.01745 rad); ``None`` when it
+  never does (or fell). **position settling time**: the same for the base,
+  |x − x_end| ≤ ``position_band`` (default 2 cm), x_end where the base ends: the slow drift
+  back is usually what takes longest.
+- **overshoot**: after the largest excursion of θ (the peak), the largest swing to the other
+  side, in rad, and as a fraction of the peak (``overshoot_ratio``).
+- **cost**: ∫ (xᵀQx + uᵀRu) dt (with Q, R given), the quantity LQR minimises; xᵀQx by the
+  trapezoidal rule, uᵀRu exactly (u is held constant over each physics step). For a small x₀
+  under LQR it approaches x₀ᵀPx₀.
+- **estimation error** (runs with sensors): RMS and peak of x̂_k − x(t_k) per state, x(t_k)
+  being the state the sensors sampled.
+- **saturated fraction**: the share of control ticks where the applied force is at the
+  actuator's limit or differs from the command (a PID clips itself to the limit it is told).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from upright.control.design import weight_Q, weight_R
+from upright.errors import ParameterError
+from upright.sim.results import SimResult
+
+__all__ = ["Metrics", "metrics"]
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """What :func:`metrics` measures (SI: rad, m, N, s)."""
+
+    fell: bool
+    fell_at: float | None
+    settling_time: float | None
+    position_settling_time: float | None
+    peak_tilt: float
+    overshoot: float
+    overshoot_ratio: float
+    rms_tilt: float
+    peak_position: float
+    final_position: float
+    peak_force: float
+    rms_force: float
+    effort: float
+    saturated_fraction: float
+    cost: float | None
+    estimation_rms: list[float] | None = None
+    estimation_peak: list[float] | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The metrics as a JSON-friendly dict."""
+        return asdict(self)
+
+
+def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None = None, *,
+            tilt_band: float = math.radians(1.0), position_band: float = 0.02) -> Metrics:
+    """Measure a single run (see this module's docstring for the definitions)."""
+    if result.is_batch:
+        raise ParameterError("result", "a batch", "a single run (use result.robot(i))")
+    t, x, u = result.t, result.x, result.u[:, 0]
+    theta = x[:, 2]
+    peak_index = int(np.argmax(np.abs(theta)))
+    peak = float(abs(theta[peak_index]))
+    side = math.copysign(1.0, theta[peak_index]) if peak > 0 else 1.0
+    after = -side * theta[peak_index:]
+    overshoot = float(max(0.0, after.max())) if after.size else 0.0
+    cost = None
+    if Q is not None or R is not None:
+        Qm = weight_Q(np.diag([0.0] * 4) if Q is None else Q, 4)
+        Rm = weight_R(1e-300 if R is None else R, 1)
+        state_cost = np.trapezoid(np.einsum("ij,jk,ik->i", x, Qm, x), t)
+        cost = float(state_cost + Rm[0, 0] * _held_integral(u**2, t))
+    held, commanded = result.u_held[:, 0], result.u_cmd[:, 0]
+    limit = result.meta.get("force_limit")
+    at_limit = held != commanded
+    if limit is not None:
+        at_limit |= np.abs(held) >= limit * (1.0 - 1e-12)
+    saturated = float(np.mean(at_limit)) if held.size else 0.0
+    return Metrics(
+        fell=bool(result.fell),
+        fell_at=result.fell_at,
+        settling_time=_settling(result, np.abs(theta) > tilt_band),
+        position_settling_time=_settling(result, np.abs(x[:, 0] - x[-1, 0]) > position_band),
+        peak_tilt=peak,
+        overshoot=overshoot,
+        overshoot_ratio=overshoot / peak if peak > 0 else 0.0,
+        rms_tilt=_rms(theta, t),
+        peak_position=float(np.max(np.abs(x[:, 0]))),
+        final_position=float(x[-1, 0]),
+        peak_force=float(np.max(np.abs(u))),
+        rms_force=math.sqrt(_held_integral(u**2, t) / max(t[-1] - t[0], 1e-300)),
+        effort=_held_integral(u**2, t),
+        saturated_fraction=saturated,
+        cost=cost,
+        **_estimation(result),
+    )
+
+
+def _rms(signal: np.ndarray, t: np.ndarray) -> float:
+    if t.size < 2 or t[-1] == t[0]:
+        return float(np.sqrt(np.mean(signal**2)))
+    return float(math.sqrt(np.trapezoid(signal**2, t) / (t[-1] - t[0])))
+
+
+def _estimation(result: SimResult) -> dict[str, list[float] | None]:
+    """RMS and peak |x̂ − x| per state, against the state the sensors saw at each t_k."""
+    truth = result.diagnostics.get("x_true")
+    if truth is None or len(truth) == 0:
+        return {"estimation_rms": None, "estimation_peak": None}
+    error = result.x_hat - np.asarray(truth)
+    return {"estimation_rms": np.sqrt(np.mean(error**2, axis=0)).tolist(),
+            "estimation_peak": np.max(np.abs(error), axis=0).tolist()}
+
+
+def _held_integral(values: np.ndarray, t: np.ndarray) -> float:
+    """∫ of a signal held constant from each instant to the next (the last one holds nothing)."""
+    return float(np.sum(values[:-1] * np.diff(t)))
+
+
+def _settling(result: SimResult, outside: np.ndarray) -> float | None:
+    if result.fell:
+        return None
+    t = result.t
+    events = [d.get("time", d.get("start", 0.0)) for d in result.meta.get("disturbances", [])]
+    start = max([0.0, *[e for e in events if e is not None]])
+    if not outside.any():
+        return 0.0
+    last_out = int(np.flatnonzero(outside)[-1])
+    if last_out == t.size - 1:
+        return None
+    return float(max(0.0, float(t[last_out + 1]) - start))

@@ -1,0 +1,531 @@
+"""The sampled-data simulator: a continuous nonlinear plant under a digital controller.
+
+Timing (DESIGN.md), exactly:
+
+- Control instants are t_k = k·dt, dt = 1/rate, k = 0 … N−1, N = duration·rate (which must be a
+  whole number). The physics step is h = dt/substeps, fixed-step RK4.
+- At t_k the controller sees x̂_k = x(t_k) (the true state: sensors and estimators join in a
+  later version), and the actuator's bounds, and returns u_k.
+- u_k is held (zero-order hold) over [t_k, t_k+1). With ``delay_ticks = d`` the plant gets
+  u_{k−d} instead; before the first command exists (k < d) it gets 0 (the equilibrium input).
+  Nothing is held before t_0: the first sample is taken at t_0 from x0.
+- The actuator acts on the held command at every physics substep; a static force limit
+  (:class:`~upright.actuate.saturation.Saturation`) gives the same force on all substeps of a tick.
+- Disturbances are evaluated on the physics grid: an impulse at the first physics instant
+  ≥ its time, a constant force or torque on the substeps that begin inside its interval.
+- After every substep the state is checked: a non-finite state stops the run (the last finite
+  state is kept, ``status = "diverged"``), and |θ| ≥ ``tilt_limit`` (default π/2: the body on
+  the floor) ends it with ``fell = True``. A non-finite command is never applied: the run stops
+  at that tick, and says so. In a batch, a robot that stops is frozen; the others go on.
+- Randomness (none yet; sensor noise later) comes only from ``numpy.random.default_rng(seed)``:
+  the same seed gives the same arrays, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from upright._checks import FloatArray, positive
+from upright._codes import FELL, NONFINITE, OK
+from upright.actuate.saturation import Ideal
+from upright.control.controllers import StateFeedback
+from upright.errors import ParameterError
+from upright.interfaces import Actuator, Controller, Plant
+from upright.plants.disturbances import (
+    ConstantForce,
+    ConstantTorque,
+    Disturbance,
+    Push,
+    describe,
+    tables,
+)
+from upright.sense.sensors import SensorSuite
+from upright.sim.results import SimResult
+from upright.sim.sensing import SenseEstimate
+
+__all__ = ["Scenario", "simulate", "simulate_batch"]
+
+Record = Literal["substeps", "ticks", "none"]
+PARALLEL_FROM = 256  # robots: below this the threads cost more than they give
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """What happens in a run: where it starts, how long, how fast the loop, what pushes it."""
+
+    x0: Any
+    duration: float
+    rate: float = 200.0
+    substeps: int = 10
+    disturbances: tuple[Disturbance, ...] = ()
+
+    def simulate(self, robot: Plant, controller: Controller, *, actuator: Actuator | None = None,
+                 sensors: SensorSuite | None = None, estimator: Any = None,
+                 seed: int | None = None, delay_ticks: int = 0,
+                 tilt_limit: float | None = math.pi / 2, label: str | None = None,
+                 record: Record = "substeps", memory_limit: float | None = None) -> SimResult:
+        """:func:`simulate` this scenario."""
+        return simulate(robot, controller, x0=self.x0, duration=self.duration, rate=self.rate,
+                        substeps=self.substeps, disturbances=self.disturbances,
+                        actuator=actuator, sensors=sensors, estimator=estimator, seed=seed,
+                        delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
+                        record=record, memory_limit=memory_limit)
+
+
+def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: float,
+             rate: float = 200.0, substeps: int = 10, disturbances: Sequence[Disturbance] = (),
+             actuator: Actuator | None = None, sensors: SensorSuite | None = None,
+             estimator: Any = None, seed: int | None = None, delay_ticks: int = 0,
+             tilt_limit: float | None = math.pi / 2, label: str | None = None,
+             record: Record = "substeps", memory_limit: float | None = None) -> SimResult:
+    """Run one robot under ``controller`` (the timing is in this module's docstring).
+
+    Parameters
+    ----------
+    robot : Plant
+        The nonlinear robot (e.g. :class:`~upright.Robot`).
+    controller : Controller
+        Anything with ``reset()`` and ``step(x_hat, dt, bounds)``.
+    x0 : array_like, shape (4,)
+        Initial state ``[x, x_dot, theta, theta_dot]``.
+    duration : float
+        Seconds; a whole number of control periods.
+    rate : float
+        Control rate (Hz).
+    substeps : int
+        Physics steps per control period (≥ 1).
+    disturbances : sequence of Push, ConstantForce, ConstantTorque
+        What pushes the robot.
+    actuator : Actuator, optional
+        What turns the command into force (default: ideal, unlimited).
+    sensors : SensorSuite, optional
+        What the robot measures (default: the true state, exactly).
+    estimator : Estimator, optional
+        What turns the measurements into x̂ (see :mod:`upright.sense.sampler` for its timing).
+    seed : int, optional
+        Seed of the run's random generator.
+    delay_ticks : int
+        Hold u_{k−d} instead of u_k (a computation or bus delay of d periods).
+    tilt_limit : float or None
+        |θ| (rad) at which the body is on the floor and the run ends; None: no floor.
+    label : str, optional
+        The name for legends (default: the controller's class name).
+    record : {"substeps", "ticks", "none"}
+        Keep the state at every physics step, at the control instants only (``t`` is then
+        the control instants and the end), or only the final state. The per-tick arrays
+        (x̂, commands, measurements) are kept unless ``"none"``. At a push's instant the
+        substep record holds the velocities just after the impulse; the tick record holds
+        the state the controller sampled, just before it.
+    memory_limit : float, optional
+        Bytes the records may take (default: a quarter of the machine's memory). A run whose
+        records would need more is refused before anything is allocated.
+
+    Returns
+    -------
+    SimResult
+        Arrays without a batch axis, cut where the run stopped.
+
+    Examples
+    --------
+    >>> from upright import Robot, StateFeedback, lqr
+    >>> robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
+    >>> ctrl = StateFeedback.from_design(lqr(robot.linearize(), [1, 1, 10, 1], 1))
+    >>> run = simulate(robot, ctrl, x0=[0, 0, 0.1, 0], duration=5.0)
+    >>> run.fell, run.status, bool(abs(run.x[-1, 2]) < 1e-3)
+    (False, 'completed', True)
+    """
+    x0 = _x0(x0, batch=False)
+    batch = simulate_batch(robot, controller, x0=x0[np.newaxis], duration=duration, rate=rate,
+                           substeps=substeps, disturbances=disturbances, actuator=actuator,
+                           sensors=sensors, estimator=estimator, seed=seed,
+                           delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
+                           record=record, memory_limit=memory_limit,
+                           stop_when_all_stopped=True)
+    return _single(batch)
+
+
+def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x0: ArrayLike,
+                   duration: float, rate: float = 200.0, substeps: int = 10,
+                   disturbances: Sequence[Disturbance] = (), actuator: Actuator | None = None,
+                   sensors: SensorSuite | None = None, estimator: Any = None,
+                   seed: int | None = None, delay_ticks: int = 0,
+                   tilt_limit: float | None = math.pi / 2, label: str | None = None,
+                   record: Record = "ticks", memory_limit: float | None = None,
+                   stop_when_all_stopped: bool = True) -> SimResult:
+    """Run B robots at once: the same loop as :func:`simulate`, arrays with a leading axis B.
+
+    ``robots`` is one plant for all, or B plants of one type (a parameter study); ``x0`` has
+    shape (B, 4); disturbance magnitudes may be (B,) arrays. The controller and actuator must
+    work on (B, ...) arrays (state feedback and PID do). ``record`` keeps every substep, only
+    the control instants (``"ticks"``, the default: ``t`` equals the control instants plus the
+    end), or nothing but the final state (``"none"``, for throughput). ``memory_limit`` is as
+    in :func:`simulate`: the records' size is computed first and a run beyond it refused.
+    """
+    X0 = _x0(x0, batch=True)
+    B = X0.shape[0]
+    plants = _plants(robots, B)
+    duration = positive("duration", duration, "s")
+    rate = positive("rate", rate, "Hz")
+    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise ParameterError("substeps", substeps, "an integer >= 1")
+    if isinstance(delay_ticks, bool) or not isinstance(delay_ticks, int) or delay_ticks < 0:
+        raise ParameterError("delay_ticks", delay_ticks, "an integer >= 0")
+    if record not in ("substeps", "ticks", "none"):
+        raise ParameterError("record", record, "'substeps', 'ticks' or 'none'")
+    floor = math.inf if tilt_limit is None else positive("tilt_limit", tilt_limit, "rad")
+    N = tick_count(duration, rate)
+    channels = len(sensors.channels) if isinstance(sensors, SensorSuite) else 0
+    _check_memory(record_bytes(record, B, N, int(substeps), channels),
+                   memory_limit, record, B, N, int(substeps))
+    if not (hasattr(controller, "step") and hasattr(controller, "reset")):
+        raise ParameterError("controller", controller, "a Controller (reset() and step())")
+    disturbances = tuple(disturbances)
+    for d in disturbances:
+        _check_disturbance(d, duration, B)
+    actuator = Ideal() if actuator is None else actuator
+    S = int(substeps)
+    dt = 1.0 / rate
+    h = dt / S
+    m = 1
+    P = np.ascontiguousarray(np.stack([plant.kernel_params for plant in plants]))
+    heights = np.array([plant.com_height for plant in plants])
+    # numba's kernels, imported when the first run starts (compiled once, cached on disk)
+    from upright.plants.integrate import (
+        advance,
+        advance_parallel,
+        feedback,
+        feedback_parallel,
+        flush_subnormal,
+    )
+    from upright.sim._compiled import feedback_fusable, fusable, run_fused_stack
+
+    law = actuator.drive_law()  # how the held command acts at every RK4 stage
+    pk, dk = int(plants[0].kernel_kind), int(law.kind)
+    q = np.ascontiguousarray(law.q, dtype=np.float64)
+    parallel = B >= PARALLEL_FROM
+    dist = tables(disturbances, heights, h)
+    rng = np.random.default_rng(seed)
+    sensing = None
+    if sensors is not None or estimator is not None:
+        if B != 1:
+            raise ParameterError("x0", f"{B} robots", "one robot when sensors and an estimator "
+                                 "are simulated")
+        sensing = SenseEstimate(plants[0], sensors, estimator, disturbances, rate, N, rng,
+                                actuator)
+
+    # -- records ------------------------------------------------------------------------------
+    X = X0.copy()
+    Np = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
+    x_rec = np.empty((B, Np, 4))
+    u_rec = np.zeros((B, Np, m))
+    x_rec[:, 0] = X
+    kernel_rec = x_rec if record == "substeps" else np.empty((B, 1, 4))
+    kernel_u = u_rec if record == "substeps" else np.empty((B, 1, m))
+    ticks_kept = N if record != "none" else 0
+    xhat_rec = np.empty((B, ticks_kept, 4))
+    ucmd_rec = np.empty((B, ticks_kept, m))
+    uheld_rec = np.empty((B, ticks_kept, m))
+    alive = np.ones(B, dtype=np.bool_)
+    status = np.zeros(B, dtype=np.int8)
+    event = np.zeros(B, dtype=np.int64)
+    controller.reset()
+    actuator.reset(rng)
+    bounds = actuator.bounds(m)
+    if sensing is not None:
+        sensing.reset(X[0])
+    stop_reason: str | None = None
+
+    if sensing is not None and B == 1 and fusable(controller, actuator, sensing):
+        assert isinstance(controller, StateFeedback)
+        k_done, stop_reason = run_fused_stack(pk, dk, q, P[0], X[0],
+                                               controller, bounds, N, S, h, floor,
+                                               delay_ticks, dist, kernel_rec, kernel_u,
+                                               xhat_rec, ucmd_rec, uheld_rec, sensing, rng,
+                                               status, event)
+        alive[0] = status[0] == OK
+        stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
+        if record == "ticks":
+            _tick_record_after_fused(x_rec, u_rec, sensing.x_true[np.newaxis], uheld_rec, X,
+                                     alive, stop_tick)
+    elif sensing is None and feedback_fusable(controller, actuator):
+        assert isinstance(controller, StateFeedback)
+        run = feedback_parallel if parallel else feedback
+        run(pk, dk, P, X, np.ascontiguousarray(controller.K[0]), float(controller.offset[0]),
+            float(bounds.lower[0]), float(bounds.upper[0]), N, S,
+            h, floor, delay_ticks, alive, status, event, dist, kernel_rec, kernel_u,
+            xhat_rec, ucmd_rec, uheld_rec, q)
+        stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
+        k_done = int(stop_tick.max())
+        if record == "ticks":
+            _tick_record_after_fused(x_rec, u_rec, xhat_rec, uheld_rec, X, alive,
+                                     stop_tick)  # without sensors x̂_k is the state
+    else:
+        step = advance_parallel if parallel else advance
+        queue: deque[FloatArray] = deque(np.zeros((B, m)) for _ in range(delay_ticks))
+        F = np.zeros(B)
+        believed = 0.0
+        lower, upper = float(bounds.lower[0]), float(bounds.upper[0])
+        expected = getattr(controller, "expected_input", None)
+        measure = getattr(controller, "measure", None)  # battery-voltage readings
+        voltage = getattr(actuator, "battery_voltage", None)
+        k_done = 0
+        for k in range(N):
+            if sensing is None:
+                x_hat = X.copy()
+            else:
+                estimate, stop_reason = sensing(k, k * dt, X[0].copy(), float(F[0]), believed, dt)
+                x_hat = estimate[np.newaxis]
+                if stop_reason is not None:
+                    status[0], event[0], alive[0] = NONFINITE, -1 - k, False
+                    break
+            if measure is not None and voltage is not None:
+                measure(voltage())
+            u_cmd = np.asarray(controller.step(x_hat, dt, bounds), dtype=np.float64)
+            if u_cmd.shape != (B, m):
+                u_cmd = _command_shape(u_cmd, B, m)
+            if not math.isfinite(u_cmd.sum()):  # one reduction: nan or inf anywhere
+                bad = ~np.isfinite(u_cmd).all(axis=1) & alive
+                event[bad] = -1 - k
+                status[bad] = NONFINITE
+                alive &= ~bad
+                u_cmd = np.where(bad[:, None], 0.0, u_cmd)
+            u_due = u_cmd
+            if delay_ticks:
+                queue.append(u_cmd)
+                u_due = queue.popleft()
+            u_app = np.asarray(actuator.apply(u_due), dtype=np.float64)
+            F[:] = u_app[:, 0]
+            # what the estimator is told: the command within the actuator's bounds, or what
+            # a PWM mapper expects its duty to give
+            believed = (expected(float(u_due[0, 0])) if expected is not None
+                        else min(max(float(u_due[0, 0]), lower), upper))
+            if ticks_kept:
+                xhat_rec[:, k] = x_hat
+                ucmd_rec[:, k] = u_cmd
+                uheld_rec[:, k] = u_app
+            if record == "substeps":
+                u_rec[:, k * S:(k + 1) * S] = u_app[:, np.newaxis, :]
+            step(pk, dk, P, X, F, k * S, S, h, floor, alive, status, event, dist, kernel_rec, q)
+            if record == "ticks":
+                x_rec[:, k + 1] = X
+                u_rec[:, k] = u_app
+            k_done = k + 1
+            if stop_when_all_stopped and not (alive[0] if B == 1 else alive.any()):
+                break
+            if k % 1000 == 999:
+                flush_subnormal(X)
+        stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
+
+    result = _finish(t_grid(record, N, S, h, dt, k_done), x_rec, u_rec, xhat_rec, ucmd_rec,
+                     uheld_rec, X, status, event, stop_tick, k_done, record, S, h, floor,
+                     {"rate": rate, "substeps": S, "duration": duration,
+                    "delay_ticks": delay_ticks, "seed": seed,
+                    "label": label or type(controller).__name__,
+                    "force_limit": (float(bounds.upper[0]) if np.isfinite(bounds.upper[0])
+                                    else None),
+                    "tilt_limit": None if tilt_limit is None else floor,
+                    "disturbances": [describe(d) for d in disturbances],
+                    "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
+                    "input": law.input,
+                    "ticks_run": k_done})
+    events = getattr(controller, "events", None)  # a safety layer's trips and re-arms
+    if events is not None:
+        result.meta["safety_events"] = [
+            {"time": e.time, "kind": e.kind, "reason": e.reason} for e in events]
+    if sensing is None:
+        return result
+    y, diagnostics = sensing.records(int(stop_tick[0]))
+    reason = (stop_reason,) if stop_reason is not None else result.reason
+    result.meta["channels"] = list(sensing.channels)
+    return replace(result, y=y[np.newaxis], diagnostics=diagnostics, reason=reason)
+
+
+def record_bytes(record: Record, B: int, N: int, S: int, channels: int = 0) -> int:
+    """What a run's records take (bytes): states and force on the recorded grid; x̂, command
+    and held command per tick; with sensors (``channels`` > 0) the measurements, the true
+    state and bias, and an EKF's diagnostics per tick (6-state z and P, innovation, NIS)."""
+    points = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
+    ticks = 0 if record == "none" else N
+    per_tick = 4 + 1 + 1
+    if channels:
+        per_tick += channels + 4 + 1 + 6 + 36 + channels + 1 + channels  # y, x, b, z, P, ν, NIS, y
+        ticks = N  # the sensing records are kept whatever ``record`` says
+    return 8 * B * (points * 5 + ticks * per_tick)
+
+
+def default_memory_limit() -> float:
+    """A quarter of the machine's physical memory (bytes)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 4.0
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: assume 16 GiB
+        return 4.0 * 2**30
+
+
+def _check_memory(need: int, limit: float | None, record: Record, B: int, N: int,
+                  S: int) -> None:
+    cap = default_memory_limit() if limit is None else positive("memory_limit", limit, "bytes")
+    if need <= cap:
+        return
+    gib = need / 2**30
+    shape = f"{B} robot{'s' if B > 1 else ''} × {N} ticks" + (
+        f" × {S} substeps" if record == "substeps" else "")
+    field = "x0" if B > 1 else ("substeps" if record == "substeps" and S > 1 else "duration")
+    what = (f"a batch whose records fit in {cap / 2**30:.3g} GiB" if B > 1
+            else f"a run whose records fit in {cap / 2**30:.3g} GiB")
+    raise ParameterError(field, f"{shape} with record={record!r} ({gib:.3g} GiB)",
+                         f"{what} (memory_limit): record='ticks' or 'none', fewer robots, "
+                         "a shorter duration, a lower rate or fewer substeps")
+
+
+def t_grid(record: Record, N: int, S: int, h: float, dt: float, k_done: int) -> FloatArray:
+    """The instants of the recorded states."""
+    if record == "substeps":
+        return np.arange(N * S + 1, dtype=np.float64) * h
+    if record == "ticks":
+        return np.arange(N + 1, dtype=np.float64) * dt
+    return np.array([k_done * dt])
+
+
+def _finish(t: FloatArray, x_rec: FloatArray, u_rec: FloatArray, xhat_rec: FloatArray,
+            ucmd_rec: FloatArray, uheld_rec: FloatArray, X: FloatArray, status: Any,
+            event: Any, stop_tick: Any, k_done: int, record: Record, S: int, h: float,
+            floor: float, meta: dict[str, Any]) -> SimResult:
+    """Reasons and fall times; a stopped robot's record is frozen after its last valid state
+    (with zero force), so every robot of a batch has arrays of the same length.
+
+    ``event`` is the physics step during which a robot stopped (−1 − k for a non-finite
+    command at tick k); ``stop_tick`` the number of control ticks it completed."""
+    B = X.shape[0]
+    fell_at = np.full(B, np.nan)
+    reasons, last_index = [], []
+    for i in range(B):
+        code, g, kept = int(status[i]), int(event[i]), int(stop_tick[i])
+        if code == OK:
+            reasons.append(f"ran the full {meta['duration']:.6g} s")
+            last_index.append(-1)
+            continue
+        if code == FELL:
+            fell_at[i] = (g + 1) * h
+            reasons.append(f"the body reached the floor (|θ| ≥ {math.degrees(floor):.4g}°) at "
+                           f"t = {fell_at[i]:.6g} s")
+            last = g + 1 if record == "substeps" else kept
+        elif g < 0:
+            reasons.append(f"the controller commanded a non-finite force at t = "
+                           f"{kept * S * h:.6g} s; it was not applied, and the run stopped there")
+            last = kept * S if record == "substeps" else kept
+        else:
+            reasons.append(f"the state became non-finite at t = {(g + 1) * h:.6g} s; the run "
+                           "stopped at the last finite state")
+            last = g if record == "substeps" else kept - 1
+        last_index.append(last if record != "none" else 0)
+        if record != "none":
+            x_rec[i, last + 1:] = x_rec[i, last]
+            u_rec[i, last:] = 0.0
+            if kept > 0:
+                xhat_rec[i, kept:] = xhat_rec[i, kept - 1]
+            ucmd_rec[i, kept:] = 0.0
+            uheld_rec[i, kept:] = 0.0
+    if record == "none":
+        x_rec[:, 0] = X
+    elif u_rec.shape[1] > 1:
+        u_rec[:, -1] = u_rec[:, -2]  # the last instant repeats the force that led to it
+    meta["last_index"] = last_index
+    meta["ticks_kept"] = [int(k) for k in stop_tick]
+    names = {OK: "completed", FELL: "fell", NONFINITE: "diverged"}
+    tk = np.arange(xhat_rec.shape[1], dtype=np.float64) * (S * h)
+    return SimResult(t=t, x=x_rec, u=u_rec, tk=tk,
+                     x_hat=xhat_rec, u_cmd=ucmd_rec, u_held=uheld_rec, fell=status == FELL,
+                     fell_at=fell_at, status=tuple(names[int(s)] for s in status),
+                     reason=tuple(reasons), meta=meta)
+
+
+def _tick_record_after_fused(x_rec: FloatArray, u_rec: FloatArray, states: FloatArray,
+                             uheld_rec: FloatArray, X: FloatArray, alive: Any,
+                             stop_tick: Any) -> None:
+    """The compiled loops keep the true state at each t_k (``states``, (B, N, 4)): the tick
+    record is that, then the end."""
+    N = states.shape[1]
+    x_rec[:, 1:N] = states[:, 1:]
+    x_rec[:, N] = X
+    u_rec[:, :N] = uheld_rec
+    for i in np.flatnonzero(~alive):
+        x_rec[i, int(stop_tick[i])] = X[i]
+
+
+# -- helpers ----------------------------------------------------------------------------------
+def _single(batch: SimResult) -> SimResult:
+    """The B = 1 batch as a single run, cut where it stopped."""
+    one = batch.robot(0)
+    ticks = int(batch.meta["ticks_kept"][0])
+    last = int(batch.meta["last_index"][0])
+    end = batch.t.size if last < 0 else last + 1
+    u = one.u[:end].copy()
+    if end > 1:
+        u[-1] = u[-2]
+    meta = {key: value for key, value in one.meta.items()
+            if key not in ("last_index", "ticks_kept")}
+    return SimResult(t=one.t[:end], x=one.x[:end], u=u, tk=one.tk[:ticks],
+                     x_hat=one.x_hat[:ticks], u_cmd=one.u_cmd[:ticks],
+                     u_held=one.u_held[:ticks], fell=one.fell, fell_at=one.fell_at,
+                     status=one.status, reason=one.reason, meta=meta, y=one.y[:ticks],
+                     diagnostics=one.diagnostics)
+
+
+def _x0(x0: ArrayLike, *, batch: bool) -> FloatArray:
+    try:
+        array = np.array(x0, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError("x0", x0, "4 numbers [x, x_dot, theta, theta_dot]") from None
+    shape_ok = array.ndim == 2 and array.shape[1] == 4 if batch else array.shape == (4,)
+    if not shape_ok:
+        want = "shape (B, 4)" if batch else "shape (4,): [x, x_dot, theta, theta_dot]"
+        raise ParameterError("x0", x0, f"{want}, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ParameterError("x0", x0, "finite numbers")
+    return array
+
+
+def _plants(robots: Plant | Sequence[Plant], B: int) -> list[Plant]:
+    plants: list[Plant] = (list(robots) if isinstance(robots, list | tuple)
+                           else [robots] * B)  # type: ignore[list-item]
+    if len(plants) != B:
+        raise ParameterError("robots", f"{len(plants)} robots", f"one robot or {B} (one per x0)")
+    kinds = {type(plant) for plant in plants}
+    if len(kinds) != 1 or not hasattr(plants[0], "kernel_params"):
+        raise ParameterError("robots", robots, "plants of one type (e.g. Robot)")
+    return plants
+
+
+def tick_count(duration: float, rate: float) -> int:
+    exact = duration * rate
+    N = round(exact)
+    if N < 1 or abs(exact - N) > 1e-9 * max(1.0, exact):
+        raise ParameterError("duration", duration, f"a whole number of control periods "
+                                                   f"(1/rate = {1 / rate:.6g} s)")
+    return int(N)
+
+
+def _check_disturbance(d: Disturbance, duration: float, B: int) -> None:
+    if not isinstance(d, Push | ConstantForce | ConstantTorque):
+        raise ParameterError("disturbances", d, "Push, ConstantForce or ConstantTorque records")
+    if d.start >= duration:
+        raise ParameterError(f"{type(d).__name__}.start" if not isinstance(d, Push)
+                             else "Push.time", d.start, f"a time before the end ({duration} s)")
+    for value in (getattr(d, name) for name in ("impulse", "force", "torque") if hasattr(d, name)):
+        if np.ndim(value) == 1 and np.shape(value) != (B,):
+            raise ParameterError(type(d).__name__, np.shape(value), f"a number or shape ({B},)")
+
+
+def _command_shape(u: FloatArray, B: int, m: int) -> FloatArray:
+    if u.shape == (B,) and m == 1:
+        return u.reshape(B, 1)
+    raise ParameterError("controller.step()", f"an array of shape {u.shape}",
+                         f"a command of shape ({B}, {m})")
