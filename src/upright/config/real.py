@@ -19,8 +19,6 @@ import dataclasses
 import math
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict
-
 from upright._checks import positive
 from upright.actuate.motors import (
     POLOLU_25D_HP_12V_47,
@@ -31,6 +29,7 @@ from upright.actuate.motors import (
 )
 from upright.actuate.pwm import PwmMapper
 from upright.actuate.safety import Safety
+from upright.config.base import Table
 from upright.errors import ParameterError
 from upright.plants import WheeledRobot
 from upright.presets import HOBBY
@@ -38,11 +37,7 @@ from upright.presets import HOBBY
 __all__ = ["BatteryTable", "MotorTable", "SafetyTable", "WheeledRobotTable", "real_robot"]
 
 
-class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
-
-
-class WheeledRobotTable(_Table):
+class WheeledRobotTable(Table):
     """``[wheeled_robot]`` (defaults: the hobby robot)."""
 
     body_mass: float = HOBBY.robot.body_mass
@@ -59,7 +54,7 @@ class WheeledRobotTable(_Table):
     gear_friction: float = 0.0
 
 
-class MotorTable(_Table):
+class MotorTable(Table):
     """``[motor]``."""
 
     preset: Literal["pololu_25d_hp_12v_47", "pololu_micro_hpcb_6v_75", "custom"] = (
@@ -73,7 +68,7 @@ class MotorTable(_Table):
     deadband: float = 0.0
 
 
-class BatteryTable(_Table):
+class BatteryTable(Table):
     """``[battery]`` (defaults: a 3S LiPo)."""
 
     voltage: float = HOBBY.battery.voltage
@@ -82,7 +77,7 @@ class BatteryTable(_Table):
     charge: float = 1.0
 
 
-class SafetyTable(_Table):
+class SafetyTable(Table):
     """``[safety]``."""
 
     tilt_cutoff_deg: float = 45.0

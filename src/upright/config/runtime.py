@@ -17,19 +17,14 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict
-
 from upright._checks import nonnegative, positive
+from upright.config.base import Table
 from upright.errors import ParameterError
 
 __all__ = ["HardwareTable", "RuntimeTable", "check_hardware", "check_runtime"]
 
 
-class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
-
-
-class RuntimeTable(_Table):
+class RuntimeTable(Table):
     """``[runtime]``."""
 
     rate: float | None = None
@@ -39,7 +34,7 @@ class RuntimeTable(_Table):
     spin: float = 0.001
 
 
-class HardwareTable(_Table):
+class HardwareTable(Table):
     """``[hardware]`` (defaults: a Raspberry Pi with an MPU-6050 on I²C bus 1)."""
 
     i2c_bus: int = 1

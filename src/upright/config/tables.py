@@ -6,8 +6,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from upright.config.base import Table
 from upright.config.real import BatteryTable, MotorTable, SafetyTable, WheeledRobotTable
 from upright.config.runtime import HardwareTable, RuntimeTable
 
@@ -19,11 +20,7 @@ SEED_Q = (1.0, 1.0, 10.0, 1.0)
 SEED_R = 1.0
 
 
-class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
-
-
-class RobotTable(_Table):
+class RobotTable(Table):
     """The ``[robot]`` table (defaults: the seed's worked example)."""
 
     base_mass: float = 0.5
@@ -35,14 +32,14 @@ class RobotTable(_Table):
     pivot_friction: float = 0.0
 
 
-class LqrTable(_Table):
+class LqrTable(Table):
     """The ``[lqr]`` table (defaults: the seed's Q = diag(1, 1, 10, 1), R = 1)."""
 
     Q: list[float] | list[list[float]] = Field(default_factory=lambda: list(SEED_Q))
     R: float | list[float] | list[list[float]] = SEED_R
 
 
-class ScenarioTable(_Table):
+class ScenarioTable(Table):
     """The ``[scenario]`` table."""
 
     x0: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.1, 0.0])
@@ -54,13 +51,13 @@ class ScenarioTable(_Table):
     tilt_limit_deg: float = 90.0
 
 
-class ActuatorTable(_Table):
+class ActuatorTable(Table):
     """The ``[actuator]`` table: 5 N is what two small gearmotors give (see the README)."""
 
     max_force: float = 5.0
 
 
-class PidTable(_Table):
+class PidTable(Table):
     """The ``[pid]`` table (a PID on the tilt)."""
 
     kp: float = 30.0
@@ -72,7 +69,7 @@ class PidTable(_Table):
     output_limit: float | None = None
 
 
-class CascadeTable(_Table):
+class CascadeTable(Table):
     """The ``[cascade]`` table: inner PD on the tilt, outer PD on the base position."""
 
     inner_kp: float = 40.0
@@ -85,14 +82,14 @@ class CascadeTable(_Table):
     outer_every: int = 1
 
 
-class PlaceTable(_Table):
+class PlaceTable(Table):
     """The ``[place]`` table."""
 
     poles: list[float | list[float]] = Field(
         default_factory=lambda: list[float | list[float]]([-10.0, -8.0, [-2.0, 1.0], [-2.0, -1.0]]))
 
 
-class DisturbanceTable(_Table):
+class DisturbanceTable(Table):
     """One ``[[disturbance]]``."""
 
     kind: Literal["push", "force", "torque"]
@@ -105,7 +102,7 @@ class DisturbanceTable(_Table):
     height: float | None = None
 
 
-class ImuTable(_Table):
+class ImuTable(Table):
     """``[sensors.imu]``."""
 
     part: Literal["mpu6050"] = "mpu6050"
@@ -116,7 +113,7 @@ class ImuTable(_Table):
     accel_noise_density: float | None = None
 
 
-class EncoderTable(_Table):
+class EncoderTable(Table):
     """``[sensors.encoder]``."""
 
     counts_per_rev: float = 1000.0
@@ -125,7 +122,7 @@ class EncoderTable(_Table):
     mount: Literal["motor", "rail"] = "motor"
 
 
-class SensorsTable(_Table):
+class SensorsTable(Table):
     """``[sensors]``."""
 
     imu: ImuTable = Field(default_factory=ImuTable)
@@ -135,7 +132,7 @@ class SensorsTable(_Table):
 ESTIMATORS = ("ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw")
 
 
-class EstimatorTable(_Table):
+class EstimatorTable(Table):
     """``[estimator]``."""
 
     kind: Literal["ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw"] = "ekf"
@@ -143,7 +140,7 @@ class EstimatorTable(_Table):
     force_sigma: float = 0.3
 
 
-class ConfigFile(_Table):
+class ConfigFile(Table):
     """The whole file."""
 
     robot: RobotTable = Field(default_factory=RobotTable)
