@@ -68,3 +68,14 @@ def test_the_package_is_laid_out_by_loop_stage() -> None:
     flat = {p.stem for p in root.glob("*.py")}
     assert flat <= {"__init__", "__main__", "_checks", "_codes", "_moved", "_version", "errors",
                     "interfaces", "presets"}
+
+
+def test_an_old_module_path_does_not_hide_the_function_of_its_name() -> None:
+    """upright.metrics was a module and is a function: importing the old module path keeps
+    ``upright.metrics`` the function, as in 0.1."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        importlib.import_module("upright.metrics")
+    assert callable(upright.metrics) and not isinstance(upright.metrics, types.ModuleType)

@@ -4,9 +4,11 @@ The public API, in the loop's order of concerns: the model (:class:`Robot`, :cla
 its reading (:func:`analyze`), and the design (:func:`lqr`, :func:`dlqr`, :func:`place`).
 """
 
+import sys as _sys
 from collections.abc import Sequence as _Sequence
 from importlib import import_module as _import_module
 from pathlib import Path as _Path
+from types import ModuleType as _ModuleType
 from typing import TYPE_CHECKING as _TYPE_CHECKING
 from typing import Any as _Any
 
@@ -65,6 +67,19 @@ if _TYPE_CHECKING:
 from upright._version import __version__
 
 _moved.install()  # the module paths of 0.1 (upright.metrics, upright.motors, ...) still import
+
+
+class _Package(_ModuleType):
+    """``import upright.metrics`` (an old path) binds the module to the package's attribute of
+    that name; the public function :func:`metrics` keeps it, as it did in 0.1."""
+
+    def __setattr__(self, name: str, value: _Any) -> None:
+        if isinstance(value, _ModuleType) and name in _moved.MOVED_NAMES and name in __all__:
+            return
+        super().__setattr__(name, value)
+
+
+_sys.modules[__name__].__class__ = _Package
 
 # Imported on first use: the config's schema needs pydantic, the report rich (together
 # ≈ 0.15 s that `import upright` need not pay).

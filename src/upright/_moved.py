@@ -41,6 +41,8 @@ MOVED = {
     "upright.viz": "upright.app.viz",
 }
 """Old module path → new module path."""
+MOVED_NAMES = frozenset(old.rsplit(".", 1)[1] for old in MOVED)
+"""The old modules' names in the package (``metrics`` is also a public function)."""
 
 
 class MovedFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):

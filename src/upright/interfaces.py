@@ -212,6 +212,77 @@ class Controller(Protocol):
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray: ...
 
 
+# -- what some blocks can do besides their step: declared capabilities, checked once per run --
+@runtime_checkable
+class BelievesInput(Protocol):
+    """A controller that knows what its command gives (a PWM mapper: the torque of a duty at
+    the present speed); the estimator is told that. Without it the estimator is told the
+    command limited to the actuator's bounds."""
+
+    def expected_input(self, u: float) -> float: ...
+
+
+@runtime_checkable
+class ReadsBattery(Protocol):
+    """A controller that takes each tick's battery-voltage reading (V) before its step."""
+
+    def measure(self, battery_voltage: float) -> None: ...
+
+
+@runtime_checkable
+class HasBattery(Protocol):
+    """An actuator (or a robot) whose battery a voltage divider reads (V)."""
+
+    def battery_voltage(self) -> float: ...
+
+
+@runtime_checkable
+class Guarded(Protocol):
+    """A safety layer: its trips and re-arms (time, kind, reason), and whether the motors are
+    held off now."""
+
+    events: list[Any]
+    tripped: bool
+
+
+@runtime_checkable
+class Wrapper(Protocol):
+    """A block around another controller (a safety layer, a PWM mapper)."""
+
+    inner: Any
+
+
+@runtime_checkable
+class Designed(Protocol):
+    """A controller designed for a sampling period (``dt``; None: continuous)."""
+
+    dt: float | None
+
+
+@runtime_checkable
+class Diagnosed(Protocol):
+    """An estimator with per-step records (innovation, NIS, covariance, full state) and
+    counters of what it skipped."""
+
+    def diagnostics(self) -> dict[str, Any]: ...
+
+    @property
+    def counters(self) -> Any: ...
+
+
+def innermost(controller: Any) -> Any:
+    """The control law under every wrapper (safety layer, PWM mapper)."""
+    while isinstance(controller, Wrapper):
+        controller = controller.inner
+    return controller
+
+
+def design_dt(controller: Any) -> float | None:
+    """The sampling period the law under the wrappers was designed for, or None."""
+    law = innermost(controller)
+    return law.dt if isinstance(law, Designed) else None
+
+
 @dataclass(frozen=True, eq=False)
 class DriveLaw:
     """How the held command becomes the plant's input at every RK4 stage of a tick.
@@ -247,3 +318,41 @@ class Actuator(Protocol):
     def apply(self, u: FloatArray) -> FloatArray: ...
 
     def drive_law(self) -> DriveLaw: ...
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """The plant side of the loop, as the tick sees it: the simulated robot
+    (:class:`~upright.sim.plant.SimulatedPlant`) or the hardware
+    (:class:`~upright.runtime.hal.HardwareBackend`)."""
+
+    channels: tuple[str, ...]
+
+    def start(self) -> None:
+        """Power up: configure and calibrate the sensors, motors off."""
+        ...
+
+    def sense(self, k: int) -> FloatArray:
+        """The measurements of tick k (nan for a channel that did not answer)."""
+        ...
+
+    def bounds(self) -> Bounds:
+        """What the command may be."""
+        ...
+
+    def battery_voltage(self) -> float | None:
+        """The battery's voltage (V), or None without a monitor."""
+        ...
+
+    def actuate(self, k: int, command: FloatArray) -> FloatArray:
+        """Apply the command (shape (B, 1)) of tick k over its period; returns what was
+        applied."""
+        ...
+
+    def stop_motors(self) -> None:
+        """Motors off, at once, from any thread; later commands are ignored."""
+        ...
+
+    def health(self) -> str | None:
+        """None while the robot can go on, else why it cannot (a simulated fall)."""
+        ...

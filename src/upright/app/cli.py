@@ -64,6 +64,9 @@ def _design(args: argparse.Namespace, log: _Log) -> int:
 def _tell(run: SimResult, log: _Log) -> None:
     """-v: how the run ended, its safety events and its estimator's counters."""
     log.detail(f"{run.label}: {run.reason}")
+    why = run.meta.get("engine_reason")
+    log.detail(f"{run.label}: the {run.meta.get('engine')} engine ran"
+               + (f" ({why})" if why else ""))
     for event in run.meta.get("safety_events", []):
         log.detail(f"{run.label}: safety at t = {event['time']:.3f} s: {event['reason']}")
     counts = {k: int(np.sum(v)) for k, v in run.diagnostics.items() if k.startswith("count_")}
@@ -77,7 +80,7 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
 
     config = _config(args, log)
     folder = output_folder(args.out)
-    run = config.run(args.controller)
+    run = config.run(args.controller, engine=args.engine)
     _tell(run, log)
     values = metrics(run, config.Q, config.R).as_dict()
     files = [run.to_csv(folder / "run.csv"), run.save(folder / "run.npz"),
@@ -86,6 +89,7 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
     if args.json:
         print(json.dumps({"controller": args.controller, "metrics": values,
                           "status": run.status, "reason": run.reason,
+                          "engine": run.meta["engine"],
                           "files": [str(f) for f in files]}, allow_nan=False))
     else:
         console = Console()
@@ -263,10 +267,10 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
             if kind not in ESTIMATORS:
                 raise ConfigError(f"--estimators {kind!r}: expected names from "
                                   f"{', '.join(ESTIMATORS)}")
-        runs = {kind: config.run(args.controller, estimator=kind,
+        runs = {kind: config.run(args.controller, estimator=kind, engine=args.engine,
                                  label=f"{args.controller} + {kind}") for kind in kinds}
     else:
-        runs = {name: config.run(name) for name in CONTROLLERS}
+        runs = {name: config.run(name, engine=args.engine) for name in CONTROLLERS}
     for run in runs.values():
         _tell(run, log)
     rows = {name: metrics(run, config.Q, config.R).as_dict() for name, run in runs.items()}

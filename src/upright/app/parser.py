@@ -11,6 +11,7 @@ from upright.config.build import CONTROLLERS, ESTIMATORS
 __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+ENGINES = ("auto", "python", "compiled")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -69,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--controller", default="lqr", choices=CONTROLLERS,
                           help="which controller (default lqr)")
     simulate.add_argument("--out", default="upright-run", help="output folder")
+    simulate.add_argument("--engine", default="auto", choices=ENGINES,
+                          help="auto (compiled where it covers the blocks), python (the "
+                               "reference tick) or compiled")
     simulate.add_argument("--json", action="store_true", help="print the metrics as JSON")
     simulate.add_argument("--require-balance", action="store_true",
                           help="exit 1 when the robot falls or the run diverges")
@@ -185,6 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     compare.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
     compare.add_argument("--out", default="upright-compare", help="output folder")
+    compare.add_argument("--engine", default="auto", choices=ENGINES,
+                         help="auto, python or compiled (as for simulate)")
     compare.add_argument("--estimators", default=None, metavar="LIST",
                          help="compare estimators instead (comma-separated from "
                               f"{', '.join(ESTIMATORS)}) on one controller's loop, with the "

@@ -66,7 +66,7 @@ from upright.plants.disturbances import ConstantForce, ConstantTorque, Disturban
 from upright.plants.robot import Robot
 from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
 from upright.sim.results import SimResult
-from upright.sim.simulate import Scenario, tick_count
+from upright.sim.simulate import Engine, Scenario, tick_count
 
 __all__ = ["CONTROLLERS", "ESTIMATORS", "DesignConfig", "load_config", "parse_config"]
 
@@ -96,10 +96,11 @@ class DesignConfig:
     drive: MotorDrive | None = None
 
     def run(self, name: str, *, estimator: str | None = None, sensed: bool = True,
-            label: str | None = None) -> SimResult:
+            label: str | None = None, engine: Engine = "auto") -> SimResult:
         """The scenario under controller ``name``. With ``sensed``, through the config's
         sensors and estimator; ``estimator`` names one (and supplies the default sensors if
-        the config has none); ``sensed=False`` gives the controller the true state."""
+        the config has none); ``sensed=False`` gives the controller the true state;
+        ``engine`` as in :func:`upright.simulate`."""
         scenario = self.scenario
         assert scenario is not None
         suite = self.sensors(default=estimator is not None) if sensed else None
@@ -109,7 +110,7 @@ class DesignConfig:
             self.robot, self.controller(name), actuator=self.actuator, sensors=suite,
             estimator=None if suite is None else self.estimator(kind, suite, scenario.rate),
             seed=self.seed, delay_ticks=self.delay_ticks, tilt_limit=self.tilt_limit,
-            label=label or name)
+            label=label or name, engine=engine)
 
     def controller(self, name: str) -> Controller:
         """The controller ``name`` ("lqr", "pid", "cascade" or "place") of this config, as

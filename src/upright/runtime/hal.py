@@ -18,7 +18,7 @@ import numpy as np
 
 from upright._checks import FloatArray
 from upright.errors import UprightError
-from upright.interfaces import Bounds
+from upright.interfaces import Backend, Bounds
 
 __all__ = ["Backend", "BatteryMonitor", "EncoderDevice", "HardwareBackend", "ImuDevice",
            "MotorDriver", "SensorTimeoutError"]
@@ -66,40 +66,6 @@ class BatteryMonitor(Protocol):
 
     def voltage(self) -> float:
         """Volts."""
-        ...
-
-
-class Backend(Protocol):
-    """The robot as the runtime sees it."""
-
-    channels: tuple[str, ...]
-
-    def start(self) -> None:
-        """Power up: configure and calibrate the sensors, motors off."""
-        ...
-
-    def sense(self, k: int) -> FloatArray:
-        """The measurements of tick k (nan for a channel that did not answer)."""
-        ...
-
-    def bounds(self) -> Bounds:
-        """What the command may be."""
-        ...
-
-    def battery_voltage(self) -> float | None:
-        """The battery's voltage (V), or None without a monitor."""
-        ...
-
-    def actuate(self, k: int, command: FloatArray) -> FloatArray:
-        """Apply the command (shape (1, 1)) of tick k; returns what was applied."""
-        ...
-
-    def stop_motors(self) -> None:
-        """Motors off, at once, from any thread; later commands are ignored."""
-        ...
-
-    def health(self) -> str | None:
-        """None while the robot can go on, else why it cannot (a simulated fall)."""
         ...
 
 

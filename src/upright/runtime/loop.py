@@ -30,13 +30,17 @@ from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
+from upright.interfaces import Guarded, design_dt
 from upright.runtime.clock import Clock, RealClock
 from upright.runtime.hal import Backend
 from upright.runtime.telemetry import TelemetryLog
+from upright.sim.plant import SimulatedPlant
+from upright.sim.tick import STAGES as TICK_STAGES
+from upright.sim.tick import Tick, run_tick
 
 __all__ = ["Runtime", "RuntimeRun", "Watchdog"]
 
-STAGES = ("sense", "estimate", "control", "actuate", "log")
+STAGES = (*TICK_STAGES, "log")
 FLAG_IMU_MISSING, FLAG_SAFETY_OFF = 1, 2  # telemetry "flags": bits
 
 
@@ -134,16 +138,13 @@ class Runtime:
         self.backend, self.estimator, self.controller = backend, estimator, controller
         self.rate = positive("rate", rate, "Hz")
         self.dt = 1.0 / self.rate
-        backend_rate = getattr(backend, "rate", None)
-        if backend_rate is not None and abs(backend_rate - self.rate) > 1e-9 * self.rate:
-            raise ParameterError("rate", rate, f"the simulated robot's rate, {backend_rate} Hz")
-        law = controller
-        while hasattr(law, "inner"):  # through a safety layer and a PWM mapper to the law
-            law = law.inner
-        design_dt = getattr(law, "dt", None)
-        if isinstance(design_dt, float) and abs(design_dt - self.dt) > 1e-12 * self.dt:
+        if isinstance(backend, SimulatedPlant) and abs(backend.dt - self.dt) > 1e-12 * self.dt:
+            raise ParameterError("rate", rate, f"the simulated robot's rate, "
+                                 f"{1.0 / backend.dt:g} Hz")
+        designed = design_dt(controller)  # under the safety layer and the PWM mapper
+        if designed is not None and abs(designed - self.dt) > 1e-12 * self.dt:
             raise ParameterError("rate", rate, f"the rate the controller was designed for, "
-                                 f"{1.0 / design_dt:g} Hz")
+                                 f"{1.0 / designed:g} Hz")
         self.x0 = np.asarray(x0, dtype=np.float64).reshape(4)
         self.clock = clock if clock is not None else RealClock()
         self.watchdog = watchdog or Watchdog()
@@ -155,16 +156,18 @@ class Runtime:
         """Run for ``duration`` seconds (duration·rate ticks), or until the watchdog stops it."""
         N = round(nonnegative("duration", duration, "s") * self.rate)
         backend = self.backend
-        record = _Record(N, tuple(backend.channels), truth=hasattr(backend, "state"))
+        record = _Record(N, tuple(backend.channels), truth=isinstance(backend, SimulatedPlant))
         log = (TelemetryLog(self.log_path, record.columns,
                             {"rate": self.rate, "channels": list(record.channels), **self.meta},
                             block_rows=self.block_rows) if self.log_path is not None else None)
         bounds = backend.bounds()
         self._warm_up(bounds, len(record.channels))
-        self.controller.reset()
+        tick = Tick(self.controller, self.estimator, bounds, self.dt, self.x0[np.newaxis])
+        tick.reset_controller()
         backend.start()
-        self.estimator.reset(self.x0.copy())
-        loop = _Loop(bounds, record, log, self.controller)
+        tick.reset_estimator()
+        loop = _Loop(tick, record, log, self.controller)
+        loop.watchdog = self.watchdog
         guard = _Guard(self, backend) if isinstance(self.clock, RealClock) else None
         reason = f"ran the full {duration:g} s"
         collecting = gc.isenabled()
@@ -204,48 +207,26 @@ class Runtime:
             return (f"cycle overrun: tick {k} started {rec.late[k] * 1e3:.2f} ms after its "
                     f"deadline (limit {self.watchdog.max_late:g} periods = "
                     f"{self.watchdog.max_late * dt * 1e3:.2f} ms); motors stopped")
-        s0 = time.perf_counter()
-        y = np.asarray(backend.sense(k), dtype=np.float64)
-        s1 = time.perf_counter()
-        rec.y[k] = y
-        if all(math.isfinite(y[i]) for i in rec.imu):
-            loop.last_imu = k
-        else:
-            rec.flags[k] += FLAG_IMU_MISSING
-            silent = (k - loop.last_imu) * dt
-            if silent >= self.watchdog.sensor_timeout - 1e-12:
-                return (f"sensor timeout: no IMU reading for {silent * 1e3:.0f} ms (limit "
-                        f"{self.watchdog.sensor_timeout * 1e3:.0f} ms) at t = {k * dt:.3f} s; "
-                        "motors stopped")
         if rec.x_true is not None:
-            rec.x_true[k] = backend.state  # type: ignore[attr-defined]
-        x_hat = (self.x0.copy() if k == 0 else
-                 np.asarray(self.estimator.step(y, loop.believed, dt), dtype=np.float64))
-        s2 = time.perf_counter()
-        rec.x_hat[k] = x_hat
-        voltage = backend.battery_voltage()
-        if loop.measure is not None and voltage is not None:
-            loop.measure(voltage)
-        u = np.asarray(self.controller.step(x_hat[np.newaxis], dt, loop.bounds),
-                       dtype=np.float64).reshape(1, 1)
-        s3 = time.perf_counter()
-        rec.u_cmd[k] = u[0]
-        if not (math.isfinite(x_hat.sum()) and math.isfinite(u[0, 0])):
+            assert isinstance(backend, SimulatedPlant)
+            rec.x_true[k] = backend.state
+        decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
+                           stages=rec.stages)
+        rec.y[k] = decided.y
+        if decided.stop is not None:
+            if decided.stopped_in == "sense":  # the sensor timeout: nothing was estimated
+                return decided.stop
             loop.done = k + 1
-            what = "estimate" if not math.isfinite(x_hat.sum()) else "command"
-            return f"a non-finite {what} at t = {k * dt:.3f} s was not applied; motors stopped"
-        applied = backend.actuate(k, u)
-        s4 = time.perf_counter()
-        rec.u_applied[k] = applied[0]
-        loop.believed = (loop.expected(float(u[0, 0])) if loop.expected is not None
-                         else min(max(float(u[0, 0]), loop.lower), loop.upper))
+            rec.x_hat[k], rec.u_cmd[k] = decided.x_hat[0], decided.u_cmd[0]
+            return f"{decided.stop}; motors stopped"
+        rec.x_hat[k], rec.u_cmd[k], rec.u_applied[k] = (decided.x_hat[0], decided.u_cmd[0],
+                                                        decided.applied[0])
         if guard is not None:
             guard.kick(self.clock.now())
         loop.safety(k)
-        for name, value in zip(STAGES, (s1 - s0, s2 - s1, s3 - s2, s4 - s3), strict=False):
-            rec.stages[name][k] = value
         if loop.log is not None:
-            loop.log.row(rec.row(k, dt, voltage))
+            s4 = time.perf_counter()
+            loop.log.row(rec.row(k, dt, decided.voltage))
             rec.stages["log"][k] = time.perf_counter() - s4
         loop.done = k + 1
         return backend.health()
@@ -298,22 +279,35 @@ class _Record:
 
 
 class _Loop:
-    """What carries from tick to tick: what the estimator is told, the last IMU reading, the
+    """What carries from tick to tick besides the tick's own state: the last IMU reading, the
     safety layer's events seen, the telemetry log."""
 
-    def __init__(self, bounds: Any, record: _Record, log: TelemetryLog | None,
+    def __init__(self, tick: Tick, record: _Record, log: TelemetryLog | None,
                  controller: Any) -> None:
-        self.bounds, self.record, self.log, self.controller = bounds, record, log, controller
-        self.lower, self.upper = float(bounds.lower[0]), float(bounds.upper[0])
-        self.expected = getattr(controller, "expected_input", None)
-        self.measure = getattr(controller, "measure", None)
-        self.believed = 0.0
+        self.tick, self.record, self.log, self.controller = tick, record, log, controller
+        self.watchdog: Watchdog | None = None
+        self.dt = tick.dt
         self.last_imu = 0
         self.previous = 0.0
         self.done = 0
         self.stopped = False
         self.events: list[dict[str, Any]] = []
         self._safety_seen = 0
+
+    def check_sensors(self, k: int, y: FloatArray) -> str | None:
+        """Flag a tick without an IMU reading; stop after ``sensor_timeout`` of them."""
+        rec = self.record
+        if all(math.isfinite(y[i]) for i in rec.imu):
+            self.last_imu = k
+            return None
+        rec.flags[k] += FLAG_IMU_MISSING
+        silent = (k - self.last_imu) * self.dt
+        assert self.watchdog is not None
+        limit = self.watchdog.sensor_timeout
+        if silent >= limit - 1e-12:
+            return (f"sensor timeout: no IMU reading for {silent * 1e3:.0f} ms (limit "
+                    f"{limit * 1e3:.0f} ms) at t = {k * self.dt:.3f} s; motors stopped")
+        return None
 
     def event(self, event: dict[str, Any]) -> None:
         self.events.append(event)
@@ -328,12 +322,14 @@ class _Loop:
 
     def safety(self, k: int) -> None:
         """Log the safety layer's new trips and re-arms; flag the ticks it holds the motors."""
-        trips = getattr(self.controller, "events", None)
-        if trips is not None and len(trips) > self._safety_seen:
+        if not isinstance(self.controller, Guarded):
+            return
+        trips = self.controller.events
+        if len(trips) > self._safety_seen:
             for e in trips[self._safety_seen:]:
                 self.event({"kind": e.kind, "tick": k, "time": e.time, "reason": e.reason})
             self._safety_seen = len(trips)
-        if getattr(self.controller, "tripped", False):
+        if self.controller.tripped:
             self.record.flags[k] += FLAG_SAFETY_OFF
 
 

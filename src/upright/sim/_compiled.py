@@ -29,7 +29,7 @@ from upright.plants.integrate import (
 )
 from upright.sense._kernels import sample_imu_encoder
 
-__all__ = ["feedback_fusable", "fusable", "run_fused_stack", "stack_run"]
+__all__ = ["compiled_why_not", "run_fused_stack", "stack_run"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -121,34 +121,35 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, l
 
 
 
-def run_fused_stack(pk: int, dk: int, q: Any, p: Any, x: Any,
-                     controller: Any, bounds: Any, N: int, S: int, h: float,
-                     floor: float, delay: int, dist: Any, rec: Any, u_rec: Any,
-                     xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any,
-                     sensing: Any, rng: np.random.Generator, status: Any,
-                     event: Any) -> tuple[int, str | None]:
-    """The compiled full-stack loop: the same draws, steps and records as the Python loop."""
-    suite, ekf = sensing.sensors, sensing.estimator
-    normals = rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
-    imu = np.array([suite.imu.height, sensing.sampler.gravity, math.sqrt(h * S)])
+def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int,
+                    u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, suite: Any,
+                    ekf: Any, sensed: Any) -> tuple[int, str | None]:
+    """The compiled full-stack loop: the same draws, steps and records as the Python loop
+    (``plant`` is the started :class:`~upright.sim.plant.SimulatedPlant`; its generator has
+    drawn the sensors' per-run errors)."""
+    S, h = plant.S, plant.h
+    normals = plant.rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
+    imu = np.array([suite.imu.height, plant.sampler.gravity, math.sqrt(h * S)])
     imu_state = np.stack([suite._scale, suite._bias, suite._walk, suite._sigma,
                           suite._full_scale, suite._lsb])
     encoder = suite.encoder_params
-    nz, ny = ekf.z.size, len(sensing.channels)
+    nz, ny = ekf.z.size, len(sensed.channels)
     diag = {"innovation": np.full((N, ny), np.nan), "nis": np.full(N, np.nan),
             "z": np.full((N, nz), np.nan), "P": np.full((N, nz, nz), np.nan)}
     gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections, ekf.stuck_samples],
                     dtype=np.float64)
     flags = np.zeros(1, dtype=np.int64)
-    k_done = stack_run(pk, dk, q, p, x, np.ascontiguousarray(controller._KT[:, 0]),
-                 float(controller.offset[0]), float(bounds.lower[0]), float(bounds.upper[0]),
-                 N, S, h, floor, delay, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
-                 imu_state, normals, encoder, sensing.y, sensing.x_true, sensing.bias_true,
-                 ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections, ekf._repeats,
-                 ekf._previous, ekf._stuck_mask, ekf.innovation, ekf._counts, diag["nis"],
-                 diag["z"], diag["P"], diag["innovation"], status, event, flags)
+    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0],
+                       np.ascontiguousarray(controller._KT[:, 0]), float(controller.offset[0]),
+                       float(bounds.lower[0]), float(bounds.upper[0]), N, S, h, plant.floor,
+                       delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
+                       imu_state, normals, encoder, sensed.y, sensed.x_true, sensed.bias_true,
+                       ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections,
+                       ekf._repeats, ekf._previous, ekf._stuck_mask, ekf.innovation,
+                       ekf._counts, diag["nis"], diag["z"], diag["P"], diag["innovation"],
+                       plant.status, plant.event, flags)
     suite._bias[:] = imu_state[1]
-    sensing.diagnostics.update(diag)
+    sensed.diagnostics.update(diag)
     reason = None
     if flags[0]:
         reason = (f"the estimator produced a non-finite estimate at t = {k_done * h * S:.6g} "
@@ -156,23 +157,30 @@ def run_fused_stack(pk: int, dk: int, q: Any, p: Any, x: Any,
     return int(k_done), reason
 
 
-def feedback_fusable(controller: Any, actuator: Any) -> bool:
-    """State feedback u = u_eq − K(x − x_ref) through a static limit: what the compiled
-    loops (with or without sensing) implement."""
+def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: Any
+                     ) -> str | None:
+    """None when the compiled engine covers the run, else what it does not cover."""
     from upright.actuate.saturation import Ideal, Saturation
     from upright.control.controllers import StateFeedback
-
-    return (type(controller) is StateFeedback and controller.dt is None
-            and controller.K.shape == (1, 4) and type(actuator) in (Ideal, Saturation))
-
-
-def fusable(controller: Any, actuator: Any, sensing: Any) -> bool:
-    """The run is state feedback on an EKF from fault-free IMU + encoder, a static limit."""
     from upright.estimate.kalman import ExtendedKalmanFilter
 
-    suite = sensing.sensors
-    return (feedback_fusable(controller, actuator)
-            and type(sensing.estimator) is ExtendedKalmanFilter and suite.imu is not None
-            and suite.full_state is None
-            and not (suite.dropouts or suite.stuck or suite.outliers))
-
+    if type(controller) is not StateFeedback:
+        return f"the controller is a {type(controller).__name__}, not StateFeedback"
+    if controller.dt is not None:
+        return "the state feedback was designed for a sampling period (dlqr)"
+    if controller.K.shape != (1, 4):
+        return f"the gain has shape {controller.K.shape}, not (1, 4)"
+    if type(actuator) not in (Ideal, Saturation):
+        return f"the actuator is a {type(actuator).__name__}, not Ideal or Saturation"
+    if sensors is None:
+        return None
+    if type(estimator) is not ExtendedKalmanFilter:
+        return f"the estimator is a {type(estimator).__name__}, not the EKF"
+    if sensors.imu is None or sensors.full_state is not None:
+        return "the sensors are not an IMU (+ encoder)"
+    if sensors.dropouts or sensors.stuck or sensors.outliers:
+        return "the sensors inject faults"
+    if estimator.channels != sensors.channels:
+        return (f"the EKF's channels {estimator.channels} are not the sensors' "
+                f"{sensors.channels}")
+    return None

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -38,23 +37,24 @@ from upright._codes import FELL, NONFINITE, OK
 from upright.actuate.saturation import Ideal
 from upright.control.controllers import StateFeedback
 from upright.errors import ParameterError
-from upright.interfaces import Actuator, Controller, Plant
+from upright.interfaces import Actuator, Controller, Guarded, Plant
 from upright.plants.disturbances import (
     ConstantForce,
     ConstantTorque,
     Disturbance,
     Push,
     describe,
-    tables,
 )
 from upright.sense.sensors import SensorSuite
+from upright.sim.plant import PARALLEL_FROM, SimulatedPlant
 from upright.sim.results import SimResult
-from upright.sim.sensing import SenseEstimate
+from upright.sim.sensing import SensedRecord, resolve_estimator
+from upright.sim.tick import Tick, run_tick
 
 __all__ = ["Scenario", "simulate", "simulate_batch"]
 
 Record = Literal["substeps", "ticks", "none"]
-PARALLEL_FROM = 256  # robots: below this the threads cost more than they give
+Engine = Literal["auto", "python", "compiled"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,13 +71,14 @@ class Scenario:
                  sensors: SensorSuite | None = None, estimator: Any = None,
                  seed: int | None = None, delay_ticks: int = 0,
                  tilt_limit: float | None = math.pi / 2, label: str | None = None,
-                 record: Record = "substeps", memory_limit: float | None = None) -> SimResult:
+                 record: Record = "substeps", memory_limit: float | None = None,
+                 engine: Engine = "auto") -> SimResult:
         """:func:`simulate` this scenario."""
         return simulate(robot, controller, x0=self.x0, duration=self.duration, rate=self.rate,
                         substeps=self.substeps, disturbances=self.disturbances,
                         actuator=actuator, sensors=sensors, estimator=estimator, seed=seed,
                         delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
-                        record=record, memory_limit=memory_limit)
+                        record=record, memory_limit=memory_limit, engine=engine)
 
 
 def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: float,
@@ -85,7 +86,8 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
              actuator: Actuator | None = None, sensors: SensorSuite | None = None,
              estimator: Any = None, seed: int | None = None, delay_ticks: int = 0,
              tilt_limit: float | None = math.pi / 2, label: str | None = None,
-             record: Record = "substeps", memory_limit: float | None = None) -> SimResult:
+             record: Record = "substeps", memory_limit: float | None = None,
+             engine: Engine = "auto") -> SimResult:
     """Run one robot under ``controller`` (the timing is in this module's docstring).
 
     Parameters
@@ -127,6 +129,11 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
     memory_limit : float, optional
         Bytes the records may take (default: a quarter of the machine's memory). A run whose
         records would need more is refused before anything is allocated.
+    engine : {"auto", "python", "compiled"}
+        ``"python"``: the reference tick (:mod:`upright.sim.tick`), any blocks;
+        ``"compiled"``: the compiled loops (refused where they do not cover the blocks);
+        ``"auto"``: compiled where covered. ``meta["engine"]`` says which ran and
+        ``meta["engine_reason"]`` why ``auto`` ran Python. Both give the same bits.
 
     Returns
     -------
@@ -147,7 +154,7 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
                            substeps=substeps, disturbances=disturbances, actuator=actuator,
                            sensors=sensors, estimator=estimator, seed=seed,
                            delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
-                           record=record, memory_limit=memory_limit,
+                           record=record, memory_limit=memory_limit, engine=engine,
                            stop_when_all_stopped=True)
     return _single(batch)
 
@@ -159,7 +166,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                    seed: int | None = None, delay_ticks: int = 0,
                    tilt_limit: float | None = math.pi / 2, label: str | None = None,
                    record: Record = "ticks", memory_limit: float | None = None,
-                   stop_when_all_stopped: bool = True) -> SimResult:
+                   engine: Engine = "auto", stop_when_all_stopped: bool = True) -> SimResult:
     """Run B robots at once: the same loop as :func:`simulate`, arrays with a leading axis B.
 
     ``robots`` is one plant for all, or B plants of one type (a parameter study); ``x0`` has
@@ -167,7 +174,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     work on (B, ...) arrays (state feedback and PID do). ``record`` keeps every substep, only
     the control instants (``"ticks"``, the default: ``t`` equals the control instants plus the
     end), or nothing but the final state (``"none"``, for throughput). ``memory_limit`` is as
-    in :func:`simulate`: the records' size is computed first and a run beyond it refused.
+    in :func:`simulate`: the records' size is computed first and a run beyond it refused;
+    ``engine`` too.
     """
     X0 = _x0(x0, batch=True)
     B = X0.shape[0]
@@ -185,7 +193,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     channels = len(sensors.channels) if isinstance(sensors, SensorSuite) else 0
     _check_memory(record_bytes(record, B, N, int(substeps), channels),
                    memory_limit, record, B, N, int(substeps))
-    if not (hasattr(controller, "step") and hasattr(controller, "reset")):
+    if not isinstance(controller, Controller):
         raise ParameterError("controller", controller, "a Controller (reset() and step())")
     disturbances = tuple(disturbances)
     for d in disturbances:
@@ -195,133 +203,95 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     dt = 1.0 / rate
     h = dt / S
     m = 1
-    P = np.ascontiguousarray(np.stack([plant.kernel_params for plant in plants]))
-    heights = np.array([plant.com_height for plant in plants])
     # numba's kernels, imported when the first run starts (compiled once, cached on disk)
-    from upright.plants.integrate import (
-        advance,
-        advance_parallel,
-        feedback,
-        feedback_parallel,
-        flush_subnormal,
-    )
-    from upright.sim._compiled import feedback_fusable, fusable, run_fused_stack
+    from upright.plants.integrate import feedback, feedback_parallel
+    from upright.sim._compiled import compiled_why_not, run_fused_stack
 
-    law = actuator.drive_law()  # how the held command acts at every RK4 stage
-    pk, dk = int(plants[0].kernel_kind), int(law.kind)
-    q = np.ascontiguousarray(law.q, dtype=np.float64)
-    parallel = B >= PARALLEL_FROM
-    dist = tables(disturbances, heights, h)
-    rng = np.random.default_rng(seed)
-    sensing = None
     if sensors is not None or estimator is not None:
         if B != 1:
             raise ParameterError("x0", f"{B} robots", "one robot when sensors and an estimator "
                                  "are simulated")
-        sensing = SenseEstimate(plants[0], sensors, estimator, disturbances, rate, N, rng,
-                                actuator)
-
+        estimator = resolve_estimator(sensors, estimator, rate)
     # -- records ------------------------------------------------------------------------------
-    X = X0.copy()
     Np = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
     x_rec = np.empty((B, Np, 4))
     u_rec = np.zeros((B, Np, m))
-    x_rec[:, 0] = X
+    x_rec[:, 0] = X0
     kernel_rec = x_rec if record == "substeps" else np.empty((B, 1, 4))
     kernel_u = u_rec if record == "substeps" else np.empty((B, 1, m))
     ticks_kept = N if record != "none" else 0
     xhat_rec = np.empty((B, ticks_kept, 4))
     ucmd_rec = np.empty((B, ticks_kept, m))
     uheld_rec = np.empty((B, ticks_kept, m))
-    alive = np.ones(B, dtype=np.bool_)
-    status = np.zeros(B, dtype=np.int8)
-    event = np.zeros(B, dtype=np.int64)
-    controller.reset()
-    actuator.reset(rng)
-    bounds = actuator.bounds(m)
-    if sensing is not None:
-        sensing.reset(X[0])
+    plant = SimulatedPlant(plants, X0, dt=dt, substeps=S, floor=floor, actuator=actuator,
+                           disturbances=disturbances, sensors=sensors, seed=seed, rec=kernel_rec)
+    X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
+    law = actuator.drive_law()
+    bounds = plant.bounds()
+    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks)
+    tick.reset_controller()
+    tick.reset_estimator()
+    sensed = None if sensors is None else SensedRecord(sensors.channels, N)
+    why_not = compiled_why_not(controller, actuator, sensors, estimator)
+    if engine not in ("auto", "python", "compiled"):
+        raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
+    if engine == "compiled" and why_not is not None:
+        raise ParameterError("engine", engine, f"a run the compiled engine covers ({why_not}); "
+                             "engine='python' or 'auto' runs any block")
+    use_compiled = engine != "python" and why_not is None
     stop_reason: str | None = None
 
-    if sensing is not None and B == 1 and fusable(controller, actuator, sensing):
-        assert isinstance(controller, StateFeedback)
-        k_done, stop_reason = run_fused_stack(pk, dk, q, P[0], X[0],
-                                               controller, bounds, N, S, h, floor,
-                                               delay_ticks, dist, kernel_rec, kernel_u,
-                                               xhat_rec, ucmd_rec, uheld_rec, sensing, rng,
-                                               status, event)
+    if use_compiled and sensed is not None:
+        assert isinstance(controller, StateFeedback) and sensors is not None
+        k_done, stop_reason = run_fused_stack(plant, controller, bounds, N, delay_ticks,
+                                              kernel_u, xhat_rec, ucmd_rec, uheld_rec, sensors,
+                                              estimator, sensed)
         alive[0] = status[0] == OK
         stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
         if record == "ticks":
-            _tick_record_after_fused(x_rec, u_rec, sensing.x_true[np.newaxis], uheld_rec, X,
+            _tick_record_after_fused(x_rec, u_rec, sensed.x_true[np.newaxis], uheld_rec, X,
                                      alive, stop_tick)
-    elif sensing is None and feedback_fusable(controller, actuator):
+    elif use_compiled:
         assert isinstance(controller, StateFeedback)
-        run = feedback_parallel if parallel else feedback
-        run(pk, dk, P, X, np.ascontiguousarray(controller.K[0]), float(controller.offset[0]),
-            float(bounds.lower[0]), float(bounds.upper[0]), N, S,
-            h, floor, delay_ticks, alive, status, event, dist, kernel_rec, kernel_u,
-            xhat_rec, ucmd_rec, uheld_rec, q)
+        run = feedback_parallel if B >= PARALLEL_FROM else feedback
+        run(plant.pk, plant.dk, plant.P, X, np.ascontiguousarray(controller.K[0]),
+            float(controller.offset[0]), float(bounds.lower[0]), float(bounds.upper[0]), N, S,
+            h, floor, delay_ticks, alive, status, event, plant.dist, kernel_rec, kernel_u,
+            xhat_rec, ucmd_rec, uheld_rec, plant.q)
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
         k_done = int(stop_tick.max())
         if record == "ticks":
             _tick_record_after_fused(x_rec, u_rec, xhat_rec, uheld_rec, X, alive,
                                      stop_tick)  # without sensors x̂_k is the state
     else:
-        step = advance_parallel if parallel else advance
-        queue: deque[FloatArray] = deque(np.zeros((B, m)) for _ in range(delay_ticks))
-        F = np.zeros(B)
-        believed = 0.0
-        lower, upper = float(bounds.lower[0]), float(bounds.upper[0])
-        expected = getattr(controller, "expected_input", None)
-        measure = getattr(controller, "measure", None)  # battery-voltage readings
-        voltage = getattr(actuator, "battery_voltage", None)
         k_done = 0
         for k in range(N):
-            if sensing is None:
-                x_hat = X.copy()
-            else:
-                estimate, stop_reason = sensing(k, k * dt, X[0].copy(), float(F[0]), believed, dt)
-                x_hat = estimate[np.newaxis]
-                if stop_reason is not None:
-                    status[0], event[0], alive[0] = NONFINITE, -1 - k, False
-                    break
-            if measure is not None and voltage is not None:
-                measure(voltage())
-            u_cmd = np.asarray(controller.step(x_hat, dt, bounds), dtype=np.float64)
-            if u_cmd.shape != (B, m):
-                u_cmd = _command_shape(u_cmd, B, m)
-            if not math.isfinite(u_cmd.sum()):  # one reduction: nan or inf anywhere
-                bad = ~np.isfinite(u_cmd).all(axis=1) & alive
-                event[bad] = -1 - k
-                status[bad] = NONFINITE
-                alive &= ~bad
-                u_cmd = np.where(bad[:, None], 0.0, u_cmd)
-            u_due = u_cmd
-            if delay_ticks:
-                queue.append(u_cmd)
-                u_due = queue.popleft()
-            u_app = np.asarray(actuator.apply(u_due), dtype=np.float64)
-            F[:] = u_app[:, 0]
-            # what the estimator is told: the command within the actuator's bounds, or what
-            # a PWM mapper expects its duty to give
-            believed = (expected(float(u_due[0, 0])) if expected is not None
-                        else min(max(float(u_due[0, 0]), lower), upper))
+            truth = plant.state if sensed is not None else None
+            decided = run_tick(k, tick, plant)
+            if sensed is not None:
+                assert truth is not None
+                sensed.keep(k, decided.y, truth, plant.gyro_bias, estimator)
+            if decided.stop is not None:
+                stop_reason = decided.stop
+                status[0], event[0], alive[0] = NONFINITE, -1 - k, False
+                break
+            if decided.bad is not None:  # robots of a batch whose command was not finite
+                newly = decided.bad & alive
+                event[newly] = -1 - k
+                status[newly] = NONFINITE
+                alive &= ~newly
             if ticks_kept:
-                xhat_rec[:, k] = x_hat
-                ucmd_rec[:, k] = u_cmd
-                uheld_rec[:, k] = u_app
+                xhat_rec[:, k] = decided.x_hat
+                ucmd_rec[:, k] = decided.u_cmd
+                uheld_rec[:, k] = decided.applied
             if record == "substeps":
-                u_rec[:, k * S:(k + 1) * S] = u_app[:, np.newaxis, :]
-            step(pk, dk, P, X, F, k * S, S, h, floor, alive, status, event, dist, kernel_rec, q)
-            if record == "ticks":
+                u_rec[:, k * S:(k + 1) * S] = decided.applied[:, np.newaxis, :]
+            elif record == "ticks":
                 x_rec[:, k + 1] = X
-                u_rec[:, k] = u_app
+                u_rec[:, k] = decided.applied
             k_done = k + 1
             if stop_when_all_stopped and not (alive[0] if B == 1 else alive.any()):
                 break
-            if k % 1000 == 999:
-                flush_subnormal(X)
         stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
 
     result = _finish(t_grid(record, N, S, h, dt, k_done), x_rec, u_rec, xhat_rec, ucmd_rec,
@@ -335,16 +305,18 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                     "disturbances": [describe(d) for d in disturbances],
                     "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
                     "input": law.input,
-                    "ticks_run": k_done})
-    events = getattr(controller, "events", None)  # a safety layer's trips and re-arms
-    if events is not None:
+                    "ticks_run": k_done,
+                    "engine": "compiled" if use_compiled else "python",
+                    "engine_reason": (None if use_compiled or engine == "python"
+                                      else why_not)})
+    if isinstance(controller, Guarded):  # a safety layer's trips and re-arms
         result.meta["safety_events"] = [
-            {"time": e.time, "kind": e.kind, "reason": e.reason} for e in events]
-    if sensing is None:
+            {"time": e.time, "kind": e.kind, "reason": e.reason} for e in controller.events]
+    if sensed is None:
         return result
-    y, diagnostics = sensing.records(int(stop_tick[0]))
+    y, diagnostics = sensed.records(int(stop_tick[0]), estimator)
     reason = (stop_reason,) if stop_reason is not None else result.reason
-    result.meta["channels"] = list(sensing.channels)
+    result.meta["channels"] = list(sensed.channels)
     return replace(result, y=y[np.newaxis], diagnostics=diagnostics, reason=reason)
 
 
@@ -522,10 +494,3 @@ def _check_disturbance(d: Disturbance, duration: float, B: int) -> None:
     for value in (getattr(d, name) for name in ("impulse", "force", "torque") if hasattr(d, name)):
         if np.ndim(value) == 1 and np.shape(value) != (B,):
             raise ParameterError(type(d).__name__, np.shape(value), f"a number or shape ({B},)")
-
-
-def _command_shape(u: FloatArray, B: int, m: int) -> FloatArray:
-    if u.shape == (B,) and m == 1:
-        return u.reshape(B, 1)
-    raise ParameterError("controller.step()", f"an array of shape {u.shape}",
-                         f"a command of shape ({B}, {m})")

@@ -1,0 +1,159 @@
+"""The simulated robot: the plant side of the loop (a :class:`~upright.interfaces.Backend`).
+
+The true state of B robots, their sensors, the actuator and the physics, sensed and driven one
+control period at a time by :func:`~upright.sim.tick.run_tick` — for :func:`upright.simulate` and
+for the runtime's simulated robot alike, so that both run the same code. Sensing samples the
+sensors at t_k from the true state (:class:`~upright.sense.sampler.SensorSampler`), or gives the
+true state itself without sensors; actuating applies the actuator to the held command and
+integrates the plant over the period with the compiled RK4
+(:func:`upright.plants.integrate.advance`), the drive law evaluated at every stage. A robot that
+falls or whose state becomes non-finite is frozen (``alive``, ``status``, ``event``).
+
+Random draws come from one generator, in this order: the actuator's reset, the sensors' per-run
+errors; then per tick the sensors' six normals and the actuator's noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from upright._checks import FloatArray
+from upright._codes import FELL, NONFINITE
+from upright.interfaces import Actuator, Bounds, HasBattery, Plant
+from upright.plants.disturbances import Disturbance, tables
+from upright.sense.sampler import SensorSampler
+from upright.sense.sensors import SensorSuite
+
+__all__ = ["PARALLEL_FROM", "SimulatedPlant"]
+
+PARALLEL_FROM = 256  # robots: below this the threads cost more than they give
+
+
+class SimulatedPlant:
+    """B simulated robots of one plant type (see the module docstring).
+
+    ``rec`` (B, N·S + 1, 4) receives the state after every physics step when the substeps are
+    recorded; a (B, 1, 4) array records nothing.
+    """
+
+    def __init__(self, plants: Sequence[Plant], X0: FloatArray, *, dt: float, substeps: int,
+                 floor: float, actuator: Actuator, disturbances: Sequence[Disturbance],
+                 sensors: SensorSuite | None, seed: int | None,
+                 rec: FloatArray | None = None) -> None:
+        self.plants = list(plants)
+        self.X0 = np.array(X0, dtype=np.float64).reshape(-1, 4)
+        self.B = self.X0.shape[0]
+        self.dt, self.S, self.h, self.floor = dt, substeps, dt / substeps, floor
+        self.actuator, self.sensors, self.seed = actuator, sensors, seed
+        self.disturbances = tuple(disturbances)
+        self.channels: tuple[str, ...] = (sensors.channels if sensors is not None
+                                          else ("x", "x_dot", "theta", "theta_dot"))
+        self.P = np.ascontiguousarray(np.stack([p.kernel_params for p in self.plants]))
+        heights = np.array([float(p.com_height) for p in self.plants])
+        self.dist = tables(self.disturbances, heights, self.h)
+        self.pk = int(self.plants[0].kernel_kind)
+        self.rec = np.empty((self.B, 1, 4)) if rec is None else rec
+        from upright.plants import integrate  # numba: imported when first used
+
+        self._kernels = integrate
+        self._advance = (integrate.advance_parallel if self.B >= PARALLEL_FROM
+                         else integrate.advance)
+        self.start()
+
+    def start(self) -> None:
+        """Back to x0 with a fresh generator; the actuator and the sensors draw their per-run
+        errors (in that order)."""
+        self.rng = np.random.default_rng(self.seed)
+        self.X = self.X0.copy()
+        self.F = np.zeros(self.B)
+        self.alive = np.ones(self.B, dtype=np.bool_)
+        self.status = np.zeros(self.B, dtype=np.int8)
+        self.event = np.zeros(self.B, dtype=np.int64)
+        self._stopped = False
+        law = self.actuator.drive_law()  # read before the reset, as it always was
+        self.dk, self.q = int(law.kind), np.ascontiguousarray(law.q, dtype=np.float64)
+        self.actuator.reset(self.rng)
+        self.sampler = None
+        if self.sensors is not None:
+            self.sampler = SensorSampler(self.plants[0], self.sensors, self.disturbances,
+                                         self.rng, self.actuator)
+            self.sampler.reset()
+
+    @property
+    def state(self) -> FloatArray:
+        """The first robot's true state now (a copy)."""
+        x: FloatArray = self.X[0].copy()
+        return x
+
+    @property
+    def gyro_bias(self) -> float:
+        """This run's true gyro bias (rad/s; nan without an IMU)."""
+        if self.sensors is None or self.sensors.imu is None:
+            return math.nan
+        return self.sensors.gyro_bias
+
+    def sense(self, k: int) -> FloatArray:
+        """y_k: the sensors at t_k (one robot), or the true states (B, 4) without sensors."""
+        if self.sampler is None:
+            return self.X.copy()
+        y: FloatArray = self.sampler.sample(k * self.dt, self.X[0].copy(), float(self.F[0]),
+                                            self.dt)
+        return y
+
+    def bounds(self) -> Bounds:
+        """The actuator's bounds."""
+        bounds: Bounds = self.actuator.bounds(1)
+        return bounds
+
+    def battery_voltage(self) -> float | None:
+        """The simulated battery's reading, if the actuator has a battery."""
+        if isinstance(self.actuator, HasBattery):
+            return float(self.actuator.battery_voltage())
+        return None
+
+    def actuate(self, k: int, command: FloatArray) -> FloatArray:
+        """Hold the command over [t_k, t_k+1): the actuator acts on it and the plant advances
+        one period (S physics steps)."""
+        due = np.zeros((self.B, 1)) if self._stopped else np.asarray(command, dtype=np.float64)
+        applied = np.asarray(self.actuator.apply(due), dtype=np.float64)
+        self.F[:] = applied[:, 0]
+        self._advance(self.pk, self.dk, self.P, self.X, self.F, k * self.S, self.S, self.h,
+                      self.floor, self.alive, self.status, self.event, self.dist, self.rec,
+                      self.q)
+        if k % 1000 == 999:
+            self._kernels.flush_subnormal(self.X)
+        return applied
+
+    def stop_motors(self) -> None:
+        """Zero command from now on."""
+        self._stopped = True
+
+    def health(self) -> str | None:
+        """Why the first robot cannot go on (on the floor, or a non-finite state)."""
+        if self.alive[0]:
+            return None
+        t = int(self.event[0]) * self.h
+        if self.status[0] == FELL:
+            return f"the simulated robot fell (|θ| reached the floor) at t = {t:.4g} s"
+        if self.status[0] == NONFINITE:
+            return f"the simulated state became non-finite at t = {t:.4g} s"
+        return "the simulation stopped"
+
+    def warm_up(self) -> Any:
+        """Compile (or load) the sampler's and the integrator's kernels on scratch copies,
+        so that the first tick of a real-time run is not late by it."""
+        X = self.X.copy()
+        self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
+                      math.inf, np.ones(self.B, dtype=np.bool_), np.zeros(self.B, np.int8),
+                      np.zeros(self.B, np.int64), self.dist, np.empty((self.B, 1, 4)), self.q)
+        if self.sensors is not None:
+            import copy
+
+            scratch = SensorSampler(self.plants[0], copy.deepcopy(self.sensors),
+                                    self.disturbances, np.random.default_rng(0), self.actuator)
+            scratch.reset()
+            scratch.sample(0.0, self.X0[0].copy(), 0.0, self.dt)

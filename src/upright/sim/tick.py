@@ -1,0 +1,191 @@
+"""THE tick: sense → estimate → control → hold → actuate, written once.
+
+:func:`run_tick` is one control period of the loop, for the simulator (:func:`upright.simulate`,
+:func:`upright.simulate_batch`) and the runtime (:mod:`upright.runtime`) alike; the plant side
+is a :class:`~upright.interfaces.Backend` — the simulated robot
+(:class:`~upright.sim.plant.SimulatedPlant`: sensors sampled from the true state, the actuator
+and the RK4 physics) or the hardware.
+
+Timing (DESIGN.md): at t_k the backend is sensed (y_k); the estimator gives x̂_k (x̂_0 = x0; from
+k = 1 it predicts with what the controller believed it applied over the last period and updates
+with y_k; without an estimator x̂_k = y_k, the true state); a controller that reads the battery
+is given its voltage; u_k = controller(x̂_k, dt, bounds); u_{k−d} is held (zero before the first
+command exists) and the backend applies it over [t_k, t_k+1). The estimator is then told what
+the controller believes the held command gives (a PWM mapper's expected torque), or the command
+limited to the actuator's bounds. A non-finite estimate is never passed to the controller and a
+non-finite command never applied.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from upright._checks import FloatArray
+from upright.errors import ParameterError
+from upright.interfaces import Backend, BelievesInput, Bounds, Controller, ReadsBattery
+
+__all__ = ["STAGES", "Decision", "Tick", "run_tick"]
+
+STAGES = ("sense", "estimate", "control", "actuate")
+"""The stages of a tick whose durations :func:`run_tick` measures when asked."""
+
+
+@dataclass
+class Decision:
+    """What one tick decided: y_k, x̂_k, u_k, the held u_{k−d} and what was applied; for a batch,
+    which robots gave a non-finite command (they get zero and are stopped); ``stop`` says why
+    the run cannot go on (a non-finite estimate, or command of a single robot) and
+    ``stopped_in`` at which stage ("sense", "estimate" or "control")."""
+
+    y: FloatArray
+    x_hat: FloatArray
+    u_cmd: FloatArray
+    u_due: FloatArray
+    applied: FloatArray
+    voltage: float | None = None
+    bad: Any = None
+    stop: str | None = None
+    stopped_in: str | None = None
+
+
+class Tick:
+    """The loop's blocks for one run and what carries between their ticks.
+
+    Parameters
+    ----------
+    controller : Controller
+        Gets x̂ with shape (B, 4) and returns u with shape (B, 1).
+    estimator : Estimator or None
+        None: x̂_k = y_k (the true state).
+    bounds : Bounds
+        The actuator's.
+    dt : float
+        The control period (s).
+    x0 : array, shape (B, 4)
+        The estimate at t_0.
+    delay_ticks : int
+        Hold u_{k−d}.
+    """
+
+    def __init__(self, controller: Controller, estimator: Any, bounds: Bounds, dt: float,
+                 x0: FloatArray, delay_ticks: int = 0) -> None:
+        self.controller, self.estimator, self.bounds, self.dt = controller, estimator, bounds, dt
+        self.x0 = np.asarray(x0, dtype=np.float64).reshape(-1, 4)
+        self.delay = delay_ticks
+        self.B = self.x0.shape[0]
+        self.lower, self.upper = float(bounds.lower[0]), float(bounds.upper[0])
+        self._believes = (controller.expected_input if isinstance(controller, BelievesInput)
+                          else None)
+        self._reads = controller.measure if isinstance(controller, ReadsBattery) else None
+        self.reset_run_state()
+
+    def reset_run_state(self) -> None:
+        """What carries between ticks, back to its start (the blocks are reset by :meth:`reset`)."""
+        self.queue: deque[FloatArray] = deque(np.zeros((self.B, 1)) for _ in range(self.delay))
+        self.believed = 0.0
+
+    def reset_controller(self) -> None:
+        """The controller back to its initial state."""
+        self.controller.reset()
+
+    def reset_estimator(self) -> None:
+        """The estimator started at x0."""
+        if self.estimator is not None:
+            self.estimator.reset(self.x0[0].copy())
+
+    def estimate(self, k: int, y: FloatArray) -> tuple[FloatArray, str | None]:
+        """x̂_k (shape (B, 4)), and why it cannot be used (non-finite), if so."""
+        if self.estimator is None:
+            x_hat = np.array(y, dtype=np.float64).reshape(self.B, 4)
+        elif k == 0:
+            x_hat = self.x0.copy()
+        else:
+            one: FloatArray = np.asarray(self.estimator.step(y, self.believed, self.dt),
+                                         dtype=np.float64)
+            if one.shape != (4,):
+                raise ParameterError("estimator.step()", one.shape,
+                                     "an estimate of shape (4,): [x, x_dot, theta, theta_dot]")
+            x_hat = one[np.newaxis]
+        if not math.isfinite(x_hat.sum()):  # one reduction: nan or inf anywhere
+            if self.estimator is None:  # the plant's own state: the physics says why
+                return x_hat, None
+            return x_hat, (f"the estimator produced a non-finite estimate at t = "
+                           f"{k * self.dt:.6g} s; it was not passed to the controller, and the "
+                           "run stopped there")
+        return x_hat, None
+
+    def control(self, k: int, x_hat: FloatArray, voltage: float | None
+                ) -> tuple[FloatArray, Any]:
+        """u_k (shape (B, 1)) and the robots whose command was not finite (None: none were;
+        theirs is set to zero)."""
+        if self._reads is not None and voltage is not None:
+            self._reads(voltage)
+        u = np.asarray(self.controller.step(x_hat, self.dt, self.bounds), dtype=np.float64)
+        if u.shape != (self.B, 1):
+            if u.size == self.B:  # (B,) or a scalar for one robot
+                u = u.reshape(self.B, 1)
+            else:
+                raise ParameterError("controller.step()", f"an array of shape {u.shape}",
+                                     f"a command of shape ({self.B}, 1)")
+        if math.isfinite(u.sum()):
+            return u, None
+        bad = np.asarray(~np.isfinite(u).all(axis=1))
+        return np.where(bad[:, None], 0.0, u), bad
+
+    def hold(self, u: FloatArray) -> FloatArray:
+        """u_{k−d}: the command held over this period."""
+        if not self.delay:
+            return u
+        self.queue.append(u)
+        return self.queue.popleft()
+
+    def told(self, u_due: FloatArray) -> None:
+        """What the estimator will be told acted over this period."""
+        u = float(u_due[0, 0])
+        self.believed = (self._believes(u) if self._believes is not None
+                         else min(max(u, self.lower), self.upper))
+
+
+def run_tick(k: int, tick: Tick, backend: Backend, *,
+             check_sensors: Callable[[int, FloatArray], str | None] | None = None,
+             stages: dict[str, FloatArray] | None = None) -> Decision:
+    """One control period: sense, estimate, control, hold, actuate (this module's docstring).
+
+    ``check_sensors`` may stop the tick after sensing (the runtime's sensor timeout: the motors
+    are not driven then); ``stages`` receives each stage's duration (s) at index k."""
+    s0 = time.perf_counter() if stages is not None else 0.0
+    y = np.asarray(backend.sense(k), dtype=np.float64)
+    s1 = time.perf_counter() if stages is not None else 0.0
+    empty = np.zeros((tick.B, 1))
+    if check_sensors is not None:
+        why = check_sensors(k, y)
+        if why is not None:
+            return Decision(y, np.full((tick.B, 4), np.nan), empty, empty, empty, stop=why,
+                            stopped_in="sense")
+    x_hat, why = tick.estimate(k, y)
+    s2 = time.perf_counter() if stages is not None else 0.0
+    if why is not None:
+        return Decision(y, x_hat, empty, empty, empty, stop=why, stopped_in="estimate")
+    voltage = backend.battery_voltage()
+    u, bad = tick.control(k, x_hat, voltage)
+    s3 = time.perf_counter() if stages is not None else 0.0
+    if bad is not None and tick.B == 1:
+        return Decision(y, x_hat, np.full((1, 1), np.nan), empty, empty, voltage, bad=bad,
+                        stop=f"the controller commanded a non-finite force at t = "
+                             f"{k * tick.dt:.6g} s; it was not applied, and the run stopped "
+                             "there", stopped_in="control")
+    due = tick.hold(u)
+    applied = np.asarray(backend.actuate(k, due), dtype=np.float64)
+    tick.told(due)
+    if stages is not None:
+        s4 = time.perf_counter()
+        for name, value in zip(STAGES, (s1 - s0, s2 - s1, s3 - s2, s4 - s3), strict=True):
+            stages[name][k] = value
+    return Decision(y, x_hat, u, due, applied, voltage, bad=bad)

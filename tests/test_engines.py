@@ -1,0 +1,104 @@
+"""The engines: ``engine="python"`` is the reference tick, ``"compiled"`` the compiled loops;
+``"auto"`` takes the compiled one where it covers the run and says why not where it does not.
+Every covered combination is equal to the reference bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from upright import (
+    MPU6050,
+    PID,
+    ConstantForce,
+    ExtendedKalmanFilter,
+    ParameterError,
+    Push,
+    Robot,
+    RobotFilterModel,
+    Saturation,
+    SensorSuite,
+    StateFeedback,
+    WheelEncoder,
+    lqr,
+    noise_covariances,
+    simulate,
+)
+
+ROBOT = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
+K = lqr(ROBOT.linearize(), [1, 1, 10, 1], 1).K
+SUITE = SensorSuite(imu=MPU6050(height=0.1), encoder=WheelEncoder(1000, 1.0, 0.04))
+Q, R = noise_covariances(SUITE, ROBOT, rate=200.0)
+ARRAYS = ("t", "x", "u", "x_hat", "u_cmd", "u_held", "y")
+
+
+def ekf(channels: tuple[str, ...] = SUITE.channels) -> ExtendedKalmanFilter:
+    n = len(channels)
+    return ExtendedKalmanFilter(RobotFilterModel(ROBOT, SUITE), Q, R[:n, :n], channels=channels)
+
+
+def run(engine: str, sensed: bool, record: str = "substeps"):  # type: ignore[no-untyped-def]
+    kwargs = dict(x0=[0.05, 0, 0.1, 0], duration=3.0, actuator=Saturation(4.0), seed=5,
+                  disturbances=[Push(time=1.0, impulse=0.3), ConstantForce(2.0, 2.5, 0.5)],
+                  engine=engine, record=record)
+    if sensed:
+        kwargs.update(sensors=SUITE, estimator=ekf())
+    return simulate(ROBOT, StateFeedback(K), **kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("sensed", [False, True])
+@pytest.mark.parametrize("record", ["substeps", "ticks"])
+def test_compiled_equals_the_python_reference_bit_for_bit(sensed: bool, record: str) -> None:
+    compiled, python = run("compiled", sensed, record), run("python", sensed, record)
+    assert compiled.meta["engine"] == "compiled" and python.meta["engine"] == "python"
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(python, name), name)
+    if sensed:
+        for name in ("z", "P_diag", "nis", "x_true", "gyro_bias_true"):
+            np.testing.assert_array_equal(compiled.diagnostics[name],
+                                          python.diagnostics[name], name)
+
+
+def test_auto_takes_the_compiled_engine_where_it_can_and_says_why_not() -> None:
+    assert run("auto", True).meta["engine"] == "compiled"
+    pid = simulate(ROBOT, PID(30.0, 20.0, 2.5), x0=[0, 0, 0.1, 0], duration=1.0)
+    assert pid.meta["engine"] == "python"
+    assert pid.meta["engine_reason"] == "the controller is a PID, not StateFeedback"
+    with pytest.raises(ParameterError, match=r"^engine = 'compiled': .*PID, not StateFeedback"):
+        simulate(ROBOT, PID(30.0), x0=[0, 0, 0.1, 0], duration=1.0, engine="compiled")
+    with pytest.raises(ParameterError, match="^engine = 'fast'"):
+        simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0,
+                 engine="fast")  # type: ignore[arg-type]
+
+
+def test_an_ekf_whose_channels_are_not_the_sensors_never_enters_compiled_code() -> None:
+    """It used to corrupt memory in the compiled loop; now the compiled engine refuses it and
+    the reference tick names the mismatch."""
+    wrong = ekf(("accel_fwd", "accel_up", "gyro"))  # the suite has an encoder too
+    with pytest.raises(ParameterError, match="engine = 'compiled': .*channels"):
+        simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0, sensors=SUITE,
+                 estimator=wrong, engine="compiled")
+    with pytest.raises(ParameterError, match=r"^y = \(4,\): expected float64 values, one per"):
+        simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0, sensors=SUITE,
+                 estimator=wrong)
+
+
+def test_the_config_and_the_cli_pass_the_engine_through(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from upright.app.cli import main
+    from upright.config import load_config
+
+    path = tmp_path / "robot.toml"
+    assert main(["init", str(path)]) == 0
+    config = load_config(path)
+    assert config.run("lqr", engine="python").meta["engine"] == "python"
+    assert config.run("lqr").meta["engine"] == "compiled"
+    capsys.readouterr()
+    assert main(["simulate", str(path), "--engine", "python", "--json", "--out",
+                 str(tmp_path / "py")]) == 0
+    assert json.loads(capsys.readouterr().out)["engine"] == "python"
+    assert main(["simulate", str(path), "--controller", "pid", "--engine", "compiled",
+                 "--out", str(tmp_path / "pid")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "engine = 'compiled'" in err[0] and "PID" in err[0]
