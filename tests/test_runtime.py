@@ -42,8 +42,9 @@ HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {
 
 
 @pytest.mark.parametrize(("setup", "controller"), [(SEED, "lqr"), (SEED, "pid"),
-                                                   (HOBBY, "lqr")],
-                         ids=["seed-lqr-ekf", "seed-pid-ekf", "hobby-pwm-safety-motors"])
+                                                   (HOBBY, "lqr"), ({}, "lqr"), ({}, "cascade")],
+                         ids=["seed-lqr-ekf", "seed-pid-ekf", "hobby-pwm-safety-motors",
+                              "seed-lqr-no-sensors", "seed-cascade-no-sensors"])
 def test_on_a_virtual_clock_the_runtime_is_the_simulator(setup: dict[str, Any],
                                                          controller: str,
                                                          tmp_path: Path) -> None:
@@ -53,12 +54,14 @@ def test_on_a_virtual_clock_the_runtime_is_the_simulator(setup: dict[str, Any],
     run = runtime.run(config.scenario.duration)
     assert run.reason == f"ran the full {config.scenario.duration:g} s"
     assert run.ticks == reference.tk.size
+    truth = reference.diagnostics["x_true"] if setup else reference.x_hat  # x̂ = x unsensed
     for name, ours, theirs in (("x_hat", run.x_hat, reference.x_hat),
                                ("u_cmd", run.u_cmd, reference.u_cmd),
                                ("u_applied", run.u_applied, reference.u_held),
-                               ("x_true", run.x_true, reference.diagnostics["x_true"])):
-        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9, err_msg=name)
-    np.testing.assert_allclose(run.y, reference.y, rtol=0, atol=1e-9, equal_nan=True)
+                               ("x_true", run.x_true, truth)):
+        np.testing.assert_array_equal(ours, theirs, err_msg=name)  # the same tick: the same bits
+    if setup:
+        np.testing.assert_array_equal(run.y, reference.y)
     logged = read_log(tmp_path / "r.uplog")
     assert logged.complete and logged.rows == run.ticks
     np.testing.assert_array_equal(logged.columns("u_cmd"), run.u_cmd)

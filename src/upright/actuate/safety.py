@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
-from upright.interfaces import Bounds, Controller
+from upright.interfaces import BelievesInput, Bounds, Controller, ReadsBattery
 
 __all__ = ["Safety", "SafetyEvent"]
 
@@ -67,9 +67,8 @@ class Safety:
     def measure(self, battery_voltage: float) -> None:
         """A battery-voltage reading (V), passed on to a guarded PWM mapper."""
         self.battery_voltage = float(battery_voltage)
-        inner_measure = getattr(self.inner, "measure", None)
-        if inner_measure is not None:
-            inner_measure(battery_voltage)
+        if isinstance(self.inner, ReadsBattery):
+            self.inner.measure(battery_voltage)
 
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
         """The inner command, or zero while tripped."""
@@ -107,5 +106,6 @@ class Safety:
         """What the guarded mapper expects (zero while tripped)."""
         if self.tripped:
             return 0.0
-        expected = getattr(self.inner, "expected_input", None)
-        return float(expected(duty)) if expected is not None else float(duty)
+        if isinstance(self.inner, BelievesInput):
+            return float(self.inner.expected_input(duty))
+        return float(duty)

@@ -95,7 +95,7 @@ class DesignReport:
         reach = self.analysis.controllability
         return {
             "robot": self.robot.parameters,
-            "p": getattr(self.robot, "p", None),
+            "p": self.robot.p if isinstance(self.robot, Robot) else None,
             "A": self.model.A.tolist(),
             "B": self.model.B.tolist(),
             "open_loop": {

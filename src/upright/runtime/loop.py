@@ -234,10 +234,11 @@ class Runtime:
     def _warm_up(self, bounds: Any, ny: int) -> None:
         """One step of the estimator and the controller before the clock starts (compiled
         code compiles on its first call); both are reset afterwards."""
-        self.estimator.reset(self.x0.copy())
-        nominal = np.zeros(ny)
-        nominal[1] = 9.81  # at rest upright: a_up = g
-        self.estimator.step(nominal, 0.0, self.dt)
+        if self.estimator is not None:
+            self.estimator.reset(self.x0.copy())
+            nominal = np.zeros(ny)
+            nominal[1] = 9.81  # at rest upright: a_up = g
+            self.estimator.step(nominal, 0.0, self.dt)
         self.controller.step(self.x0[np.newaxis], self.dt, bounds)
 
 

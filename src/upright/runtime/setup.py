@@ -8,6 +8,7 @@ from typing import Any
 
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
+from upright.interfaces import Estimator
 from upright.plants.disturbances import describe
 from upright.runtime.clock import Clock, RealClock, VirtualClock
 from upright.runtime.hal import Backend, HardwareBackend
@@ -32,21 +33,21 @@ def runtime_rate(config: DesignConfig) -> float:
 
 def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual: bool = False,
                       log: str | Path | None = None, estimator: str | None = None) -> Runtime:
-    """The config's scenario, through the runtime, on a simulated robot (its ``[sensors]``,
-    or an MPU-6050 and an encoder)."""
+    """The config's scenario, through the runtime, on a simulated robot: its ``[sensors]``
+    and estimator, or without them the true state (what ``upright simulate`` runs)."""
     scenario, tables = config.scenario, config.tables
     assert scenario is not None and tables is not None
     rate = runtime_rate(config)
-    suite = config.sensors(default=True)
-    assert suite is not None
+    suite = config.sensors()  # none: the true state is measured, as by `upright simulate`
     backend = SimulatedBackend(config.robot, suite, x0=scenario.x0, rate=rate,
                                duration=scenario.duration, substeps=scenario.substeps,
                                actuator=config.actuator, disturbances=scenario.disturbances,
                                seed=config.seed, tilt_limit=config.tilt_limit)
     clock: Clock = VirtualClock() if virtual else RealClock(tables.runtime.spin)
     kind = estimator or tables.estimator.kind
-    return _runtime(config, backend, config.estimator(kind, suite, rate), controller, clock,
-                    log, rate=rate, x0=list(scenario.x0),
+    return _runtime(config, backend,
+                    None if suite is None else config.estimator(kind, suite, rate), controller,
+                    clock, log, rate=rate, x0=list(scenario.x0),
                     label=f"{controller} (runtime, simulated)")
 
 
@@ -69,7 +70,8 @@ def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
                     label=f"{controller} (robot)")
 
 
-def _runtime(config: DesignConfig, backend: Backend, estimator: Any, controller: str,
+def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None,
+             controller: str,
              clock: Clock, log: str | Path | None, *, rate: float, x0: list[float],
              label: str) -> Runtime:
     assert config.scenario is not None and config.tables is not None

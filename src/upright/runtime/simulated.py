@@ -29,16 +29,17 @@ class SimulatedBackend(SimulatedPlant):
     """A simulated robot that the runtime senses and drives tick by tick: the simulator's own
     plant side (:class:`~upright.sim.plant.SimulatedPlant`), for one robot.
 
-    Parameters are those of :func:`upright.simulate` (``sensors`` is required: the runtime
-    estimates from measurements, as on a robot); ``duration`` bounds the disturbance tables.
+    Parameters are those of :func:`upright.simulate` (``sensors`` None: the true state is
+    measured, and the runtime runs without an estimator); ``duration`` bounds the disturbance
+    tables.
     """
 
-    def __init__(self, robot: Plant, sensors: SensorSuite, *, x0: ArrayLike, rate: float,
+    def __init__(self, robot: Plant, sensors: SensorSuite | None, *, x0: ArrayLike, rate: float,
                  duration: float, substeps: int = 10, actuator: Actuator | None = None,
                  disturbances: Sequence[Disturbance] = (), seed: int | None = None,
                  tilt_limit: float | None = math.pi / 2) -> None:
-        if not isinstance(sensors, SensorSuite):
-            raise ParameterError("sensors", sensors, "a SensorSuite")
+        if sensors is not None and not isinstance(sensors, SensorSuite):
+            raise ParameterError("sensors", sensors, "a SensorSuite (or None: the true state)")
         self.robot = robot
         self.x0 = _x0(x0, batch=False)
         self.rate = positive("rate", rate, "Hz")
@@ -47,7 +48,8 @@ class SimulatedBackend(SimulatedPlant):
         for d in disturbances:
             _check_disturbance(d, duration, 1)
         floor = math.inf if tilt_limit is None else positive("tilt_limit", tilt_limit, "rad")
-        sensors.check_rate(self.rate)
+        if sensors is not None:
+            sensors.check_rate(self.rate)
         super().__init__([robot], self.x0[None], dt=1.0 / self.rate, substeps=substeps,
                          floor=floor, actuator=Ideal() if actuator is None else actuator,
                          disturbances=disturbances, sensors=sensors, seed=seed)

@@ -471,7 +471,7 @@ def _plants(robots: Plant | Sequence[Plant], B: int) -> list[Plant]:
     if len(plants) != B:
         raise ParameterError("robots", f"{len(plants)} robots", f"one robot or {B} (one per x0)")
     kinds = {type(plant) for plant in plants}
-    if len(kinds) != 1 or not hasattr(plants[0], "kernel_params"):
+    if len(kinds) != 1 or not isinstance(plants[0], Plant):
         raise ParameterError("robots", robots, "plants of one type (e.g. Robot)")
     return plants
 
@@ -491,6 +491,7 @@ def _check_disturbance(d: Disturbance, duration: float, B: int) -> None:
     if d.start >= duration:
         raise ParameterError(f"{type(d).__name__}.start" if not isinstance(d, Push)
                              else "Push.time", d.start, f"a time before the end ({duration} s)")
-    for value in (getattr(d, name) for name in ("impulse", "force", "torque") if hasattr(d, name)):
-        if np.ndim(value) == 1 and np.shape(value) != (B,):
-            raise ParameterError(type(d).__name__, np.shape(value), f"a number or shape ({B},)")
+    value = (d.impulse if isinstance(d, Push) else d.force if isinstance(d, ConstantForce)
+             else d.torque)
+    if np.ndim(value) == 1 and np.shape(value) != (B,):
+        raise ParameterError(type(d).__name__, np.shape(value), f"a number or shape ({B},)")
