@@ -10,6 +10,7 @@ import pytest
 from upright import (
     MPU6050,
     PID,
+    CascadePID,
     ConstantForce,
     ExtendedKalmanFilter,
     ParameterError,
@@ -37,19 +38,35 @@ def ekf(channels: tuple[str, ...] = SUITE.channels) -> ExtendedKalmanFilter:
     return ExtendedKalmanFilter(RobotFilterModel(ROBOT, SUITE), Q, R[:n, :n], channels=channels)
 
 
-def run(engine: str, sensed: bool, record: str = "substeps"):  # type: ignore[no-untyped-def]
+CONTROLLERS = {
+    "lqr": lambda: StateFeedback(K),
+    "pid-clamping": lambda: PID(30.0, 20.0, 2.5, output_limits=(-3.0, 3.0)),
+    "pid-back-calculation": lambda: PID(30.0, 40.0, 2.5, anti_windup="back-calculation",
+                                        integral_limits=(-1.0, 1.0)),
+    "pid-measured-rate": lambda: PID(30.0, 5.0, 2.5, derivative="measured",
+                                     anti_windup="none", setpoint=0.01),
+    "cascade": lambda: CascadePID.from_state_feedback(K, max_tilt=0.15),
+    "cascade-slow-outer": lambda: CascadePID(PID(25.0, 10.0, 2.0), PID(0.1, 0.0, 0.2,
+                                             state_index=1, rate_index=1), outer_every=4),
+}
+
+
+def run(engine: str, sensed: bool, record: str = "substeps", controller: str = "lqr"):  # type: ignore[no-untyped-def]
     kwargs = dict(x0=[0.05, 0, 0.1, 0], duration=3.0, actuator=Saturation(4.0), seed=5,
                   disturbances=[Push(time=1.0, impulse=0.3), ConstantForce(2.0, 2.5, 0.5)],
-                  engine=engine, record=record)
+                  engine=engine, record=record, delay_ticks=1 if controller == "lqr" else 0)
     if sensed:
         kwargs.update(sensors=SUITE, estimator=ekf())
-    return simulate(ROBOT, StateFeedback(K), **kwargs)  # type: ignore[arg-type]
+    return simulate(ROBOT, CONTROLLERS[controller](), **kwargs)  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
 @pytest.mark.parametrize("sensed", [False, True])
 @pytest.mark.parametrize("record", ["substeps", "ticks"])
-def test_compiled_equals_the_python_reference_bit_for_bit(sensed: bool, record: str) -> None:
-    compiled, python = run("compiled", sensed, record), run("python", sensed, record)
+def test_compiled_equals_the_python_reference_bit_for_bit(sensed: bool, record: str,
+                                                          controller: str) -> None:
+    compiled = run("compiled", sensed, record, controller)
+    python = run("python", sensed, record, controller)
     assert compiled.meta["engine"] == "compiled" and python.meta["engine"] == "python"
     for name in ARRAYS:
         np.testing.assert_array_equal(getattr(compiled, name), getattr(python, name), name)
@@ -61,11 +78,17 @@ def test_compiled_equals_the_python_reference_bit_for_bit(sensed: bool, record: 
 
 def test_auto_takes_the_compiled_engine_where_it_can_and_says_why_not() -> None:
     assert run("auto", True).meta["engine"] == "compiled"
-    pid = simulate(ROBOT, PID(30.0, 20.0, 2.5), x0=[0, 0, 0.1, 0], duration=1.0)
-    assert pid.meta["engine"] == "python"
-    assert pid.meta["engine_reason"] == "the controller is a PID, not StateFeedback"
-    with pytest.raises(ParameterError, match=r"^engine = 'compiled': .*PID, not StateFeedback"):
-        simulate(ROBOT, PID(30.0), x0=[0, 0, 0.1, 0], duration=1.0, engine="compiled")
+    assert run("auto", False, controller="cascade").meta["engine"] == "compiled"
+
+    class Mine(PID):
+        """A user's block: the reference tick runs it."""
+
+    mine = simulate(ROBOT, Mine(30.0, 20.0, 2.5), x0=[0, 0, 0.1, 0], duration=1.0)
+    assert mine.meta["engine"] == "python"
+    assert mine.meta["engine_reason"] == ("the controller is a Mine, not StateFeedback, PID "
+                                          "or CascadePID")
+    with pytest.raises(ParameterError, match=r"^engine = 'compiled': .*a Mine, not"):
+        simulate(ROBOT, Mine(30.0), x0=[0, 0, 0.1, 0], duration=1.0, engine="compiled")
     with pytest.raises(ParameterError, match="^engine = 'fast'"):
         simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0,
                  engine="fast")  # type: ignore[arg-type]
@@ -98,7 +121,24 @@ def test_the_config_and_the_cli_pass_the_engine_through(tmp_path, capsys) -> Non
     assert main(["simulate", str(path), "--engine", "python", "--json", "--out",
                  str(tmp_path / "py")]) == 0
     assert json.loads(capsys.readouterr().out)["engine"] == "python"
-    assert main(["simulate", str(path), "--controller", "pid", "--engine", "compiled",
-                 "--out", str(tmp_path / "pid")]) == 2
+    hobby = tmp_path / "hobby.toml"
+    assert main(["init", "--robot", "hobby", str(hobby)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", str(hobby), "--engine", "compiled", "--out",
+                 str(tmp_path / "hobby")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "engine = 'compiled'" in err[0] and "PID" in err[0]
+    assert len(err) == 1 and "engine = 'compiled'" in err[0] and "a Safety, not" in err[0]
+
+
+def test_a_batch_of_pid_robots_runs_compiled_and_equals_the_reference() -> None:
+    from upright import simulate_batch
+
+    X0 = np.array([[0, 0, 0.1, 0], [0.1, 0, -0.05, 0.2], [0, 0, 0.6, 0]])
+    runs = {engine: simulate_batch(ROBOT, PID(30.0, 20.0, 2.5, output_limits=(-4.0, 4.0)),
+                                   x0=X0, duration=2.0, engine=engine)
+            for engine in ("compiled", "python")}
+    assert runs["compiled"].meta["engine"] == "compiled"
+    for name in ("x", "u", "x_hat", "u_cmd"):
+        np.testing.assert_array_equal(getattr(runs["compiled"], name),
+                                      getattr(runs["python"], name), name)
+    assert list(runs["compiled"].fell) == list(runs["python"].fell)

@@ -44,7 +44,8 @@ from upright.sim import _compiled
 from upright.config import load_config
 config = load_config({path!r})
 for name in ("lqr", "pid"):
-    config.run(name)
+    config.run(name)  # the compiled engine
+config.run("cascade", engine="python")  # the reference tick's compiled pieces
 stats = {{}}
 for module in (_ekf, _compiled, integrate, _kf, _kernels):
     for key, value in vars(module).items():
@@ -65,8 +66,9 @@ def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no
     _fresh(code)  # the first process may compile (a cold cache), and writes the cache
     stats = json.loads(_fresh(code))
     used = {name for name, (hits, misses) in stats.items() if hits or misses}
-    assert "upright.sim._compiled.stack_run" in used and "upright.estimate._ekf.ekf_step" in used
-    assert "upright.plants.integrate.advance" in used  # the PID runs through the per-tick loop
+    assert {"upright.sim._compiled.stack_run", "upright.estimate._ekf.ekf_step",
+            "upright.plants.integrate.advance", "upright.sense._kernels.sample_imu_encoder"
+            } <= used
     compiled = {name: misses for name, (hits, misses) in stats.items() if misses}
     assert compiled == {}
 

@@ -11,3 +11,5 @@ ENC_NONE, ENC_MOTOR, ENC_RAIL = 0, 1, 2
 """Encoder kinds: none, on a motor shaft (x/r + θ), on a rail (x)."""
 ROBOT_MODEL, LINEAR_MODEL = 0, 1
 """Kinds of the EKF's model: the nonlinear robot with its sensors; z' = Ad z + Bd u."""
+STATE_FEEDBACK, PID_LAW, CASCADE_LAW = 0, 1, 2
+"""Controller kinds of the compiled engine: u = offset − Kx, a PID, a cascade of two PIDs."""

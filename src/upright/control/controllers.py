@@ -17,7 +17,8 @@ from upright._checks import FloatArray, finite_array, nonnegative, positive, rea
 from upright.errors import ParameterError
 from upright.interfaces import Bounds
 
-__all__ = ["PID", "CascadePID", "StateFeedback"]
+__all__ = ["PID", "PID_PARAMS", "PID_STATE", "CascadePID", "StateFeedback", "cascade_update",
+           "pid_update"]
 
 AntiWindup = Literal["clamping", "back-calculation", "none"]
 Derivative = Literal["filtered", "measured"]
@@ -69,8 +70,9 @@ class StateFeedback:
     def reset(self) -> None:
         """State feedback has no run state."""
 
-    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
-        """u = u_eq − K (x̂ − x_ref)."""
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: FloatArray | None = None) -> FloatArray:
+        """u = u_eq − K (x̂ − x_ref); ``r``, when given, is x_ref for this tick."""
         if self.dt is not None and abs(dt - self.dt) > 1e-12 * self.dt:
             raise ParameterError("dt", dt, f"the period the gain was designed for, {self.dt} s")
         # Σ_n x̂_n K_n summed in order n = 0, 1, …: the compiled loops sum the same way, so that
@@ -79,14 +81,87 @@ class StateFeedback:
         acc = x_hat[..., 0:1] * KT[0]
         for n in range(1, KT.shape[0]):
             acc = acc + x_hat[..., n:n + 1] * KT[n]
-        u: FloatArray = self._offset - acc
+        offset = self._offset if r is None else self.u_eq + np.asarray(r) @ self._KT
+        u: FloatArray = offset - acc
         return u
+
+
+# -- the PID's arithmetic, once: plain float code that Python runs as it is and the compiled
+# engine compiles (numba), so that both give the same bits --------------------------------------
+PID_PARAMS = 14
+"""p = [kp, ki, kd, setpoint, state_index, rate_index, derivative (0 filtered, 1 measured), T_f,
+anti-windup (0 clamping, 1 back-calculation, 2 none), T_t, output lower, upper, integral lower,
+upper]."""
+PID_STATE = 12
+"""s = [I, y_prev, has_prev, rate, e, start pending, start output, P, D, v, I before, u]."""
+
+
+def pid_update(p: Any, s: Any, y: float, measured_rate: float, setpoint: float, dt: float,
+               lower: float, upper: float) -> float:
+    """One PID tick on floats (see :class:`PID`): the command, with the run state s updated.
+
+    ``measured_rate`` is used with the measured derivative; ``lower``/``upper`` are the
+    actuator's bounds (the PID's own output limits apply too)."""
+    e = setpoint - y
+    if p[6] == 1.0:
+        rate = measured_rate
+    elif s[2] == 0.0:
+        rate = 0.0
+    else:
+        T_f = p[7]
+        alpha = T_f / (T_f + dt)
+        rate = alpha * s[3] + (1.0 - alpha) * (y - s[1]) / dt
+    P = p[0] * e
+    D = -p[2] * rate
+    if s[5] != 0.0:  # a bumpless start: the integrator takes what makes the output s[6]
+        s[0] = s[6] - P - D
+        s[5] = 0.0
+    I = s[0]
+    v = P + I + D
+    # limits as conditionals (the same choice in Python and compiled, ties included)
+    lo = lower if lower > p[10] else p[10]
+    hi = upper if upper < p[11] else p[11]
+    u = lo if lo > v else v
+    u = hi if hi < u else u
+    ki = p[1]
+    if ki != 0.0:
+        if p[8] == 0.0:  # clamping: no integration while saturated and pushing further
+            increment = 0.0 if (u != v and e * (v - u) > 0.0) else ki * e * dt
+        elif p[8] == 1.0:  # back-calculation
+            increment = dt * (ki * e + (u - v) / p[9])
+        else:
+            increment = ki * e * dt
+        integral = I + increment
+        integral = p[12] if p[12] > integral else integral
+        s[0] = p[13] if p[13] < integral else integral
+    s[1] = y
+    s[2] = 1.0
+    s[3] = rate
+    s[4] = e
+    s[7] = P
+    s[8] = D
+    s[9] = v
+    s[10] = I
+    s[11] = u
+    return u
+
+
+def cascade_update(pi: Any, si: Any, po: Any, so: Any, cs: Any, x: Any, dt: float,
+                   lower: float, upper: float, max_tilt: float, every: int) -> float:
+    """One cascade tick on floats (see :class:`CascadePID`): the outer PID (every ``every``
+    ticks) sets the tilt reference cs[1] that the inner PID is given; cs[0] counts ticks."""
+    if int(cs[0]) % every == 0:
+        cs[1] = -pid_update(po, so, float(x[int(po[4])]), float(x[int(po[5])]), po[3],
+                            dt * every, -max_tilt, max_tilt)
+    cs[0] += 1.0
+    return pid_update(pi, si, float(x[int(pi[4])]), float(x[int(pi[5])]), cs[1], dt, lower,
+                      upper)
 
 
 class PID:
     r"""A discrete PID on one measured state (the tilt by default), as the seed describes it.
 
-    With e = setpoint − y (y = x̂[state_index]) the command is
+    With e = r − y (y = x̂[state_index], r the setpoint) the command is
 
         u = sat( k_p e + I + D ),   I ≈ k_i ∫ e dt,   D = −k_d ẏ_f
 
@@ -106,12 +181,15 @@ class PID:
       change gains mid-run while keeping the output continuous, and ``reset(output=u0)`` starts
       from a given output (bumpless transfer from manual).
 
+    The arithmetic is :func:`pid_update` on floats: :meth:`update` runs it on one scalar (as
+    fast as simple-pid), :meth:`step` on each robot of x̂, and the compiled engine compiles it.
+
     Parameters
     ----------
     kp, ki, kd : float
         Gains (≥ 0; the seed's robot needs positive gains: a forward lean needs a forward push).
     setpoint : float
-        The reference for y (run state: a cascade changes it every tick).
+        The reference for y when the loop gives none (``step``'s ``r``).
     state_index, rate_index : int
         Which entries of x̂ are y and ẏ (default tilt 2 and tilt rate 3).
     """
@@ -123,7 +201,7 @@ class PID:
                  anti_windup: AntiWindup = "clamping", tracking_time: float | None = None,
                  integral_limits: tuple[float, float] = (-math.inf, math.inf)) -> None:
         self.kp, self.ki, self.kd = _gains(kp, ki, kd)
-        self.setpoint = _finite("setpoint", setpoint)
+        self.setpoint = float(_finite("setpoint", setpoint))
         self.state_index = _index("state_index", state_index)
         self.rate_index = _index("rate_index", rate_index)
         if derivative not in ("filtered", "measured"):
@@ -143,16 +221,62 @@ class PID:
             self.tracking_time = self._default_tracking_time()
         self.reset()
 
+    def params(self) -> list[float]:
+        """p of :func:`pid_update` (:data:`PID_PARAMS` floats)."""
+        T_t = self.tracking_time if self.tracking_time is not None else 1.0
+        return [self.kp, self.ki, self.kd, self.setpoint, float(self.state_index),
+                float(self.rate_index), 1.0 if self.derivative == "measured" else 0.0,
+                self._filter_time(),
+                {"clamping": 0.0, "back-calculation": 1.0, "none": 2.0}[self.anti_windup],
+                T_t, *self.output_limits, *self.integral_limits]
+
     # -- run state ----------------------------------------------------------------------------
     def reset(self, output: float | None = None) -> None:
         """Clear the integrator and the derivative filter. With ``output``, the first step
         sets the integrator so that the output equals it (a bumpless start)."""
-        self.integral: Any = 0.0
-        self._y_prev: Any = None
-        self._rate: Any = 0.0
-        self._error: Any = 0.0
-        self._start = None if output is None else _finite("output", output)
-        self.last_terms: dict[str, Any] = {}
+        self._start = None if output is None else float(_finite("output", output))
+        self._p = self.params()
+        self._states: list[list[float]] = []
+
+    def initial_state(self) -> list[float]:
+        """s of :func:`pid_update` at the start of a run (:data:`PID_STATE` floats)."""
+        s = [0.0] * PID_STATE
+        if self._start is not None:
+            s[5], s[6] = 1.0, self._start
+        return s
+
+    def _state(self, B: int) -> list[list[float]]:
+        if len(self._states) != B:
+            self._states = [self.initial_state() for _ in range(B)]
+        return self._states
+
+    def _of(self, index: int) -> Any:
+        """Entry ``index`` of every robot's state: a float for one robot, else an array."""
+        states = self._states or [self.initial_state()]
+        if len(states) == 1:
+            return states[0][index]
+        return np.array([s[index] for s in states])
+
+    @property
+    def integral(self) -> Any:
+        """The integral term I (k_i already applied)."""
+        return self._of(0)
+
+    @property
+    def _error(self) -> Any:
+        return self._of(4)
+
+    @property
+    def _rate(self) -> Any:
+        return self._of(3)
+
+    @property
+    def last_terms(self) -> dict[str, Any]:
+        """The last step's P, I, D, unsaturated v and command u (empty before a step)."""
+        if not self._states or self._states[0][2] == 0.0:
+            return {}
+        return {"P": self._of(7), "I": self._of(10), "D": self._of(8), "v": self._of(9),
+                "u": self._of(11)}
 
     def retune(self, kp: float | None = None, ki: float | None = None,
                kd: float | None = None) -> None:
@@ -160,52 +284,44 @@ class PID:
         proportional and derivative terms at the last measurement."""
         new = _gains(self.kp if kp is None else kp, self.ki if ki is None else ki,
                      self.kd if kd is None else kd)
-        before = self.kp * self._error - self.kd * self._rate
+        for s in self._states:
+            before = self.kp * s[4] - self.kd * s[3]
+            after = new[0] * s[4] - new[2] * s[3]
+            s[0] = s[0] + (before - after)
         self.kp, self.ki, self.kd = new
-        after = self.kp * self._error - self.kd * self._rate
-        self.integral = self.integral + (before - after)
         if self.anti_windup == "back-calculation" and self.ki > 0:
             self.tracking_time = self._default_tracking_time()
+        self._p = self.params()
 
     # -- the control law ----------------------------------------------------------------------
-    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
-        """One tick: the command for x̂_k, shape (..., 1)."""
-        y = x_hat[..., self.state_index]
-        e = self.setpoint - y
-        if self.derivative == "measured":
-            rate = x_hat[..., self.rate_index]
-        elif self._y_prev is None:
-            rate = np.zeros_like(y)
-        else:
-            T_f = self._filter_time()
-            alpha = T_f / (T_f + dt)
-            rate = alpha * self._rate + (1.0 - alpha) * (y - self._y_prev) / dt
-        P = self.kp * e
-        D = -self.kd * rate
-        if self._start is not None:
-            self.integral = self._start - P - D + np.zeros_like(y)
-            self._start = None
-        v = P + self.integral + D
-        lower = np.maximum(self.output_limits[0], bounds.lower[..., 0])
-        upper = np.minimum(self.output_limits[1], bounds.upper[..., 0])
-        u = np.clip(v, lower, upper)
-        self.last_terms = {"P": P, "I": self.integral, "D": D, "v": v, "u": u}
-        self._integrate(e, v, u, dt)
-        self._y_prev, self._rate, self._error = y, rate, e
-        return np.asarray(u, dtype=np.float64)[..., np.newaxis]
+    def update(self, y: float, dt: float, lower: float = -math.inf, upper: float = math.inf,
+               *, rate: float = 0.0, setpoint: float | None = None) -> float:
+        """One tick on a scalar measurement y (``rate``: ẏ for the measured derivative): the
+        command. The first robot's state, as :meth:`step` with one robot."""
+        states = self._states or self._state(1)
+        return pid_update(self._p, states[0], y, rate,
+                          self.setpoint if setpoint is None else setpoint, dt, lower, upper)
 
-    def _integrate(self, e: Any, v: Any, u: Any, dt: float) -> None:
-        if self.ki == 0.0:
-            return
-        if self.anti_windup == "clamping":
-            pushing_further = (u != v) & (e * (v - u) > 0)
-            increment = np.where(pushing_further, 0.0, self.ki * e * dt)
-        elif self.anti_windup == "back-calculation":
-            assert self.tracking_time is not None
-            increment = dt * (self.ki * e + (u - v) / self.tracking_time)
-        else:
-            increment = self.ki * e * dt
-        self.integral = np.clip(self.integral + increment, *self.integral_limits)
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: FloatArray | None = None) -> FloatArray:
+        """One tick: the command for x̂_k (shape (..., 4)), shape (..., 1). ``r``, the
+        reference state (shape (4,) or (..., 4)), sets the setpoint of y, r[state_index]."""
+        X = np.asarray(x_hat, dtype=np.float64)
+        rows = X.reshape(-1, X.shape[-1])
+        B = rows.shape[0]
+        states = self._state(B)
+        p, i, j = self._p, self.state_index, self.rate_index
+        lower = np.broadcast_to(np.asarray(bounds.lower, dtype=np.float64)[..., 0], (B,))
+        upper = np.broadcast_to(np.asarray(bounds.upper, dtype=np.float64)[..., 0], (B,))
+        ref = (None if r is None
+               else np.broadcast_to(np.asarray(r, dtype=np.float64)[..., i], (B,)))
+        u = np.empty(B)
+        for b in range(B):
+            row = rows[b]
+            u[b] = pid_update(p, states[b], float(row[i]), float(row[j]),
+                              self.setpoint if ref is None else float(ref[b]), dt,
+                              float(lower[b]), float(upper[b]))
+        return u.reshape(*X.shape[:-1], 1)
 
     def _filter_time(self) -> float:
         if self.derivative_filter is not None:
@@ -227,7 +343,8 @@ class CascadePID:
     towards −x (θ > 0), so the tilt reference is θ_ref = −outer(e_base), and positive outer
     gains are stabilising. The outer output is limited to ±``max_tilt`` (rad), with the outer
     PID's own anti-windup; it runs every ``outer_every`` ticks (e.g. 8 at 200 Hz is the 40 ms of
-    the Elegoo Tumbller).
+    the Elegoo Tumbller). The tilt reference is the inner PID's reference input r, not an
+    attribute written into it (:func:`cascade_update`).
     """
 
     def __init__(self, inner: PID, outer: PID, *, max_tilt: float = 0.2,
@@ -263,17 +380,37 @@ class CascadePID:
         """Reset both loops."""
         self.inner.reset()
         self.outer.reset()
-        self._tick = 0
-        self.tilt_reference: Any = 0.0
+        self._ticks: list[list[float]] = []
 
-    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
-        """Outer loop (every ``outer_every`` ticks), then the inner loop."""
-        if self._tick % self.outer_every == 0:
-            lean = Bounds(lower=np.array([-self.max_tilt]), upper=np.array([self.max_tilt]))
-            self.tilt_reference = -self.outer.step(x_hat, dt * self.outer_every, lean)[..., 0]
-        self._tick += 1
-        self.inner.setpoint = self.tilt_reference
-        return self.inner.step(x_hat, dt, bounds)
+    def initial_state(self) -> list[float]:
+        """cs of :func:`cascade_update` at the start of a run: [ticks, tilt reference]."""
+        return [0.0, 0.0]
+
+    @property
+    def tilt_reference(self) -> Any:
+        """The tilt the outer loop last commanded (rad)."""
+        if len(self._ticks) == 1:
+            return self._ticks[0][1]
+        return np.array([c[1] for c in self._ticks]) if self._ticks else 0.0
+
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: FloatArray | None = None) -> FloatArray:
+        """Outer loop (every ``outer_every`` ticks), then the inner loop, for each robot."""
+        X = np.asarray(x_hat, dtype=np.float64)
+        rows = X.reshape(-1, X.shape[-1])
+        B = rows.shape[0]
+        inner_states, outer_states = self.inner._state(B), self.outer._state(B)
+        if len(self._ticks) != B:
+            self._ticks = [self.initial_state() for _ in range(B)]
+        lower = np.broadcast_to(np.asarray(bounds.lower, dtype=np.float64)[..., 0], (B,))
+        upper = np.broadcast_to(np.asarray(bounds.upper, dtype=np.float64)[..., 0], (B,))
+        u = np.empty(B)
+        for b in range(B):
+            u[b] = cascade_update(self.inner._p, inner_states[b], self.outer._p,
+                                  outer_states[b], self._ticks[b], rows[b], dt,
+                                  float(lower[b]), float(upper[b]), self.max_tilt,
+                                  self.outer_every)
+        return u.reshape(*X.shape[:-1], 1)
 
 
 def _gains(kp: float, ki: float, kd: float) -> tuple[float, float, float]:

@@ -33,9 +33,8 @@ from upright.plants.robot import cartpole_accel, cartpole_jacobian
 from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
 
 __all__ = ["CARTPOLE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED", "advance",
-           "advance_parallel", "drive_input", "feedback", "feedback_parallel",
-           "flush_subnormal", "generalised_forces", "plant_accel", "plant_jacobian",
-           "substeps"]
+           "advance_parallel", "drive_input", "flush_subnormal", "generalised_forces",
+           "plant_accel", "plant_jacobian", "substeps"]
 
 _motor_torque = numba.njit(cache=True)(motor_torque)
 _cartpole_accel = numba.njit(cache=True)(cartpole_accel)
@@ -177,73 +176,6 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
     """:func:`advance` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
         _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
-
-
-@numba.njit(cache=True)
-def _feedback_one(pk: int, dk: int, P: Any, X: Any, K: Any, offset: float, lo: float,
-                  hi: float, N: int, S: int, h: float, floor: float, delay: int, alive: Any,
-                  status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-                  ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
-    keep_ticks = xhat_rec.shape[1] > 0
-    record = rec.shape[1] > 1
-    queue = np.zeros(delay + 1)
-    s = X[i]
-    for k in range(N):
-        acc = 0.0  # the sum in StateFeedback.step's order
-        for n in range(4):
-            acc += s[n] * K[n]
-        u = offset - acc
-        if not math.isfinite(u):
-            alive[i] = False
-            status[i] = NONFINITE
-            event[i] = -1 - k
-            break
-        queue[k % (delay + 1)] = u
-        held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0  # u_{k−delay}
-        applied = min(max(held, lo), hi)
-        if keep_ticks:
-            for n in range(4):
-                xhat_rec[i, k, n] = s[n]
-            ucmd_rec[i, k, 0] = u
-            uheld_rec[i, k, 0] = applied
-        if record:
-            for g in range(k * S, (k + 1) * S):
-                u_rec[i, g, 0] = applied
-        code, g = substeps(pk, dk, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
-                           rec, q)
-        if k % 1000 == 999:  # subnormal floats slow everything (DESIGN.md)
-            for n in range(4):
-                if abs(s[n]) < 1e-300:
-                    s[n] = 0.0
-        if code != OK:
-            alive[i] = False
-            status[i] = code
-            event[i] = g
-            break
-
-
-@numba.njit(cache=True, nogil=True)
-def feedback(pk: int, dk: int, P: Any, X: Any, K: Any, offset: float, lo: float, hi: float,
-             N: int, S: int, h: float, floor: float, delay: int, alive: Any, status: Any,
-             event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any,
-             uheld_rec: Any, q: Any) -> None:
-    """A whole run of each robot under u = offset − K x (offset = u_eq + K x_ref, as
-    StateFeedback computes it), clipped to [lo, hi], delayed by ``delay`` ticks: the same
-    steps as the Python loop, compiled."""
-    for i in range(X.shape[0]):
-        _feedback_one(pk, dk, P, X, K, offset, lo, hi, N, S, h, floor, delay, alive, status,
-                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def feedback_parallel(pk: int, dk: int, P: Any, X: Any, K: Any, offset: float, lo: float,
-                      hi: float, N: int, S: int, h: float, floor: float, delay: int,
-                      alive: Any, status: Any, event: Any, dist: Any, rec: Any, u_rec: Any,
-                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
-    """:func:`feedback` with the robots spread over the cores."""
-    for i in numba.prange(X.shape[0]):
-        _feedback_one(pk, dk, P, X, K, offset, lo, hi, N, S, h, floor, delay, alive, status,
-                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
 
 
 def flush_subnormal(X: np.ndarray) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
 
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError

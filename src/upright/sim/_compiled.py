@@ -13,28 +13,75 @@ tick). Tests hold it to the Python loop.
 from __future__ import annotations
 
 import math
+import types
 from typing import Any
 
 import numba
 import numpy as np
 
+from upright._codes import CASCADE_LAW, NONFINITE, OK, PID_LAW, STATE_FEEDBACK
+from upright.control import controllers
 from upright.estimate._ekf import ekf_step
-from upright.plants.integrate import (
-    NONFINITE,
-    OK,
-    drive_input,
-    generalised_forces,
-    plant_accel,
-    substeps,
-)
+from upright.plants.integrate import drive_input, generalised_forces, plant_accel, substeps
 from upright.sense._kernels import sample_imu_encoder
 
-__all__ = ["compiled_why_not", "run_fused_stack", "stack_run"]
+__all__ = ["compiled_why_not", "control_step", "controller_arrays", "feedback",
+           "feedback_parallel", "run_fused_stack", "stack_run"]
+
+
+def _jit_with(function: Any, **calls: Any) -> Any:
+    """``function`` compiled (cached on disk) with the plain functions it calls by these names
+    replaced by their compiled versions: the same source serves Python and the engine."""
+    copy = types.FunctionType(function.__code__, {**function.__globals__, **calls},
+                              function.__name__, function.__defaults__, function.__closure__)
+    copy.__qualname__ = function.__qualname__
+    copy.__module__ = function.__module__
+    return numba.njit(cache=True)(copy)
+
+
+_pid = numba.njit(cache=True)(controllers.pid_update)
+_cascade = _jit_with(controllers.cascade_update, pid_update=_pid)
+NP, NS = controllers.PID_PARAMS, controllers.PID_STATE
+
+
+@numba.njit(cache=True)
+def control_step(ck: int, cp: Any, cs: Any, x: Any, dt: float, lo: float, hi: float) -> float:
+    """u_k of controller kind ``ck`` (parameters cp, this robot's run state cs) at x̂ = x:
+    u = offset − Σ x_n K_n (in StateFeedback's order), or the PID's or the cascade's own
+    :func:`~upright.control.controllers.pid_update` arithmetic."""
+    if ck == PID_LAW:
+        u: float = _pid(cp, cs, x[int(cp[4])], x[int(cp[5])], cp[3], dt, lo, hi)
+        return u
+    if ck == CASCADE_LAW:
+        v: float = _cascade(cp[:NP], cs[:NS], cp[NP:2 * NP], cs[NS:2 * NS], cs[2 * NS:], x,
+                            dt, lo, hi, cp[2 * NP], int(cp[2 * NP + 1]))
+        return v
+    acc = 0.0
+    for n in range(4):
+        acc += x[n] * cp[1 + n]
+    w: float = cp[0] - acc
+    return w
+
+
+def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
+    """(kind, cp, cs (B, …)) of a controller the compiled engine covers, in its reset state."""
+    if isinstance(controller, controllers.PID):
+        return (PID_LAW, np.array(controller.params()),
+                np.array([controller.initial_state() for _ in range(B)]))
+    if isinstance(controller, controllers.CascadePID):
+        inner, outer = controller.inner, controller.outer
+        cp = np.array([*inner.params(), *outer.params(), controller.max_tilt,
+                       float(controller.outer_every)])
+        one = [*inner.initial_state(), *outer.initial_state(), *controller.initial_state()]
+        return CASCADE_LAW, cp, np.array([one for _ in range(B)])
+    K = np.ascontiguousarray(controller._KT[:, 0])
+    return (STATE_FEEDBACK, np.concatenate([[float(controller.offset[0])], K]),
+            np.zeros((B, 1)))
 
 
 @numba.njit(cache=True, nogil=True)
-def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, lo: float,
-              hi: float, N: int, S: int, h: float, floor: float, delay: int, dist: Any,
+def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ck: int, cp: Any, cs: Any, lo: float,
+              hi: float, N: int, S: int, dt: float, floor: float, delay: int, dist: Any,
               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
               imu_state: Any, normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any,
               bias_rec: Any, prm: Any, z: Any, Pz: Any, Q: Any, Rd: Any, gate: Any,
@@ -48,7 +95,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, l
     sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
     threshold, push_var = gate[0], gate[1]
     max_rejections, stuck_samples = int(gate[2]), int(gate[3])
-    dt = h * S
+    h = dt / S
     queue = np.zeros(delay + 1)
     F = 0.0
     believed = 0.0
@@ -92,10 +139,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, K: Any, offset: float, l
             flags[0] = 1
             return k
         # control, hold, limit
-        acc_u = 0.0
-        for n in range(4):
-            acc_u += x_hat[n] * K[n]
-        u = offset - acc_u
+        u = control_step(ck, cp, cs, x_hat, dt, lo, hi)
         if not math.isfinite(u):
             status[0] = NONFINITE
             event[0] = -1 - k
@@ -139,9 +183,10 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections, ekf.stuck_samples],
                     dtype=np.float64)
     flags = np.zeros(1, dtype=np.int64)
-    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0],
-                       np.ascontiguousarray(controller._KT[:, 0]), float(controller.offset[0]),
-                       float(bounds.lower[0]), float(bounds.upper[0]), N, S, h, plant.floor,
+    ck, cp, cs = controller_arrays(controller, 1)
+    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0], ck, cp, cs[0],
+                       float(bounds.lower[0]), float(bounds.upper[0]), N, S, plant.dt,
+                       plant.floor,
                        delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
                        imu_state, normals, encoder, sensed.y, sensed.x_true, sensed.bias_true,
                        ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections,
@@ -157,18 +202,87 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     return int(k_done), reason
 
 
+@numba.njit(cache=True)
+def _feedback_one(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+                  hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
+                  status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
+                  ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
+    h = dt / S
+    cs = CS[i]
+    keep_ticks = xhat_rec.shape[1] > 0
+    record = rec.shape[1] > 1
+    queue = np.zeros(delay + 1)
+    s = X[i]
+    for k in range(N):
+        u = control_step(ck, cp, cs, s, dt, lo, hi)
+        if not math.isfinite(u):
+            alive[i] = False
+            status[i] = NONFINITE
+            event[i] = -1 - k
+            break
+        queue[k % (delay + 1)] = u
+        held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0  # u_{k−delay}
+        applied = min(max(held, lo), hi)
+        if keep_ticks:
+            for n in range(4):
+                xhat_rec[i, k, n] = s[n]
+            ucmd_rec[i, k, 0] = u
+            uheld_rec[i, k, 0] = applied
+        if record:
+            for g in range(k * S, (k + 1) * S):
+                u_rec[i, g, 0] = applied
+        code, g = substeps(pk, dk, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
+                           rec, q)
+        if k % 1000 == 999:  # subnormal floats slow everything (DESIGN.md)
+            for n in range(4):
+                if abs(s[n]) < 1e-300:
+                    s[n] = 0.0
+        if code != OK:
+            alive[i] = False
+            status[i] = code
+            event[i] = g
+            break
+
+
+@numba.njit(cache=True, nogil=True)
+def feedback(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+             hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
+             status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
+             ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
+    """A whole run of each robot under the controller (:func:`control_step`) on the true
+    state, its command clipped to [lo, hi] and delayed by ``delay`` ticks: the steps of the
+    reference tick without sensors, compiled."""
+    for i in range(X.shape[0]):
+        _feedback_one(pk, dk, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive, status,
+                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+                      hi: float, N: int, S: int, dt: float, floor: float, delay: int,
+                      alive: Any, status: Any, event: Any, dist: Any, rec: Any, u_rec: Any,
+                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
+    """:func:`feedback` with the robots spread over the cores."""
+    for i in numba.prange(X.shape[0]):
+        _feedback_one(pk, dk, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive, status,
+                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+
+
+
+
 def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: Any
                      ) -> str | None:
     """None when the compiled engine covers the run, else what it does not cover."""
     from upright.actuate.saturation import Ideal, Saturation
-    from upright.control.controllers import StateFeedback
+    from upright.control.controllers import PID, CascadePID, StateFeedback
     from upright.estimate.kalman import ExtendedKalmanFilter
 
-    if type(controller) is not StateFeedback:
-        return f"the controller is a {type(controller).__name__}, not StateFeedback"
-    if controller.dt is not None:
+    if type(controller) not in (StateFeedback, PID, CascadePID):
+        return (f"the controller is a {type(controller).__name__}, not StateFeedback, PID or "
+                "CascadePID")
+    if isinstance(controller, StateFeedback) and controller.dt is not None:
         return "the state feedback was designed for a sampling period (dlqr)"
-    if controller.K.shape != (1, 4):
+    if isinstance(controller, StateFeedback) and controller.K.shape != (1, 4):
         return f"the gain has shape {controller.K.shape}, not (1, 4)"
     if type(actuator) not in (Ideal, Saturation):
         return f"the actuator is a {type(actuator).__name__}, not Ideal or Saturation"

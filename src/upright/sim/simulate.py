@@ -35,7 +35,6 @@ from numpy.typing import ArrayLike
 from upright._checks import FloatArray, positive
 from upright._codes import FELL, NONFINITE, OK
 from upright.actuate.saturation import Ideal
-from upright.control.controllers import StateFeedback
 from upright.errors import ParameterError
 from upright.interfaces import Actuator, Controller, Guarded, Plant
 from upright.plants.disturbances import (
@@ -204,8 +203,13 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     h = dt / S
     m = 1
     # numba's kernels, imported when the first run starts (compiled once, cached on disk)
-    from upright.plants.integrate import feedback, feedback_parallel
-    from upright.sim._compiled import compiled_why_not, run_fused_stack
+    from upright.sim._compiled import (
+        compiled_why_not,
+        controller_arrays,
+        feedback,
+        feedback_parallel,
+        run_fused_stack,
+    )
 
     if sensors is not None or estimator is not None:
         if B != 1:
@@ -242,7 +246,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     stop_reason: str | None = None
 
     if use_compiled and sensed is not None:
-        assert isinstance(controller, StateFeedback) and sensors is not None
+        assert sensors is not None
         k_done, stop_reason = run_fused_stack(plant, controller, bounds, N, delay_ticks,
                                               kernel_u, xhat_rec, ucmd_rec, uheld_rec, sensors,
                                               estimator, sensed)
@@ -252,12 +256,11 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
             _tick_record_after_fused(x_rec, u_rec, sensed.x_true[np.newaxis], uheld_rec, X,
                                      alive, stop_tick)
     elif use_compiled:
-        assert isinstance(controller, StateFeedback)
         run = feedback_parallel if B >= PARALLEL_FROM else feedback
-        run(plant.pk, plant.dk, plant.P, X, np.ascontiguousarray(controller.K[0]),
-            float(controller.offset[0]), float(bounds.lower[0]), float(bounds.upper[0]), N, S,
-            h, floor, delay_ticks, alive, status, event, plant.dist, kernel_rec, kernel_u,
-            xhat_rec, ucmd_rec, uheld_rec, plant.q)
+        ck, cp, CS = controller_arrays(controller, B)
+        run(plant.pk, plant.dk, plant.P, X, ck, cp, CS, float(bounds.lower[0]),
+            float(bounds.upper[0]), N, S, dt, floor, delay_ticks, alive, status, event,
+            plant.dist, kernel_rec, kernel_u, xhat_rec, ucmd_rec, uheld_rec, plant.q)
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
         k_done = int(stop_tick.max())
         if record == "ticks":
