@@ -39,12 +39,12 @@ def _jit_with(function: Any, **calls: Any) -> Any:
     return numba.njit(cache=True)(copy)
 
 
-_pid = numba.njit(cache=True)(controllers.pid_update)
+_pid = numba.njit(cache=True, inline="always")(controllers.pid_update)
 _cascade = _jit_with(controllers.cascade_update, pid_update=_pid)
 NP, NS = controllers.PID_PARAMS, controllers.PID_STATE
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def control_step(ck: int, cp: Any, cs: Any, x: Any, dt: float, lo: float, hi: float) -> float:
     """u_k of controller kind ``ck`` (parameters cp, this robot's run state cs) at x̂ = x:
     u = offset − Σ x_n K_n (in StateFeedback's order), or the PID's or the cascade's own
