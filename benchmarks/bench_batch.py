@@ -1,9 +1,11 @@
-"""10,000 robots × 10 s in one batch, against Gymnasium's native vectorised CartPole.
+"""Batches of robots against Gymnasium's native vectorised CartPole, at equal N (1,024 and
+10,000), interleaved.
 
 - upright.simulate_batch: the seed's robot under LQR, 10 s at 100 Hz with one RK4 substep per
   tick (so one robot-step = one control step = one RK4 step, like one env step), record="none",
-  2 threads (numba prange).
-- Gymnasium CartPoleVectorEnv with 1,024 envs (its explicit Euler, 50 Hz), random actions.
+  2 threads (numba prange) from 256 robots.
+- Gymnasium CartPoleVectorEnv with N envs (its explicit Euler, 50 Hz), random actions, 2,000
+  steps.
 """
 
 from __future__ import annotations
@@ -15,10 +17,11 @@ import numpy as np
 
 from upright import Robot, StateFeedback, lqr, simulate_batch
 
-B, DURATION, RATE, SUBSTEPS = 10_000, 10.0, 100.0, 1
+DURATION, RATE, SUBSTEPS = 10.0, 100.0, 1
+SIZES = (1_024, 10_000)
 
 
-def upright_batch() -> float:
+def upright_batch(B: int) -> float:
     robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
     ctrl = StateFeedback.from_design(lqr(robot.linearize(), [1, 1, 10, 1], 1))
     rng = np.random.default_rng(0)
@@ -47,18 +50,19 @@ def gymnasium_vector(n_envs: int = 1024, steps: int = 2000) -> float:
 
 
 def main(repeats: int = 5) -> None:
-    upright_batch()  # compile
-    gymnasium_vector(steps=50)
-    ours, theirs = [], []
-    for _ in range(repeats):
-        ours.append(upright_batch())
-        theirs.append(gymnasium_vector())
-    o, t = statistics.median(ours), statistics.median(theirs)
-    print(f"upright simulate_batch, {B} robots, RK4: {o:.3g} robot-steps/s "
-          f"[{min(ours):.3g}, {max(ours):.3g}]")
-    print(f"gymnasium CartPoleVectorEnv, 1024 envs, Euler: {t:.3g} env-steps/s "
-          f"[{min(theirs):.3g}, {max(theirs):.3g}]")
-    print(f"ratio: {o / t:.2f}× (median of {repeats}, interleaved)")
+    for B in SIZES:  # compile, and warm
+        upright_batch(B)
+        gymnasium_vector(B, steps=50)
+    for B in SIZES:
+        ours, theirs = [], []
+        for _ in range(repeats):
+            ours.append(upright_batch(B))
+            theirs.append(gymnasium_vector(B))
+        o, t = statistics.median(ours), statistics.median(theirs)
+        print(f"N = {B}: upright simulate_batch (RK4) {o:.3g} robot-steps/s "
+              f"[{min(ours):.3g}, {max(ours):.3g}]; gymnasium CartPoleVectorEnv (Euler) "
+              f"{t:.3g} env-steps/s [{min(theirs):.3g}, {max(theirs):.3g}]; "
+              f"ratio {o / t:.2f}× (median of {repeats}, interleaved)")
 
 
 if __name__ == "__main__":

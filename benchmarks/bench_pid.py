@@ -18,7 +18,7 @@ import timeit
 from collections.abc import Callable
 
 import numpy as np
-from simple_pid import PID as SimplePID
+import simple_pid
 
 from upright import (
     MPU6050,
@@ -69,7 +69,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
-    ours, theirs = PID(30.0, 20.0, 2.5), SimplePID(30.0, 20.0, 2.5, setpoint=0.0,
+    ours, theirs = PID(30.0, 20.0, 2.5), simple_pid.PID(30.0, 20.0, 2.5, setpoint=0.0,
                                                     sample_time=None)
     x, free = np.array([[0.0, 0.0, 0.1, 0.0]]), Bounds.unbounded(1)
     t_update = per_call(lambda: ours.update(0.1, 0.005))

@@ -29,7 +29,6 @@ __all__ = [
 SEED_STATE_NAMES = ("x", "x_dot", "theta", "theta_dot")
 """The state order of DESIGN.md: base position, base velocity, tilt, tilt rate."""
 
-SEED_STATE_UNITS = ("m", "m/s", "rad", "rad/s")
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,9 +143,6 @@ class Bounds:
         """No limit on any of ``m`` inputs."""
         return Bounds(lower=np.full(m, -np.inf), upper=np.full(m, np.inf))
 
-    def clip(self, u: FloatArray) -> FloatArray:
-        """``u`` limited to the bounds."""
-        return np.clip(u, self.lower, self.upper)
 
 
 @runtime_checkable

@@ -117,7 +117,8 @@ class DesignConfig:
         it runs on the robot (through the PWM mapper and the safety layer when configured)."""
         tables = self.tables or ConfigFile()
         try:
-            return wrap(self._law(name), self.drive, tables.safety)  # type: ignore[no-any-return]
+            controller: Controller = wrap(self._law(name), self.drive, tables.safety)
+            return controller
         except ParameterError as error:
             raise ConfigError(str(error)) from None
 
@@ -365,9 +366,11 @@ def _disturbance(d: DisturbanceTable, i: int) -> Disturbance:
                              f"no {key} for kind = {d.kind!r} (it takes {sorted(allowed)})")
     try:
         if d.kind == "push":
-            return Push(time=d.time, impulse=d.impulse, height=d.height)  # type: ignore[arg-type]
+            return Push(time=d.time, impulse=d.impulse,  # type: ignore[arg-type]  # checked not None above
+                        height=d.height)
         if d.kind == "force":
-            return ConstantForce(start=d.start, end=d.end, force=d.force,  # type: ignore[arg-type]
+            return ConstantForce(start=d.start, end=d.end,  # type: ignore[arg-type]  # checked not None above
+                                 force=d.force,
                                  height=d.height)
         return ConstantTorque(torque=d.torque, start=0.0 if d.start is None else d.start,
                               end=math.inf if d.end is None else d.end)

@@ -105,9 +105,12 @@ def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: Batt
                                    "friction_torque", "rated_voltage") if getattr(m, k) is None]
             if missing:
                 raise ParameterError(missing[0], None, "a number for preset = 'custom'")
-            base = DCMotor(resistance=m.resistance, torque_constant=m.torque_constant,  # type: ignore[arg-type]
-                           efficiency=m.efficiency, friction_torque=m.friction_torque,  # type: ignore[arg-type]
-                           rated_voltage=m.rated_voltage)  # type: ignore[arg-type]
+            # the optional keys were checked present just above
+            base = DCMotor(resistance=m.resistance,  # type: ignore[arg-type]  # not None: checked
+                           torque_constant=m.torque_constant,  # type: ignore[arg-type]  # idem
+                           efficiency=m.efficiency,  # type: ignore[arg-type]  # idem
+                           friction_torque=m.friction_torque,  # type: ignore[arg-type]  # idem
+                           rated_voltage=m.rated_voltage)  # type: ignore[arg-type]  # idem
         else:
             base = PRESETS[m.preset]
         changes: dict[str, Any] = {"deadband": m.deadband}

@@ -6,8 +6,8 @@ state between samples is in the specific force measured at the end of the period
 the filter's measurement and process noises are correlated and it is inconsistent (measured on
 the seed's robot with 0.3 N of force noise: NIS ≈ 43 where 4 is right).
 
-Textbook names (x/z, P, F, Q, H, R, K, S, ν) and pure steps :func:`kf_predict` and
-:func:`kf_update` (Joseph form), wrapped by the filter objects.
+Textbook names (x/z, P, F, Q, H, R, K, S, ν); the steps are compiled loops
+(:mod:`upright.estimate._kf`, :mod:`upright.estimate._ekf`) wrapped by the filter objects.
 
 Models. :class:`RobotFilterModel` is the robot's own nonlinear dynamics (RK4 over the period with
 the applied force, the gyro bias a random walk) and the nonlinear measurement model of
@@ -42,28 +42,10 @@ __all__ = [
     "LinearFilterModel",
     "RobotFilterModel",
     "SteadyStateKalman",
-    "kf_predict",
-    "kf_update",
     "noise_covariances",
 ]
 
 N_Z = 6  # [x, ẋ, θ, θ̇, gyro bias, disturbance force]
-
-
-def kf_predict(F: FloatArray, P: FloatArray, Q: FloatArray) -> FloatArray:
-    """P⁻ = F P Fᵀ + Q, symmetrised."""
-    P = F @ P @ F.T + Q
-    return 0.5 * (P + P.T)
-
-
-def kf_update(z: FloatArray, P: FloatArray, nu: FloatArray, H: FloatArray,
-              R: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The Joseph-form update: K = P Hᵀ S⁻¹, z += K ν, P = (I − KH) P (I − KH)ᵀ + K R Kᵀ."""
-    S = H @ P @ H.T + R
-    K = np.linalg.solve(S.T, (P @ H.T).T).T
-    IKH = np.eye(P.shape[0]) - K @ H
-    P = IKH @ P @ IKH.T + K @ R @ K.T
-    return z + K @ nu, 0.5 * (P + P.T)
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +179,7 @@ def chi2_1_quantile(p: float) -> float:
 
 def noise_covariances(suite: SensorSuite, robot: Robot, rate: float, *,
                       force_sigma: float = 0.3) -> tuple[FloatArray, FloatArray]:
-    """Q (5 × 5) and R (channels × channels) from the sensors' datasheet numbers.
+    """Q (6 × 6) and R (channels × channels) from the sensors' datasheet numbers.
 
     R per channel: white noise (N²·B), the per-run bias spread (σ_b², which the filter cannot
     separate from noise, except the gyro's, which it estimates) and the quantisation step
@@ -254,7 +236,8 @@ class KalmanFilter:
     def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
         """Predict with u over dt, update with y; returns [x, ẋ, θ, θ̇].
 
-        The same arithmetic as :func:`kf_predict` then :func:`kf_update`, as plain loops in a
+        The textbook predict then Joseph-form update (P⁻ = F P Fᵀ + Q; K = P⁻Hᵀ S⁻¹;
+        P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ), as plain loops in a
         fixed order (:mod:`upright.estimate._kf`): the exported C repeats it to the last bit."""
         m = self.model
         m._check(dt)

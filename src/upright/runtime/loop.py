@@ -1,12 +1,12 @@
 """The robot's loop, sense → estimate → control → actuate, at a fixed rate, forever.
 
-Tick k starts at the absolute deadline t_0 + k·dt (never t_prev + dt, so it cannot drift). At
-each tick, exactly as in :func:`upright.simulate`: the backend is sensed (y_k); the estimator
-gives x̂_k (x̂_0 is the given x0; from k = 1 it predicts with what the controller believed it
-applied over the last period, and updates with y_k); the battery's reading goes to the
-controller (a PWM mapper, a safety layer) if it takes one; u_k = controller(x̂_k); the backend
-applies u_k until the next tick. The same estimator, controller, PWM mapper and safety objects
-as the simulator run here: there is no second implementation.
+Tick k starts at the absolute deadline t_0 + k·dt (never t_prev + dt, so it cannot drift). Each
+tick is :func:`upright.sim.tick.run_tick`, the simulator's own: the backend is sensed (y_k); the
+estimator gives x̂_k (x̂_0 is the given x0; from k = 1 it predicts with what the controller
+believed it applied over the last period, and updates with y_k); the battery's reading goes to
+the controller (a PWM mapper, a safety layer) if it takes one; u_k = controller(x̂_k); the
+backend applies u_k until the next tick. The runtime adds the clock, the watchdog, the timing
+and the log around it.
 
 The watchdog stops the motors (and the loop) when a tick starts more than ``max_late`` periods
 after its deadline, when no IMU reading has come for ``sensor_timeout`` seconds, or when a

@@ -1,13 +1,16 @@
-"""The whole loop of one robot compiled: IMU + encoder → EKF → u = −Kx → limit → RK4.
+"""The compiled engine: the tick of :mod:`upright.sim.tick` as compiled loops, for the blocks
+it covers (:func:`compiled_why_not` says which it does not).
 
-The same steps, in the same order, with the same compiled pieces as the Python loop of
-:mod:`upright.sim` with :mod:`upright.sim.sensing` (the sampler of :mod:`upright.sense.sampler`,
-the EKF step of :mod:`upright.estimate._ekf`, the physics of :mod:`upright.plants.integrate`):
-only the glue between
-them is compiled too. The simulator takes this path when the run is exactly state feedback on
-an EKF's estimate from fault-free IMU and encoder samples, through a static force limit; its
-noise is the run generator's, drawn in the same order (biases and scales, then six normals a
-tick). Tests hold it to the Python loop.
+- :func:`feedback`: B robots on the true state under a controller (state feedback, PID,
+  cascade) through a static limit;
+- :func:`stack_run`: one robot, IMU + encoder → EKF → controller → limit → RK4.
+
+The same steps in the same order with the same pieces as the reference tick: the sampler of
+:mod:`upright.sense._kernels`, the EKF step of :mod:`upright.estimate._ekf`, the physics of
+:mod:`upright.plants.integrate`, the PID's and the cascade's own float arithmetic
+(:func:`~upright.control.controllers.pid_update`, compiled here). Its noise is the run
+generator's, drawn in the same order (biases and scales, then six normals a tick). Tests hold it
+to the reference tick bit for bit.
 """
 
 from __future__ import annotations
@@ -19,10 +22,26 @@ from typing import Any
 import numba
 import numpy as np
 
-from upright._codes import CASCADE_LAW, NONFINITE, OK, PID_LAW, STATE_FEEDBACK
+from upright._codes import (
+    CARTPOLE,
+    CASCADE_LAW,
+    MOTOR,
+    NONFINITE,
+    OK,
+    PASS,
+    PID_LAW,
+    STATE_FEEDBACK,
+    WHEELED,
+)
 from upright.control import controllers
 from upright.estimate._ekf import ekf_step
-from upright.plants.integrate import drive_input, generalised_forces, plant_accel, substeps
+from upright.plants.integrate import (
+    _substeps,
+    drive_input,
+    generalised_forces,
+    plant_accel,
+    substeps,
+)
 from upright.sense._kernels import sample_imu_encoder
 
 __all__ = ["compiled_why_not", "control_step", "controller_arrays", "feedback",
@@ -39,12 +58,12 @@ def _jit_with(function: Any, **calls: Any) -> Any:
     return numba.njit(cache=True)(copy)
 
 
-_pid = numba.njit(cache=True, inline="always")(controllers.pid_update)
+_pid = numba.njit(cache=True)(controllers.pid_update)
 _cascade = _jit_with(controllers.cascade_update, pid_update=_pid)
 NP, NS = controllers.PID_PARAMS, controllers.PID_STATE
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def control_step(ck: int, cp: Any, cs: Any, x: Any, dt: float, lo: float, hi: float) -> float:
     """u_k of controller kind ``ck`` (parameters cp, this robot's run state cs) at x̂ = x:
     u = offset − Σ x_n K_n (in StateFeedback's order), or the PID's or the cascade's own
@@ -207,6 +226,30 @@ def _feedback_one(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, l
                   hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
                   status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
                   ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
+    """Robot i's whole run, with the plant's and the drive law's kinds made constants (as in
+    :func:`~upright.plants.integrate.substeps`: a batch's hot loop has no branch on them)."""
+    if pk == CARTPOLE:
+        if dk == PASS:
+            _feedback_body(CARTPOLE, PASS, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay,
+                           alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
+                           uheld_rec, q, i)
+        else:
+            _feedback_body(CARTPOLE, MOTOR, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay,
+                           alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
+                           uheld_rec, q, i)
+    elif dk == PASS:
+        _feedback_body(WHEELED, PASS, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive,
+                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+    else:
+        _feedback_body(WHEELED, MOTOR, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive,
+                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+
+
+@numba.njit(cache=True, inline="always")
+def _feedback_body(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+                   hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
+                   status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
+                   ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
     h = dt / S
     cs = CS[i]
     keep_ticks = xhat_rec.shape[1] > 0
@@ -231,8 +274,8 @@ def _feedback_one(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, l
         if record:
             for g in range(k * S, (k + 1) * S):
                 u_rec[i, g, 0] = applied
-        code, g = substeps(pk, dk, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
-                           rec, q)
+        code, g = _substeps(pk, dk, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
+                            rec, q)
         if k % 1000 == 999:  # subnormal floats slow everything (DESIGN.md)
             for n in range(4):
                 if abs(s[n]) < 1e-300:

@@ -57,6 +57,7 @@ class SimulatedPlant:
         self.dist = tables(self.disturbances, heights, self.h)
         self.pk = int(self.plants[0].kernel_kind)
         self.rec = np.empty((self.B, 1, 4)) if rec is None else rec
+        self._battery = actuator.battery_voltage if isinstance(actuator, HasBattery) else None
         from upright.plants import integrate  # numba: imported when first used
 
         self._kernels = integrate
@@ -111,9 +112,7 @@ class SimulatedPlant:
 
     def battery_voltage(self) -> float | None:
         """The simulated battery's reading, if the actuator has a battery."""
-        if isinstance(self.actuator, HasBattery):
-            return float(self.actuator.battery_voltage())
-        return None
+        return None if self._battery is None else float(self._battery())
 
     def actuate(self, k: int, command: FloatArray) -> FloatArray:
         """Hold the command over [t_k, t_k+1): the actuator acts on it and the plant advances

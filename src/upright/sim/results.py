@@ -130,8 +130,7 @@ class SimResult:
         header = {"status": self.status, "reason": self.reason, "meta": self.meta,
                   "format": "upright-run-1"}
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-        # numpy's stub reads **arrays as its allow_pickle flag; the call is the documented one
-        _write(path, lambda f: np.savez_compressed(f, **arrays))  # type: ignore[arg-type]
+        _write(path, lambda f: np.savez_compressed(f, **arrays))  # type: ignore[arg-type]  # numpy's stub reads **arrays as allow_pickle
         return path
 
     @classmethod

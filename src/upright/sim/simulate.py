@@ -4,8 +4,10 @@ Timing (DESIGN.md), exactly:
 
 - Control instants are t_k = k·dt, dt = 1/rate, k = 0 … N−1, N = duration·rate (which must be a
   whole number). The physics step is h = dt/substeps, fixed-step RK4.
-- At t_k the controller sees x̂_k = x(t_k) (the true state: sensors and estimators join in a
-  later version), and the actuator's bounds, and returns u_k.
+- At t_k the sensors are sampled (y_k; without sensors y_k is the true state x(t_k)), the
+  estimator gives x̂_k (x̂_0 = x0; without an estimator x̂_k = y_k), and the controller gets x̂_k
+  and the actuator's bounds and returns u_k: the tick of :mod:`upright.sim.tick`, which the
+  runtime runs too.
 - u_k is held (zero-order hold) over [t_k, t_k+1). With ``delay_ticks = d`` the plant gets
   u_{k−d} instead; before the first command exists (k < d) it gets 0 (the equilibrium input).
   Nothing is held before t_0: the first sample is taken at t_0 from x0.
@@ -17,8 +19,13 @@ Timing (DESIGN.md), exactly:
   state is kept, ``status = "diverged"``), and |θ| ≥ ``tilt_limit`` (default π/2: the body on
   the floor) ends it with ``fell = True``. A non-finite command is never applied: the run stops
   at that tick, and says so. In a batch, a robot that stops is frozen; the others go on.
-- Randomness (none yet; sensor noise later) comes only from ``numpy.random.default_rng(seed)``:
-  the same seed gives the same arrays, bit for bit.
+- Randomness (the sensors' per-run errors and noise, an actuator's force noise) comes only
+  from ``numpy.random.default_rng(seed)``, drawn in one order: the same seed gives the same
+  arrays, bit for bit, on either engine.
+- Engines: ``"python"`` runs the reference tick with any blocks; ``"compiled"`` runs the shipped
+  blocks it covers in compiled loops (:mod:`upright.sim._compiled`), equal to the reference bit
+  for bit; ``"auto"`` (the default) takes the compiled one where it covers the run, and the
+  result's ``meta`` says which ran and why.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -470,7 +477,7 @@ def _x0(x0: ArrayLike, *, batch: bool) -> FloatArray:
 
 def _plants(robots: Plant | Sequence[Plant], B: int) -> list[Plant]:
     plants: list[Plant] = (list(robots) if isinstance(robots, list | tuple)
-                           else [robots] * B)  # type: ignore[list-item]
+                           else [cast(Plant, robots)] * B)
     if len(plants) != B:
         raise ParameterError("robots", f"{len(plants)} robots", f"one robot or {B} (one per x0)")
     kinds = {type(plant) for plant in plants}
