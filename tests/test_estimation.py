@@ -106,7 +106,7 @@ def test_ekf_on_the_linear_model_is_the_linear_kalman_filter(seed_robot: Robot) 
 
 
 def test_acceptance_run_ekf_beats_the_hobby_filters(seed_robot: Robot) -> None:
-    ekf_run, ekf, suite = run_with(seed_robot, lambda s: ekf_for(seed_robot, s))
+    ekf_run, ekf, _ = run_with(seed_robot, lambda s: ekf_for(seed_robot, s))
     assert not ekf_run.fell and ekf_run.status == "completed"
     m = metrics(ekf_run)
     assert m.settling_time is not None and m.settling_time < 5.0
@@ -116,7 +116,7 @@ def test_acceptance_run_ekf_beats_the_hobby_filters(seed_robot: Robot) -> None:
         other_run, _, _ = run_with(seed_robot, other)
         other_rms = metrics(other_run).estimation_rms[2]  # type: ignore[index]
         assert other_run.fell or ekf_rms <= 0.5 * other_rms
-    assert ekf.gyro_bias == pytest.approx(suite.gyro_bias, rel=0.2)
+    assert ekf.gyro_bias == pytest.approx(ekf_run.diagnostics["gyro_bias_true"][-1], rel=0.2)
     assert ekf.counters.widened >= 1  # the push was seen as a push
 
 

@@ -21,9 +21,10 @@ NOISY = Imu(accel=Axis(400e-6 * 9.80665), gyro=Axis(0.005 * DEG), height=0.1, ba
 def test_at_rest_the_accelerometer_reads_gravity(theta: float) -> None:
     suite = SensorSuite(imu=NOISY)
     rng = np.random.default_rng(3)
-    suite.reset(rng)
+    state = suite.reset(rng)
     x = np.array([0.0, 0.0, theta, 0.0])
-    y = np.array([suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng) for _ in range(4000)])
+    y = np.array([suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng, state)
+                  for _ in range(4000)])
     sigma = NOISY.accel.sigma(NOISY.bandwidth)
     np.testing.assert_allclose(y[:, 0].mean(), 9.81 * math.sin(theta), atol=4 * sigma / 63)
     np.testing.assert_allclose(y[:, 1].mean(), 9.81 * math.cos(theta), atol=4 * sigma / 63)
@@ -86,25 +87,25 @@ def test_quantisation_clipping_bias_and_scale_come_from_the_generator() -> None:
     imu = MPU6050(calibrated=False)
     suite = SensorSuite(imu=imu, encoder=WheelEncoder())
     rng = np.random.default_rng(11)
-    suite.reset(rng)
+    state = suite.reset(rng)
     x = np.array([0.0, 0.0, 0.0, 10.0])  # 573 °/s: beyond ±250 °/s
-    y = suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng)
+    y = suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng, state)
     assert y[2] == pytest.approx(imu.gyro.full_scale, abs=imu.gyro.lsb)
     assert abs(y[0] / imu.accel.lsb - round(y[0] / imu.accel.lsb)) < 1e-6  # whole LSBs
     again = SensorSuite(imu=imu, encoder=WheelEncoder())
     rng2 = np.random.default_rng(11)
-    again.reset(rng2)
-    assert np.array_equal(again.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng2), y)
-    assert again.gyro_bias == suite.gyro_bias != 0.0
+    other = again.reset(rng2)
+    assert np.array_equal(again.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng2, other), y)
+    assert other.gyro_bias == state.gyro_bias != 0.0
 
 
 def test_faults_are_injected_per_channel() -> None:
     suite = SensorSuite(imu=NOISY, encoder=WheelEncoder(), dropouts={"gyro": [(0.1, 0.2)]},
                         stuck={"accel_fwd": [(0.3, 0.4)]}, outliers={"encoder": [(0.5, 99.0)]})
     rng = np.random.default_rng(0)
-    suite.reset(rng)
+    state = suite.reset(rng)
     ys = {round(t, 3): suite.sample(t, np.array([0, 0, 0.01 * t, 0]), np.zeros(4), 9.81, 0.005,
-                                    rng) for t in np.arange(0, 0.6, 0.005)}
+                                    rng, state) for t in np.arange(0, 0.6, 0.005)}
     assert math.isnan(ys[0.15][2]) and math.isfinite(ys[0.25][2])
     assert ys[0.3][0] == ys[0.35][0] == ys[0.395][0] == ys[0.295][0]
     assert ys[0.5][3] == 99.0 and ys[0.505][3] != 99.0
@@ -129,3 +130,21 @@ def test_a_bandwidth_the_loop_cannot_sample_is_refused(seed_robot: Robot) -> Non
     with pytest.raises(ParameterError, match=r"^imu\.bandwidth = 260.0.*100 Hz"):
         simulate(seed_robot, StateFeedback(np.zeros(4)), x0=[0, 0, 0, 0], duration=1.0,
                  rate=200.0, sensors=suite, estimator=PassThrough())
+
+
+def test_a_suite_is_a_description_valid_from_construction_and_a_run_is_its_state() -> None:
+    """Nothing of a run lives in the suite: two runs from one suite do not share their draws,
+    and a suite never reset still describes its channels and parameters."""
+    import dataclasses
+
+    suite = SensorSuite(imu=MPU6050(calibrated=False), encoder=WheelEncoder())
+    assert suite.channels == ("accel_fwd", "accel_up", "gyro", "encoder")
+    assert suite.imu_params.shape == (4, 3) and suite.encoder_params[0] == 1.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        suite.imu = None  # type: ignore[misc]
+    a, b = suite.reset(np.random.default_rng(1)), suite.reset(np.random.default_rng(2))
+    assert a.gyro_bias != b.gyro_bias
+    x = np.zeros(4)
+    before = b.bias.copy()
+    suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, np.random.default_rng(0), a)
+    assert np.array_equal(b.bias, before)  # sampling run a leaves run b as it was

@@ -172,17 +172,18 @@ class Plant(Protocol):
 
 @runtime_checkable
 class Sensor(Protocol):
-    """What the robot measures: ``reset(rng)`` draws the per-run errors, ``sample`` gives the
-    measurement vector at time t from the true state, its derivative and gravity (nan where a
-    channel has no value); ``channels`` names the entries."""
+    """What the robot measures: ``reset(rng)`` draws the per-run errors and returns the run's
+    state, ``sample`` gives the measurement vector at time t from the true state, its
+    derivative and gravity (nan where a channel has no value), advancing that state;
+    ``channels`` names the entries. The sensor itself is a description: it does not change."""
 
     @property
     def channels(self) -> tuple[str, ...]: ...
 
-    def reset(self, rng: Any) -> None: ...
+    def reset(self, rng: Any) -> Any: ...
 
     def sample(self, t: float, x: FloatArray, xdot: FloatArray, g: float, dt: float,
-               rng: Any) -> FloatArray: ...
+               rng: Any, state: Any) -> FloatArray: ...
 
 
 @runtime_checkable

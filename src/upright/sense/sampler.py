@@ -41,8 +41,8 @@ class SensorSampler:
         self._kernels = integrate
 
     def reset(self) -> None:
-        """Draw the sensors' per-run errors (biases, scale factors)."""
-        self.sensors.reset(self.rng)
+        """Draw the sensors' per-run errors (biases, scale factors): this run's state."""
+        self.state = self.sensors.reset(self.rng)
 
     def sample(self, t: float, x: FloatArray, u_prev: float, dt: float) -> FloatArray:
         """The measurement vector at time t of the true state x."""
@@ -52,4 +52,4 @@ class SensorSampler:
         xdd, thdd = kernels.plant_accel(self._pk, self._p, x[1], x[2], x[3], u, qx,
                                 tau - qh * math.cos(x[2]))
         xdot = np.array([x[1], xdd, x[3], thdd])
-        return self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng)
+        return self.sensors.sample(t, x, xdot, self.gravity, dt, self.rng, self.state)

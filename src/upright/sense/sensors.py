@@ -29,7 +29,7 @@ import numpy as np
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
 
-__all__ = ["MPU6050", "Axis", "FullState", "Imu", "SensorSuite", "WheelEncoder"]
+__all__ = ["MPU6050", "Axis", "FullState", "Imu", "SensorState", "SensorSuite", "WheelEncoder"]
 
 G0 = 9.80665  # m/s² per g (the datasheet's g)
 
@@ -155,11 +155,29 @@ class FullState:
 
 
 @dataclass
+class SensorState:
+    """One run of a :class:`SensorSuite`: this run's biases (they walk) and scale factors, and
+    the last sample (what a stuck channel repeats). Created by :meth:`SensorSuite.reset`."""
+
+    bias: FloatArray
+    scale: FloatArray
+    last: FloatArray | None = None
+
+    @property
+    def gyro_bias(self) -> float:
+        """This run's true gyro bias now (rad/s; nan without an IMU)."""
+        return float(self.bias[2]) if self.bias.size == 3 else math.nan
+
+
+@dataclass(frozen=True, eq=False)
 class SensorSuite:
     """What the robot measures each tick: channels ``accel_fwd, accel_up, gyro, encoder`` (IMU
     and encoder; m/s², m/s², rad/s, and rad or m), or ``x, x_dot, theta, theta_dot``
     (FullState). Faults can be injected per channel: ``dropouts`` (t0, t1) give nan, ``stuck``
-    (t0, t1) hold the last value, ``outliers`` (t, value) replace one sample."""
+    (t0, t1) hold the last value, ``outliers`` (t, value) replace one sample.
+
+    A description, valid from construction; a run's draws and memory are the
+    :class:`SensorState` that :meth:`reset` creates and :meth:`sample` advances."""
 
     imu: Imu | None = None
     encoder: WheelEncoder | None = None
@@ -177,7 +195,6 @@ class SensorSuite:
             for name in faults:
                 if name not in self.channels:
                     raise ParameterError("fault channel", name, f"one of {self.channels}")
-        self._last: FloatArray | None = None
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -194,44 +211,44 @@ class SensorSuite:
                                  f"at most half the loop rate ({rate / 2:g} Hz) so the samples "
                                  "do not alias; lower the DLPF bandwidth or raise the rate")
 
-    def reset(self, rng: np.random.Generator) -> None:
-        """Draw this run's biases and scale errors."""
-        self._last = None
+    def _axes(self) -> tuple[Axis, Axis, Axis]:
+        assert self.imu is not None
+        return (self.imu.accel, self.imu.accel, self.imu.gyro)
+
+    @property
+    def imu_params(self) -> FloatArray:
+        """[bias walk, σ per sample, full scale, LSB] × (a_fwd, a_up, gyro): (4, 3), the
+        description's part of :func:`upright.sense._kernels.sample_imu_encoder`."""
         if self.imu is None:
-            return
-        imu = self.imu
-        axes = (imu.accel, imu.accel, imu.gyro)
-        self._bias = np.array([rng.normal(0.0, a.bias_sigma) for a in axes])
-        self._scale = np.array([1.0 + rng.normal(0.0, a.scale_sigma) for a in axes])
-        self._height = imu.height
-        self._walk = np.array([a.bias_walk for a in axes])
-        self._sigma = np.array([a.sigma(imu.bandwidth) for a in axes])
-        self._full_scale = np.array([a.full_scale for a in axes])
-        self._lsb = np.array([a.lsb for a in axes])
-        enc = self.encoder
-        if enc is not None:
-            self._rail = enc.mount == "rail"
-            self._radius = enc.wheel_radius
-            self._encoder_step = enc.radians_per_count * (enc.wheel_radius if self._rail else 1.0)
+            return np.zeros((4, 3))
+        axes, bandwidth = self._axes(), self.imu.bandwidth
+        return np.array([[a.bias_walk for a in axes], [a.sigma(bandwidth) for a in axes],
+                         [a.full_scale for a in axes], [a.lsb for a in axes]])
 
     @property
     def encoder_params(self) -> FloatArray:
         """[kind, wheel radius, step] of :func:`upright.sense._kernels.sample_imu_encoder`
-        (kind 0: no
-        encoder, 1: on a motor shaft, 2: on a rail)."""
+        (kind 0: no encoder, 1: on a motor shaft, 2: on a rail)."""
         enc = self.encoder
         if enc is None:
             return np.array([0.0, 1.0, 1.0])
-        return np.array([2.0 if self._rail else 1.0, self._radius, self._encoder_step])
+        rail = enc.mount == "rail"
+        step = enc.radians_per_count * (enc.wheel_radius if rail else 1.0)
+        return np.array([2.0 if rail else 1.0, enc.wheel_radius, step])
 
-    @property
-    def gyro_bias(self) -> float:
-        """This run's true gyro bias (rad/s), for checking an estimator."""
-        return float(self._bias[2])
+    def reset(self, rng: np.random.Generator) -> SensorState:
+        """This run's state: its biases and scale errors drawn from the run's generator."""
+        if self.imu is None:
+            return SensorState(bias=np.zeros(0), scale=np.zeros(0))
+        axes = self._axes()
+        bias = np.array([rng.normal(0.0, a.bias_sigma) for a in axes])
+        scale = np.array([1.0 + rng.normal(0.0, a.scale_sigma) for a in axes])
+        return SensorState(bias=bias, scale=scale)
 
     def sample(self, t: float, x: FloatArray, xdot: FloatArray, g: float, dt: float,
-               rng: np.random.Generator) -> FloatArray:
-        """The measurement at time t of state x with derivative xdot (g: the plant's gravity).
+               rng: np.random.Generator, state: SensorState) -> FloatArray:
+        """The measurement at time t of state x with derivative xdot (g: the plant's gravity);
+        ``state`` (from :meth:`reset`) advances: the biases walk, the last sample is kept.
 
         Per tick the generator gives 3 normals for the bias walks, then 3 for the noise."""
         if self.full_state is not None:
@@ -240,21 +257,36 @@ class SensorSuite:
         else:
             from upright.sense._kernels import sample_imu_encoder  # numba: imported when first used
 
+            assert self.imu is not None
+            walk, sigma, full_scale, lsb = self._constants()
             y = np.empty(3 if self.encoder is None else 4)
-            sample_imu_encoder(x, float(xdot[1]), float(xdot[3]), g, self._height,
-                               self._scale, self._bias, self._walk, self._sigma,
-                               self._full_scale, self._lsb, rng.standard_normal(6),
-                               math.sqrt(dt), self.encoder_params, y)
+            sample_imu_encoder(x, float(xdot[1]), float(xdot[3]), g, self.imu.height,
+                               state.scale, state.bias, walk, sigma, full_scale, lsb,
+                               rng.standard_normal(6), math.sqrt(dt), self._encoder(), y)
         if self.dropouts or self.stuck or self.outliers:
-            y = self._faults(t, y)
-            self._last = y.copy()
+            y = self._faults(t, y, state.last)
+            state.last = y.copy()
         return y
 
-    def _faults(self, t: float, y: FloatArray) -> FloatArray:
+    def _constants(self) -> FloatArray:
+        cached = self.__dict__.get("_imu_params")
+        if cached is None:
+            cached = self.imu_params
+            object.__setattr__(self, "_imu_params", cached)  # derived once, never changed
+        return cached
+
+    def _encoder(self) -> FloatArray:
+        cached = self.__dict__.get("_encoder_params")
+        if cached is None:
+            cached = self.encoder_params
+            object.__setattr__(self, "_encoder_params", cached)
+        return cached
+
+    def _faults(self, t: float, y: FloatArray, last: FloatArray | None) -> FloatArray:
         for name, spans in self.stuck.items():
             i = self.channels.index(name)
-            if self._last is not None and any(a <= t < b for a, b in spans):
-                y[i] = self._last[i]
+            if last is not None and any(a <= t < b for a, b in spans):
+                y[i] = last[i]
         for name, hits in self.outliers.items():
             i = self.channels.index(name)
             for when, value in hits:

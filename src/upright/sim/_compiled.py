@@ -193,8 +193,9 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     S, h = plant.S, plant.h
     normals = plant.rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
     imu = np.array([suite.imu.height, plant.sampler.gravity, math.sqrt(h * S)])
-    imu_state = np.stack([suite._scale, suite._bias, suite._walk, suite._sigma,
-                          suite._full_scale, suite._lsb])
+    state = plant.sampler.state
+    walk, sigma, full_scale, lsb = suite.imu_params
+    imu_state = np.stack([state.scale, state.bias, walk, sigma, full_scale, lsb])
     encoder = suite.encoder_params
     nz, ny = ekf.z.size, len(sensed.channels)
     diag = {"innovation": np.full((N, ny), np.nan), "nis": np.full(N, np.nan),
@@ -212,7 +213,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
                        ekf._repeats, ekf._previous, ekf._stuck_mask, ekf.innovation,
                        ekf._counts, diag["nis"], diag["z"], diag["P"], diag["innovation"],
                        plant.status, plant.event, flags)
-    suite._bias[:] = imu_state[1]
+    state.bias[:] = imu_state[1]  # the biases walked over the run
     sensed.diagnostics.update(diag)
     reason = None
     if flags[0]:

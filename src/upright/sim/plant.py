@@ -93,9 +93,9 @@ class SimulatedPlant:
     @property
     def gyro_bias(self) -> float:
         """This run's true gyro bias (rad/s; nan without an IMU)."""
-        if self.sensors is None or self.sensors.imu is None:
+        if self.sampler is None:
             return math.nan
-        return self.sensors.gyro_bias
+        return self.sampler.state.gyro_bias
 
     def sense(self, k: int) -> FloatArray:
         """y_k: the sensors at t_k (one robot), or the true states (B, 4) without sensors."""
@@ -149,10 +149,8 @@ class SimulatedPlant:
         self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
                       math.inf, np.ones(self.B, dtype=np.bool_), np.zeros(self.B, np.int8),
                       np.zeros(self.B, np.int64), self.dist, np.empty((self.B, 1, 4)), self.q)
-        if self.sensors is not None:
-            import copy
-
-            scratch = SensorSampler(self.plants[0], copy.deepcopy(self.sensors),
-                                    self.disturbances, np.random.default_rng(0), self.actuator)
+        if self.sensors is not None:  # a sampler of its own: the run's state is not touched
+            scratch = SensorSampler(self.plants[0], self.sensors, self.disturbances,
+                                    np.random.default_rng(0), self.actuator)
             scratch.reset()
             scratch.sample(0.0, self.X0[0].copy(), 0.0, self.dt)
