@@ -13,6 +13,7 @@ from upright import (
     CascadePID,
     ConstantForce,
     ExtendedKalmanFilter,
+    ForceNoise,
     ParameterError,
     Push,
     Robot,
@@ -85,8 +86,8 @@ def test_auto_takes_the_compiled_engine_where_it_can_and_says_why_not() -> None:
 
     mine = simulate(ROBOT, Mine(30.0, 20.0, 2.5), x0=[0, 0, 0.1, 0], duration=1.0)
     assert mine.meta["engine"] == "python"
-    assert mine.meta["engine_reason"] == ("the controller is a Mine, not StateFeedback, PID "
-                                          "or CascadePID")
+    assert mine.meta["engine_reason"].startswith("the controller is a Mine, not StateFeedback, "
+                                                 "PID or CascadePID")
     with pytest.raises(ParameterError, match=r"^engine = 'compiled': .*a Mine, not"):
         simulate(ROBOT, Mine(30.0), x0=[0, 0, 0.1, 0], duration=1.0, engine="compiled")
     with pytest.raises(ParameterError, match="^engine = 'fast'"):
@@ -121,13 +122,15 @@ def test_the_config_and_the_cli_pass_the_engine_through(tmp_path, capsys) -> Non
     assert main(["simulate", str(path), "--engine", "python", "--json", "--out",
                  str(tmp_path / "py")]) == 0
     assert json.loads(capsys.readouterr().out)["engine"] == "python"
-    hobby = tmp_path / "hobby.toml"
-    assert main(["init", "--robot", "hobby", str(hobby)]) == 0
+    with pytest.raises(ParameterError, match="^engine = 'compiled'.*ForceNoise"):
+        simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0, engine="compiled",
+                 actuator=ForceNoise(0.1, Saturation(5.0)))
     capsys.readouterr()
-    assert main(["simulate", str(hobby), "--engine", "compiled", "--out",
-                 str(tmp_path / "hobby")]) == 2
+    with pytest.raises(SystemExit) as usage:
+        main(["simulate", str(path), "--engine", "fast"])
+    assert usage.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "engine = 'compiled'" in err[0] and "a Safety, not" in err[0]
+    assert len(err) == 1 and "--engine" in err[0]
 
 
 def test_a_batch_of_pid_robots_runs_compiled_and_equals_the_reference() -> None:
@@ -142,3 +145,36 @@ def test_a_batch_of_pid_robots_runs_compiled_and_equals_the_reference() -> None:
         np.testing.assert_array_equal(getattr(runs["compiled"], name),
                                       getattr(runs["python"], name), name)
     assert list(runs["compiled"].fell) == list(runs["python"].fell)
+
+
+HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "lqr": {"R": 100.0},
+         "sensors": {"imu": {"height": 0.12},
+                     "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
+                                 "wheel_radius": 0.04}},
+         "estimator": {"force_sigma": 0.02}, "scenario": {"duration": 4.0}}
+
+
+@pytest.mark.parametrize("controller", ["lqr", "pid", "cascade"])
+@pytest.mark.parametrize("sensed", [True, False])
+@pytest.mark.parametrize("push", [0.3, 1.2], ids=["recovers", "trips-and-falls"])
+def test_the_hobby_robot_through_mapper_safety_and_motors_compiled_is_the_reference(
+        controller: str, sensed: bool, push: float) -> None:
+    """PWM mapper, safety layer, DC motors on the battery, the wheeled plant: the compiled
+    engine gives the reference tick's bits, and the same safety trips with the same reasons
+    (a 1.2 N·s push trips an 8° cut-off, and the robot falls with its motors off)."""
+    from upright.config import parse_config
+
+    table = {**HOBBY, "safety": {"tilt_cutoff_deg": 8.0, "hold_time": 0.01},
+             "disturbance": [{"kind": "push", "time": 1.0, "impulse": push}]}
+    config = parse_config(table)
+    runs = {engine: config.run(controller, engine=engine, sensed=sensed)  # type: ignore[arg-type]
+            for engine in ("compiled", "python")}
+    assert runs["compiled"].meta["engine"] == "compiled"
+    assert runs["compiled"].meta["input"] == "duty"
+    for name in ARRAYS if sensed else ARRAYS[:-1]:
+        np.testing.assert_array_equal(getattr(runs["compiled"], name),
+                                      getattr(runs["python"], name), name)
+    events = [e for e in runs["compiled"].meta.get("safety_events", [])]
+    assert events == runs["python"].meta.get("safety_events", [])
+    if push > 1.0:
+        assert events and events[0]["kind"] == "trip" and "tilt" in events[0]["reason"]

@@ -172,18 +172,20 @@ def motor_torque(q: Any, duty: float, speed: float) -> float:
     :meth:`DCMotor.torque` share it.
     """
     n, R, K, eta, tc, ilim, db, Voc, Rb = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]
-    d = min(max(duty, -1.0), 1.0)
+    # limits as conditionals: the same choice in Python and compiled, signed zeros included
+    d = -1.0 if duty < -1.0 else (1.0 if duty > 1.0 else duty)
     if abs(d) < db:
         d = 0.0
     i = (d * Voc - K * speed) / (R + n * Rb * d * d)
-    i = min(max(i, -ilim), ilim)
+    i = -ilim if i < -ilim else (ilim if i > ilim else i)
     drive = eta * K * i
     if speed > 0.0:
         torque = drive - tc
     elif speed < 0.0:
         torque = drive + tc
     else:
-        torque = math.copysign(max(abs(drive) - tc, 0.0), drive)
+        left = abs(drive) - tc
+        torque = math.copysign(left if left > 0.0 else 0.0, drive)
     return float(n * torque)
 
 

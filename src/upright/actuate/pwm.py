@@ -20,7 +20,27 @@ from upright.actuate.motors import DCMotor, motor_torque
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, Controller, LinearModel
 
-__all__ = ["PwmMapper", "duty_model"]
+__all__ = ["PwmMapper", "duty_model", "pwm_duty"]
+
+
+def pwm_duty(mp: Any, torque: float, speed: float) -> float:
+    """The duty that gives ``torque`` (N·m, all motors) at output speed ω (rad/s), clipped to
+    [−1, 1]: friction to overcome, current through the winding, back-EMF feed-forward, the
+    deadband stepped over. mp = [n, R, K, η, τ_c, current limit, deadband, V, 0, wheel radius]
+    (its first nine are :func:`~upright.actuate.motors.motor_torque`'s q). Plain float code:
+    :class:`PwmMapper` runs it and the compiled engine compiles it."""
+    n, R, K, eta, tc, db, V = mp[0], mp[1], mp[2], mp[3], mp[4], mp[6], mp[7]
+    per_motor = torque / n
+    direction = math.copysign(1.0, speed) if speed != 0.0 else math.copysign(1.0, per_motor)
+    if per_motor != 0.0 or speed != 0.0:
+        per_motor += tc * direction  # friction to overcome
+    current = per_motor / (eta * K)
+    volts = R * current + K * speed  # back-EMF feed-forward
+    d = volts / V
+    if 0.0 < abs(d) < db:
+        d = math.copysign(db, d)  # past the deadband
+    d = -1.0 if d < -1.0 else d
+    return 1.0 if d > 1.0 else d
 
 
 class PwmMapper:
@@ -48,10 +68,19 @@ class PwmMapper:
         self.motors = motors
         self.saturated = False  # the last command was beyond the torque range
         self._speed = 0.0  # the output speed the last command was mapped at (rad/s)
+        self._mp = self.params()
+
+    def params(self) -> list[float]:
+        """mp of :func:`pwm_duty` at the present battery reading."""
+        m = self.motor
+        return [float(self.motors), m.resistance, m.torque_constant, m.efficiency,
+                m.friction_torque, m.current_limit, m.deadband, self.voltage, 0.0,
+                self.wheel_radius]
 
     def measure(self, battery_voltage: float) -> None:
         """A new battery-voltage reading (V)."""
         self.voltage = positive("battery_voltage", battery_voltage, "V")
+        self._mp[7] = self.voltage
 
     def reset(self) -> None:
         """Reset the inner controller."""
@@ -59,29 +88,14 @@ class PwmMapper:
         self.saturated = False
         self._speed = 0.0
 
-    def _q(self) -> FloatArray:
-        m = self.motor
-        return np.array([self.motors, m.resistance, m.torque_constant, m.efficiency,
-                         m.friction_torque, m.current_limit, m.deadband, self.voltage, 0.0])
-
     def torque_range(self, speed: float) -> tuple[float, float]:
         """The least and greatest torque (N·m) the motors give at output speed ω (rad/s)."""
-        q = self._q()
-        return float(motor_torque(q, -1.0, speed)), float(motor_torque(q, 1.0, speed))
+        mp = self._mp
+        return float(motor_torque(mp, -1.0, speed)), float(motor_torque(mp, 1.0, speed))
 
     def duty(self, torque: float, speed: float) -> float:
-        """The duty that gives ``torque`` at ``speed`` (clipped to [−1, 1])."""
-        m = self.motor
-        per_motor = torque / self.motors
-        direction = math.copysign(1.0, speed) if speed != 0.0 else math.copysign(1.0, per_motor)
-        if per_motor != 0.0 or speed != 0.0:
-            per_motor += m.friction_torque * direction  # friction to overcome
-        current = per_motor / (m.efficiency * m.torque_constant)
-        volts = m.resistance * current + m.torque_constant * speed  # back-EMF feed-forward
-        d = volts / self.voltage
-        if 0.0 < abs(d) < m.deadband:
-            d = math.copysign(m.deadband, d)  # past the deadband
-        return min(max(d, -1.0), 1.0)
+        """The duty that gives ``torque`` at ``speed`` (:func:`pwm_duty`)."""
+        return pwm_duty(self._mp, torque, speed)
 
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
         """The inner controller's torque at the available range, as a duty of shape (..., 1)."""
@@ -100,7 +114,7 @@ class PwmMapper:
 
     def expected_input(self, duty: float) -> float:
         """The torque (N·m) the mapper expects ``duty`` to give (what the estimator is told)."""
-        return float(motor_torque(self._q(), duty, self._speed))
+        return float(motor_torque(self._mp, duty, self._speed))
 
 
 def duty_model(robot: Any, motor: DCMotor, battery_voltage: float, motors: int = 2

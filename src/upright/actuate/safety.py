@@ -10,13 +10,72 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.interfaces import BelievesInput, Bounds, Controller, ReadsBattery
 
-__all__ = ["Safety", "SafetyEvent"]
+__all__ = ["HOLD", "REARM", "RUN", "TRIP_BATTERY", "TRIP_NONFINITE", "TRIP_TILT", "Safety",
+           "SafetyEvent", "initial_safety_state", "safety_event", "safety_gate", "safety_trip"]
+
+RUN, HOLD, TRIP_TILT, TRIP_BATTERY, TRIP_NONFINITE, REARM = 0, 1, 2, 3, 4, 5
+"""What :func:`safety_gate` decides for a tick: run the inner controller, hold the motors off,
+trip (on the tilt, the battery, a non-finite command), or re-arm (still off this tick)."""
+SAFETY_STATE = 8
+"""ss = [t, time over the cut-off, time calm, tripped, battery V, event time, tilt, over]."""
+
+
+def initial_safety_state() -> list[float]:
+    """ss of :func:`safety_gate` at the start of a run: armed, no battery reading yet."""
+    return [0.0, 0.0, 0.0, 0.0, math.inf, 0.0, 0.0, 0.0]
+
+
+def safety_gate(sp: Any, ss: Any, tilt: float, dt: float) -> int:
+    """One tick of the safety layer on floats, before the inner controller: what to do (the
+    codes above). sp = [tilt cut-off, hold time, re-arm tilt, re-arm time, low battery];
+    ss is updated (and keeps the event's time, tilt and time over the cut-off). Plain float
+    code: :class:`Safety` runs it and the compiled engine compiles it."""
+    t = ss[0]
+    ss[0] = t + dt
+    ss[5] = t
+    if ss[3] != 0.0:
+        ss[2] = ss[2] + dt if tilt <= sp[2] else 0.0
+        if ss[2] >= sp[3] and ss[4] >= sp[4]:
+            ss[3] = 0.0
+            return REARM
+        return HOLD
+    ss[1] = ss[1] + dt if tilt > sp[0] else 0.0
+    ss[6] = tilt
+    ss[7] = ss[1]
+    if ss[1] > sp[1]:
+        return safety_trip(ss, TRIP_TILT)
+    if ss[4] < sp[4]:
+        return safety_trip(ss, TRIP_BATTERY)
+    return RUN
+
+
+def safety_trip(ss: Any, why: int) -> int:
+    """Motors off, latched: the calm time starts again."""
+    ss[3] = 1.0
+    ss[2] = 0.0
+    return why
+
+
+def safety_event(safety: Safety, gate: int, ss: Any) -> SafetyEvent:
+    """The event of a trip or a re-arm, with its reason in words."""
+    t = float(ss[5])
+    if gate == REARM:
+        return SafetyEvent(t, "rearm", "held near upright")
+    if gate == TRIP_TILT:
+        reason = (f"tilt {math.degrees(ss[6]):.1f}° above the cut-off "
+                  f"{math.degrees(safety.tilt_cutoff):.1f}° for {1e3 * ss[7]:.0f} ms")
+    elif gate == TRIP_BATTERY:
+        reason = f"battery {ss[4]:.2f} V below {safety.low_battery:.2f} V"
+    else:
+        reason = "the controller's command was not finite"
+    return SafetyEvent(t, "trip", reason)
 
 
 @dataclass
@@ -52,54 +111,48 @@ class Safety:
         self.rearm_tilt = positive("rearm_tilt", rearm_tilt, "rad")
         self.rearm_time = nonnegative("rearm_time", rearm_time, "s")
         self.low_battery = nonnegative("low_battery", low_battery, "V")
-        self.battery_voltage = math.inf
         self.reset()
+
+    def params(self) -> list[float]:
+        """sp of :func:`safety_gate`."""
+        return [self.tilt_cutoff, self.hold_time, self.rearm_tilt, self.rearm_time,
+                self.low_battery]
 
     def reset(self) -> None:
         """Armed, no history."""
         self.inner.reset()
-        self.tripped = False
         self.events: list[SafetyEvent] = []
-        self._t = 0.0
-        self._over = 0.0
-        self._calm = 0.0
+        self._ss = initial_safety_state()
+
+    @property
+    def tripped(self) -> bool:
+        """The motors are held off now."""
+        return self._ss[3] != 0.0
+
+    @property
+    def battery_voltage(self) -> float:
+        """The last battery reading (V; inf before the first)."""
+        return self._ss[4]
 
     def measure(self, battery_voltage: float) -> None:
         """A battery-voltage reading (V), passed on to a guarded PWM mapper."""
-        self.battery_voltage = float(battery_voltage)
+        self._ss[4] = float(battery_voltage)
         if isinstance(self.inner, ReadsBattery):
             self.inner.measure(battery_voltage)
 
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
-        """The inner command, or zero while tripped."""
-        t = self._t
-        self._t += dt
+        """The inner command, or zero while tripped (:func:`safety_gate`)."""
+        ss = self._ss
         tilt = abs(float(np.asarray(x_hat).reshape(-1)[2]))
-        if self.tripped:
-            self.inner.reset()  # no integrator winds up while the motors are off
-            self._calm = self._calm + dt if tilt <= self.rearm_tilt else 0.0
-            if self._calm >= self.rearm_time and self.battery_voltage >= self.low_battery:
-                self.tripped = False
-                self.events.append(SafetyEvent(t, "rearm", "held near upright"))
-            return np.zeros((1, 1))
-        self._over = self._over + dt if tilt > self.tilt_cutoff else 0.0
-        if self._over > self.hold_time:
-            return self._trip(t, f"tilt {math.degrees(tilt):.1f}° above the cut-off "
-                                 f"{math.degrees(self.tilt_cutoff):.1f}° for "
-                                 f"{1e3 * self._over:.0f} ms")
-        if self.battery_voltage < self.low_battery:
-            return self._trip(t, f"battery {self.battery_voltage:.2f} V below "
-                                 f"{self.low_battery:.2f} V")
-        u = np.asarray(self.inner.step(x_hat, dt, bounds), dtype=np.float64)
-        if not np.all(np.isfinite(u)):
-            return self._trip(t, "the controller's command was not finite")
-        return u
-
-    def _trip(self, t: float, reason: str) -> FloatArray:
-        self.tripped = True
-        self._calm = 0.0
-        self.inner.reset()
-        self.events.append(SafetyEvent(t, "trip", reason))
+        gate = safety_gate(self.params(), ss, tilt, dt)
+        if gate == RUN:
+            u = np.asarray(self.inner.step(x_hat, dt, bounds), dtype=np.float64)
+            if np.all(np.isfinite(u)):
+                return u
+            gate = safety_trip(ss, TRIP_NONFINITE)
+        self.inner.reset()  # no integrator winds up while the motors are off
+        if gate != HOLD:
+            self.events.append(safety_event(self, gate, ss))
         return np.zeros((1, 1))
 
     def expected_input(self, duty: float) -> float:

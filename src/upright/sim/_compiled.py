@@ -33,6 +33,7 @@ from upright._codes import (
     STATE_FEEDBACK,
     WHEELED,
 )
+from upright.actuate import motors, pwm, safety
 from upright.control import controllers
 from upright.estimate._ekf import ekf_step
 from upright.plants.integrate import (
@@ -82,6 +83,114 @@ def control_step(ck: int, cp: Any, cs: Any, x: Any, dt: float, lo: float, hi: fl
     return w
 
 
+NSP, NSS = 5, safety.SAFETY_STATE  # the safety layer's parameters and state
+NMP = 10  # the PWM mapper's parameters (pwm_duty's mp); its state: [speed, saturated]
+SAFETY_ON, MAPPER_ON = 1, 2  # wrapper flags
+_duty = numba.njit(cache=True)(pwm.pwm_duty)
+_torque = numba.njit(cache=True)(motors.motor_torque)
+_trip = numba.njit(cache=True)(safety.safety_trip)
+_gate = _jit_with(safety.safety_gate, safety_trip=_trip)
+
+
+@numba.njit(cache=True)
+def _mapped(wk: int, wp: Any, ws: Any, ck: int, cp: Any, cs: Any, x: Any, dt: float,
+            lo: float, hi: float) -> float:
+    """The law's command, through the PWM mapper when there is one (its torque range at the
+    wheels' speed given to the law as its bounds, the torque turned into a duty)."""
+    if wk & MAPPER_ON:
+        mp = wp[NSP:]
+        speed = x[1] / mp[9] + x[3]
+        low = _torque(mp, -1.0, speed)
+        high = _torque(mp, 1.0, speed)
+        torque = control_step(ck, cp, cs, x, dt, low, high)
+        ws[NSS] = speed
+        if not math.isfinite(torque):
+            return math.nan
+        ws[NSS + 1] = 0.0 if (low <= torque and torque <= high) else 1.0
+        d: float = _duty(mp, torque, speed)
+        return d
+    return control_step(ck, cp, cs, x, dt, lo, hi)
+
+
+@numba.njit(cache=True)
+def control_tick(wk: int, wp: Any, ws: Any, cs0: Any, ev: Any, nev: Any, ck: int, cp: Any,
+                 cs: Any, x: Any, dt: float, lo: float, hi: float) -> float:
+    """u_k of the controller as it runs on the robot: the safety layer's gate
+    (:func:`~upright.actuate.safety.safety_gate`; its trips and re-arms recorded in ev as
+    [code, time, tilt, time over, battery]), the mapper, the law; the law's state back to cs0
+    while the motors are held off."""
+    if not wk & SAFETY_ON:
+        return _mapped(wk, wp, ws, ck, cp, cs, x, dt, lo, hi)
+    ss = ws[:NSS]
+    gate = _gate(wp[:NSP], ss, abs(x[2]), dt)
+    if gate == safety.RUN:
+        u = _mapped(wk, wp, ws, ck, cp, cs, x, dt, lo, hi)
+        if math.isfinite(u):
+            return u
+        gate = _trip(ss, safety.TRIP_NONFINITE)
+    for n in range(cs.shape[0]):  # the inner controllers reset: no windup while off
+        cs[n] = cs0[n]
+    ws[NSS] = 0.0
+    ws[NSS + 1] = 0.0
+    if gate != safety.HOLD:
+        e = nev[0]
+        ev[e, 0], ev[e, 1], ev[e, 2], ev[e, 3], ev[e, 4] = gate, ss[5], ss[6], ss[7], ss[4]
+        nev[0] = e + 1
+    return 0.0
+
+
+@numba.njit(cache=True)
+def believed_input(wk: int, wp: Any, ws: Any, u: float, lo: float, hi: float) -> float:
+    """What the estimator is told the held command u gives (the reference tick's ``told``)."""
+    if wk & SAFETY_ON and ws[3] != 0.0:
+        return 0.0
+    if wk & MAPPER_ON:
+        t: float = _torque(wp[NSP:], u, ws[NSS])
+        return t
+    if wk & SAFETY_ON:
+        return u
+    return min(max(u, lo), hi)
+
+
+def wrapper_arrays(controller: Any, voltage: float | None, N: int) -> tuple[Any, ...]:
+    """(wk, wp, ws, ev, nev, law) of a controller under a safety layer and/or a PWM mapper:
+    their parameters and start states, at the battery reading the run's ticks give them."""
+    wk, wp, ws = 0, np.zeros(NSP + NMP), np.zeros(NSS + 2)
+    law = controller
+    if isinstance(law, safety.Safety):
+        wk |= SAFETY_ON
+        wp[:NSP] = law.params()
+        ws[:NSS] = safety.initial_safety_state()
+        if voltage is not None:
+            ws[4] = voltage
+        law = law.inner
+    if isinstance(law, pwm.PwmMapper):
+        wk |= MAPPER_ON
+        wp[NSP:] = law.params()
+        if voltage is not None:
+            wp[NSP + 7] = voltage
+        law = law.inner
+    return wk, wp, ws, np.zeros((N, 5)), np.zeros(1, dtype=np.int64), law
+
+
+def keep_wrapper_state(controller: Any, voltage: float | None, ws: Any, ev: Any,
+                       nev: Any) -> None:
+    """A compiled run's end as the wrappers' own state: the safety layer's trips and re-arms
+    as its events, the PWM mapper's last battery reading, speed and saturation."""
+    law = controller
+    if isinstance(law, safety.Safety):
+        law.events = []
+        for code, t, tilt, over, volts in ev[:int(nev[0])]:
+            record = [0.0, 0.0, 0.0, 0.0, volts, t, tilt, over]
+            law.events.append(safety.safety_event(law, int(code), record))
+        law._ss = [float(v) for v in ws[:NSS]]
+        law = law.inner
+    if isinstance(law, pwm.PwmMapper):
+        if voltage is not None:
+            law.measure(voltage)
+        law._speed, law.saturated = float(ws[NSS]), bool(ws[NSS + 1])
+
+
 def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
     """(kind, cp, cs (B, …)) of a controller the compiled engine covers, in its reset state."""
     if isinstance(controller, controllers.PID):
@@ -99,7 +208,7 @@ def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
 
 
 @numba.njit(cache=True, nogil=True)
-def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ck: int, cp: Any, cs: Any, lo: float,
+def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, lo: float,
               hi: float, N: int, S: int, dt: float, floor: float, delay: int, dist: Any,
               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
               imu_state: Any, normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any,
@@ -109,6 +218,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ck: int, cp: Any, cs: An
               event: Any, flags: Any) -> int:
     """A compiled full-stack run of one robot. Returns the number of ticks run; status/event
     as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite."""
+    ck, cp, cs, cs0, wk, wp, ws, ev, nev = ctl
     height, g, root_dt = imu[0], imu[1], imu[2]
     scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
     sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
@@ -158,7 +268,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ck: int, cp: Any, cs: An
             flags[0] = 1
             return k
         # control, hold, limit
-        u = control_step(ck, cp, cs, x_hat, dt, lo, hi)
+        u = control_tick(wk, wp, ws, cs0, ev, nev, ck, cp, cs, x_hat, dt, lo, hi)
         if not math.isfinite(u):
             status[0] = NONFINITE
             event[0] = -1 - k
@@ -166,7 +276,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ck: int, cp: Any, cs: An
         queue[k % (delay + 1)] = u
         held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0
         F = min(max(held, lo), hi)
-        believed = F
+        believed = believed_input(wk, wp, ws, held, lo, hi)
         for n in range(4):
             xhat_rec[0, k, n] = x_hat[n]
         ucmd_rec[0, k, 0] = u
@@ -203,8 +313,10 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections, ekf.stuck_samples],
                     dtype=np.float64)
     flags = np.zeros(1, dtype=np.int64)
-    ck, cp, cs = controller_arrays(controller, 1)
-    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0], ck, cp, cs[0],
+    wk, wp, ws, ev, nev, law = wrapper_arrays(controller, plant.battery_voltage(), N)
+    ck, cp, cs = controller_arrays(law, 1)
+    ctl = (ck, cp, cs[0], cs[0].copy(), wk, wp, ws, ev, nev)
+    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0], ctl,
                        float(bounds.lower[0]), float(bounds.upper[0]), N, S, plant.dt,
                        plant.floor,
                        delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
@@ -214,6 +326,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
                        ekf._counts, diag["nis"], diag["z"], diag["P"], diag["innovation"],
                        plant.status, plant.event, flags)
     state.bias[:] = imu_state[1]  # the biases walked over the run
+    keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
     sensed.diagnostics.update(diag)
     reason = None
     if flags[0]:
@@ -223,7 +336,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
 
 
 @numba.njit(cache=True)
-def _feedback_one(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+def _feedback_one(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
                   hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
                   status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
                   ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
@@ -231,34 +344,35 @@ def _feedback_one(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, l
     :func:`~upright.plants.integrate.substeps`: a batch's hot loop has no branch on them)."""
     if pk == CARTPOLE:
         if dk == PASS:
-            _feedback_body(CARTPOLE, PASS, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay,
+            _feedback_body(CARTPOLE, PASS, P, X, ctl, lo, hi, N, S, dt, floor, delay,
                            alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
                            uheld_rec, q, i)
         else:
-            _feedback_body(CARTPOLE, MOTOR, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay,
+            _feedback_body(CARTPOLE, MOTOR, P, X, ctl, lo, hi, N, S, dt, floor, delay,
                            alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
                            uheld_rec, q, i)
     elif dk == PASS:
-        _feedback_body(WHEELED, PASS, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive,
+        _feedback_body(WHEELED, PASS, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive,
                        status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
     else:
-        _feedback_body(WHEELED, MOTOR, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive,
+        _feedback_body(WHEELED, MOTOR, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive,
                        status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
 
 
 @numba.njit(cache=True, inline="always")
-def _feedback_body(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
                    hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
                    status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
                    ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
     h = dt / S
+    ck, cp, CS, CS0, wk, wp, ws, ev, nev = ctl
     cs = CS[i]
     keep_ticks = xhat_rec.shape[1] > 0
     record = rec.shape[1] > 1
     queue = np.zeros(delay + 1)
     s = X[i]
     for k in range(N):
-        u = control_step(ck, cp, cs, s, dt, lo, hi)
+        u = control_tick(wk, wp, ws, CS0[i], ev, nev, ck, cp, cs, s, dt, lo, hi)
         if not math.isfinite(u):
             alive[i] = False
             status[i] = NONFINITE
@@ -289,7 +403,7 @@ def _feedback_body(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, 
 
 
 @numba.njit(cache=True, nogil=True)
-def feedback(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+def feedback(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
              hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
              status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
              ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
@@ -297,39 +411,48 @@ def feedback(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: fl
     state, its command clipped to [lo, hi] and delayed by ``delay`` ticks: the steps of the
     reference tick without sensors, compiled."""
     for i in range(X.shape[0]):
-        _feedback_one(pk, dk, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive, status,
+        _feedback_one(pk, dk, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status,
                       event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ck: int, cp: Any, CS: Any, lo: float,
+def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
                       hi: float, N: int, S: int, dt: float, floor: float, delay: int,
                       alive: Any, status: Any, event: Any, dist: Any, rec: Any, u_rec: Any,
                       xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
     """:func:`feedback` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
-        _feedback_one(pk, dk, P, X, ck, cp, CS, lo, hi, N, S, dt, floor, delay, alive, status,
+        _feedback_one(pk, dk, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status,
                       event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
 
 
 
 
-def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: Any
-                     ) -> str | None:
+def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: Any,
+                     robots: int = 1) -> str | None:
     """None when the compiled engine covers the run, else what it does not cover."""
+    from upright.actuate.motors import MotorDrive
     from upright.actuate.saturation import Ideal, Saturation
     from upright.control.controllers import PID, CascadePID, StateFeedback
     from upright.estimate.kalman import ExtendedKalmanFilter
 
-    if type(controller) not in (StateFeedback, PID, CascadePID):
-        return (f"the controller is a {type(controller).__name__}, not StateFeedback, PID or "
-                "CascadePID")
-    if isinstance(controller, StateFeedback) and controller.dt is not None:
+    law = controller
+    if type(law) is safety.Safety:
+        law = law.inner
+    if type(law) is pwm.PwmMapper:
+        law = law.inner
+    if law is not controller and robots != 1:
+        return "the safety layer and the PWM mapper run one robot"
+    if type(law) not in (StateFeedback, PID, CascadePID):
+        return (f"the controller is a {type(law).__name__}, not StateFeedback, PID or "
+                "CascadePID (under a safety layer and a PWM mapper, if any)")
+    if isinstance(law, StateFeedback) and law.dt is not None:
         return "the state feedback was designed for a sampling period (dlqr)"
-    if isinstance(controller, StateFeedback) and controller.K.shape != (1, 4):
-        return f"the gain has shape {controller.K.shape}, not (1, 4)"
-    if type(actuator) not in (Ideal, Saturation):
-        return f"the actuator is a {type(actuator).__name__}, not Ideal or Saturation"
+    if isinstance(law, StateFeedback) and law.K.shape != (1, 4):
+        return f"the gain has shape {law.K.shape}, not (1, 4)"
+    if type(actuator) not in (Ideal, Saturation, MotorDrive):
+        return (f"the actuator is a {type(actuator).__name__}, not Ideal, Saturation or "
+                "MotorDrive")
     if sensors is None:
         return None
     if type(estimator) is not ExtendedKalmanFilter:

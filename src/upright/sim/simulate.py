@@ -215,7 +215,9 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         controller_arrays,
         feedback,
         feedback_parallel,
+        keep_wrapper_state,
         run_fused_stack,
+        wrapper_arrays,
     )
 
     if sensors is not None or estimator is not None:
@@ -243,7 +245,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     tick.reset_controller()
     tick.reset_estimator()
     sensed = None if sensors is None else SensedRecord(sensors.channels, N)
-    why_not = compiled_why_not(controller, actuator, sensors, estimator)
+    why_not = compiled_why_not(controller, actuator, sensors, estimator, B)
     if engine not in ("auto", "python", "compiled"):
         raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
     if engine == "compiled" and why_not is not None:
@@ -264,10 +266,13 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                                      alive, stop_tick)
     elif use_compiled:
         run = feedback_parallel if B >= PARALLEL_FROM else feedback
-        ck, cp, CS = controller_arrays(controller, B)
-        run(plant.pk, plant.dk, plant.P, X, ck, cp, CS, float(bounds.lower[0]),
+        wk, wp, ws, ev, nev, inner = wrapper_arrays(controller, plant.battery_voltage(), N)
+        ck, cp, CS = controller_arrays(inner, B)
+        run(plant.pk, plant.dk, plant.P, X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
+            float(bounds.lower[0]),
             float(bounds.upper[0]), N, S, dt, floor, delay_ticks, alive, status, event,
             plant.dist, kernel_rec, kernel_u, xhat_rec, ucmd_rec, uheld_rec, plant.q)
+        keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
         k_done = int(stop_tick.max())
         if record == "ticks":
