@@ -372,7 +372,13 @@ def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
     queue = np.zeros(delay + 1)
     s = X[i]
     for k in range(N):
-        u = control_tick(wk, wp, ws, CS0[i], ev, nev, ck, cp, cs, s, dt, lo, hi)
+        if wk == 0 and ck == STATE_FEEDBACK:  # the batch's common case, without a call
+            acc = 0.0
+            for n in range(4):
+                acc += s[n] * cp[1 + n]
+            u = cp[0] - acc
+        else:
+            u = control_tick(wk, wp, ws, CS0[i], ev, nev, ck, cp, cs, s, dt, lo, hi)
         if not math.isfinite(u):
             alive[i] = False
             status[i] = NONFINITE
