@@ -178,3 +178,22 @@ def test_the_hobby_robot_through_mapper_safety_and_motors_compiled_is_the_refere
     assert events == runs["python"].meta.get("safety_events", [])
     if push > 1.0:
         assert events and events[0]["kind"] == "trip" and "tilt" in events[0]["reason"]
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "kalman", "steady_kalman", "complementary",
+                                       "tilt_kalman", "raw"])
+@pytest.mark.parametrize("controller", ["lqr", "pid", "cascade"])
+def test_every_estimator_the_config_offers_compiled_is_the_reference(estimator: str,
+                                                                    controller: str) -> None:
+    from upright.config import parse_config
+
+    config = parse_config({"sensors": {"imu": {}, "encoder": {}},
+                           "scenario": {"duration": 3.0}, "actuator": {"max_force": 5.0},
+                           "disturbance": [{"kind": "push", "time": 1.0, "impulse": 0.2}]})
+    runs = {engine: config.run(controller, estimator=estimator, engine=engine)  # type: ignore[arg-type]
+            for engine in ("auto", "python")}
+    assert runs["auto"].meta["engine"] == "compiled"
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(runs["auto"], name), getattr(runs["python"], name),
+                                      name)
+    assert sorted(runs["auto"].diagnostics) == sorted(runs["python"].diagnostics)

@@ -20,6 +20,7 @@ and ẋ from differencing it, low-passed with ``velocity_filter`` seconds, as fi
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,8 @@ from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
 from upright.sense.sensors import SensorSuite
 
-__all__ = ["ComplementaryFilter", "PassThrough", "RawTilt", "TiltKalman"]
+__all__ = ["COMPLEMENTARY", "RAW", "TILT_KALMAN", "TILT_PARAMS", "TILT_STATE",
+           "ComplementaryFilter", "PassThrough", "RawTilt", "TiltKalman", "tilt_update"]
 
 
 class PassThrough:
@@ -41,60 +43,119 @@ class PassThrough:
         return np.asarray(y, dtype=np.float64)
 
 
-class _EncoderPosition:
-    """x and ẋ from the encoder, as the hobby filters do it."""
+# -- the hobby filters' arithmetic, once: plain float code that Python runs as it is and the
+# compiled engine compiles ------------------------------------------------------------------
+RAW, COMPLEMENTARY, TILT_KALMAN = 0.0, 1.0, 2.0
+TILT_PARAMS = 8
+"""fp = [kind (RAW, COMPLEMENTARY, TILT_KALMAN), τ, Q_angle, Q_bias, R_measure, velocity filter
+time, encoder kind (0 none, 1 motor, 2 rail), wheel radius]."""
+TILT_STATE = 9
+"""fs = [x, ẋ, θ, θ̇, gyro bias, P00, P01, P10, P11]: the estimate is fs[:4]."""
+
+
+def tilt_update(fp: Any, fs: Any, a_fwd: float, a_up: float, gyro: float, encoder: float,
+                dt: float) -> None:
+    """One tick of a hobby tilt filter on floats (:class:`RawTilt`, :class:`ComplementaryFilter`,
+    :class:`TiltKalman`), then x and ẋ from the encoder (held without a reading)."""
+    kind = fp[0]
+    accel = math.isfinite(a_fwd) and math.isfinite(a_up)
+    if kind == RAW:
+        if accel:
+            fs[2] = math.atan2(a_fwd, a_up)
+        if math.isfinite(gyro):
+            fs[3] = gyro
+    elif kind == COMPLEMENTARY:
+        rate = gyro if math.isfinite(gyro) else fs[3]
+        predicted = fs[2] + rate * dt
+        if accel:
+            alpha = fp[1] / (fp[1] + dt)
+            fs[2] = alpha * predicted + (1.0 - alpha) * math.atan2(a_fwd, a_up)
+        else:
+            fs[2] = predicted
+        fs[3] = rate
+    else:  # TKJ Electronics' getAngle
+        rate = gyro if math.isfinite(gyro) else fs[3] + fs[4]
+        fs[3] = rate - fs[4]
+        fs[2] += dt * fs[3]
+        P00, P01, P10, P11 = fs[5], fs[6], fs[7], fs[8]
+        P00 += dt * (dt * P11 - P01 - P10 + fp[2])
+        P01 -= dt * P11
+        P10 -= dt * P11
+        P11 += fp[3] * dt
+        if accel:
+            S = P00 + fp[4]
+            K0, K1 = P00 / S, P10 / S
+            innovation = math.atan2(a_fwd, a_up) - fs[2]
+            fs[2] += K0 * innovation
+            fs[4] += K1 * innovation
+            P00_, P01_ = P00, P01
+            P00 -= K0 * P00_
+            P01 -= K0 * P01_
+            P10 -= K1 * P00_
+            P11 -= K1 * P01_
+        fs[5], fs[6], fs[7], fs[8] = P00, P01, P10, P11
+    if fp[6] != 0.0 and math.isfinite(encoder):  # x from the wheel's angle relative to the body
+        x = encoder if fp[6] == 2.0 else fp[7] * (encoder - fs[2])
+        alpha = fp[5] / (fp[5] + dt)
+        fs[1] = alpha * fs[1] + (1.0 - alpha) * (x - fs[0]) / dt
+        fs[0] = x
+
+
+class _TiltFilter:
+    """What the hobby tilt filters share: their parameters, a tilt, a rate, the encoder's
+    position (:func:`tilt_update`)."""
+
+    kind = RAW
 
     def __init__(self, suite: SensorSuite, velocity_filter: float) -> None:
         if suite.imu is None:
             raise ParameterError("sensors", suite, "an IMU for a tilt filter")
         self.suite = suite
         self.velocity_filter = nonnegative("velocity_filter", velocity_filter, "s")
-        self.x = 0.0
-        self.v = 0.0
+        self.reset(np.zeros(4))
 
-    def reset(self, x0: FloatArray) -> None:
-        self.x, self.v = float(x0[0]), float(x0[1])
-
-    def update(self, y: FloatArray, theta: float, dt: float) -> tuple[float, float]:
+    def params(self) -> list[float]:
+        """fp of :func:`tilt_update`."""
         enc = self.suite.encoder
-        if enc is None or not math.isfinite(y[3]):
-            return self.x, self.v  # no encoder: position unknown (held)
-        x = y[3] if enc.mount == "rail" else enc.wheel_radius * (y[3] - theta)
-        alpha = self.velocity_filter / (self.velocity_filter + dt)
-        self.v = alpha * self.v + (1.0 - alpha) * (x - self.x) / dt
-        self.x = float(x)
-        return self.x, self.v
+        kind = 0.0 if enc is None else (2.0 if enc.mount == "rail" else 1.0)
+        return [self.kind, *self._gains(), self.velocity_filter, kind,
+                1.0 if enc is None else enc.wheel_radius]
 
-
-class _TiltFilter:
-    """What the hobby tilt filters share: a tilt, a rate, and the encoder's position."""
-
-    def __init__(self, suite: SensorSuite, velocity_filter: float) -> None:
-        self._position = _EncoderPosition(suite, velocity_filter)
-        self.theta = 0.0
-        self.rate = 0.0
+    def _gains(self) -> tuple[float, float, float, float]:
+        return (1.0, 0.0, 0.0, 1.0)
 
     def reset(self, x0: FloatArray) -> None:
-        """Start from x0."""
-        self.theta, self.rate = float(x0[2]), float(x0[3])
-        self._position.reset(x0)
+        """Start from x0 (zero bias, zero covariance)."""
+        self._fp = self.params()
+        self.fs = [float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3]), 0.0, 0.0, 0.0, 0.0,
+                   0.0]
+
+    def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
+        """One tick: [x, ẋ, θ, θ̇]."""
+        fs = self.fs
+        tilt_update(self._fp, fs, float(y[0]), float(y[1]), float(y[2]),
+                    float(y[3]) if len(y) > 3 else math.nan, dt)
+        return np.array(fs[:4])
+
+    @property
+    def theta(self) -> float:
+        """The tilt estimate (rad)."""
+        return self.fs[2]
+
+    @property
+    def rate(self) -> float:
+        """The tilt-rate estimate (rad/s)."""
+        return self.fs[3]
 
 
 class RawTilt(_TiltFilter):
     """No filter at all: θ = atan2(a_fwd, a_up) each tick, θ̇ = the gyro (the naive firmware,
     and the seed's noise lesson: differentiate this θ and the D term is mostly noise)."""
 
+    kind = RAW
+
     def __init__(self, suite: SensorSuite, velocity_filter: float = 0.02) -> None:
         super().__init__(suite, velocity_filter)
-
-    def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
-        """The accelerometer's angle and the gyro's rate, as they are."""
-        if math.isfinite(y[0]) and math.isfinite(y[1]):
-            self.theta = math.atan2(y[0], y[1])
-        if math.isfinite(y[2]):
-            self.rate = float(y[2])
-        x, v = self._position.update(y, self.theta, dt)
-        return np.array([x, v, self.theta, self.rate])
 
 
 class ComplementaryFilter(_TiltFilter):
@@ -105,25 +166,17 @@ class ComplementaryFilter(_TiltFilter):
     feels the base's acceleration, which is what biases this filter during pushes.
     """
 
+    kind = COMPLEMENTARY
+
     def __init__(self, suite: SensorSuite, tau: float = 1.0, velocity_filter: float = 0.02):
         self.tau = positive("tau", tau, "s")
         super().__init__(suite, velocity_filter)
 
-    def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
-        """One tick."""
-        gyro = y[2] if math.isfinite(y[2]) else self.rate
-        predicted = self.theta + gyro * dt
-        if math.isfinite(y[0]) and math.isfinite(y[1]):
-            alpha = self.tau / (self.tau + dt)
-            self.theta = alpha * predicted + (1.0 - alpha) * math.atan2(y[0], y[1])
-        else:
-            self.theta = predicted
-        self.rate = float(gyro)
-        x, v = self._position.update(y, self.theta, dt)
-        return np.array([x, v, self.theta, self.rate])
+    def _gains(self) -> tuple[float, float, float, float]:
+        return (self.tau, 0.0, 0.0, 1.0)
 
 
-class TiltKalman:
+class TiltKalman(_TiltFilter):
     """The two-state (angle, gyro bias) Kalman filter of TKJ Electronics' library, used by many
     balancing robots (e.g. the Elegoo Tumbller).
 
@@ -133,43 +186,30 @@ class TiltKalman:
     radians (× (π/180)²).
     """
 
+    kind = TILT_KALMAN
+
     def __init__(self, suite: SensorSuite, q_angle: float = 0.001 * (math.pi / 180) ** 2,
                  q_bias: float = 0.003 * (math.pi / 180) ** 2,
                  r_measure: float = 0.03 * (math.pi / 180) ** 2, velocity_filter: float = 0.02):
         self.q_angle = nonnegative("q_angle", q_angle, "rad^2/s")
         self.q_bias = nonnegative("q_bias", q_bias, "rad^2/s^3")
         self.r_measure = positive("r_measure", r_measure, "rad^2")
-        self._position = _EncoderPosition(suite, velocity_filter)
-        self.reset(np.zeros(4))
+        super().__init__(suite, velocity_filter)
 
-    def reset(self, x0: FloatArray) -> None:
-        """Start from x0 with zero bias and the library's initial P = 0."""
-        self.angle, self.bias, self.rate = float(x0[2]), 0.0, float(x0[3])
-        self.P = np.zeros((2, 2))
-        self._position.reset(x0)
+    def _gains(self) -> tuple[float, float, float, float]:
+        return (1.0, self.q_angle, self.q_bias, self.r_measure)
 
-    def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
-        """One tick (the library's getAngle)."""
-        gyro = y[2] if math.isfinite(y[2]) else self.rate + self.bias
-        self.rate = float(gyro) - self.bias
-        self.angle += dt * self.rate
-        P = self.P
-        P[0, 0] += dt * (dt * P[1, 1] - P[0, 1] - P[1, 0] + self.q_angle)
-        P[0, 1] -= dt * P[1, 1]
-        P[1, 0] -= dt * P[1, 1]
-        P[1, 1] += self.q_bias * dt
-        if math.isfinite(y[0]) and math.isfinite(y[1]):
-            S = P[0, 0] + self.r_measure
-            K0, K1 = P[0, 0] / S, P[1, 0] / S
-            innovation = math.atan2(y[0], y[1]) - self.angle
-            self.angle += K0 * innovation
-            self.bias += K1 * innovation
-            P00, P01 = P[0, 0], P[0, 1]
-            P[0, 0] -= K0 * P00
-            P[0, 1] -= K0 * P01
-            P[1, 0] -= K1 * P00
-            P[1, 1] -= K1 * P01
-        x, v = self._position.update(y, self.angle, dt)
-        return np.array([x, v, self.angle, self.rate])
+    @property
+    def angle(self) -> float:
+        """The angle estimate (rad)."""
+        return self.fs[2]
 
+    @property
+    def bias(self) -> float:
+        """The gyro-bias estimate (rad/s)."""
+        return self.fs[4]
 
+    @property
+    def P(self) -> FloatArray:
+        """The 2 × 2 covariance of (angle, bias)."""
+        return np.array(self.fs[5:9]).reshape(2, 2)

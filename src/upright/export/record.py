@@ -95,5 +95,5 @@ def _estimator(kind: str, filt: Any) -> dict[str, Any]:
     assert isinstance(filt, TiltKalman)
     return {"kind": "tilt_kalman", "q_angle": filt.q_angle, "q_bias": filt.q_bias,
             "r_measure": filt.r_measure,
-            "velocity_filter": filt._position.velocity_filter}
+            "velocity_filter": filt.velocity_filter}
 

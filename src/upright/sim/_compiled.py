@@ -35,7 +35,9 @@ from upright._codes import (
 )
 from upright.actuate import motors, pwm, safety
 from upright.control import controllers
+from upright.estimate import filters
 from upright.estimate._ekf import ekf_step
+from upright.estimate._kf import kf_step, steady_step
 from upright.plants.integrate import (
     _substeps,
     drive_input,
@@ -60,6 +62,8 @@ def _jit_with(function: Any, **calls: Any) -> Any:
 
 
 _pid = numba.njit(cache=True)(controllers.pid_update)
+_tilt = numba.njit(cache=True)(filters.tilt_update)
+EST_EKF, EST_KF, EST_STEADY, EST_TILT = 0, 1, 2, 3
 _cascade = _jit_with(controllers.cascade_update, pid_update=_pid)
 NP, NS = controllers.PID_PARAMS, controllers.PID_STATE
 
@@ -208,7 +212,7 @@ def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
 
 
 @numba.njit(cache=True, nogil=True)
-def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, lo: float,
+def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
               hi: float, N: int, S: int, dt: float, floor: float, delay: int, dist: Any,
               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
               imu_state: Any, normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any,
@@ -219,6 +223,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, lo: float,
     """A compiled full-stack run of one robot. Returns the number of ticks run; status/event
     as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite."""
     ck, cp, cs, cs0, wk, wp, ws, ev, nev = ctl
+    ek, lin, fp, fs = est
     height, g, root_dt = imu[0], imu[1], imu[2]
     scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
     sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
@@ -248,19 +253,31 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, lo: float,
             for n in range(4):
                 x_hat[n] = X[n]
             nis = math.nan
-        else:
+        elif ek == EST_EKF:
             nis = ekf_step(prm, z, Pz, y, believed, dt, Q, Rd, threshold, max_rejections,
                            push_var, rejections, repeats, previous, stuck_mask,
                            stuck_samples, innovation, counts)
             for n in range(4):
                 x_hat[n] = z[n]
-        nis_rec[k] = nis
-        for n in range(z.shape[0]):
-            z_rec[k, n] = z[n]
-            for c in range(z.shape[0]):
-                P_rec[k, n, c] = Pz[n, c]
-        for n in range(innovation.shape[0]):
-            innov_rec[k, n] = innovation[n]
+        elif ek == EST_TILT:
+            _tilt(fp, fs, y[0], y[1], y[2], y[3] if y.shape[0] > 3 else math.nan, dt)
+            for n in range(4):
+                x_hat[n] = fs[n]
+        else:  # the linear Kalman filters: prm is the linear model's (Ad, Bd, C, D, y0)
+            if ek == EST_KF:
+                kf_step(z, Pz, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], Q, lin[2])
+            else:
+                steady_step(z, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], lin[2])
+            for n in range(4):
+                x_hat[n] = z[n]
+        if ek == EST_EKF:  # the EKF's diagnostics (the others keep none)
+            nis_rec[k] = nis
+            for n in range(z.shape[0]):
+                z_rec[k, n] = z[n]
+                for c in range(z.shape[0]):
+                    P_rec[k, n, c] = Pz[n, c]
+            for n in range(innovation.shape[0]):
+                innov_rec[k, n] = innovation[n]
         if not (math.isfinite(x_hat[0]) and math.isfinite(x_hat[1])
                 and math.isfinite(x_hat[2]) and math.isfinite(x_hat[3])):
             status[0] = NONFINITE
@@ -294,12 +311,51 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, lo: float,
 
 
 
+def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
+    """(est, prm, z, P, Q, Rd, gate, bookkeeping…) of the estimator for :func:`stack_run`: the
+    EKF's own arrays, or the linear filters' and the tilt filters' with placeholders where the
+    EKF has arrays they do not use (one compiled signature for every estimator)."""
+    from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
+
+    none = np.zeros(1)
+    if isinstance(ekf, ExtendedKalmanFilter):
+        gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections,
+                         ekf.stuck_samples], dtype=np.float64)
+        return ((EST_EKF, (none, none, np.zeros((1, 1))), none, np.zeros(filters.TILT_STATE)),
+                ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections, ekf._repeats,
+                ekf._previous, ekf._stuck_mask, ekf.innovation, ekf._counts)
+    ints = np.zeros(ny, dtype=np.int64)
+    book = (np.zeros(4), ints, ints.copy(), np.zeros(ny), np.zeros(ny, dtype=np.bool_),
+            np.zeros(ny), np.zeros((4, ny), dtype=np.int64))
+    if isinstance(ekf, KalmanFilter | SteadyStateKalman):
+        m = ekf.model
+        gain = ekf.R if isinstance(ekf, KalmanFilter) else ekf.K
+        kind = EST_KF if isinstance(ekf, KalmanFilter) else EST_STEADY
+        P = ekf.P if isinstance(ekf, KalmanFilter) else np.zeros((6, 6))
+        lin = (m.Bd[:, 0].copy(), m.D[:, 0].copy(), np.ascontiguousarray(gain))
+        return ((kind, lin, none, np.zeros(filters.TILT_STATE)), m.prm, ekf.z, P,
+                np.ascontiguousarray(ekf.Q), np.zeros(ny), *book)
+    fs = np.array(ekf.fs)
+    est = (EST_TILT, (none, none, np.zeros((1, 1))), np.array(ekf._fp), fs)
+    return (est, _DUMMY_PRM(), np.zeros(6), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(ny),
+            *book)
+
+
+def _DUMMY_PRM() -> tuple[Any, ...]:
+    from upright.estimate._ekf import linear_prm
+
+    return linear_prm(np.zeros((6, 6)), np.zeros((6, 1)), np.zeros((1, 6)), np.zeros((1, 1)),
+                      np.zeros(1))
+
+
 def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int,
                     u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, suite: Any,
                     ekf: Any, sensed: Any) -> tuple[int, str | None]:
     """The compiled full-stack loop: the same draws, steps and records as the Python loop
     (``plant`` is the started :class:`~upright.sim.plant.SimulatedPlant`; its generator has
     drawn the sensors' per-run errors)."""
+    from upright.estimate.kalman import ExtendedKalmanFilter
+
     S, h = plant.S, plant.h
     normals = plant.rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
     imu = np.array([suite.imu.height, plant.sampler.gravity, math.sqrt(h * S)])
@@ -307,27 +363,29 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     walk, sigma, full_scale, lsb = suite.imu_params
     imu_state = np.stack([state.scale, state.bias, walk, sigma, full_scale, lsb])
     encoder = suite.encoder_params
-    nz, ny = ekf.z.size, len(sensed.channels)
+    ny = len(sensed.channels)
+    (est, prm, z, Pz, Q, Rd, gate, rejections, repeats, previous, stuck_mask, innovation,
+     counts) = _estimator_arrays(ekf, ny)
+    nz = z.size
     diag = {"innovation": np.full((N, ny), np.nan), "nis": np.full(N, np.nan),
             "z": np.full((N, nz), np.nan), "P": np.full((N, nz, nz), np.nan)}
-    gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections, ekf.stuck_samples],
-                    dtype=np.float64)
     flags = np.zeros(1, dtype=np.int64)
     wk, wp, ws, ev, nev, law = wrapper_arrays(controller, plant.battery_voltage(), N)
     ck, cp, cs = controller_arrays(law, 1)
     ctl = (ck, cp, cs[0], cs[0].copy(), wk, wp, ws, ev, nev)
-    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0], ctl,
+    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0], ctl, est,
                        float(bounds.lower[0]), float(bounds.upper[0]), N, S, plant.dt,
-                       plant.floor,
-                       delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, imu,
-                       imu_state, normals, encoder, sensed.y, sensed.x_true, sensed.bias_true,
-                       ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections,
-                       ekf._repeats, ekf._previous, ekf._stuck_mask, ekf.innovation,
-                       ekf._counts, diag["nis"], diag["z"], diag["P"], diag["innovation"],
-                       plant.status, plant.event, flags)
+                       plant.floor, delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec,
+                       uheld_rec, imu, imu_state, normals, encoder, sensed.y, sensed.x_true,
+                       sensed.bias_true, prm, z, Pz, Q, Rd, gate, rejections, repeats,
+                       previous, stuck_mask, innovation, counts, diag["nis"], diag["z"],
+                       diag["P"], diag["innovation"], plant.status, plant.event, flags)
     state.bias[:] = imu_state[1]  # the biases walked over the run
     keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
-    sensed.diagnostics.update(diag)
+    if isinstance(ekf, ExtendedKalmanFilter):
+        sensed.diagnostics.update(diag)
+    if est[0] == EST_TILT:
+        ekf.fs = [float(v) for v in est[3]]
     reason = None
     if flags[0]:
         reason = (f"the estimator produced a non-finite estimate at t = {k_done * h * S:.6g} "
@@ -435,12 +493,12 @@ def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
 
 
 def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: Any,
-                     robots: int = 1) -> str | None:
+                     robots: int = 1, dt: float | None = None) -> str | None:
     """None when the compiled engine covers the run, else what it does not cover."""
     from upright.actuate.motors import MotorDrive
     from upright.actuate.saturation import Ideal, Saturation
     from upright.control.controllers import PID, CascadePID, StateFeedback
-    from upright.estimate.kalman import ExtendedKalmanFilter
+    from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
 
     law = controller
     if type(law) is safety.Safety:
@@ -461,13 +519,23 @@ def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: An
                 "MotorDrive")
     if sensors is None:
         return None
-    if type(estimator) is not ExtendedKalmanFilter:
-        return f"the estimator is a {type(estimator).__name__}, not the EKF"
+    shipped = (ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman, filters.RawTilt,
+               filters.ComplementaryFilter, filters.TiltKalman)
+    if type(estimator) not in shipped:
+        return (f"the estimator is a {type(estimator).__name__}, not the EKF, a Kalman filter "
+                "or a tilt filter")
     if sensors.imu is None or sensors.full_state is not None:
         return "the sensors are not an IMU (+ encoder)"
     if sensors.dropouts or sensors.stuck or sensors.outliers:
         return "the sensors inject faults"
-    if estimator.channels != sensors.channels:
+    ny = len(sensors.channels)
+    if isinstance(estimator, ExtendedKalmanFilter) and estimator.channels != sensors.channels:
         return (f"the EKF's channels {estimator.channels} are not the sensors' "
                 f"{sensors.channels}")
+    if isinstance(estimator, KalmanFilter | SteadyStateKalman):
+        m = estimator.model
+        if m.C.shape[0] != ny:
+            return f"the Kalman filter's model measures {m.C.shape[0]} channels, not {ny}"
+        if dt is not None and abs(dt - m.dt) > 1e-12 * m.dt:
+            return "the Kalman filter's model was discretised at another period"
     return None

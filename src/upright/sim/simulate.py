@@ -245,7 +245,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     tick.reset_controller()
     tick.reset_estimator()
     sensed = None if sensors is None else SensedRecord(sensors.channels, N)
-    why_not = compiled_why_not(controller, actuator, sensors, estimator, B)
+    why_not = compiled_why_not(controller, actuator, sensors, estimator, B, dt)
     if engine not in ("auto", "python", "compiled"):
         raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
     if engine == "compiled" and why_not is not None:
