@@ -57,11 +57,10 @@ class RobotFilterModel:
     closed-form A at z; the last period's disturbance does not carry over. h: the accelerometer
     (with ẍ, θ̈ under u + d), the gyro + bias, the encoder. H: by the chain rule through
     ẍ(x, u + d) and θ̈(x, u + d). All compiled (:mod:`upright.estimate._ekf`) from the plant's
-    ``accel``
-    and ``jacobian_fn``.
+    own ``accel`` and closed-form Jacobian, chosen by its ``kernel_kind``.
     """
 
-    robot: Any  # a plant with accel and jacobian_fn: Robot or WheeledRobot
+    robot: Any  # a Plant with a kernel_kind: Robot or WheeledRobot
     suite: SensorSuite
     substeps: int = 2
     prm: tuple[Any, ...] = field(init=False, repr=False)

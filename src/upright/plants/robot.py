@@ -141,7 +141,6 @@ class Robot:
 
     kernel_kind: ClassVar[int] = 0  # upright.plants.integrate.CARTPOLE
     accel = staticmethod(cartpole_accel)
-    jacobian_fn = staticmethod(cartpole_jacobian)
 
     def __post_init__(self) -> None:
         values: dict[str, Any] = {

@@ -127,7 +127,6 @@ class WheeledRobot:
 
     kernel_kind: ClassVar[int] = 1  # upright.plants.integrate.WHEELED
     accel = staticmethod(wheeled_accel)
-    jacobian_fn = staticmethod(wheeled_jacobian)
 
     def __post_init__(self) -> None:
         values: dict[str, Any] = {

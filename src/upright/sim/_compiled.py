@@ -337,11 +337,11 @@ def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
                 np.ascontiguousarray(ekf.Q), np.zeros(ny), *book)
     fs = np.array(ekf.fs)
     est = (EST_TILT, (none, none, np.zeros((1, 1))), np.array(ekf._fp), fs)
-    return (est, _DUMMY_PRM(), np.zeros(6), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(ny),
+    return (est, _no_model_prm(), np.zeros(6), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(ny),
             *book)
 
 
-def _DUMMY_PRM() -> tuple[Any, ...]:
+def _no_model_prm() -> tuple[Any, ...]:
     from upright.estimate._ekf import linear_prm
 
     return linear_prm(np.zeros((6, 6)), np.zeros((6, 1)), np.zeros((1, 6)), np.zeros((1, 1)),

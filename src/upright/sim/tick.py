@@ -84,9 +84,9 @@ class Tick:
         self._believes = (controller.expected_input if isinstance(controller, BelievesInput)
                           else None)
         self._reads = controller.measure if isinstance(controller, ReadsBattery) else None
-        self.reset_run_state()
+        self._reset_carry()
 
-    def reset_run_state(self) -> None:
+    def _reset_carry(self) -> None:
         """What carries between ticks, back to its start (the blocks are reset by :meth:`reset`)."""
         self.queue: deque[FloatArray] = deque(np.zeros((self.B, 1)) for _ in range(self.delay))
         self.believed = 0.0
