@@ -122,6 +122,7 @@ class Safety:
         """Armed, no history."""
         self.inner.reset()
         self.events: list[SafetyEvent] = []
+        self._sp = self.params()
         self._ss = initial_safety_state()
 
     @property
@@ -144,7 +145,7 @@ class Safety:
         """The inner command, or zero while tripped (:func:`safety_gate`)."""
         ss = self._ss
         tilt = abs(float(np.asarray(x_hat).reshape(-1)[2]))
-        gate = safety_gate(self.params(), ss, tilt, dt)
+        gate = safety_gate(self._sp, ss, tilt, dt)
         if gate == RUN:
             u = np.asarray(self.inner.step(x_hat, dt, bounds), dtype=np.float64)
             if np.all(np.isfinite(u)):
