@@ -162,10 +162,9 @@ class Runtime:
                             block_rows=self.block_rows) if self.log_path is not None else None)
         bounds = backend.bounds()
         self._warm_up(bounds, len(record.channels))
-        tick = Tick(self.controller, self.estimator, bounds, self.dt, self.x0[np.newaxis])
-        tick.reset_controller()
         backend.start()
-        tick.reset_estimator()
+        # the tick resets the controller and the estimator: after the warm-up's steps
+        tick = Tick(self.controller, self.estimator, bounds, self.dt, self.x0[np.newaxis])
         loop = _Loop(tick, record, log, self.controller)
         loop.watchdog = self.watchdog
         guard = _Guard(self, backend) if isinstance(self.clock, RealClock) else None

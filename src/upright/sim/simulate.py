@@ -241,9 +241,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
     law = actuator.drive_law()
     bounds = plant.bounds()
-    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks)
-    tick.reset_controller()
-    tick.reset_estimator()
+    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks)  # resets both blocks
     sensed = None if sensors is None else SensedRecord(sensors.channels, N)
     why_not = compiled_why_not(controller, actuator, sensors, estimator, B, dt)
     if engine not in ("auto", "python", "compiled"):

@@ -56,7 +56,8 @@ class Decision:
 
 
 class Tick:
-    """The loop's blocks for one run and what carries between their ticks.
+    """The loop's blocks for one run and what carries between their ticks. Made at a run's
+    start: it resets the controller and starts the estimator at x0 (:meth:`reset`).
 
     Parameters
     ----------
@@ -84,21 +85,15 @@ class Tick:
         self._believes = (controller.expected_input if isinstance(controller, BelievesInput)
                           else None)
         self._reads = controller.measure if isinstance(controller, ReadsBattery) else None
-        self._reset_carry()
+        self.reset()
 
-    def _reset_carry(self) -> None:
-        """What carries between ticks, back to its start (the blocks are reset by :meth:`reset`)."""
-        self.queue: deque[FloatArray] = deque(np.zeros((self.B, 1)) for _ in range(self.delay))
-        self.believed = 0.0
-
-    def reset_controller(self) -> None:
-        """The controller back to its initial state."""
+    def reset(self) -> None:
+        """A run's start: the controller reset, the estimator started at x0, nothing held."""
         self.controller.reset()
-
-    def reset_estimator(self) -> None:
-        """The estimator started at x0."""
         if self.estimator is not None:
             self.estimator.reset(self.x0[0].copy())
+        self.queue: deque[FloatArray] = deque(np.zeros((self.B, 1)) for _ in range(self.delay))
+        self.believed = 0.0
 
     def estimate(self, k: int, y: FloatArray) -> tuple[FloatArray, str | None]:
         """x̂_k (shape (B, 4)), and why it cannot be used (non-finite), if so."""
@@ -121,8 +116,7 @@ class Tick:
                            "run stopped there")
         return x_hat, None
 
-    def control(self, k: int, x_hat: FloatArray, voltage: float | None
-                ) -> tuple[FloatArray, Any]:
+    def control(self, x_hat: FloatArray, voltage: float | None) -> tuple[FloatArray, Any]:
         """u_k (shape (B, 1)) and the robots whose command was not finite (None: none were;
         theirs is set to zero)."""
         if self._reads is not None and voltage is not None:
@@ -174,7 +168,7 @@ def run_tick(k: int, tick: Tick, backend: Backend, *,
     if why is not None:
         return Decision(y, x_hat, empty, empty, empty, stop=why, stopped_in="estimate")
     voltage = backend.battery_voltage()
-    u, bad = tick.control(k, x_hat, voltage)
+    u, bad = tick.control(x_hat, voltage)
     s3 = time.perf_counter() if stages is not None else 0.0
     if bad is not None and tick.B == 1:
         return Decision(y, x_hat, np.full((1, 1), np.nan), empty, empty, voltage, bad=bad,
