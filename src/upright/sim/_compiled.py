@@ -34,10 +34,14 @@ from upright._codes import (
     WHEELED,
 )
 from upright.actuate import motors, pwm, safety
+from upright.actuate.motors import MotorDrive
+from upright.actuate.saturation import Ideal, Saturation
 from upright.control import controllers
+from upright.control.controllers import PID, CascadePID, StateFeedback
 from upright.estimate import filters
 from upright.estimate._ekf import ekf_step
 from upright.estimate._kf import kf_step, steady_step
+from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
 from upright.plants.integrate import (
     _substeps,
     drive_input,
@@ -46,9 +50,18 @@ from upright.plants.integrate import (
     substeps,
 )
 from upright.sense._kernels import sample_imu_encoder
+from upright.sim.plant import PARALLEL_FROM
 
-__all__ = ["compiled_why_not", "control_step", "controller_arrays", "feedback",
-           "feedback_parallel", "run_fused_stack", "stack_run"]
+__all__ = [
+    "compiled_why_not",
+    "control_step",
+    "controller_arrays",
+    "feedback",
+    "feedback_parallel",
+    "run_feedback",
+    "run_fused_stack",
+    "stack_run",
+]
 
 
 def _jit_with(function: Any, **calls: Any) -> Any:
@@ -315,8 +328,6 @@ def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
     """(est, prm, z, P, Q, Rd, gate, bookkeeping…) of the estimator for :func:`stack_run`: the
     EKF's own arrays, or the linear filters' and the tilt filters' with placeholders where the
     EKF has arrays they do not use (one compiled signature for every estimator)."""
-    from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
-
     none = np.zeros(1)
     if isinstance(ekf, ExtendedKalmanFilter):
         gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections,
@@ -354,8 +365,6 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     """The compiled full-stack loop: the same draws, steps and records as the Python loop
     (``plant`` is the started :class:`~upright.sim.plant.SimulatedPlant`; its generator has
     drawn the sensors' per-run errors)."""
-    from upright.estimate.kalman import ExtendedKalmanFilter
-
     S, h = plant.S, plant.h
     normals = plant.rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
     imu = np.array([suite.imu.height, plant.sampler.gravity, math.sqrt(h * S)])
@@ -492,14 +501,23 @@ def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
 
 
 
+def run_feedback(plant: Any, controller: Any, bounds: Any, N: int, delay: int, u_rec: Any,
+                 xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any) -> None:
+    """The compiled loop of B robots on the true state (:func:`feedback`), through the
+    controller's wrappers; their end state handed back to the Python objects."""
+    run = feedback_parallel if plant.B >= PARALLEL_FROM else feedback
+    wk, wp, ws, ev, nev, inner = wrapper_arrays(controller, plant.battery_voltage(), N)
+    ck, cp, CS = controller_arrays(inner, plant.B)
+    run(plant.pk, plant.dk, plant.P, plant.X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
+        float(bounds.lower[0]), float(bounds.upper[0]), N, plant.S, plant.dt, plant.floor,
+        delay, plant.alive, plant.status, plant.event, plant.dist, plant.rec, u_rec, xhat_rec,
+        ucmd_rec, uheld_rec, plant.q)
+    keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
+
+
 def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: Any,
                      robots: int = 1, dt: float | None = None) -> str | None:
     """None when the compiled engine covers the run, else what it does not cover."""
-    from upright.actuate.motors import MotorDrive
-    from upright.actuate.saturation import Ideal, Saturation
-    from upright.control.controllers import PID, CascadePID, StateFeedback
-    from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
-
     law = controller
     if type(law) is safety.Safety:
         law = law.inner

@@ -52,7 +52,7 @@ from upright.plants.disturbances import (
     describe,
 )
 from upright.sense.sensors import SensorSuite
-from upright.sim.plant import PARALLEL_FROM, SimulatedPlant
+from upright.sim.plant import SimulatedPlant
 from upright.sim.results import SimResult
 from upright.sim.sensing import SensedRecord, resolve_estimator
 from upright.sim.tick import Tick, run_tick
@@ -194,6 +194,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         raise ParameterError("delay_ticks", delay_ticks, "an integer >= 0")
     if record not in ("substeps", "ticks", "none"):
         raise ParameterError("record", record, "'substeps', 'ticks' or 'none'")
+    if engine not in ("auto", "python", "compiled"):
+        raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
     floor = math.inf if tilt_limit is None else positive("tilt_limit", tilt_limit, "rad")
     N = tick_count(duration, rate)
     channels = len(sensors.channels) if isinstance(sensors, SensorSuite) else 0
@@ -210,15 +212,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     h = dt / S
     m = 1
     # numba's kernels, imported when the first run starts (compiled once, cached on disk)
-    from upright.sim._compiled import (
-        compiled_why_not,
-        controller_arrays,
-        feedback,
-        feedback_parallel,
-        keep_wrapper_state,
-        run_fused_stack,
-        wrapper_arrays,
-    )
+    from upright.sim._compiled import compiled_why_not, run_feedback, run_fused_stack
 
     if sensors is not None or estimator is not None:
         if B != 1:
@@ -244,8 +238,6 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks)  # resets both blocks
     sensed = None if sensors is None else SensedRecord(sensors.channels, N)
     why_not = compiled_why_not(controller, actuator, sensors, estimator, B, dt)
-    if engine not in ("auto", "python", "compiled"):
-        raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
     if engine == "compiled" and why_not is not None:
         raise ParameterError("engine", engine, f"a run the compiled engine covers ({why_not}); "
                              "engine='python' or 'auto' runs any block")
@@ -263,14 +255,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
             _tick_record_after_fused(x_rec, u_rec, sensed.x_true[np.newaxis], uheld_rec, X,
                                      alive, stop_tick)
     elif use_compiled:
-        run = feedback_parallel if B >= PARALLEL_FROM else feedback
-        wk, wp, ws, ev, nev, inner = wrapper_arrays(controller, plant.battery_voltage(), N)
-        ck, cp, CS = controller_arrays(inner, B)
-        run(plant.pk, plant.dk, plant.P, X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
-            float(bounds.lower[0]),
-            float(bounds.upper[0]), N, S, dt, floor, delay_ticks, alive, status, event,
-            plant.dist, kernel_rec, kernel_u, xhat_rec, ucmd_rec, uheld_rec, plant.q)
-        keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
+        run_feedback(plant, controller, bounds, N, delay_ticks, kernel_u, xhat_rec, ucmd_rec,
+                     uheld_rec)
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
         k_done = int(stop_tick.max())
         if record == "ticks":
