@@ -202,11 +202,15 @@ class Controller(Protocol):
 
     ``step`` receives the estimate x̂_k (shape (..., n)), the period and the actuator's bounds,
     and returns the command u_k (shape (..., m)). ``reset`` returns it to its initial state.
+    When the run has a reference state r_k (``simulate(..., reference=)``, the runtime's
+    ``reference``), the tick passes it as ``step``'s fourth argument ``r`` (shape (n,)); a
+    controller written without one runs every run that has none.
     """
 
     def reset(self) -> None: ...
 
-    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray: ...
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: FloatArray | None = None) -> FloatArray: ...
 
 
 # -- what some blocks can do besides their step: declared capabilities, checked once per run --

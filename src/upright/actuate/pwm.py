@@ -97,15 +97,18 @@ class PwmMapper:
         """The duty that gives ``torque`` at ``speed`` (:func:`pwm_duty`)."""
         return pwm_duty(self._mp, torque, speed)
 
-    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
-        """The inner controller's torque at the available range, as a duty of shape (..., 1)."""
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: FloatArray | None = None) -> FloatArray:
+        """The inner controller's torque at the available range (given the reference ``r``,
+        if any), as a duty of shape (..., 1)."""
         x = np.asarray(x_hat, dtype=np.float64).reshape(-1, 4)
         if x.shape[0] != 1:
             raise ParameterError("x_hat", x.shape, "one robot (PwmMapper runs per robot)")
         speed = float(x[0, 1] / self.wheel_radius + x[0, 3])
         low, high = self.torque_range(speed)
         inner = Bounds(lower=np.array([low]), upper=np.array([high]))
-        torque = float(np.asarray(self.inner.step(x, dt, inner)).reshape(-1)[0])
+        command = self.inner.step(x, dt, inner) if r is None else self.inner.step(x, dt, inner, r)
+        torque = float(np.asarray(command).reshape(-1)[0])
         self._speed = speed
         if not math.isfinite(torque):
             return np.array([[math.nan]])

@@ -141,13 +141,17 @@ class Safety:
         if isinstance(self.inner, ReadsBattery):
             self.inner.measure(battery_voltage)
 
-    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds) -> FloatArray:
-        """The inner command, or zero while tripped (:func:`safety_gate`)."""
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: FloatArray | None = None) -> FloatArray:
+        """The inner command (given the reference ``r``, if any), or zero while tripped
+        (:func:`safety_gate`)."""
         ss = self._ss
         tilt = abs(float(np.asarray(x_hat).reshape(-1)[2]))
         gate = safety_gate(self._sp, ss, tilt, dt)
         if gate == RUN:
-            u = np.asarray(self.inner.step(x_hat, dt, bounds), dtype=np.float64)
+            command = (self.inner.step(x_hat, dt, bounds) if r is None
+                       else self.inner.step(x_hat, dt, bounds, r))
+            u = np.asarray(command, dtype=np.float64)
             if np.all(np.isfinite(u)):
                 return u
             gate = safety_trip(ss, TRIP_NONFINITE)

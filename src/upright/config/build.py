@@ -96,11 +96,12 @@ class DesignConfig:
     drive: MotorDrive | None = None
 
     def run(self, name: str, *, estimator: str | None = None, sensed: bool = True,
-            label: str | None = None, engine: Engine = "auto") -> SimResult:
+            label: str | None = None, engine: Engine = "auto",
+            reference: Any = None) -> SimResult:
         """The scenario under controller ``name``. With ``sensed``, through the config's
         sensors and estimator; ``estimator`` names one (and supplies the default sensors if
         the config has none); ``sensed=False`` gives the controller the true state;
-        ``engine`` as in :func:`upright.simulate`."""
+        ``engine`` and ``reference`` as in :func:`upright.simulate`."""
         scenario = self.scenario
         assert scenario is not None
         suite = self.sensors(default=estimator is not None) if sensed else None
@@ -110,7 +111,7 @@ class DesignConfig:
             self.robot, self.controller(name), actuator=self.actuator, sensors=suite,
             estimator=None if suite is None else self.estimator(kind, suite, scenario.rate),
             seed=self.seed, delay_ticks=self.delay_ticks, tilt_limit=self.tilt_limit,
-            label=label or name, engine=engine)
+            label=label or name, engine=engine, reference=reference)
 
     def controller(self, name: str) -> Controller:
         """The controller ``name`` ("lqr", "pid", "cascade" or "place") of this config, as

@@ -81,9 +81,22 @@ class StateFeedback:
         acc = x_hat[..., 0:1] * KT[0]
         for n in range(1, KT.shape[0]):
             acc = acc + x_hat[..., n:n + 1] * KT[n]
-        offset = self._offset if r is None else self.u_eq + np.asarray(r) @ self._KT
-        u: FloatArray = offset - acc
+        u: FloatArray = (self._offset if r is None else self.offset_at(r)) - acc
         return u
+
+    def offset_at(self, r: ArrayLike) -> FloatArray:
+        """u_eq + K r, summed in the order n = 0, 1, … as the compiled loops sum it: the
+        offset when the reference state is r (shape (n,) or (..., n))."""
+        ref = np.asarray(r, dtype=np.float64)
+        if ref.shape[-1:] != (self.K.shape[1],):
+            raise ParameterError("r", ref.shape, f"a reference state of shape (..., "
+                                 f"{self.K.shape[1]})")
+        KT = self._KT
+        acc = ref[..., 0:1] * KT[0]
+        for n in range(1, KT.shape[0]):
+            acc = acc + ref[..., n:n + 1] * KT[n]
+        offset: FloatArray = self.u_eq + acc
+        return offset
 
 
 # -- the PID's arithmetic, once: plain float code that Python runs as it is and the compiled
@@ -146,16 +159,18 @@ def pid_update(p: Any, s: Any, y: float, measured_rate: float, setpoint: float, 
     return u
 
 
-def cascade_update(pi: Any, si: Any, po: Any, so: Any, cs: Any, x: Any, dt: float,
-                   lower: float, upper: float, max_tilt: float, every: int) -> float:
+def cascade_update(pi: Any, si: Any, po: Any, so: Any, cs: Any, x: Any, r_outer: float,
+                   r_inner: float, dt: float, lower: float, upper: float, max_tilt: float,
+                   every: int) -> float:
     """One cascade tick on floats (see :class:`CascadePID`): the outer PID (every ``every``
-    ticks) sets the tilt reference cs[1] that the inner PID is given; cs[0] counts ticks."""
+    ticks, on the reference ``r_outer``) sets the tilt reference cs[1]; the inner PID is
+    given cs[1] + ``r_inner``; cs[0] counts ticks."""
     if int(cs[0]) % every == 0:
-        cs[1] = -pid_update(po, so, float(x[int(po[4])]), float(x[int(po[5])]), po[3],
+        cs[1] = -pid_update(po, so, float(x[int(po[4])]), float(x[int(po[5])]), r_outer,
                             dt * every, -max_tilt, max_tilt)
     cs[0] += 1.0
-    return pid_update(pi, si, float(x[int(pi[4])]), float(x[int(pi[5])]), cs[1], dt, lower,
-                      upper)
+    return pid_update(pi, si, float(x[int(pi[4])]), float(x[int(pi[5])]), cs[1] + r_inner,
+                      dt, lower, upper)
 
 
 class PID:
@@ -395,7 +410,12 @@ class CascadePID:
 
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
              r: FloatArray | None = None) -> FloatArray:
-        """Outer loop (every ``outer_every`` ticks), then the inner loop, for each robot."""
+        """Outer loop (every ``outer_every`` ticks), then the inner loop, for each robot.
+
+        ``r``, the reference state (shape (4,) or (..., 4)), is the outer loop's setpoint
+        (r[outer.state_index], the base position by default) and a lean added to the tilt it
+        commands (r[inner.state_index]); without it the two PIDs' own setpoints. With
+        r = (x_r, 0, θ_r, 0) the cascade of :meth:`from_state_feedback` is u = −K(x − r)."""
         X = np.asarray(x_hat, dtype=np.float64)
         rows = X.reshape(-1, X.shape[-1])
         B = rows.shape[0]
@@ -404,10 +424,18 @@ class CascadePID:
             self._ticks = [self.initial_state() for _ in range(B)]
         lower = np.broadcast_to(np.asarray(bounds.lower, dtype=np.float64)[..., 0], (B,))
         upper = np.broadcast_to(np.asarray(bounds.upper, dtype=np.float64)[..., 0], (B,))
+        i, o = self.inner.state_index, self.outer.state_index
+        if r is None:
+            r_outer = np.full(B, self.outer.setpoint)
+            r_inner = np.full(B, self.inner.setpoint)
+        else:
+            ref = np.broadcast_to(np.asarray(r, dtype=np.float64), (B, X.shape[-1]))
+            r_outer, r_inner = ref[:, o], ref[:, i]
         u = np.empty(B)
         for b in range(B):
             u[b] = cascade_update(self.inner._p, inner_states[b], self.outer._p,
-                                  outer_states[b], self._ticks[b], rows[b], dt,
+                                  outer_states[b], self._ticks[b], rows[b],
+                                  float(r_outer[b]), float(r_inner[b]), dt,
                                   float(lower[b]), float(upper[b]), self.max_tilt,
                                   self.outer_every)
         return u.reshape(*X.shape[:-1], 1)

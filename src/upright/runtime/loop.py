@@ -36,7 +36,14 @@ from upright.runtime.hal import Backend
 from upright.runtime.telemetry import TelemetryLog
 from upright.sim.plant import SimulatedPlant
 from upright.sim.tick import STAGES as TICK_STAGES
-from upright.sim.tick import Tick, run_tick
+from upright.sim.tick import (
+    Reference,
+    Tick,
+    check_takes_reference,
+    reference_at,
+    reference_ticks,
+    run_tick,
+)
 
 __all__ = ["Runtime", "RuntimeRun", "Watchdog"]
 
@@ -129,12 +136,17 @@ class Runtime:
         When the motors must stop.
     log : str or Path, optional
         The telemetry log to write; ``block_rows`` rows per block.
+    reference : array_like or callable, optional
+        The reference state r_k given to the controller each tick, as in
+        :func:`upright.simulate`: 4 numbers, a row of 4 per tick, or a function of t (s) —
+        called at each tick, so it can follow a person's commands.
     """
 
     def __init__(self, backend: Backend, estimator: Any, controller: Any, *, rate: float,
                  x0: ArrayLike = (0.0, 0.0, 0.0, 0.0), clock: Clock | None = None,
                  watchdog: Watchdog | None = None, log: str | Path | None = None,
-                 block_rows: int = 50, meta: dict[str, Any] | None = None) -> None:
+                 block_rows: int = 50, meta: dict[str, Any] | None = None,
+                 reference: Reference = None) -> None:
         self.backend, self.estimator, self.controller = backend, estimator, controller
         self.rate = positive("rate", rate, "Hz")
         self.dt = 1.0 / self.rate
@@ -151,10 +163,15 @@ class Runtime:
         self.log_path = None if log is None else Path(log)
         self.block_rows = block_rows
         self.meta = dict(meta or {})
+        self.reference = reference
+        if reference is not None:
+            check_takes_reference(controller)
 
     def run(self, duration: float) -> RuntimeRun:
         """Run for ``duration`` seconds (duration·rate ticks), or until the watchdog stops it."""
         N = round(nonnegative("duration", duration, "s") * self.rate)
+        ref = self.reference
+        self._r = None if ref is None or callable(ref) else reference_ticks(ref, N, self.dt)
         backend = self.backend
         record = _Record(N, tuple(backend.channels), truth=isinstance(backend, SimulatedPlant))
         log = (TelemetryLog(self.log_path, record.columns,
@@ -209,8 +226,10 @@ class Runtime:
         if rec.x_true is not None:
             assert isinstance(backend, SimulatedPlant)
             rec.x_true[k] = backend.state
+        r = (self._r[k] if self._r is not None else None if self.reference is None
+             else reference_at(self.reference, k, dt))
         decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
-                           stages=rec.stages)
+                           stages=rec.stages, r=r)
         rec.y[k] = decided.y
         if decided.stop is not None:
             if decided.stopped_in == "sense":  # the sensor timeout: nothing was estimated

@@ -13,6 +13,7 @@ from upright.runtime.clock import Clock, RealClock, VirtualClock
 from upright.runtime.hal import Backend, HardwareBackend
 from upright.runtime.loop import Runtime, Watchdog
 from upright.runtime.simulated import SimulatedBackend
+from upright.sim.tick import Reference
 
 __all__ = ["hardware_runtime", "runtime_rate", "simulated_runtime"]
 
@@ -31,9 +32,11 @@ def runtime_rate(config: DesignConfig) -> float:
 
 
 def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual: bool = False,
-                      log: str | Path | None = None, estimator: str | None = None) -> Runtime:
+                      log: str | Path | None = None, estimator: str | None = None,
+                      reference: Reference = None) -> Runtime:
     """The config's scenario, through the runtime, on a simulated robot: its ``[sensors]``
-    and estimator, or without them the true state (what ``upright simulate`` runs)."""
+    and estimator, or without them the true state (what ``upright simulate`` runs);
+    ``reference`` as :class:`~upright.runtime.loop.Runtime`'s."""
     scenario, tables = config.scenario, config.tables
     assert scenario is not None and tables is not None
     rate = runtime_rate(config)
@@ -47,7 +50,7 @@ def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual:
     return _runtime(config, backend,
                     None if suite is None else config.estimator(kind, suite, rate), controller,
                     clock, log, rate=rate, x0=list(scenario.x0),
-                    label=f"{controller} (runtime, simulated)")
+                    label=f"{controller} (runtime, simulated)", reference=reference)
 
 
 def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
@@ -66,13 +69,13 @@ def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
     backend: HardwareBackend = build_backend(tables.hardware)
     return _runtime(config, backend, config.estimator(tables.estimator.kind, suite, rate),
                     controller, RealClock(tables.runtime.spin), log, rate=rate, x0=[0.0] * 4,
-                    label=f"{controller} (robot)")
+                    label=f"{controller} (robot)", reference=None)
 
 
 def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None,
              controller: str,
              clock: Clock, log: str | Path | None, *, rate: float, x0: list[float],
-             label: str) -> Runtime:
+             label: str, reference: Reference) -> Runtime:
     assert config.scenario is not None and config.tables is not None
     t = config.tables.runtime
     bounds = backend.bounds()
@@ -84,5 +87,5 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None
             "disturbances": [describe(d) for d in config.scenario.disturbances]}
     return Runtime(backend, estimator, config.controller(controller), rate=rate,
                    x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
-                   log=log, block_rows=t.block_rows, meta=meta)
+                   log=log, block_rows=t.block_rows, meta=meta, reference=reference)
 

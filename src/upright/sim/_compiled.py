@@ -82,21 +82,33 @@ NP, NS = controllers.PID_PARAMS, controllers.PID_STATE
 
 
 @numba.njit(cache=True)
-def control_step(ck: int, cp: Any, cs: Any, x: Any, dt: float, lo: float, hi: float) -> float:
-    """u_k of controller kind ``ck`` (parameters cp, this robot's run state cs) at x̂ = x:
-    u = offset − Σ x_n K_n (in StateFeedback's order), or the PID's or the cascade's own
+def control_step(ck: int, cp: Any, cs: Any, x: Any, r: Any, dt: float, lo: float,
+                 hi: float) -> float:
+    """u_k of controller kind ``ck`` (parameters cp, this robot's run state cs) at x̂ = x and
+    reference r (empty: the controller's own): u = offset − Σ x_n K_n (in StateFeedback's
+    order; offset = u_eq + Σ r_n K_n with a reference), or the PID's or the cascade's own
     :func:`~upright.control.controllers.pid_update` arithmetic."""
+    has_r = r.shape[0] > 0
     if ck == PID_LAW:
-        u: float = _pid(cp, cs, x[int(cp[4])], x[int(cp[5])], cp[3], dt, lo, hi)
+        setpoint = r[int(cp[4])] if has_r else cp[3]
+        u: float = _pid(cp, cs, x[int(cp[4])], x[int(cp[5])], setpoint, dt, lo, hi)
         return u
     if ck == CASCADE_LAW:
+        r_outer = r[int(cp[NP + 4])] if has_r else cp[NP + 3]
+        r_inner = r[int(cp[4])] if has_r else cp[3]
         v: float = _cascade(cp[:NP], cs[:NS], cp[NP:2 * NP], cs[NS:2 * NS], cs[2 * NS:], x,
-                            dt, lo, hi, cp[2 * NP], int(cp[2 * NP + 1]))
+                            r_outer, r_inner, dt, lo, hi, cp[2 * NP], int(cp[2 * NP + 1]))
         return v
+    offset = cp[0]
+    if has_r:  # StateFeedback.offset_at's order
+        acc_r = r[0] * cp[1]
+        for n in range(1, 4):
+            acc_r += r[n] * cp[1 + n]
+        offset = cp[5] + acc_r
     acc = 0.0
     for n in range(4):
         acc += x[n] * cp[1 + n]
-    w: float = cp[0] - acc
+    w: float = offset - acc
     return w
 
 
@@ -110,8 +122,8 @@ _gate = _jit_with(safety.safety_gate, safety_trip=_trip)
 
 
 @numba.njit(cache=True)
-def _mapped(wk: int, wp: Any, ws: Any, ck: int, cp: Any, cs: Any, x: Any, dt: float,
-            lo: float, hi: float) -> float:
+def _mapped(wk: int, wp: Any, ws: Any, ck: int, cp: Any, cs: Any, x: Any, r: Any,
+            dt: float, lo: float, hi: float) -> float:
     """The law's command, through the PWM mapper when there is one (its torque range at the
     wheels' speed given to the law as its bounds, the torque turned into a duty)."""
     if wk & MAPPER_ON:
@@ -119,29 +131,29 @@ def _mapped(wk: int, wp: Any, ws: Any, ck: int, cp: Any, cs: Any, x: Any, dt: fl
         speed = x[1] / mp[9] + x[3]
         low = _torque(mp, -1.0, speed)
         high = _torque(mp, 1.0, speed)
-        torque = control_step(ck, cp, cs, x, dt, low, high)
+        torque = control_step(ck, cp, cs, x, r, dt, low, high)
         ws[NSS] = speed
         if not math.isfinite(torque):
             return math.nan
         ws[NSS + 1] = 0.0 if (low <= torque and torque <= high) else 1.0
         d: float = _duty(mp, torque, speed)
         return d
-    return control_step(ck, cp, cs, x, dt, lo, hi)
+    return control_step(ck, cp, cs, x, r, dt, lo, hi)
 
 
 @numba.njit(cache=True)
 def control_tick(wk: int, wp: Any, ws: Any, cs0: Any, ev: Any, nev: Any, ck: int, cp: Any,
-                 cs: Any, x: Any, dt: float, lo: float, hi: float) -> float:
+                 cs: Any, x: Any, r: Any, dt: float, lo: float, hi: float) -> float:
     """u_k of the controller as it runs on the robot: the safety layer's gate
     (:func:`~upright.actuate.safety.safety_gate`; its trips and re-arms recorded in ev as
     [code, time, tilt, time over, battery]), the mapper, the law; the law's state back to cs0
     while the motors are held off."""
     if not wk & SAFETY_ON:
-        return _mapped(wk, wp, ws, ck, cp, cs, x, dt, lo, hi)
+        return _mapped(wk, wp, ws, ck, cp, cs, x, r, dt, lo, hi)
     ss = ws[:NSS]
     gate = _gate(wp[:NSP], ss, abs(x[2]), dt)
     if gate == safety.RUN:
-        u = _mapped(wk, wp, ws, ck, cp, cs, x, dt, lo, hi)
+        u = _mapped(wk, wp, ws, ck, cp, cs, x, r, dt, lo, hi)
         if math.isfinite(u):
             return u
         gate = _trip(ss, safety.TRIP_NONFINITE)
@@ -220,8 +232,8 @@ def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
         one = [*inner.initial_state(), *outer.initial_state(), *controller.initial_state()]
         return CASCADE_LAW, cp, np.array([one for _ in range(B)])
     K = np.ascontiguousarray(controller._KT[:, 0])
-    return (STATE_FEEDBACK, np.concatenate([[float(controller.offset[0])], K]),
-            np.zeros((B, 1)))
+    return (STATE_FEEDBACK, np.concatenate([[float(controller.offset[0])], K,
+                                            [float(controller.u_eq[0])]]), np.zeros((B, 1)))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -232,9 +244,10 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
               bias_rec: Any, prm: Any, z: Any, Pz: Any, Q: Any, Rd: Any, gate: Any,
               rejections: Any, repeats: Any, previous: Any, stuck_mask: Any, innovation: Any,
               counts: Any, nis_rec: Any, z_rec: Any, P_rec: Any, innov_rec: Any, status: Any,
-              event: Any, flags: Any) -> int:
+              event: Any, flags: Any, ref: Any) -> int:
     """A compiled full-stack run of one robot. Returns the number of ticks run; status/event
-    as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite."""
+    as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite; ref
+    the reference r_k per tick, (0, 4) for none."""
     ck, cp, cs, cs0, wk, wp, ws, ev, nev = ctl
     ek, lin, fp, fs = est
     height, g, root_dt = imu[0], imu[1], imu[2]
@@ -248,6 +261,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
     believed = 0.0
     x_hat = np.zeros(4)
     y = np.empty(y_rec.shape[1])
+    no_r = np.zeros(0)
     for k in range(N):
         # sense: the state and its derivative under the force of the last period
         t = k * dt
@@ -298,7 +312,8 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
             flags[0] = 1
             return k
         # control, hold, limit
-        u = control_tick(wk, wp, ws, cs0, ev, nev, ck, cp, cs, x_hat, dt, lo, hi)
+        r = ref[k] if ref.shape[0] > 0 else no_r
+        u = control_tick(wk, wp, ws, cs0, ev, nev, ck, cp, cs, x_hat, r, dt, lo, hi)
         if not math.isfinite(u):
             status[0] = NONFINITE
             event[0] = -1 - k
@@ -361,7 +376,7 @@ def _no_model_prm() -> tuple[Any, ...]:
 
 def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int,
                     u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, suite: Any,
-                    ekf: Any, sensed: Any) -> tuple[int, str | None]:
+                    ekf: Any, sensed: Any, ref: Any) -> tuple[int, str | None]:
     """The compiled full-stack loop: the same draws, steps and records as the Python loop
     (``plant`` is the started :class:`~upright.sim.plant.SimulatedPlant`; its generator has
     drawn the sensors' per-run errors)."""
@@ -388,7 +403,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
                        uheld_rec, imu, imu_state, normals, encoder, sensed.y, sensed.x_true,
                        sensed.bias_true, prm, z, Pz, Q, Rd, gate, rejections, repeats,
                        previous, stuck_mask, innovation, counts, diag["nis"], diag["z"],
-                       diag["P"], diag["innovation"], plant.status, plant.event, flags)
+                       diag["P"], diag["innovation"], plant.status, plant.event, flags, ref)
     state.bias[:] = imu_state[1]  # the biases walked over the run
     keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
     if isinstance(ekf, ExtendedKalmanFilter):
@@ -406,31 +421,31 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
 def _feedback_one(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
                   hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
                   status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-                  ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
+                  ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any, i: int) -> None:
     """Robot i's whole run, with the plant's and the drive law's kinds made constants (as in
     :func:`~upright.plants.integrate.substeps`: a batch's hot loop has no branch on them)."""
     if pk == CARTPOLE:
         if dk == PASS:
             _feedback_body(CARTPOLE, PASS, P, X, ctl, lo, hi, N, S, dt, floor, delay,
                            alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
-                           uheld_rec, q, i)
+                           uheld_rec, q, ref, i)
         else:
             _feedback_body(CARTPOLE, MOTOR, P, X, ctl, lo, hi, N, S, dt, floor, delay,
                            alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
-                           uheld_rec, q, i)
+                           uheld_rec, q, ref, i)
     elif dk == PASS:
         _feedback_body(WHEELED, PASS, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive,
-                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
     else:
         _feedback_body(WHEELED, MOTOR, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive,
-                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
 
 
 @numba.njit(cache=True, inline="always")
 def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
                    hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
                    status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-                   ucmd_rec: Any, uheld_rec: Any, q: Any, i: int) -> None:
+                   ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any, i: int) -> None:
     h = dt / S
     ck, cp, CS, CS0, wk, wp, ws, ev, nev = ctl
     cs = CS[i]
@@ -438,14 +453,17 @@ def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
     record = rec.shape[1] > 1
     queue = np.zeros(delay + 1)
     s = X[i]
+    has_r = ref.shape[0] > 0
+    no_r = np.zeros(0)
     for k in range(N):
-        if wk == 0 and ck == STATE_FEEDBACK:  # the batch's common case, without a call
+        if wk == 0 and ck == STATE_FEEDBACK and not has_r:  # the batch's common case
             acc = 0.0
             for n in range(4):
                 acc += s[n] * cp[1 + n]
             u = cp[0] - acc
         else:
-            u = control_tick(wk, wp, ws, CS0[i], ev, nev, ck, cp, cs, s, dt, lo, hi)
+            r = ref[k] if has_r else no_r
+            u = control_tick(wk, wp, ws, CS0[i], ev, nev, ck, cp, cs, s, r, dt, lo, hi)
         if not math.isfinite(u):
             alive[i] = False
             status[i] = NONFINITE
@@ -479,30 +497,30 @@ def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
 def feedback(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
              hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
              status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-             ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
+             ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any) -> None:
     """A whole run of each robot under the controller (:func:`control_step`) on the true
     state, its command clipped to [lo, hi] and delayed by ``delay`` ticks: the steps of the
     reference tick without sensors, compiled."""
     for i in range(X.shape[0]):
         _feedback_one(pk, dk, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status,
-                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
                       hi: float, N: int, S: int, dt: float, floor: float, delay: int,
                       alive: Any, status: Any, event: Any, dist: Any, rec: Any, u_rec: Any,
-                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any) -> None:
+                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any) -> None:
     """:func:`feedback` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
         _feedback_one(pk, dk, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status,
-                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, i)
+                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
 
 
 
 
 def run_feedback(plant: Any, controller: Any, bounds: Any, N: int, delay: int, u_rec: Any,
-                 xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any) -> None:
+                 xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, ref: Any) -> None:
     """The compiled loop of B robots on the true state (:func:`feedback`), through the
     controller's wrappers; their end state handed back to the Python objects."""
     run = feedback_parallel if plant.B >= PARALLEL_FROM else feedback
@@ -511,7 +529,7 @@ def run_feedback(plant: Any, controller: Any, bounds: Any, N: int, delay: int, u
     run(plant.pk, plant.dk, plant.P, plant.X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
         float(bounds.lower[0]), float(bounds.upper[0]), N, plant.S, plant.dt, plant.floor,
         delay, plant.alive, plant.status, plant.event, plant.dist, plant.rec, u_rec, xhat_rec,
-        ucmd_rec, uheld_rec, plant.q)
+        ucmd_rec, uheld_rec, plant.q, ref)
     keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
 
 

@@ -54,6 +54,9 @@ class SimResult:
     diagnostics : dict of ndarray
         The estimator's per-step records (``innovation``, ``nis``, ``P_diag``, ``z``) and its
         counters of skipped measurements (``count_nonfinite``, ``count_gated``, ...).
+    r : ndarray (N, 4)
+        The reference state given to the controller at each t_k; empty (0, 4) when the run
+        had none (the controller's own reference, the upright origin for state feedback).
     """
 
     t: FloatArray
@@ -70,6 +73,7 @@ class SimResult:
     meta: dict[str, Any] = field(default_factory=dict)
     y: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    r: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
     def is_batch(self) -> bool:
@@ -97,7 +101,7 @@ class SimResult:
                          u_cmd=self.u_cmd[i], u_held=self.u_held[i], fell=bool(self.fell[i]),
                          fell_at=None if math.isnan(fell_at) else fell_at,
                          status=self.status[i], reason=self.reason[i], meta=dict(self.meta),
-                         y=y, diagnostics=self.diagnostics)
+                         y=y, diagnostics=self.diagnostics, r=self.r)
 
     # -- files --------------------------------------------------------------------------------
     def to_csv(self, path: str | Path) -> Path:
@@ -123,6 +127,7 @@ class SimResult:
                   if name not in ("fell", "fell_at")}
         arrays["fell"] = np.asarray(self.fell, dtype=bool)
         arrays["y"] = np.asarray(self.y)
+        arrays["r"] = np.asarray(self.r)
         for name, value in self.diagnostics.items():
             arrays[f"diag_{name}"] = np.asarray(value)
         arrays["fell_at"] = np.asarray(np.nan if self.fell_at is None else self.fell_at,
@@ -142,6 +147,7 @@ class SimResult:
                 header = json.loads(bytes(data["header"]).decode())
                 arrays = {name: data[name] for name in _ARRAYS}
                 y = data["y"] if "y" in data.files else np.zeros((0, 0))
+                r = data["r"] if "r" in data.files else np.zeros((0, 4))
                 diagnostics = {name[5:]: data[name] for name in data.files
                                if name.startswith("diag_")}
         except FileNotFoundError:
@@ -160,7 +166,7 @@ class SimResult:
                    x_hat=arrays["x_hat"], u_cmd=arrays["u_cmd"], u_held=arrays["u_held"],
                    fell=arrays["fell"] if batch else bool(arrays["fell"]), fell_at=fell_at,
                    status=status, reason=reason, meta=header["meta"], y=y,
-                   diagnostics=diagnostics)
+                   diagnostics=diagnostics, r=r)
 
 
 def output_folder(path: str | Path) -> Path:

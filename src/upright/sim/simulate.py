@@ -55,7 +55,7 @@ from upright.sense.sensors import SensorSuite
 from upright.sim.plant import SimulatedPlant
 from upright.sim.results import SimResult
 from upright.sim.sensing import SensedRecord, resolve_estimator
-from upright.sim.tick import Tick, run_tick
+from upright.sim.tick import Reference, Tick, check_takes_reference, reference_ticks, run_tick
 
 __all__ = ["Scenario", "simulate", "simulate_batch"]
 
@@ -78,13 +78,14 @@ class Scenario:
                  seed: int | None = None, delay_ticks: int = 0,
                  tilt_limit: float | None = math.pi / 2, label: str | None = None,
                  record: Record = "substeps", memory_limit: float | None = None,
-                 engine: Engine = "auto") -> SimResult:
+                 engine: Engine = "auto", reference: Reference = None) -> SimResult:
         """:func:`simulate` this scenario."""
         return simulate(robot, controller, x0=self.x0, duration=self.duration, rate=self.rate,
                         substeps=self.substeps, disturbances=self.disturbances,
                         actuator=actuator, sensors=sensors, estimator=estimator, seed=seed,
                         delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
-                        record=record, memory_limit=memory_limit, engine=engine)
+                        record=record, memory_limit=memory_limit, engine=engine,
+                        reference=reference)
 
 
 def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: float,
@@ -93,7 +94,7 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
              estimator: Any = None, seed: int | None = None, delay_ticks: int = 0,
              tilt_limit: float | None = math.pi / 2, label: str | None = None,
              record: Record = "substeps", memory_limit: float | None = None,
-             engine: Engine = "auto") -> SimResult:
+             engine: Engine = "auto", reference: Reference = None) -> SimResult:
     """Run one robot under ``controller`` (the timing is in this module's docstring).
 
     Parameters
@@ -140,6 +141,13 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
         ``"compiled"``: the compiled loops (refused where they do not cover the blocks);
         ``"auto"``: compiled where covered. ``meta["engine"]`` says which ran and
         ``meta["engine_reason"]`` why ``auto`` ran Python. Both give the same bits.
+    reference : array_like or callable, optional
+        The reference state r_k given to the controller each tick: 4 numbers (constant), an
+        array with a row of 4 per tick, or a function of t (s) returning 4 numbers,
+        evaluated at each t_k. State feedback then gives u = u_eq − K(x̂ − r_k), a PID
+        regulates its state to r_k[state_index], a cascade its outer state (and adds
+        r_k[2] to the lean it commands). Kept as ``result.r``. None: each controller's own
+        reference.
 
     Returns
     -------
@@ -161,7 +169,7 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
                            sensors=sensors, estimator=estimator, seed=seed,
                            delay_ticks=delay_ticks, tilt_limit=tilt_limit, label=label,
                            record=record, memory_limit=memory_limit, engine=engine,
-                           stop_when_all_stopped=True)
+                           stop_when_all_stopped=True, reference=reference)
     return _single(batch)
 
 
@@ -172,7 +180,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                    seed: int | None = None, delay_ticks: int = 0,
                    tilt_limit: float | None = math.pi / 2, label: str | None = None,
                    record: Record = "ticks", memory_limit: float | None = None,
-                   engine: Engine = "auto", stop_when_all_stopped: bool = True) -> SimResult:
+                   engine: Engine = "auto", stop_when_all_stopped: bool = True,
+                   reference: Reference = None) -> SimResult:
     """Run B robots at once: the same loop as :func:`simulate`, arrays with a leading axis B.
 
     ``robots`` is one plant for all, or B plants of one type (a parameter study); ``x0`` has
@@ -181,7 +190,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     the control instants (``"ticks"``, the default: ``t`` equals the control instants plus the
     end), or nothing but the final state (``"none"``, for throughput). ``memory_limit`` is as
     in :func:`simulate`: the records' size is computed first and a run beyond it refused;
-    ``engine`` too.
+    ``engine`` and ``reference`` (the same r_k for every robot) too.
     """
     X0 = _x0(x0, batch=True)
     B = X0.shape[0]
@@ -203,6 +212,10 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                    memory_limit, record, B, N, int(substeps))
     if not isinstance(controller, Controller):
         raise ParameterError("controller", controller, "a Controller (reset() and step())")
+    r_ticks = None
+    if reference is not None:
+        check_takes_reference(controller)
+        r_ticks = reference_ticks(reference, N, 1.0 / rate)
     disturbances = tuple(disturbances)
     for d in disturbances:
         _check_disturbance(d, duration, B)
@@ -242,13 +255,14 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         raise ParameterError("engine", engine, f"a run the compiled engine covers ({why_not}); "
                              "engine='python' or 'auto' runs any block")
     use_compiled = engine != "python" and why_not is None
+    ref = np.zeros((0, 4)) if r_ticks is None else r_ticks  # (0, 4): the controller's own
     stop_reason: str | None = None
 
     if use_compiled and sensed is not None:
         assert sensors is not None
         k_done, stop_reason = run_fused_stack(plant, controller, bounds, N, delay_ticks,
                                               kernel_u, xhat_rec, ucmd_rec, uheld_rec, sensors,
-                                              estimator, sensed)
+                                              estimator, sensed, ref)
         alive[0] = status[0] == OK
         stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
         if record == "ticks":
@@ -256,7 +270,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                                      alive, stop_tick)
     elif use_compiled:
         run_feedback(plant, controller, bounds, N, delay_ticks, kernel_u, xhat_rec, ucmd_rec,
-                     uheld_rec)
+                     uheld_rec, ref)
         stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
         k_done = int(stop_tick.max())
         if record == "ticks":
@@ -266,7 +280,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         k_done = 0
         for k in range(N):
             truth = plant.state if sensed is not None else None
-            decided = run_tick(k, tick, plant)
+            decided = run_tick(k, tick, plant, r=None if r_ticks is None else r_ticks[k])
             if sensed is not None:
                 assert truth is not None
                 sensed.keep(k, decided.y, truth, plant.gyro_bias, estimator)
@@ -308,6 +322,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                     "engine": "compiled" if use_compiled else "python",
                     "engine_reason": (None if use_compiled or engine == "python"
                                       else why_not)})
+    if r_ticks is not None:
+        result = replace(result, r=r_ticks)
     if isinstance(controller, Guarded):  # a safety layer's trips and re-arms
         result.meta["safety_events"] = [
             {"time": e.time, "kind": e.kind, "reason": e.reason} for e in controller.events]
@@ -447,7 +463,7 @@ def _single(batch: SimResult) -> SimResult:
                      x_hat=one.x_hat[:ticks], u_cmd=one.u_cmd[:ticks],
                      u_held=one.u_held[:ticks], fell=one.fell, fell_at=one.fell_at,
                      status=one.status, reason=one.reason, meta=meta, y=one.y[:ticks],
-                     diagnostics=one.diagnostics)
+                     diagnostics=one.diagnostics, r=one.r[:ticks])
 
 
 def _x0(x0: ArrayLike, *, batch: bool) -> FloatArray:

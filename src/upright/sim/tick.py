@@ -9,7 +9,8 @@ and the RK4 physics) or the hardware.
 Timing (DESIGN.md): at t_k the backend is sensed (y_k); the estimator gives x̂_k (x̂_0 = x0; from
 k = 1 it predicts with what the controller believed it applied over the last period and updates
 with y_k; without an estimator x̂_k = y_k, the true state); a controller that reads the battery
-is given its voltage; u_k = controller(x̂_k, dt, bounds); u_{k−d} is held (zero before the first
+is given its voltage; u_k = controller(x̂_k, dt, bounds, r_k), the reference state r_k passed
+only when the run has one; u_{k−d} is held (zero before the first
 command exists) and the backend applies it over [t_k, t_k+1). The estimator is then told what
 the controller believes the held command gives (a PWM mapper's expected torque), or the command
 limited to the actuator's bounds. A non-finite estimate is never passed to the controller and a
@@ -18,6 +19,7 @@ non-finite command never applied.
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from collections import deque
@@ -31,7 +33,8 @@ from upright._checks import FloatArray
 from upright.errors import ParameterError
 from upright.interfaces import Backend, BelievesInput, Bounds, Controller, ReadsBattery
 
-__all__ = ["STAGES", "Decision", "Tick", "run_tick"]
+__all__ = ["STAGES", "Decision", "Tick", "check_takes_reference", "reference_at",
+           "reference_ticks", "run_tick"]
 
 STAGES = ("sense", "estimate", "control", "actuate")
 """The stages of a tick whose durations :func:`run_tick` measures when asked."""
@@ -116,12 +119,16 @@ class Tick:
                            "run stopped there")
         return x_hat, None
 
-    def control(self, x_hat: FloatArray, voltage: float | None) -> tuple[FloatArray, Any]:
-        """u_k (shape (B, 1)) and the robots whose command was not finite (None: none were;
-        theirs is set to zero)."""
+    def control(self, x_hat: FloatArray, voltage: float | None,
+                r: FloatArray | None = None) -> tuple[FloatArray, Any]:
+        """u_k (shape (B, 1)) given the reference r_k (None: the controller's own), and the
+        robots whose command was not finite (None: none were; theirs is set to zero)."""
         if self._reads is not None and voltage is not None:
             self._reads(voltage)
-        u = np.asarray(self.controller.step(x_hat, self.dt, self.bounds), dtype=np.float64)
+        step = self.controller.step
+        command = step(x_hat, self.dt, self.bounds) if r is None else step(x_hat, self.dt,
+                                                                            self.bounds, r)
+        u = np.asarray(command, dtype=np.float64)
         if u.shape != (self.B, 1):
             if u.size == self.B:  # (B,) or a scalar for one robot
                 u = u.reshape(self.B, 1)
@@ -147,10 +154,67 @@ class Tick:
                          else min(max(u, self.lower), self.upper))
 
 
+Reference = Any
+"""A run's reference state: 4 numbers (constant), an (N, 4) array (one row per tick) or a
+function of t (s) returning 4 numbers, evaluated at each t_k."""
+
+_WANT = ("4 numbers [x, x_dot, theta, theta_dot], an array with a row of 4 per tick or a "
+         "function of t (s) returning 4 numbers")
+
+
+def check_takes_reference(controller: Controller) -> None:
+    """A clear error, before the run, when a run with a reference has a controller whose
+    ``step`` cannot take one (a user's block written as ``step(x_hat, dt, bounds)``)."""
+    try:
+        inspect.signature(controller.step).bind(None, None, None, None)
+    except TypeError:
+        raise ParameterError("controller", type(controller).__name__,
+                             "a controller whose step takes the reference r, step(x_hat, dt, "
+                             "bounds, r), since the run has a reference") from None
+    except ValueError:  # no signature to read (a builtin): let the call tell
+        return
+
+
+def reference_at(reference: Reference, k: int, dt: float) -> FloatArray:
+    """r_k of a reference (see :data:`Reference`), checked: shape (4,), finite."""
+    if not callable(reference):
+        row: FloatArray = reference_ticks(reference, k + 1, dt)[k]
+        return row
+    field = f"reference({k * dt:.6g})"
+    given = reference(k * dt)
+    try:
+        value = np.asarray(given, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError(field, given, "4 numbers [x, x_dot, theta, theta_dot]") from None
+    if value.shape != (4,) or not np.all(np.isfinite(value)):
+        raise ParameterError(field, given, "4 finite numbers [x, x_dot, theta, theta_dot]")
+    return value
+
+
+def reference_ticks(reference: Reference, N: int, dt: float) -> FloatArray:
+    """r_k for k = 0 … N−1, shape (N, 4), checked (a clear error naming ``reference``)."""
+    if callable(reference):
+        return np.array([reference_at(reference, k, dt) for k in range(N)]).reshape(N, 4)
+    try:
+        array = np.array(reference, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError("reference", reference, _WANT) from None
+    if array.shape == (4,):
+        array = np.tile(array, (N, 1))
+    elif array.ndim != 2 or array.shape[1] != 4 or array.shape[0] < N:
+        shown = reference if array.ndim < 2 else f"an array of shape {array.shape}"
+        raise ParameterError("reference", shown, f"{_WANT}; the run has {N} ticks")
+    if not np.all(np.isfinite(array)):
+        raise ParameterError("reference", reference, "finite numbers")
+    return array[:N]
+
+
 def run_tick(k: int, tick: Tick, backend: Backend, *,
              check_sensors: Callable[[int, FloatArray], str | None] | None = None,
-             stages: dict[str, FloatArray] | None = None) -> Decision:
-    """One control period: sense, estimate, control, hold, actuate (this module's docstring).
+             stages: dict[str, FloatArray] | None = None,
+             r: FloatArray | None = None) -> Decision:
+    """One control period: sense, estimate, control, hold, actuate (this module's docstring),
+    with the reference state ``r`` (r_k, shape (4,)) given to the controller, if any.
 
     ``check_sensors`` may stop the tick after sensing (the runtime's sensor timeout: the motors
     are not driven then); ``stages`` receives each stage's duration (s) at index k."""
@@ -168,7 +232,7 @@ def run_tick(k: int, tick: Tick, backend: Backend, *,
     if why is not None:
         return Decision(y, x_hat, empty, empty, empty, stop=why, stopped_in="estimate")
     voltage = backend.battery_voltage()
-    u, bad = tick.control(x_hat, voltage)
+    u, bad = tick.control(x_hat, voltage, r)
     s3 = time.perf_counter() if stages is not None else 0.0
     if bad is not None and tick.B == 1:
         return Decision(y, x_hat, np.full((1, 1), np.nan), empty, empty, voltage, bad=bad,
