@@ -8,12 +8,16 @@ Targets (issue 11): ``import upright`` ≤ 1.5× its baseline; ``upright simulat
 example 2 (the EKF run, 10 simulated seconds) as a fresh script ≥ 100× real time overall.
 ``upright design`` and ``upright demo`` are reported beside them.
 
-    python benchmarks/bench_startup.py [--repeats N] [--no-demo]
+    python benchmarks/bench_startup.py [--repeats N] [--no-demo] [--before SRC]
+
+``--before SRC`` times ``upright simulate`` and ``upright run`` of another checkout's ``src``
+(e.g. a ``git worktree`` of the previous release) beside these, interleaved.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import subprocess
@@ -39,9 +43,9 @@ print(run.reason, metrics(run).estimation_rms[2], ekf.gyro_bias)
 """
 
 
-def timed(argv: list[str], cwd: Path) -> float:
+def timed(argv: list[str], cwd: Path, env: dict[str, str] | None = None) -> float:
     start = time.perf_counter()
-    done = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, check=False)
+    done = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, check=False, env=env)
     elapsed = time.perf_counter() - start
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(argv)} failed ({done.returncode}): {done.stderr[-500:]}")
@@ -52,6 +56,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--no-demo", action="store_true", help="leave out upright demo (≈ 20 s)")
+    parser.add_argument("--before", type=Path, help="another checkout's src, timed beside")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="upright-startup-"))
     subprocess.run([*UPRIGHT, "init", "robot.toml"], cwd=work, check=True, capture_output=True)
@@ -70,12 +75,18 @@ def main() -> None:
     }
     if not args.no_demo:
         commands["upright demo"] = [*UPRIGHT, "demo", "--out", "demo"]
-    for argv in commands.values():  # warm the caches (numba's, the OS's): not timed
-        timed(argv, work)
+    envs: dict[str, dict[str, str] | None] = {name: None for name in commands}
+    if args.before is not None:
+        before = {**os.environ, "PYTHONPATH": str(args.before.resolve())}
+        for name in ("upright simulate robot.toml", "upright run --sim --virtual --duration 10"):
+            commands[f"{name} (before)"] = [*commands[name][:-1], commands[name][-1] + "-b"]
+            envs[f"{name} (before)"] = before
+    for name, argv in commands.items():  # warm the caches (numba's, the OS's): not timed
+        timed(argv, work, envs[name])
     times: dict[str, list[float]] = {name: [] for name in commands}
     for _ in range(args.repeats):
         for name, argv in commands.items():
-            times[name].append(timed(argv, work))
+            times[name].append(timed(argv, work, envs[name]))
     med = {name: statistics.median(samples) for name, samples in times.items()}
     bare = med["import numpy, scipy.linalg"]
     base = med["import numpy, scipy.linalg, matplotlib.pyplot"]

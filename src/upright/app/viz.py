@@ -58,7 +58,9 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
         ax.grid(True, alpha=0.3)
     ax_t.legend(loc="upper right")
     fig.suptitle(title or "upright: " + ", ".join(run.label for run in runs))
-    fig.tight_layout()
+    # fixed margins that fit the labels of this layout (tight_layout drew the figure twice:
+    # a fifth of a command's plotting time)
+    fig.subplots_adjust(left=0.085, right=0.985, bottom=0.07, top=0.94, hspace=0.1)
     path = Path(path)
     try:
         fig.savefig(path, dpi=110)

@@ -116,12 +116,15 @@ class SimResult:
             header = ["robot", *header]
         else:
             table = np.column_stack([self.t, self.x, self.u])
-        _write(path, lambda f: np.savetxt(f, table, delimiter=",", header=",".join(header),
-                                          comments="", fmt="%.10g"))
+        row = ",".join(["%.10g"] * table.shape[1]) + "\n"
+        text = ",".join(header) + "\n" + (row * table.shape[0]) % tuple(table.ravel().tolist())
+        _write(path, lambda f: f.write(text.encode()))  # one format call: savetxt's per-row loop
+        # took twice as long
         return path
 
     def save(self, path: str | Path) -> Path:
-        """Everything, losslessly, as a compressed ``.npz``; :meth:`load` reads it back."""
+        """Everything, losslessly, as an ``.npz``; :meth:`load` reads it back. Not compressed:
+        compression took 0.11 s of a 10 s run's command and saved 30% of 2 MB."""
         path = Path(path)
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAYS
                   if name not in ("fell", "fell_at")}
@@ -135,7 +138,7 @@ class SimResult:
         header = {"status": self.status, "reason": self.reason, "meta": self.meta,
                   "format": "upright-run-1"}
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-        _write(path, lambda f: np.savez_compressed(f, **arrays))  # type: ignore[arg-type]  # numpy's stub reads **arrays as allow_pickle
+        _write(path, lambda f: np.savez(f, **arrays))  # type: ignore[arg-type]  # numpy's stub reads **arrays as allow_pickle
         return path
 
     @classmethod
