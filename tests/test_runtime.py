@@ -254,7 +254,12 @@ def test_run_from_the_command_line_and_its_log_through_plot_and_animate(
     assert main(["animate", str(log), "--fps", "5", "--out", str(tmp_path / "a.gif"),
                  "--json"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["frames"] == 10
+    before = log.read_bytes()
     code = main(["run", str(config), "--sim", "--virtual", "--log", str(log)])
+    assert code == 2 and "exists already (it may be the only record of a crash)" in \
+        capsys.readouterr().err
+    assert log.read_bytes() == before  # refused: the old log untouched
+    code = main(["run", str(config), "--sim", "--virtual", "--log", str(log), "--force"])
     out = capsys.readouterr().out
     assert code == 0 and "lateness p99" in out and "sense: mean / p99 / max" in out
 

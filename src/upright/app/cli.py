@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,7 +22,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
-from upright.app.parser import EXIT_FAILED, EXIT_OK, EXIT_USAGE, build_parser
+from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.app.report import design_report, metrics_table
 from upright.config.build import CONTROLLERS, ESTIMATORS, DesignConfig, load_config
 from upright.errors import ConfigError, UprightError
@@ -223,6 +225,9 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
     if args.virtual and not args.sim:
         raise ConfigError("--virtual: a virtual clock runs the simulated robot; add --sim")
+    if Path(args.log).exists() and not args.force:
+        raise ConfigError(f"--log {args.log}: exists already (it may be the only record of a "
+                          "crash); use --force to overwrite it, or another --log")
     if args.sim:
         runtime = simulated_runtime(config, args.controller, virtual=args.virtual, log=args.log)
     else:
@@ -234,14 +239,20 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
     timing = result.timing()
     if args.json:
-        print(json.dumps(_no_nan({"timing": timing, "reason": result.reason,
-                                  "stopped": result.stopped, "events": result.events,
-                                  "log": args.log}), allow_nan=False))
+        print(json.dumps(_no_nan({"timing": timing, "status": result.status,
+                                  "reason": result.reason, "stopped": result.stopped,
+                                  "signal": result.signal, "log_error": result.log_error,
+                                  "events": result.events, "log": args.log}), allow_nan=False))
     else:
         console = Console()
         console.print(timing_table(timing, virtual=args.virtual))
         console.print(f"  {result.reason}")
-        console.print(f"  wrote {args.log}")
+        console.print(f"  wrote {args.log}" + (" (incomplete)" if result.log_error else ""))
+    if result.log_error is not None:
+        print(f"upright: error: {result.log_error}", file=sys.stderr)
+    if result.signal is not None:
+        print(f"upright: {result.reason}", file=sys.stderr)
+        return 128 + result.signal
     return EXIT_FAILED if result.stopped else EXIT_OK
 
 
@@ -346,6 +357,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader (e.g. `head`) closed the pipe: not our failure
         sys.stderr.close()
         return EXIT_OK
+    except KeyboardInterrupt:
+        print("upright: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
+    except Exception as error:  # a bug: one line, the traceback with -v
+        if args.verbose:
+            traceback.print_exc()
+        text = " ".join(str(error).split())[:300]
+        print(f"upright: internal error: {type(error).__name__}: {text} (this is a bug in "
+              "upright; please report it, with -v for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

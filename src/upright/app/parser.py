@@ -8,9 +8,11 @@ from typing import Any, NoReturn
 from upright._version import __version__
 from upright.config.build import CONTROLLERS, ESTIMATORS
 
-__all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser"]
+__all__ = ["EXIT_FAILED", "EXIT_INTERNAL", "EXIT_OK", "EXIT_USAGE", "build_parser"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+"""0 ok; 1 the run failed (fell, diverged, stopped); 2 bad input; 3 an internal error (a bug:
+one line, the traceback with -v). A run stopped by signal N exits 128 + N."""
 ENGINES = ("auto", "python", "compiled")
 
 
@@ -147,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="seconds (default: the scenario's duration)")
     run.add_argument("--controller", default="lqr", choices=CONTROLLERS)
     run.add_argument("--log", default="upright-run.uplog", help="the telemetry log to write")
+    run.add_argument("--force", action="store_true",
+                     help="overwrite an existing log (it may be the only record of a crash)")
     run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
     export = sub(
         "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",

@@ -3,7 +3,9 @@
 - ``[runtime]``: ``rate`` (Hz; default the scenario's, and it must be the rate the design and
   filters were made for), ``max_late`` (periods a tick may start late before the watchdog stops
   the motors), ``sensor_timeout`` (s without an IMU reading before it does), ``block_rows``
-  (telemetry rows per crash-safe block), ``spin`` (s of busy-waiting before each deadline).
+  (telemetry rows per crash-safe block), ``spin`` (s of busy-waiting before each deadline),
+  ``window`` (s of per-tick arrays kept in memory; the log keeps every tick),
+  ``on_log_failure`` ("stop": motors off when the log cannot be written; "continue").
 - ``[hardware]`` (``upright run`` without ``--sim``): the MPU-6050's ``i2c_bus``,
   ``imu_address`` and mounting (``forward_axis``, ``up_axis``, ``pitch_axis``: "+x", "-z", ...;
   the pitch axis's positive rotation must lean the body towards −x), ``calibration_samples``;
@@ -32,6 +34,8 @@ class RuntimeTable(Table):
     sensor_timeout: float = 0.02
     block_rows: int = 50
     spin: float = 0.001
+    window: float = 60.0
+    on_log_failure: Literal["stop", "continue"] = "stop"
 
 
 class HardwareTable(Table):
@@ -66,6 +70,7 @@ def check_runtime(table: RuntimeTable) -> None:
     if table.block_rows < 1:
         raise ParameterError("block_rows", table.block_rows, "an integer >= 1")
     nonnegative("spin", table.spin, "s")
+    positive("window", table.window, "s")
 
 
 def check_hardware(table: HardwareTable) -> None:

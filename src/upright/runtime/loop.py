@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import gc
 import math
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -69,7 +70,10 @@ class Watchdog:
 
 @dataclass
 class RuntimeRun:
-    """What a run of the loop did: per tick (arrays over the ticks run) and in summary."""
+    """What a run of the loop did: per tick over the last ``window`` seconds (arrays; the
+    whole run when it is shorter), in summary over the whole run (:meth:`timing`), and how it
+    ended: ``status`` (one of :data:`~upright.runtime.telemetry.END_STATUSES`), ``reason``,
+    the ``signal`` that stopped it, if one did, and the telemetry log's ``log_error``."""
 
     rate: float
     t: FloatArray
@@ -84,34 +88,63 @@ class RuntimeRun:
     x_true: FloatArray | None
     events: list[dict[str, Any]] = field(default_factory=list)
     reason: str = ""
-    stopped: bool = False
+    status: str = "completed"
+    ticks: int = 0
+    signal: int | None = None
+    log_error: str | None = None
+    summary: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def ticks(self) -> int:
-        """Ticks run."""
-        return int(self.t.size)
+    def stopped(self) -> bool:
+        """The run did not run its whole duration under control."""
+        return self.status != "completed"
 
     def timing(self) -> dict[str, Any]:
-        """Period, lateness percentiles, overruns and each stage's compute time (s)."""
-        late = self.lateness
-        dt = 1.0 / self.rate
+        """Period, lateness percentiles, overruns and each stage's compute time (s), over the
+        whole run (exact while the run fits in the window, else from a histogram whose
+        percentiles are within 1.2% of the value)."""
+        return self.summary
 
-        def pct(values: FloatArray, q: float) -> float:
-            return float(np.percentile(values, q)) if values.size else math.nan
 
-        periods = self.period[1:]
-        return {
-            "rate": self.rate, "ticks": self.ticks,
-            "period_mean": float(periods.mean()) if periods.size else math.nan,
-            "period_std": float(periods.std()) if periods.size else math.nan,
-            "lateness_p50": pct(late, 50), "lateness_p90": pct(late, 90),
-            "lateness_p99": pct(late, 99), "lateness_max": float(late.max()) if late.size
-            else math.nan,
-            "overruns": int(np.sum(late > dt)),
-            "stages": {name: {"mean": float(v.mean()) if v.size else math.nan,
-                              "p99": pct(v, 99), "max": float(v.max()) if v.size else math.nan}
-                       for name, v in self.stage_times.items()},
-        }
+class _Series:
+    """Count, mean, max and percentiles of one timing series in constant memory: exact from
+    the window while the run fits in it, else from a log-spaced histogram (1 ns … 100 s, 200
+    bins a decade), filled a chunk at a time."""
+
+    EDGES = np.logspace(-9.0, 2.0, 11 * 200 + 1)
+
+    def __init__(self) -> None:
+        self.n, self.total, self.sq, self.max = 0, 0.0, 0.0, -math.inf
+        self.counts = np.zeros(self.EDGES.size + 1, dtype=np.int64)
+
+    def add(self, values: FloatArray) -> None:
+        if values.size:
+            self.n += values.size
+            self.total += float(values.sum())
+            self.sq += float(np.dot(values, values))
+            self.max = max(self.max, float(values.max()))
+            np.add.at(self.counts, np.searchsorted(self.EDGES, values), 1)
+
+    def summary(self, window: FloatArray | None, above: float | None = None) -> dict[str, Any]:
+        """mean, p50, p90, p99, max (and how many exceed ``above``); ``window`` the whole
+        series when it fits, for exact percentiles."""
+        if self.n == 0:
+            nan = math.nan
+            return {"mean": nan, "p50": nan, "p90": nan, "p99": nan, "max": nan, "over": 0}
+        if window is not None:
+            p = {q: float(np.percentile(window, q)) for q in (50, 90, 99)}
+        else:
+            cumulative = np.cumsum(self.counts)
+            p = {}
+            for q in (50, 90, 99):
+                b = int(np.searchsorted(cumulative, q / 100.0 * self.n))
+                p[q] = 0.0 if b == 0 else float(self.EDGES[min(b, self.EDGES.size - 1)])
+        over = 0
+        if above is not None:
+            over = (int(np.sum(window > above)) if window is not None
+                    else int(self.counts[np.searchsorted(self.EDGES, above) + 1:].sum()))
+        return {"mean": self.total / self.n, "p50": p[50], "p90": p[90], "p99": p[99],
+                "max": self.max, "over": over}
 
 
 class Runtime:
@@ -136,6 +169,13 @@ class Runtime:
         When the motors must stop.
     log : str or Path, optional
         The telemetry log to write; ``block_rows`` rows per block.
+    window : float
+        Seconds of per-tick arrays the result keeps (the last ones); the log keeps every
+        tick and the timing summary covers the whole run, so memory stays constant.
+    on_log_failure : {"stop", "continue"}
+        When the telemetry log cannot be written: stop the motors and the run (the default:
+        a run you cannot inspect is a run you cannot trust), or balance on without it. Either
+        way the result's ``status`` is ``"telemetry"`` and ``log_error`` says what failed.
     reference : array_like or callable, optional
         The reference state r_k given to the controller each tick, as in
         :func:`upright.simulate`: 4 numbers, a row of 4 per tick, or a function of t (s) —
@@ -146,7 +186,8 @@ class Runtime:
                  x0: ArrayLike = (0.0, 0.0, 0.0, 0.0), clock: Clock | None = None,
                  watchdog: Watchdog | None = None, log: str | Path | None = None,
                  block_rows: int = 50, meta: dict[str, Any] | None = None,
-                 reference: Reference = None) -> None:
+                 reference: Reference = None, window: float = 60.0,
+                 on_log_failure: str = "stop") -> None:
         self.backend, self.estimator, self.controller = backend, estimator, controller
         self.rate = positive("rate", rate, "Hz")
         self.dt = 1.0 / self.rate
@@ -164,16 +205,23 @@ class Runtime:
         self.block_rows = block_rows
         self.meta = dict(meta or {})
         self.reference = reference
+        self.window = positive("window", window, "s")
+        if on_log_failure not in ("stop", "continue"):
+            raise ParameterError("on_log_failure", on_log_failure, "'stop' or 'continue'")
+        self.on_log_failure = on_log_failure
+        self._signals = _Signals(backend)
         if reference is not None:
             check_takes_reference(controller)
 
     def run(self, duration: float) -> RuntimeRun:
-        """Run for ``duration`` seconds (duration·rate ticks), or until the watchdog stops it."""
+        """Run for ``duration`` seconds (duration·rate ticks), or until the watchdog, a
+        signal, an error or the log stops it; the result and the log's end say which."""
         N = round(nonnegative("duration", duration, "s") * self.rate)
         ref = self.reference
         self._r = None if ref is None or callable(ref) else reference_ticks(ref, N, self.dt)
         backend = self.backend
-        record = _Record(N, tuple(backend.channels), truth=isinstance(backend, SimulatedPlant))
+        record = _Record(N, round(self.window * self.rate), tuple(backend.channels),
+                         truth=isinstance(backend, SimulatedPlant))
         log = (TelemetryLog(self.log_path, record.columns,
                             {"rate": self.rate, "channels": list(record.channels), **self.meta},
                             block_rows=self.block_rows) if self.log_path is not None else None)
@@ -185,59 +233,97 @@ class Runtime:
         loop = _Loop(tick, record, log, self.controller)
         loop.watchdog = self.watchdog
         guard = _Guard(self, backend) if isinstance(self.clock, RealClock) else None
-        reason = f"ran the full {duration:g} s"
+        status, reason = "completed", f"ran the full {duration:g} s"
+        failure: BaseException | None = None
         collecting = gc.isenabled()
-        gc.disable()  # no collector pause inside a period; collected after the run
-        t0 = self.clock.now()
-        loop.previous = t0
-        if guard is not None:
-            guard.start(t0)
-        try:
-            for k in range(N):
-                why = self._tick(k, t0 + k * self.dt, loop, guard)
-                if why is not None:
-                    reason = why
-                    loop.stop(k, why, backend, self.dt)
-                    break
-        finally:
-            if collecting:
-                gc.enable()
-            if guard is not None:
-                guard.stop()
-            backend.stop_motors()
-            if log is not None:
-                log.event({"kind": "end", "ticks": loop.done, "reason": reason})
-                log.close()
-        return record.result(self.rate, loop.done, loop.events, reason, loop.stopped)
+        with _Signals(backend) as signals:
+            self._signals = signals
+            try:
+                gc.disable()  # no collector pause inside a period; collected after the run
+                t0 = self.clock.now()
+                loop.previous = t0
+                if guard is not None:
+                    guard.start(t0)
+                for k in range(N):
+                    why = self._tick(k, t0 + k * self.dt, loop, guard)
+                    if signals.received is not None:
+                        break
+                    if why is not None:
+                        status, reason = loop.why_status, why
+                        loop.stop(k, why, backend, self.dt)
+                        break
+            except BaseException as error:  # a driver's or a block's: said, then raised
+                failure = error
+                status, reason = "error", (f"{type(error).__name__} at tick {loop.done} "
+                                           f"(t = {loop.done * self.dt:.3f} s): {error}; "
+                                           "motors stopped")
+            finally:
+                if collecting:
+                    gc.enable()
+                if guard is not None:
+                    guard.stop()
+                try:
+                    backend.stop_motors()
+                except Exception as error:  # said in the reason, and raised
+                    failure = failure or error
+                    status, reason = "error", (f"stopping the motors failed: "
+                                               f"{type(error).__name__}: {error}")
+        if signals.received is not None and status != "error":
+            name = signal.Signals(signals.received).name
+            status, reason = "signal", (f"stopped by {name} (signal {signals.received}) at "
+                                        f"t = {loop.done * self.dt:.3f} s; motors stopped")
+        elif (status == "completed" and isinstance(self.controller, Guarded)
+              and self.controller.tripped):
+            trips = [e for e in self.controller.events if e.kind == "trip"]
+            cause = f" ({trips[-1].reason})" if trips else ""
+            status, reason = "cut-off", (f"the safety layer held the motors off at the end"
+                                         f"{cause}; ran the full {duration:g} s")
+        log_error = loop.log_lost
+        if log is not None:
+            log.event({"kind": "end", "ticks": loop.done, "status": status, "reason": reason,
+                       **({"signal": signals.received} if signals.received else {})})
+            log.close()
+            log_error = log.error
+            if log_error is not None and status == "completed":
+                status, reason = "telemetry", (f"ran the full {duration:g} s, but the log is "
+                                               f"incomplete: {log_error}")
+        result = record.result(self.rate, loop.done, loop.events, reason, status,
+                               signals.received, log_error)
+        if failure is not None:
+            raise failure
+        return result
 
     def _tick(self, k: int, deadline: float, loop: _Loop, guard: _Guard | None) -> str | None:
         """Tick k, as the simulator's: None, or why the motors must stop."""
         backend, dt, rec = self.backend, self.dt, loop.record
         self.clock.sleep_until(deadline)
+        if self._signals.received is not None:  # the handler stopped the motors
+            return None
+        i = rec.start(k)
         start = self.clock.now()
-        rec.late[k], rec.period[k] = start - deadline, start - loop.previous
+        rec.late[i], rec.period[i] = start - deadline, start - loop.previous
         loop.previous = start
         if guard is not None and guard.tripped is not None:
             return guard.tripped
-        if rec.late[k] > self.watchdog.max_late * dt:
-            return (f"cycle overrun: tick {k} started {rec.late[k] * 1e3:.2f} ms after its "
+        if rec.late[i] > self.watchdog.max_late * dt:
+            return (f"cycle overrun: tick {k} started {rec.late[i] * 1e3:.2f} ms after its "
                     f"deadline (limit {self.watchdog.max_late:g} periods = "
                     f"{self.watchdog.max_late * dt * 1e3:.2f} ms); motors stopped")
         if rec.x_true is not None:
             assert isinstance(backend, SimulatedPlant)
-            rec.x_true[k] = backend.state
+            rec.x_true[i] = backend.state
         r = (self._r[k] if self._r is not None else None if self.reference is None
              else reference_at(self.reference, k, dt))
         decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
-                           stages=rec.stages, r=r)
-        rec.y[k] = decided.y
+                           stages=rec.stages, r=r, at=i)
+        rec.y[i] = decided.y
         if decided.stop is not None:
             if decided.stopped_in == "sense":  # the sensor timeout: nothing was estimated
                 return decided.stop
             loop.done = k + 1
-            rec.x_hat[k], rec.u_cmd[k] = decided.x_hat[0], decided.u_cmd[0]
+            rec.x_hat[i], rec.u_cmd[i] = decided.x_hat[0], decided.u_cmd[0]
             return f"{decided.stop}; motors stopped"
-        rec.x_hat[k], rec.u_cmd[k], rec.u_applied[k] = (decided.x_hat[0], decided.u_cmd[0],
+        rec.x_hat[i], rec.u_cmd[i], rec.u_applied[i] = (decided.x_hat[0], decided.u_cmd[0],
                                                         decided.applied[0])
         if guard is not None:
             guard.kick(self.clock.now())
@@ -245,7 +331,15 @@ class Runtime:
         if loop.log is not None:
             s4 = time.perf_counter()
             loop.log.row(rec.row(k, dt, decided.voltage))
-            rec.stages["log"][k] = time.perf_counter() - s4
+            rec.stages["log"][i] = time.perf_counter() - s4
+            if loop.log.error is not None and loop.log_lost is None:
+                loop.log_lost = loop.log.error
+                loop.event({"kind": "telemetry", "tick": k, "time": k * dt,
+                            "reason": loop.log.error})
+                if self.on_log_failure == "stop":
+                    loop.done = k + 1
+                    loop.why_status = "telemetry"
+                    return f"{loop.log.error} at t = {k * dt:.3f} s; motors stopped"
         loop.done = k + 1
         return backend.health()
 
@@ -261,40 +355,99 @@ class Runtime:
 
 
 class _Record:
-    """The arrays of a run, filled tick by tick, and the telemetry row of a tick."""
+    """The arrays of a run, over its last W ticks (a ring, index k mod W), the whole run's
+    timing statistics, and the telemetry row of a tick: a run of any length holds constant
+    memory, and the log holds every tick."""
 
-    def __init__(self, N: int, channels: tuple[str, ...], *, truth: bool) -> None:
+    FOLD = 64  # ticks folded into the timing statistics at a time (a few µs, never a pause)
+
+    def __init__(self, N: int, window: int, channels: tuple[str, ...], *, truth: bool) -> None:
+        self.N, self.W = N, max(1, min(N, max(window, self.FOLD)))
+        W = self.W
         self.channels = channels
         self.imu = [i for i, c in enumerate(channels) if c in ("accel_fwd", "accel_up", "gyro")]
-        self.y = np.full((N, len(channels)), np.nan)
-        self.x_hat = np.full((N, 4), np.nan)
-        self.u_cmd = np.full((N, 1), np.nan)
-        self.u_applied = np.full((N, 1), np.nan)
-        self.late, self.period, self.flags = np.zeros(N), np.zeros(N), np.zeros(N)
-        self.stages = {name: np.zeros(N) for name in STAGES}
-        self.x_true = np.full((N, 4), np.nan) if truth else None
+        self.y = np.full((W, len(channels)), np.nan)
+        self.x_hat = np.full((W, 4), np.nan)
+        self.u_cmd = np.full((W, 1), np.nan)
+        self.u_applied = np.full((W, 1), np.nan)
+        self.late, self.period, self.flags = np.zeros(W), np.zeros(W), np.zeros(W)
+        self.stages = {name: np.zeros(W) for name in STAGES}
+        self.x_true = np.full((W, 4), np.nan) if truth else None
+        self.series = {name: _Series() for name in ("lateness", "period", *STAGES)}
+        self.folded = 0
         self.columns = (["t", "lateness", "period", *[f"stage_{s}" for s in STAGES], "flags"]
                         + [f"y[{c}]" for c in channels] + [f"x_hat[{i}]" for i in range(4)]
                         + ["u_cmd[0]", "u_applied[0]", "battery"]
                         + ([f"x_true[{i}]" for i in range(4)] if truth else []))
 
+    def start(self, k: int) -> int:
+        """Tick k's slot: its values cleared; the statistics brought up to date every FOLD."""
+        if k - self.folded >= self.FOLD:
+            self.fold(k)
+        i = k % self.W
+        self.y[i] = np.nan
+        self.x_hat[i] = np.nan
+        self.u_cmd[i] = np.nan
+        self.u_applied[i] = np.nan
+        self.late[i] = self.period[i] = self.flags[i] = 0.0
+        for values in self.stages.values():
+            values[i] = 0.0
+        return i
+
+    def fold(self, done: int) -> None:
+        """Ticks folded … done − 1 into the timing statistics (the lateness and periods of
+        every tick, the stage times of ticks that ran them)."""
+        slots = np.arange(self.folded, done) % self.W
+        self.series["lateness"].add(self.late[slots])
+        self.series["period"].add(self.period[slots[1:] if self.folded == 0 else slots])
+        for name, values in self.stages.items():
+            self.series[name].add(values[slots])
+        self.folded = done
+
     def row(self, k: int, dt: float, voltage: float | None) -> FloatArray:
+        i = k % self.W
         return np.concatenate([
-            [k * dt, self.late[k], self.period[k]], [self.stages[n][k] for n in STAGES],
-            [self.flags[k]], self.y[k], self.x_hat[k], self.u_cmd[k], self.u_applied[k],
+            [k * dt, self.late[i], self.period[i]], [self.stages[n][i] for n in STAGES],
+            [self.flags[i]], self.y[i], self.x_hat[i], self.u_cmd[i], self.u_applied[i],
             [math.nan if voltage is None else voltage],
-            self.x_true[k] if self.x_true is not None else []])
+            self.x_true[i] if self.x_true is not None else []])
 
     def result(self, rate: float, n: int, events: list[dict[str, Any]], reason: str,
-               stopped: bool) -> RuntimeRun:
-        return RuntimeRun(rate=rate, t=np.arange(n, dtype=np.float64) / rate, y=self.y[:n],
-                          x_hat=self.x_hat[:n], u_cmd=self.u_cmd[:n],
-                          u_applied=self.u_applied[:n], lateness=self.late[:n],
-                          period=self.period[:n],
-                          stage_times={name: v[:n] for name, v in self.stages.items()},
-                          flags=self.flags[:n],
-                          x_true=None if self.x_true is None else self.x_true[:n],
-                          events=events, reason=reason, stopped=stopped)
+               status: str, signal_number: int | None, log_error: str | None) -> RuntimeRun:
+        self.fold(n)
+        first = max(0, n - self.W)
+        order = np.arange(first, n) % self.W
+        whole = n <= self.W  # the window holds every tick: exact percentiles
+
+        def window(values: FloatArray) -> FloatArray:
+            return values[order]
+
+        dt = 1.0 / rate
+        late = self.series["lateness"].summary(window(self.late) if whole else None, dt)
+        period = self.series["period"]
+        periods = window(self.period)[1:] if whole else None
+        summary = {
+            "rate": rate, "ticks": n,
+            "period_mean": period.total / period.n if period.n else math.nan,
+            "lateness_p50": late["p50"], "lateness_p90": late["p90"],
+            "lateness_p99": late["p99"], "lateness_max": late["max"], "overruns": late["over"],
+            "stages": {name: {key: value for key, value in self.series[name].summary(
+                window(self.stages[name]) if whole else None).items()
+                if key in ("mean", "p99", "max")} for name in STAGES},
+        }
+        summary["period_std"] = (float(periods.std()) if periods is not None and periods.size
+                                 else math.sqrt(max(0.0, period.sq / period.n
+                                                    - (period.total / period.n) ** 2))
+                                 if period.n and periods is None else math.nan)
+        return RuntimeRun(rate=rate, t=np.arange(first, n, dtype=np.float64) / rate,
+                          y=window(self.y), x_hat=window(self.x_hat),
+                          u_cmd=window(self.u_cmd), u_applied=window(self.u_applied),
+                          lateness=window(self.late), period=window(self.period),
+                          stage_times={name: window(v) for name, v in self.stages.items()},
+                          flags=window(self.flags),
+                          x_true=None if self.x_true is None else window(self.x_true),
+                          events=events, reason=reason, status=status, ticks=n,
+                          signal=signal_number, log_error=log_error, summary=summary)
 
 
 class _Loop:
@@ -310,6 +463,8 @@ class _Loop:
         self.previous = 0.0
         self.done = 0
         self.stopped = False
+        self.why_status = "stopped"  # the end status of a stop the tick reports
+        self.log_lost: str | None = None  # the log's failure, once seen
         self.events: list[dict[str, Any]] = []
         self._safety_seen = 0
 
@@ -319,7 +474,7 @@ class _Loop:
         if all(math.isfinite(y[i]) for i in rec.imu):
             self.last_imu = k
             return None
-        rec.flags[k] += FLAG_IMU_MISSING
+        rec.flags[k % rec.W] += FLAG_IMU_MISSING
         silent = (k - self.last_imu) * self.dt
         assert self.watchdog is not None
         limit = self.watchdog.sensor_timeout
@@ -349,7 +504,36 @@ class _Loop:
                 self.event({"kind": e.kind, "tick": k, "time": e.time, "reason": e.reason})
             self._safety_seen = len(trips)
         if self.controller.tripped:
-            self.record.flags[k] += FLAG_SAFETY_OFF
+            self.record.flags[k % self.record.W] += FLAG_SAFETY_OFF
+
+
+class _Signals:
+    """SIGINT, SIGTERM and SIGHUP during a run: the handler stops the motors at once (within
+    the period it arrives in, whatever the loop is doing) and the loop ends at its next step.
+    Installed in the main thread only (Python delivers signals there); the handlers that were
+    there before are put back after the run."""
+
+    CAUGHT = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self, backend: Backend) -> None:
+        self.backend = backend
+        self.received: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for number in self.CAUGHT:
+                self._previous[number] = signal.signal(number, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+    def _handle(self, number: int, frame: Any) -> None:
+        if self.received is None:
+            self.received = number
+            self.backend.stop_motors()
 
 
 class _Guard:

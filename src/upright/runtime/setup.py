@@ -87,5 +87,6 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None
             "disturbances": [describe(d) for d in config.scenario.disturbances]}
     return Runtime(backend, estimator, config.controller(controller), rate=rate,
                    x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
-                   log=log, block_rows=t.block_rows, meta=meta, reference=reference)
+                   log=log, block_rows=t.block_rows, meta=meta, reference=reference,
+                   window=t.window, on_log_failure=t.on_log_failure)
 

@@ -26,7 +26,7 @@ from upright._checks import FloatArray
 from upright.errors import ConfigError, ParameterError
 from upright.sim.results import SimResult
 
-__all__ = ["MAGIC", "Telemetry", "TelemetryLog", "read_log"]
+__all__ = ["END_STATUSES", "MAGIC", "Telemetry", "TelemetryLog", "read_log"]
 
 MAGIC = b"UPRIGHT-LOG 1\n"
 _BLOCK = struct.Struct("<cII")  # kind, payload bytes, crc32
@@ -36,7 +36,10 @@ class TelemetryLog:
     """Append rows (one per tick) and events to ``path``; a block reaches the disk every
     ``block_rows`` rows. The writing (and its ``fsync``, which can take tens of milliseconds)
     happens on a writer thread, so the control loop never waits for the disk; a block is
-    handed over whole, so a crash can lose only blocks not yet written, never half of one."""
+    handed over whole, so a crash can lose only blocks not yet written, never half of one.
+
+    A write that fails (a full disk, a pulled card) stops the writer: :attr:`error` says
+    what failed, once, and nothing more is written (the loop decides what to do about it)."""
 
     def __init__(self, path: str | Path, columns: list[str], meta: dict[str, Any], *,
                  block_rows: int = 50) -> None:
@@ -47,6 +50,7 @@ class TelemetryLog:
         self.block_rows = block_rows
         self._rows = np.empty((block_rows, len(columns)))
         self._n = 0
+        self.error: str | None = None
         header = json.dumps({"columns": self.columns, **meta}, allow_nan=False).encode()
         try:
             self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed by close()
@@ -72,12 +76,16 @@ class TelemetryLog:
         self._block(b"E", json.dumps(record, allow_nan=False).encode())
 
     def close(self) -> None:
-        """Write the rows still buffered, wait for the writer, and close."""
+        """Write the rows still buffered, wait for the writer, and close (a failed write is
+        left in :attr:`error`, not raised)."""
         if not self._file.closed:
             self._flush_rows()
             self._queue.put(None)
             self._writer.join()
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as error:  # the last flush failed
+                self._failed(error)
 
     def _flush_rows(self) -> None:
         if self._n:
@@ -89,8 +97,18 @@ class TelemetryLog:
 
     def _write(self) -> None:
         while (block := self._queue.get()) is not None:
-            self._file.write(block)
-            self._sync()
+            if self.error is not None:
+                continue  # a failed log takes nothing more: the queue is drained to the end
+            try:
+                self._file.write(block)
+                self._sync()
+            except OSError as error:
+                self._failed(error)
+
+    def _failed(self, error: OSError) -> None:
+        if self.error is None:
+            self.error = (f"telemetry log {self.path}: a write failed "
+                          f"({error.strerror or error})")
 
     def _sync(self) -> None:
         self._file.flush()
@@ -103,15 +121,30 @@ class TelemetryLog:
         self.close()
 
 
+END_STATUSES = ("completed", "stopped", "cut-off", "signal", "error", "telemetry")
+"""How a runtime's run ended (its log's end event): it ran its whole duration; the watchdog
+or the robot stopped it (overrun, sensor timeout, a fall, a non-finite value); the safety layer
+held the motors off at the end; a signal; an exception in a driver or a block; the telemetry
+log could not be written."""
+
+
 @dataclass
 class Telemetry:
-    """A log read back: its meta, one array per column, the events, and whether it ended
-    cleanly (``complete``) or was cut (a crash: the rows up to the last whole block)."""
+    """A log read back: its meta, one array per column, the events, and how the run ended:
+    ``status`` (one of :data:`END_STATUSES`, or ``"cut"`` when the log has no end: the process
+    was killed, and the rows are those up to the last whole block), the end's ``reason``, and
+    ``complete``, true only for a run that ran its whole duration under control."""
 
     meta: dict[str, Any]
     data: dict[str, FloatArray]
     events: list[dict[str, Any]] = field(default_factory=list)
-    complete: bool = True
+    status: str = "cut"
+    reason: str = ""
+
+    @property
+    def complete(self) -> bool:
+        """The run ran its whole duration (status ``"completed"``)."""
+        return self.status == "completed"
 
     @property
     def rows(self) -> int:
@@ -135,14 +168,11 @@ class Telemetry:
         dt = 1.0 / float(self.meta["rate"])
         t = np.append(tk, tk[-1] + dt) if tk.size else np.zeros(1)
         x_end = x if x.shape[0] else np.zeros((1, 4))
-        stops = [e for e in self.events if e.get("kind") == "stop"]
-        if stops:
-            status, reason = "stopped", str(stops[-1]["reason"])
-        elif self.complete:
-            status, reason = "completed", str(self.meta.get("reason", ""))
-        else:
+        if self.status == "cut":
             status, reason = "cut", (f"the log was cut (the process stopped) after "
                                      f"{self.rows} ticks")
+        else:
+            status, reason = self.status, self.reason
         meta = {key: value for key, value in self.meta.items() if key != "columns"}
         meta.setdefault("label", "runtime")
         meta["safety_events"] = [e for e in self.events if e.get("kind") in ("trip", "rearm")]
@@ -175,7 +205,6 @@ def read_log(path: str | Path) -> Telemetry:
     columns = meta["columns"]
     chunks: list[FloatArray] = []
     events: list[dict[str, Any]] = []
-    complete = False
     while at + _BLOCK.size <= len(raw):
         kind, length, crc = _BLOCK.unpack_from(raw, at)
         payload = raw[at + _BLOCK.size:at + _BLOCK.size + length]
@@ -185,15 +214,17 @@ def read_log(path: str | Path) -> Telemetry:
         if kind == b"D":
             chunks.append(np.frombuffer(payload, "<f8").reshape(-1, len(columns)))
         elif kind == b"E":
-            event = json.loads(payload.decode())
-            events.append(event)
-            complete = complete or event.get("kind") == "end"
+            events.append(json.loads(payload.decode()))
         else:
             break
     table = np.vstack(chunks) if chunks else np.zeros((0, len(columns)))
     data = {name: table[:, i].copy() for i, name in enumerate(columns)}
     ends = [e for e in events if e.get("kind") == "end"]
+    status, reason = "cut", ""
     if ends:
-        meta["reason"] = ends[-1].get("reason", "")
+        reason = str(ends[-1].get("reason", ""))
+        status = str(ends[-1].get("status", "completed" if reason.startswith("ran the full")
+                                  else "stopped"))  # a log of 0.1 had no status
+        meta["reason"] = reason
     return Telemetry(meta=meta, data=data, events=[e for e in events if e.get("kind") != "end"],
-                     complete=complete)
+                     status=status, reason=reason)

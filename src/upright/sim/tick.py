@@ -212,12 +212,13 @@ def reference_ticks(reference: Reference, N: int, dt: float) -> FloatArray:
 def run_tick(k: int, tick: Tick, backend: Backend, *,
              check_sensors: Callable[[int, FloatArray], str | None] | None = None,
              stages: dict[str, FloatArray] | None = None,
-             r: FloatArray | None = None) -> Decision:
+             r: FloatArray | None = None, at: int | None = None) -> Decision:
     """One control period: sense, estimate, control, hold, actuate (this module's docstring),
     with the reference state ``r`` (r_k, shape (4,)) given to the controller, if any.
 
     ``check_sensors`` may stop the tick after sensing (the runtime's sensor timeout: the motors
-    are not driven then); ``stages`` receives each stage's duration (s) at index k."""
+    are not driven then); ``stages`` receives each stage's duration (s) at index ``at``
+    (default k)."""
     s0 = time.perf_counter() if stages is not None else 0.0
     y = np.asarray(backend.sense(k), dtype=np.float64)
     s1 = time.perf_counter() if stages is not None else 0.0
@@ -245,5 +246,5 @@ def run_tick(k: int, tick: Tick, backend: Backend, *,
     if stages is not None:
         s4 = time.perf_counter()
         for name, value in zip(STAGES, (s1 - s0, s2 - s1, s3 - s2, s4 - s3), strict=True):
-            stages[name][k] = value
+            stages[name][k if at is None else at] = value
     return Decision(y, x_hat, u, due, applied, voltage, bad=bad)
