@@ -281,7 +281,8 @@ class Runtime:
         log_error = loop.log_lost
         if log is not None:
             log.event({"kind": "end", "ticks": loop.done, "status": status, "reason": reason,
-                       **({"signal": signals.received} if signals.received else {})})
+                       **({"signal": signals.received, **signals.times}
+                          if signals.received else {})})
             log.close()
             log_error = log.error
             if log_error is not None and status == "completed":
@@ -518,6 +519,7 @@ class _Signals:
     def __init__(self, backend: Backend) -> None:
         self.backend = backend
         self.received: int | None = None
+        self.times: dict[str, float] = {}  # wall-clock: when it came, when the motors were off
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> _Signals:
@@ -533,7 +535,9 @@ class _Signals:
     def _handle(self, number: int, frame: Any) -> None:
         if self.received is None:
             self.received = number
+            self.times["signal_at"] = time.time()
             self.backend.stop_motors()
+            self.times["motors_off_at"] = time.time()
 
 
 class _Guard:

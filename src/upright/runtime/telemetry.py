@@ -133,13 +133,15 @@ class Telemetry:
     """A log read back: its meta, one array per column, the events, and how the run ended:
     ``status`` (one of :data:`END_STATUSES`, or ``"cut"`` when the log has no end: the process
     was killed, and the rows are those up to the last whole block), the end's ``reason``, and
-    ``complete``, true only for a run that ran its whole duration under control."""
+    ``complete``, true only for a run that ran its whole duration under control; ``end`` is
+    the end event whole (ticks, a signal's number and when it came, …)."""
 
     meta: dict[str, Any]
     data: dict[str, FloatArray]
     events: list[dict[str, Any]] = field(default_factory=list)
     status: str = "cut"
     reason: str = ""
+    end: dict[str, Any] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -227,4 +229,4 @@ def read_log(path: str | Path) -> Telemetry:
                                   else "stopped"))  # a log of 0.1 had no status
         meta["reason"] = reason
     return Telemetry(meta=meta, data=data, events=[e for e in events if e.get("kind") != "end"],
-                     status=status, reason=reason)
+                     status=status, reason=reason, end=ends[-1] if ends else {})
