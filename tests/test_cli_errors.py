@@ -168,3 +168,37 @@ def test_compare_saves_every_run_and_animates_them_side_by_side(
                           "--out", str(tmp_path / "two.mp4"), "--json")
     assert code == 0 and json.loads(stdout)["frames"] == 25
     assert (tmp_path / "two.mp4").read_bytes()[4:8] == b"ftyp"
+
+
+def test_json_never_holds_nan_or_infinity(tmp_path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A cost that overflowed, an undefined time: null in --json and in metrics.json, read by
+    a parser that refuses NaN and Infinity (the run's status and reason are beside them)."""
+    import json
+
+    import numpy as np
+
+    import upright.app.cli as cli
+    from upright._json import dumps
+    from upright.sim.metrics import metrics as real
+
+    class Overflowed:
+        def __init__(self, run, Q, R):  # type: ignore[no-untyped-def]
+            self.values = {**real(run, Q, R).as_dict(), "cost": float("inf"),
+                           "settling_time": float("nan"), "peak_tilt": np.float64("-inf")}
+
+        def as_dict(self):  # type: ignore[no-untyped-def]
+            return self.values
+
+    def strict(text: str) -> object:
+        def refuse(constant: str) -> object:
+            raise AssertionError(f"{constant} in JSON")
+        return json.loads(text, parse_constant=refuse)
+
+    monkeypatch.setattr(cli, "metrics", Overflowed)
+    assert cli.main(["simulate", "--out", str(tmp_path), "--json"]) == 0
+    printed = strict(capsys.readouterr().out)
+    written = strict((tmp_path / "metrics.json").read_text())
+    for values in (printed["metrics"], written):  # type: ignore[index]
+        assert values["cost"] is None and values["settling_time"] is None
+        assert values["peak_tilt"] is None and values["fell"] is False
+    assert dumps({"a": [np.float32(1.5), np.array([np.nan, 2.0])]}) == '{"a": [1.5, [null, 2.0]]}'

@@ -9,7 +9,6 @@ events and the estimator's counters.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import signal
 import sys
@@ -17,11 +16,11 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from rich.console import Console
 
+from upright._json import dumps as strict_json
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.app.report import design_report, metrics_table
 from upright.config.build import CONTROLLERS, ESTIMATORS, DesignConfig, load_config
@@ -57,7 +56,7 @@ def _design(args: argparse.Namespace, log: _Log) -> int:
     report = design_report(config.robot, config.Q, config.R, drive=config.drive)
     log.detail("designed")
     if args.json:
-        print(json.dumps(report.to_json(), allow_nan=False))
+        print(strict_json(report.to_json()))
     else:
         report.print()
     return EXIT_OK
@@ -89,10 +88,10 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
              plot(run, folder / "plot.png"), _json(folder / "metrics.json", values)]
     log.detail("wrote the files")
     if args.json:
-        print(json.dumps({"controller": args.controller, "metrics": values,
+        print(strict_json({"controller": args.controller, "metrics": values,
                           "status": run.status, "reason": run.reason,
                           "engine": run.meta["engine"],
-                          "files": [str(f) for f in files]}, allow_nan=False))
+                          "files": [str(f) for f in files]}))
     else:
         console = Console()
         console.print(metrics_table({args.controller: values},
@@ -120,7 +119,7 @@ def _init(args: argparse.Namespace, log: _Log) -> int:
         raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
     log.detail(f"{len(text.splitlines())} lines for the {args.robot} robot")
     if args.json:
-        print(json.dumps({"file": str(path), "robot": args.robot}))
+        print(strict_json({"file": str(path), "robot": args.robot}))
     else:
         print(f"wrote {path}")
     return EXIT_OK
@@ -131,7 +130,7 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
         config = load_config(args.file)
     except ConfigError as error:
         if args.json:
-            print(json.dumps({"file": args.file, "ok": False, "problems": error.problems}))
+            print(strict_json({"file": args.file, "ok": False, "problems": error.problems}))
         else:
             for problem in error.problems:
                 print(f"upright: error: {problem}", file=sys.stderr)
@@ -139,7 +138,7 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
     log.detail(f"{type(config.robot).__name__}; every controller, the sensors and the "
                "estimator built")
     if args.json:
-        print(json.dumps({"file": args.file, "ok": True, "problems": []}))
+        print(strict_json({"file": args.file, "ok": True, "problems": []}))
     else:
         print(f"{args.file}: ok")
     return EXIT_OK
@@ -163,7 +162,7 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
     log.detail(f"{len(runs)} run(s), {frames} frames")
     path = animate(runs, out, fps=args.fps)
     if args.json:
-        print(json.dumps({"file": str(path), "frames": frames, "fps": args.fps}))
+        print(strict_json({"file": str(path), "frames": frames, "fps": args.fps}))
     else:
         Console().print(f"  wrote {path} ({frames} frames)")
     return EXIT_OK
@@ -190,7 +189,7 @@ def _plot(args: argparse.Namespace, log: _Log) -> int:
     out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".png")
     path = plot(runs, out)
     if args.json:
-        print(json.dumps({"file": str(path)}))
+        print(strict_json({"file": str(path)}))
     else:
         print(f"  wrote {path}")
     return EXIT_OK
@@ -207,7 +206,7 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
     files = export(config, args.target, args.out, controller=args.controller,
                    estimator=args.estimator, precision=args.precision)
     if args.json:
-        print(json.dumps({"target": args.target, "files": [str(f) for f in files]}))
+        print(strict_json({"target": args.target, "files": [str(f) for f in files]}))
     else:
         for f in files:
             print(f"  wrote {f}")
@@ -239,10 +238,10 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
     timing = result.timing()
     if args.json:
-        print(json.dumps(_no_nan({"timing": timing, "status": result.status,
+        print(strict_json({"timing": timing, "status": result.status,
                                   "reason": result.reason, "stopped": result.stopped,
                                   "signal": result.signal, "log_error": result.log_error,
-                                  "events": result.events, "log": args.log}), allow_nan=False))
+                                  "events": result.events, "log": args.log}))
     else:
         console = Console()
         console.print(timing_table(timing, virtual=args.virtual))
@@ -254,17 +253,6 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         print(f"upright: {result.reason}", file=sys.stderr)
         return 128 + result.signal
     return EXIT_FAILED if result.stopped else EXIT_OK
-
-
-def _no_nan(value: Any) -> Any:
-    """JSON has no nan: null where a number is undefined (a period of a one-tick run)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _no_nan(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_no_nan(v) for v in value]
-    return value
 
 
 def _compare(args: argparse.Namespace, log: _Log) -> int:
@@ -295,7 +283,7 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
         files.append(animate(list(runs.values()), folder / "compare.gif"))
     log.detail("wrote the files")
     if args.json:
-        print(json.dumps({"metrics": rows, "files": [str(f) for f in files]}, allow_nan=False))
+        print(strict_json({"metrics": rows, "files": [str(f) for f in files]}))
     else:
         console = Console()
         console.print(metrics_table(rows, "upright compare — the same scenario, side by side",
@@ -323,8 +311,8 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
         task = bar.add_task("starting", total=None)
         result = run_demo(folder, args.robot, progress=step, config=config)
     if args.json:
-        print(json.dumps({"metrics": result.summary, "files": [str(f) for f in result.files]},
-                         allow_nan=False))
+        print(strict_json({"metrics": result.summary, "files": [str(f) for f in result.files]},
+                         ))
         return EXIT_OK
     name = Path(args.config).stem if args.config else args.robot
     console.print(metrics_table(result.summary, f"upright demo — the {name} robot",
@@ -336,7 +324,7 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
 
 def _json(path: Path, data: object) -> Path:
     try:
-        path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+        path.write_text(strict_json(data, indent=2) + "\n")
     except OSError as error:
         raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
     return path

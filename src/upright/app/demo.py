@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from upright._json import dumps as strict_json
 from upright.app.report import design_report
 from upright.config.build import CONTROLLERS, DesignConfig, load_config, parse_config
 from upright.control.design import lqr, place
@@ -99,7 +99,7 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResul
     for run in alternatives:
         rows[f"{run.label} (ideal sensing)"] = metrics(run, config.Q, config.R).as_dict()
     metrics_path = folder / "metrics.json"
-    metrics_path.write_text(json.dumps(rows, indent=2, allow_nan=False) + "\n")
+    metrics_path.write_text(strict_json(rows, indent=2) + "\n")
     files.append(metrics_path)
     say("writing the report")
     files += _reports(folder, robot, report, full, rows)

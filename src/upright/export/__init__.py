@@ -3,9 +3,9 @@ JSON design record it is generated from. Same input, same bytes."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from upright._json import dumps as strict_json
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
 from upright.export.arduino import arduino_sketch
@@ -26,7 +26,7 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         raise ConfigError(f"--precision {precision!r}: expected 'float' or 'double'")
     record = design_record(config, controller, estimator)
     if target == "json":
-        files = {"design.json": json.dumps(record, indent=2, sort_keys=True) + "\n"}
+        files = {"design.json": strict_json(record, indent=2, sort_keys=True) + "\n"}
     elif target == "c":
         files = c_sources(record, precision or "double")
     else:

@@ -23,6 +23,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from upright._checks import FloatArray
+from upright._json import dumps as strict_json
 from upright.errors import ConfigError, ParameterError
 from upright.sim.results import SimResult
 
@@ -51,7 +52,7 @@ class TelemetryLog:
         self._rows = np.empty((block_rows, len(columns)))
         self._n = 0
         self.error: str | None = None
-        header = json.dumps({"columns": self.columns, **meta}, allow_nan=False).encode()
+        header = strict_json({"columns": self.columns, **meta}).encode()
         try:
             self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed by close()
         except OSError as error:
@@ -73,7 +74,7 @@ class TelemetryLog:
     def event(self, record: dict[str, Any]) -> None:
         """An event (a watchdog trip, a safety cut-off), written to the disk at once."""
         self._flush_rows()
-        self._block(b"E", json.dumps(record, allow_nan=False).encode())
+        self._block(b"E", strict_json(record).encode())
 
     def close(self) -> None:
         """Write the rows still buffered, wait for the writer, and close (a failed write is
