@@ -225,7 +225,8 @@ def test_bad_export_requests(tmp_path: Path, capsys: pytest.CaptureFixture[str])
         (["export", "--target", "c", "--controller", "cascade"], "the export has lqr, place "
                                                                  "and pid"),
         (["export", "--target", "c", "--precision", "half"], "--precision 'half'"),
-        (["export", "--target", "c", "--out", str(config / "x")], "cannot write"),
+        (["export", "--target", "c", "--out", str(config / "x")],
+         f"cannot create the folder: {config} is a file"),
     ]
     for argv, expected in cases:
         code = main([*argv, "--out", str(tmp_path / "o")] if "--out" not in argv else argv)

@@ -15,18 +15,20 @@ import sys
 import time
 import traceback
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from rich.console import Console
 
 from upright._json import dumps as strict_json
+from upright._outputs import staged, staged_file
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.app.report import design_report, metrics_table
 from upright.config.build import CONTROLLERS, ESTIMATORS, DesignConfig, load_config
 from upright.errors import ConfigError, UprightError
 from upright.sim.metrics import metrics
-from upright.sim.results import SimResult, output_folder
+from upright.sim.results import SimResult
 
 
 class _Log:
@@ -80,12 +82,14 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.viz import plot
 
     config = _config(args, log)
-    folder = output_folder(args.out)
     run = config.run(args.controller, engine=args.engine)
     _tell(run, log)
     values = metrics(run, config.Q, config.R).as_dict()
-    files = [run.to_csv(folder / "run.csv"), run.save(folder / "run.npz"),
-             plot(run, folder / "plot.png"), _json(folder / "metrics.json", values)]
+    with staged(args.out) as stage:
+        folder = stage.path
+        written = [run.to_csv(folder / "run.csv"), run.save(folder / "run.npz"),
+                   plot(run, folder / "plot.png"), _json(folder / "metrics.json", values)]
+    files = [stage.final(f) for f in written]
     log.detail("wrote the files")
     if args.json:
         print(strict_json({"controller": args.controller, "metrics": values,
@@ -160,7 +164,9 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
         raise ConfigError(f"--out {out}: expected a file ending in .gif or .mp4")
     frames = len(frame_times(runs, args.fps))
     log.detail(f"{len(runs)} run(s), {frames} frames")
-    path = animate(runs, out, fps=args.fps)
+    with staged_file(out) as temporary:
+        animate(runs, temporary, fps=args.fps)
+    path = out
     if args.json:
         print(strict_json({"file": str(path), "frames": frames, "fps": args.fps}))
     else:
@@ -187,7 +193,9 @@ def _plot(args: argparse.Namespace, log: _Log) -> int:
     if any(run.is_batch for run in runs):
         raise ConfigError("plot takes single runs, not a batch")
     out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".png")
-    path = plot(runs, out)
+    with staged_file(out) as temporary:
+        plot(runs, temporary)
+    path = out
     if args.json:
         print(strict_json({"file": str(path)}))
     else:
@@ -259,7 +267,6 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.viz import plot
 
     config = _config(args, log)
-    folder = output_folder(args.out)
     if args.estimators is not None:
         kinds = [kind.strip() for kind in args.estimators.split(",") if kind.strip()]
         for kind in kinds:
@@ -273,14 +280,17 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
     for run in runs.values():
         _tell(run, log)
     rows = {name: metrics(run, config.Q, config.R).as_dict() for name, run in runs.items()}
-    files = [run.to_csv(folder / f"{name}.csv") for name, run in runs.items()]
-    files += [run.save(folder / f"{name}.npz") for name, run in runs.items()]
-    files += [plot(list(runs.values()), folder / "compare.png"),
-              _json(folder / "metrics.json", rows)]
-    if args.animate:
-        from upright.app.animation import animate
+    with staged(args.out) as stage:
+        folder = stage.path
+        written = [run.to_csv(folder / f"{name}.csv") for name, run in runs.items()]
+        written += [run.save(folder / f"{name}.npz") for name, run in runs.items()]
+        written += [plot(list(runs.values()), folder / "compare.png"),
+                    _json(folder / "metrics.json", rows)]
+        if args.animate:
+            from upright.app.animation import animate
 
-        files.append(animate(list(runs.values()), folder / "compare.gif"))
+            written.append(animate(list(runs.values()), folder / "compare.gif"))
+    files = [stage.final(f) for f in written]
     log.detail("wrote the files")
     if args.json:
         print(strict_json({"metrics": rows, "files": [str(f) for f in files]}))
@@ -299,17 +309,18 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.demo import run_demo
 
     config = _config(args, log) if args.config else None
-    folder = output_folder(args.out)
     console = Console(stderr=args.json)
 
     def step(message: str) -> None:
         bar.update(task, description=message)
         log.detail(message)
 
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=console,
-                  transient=True) as bar:
+    with staged(args.out) as stage, Progress(  # the folder checked before the spinner starts
+            SpinnerColumn(), TextColumn("{task.description}"), console=console,
+            transient=True) as bar:
         task = bar.add_task("starting", total=None)
-        result = run_demo(folder, args.robot, progress=step, config=config)
+        result = run_demo(stage.path, args.robot, progress=step, config=config)
+    result = replace(result, files=[stage.final(f) for f in result.files])
     if args.json:
         print(strict_json({"metrics": result.summary, "files": [str(f) for f in result.files]},
                          ))

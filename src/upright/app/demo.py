@@ -11,19 +11,20 @@ from __future__ import annotations
 import base64
 import html
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from upright._json import dumps as strict_json
+from upright._outputs import staged
 from upright.app.report import design_report
 from upright.config.build import CONTROLLERS, DesignConfig, load_config, parse_config
 from upright.control.design import lqr, place
 from upright.errors import ConfigError
 from upright.sim.metrics import metrics
-from upright.sim.results import SimResult, output_folder
+from upright.sim.results import SimResult
 
 __all__ = ["DemoResult", "run_demo"]
 
@@ -64,9 +65,10 @@ def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
         setup = parse_config(SEED_DEMO if robot == "seed" else HOBBY_DEMO,
                              source=f"{robot} demo")
         name = robot
-    folder = output_folder(out)
     say = progress or (lambda message: None)
-    return _demo(setup, name, folder, say)
+    with staged(out) as stage:
+        result = _demo(setup, name, stage.path, say)
+    return replace(result, files=[stage.final(f) for f in result.files])
 
 
 def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResult:

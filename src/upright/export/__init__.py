@@ -3,9 +3,11 @@ JSON design record it is generated from. Same input, same bytes."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from upright._json import dumps as strict_json
+from upright._outputs import staged
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
 from upright.export.arduino import arduino_sketch
@@ -36,13 +38,36 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         files["upright_robot/upright_robot.ino"] = arduino_sketch(record,
                                                                   config.tables.hardware)
     folder = Path(out)
-    written = []
-    try:
+    manifest = folder / MANIFEST
+    earlier = _manifest(manifest)
+    with staged(out) as stage:
         for name, text in files.items():
-            path = folder / name
+            path = stage.path / name
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text)
-            written.append(path)
-    except OSError as error:
-        raise ConfigError(f"{folder}: cannot write: {error.strerror or error}") from None
-    return written
+        (stage.path / MANIFEST).write_text(strict_json(sorted(files), indent=1) + "\n")
+    for name in sorted(set(earlier) - set(files)):  # another export's files, not these
+        (folder / name).unlink(missing_ok=True)
+        _prune(folder, (folder / name).parent)
+    return [folder / name for name in files]
+
+
+MANIFEST = ".upright-export.json"
+"""The files an export wrote, so that the next export into the folder replaces it whole."""
+
+
+def _manifest(path: Path) -> list[str]:
+    try:
+        names = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    safe = [n for n in names if isinstance(n, str) and not Path(n).is_absolute()
+            and ".." not in Path(n).parts] if isinstance(names, list) else []
+    return safe
+
+
+def _prune(folder: Path, directory: Path) -> None:
+    """Remove folders the old export left empty (up to ``folder``)."""
+    while directory != folder and directory.is_dir() and not any(directory.iterdir()):
+        directory.rmdir()
+        directory = directory.parent

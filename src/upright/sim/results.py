@@ -14,7 +14,7 @@ import numpy as np
 from upright._checks import FloatArray
 from upright.errors import ConfigError
 
-__all__ = ["SimResult", "output_folder"]
+__all__ = ["SimResult"]
 
 STATE_COLUMNS = ("x", "x_dot", "theta", "theta_dot")
 _ARRAYS = ("t", "x", "u", "tk", "x_hat", "u_cmd", "u_held", "fell", "fell_at")
@@ -170,17 +170,6 @@ class SimResult:
                    fell=arrays["fell"] if batch else bool(arrays["fell"]), fell_at=fell_at,
                    status=status, reason=reason, meta=header["meta"], y=y,
                    diagnostics=diagnostics, r=r)
-
-
-def output_folder(path: str | Path) -> Path:
-    """Create (if need be) the folder a command writes into; a clear error if it cannot."""
-    folder = Path(path)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ConfigError(f"--out {path}: cannot create the folder: "
-                          f"{error.strerror or error}") from None
-    return folder
 
 
 def _write(path: Path, writer: Any) -> None:

@@ -1,0 +1,98 @@
+"""All-or-nothing outputs: a command writes its files into a hidden folder beside the target,
+and moves them into place only once every one of them is written. A command that fails or is
+interrupted leaves the previous outputs as they were and no partial file.
+
+The move is one ``os.replace`` per file (atomic on POSIX): a reader sees an old file or a new
+one, never half of one.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from upright.errors import ConfigError
+
+__all__ = ["Stage", "staged", "staged_file"]
+
+
+class Stage:
+    """Where a command writes (``path``, a hidden folder beside ``target``) and where its
+    files go when it is done (:meth:`final`)."""
+
+    def __init__(self, path: Path, target: Path) -> None:
+        self.path, self.target = path, target
+
+    def final(self, written: Path) -> Path:
+        """The path a file written in the stage has once moved into place."""
+        return self.target / Path(written).relative_to(self.path)
+
+    def commit(self) -> list[Path]:
+        """Move every staged file into place (sub-folders kept); the files, as moved."""
+        moved = []
+        self.target.mkdir(parents=True, exist_ok=True)
+        for source in sorted(p for p in self.path.rglob("*") if p.is_file()):
+            destination = self.final(source)
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(source, destination)
+            moved.append(destination)
+        shutil.rmtree(self.path, ignore_errors=True)
+        return moved
+
+
+@contextmanager
+def staged(out: str | Path, option: str = "--out") -> Iterator[Stage]:
+    """A stage for the folder ``out``: moved into place when the block ends normally, deleted
+    when it raises (or is interrupted)."""
+    target = Path(out)
+    parent = target.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        if target.exists() and not target.is_dir():
+            raise ConfigError(f"{option} {out}: is a file, not a folder")
+        stage = Stage(Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial",
+                                            dir=parent)), target)
+    except OSError as error:
+        blocker = next((p for p in target.resolve().parents if p.exists()), None)
+        why = (f"{blocker} is a file" if blocker is not None and not blocker.is_dir()
+               else error.strerror or str(error))
+        raise ConfigError(f"{option} {out}: cannot create the folder: {why}") from None
+    try:
+        yield stage
+        stage.commit()
+    except OSError as error:
+        shutil.rmtree(stage.path, ignore_errors=True)
+        raise ConfigError(f"{option} {out}: cannot write: {error.strerror or error}") from None
+    except BaseException:
+        shutil.rmtree(stage.path, ignore_errors=True)
+        raise
+
+
+@contextmanager
+def staged_file(path: str | Path, option: str = "--out") -> Iterator[Path]:
+    """A temporary file beside ``path`` (same suffix, so writers that read it still can),
+    moved onto ``path`` when the block ends normally and deleted when it raises."""
+    target = Path(path)
+    try:
+        handle, name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix,
+                                        dir=target.resolve().parent)
+        os.close(handle)
+    except OSError as error:
+        raise ConfigError(f"{option} {path}: cannot write: {error.strerror or error}") from None
+    temporary = Path(name)
+    mask = os.umask(0)
+    os.umask(mask)
+    temporary.chmod(0o666 & ~mask)  # mkstemp's 0600 would be the output's mode
+    try:
+        yield temporary
+        os.replace(temporary, target)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise ConfigError(f"{option} {path}: cannot write: {error.strerror or error}") from None
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise

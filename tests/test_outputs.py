@@ -1,0 +1,116 @@
+"""Outputs are all-or-nothing: a command that fails or is interrupted — a bug, Ctrl-C, a real
+SIGINT to a real process — leaves the previous outputs byte for byte and no partial file; an
+export replaces its own earlier output whole."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from upright.app.cli import main
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    """Every file below ``folder`` (hidden ones too), by relative path."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def leftovers(parent: Path) -> list[str]:
+    return sorted(p.name for p in parent.rglob("*") if ".partial" in p.name
+                  or (p.name.startswith(".") and p.suffix in (".png", ".gif", ".mp4")))
+
+
+@pytest.mark.parametrize(("raised", "code"), [(KeyboardInterrupt(), 130),
+                                              (RuntimeError("the plot broke"), 3)])
+@pytest.mark.parametrize("command", ["simulate", "compare"])
+def test_a_command_that_stops_midway_leaves_the_previous_outputs(
+        command: str, raised: BaseException, code: int, tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    assert main([command, "--out", str(out)]) == 0
+    before = snapshot(out)
+    assert "metrics.json" in before
+    import upright.app.viz as viz
+
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        raise raised
+
+    monkeypatch.setattr(viz, "plot", broken)  # after the CSV and the npz are written
+    capsys.readouterr()
+    assert main([command, "--out", str(out)]) == code
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert snapshot(out) == before
+    assert leftovers(tmp_path) == []
+
+
+def test_plot_and_animate_replace_their_file_whole_or_not_at_all(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path)]) == 0
+    run = str(tmp_path / "run.npz")
+    figure = tmp_path / "figure.png"
+    figure.write_bytes(b"the old figure")
+    import matplotlib.figure
+
+    def broken(self: Any, path: Any, **kwargs: Any) -> None:
+        Path(path).write_bytes(b"half a PNG")
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(matplotlib.figure.Figure, "savefig", broken)
+        assert main(["plot", run, "--out", str(figure)]) == 130
+    assert figure.read_bytes() == b"the old figure" and leftovers(tmp_path) == []
+    assert main(["plot", run, "--out", str(figure)]) == 0
+    assert figure.read_bytes().startswith(b"\x89PNG")
+    assert oct(figure.stat().st_mode & 0o777) != oct(0o600)  # not mkstemp's private mode
+
+
+def test_an_export_replaces_its_own_earlier_export_whole(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    out = tmp_path / "firmware"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")  # not an export's: never touched
+    assert main(["export", "--target", "c", "--out", str(out)]) == 0
+    c_files = set(snapshot(out))
+    assert {"upright_loop.h", "upright_loop.c"} <= c_files
+    assert main(["export", "--target", "arduino", "--out", str(out)]) == 0
+    arduino = set(snapshot(out))
+    assert not (c_files - {"notes.txt", ".upright-export.json"}) & arduino
+    assert "upright_robot/upright_robot.ino" in arduino and "notes.txt" in arduino
+    assert main(["export", "--target", "json", "--out", str(out)]) == 0
+    assert set(snapshot(out)) == {"design.json", ".upright-export.json", "notes.txt"}
+    assert not (out / "upright_robot").exists()  # the folder it left empty, gone
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_a_real_ctrl_c_to_a_real_demo_leaves_the_folder_as_it_was(tmp_path: Path) -> None:
+    out = tmp_path / "upright-demo"
+    out.mkdir()
+    (out / "report.html").write_text("the last report")
+    (out / "run.csv").write_text("t,x\n0,0\n")
+    before = snapshot(out)
+    process = subprocess.Popen([sys.executable, "-m", "upright", "demo", "--out", str(out)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any(tmp_path.glob(".upright-demo.*")):
+            time.sleep(0.01)  # the stage exists: the demo is writing its files
+        time.sleep(0.5)
+        assert process.poll() is None
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+    assert process.returncode == 130, err.decode()
+    assert err.decode().strip().splitlines()[-1] == "upright: interrupted"
+    assert "Traceback" not in err.decode()
+    assert snapshot(out) == before
+    assert leftovers(tmp_path) == []
