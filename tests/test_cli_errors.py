@@ -86,7 +86,7 @@ def test_animate_error_paths(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert run(capsys, "simulate", "--out", str(tmp_path / "r"))[0] == 0
     saved = str(tmp_path / "r" / "run.npz")
     code, _, err = run(capsys, "animate", saved, "--fps", "0")
-    assert code == 2 and "--fps 0.0: expected a number > 0" in one_line(err)
+    assert code == 2 and "--fps 0.0: expected a number of frames per second > 0" in one_line(err)
     code, _, err = run(capsys, "animate", saved, "--out", str(tmp_path / "run.avi"))
     assert code == 2 and "expected a file ending in .gif or .mp4" in one_line(err)
     blocker = tmp_path / "a-file"
@@ -202,3 +202,70 @@ def test_json_never_holds_nan_or_infinity(tmp_path, monkeypatch, capsys) -> None
         assert values["cost"] is None and values["settling_time"] is None
         assert values["peak_tilt"] is None and values["fell"] is False
     assert dumps({"a": [np.float32(1.5), np.array([np.nan, 2.0])]}) == '{"a": [1.5, [null, 2.0]]}'
+
+
+WORK = {  # what a config asks for, bounded: check refuses it first, and so does every command
+    "ticks": ("[scenario]\nduration = 1e6\n", "scenario.duration = '200000000 ticks at 200 Hz': "
+              "expected at most 10,000,000 ticks"),
+    "rate": ("[scenario]\nrate = 1e7\nduration = 1.0\n", "scenario.rate = 10000000.0: "
+             "expected at most 100000 Hz"),
+    "substeps": ("[scenario]\nsubsteps = 1000000\n", "scenario.substeps = 1000000: expected "
+                 "at most 10000"),
+    "steps": ("[scenario]\nsubsteps = 9000\nduration = 100.0\n", "scenario.substeps = 9000: "
+              "expected at most 100,000,000 physics steps in all"),
+    "delay": ("[scenario]\ndelay_ticks = 1000000000\n", "scenario.delay_ticks = 1000000000: "
+              "expected fewer ticks than the run has (2000)"),
+    "seed": ("[scenario]\nseed = -1\n", "scenario.seed = -1: expected an integer from 0"),
+    "block_rows": ("[runtime]\nblock_rows = 1000000000\n", "runtime.block_rows = 1000000000: "
+                   "expected an integer from 1 to 100000"),
+}
+
+
+@pytest.mark.parametrize("command", ["check", "simulate", "run", "demo", "export"])
+@pytest.mark.parametrize("case", WORK)
+def test_work_beyond_the_limits_is_refused_up_front_naming_the_key(
+        command: str, case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text, expected = WORK[case]
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    extra = {"simulate": ["--out", str(tmp_path / "out")], "demo": ["--out", str(tmp_path / "out")],
+             "run": ["--sim", "--virtual", "--log", str(tmp_path / "r.uplog")],
+             "export": ["--target", "json", "--out", str(tmp_path / "out")]}.get(command, [])
+    started = __import__("time").perf_counter()
+    code, _, err = run(capsys, command, str(path), *extra)
+    assert code == 2 and expected in one_line(err)
+    assert __import__("time").perf_counter() - started < 30  # refused, not attempted
+    assert not (tmp_path / "out").exists() and not (tmp_path / "r.uplog").exists()
+
+
+@pytest.mark.parametrize(("fps", "expected"), [
+    ("1e6", "--fps 1000000.0: expected a number of frames per second > 0 and <= 100"),
+    ("inf", "--fps inf: expected"), ("nan", "--fps nan: expected"), ("0", "--fps 0.0: expected"),
+])
+def test_animate_refuses_a_frame_rate_it_cannot_make(fps: str, expected: str, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    code, _, err = run(capsys, "animate", str(tmp_path / "run.npz"), "--fps", fps, "--out",
+                       str(tmp_path / "a.gif"))
+    assert code == 2 and expected in one_line(err)
+    assert not (tmp_path / "a.gif").exists()
+
+
+def test_a_short_scenario_is_not_failed_by_the_default_push_it_never_wrote(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The default push comes at 5 s: a 2 s scenario without [[disturbance]] runs without it;
+    a push the user wrote after the end is still an error."""
+    path = tmp_path / "short.toml"
+    path.write_text("[scenario]\nduration = 2.0\n")
+    code, out, _ = run(capsys, "simulate", str(path), "--out", str(tmp_path / "o"), "--json")
+    assert code == 0 and json.loads(out)["status"] == "completed"
+    from upright.config import load_config
+
+    assert load_config(path).scenario.disturbances == ()
+    assert len(load_config(None).scenario.disturbances) == 1  # 10 s: the default push
+    path.write_text("[scenario]\nduration = 2.0\n[[disturbance]]\nkind = \"push\"\ntime = 5.0\n"
+                    "impulse = 0.5\n")
+    code, _, err = run(capsys, "check", str(path))
+    assert code == 2 and "disturbance[0].time = 5.0: expected a time before the end" in \
+        one_line(err)

@@ -49,6 +49,39 @@ def test_demo_writes_every_file_and_a_self_contained_page(demo: tuple[Path, str]
     assert "upright demo" in out and "fell" in out
 
 
+def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
+        demo: tuple[Path, str]) -> None:
+    """`peak |x|` is one column in report.md and report.html; every run gets a sentence
+    computed from it, and one that fell says when and why."""
+    import json
+
+    from upright.app.demo import table_cells
+
+    folder, _ = demo
+    lines = (folder / "report.md").read_text().splitlines()
+    table = [line for line in lines if line.startswith("|") and not set(line) <= set("|-")]
+    header = table_cells(table[0])
+    assert "peak |x| (m)" in header and len(header) == 6
+    assert all(len(table_cells(row)) == 6 for row in table)
+    page = (folder / "report.html").read_text()
+    rows = re.findall(r"<tr>(.*?)</tr>", page)
+    assert len(rows) == len(table)
+    assert all(row.count("<td>") == 6 for row in rows)
+    assert "<td>peak |x| (m)</td>" in page
+    metrics = json.loads((folder / "metrics.json").read_text())
+    sentences = [line[2:] for line in lines if line.startswith("- ") and ": " in line
+                 and line[2:].split(": ")[0] in metrics]
+    assert len(sentences) == len(metrics)
+    for name, values in metrics.items():
+        said = next(s for s in sentences if s.startswith(f"{name}: "))
+        if values["fell"]:
+            assert "did not stay up — the body reached the floor" in said
+            if values["saturated_fraction"] > 0.05:
+                assert "at the actuator's limit" in said
+        else:
+            assert "stayed up" in said
+
+
 def test_the_animation_has_duration_times_fps_frames_and_draws_the_runs_tilt(
         tmp_path: Path) -> None:
     robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)

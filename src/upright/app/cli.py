@@ -151,8 +151,9 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
 def _animate(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.animation import FORMATS, animate, frame_times
 
-    if not args.fps > 0:
-        raise ConfigError(f"--fps {args.fps}: expected a number > 0")
+    if not 0 < args.fps <= MAX_FPS:
+        raise ConfigError(f"--fps {args.fps}: expected a number of frames per second > 0 and "
+                          f"<= {MAX_FPS:g}")
     runs = []
     for name in args.run:
         run = load_run(name)
@@ -163,6 +164,9 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
     if out.suffix.lower() not in FORMATS:
         raise ConfigError(f"--out {out}: expected a file ending in .gif or .mp4")
     frames = len(frame_times(runs, args.fps))
+    if frames > MAX_FRAMES:
+        raise ConfigError(f"--fps {args.fps:g}: {frames} frames; expected at most {MAX_FRAMES} "
+                          "(a lower --fps)")
     log.detail(f"{len(runs)} run(s), {frames} frames")
     with staged_file(out) as temporary:
         animate(runs, temporary, fps=args.fps)
@@ -172,6 +176,10 @@ def _animate(args: argparse.Namespace, log: _Log) -> int:
     else:
         Console().print(f"  wrote {path} ({frames} frames)")
     return EXIT_OK
+
+
+MAX_FPS, MAX_FRAMES = 100.0, 20_000
+"""An animation's frame rate (a GIF's frame times are hundredths of a second) and length."""
 
 
 def load_run(path: str) -> SimResult:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -104,7 +105,8 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResul
     metrics_path.write_text(strict_json(rows, indent=2) + "\n")
     files.append(metrics_path)
     say("writing the report")
-    files += _reports(folder, robot, report, full, rows)
+    runs = dict(zip(rows, [full, *alternatives], strict=True))
+    files += _reports(folder, robot, report, full, rows, runs)
     return DemoResult(files=files, summary=rows, command=full.meta["input"])
 
 
@@ -196,7 +198,7 @@ FIGURES = (("response.png", "The full stack: tilt, position and command over tim
 
 
 def _reports(folder: Path, robot: str, report: Any, full: SimResult,
-             rows: dict[str, dict[str, Any]]) -> list[Path]:
+             rows: dict[str, dict[str, Any]], runs: dict[str, SimResult]) -> list[Path]:
     data = report.to_json()
     K = np.round(np.asarray(data["lqr"]["K"])[0], 3).tolist()
     poles = ", ".join(f"{re:.3g}{im:+.3g}i" if im else f"{re:.3g}"
@@ -212,7 +214,7 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
         f"- Full stack run: {full.reason}; peak tilt {math.degrees(m['peak_tilt']):.2f}°, "
         f"tilt estimation RMS {math.degrees(m['estimation_rms'][2]):.3f}°.",
         "",
-        f"| run | fell | peak tilt (deg) | peak |x| (m) | peak command "
+        f"| run | fell | peak tilt (deg) | peak \\|x\\| (m) | peak command "
         f"({'PWM duty' if full.meta['input'] == 'duty' else 'N'}) | settles in (s) |",
         "|---|---|---|---|---|---|",
     ]
@@ -221,6 +223,8 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
         lines.append(f"| {name} | {'yes' if row['fell'] else 'no'} | "
                      f"{math.degrees(row['peak_tilt']):.2f} | {row['peak_position']:.3f} | "
                      f"{row['peak_force']:.3f} | {settle} |")
+    lines.append("")
+    lines += [f"- {sentence}" for sentence in run_sentences(runs, rows)]
     lines.append("")
     for name, caption in FIGURES:
         lines += [f"## {caption}", "", f"![{caption}]({name})", ""]
@@ -243,7 +247,7 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
         elif line.startswith("|"):
             if set(line) <= set("|-"):
                 continue
-            cells = [html.escape(c.strip()) for c in line.strip("|").split("|")]
+            cells = [html.escape(c) for c in table_cells(line)]
             body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
         elif line.startswith("- "):
             body.append(f"<p>{html.escape(line[2:])}</p>")
@@ -254,6 +258,30 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
     page_path = folder / "report.html"
     page_path.write_text(page)
     return [markdown, page_path]
+
+
+def table_cells(line: str) -> list[str]:
+    """The cells of a Markdown table row: split at the pipes that are not escaped (``\\|``),
+    each stripped and unescaped."""
+    inner = line.strip().removeprefix("|").removesuffix("|")
+    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", inner)]
+
+
+def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -> list[str]:
+    """What the table's runs did, in words computed from each run: who stayed up, and for
+    a run that did not, when and how it fell and how much of the time its command was at the
+    actuator's limit (a design asking more than the motors give)."""
+    sentences = []
+    for name, run in runs.items():
+        row = rows[name]
+        if run.status == "completed":
+            sentences.append(f"{name}: stayed up ({run.reason}).")
+            continue
+        at_limit = row.get("saturated_fraction") or 0.0
+        why = (f"; its command was at the actuator's limit {100 * at_limit:.0f}% of the time, "
+               "so it asked more than the motors give" if at_limit > 0.05 else "")
+        sentences.append(f"{name}: did not stay up — {run.reason}{why}.")
+    return sentences
 
 
 def _tables(body: list[str]) -> list[str]:

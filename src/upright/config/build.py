@@ -248,7 +248,7 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
         robot = built[0]
         attempt(lambda: lqr(robot.linearize(), Q, R), "lqr")
     sc = parsed.scenario
-    scenario = attempt(lambda: _scenario(parsed))
+    scenario = attempt(lambda: _scenario(parsed, wrote_disturbances="disturbance" in data))
     tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
                    "scenario")
     attempt(lambda: check_runtime(parsed.runtime), "runtime")
@@ -306,11 +306,14 @@ def _robot(parsed: ConfigFile, data: dict[str, Any]) -> tuple[Any, MotorDrive | 
     return _section("robot", lambda: Robot(**parsed.robot.model_dump())), None
 
 
-def _scenario(parsed: ConfigFile) -> Scenario:
+def _scenario(parsed: ConfigFile, *, wrote_disturbances: bool = True) -> Scenario:
     sc = parsed.scenario
     problems: list[str] = []
     disturbances: list[Disturbance] = []
-    for i, table in enumerate(parsed.disturbance):
+    tables = parsed.disturbance
+    if not wrote_disturbances:  # the default push, in a scenario long enough to have it
+        tables = [t for t in tables if t.time is not None and t.time < sc.duration]
+    for i, table in enumerate(tables):
         try:
             disturbances.append(_disturbance(table, i))
         except ParameterError as error:
@@ -329,9 +332,14 @@ def _scenario(parsed: ConfigFile) -> Scenario:
             problems.append(str(error.within("scenario")))
     if "duration" in fields and "rate" in fields:
         try:
-            tick_count(sc.duration, sc.rate)
+            ticks = tick_count(sc.duration, sc.rate)
+            problems += work_problems(ticks, sc.rate, sc.substeps, sc.delay_ticks,
+                                      channels=bool(parsed.sensors))
         except ParameterError as error:
             problems.insert(0, str(error.within("scenario")))
+    if not 0 <= sc.seed < 2**63:
+        problems.append(str(ParameterError("scenario.seed", sc.seed,
+                                           "an integer from 0 to 2**63 - 1")))
     for i, d in enumerate(disturbances):
         if "duration" in fields and d.start >= sc.duration:
             key = "time" if isinstance(d, Push) else "start"
@@ -344,6 +352,47 @@ def _scenario(parsed: ConfigFile) -> Scenario:
         except ParameterError as error:
             problems.append(str(error.within("scenario")))
     raise ConfigError(problems[0], problems)
+
+
+MAX_TICKS = 10_000_000
+"""Control ticks a scenario may ask for (duration × rate): 14 h at 200 Hz."""
+MAX_STEPS = 100_000_000
+"""Physics steps a scenario may ask for (ticks × substeps)."""
+MAX_RATE, MAX_SUBSTEPS, MAX_DELAY = 100_000.0, 10_000, 10_000
+"""The loop's rate (Hz), RK4 steps per period, and ticks of delay a scenario may ask for."""
+
+
+def work_problems(ticks: int, rate: float, substeps: int, delay: int, *,
+                  channels: bool) -> list[str]:
+    """What a scenario asks the simulator to do, against the limits above and the memory
+    its records would need (:func:`upright.sim.simulate.record_bytes`: the substep record of
+    ``simulate``, against a quarter of the machine's memory); one line per problem."""
+    from upright.sim.simulate import default_memory_limit, record_bytes
+
+    found = []
+    if rate > MAX_RATE:
+        found.append(ParameterError("scenario.rate", rate, f"at most {MAX_RATE:g} Hz"))
+    if ticks > MAX_TICKS:
+        found.append(ParameterError("scenario.duration", f"{ticks} ticks at {rate:g} Hz",
+                                    f"at most {MAX_TICKS:,} ticks (duration × rate)"))
+    if substeps > MAX_SUBSTEPS:
+        found.append(ParameterError("scenario.substeps", substeps, f"at most {MAX_SUBSTEPS}"))
+    elif ticks <= MAX_TICKS and ticks * substeps > MAX_STEPS:
+        found.append(ParameterError("scenario.substeps", substeps,
+                                    f"at most {MAX_STEPS:,} physics steps in all (duration × "
+                                    f"rate × substeps = {ticks * substeps:,})"))
+    if delay > min(MAX_DELAY, ticks - 1):
+        found.append(ParameterError("scenario.delay_ticks", delay,
+                                    f"fewer ticks than the run has ({ticks}) and at most "
+                                    f"{MAX_DELAY}"))
+    need = record_bytes("substeps", 1, ticks, substeps, 4 if channels else 0)
+    limit = default_memory_limit()
+    if not found and need > limit:
+        found.append(ParameterError("scenario.duration", f"{need / 2**30:.3g} GiB of records",
+                                    f"a run whose records fit in {limit / 2**30:.3g} GiB (a "
+                                    "quarter of this machine's memory): a shorter duration, a "
+                                    "lower rate or fewer substeps"))
+    return [str(error) for error in found]
 
 
 def _x0_checked(x0: list[float]) -> list[float]:

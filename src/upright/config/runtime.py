@@ -67,8 +67,8 @@ def check_runtime(table: RuntimeTable) -> None:
         positive("rate", table.rate, "Hz")
     positive("max_late", table.max_late, "periods")
     positive("sensor_timeout", table.sensor_timeout, "s")
-    if table.block_rows < 1:
-        raise ParameterError("block_rows", table.block_rows, "an integer >= 1")
+    if not 1 <= table.block_rows <= 100_000:
+        raise ParameterError("block_rows", table.block_rows, "an integer from 1 to 100000")
     nonnegative("spin", table.spin, "s")
     positive("window", table.window, "s")
 
