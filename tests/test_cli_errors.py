@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -269,3 +270,81 @@ def test_a_short_scenario_is_not_failed_by_the_default_push_it_never_wrote(
     code, _, err = run(capsys, "check", str(path))
     assert code == 2 and "disturbance[0].time = 5.0: expected a time before the end" in \
         one_line(err)
+
+
+def _log_with(path: Path, header: bytes) -> Path:
+    import struct
+
+    from upright.runtime.telemetry import MAGIC
+
+    path.write_bytes(MAGIC + struct.pack("<I", len(header)) + header)
+    return path
+
+
+@pytest.mark.parametrize("make", [
+    lambda d: (d / "empty.npz", b""),
+    lambda d: (d / "empty.uplog", b""),
+    lambda d: (d / "text.npz", b"[robot]\nbase_mass = 1\n"),
+])
+@pytest.mark.parametrize("command", ["plot", "animate"])
+def test_damaged_inputs_are_one_line_and_exit_2(make: Any, command: str, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    path, content = make(tmp_path)
+    path.write_bytes(content)
+    code, _, err = run(capsys, command, str(path), "--out", str(tmp_path / "o.gif"))
+    assert code == 2 and f"{path}: not an upright run file" in one_line(err)
+
+
+@pytest.mark.parametrize(("header", "expected"), [
+    (b"{}", "the log's header is damaged (no columns or rate)"),
+    (b'{"columns": ["t"], "rate": -1}', "the log's header is damaged"),
+    (b"\xff\xfe", "the log's header is damaged"),
+    (b"[" * 100000 + b"]" * 100000, "the log's header is damaged"),
+])
+def test_a_log_with_a_damaged_header_is_one_line(header: bytes, expected: str, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    path = _log_with(tmp_path / "bad.uplog", header)
+    for command in ("plot", "animate"):
+        code, _, err = run(capsys, command, str(path), "--out", str(tmp_path / "o.gif"))
+        assert code == 2 and expected in one_line(err)
+
+
+def test_a_log_without_ticks_is_one_line(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from upright.runtime import TelemetryLog
+
+    path = tmp_path / "none.uplog"
+    with TelemetryLog(path, ["t", "x_hat[0]"], {"rate": 200.0}) as log:
+        log.event({"kind": "end", "status": "stopped", "reason": "stopped at once"})
+    for command in ("plot", "animate"):
+        code, _, err = run(capsys, command, str(path), "--out", str(tmp_path / "o.gif"))
+        assert code == 2 and "holds no ticks" in one_line(err)
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("[robot]\ncom_height = 1e200\n", "robot: the values give a model that cannot be computed"),
+    ("[robot]\npivot_friction = 1e300\n", "robot: the linearised model has entries up to 1.07e"),
+    ("a = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
+    ("[cascade]\nmax_tilt_deg = -3\n", "cascade.max_tilt_deg = -3.0: expected a finite number "
+                                       "of degrees > 0"),
+    ("[sensors.imu]\nheight = -1\n", "sensors.imu.height = -1.0: expected"),
+    ("[pid]\noutput_limit = -2\n", "pid.output_limit = -2.0: expected a number > 0"),
+])
+@pytest.mark.parametrize("command", ["check", "simulate"])
+def test_absurd_values_name_what_the_user_wrote(text: str, expected: str, command: str,
+                                                tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    extra = ["--out", str(tmp_path / "o")] if command == "simulate" else []
+    code, _, err = run(capsys, command, str(path), *extra)
+    assert code == 2 and expected in one_line(err)
+
+
+def test_plot_refuses_a_file_it_cannot_draw(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    code, _, err = run(capsys, "plot", str(tmp_path / "run.npz"), "--out", str(tmp_path / "x.txt"))
+    assert code == 2 and "--out " in one_line(err) and "expected a figure file ending in" in err
+    assert not (tmp_path / "x.txt").exists()

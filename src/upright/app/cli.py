@@ -201,6 +201,12 @@ def _plot(args: argparse.Namespace, log: _Log) -> int:
     if any(run.is_batch for run in runs):
         raise ConfigError("plot takes single runs, not a batch")
     out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".png")
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if out.suffix.lower().lstrip(".") not in kinds:
+        raise ConfigError(f"--out {out}: expected a figure file ending in "
+                          f"{', '.join('.' + k for k in sorted(kinds))}")
     with staged_file(out) as temporary:
         plot(runs, temporary)
     path = out

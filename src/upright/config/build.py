@@ -154,7 +154,11 @@ class DesignConfig:
         imu, enc = table.imu, table.encoder
 
         def build() -> SensorSuite:
-            part = MPU6050(height=imu.height, bandwidth=imu.bandwidth, calibrated=imu.calibrated)
+            try:
+                part = MPU6050(height=imu.height, bandwidth=imu.bandwidth,
+                               calibrated=imu.calibrated)
+            except ParameterError as error:  # the part's fields are the table's keys
+                raise ParameterError(f"imu.{error.field}", error.value, error.expected) from None
             if imu.gyro_noise_density is not None:
                 density = nonnegative("imu.gyro_noise_density", imu.gyro_noise_density, "rad/s/√Hz")
                 part = replace(part, gyro=replace(part.gyro, noise_density=density))
@@ -200,7 +204,9 @@ def _pid(t: PidTable) -> PID:
     limit = math.inf if t.output_limit is None else t.output_limit
     return _section("pid", lambda: PID(
         t.kp, t.ki, t.kd, derivative=t.derivative, derivative_filter=t.derivative_filter,
-        anti_windup=t.anti_windup, output_limits=(-limit, limit)))
+        anti_windup=t.anti_windup, output_limits=(-limit, limit)),
+        {"output_limits": ("output_limit", t.output_limit, "a number > 0 (N; the command "
+                                                           "is limited to ± it)")})
 
 
 def _cascade(c: CascadeTable) -> CascadePID:
@@ -208,14 +214,34 @@ def _cascade(c: CascadeTable) -> CascadePID:
         PID(c.inner_kp, c.inner_ki, c.inner_kd, derivative="measured"),
         PID(c.outer_kp, c.outer_ki, c.outer_kd, state_index=0, rate_index=1,
             derivative="measured"),
-        max_tilt=math.radians(c.max_tilt_deg), outer_every=c.outer_every))
+        max_tilt=math.radians(c.max_tilt_deg), outer_every=c.outer_every),
+        {"max_tilt": ("max_tilt_deg", c.max_tilt_deg, "a finite number of degrees > 0")})
 _T = TypeVar("_T")
 
 
-def _section(name: str, build: Callable[[], _T]) -> _T:
+def _computable(model: Any, table: str) -> Any:
+    """The linearised model, if double precision can design with it (its A and B finite and
+    below 1e100: powers of A up to A³ are taken for controllability)."""
+    largest = max(float(np.max(np.abs(model.A))), float(np.max(np.abs(model.B))))
+    if not math.isfinite(largest) or largest > 1e100:
+        raise DesignError(f"{table}: the linearised model has entries up to {largest:.3g}, "
+                          "beyond what double precision can design with; expected the SI "
+                          "values of a real robot (masses of grams to tonnes, lengths of "
+                          "millimetres to metres)")
+    return model
+
+
+def _section(name: str, build: Callable[[], _T],
+             keys: dict[str, tuple[str, Any, str]] | None = None) -> _T:
+    """``build()``, its errors named as the table ``name`` has them: a library field that
+    the table writes under another key, or in other units, is given by ``keys`` as
+    {field: (the table's key, the value written there, what it expects)}."""
     try:
         return build()
     except ParameterError as error:
+        if keys and error.field in keys:
+            key, value, expected = keys[error.field]
+            error = ParameterError(key, value, expected)
         raise ConfigError(str(error.within(name))) from None
 
 
@@ -239,14 +265,24 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
             found.extend(error.problems)
         except DesignError as error:
             found.append(f"{where}: {error}" if where else str(error))
+        except (ArithmeticError, np.linalg.LinAlgError) as error:  # finite but absurd values
+            table = where or ("wheeled_robot" if "wheeled_robot" in data else "robot")
+            found.append(f"{table}: the values give a model that cannot be computed in double "
+                         f"precision ({type(error).__name__}: {error}); expected the SI values "
+                         "of a real robot (masses of grams to tonnes, lengths of millimetres "
+                         "to metres)")
         return None
 
     built = attempt(lambda: _robot(parsed, data))
     Q = attempt(lambda: _weight("Q", parsed.lqr.Q, lambda value: weight_Q(value, 4)))
     R = attempt(lambda: _weight("R", parsed.lqr.R, lambda value: weight_R(value, 1)))
+    model = None
     if built is not None and Q is not None and R is not None:
         robot = built[0]
-        attempt(lambda: lqr(robot.linearize(), Q, R), "lqr")
+        table = "wheeled_robot" if "wheeled_robot" in data else "robot"
+        model = attempt(lambda: _computable(robot.linearize(), table))
+        if model is not None:
+            attempt(lambda: lqr(model, Q, R), "lqr")
     sc = parsed.scenario
     scenario = attempt(lambda: _scenario(parsed, wrote_disturbances="disturbance" in data))
     tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
@@ -259,7 +295,8 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     if force < 0:
         found.append(f"actuator.max_force = {force}: expected a number >= 0 (N; 0 means no "
                      "limit)")
-    if built is None or Q is None or R is None or scenario is None or tilt is None:
+    if (built is None or Q is None or R is None or scenario is None or tilt is None
+            or model is None):
         attempt(lambda: _pid(parsed.pid))  # the tables that need no robot are checked still
         attempt(lambda: _cascade(parsed.cascade))
         raise _failed(source, found)
@@ -458,7 +495,13 @@ def load_config(path: str | Path | None) -> DesignConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML: {error}") from None
-    return parse_config(data, source=str(path))
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML for upright: nested too deeply") from None
+    try:
+        return parse_config(data, source=str(path))
+    except RecursionError:
+        raise ConfigError(f"{path}: a value is nested too deeply (a config's values are "
+                          "numbers, strings and lists of numbers)") from None
 
 
 def _beyond(data: dict[str, Any], error: ValidationError, source: str) -> list[str]:

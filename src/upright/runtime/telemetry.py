@@ -167,6 +167,12 @@ class Telemetry:
         x_hat = self.columns("x_hat")
         x_true = self.columns("x_true")
         x = x_true if x_true.shape[1] == 4 else x_hat
+        if self.rows == 0:
+            raise ConfigError(f"{self.meta.get('path', 'the log')}: holds no ticks (the run "
+                              "stopped before its first was logged)")
+        if x.shape[1] != 4:
+            raise ConfigError(f"{self.meta.get('path', 'the log')}: not a runtime's log (it "
+                              "has no x_hat columns)")
         u = self.columns("u_applied")
         dt = 1.0 / float(self.meta["rate"])
         t = np.append(tk, tk[-1] + dt) if tk.size else np.zeros(1)
@@ -202,10 +208,15 @@ def read_log(path: str | Path) -> Telemetry:
     at += 4
     try:
         meta = json.loads(raw[at:at + size].decode())
-    except (UnicodeDecodeError, json.JSONDecodeError):
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
         raise ConfigError(f"{path}: the log's header is damaged") from None
+    columns = meta.get("columns") if isinstance(meta, dict) else None
+    rate = meta.get("rate") if isinstance(meta, dict) else None
+    if (not isinstance(columns, list) or not columns
+            or not all(isinstance(c, str) for c in columns) or "t" not in columns
+            or not isinstance(rate, int | float) or not rate > 0):
+        raise ConfigError(f"{path}: the log's header is damaged (no columns or rate)")
     at += size
-    columns = meta["columns"]
     chunks: list[FloatArray] = []
     events: list[dict[str, Any]] = []
     while at + _BLOCK.size <= len(raw):
@@ -222,6 +233,7 @@ def read_log(path: str | Path) -> Telemetry:
             break
     table = np.vstack(chunks) if chunks else np.zeros((0, len(columns)))
     data = {name: table[:, i].copy() for i, name in enumerate(columns)}
+    meta["path"] = str(path)
     ends = [e for e in events if e.get("kind") == "end"]
     status, reason = "cut", ""
     if ends:

@@ -155,8 +155,9 @@ class SimResult:
                                if name.startswith("diag_")}
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such file") from None
-        except (OSError, ValueError, KeyError) as error:
-            raise ConfigError(f"{path}: not an upright run file ({error})") from None
+        except (OSError, ValueError, KeyError, EOFError):
+            raise ConfigError(f"{path}: not an upright run file (a .npz written by simulate "
+                              "or compare, or a telemetry log written by run)") from None
         batch = arrays["x"].ndim == 3
         fell_at: Any = arrays["fell_at"]
         if not batch:
