@@ -4,6 +4,7 @@ over seeds (NEES, NIS), faults, and bad input."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -220,3 +221,38 @@ def test_a_non_finite_covariance_is_reported_not_looped_on(seed_robot: Robot) ->
     x_hat = ekf.step(np.array([0.0, 9.81, 0.0, 0.0]), 0.0, 0.005)
     assert not np.all(np.isfinite(x_hat))  # the simulator then stops and says why
     assert ekf.counters.repaired_covariance == 1
+
+
+def test_why_tilt_kalman_falls_on_a_balanced_robot() -> None:
+    """Noise-free sensors: the accelerometer's angle is θ + ẍ/g − (h/g)·θ̈ (fitted against the
+    true accelerations: 1/g and h/g to 10% and 30%), the base accelerates at about −gθ, so that
+    angle barely sees the tilt; TiltKalman's bias then runs away and the robot falls, where a
+    slow complementary filter, and TiltKalman with its bias frozen, stay up."""
+    from upright.estimate.filters import ComplementaryFilter, TiltKalman
+    from upright.sense.sensors import Axis, Imu
+
+    robot = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
+    K = lqr(robot.linearize(), SEED_Q, SEED_R).K
+    height = 0.1
+    suite = SensorSuite(imu=Imu(accel=Axis(0.0), gyro=Axis(0.0), height=height, bandwidth=100.0),
+                        encoder=WheelEncoder(100000, 1.0, 0.04))
+
+    def run(estimator: Any, duration: float = 10.0) -> Any:
+        return simulate(robot, StateFeedback(K), x0=[0, 0, 0.02, 0], duration=duration,
+                        sensors=suite, estimator=estimator, seed=1)
+
+    early = run(TiltKalman(suite), 2.5)
+    x_true, y = early.diagnostics["x_true"], early.y
+    S, h = early.meta["substeps"], 1.0 / 200.0 / early.meta["substeps"]
+    xdd = np.gradient(early.x[:, 1], h)[::S][:len(x_true)]
+    thdd = np.gradient(early.x[:, 3], h)[::S][:len(x_true)]
+    error = np.arctan2(y[:, 0], y[:, 1]) - x_true[:, 2]
+    (a, b), *_ = np.linalg.lstsq(np.column_stack([xdd, thdd]), error, rcond=None)
+    assert a == pytest.approx(1.0 / 9.81, rel=0.1) and b == pytest.approx(-height / 9.81, rel=0.3)
+    ratio = np.median(xdd[50:] / (9.81 * x_true[50:, 2]))
+    assert ratio == pytest.approx(-1.0, abs=0.15)  # ẍ ≈ −gθ
+    tkj = TiltKalman(suite)
+    fell = run(tkj)
+    assert fell.fell and 3.0 < fell.fell_at < 8.0 and abs(tkj.bias) > 0.3  # the bias ran away
+    assert run(ComplementaryFilter(suite, tau=1.0)).status == "completed"
+    assert run(TiltKalman(suite, q_bias=0.0)).status == "completed"

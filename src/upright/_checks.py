@@ -58,6 +58,23 @@ def finite_array(field: str, value: Any, shape: tuple[int, ...] | None = None) -
     return array
 
 
+def covariance(field: str, value: Any, n: int, *, definite: bool = False) -> FloatArray:
+    """A covariance: finite, (n, n), symmetric (to 1e-9 of its largest entry) and positive
+    semidefinite (``definite``: positive definite), as a contiguous float64 copy."""
+    array = np.ascontiguousarray(finite_array(field, value, (n, n)))
+    scale = float(np.max(np.abs(array))) if array.size else 0.0
+    if not np.allclose(array, array.T, rtol=0.0, atol=1e-9 * scale):
+        raise ParameterError(field, value, "a symmetric matrix")
+    smallest = float(np.linalg.eigvalsh(array).min()) if n else 0.0
+    if definite and not smallest > 0.0:
+        raise ParameterError(field, value, f"a positive definite matrix (its smallest "
+                             f"eigenvalue is {smallest:.3g})")
+    if smallest < -1e-12 * max(scale, 1.0):
+        raise ParameterError(field, value, f"a positive semidefinite matrix (its smallest "
+                             f"eigenvalue is {smallest:.3g})")
+    return array.copy()
+
+
 def readonly(array: _Array) -> _Array:
     """Mark ``array`` read-only and return it (for arrays held by frozen records)."""
     array.setflags(write=False)

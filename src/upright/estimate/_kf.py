@@ -4,12 +4,13 @@ the last bit (BLAS's blocked and fused sums would not)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numba
 import numpy as np
 
-__all__ = ["kf_step", "solve_in_place", "steady_step"]
+__all__ = ["gate", "kf_step", "solve_in_place", "steady_step"]
 
 
 @numba.njit(cache=True)
@@ -89,14 +90,16 @@ def _symmetrise(P: Any) -> None:
 
 @numba.njit(cache=True)
 def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any, y0: Any,
-            Q: Any, R: Any) -> None:
-    """One predict + Joseph-form update of z (in place) and P (in place)."""
+            Q: Any, R: Any, threshold: float, max_rejections: int, rejections: Any) -> None:
+    """One predict + Joseph-form update of z (in place) and P (in place), through the gate
+    (:func:`gate`: a wild or missing channel takes no part in the update)."""
     z = _predict(zs, u, Ad, Bd)
     P = _mul(_mul(Ad, Ps, False), Ad, True) + Q  # Ad P Adᵀ + Q
     _symmetrise(P)
     nu = _innovation(z, y, u, C, D, y0)
     PCt = _mul(P, C, True)
     S = _mul(C, PCt, False) + R
+    gate(nu, S, PCt, threshold, max_rejections, rejections)
     Kt = PCt.T.copy()
     solve_in_place(S, Kt)  # Kᵀ = S⁻¹ (P Cᵀ)ᵀ
     K = Kt.T.copy()
@@ -105,6 +108,37 @@ def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any
                 + _mul(_mul(K, R, False), K, True))  # (I − KC) P (I − KC)ᵀ + K R Kᵀ
     _symmetrise(Ps)
     zs[:] = z + _mul(K, nu.reshape(-1, 1), False)[:, 0]
+
+
+@numba.njit(cache=True)
+def gate(nu: Any, S: Any, PCt: Any, threshold: float, max_rejections: int,
+         rejections: Any) -> None:
+    """The EKF's outlier gate, for the linear filter: channel i fails it when its innovation
+    is not finite or ν_i²/S_ii > ``threshold``. One failing channel is a wild sample and is
+    left out; two at once, or one failing again after ``max_rejections`` rejections, is the
+    model (a push), not a sensor, and every finite channel is used. A channel left out has
+    its row and column of S made the identity's, its column of P Cᵀ and its innovation zero:
+    the update is then exactly the one without that channel."""
+    ny = nu.shape[0]
+    failing, again = 0, False
+    for i in range(ny):
+        if not (math.isfinite(nu[i]) and nu[i] * nu[i] <= threshold * S[i, i]):
+            failing += 1
+            again = again or rejections[i] >= max_rejections
+    model_wrong = failing >= 2 or again
+    for i in range(ny):
+        wild = not (nu[i] * nu[i] <= threshold * S[i, i])
+        if not math.isfinite(nu[i]) or (wild and not model_wrong):
+            for j in range(ny):
+                S[i, j] = 0.0
+                S[j, i] = 0.0
+            S[i, i] = 1.0
+            for j in range(PCt.shape[0]):
+                PCt[j, i] = 0.0
+            nu[i] = 0.0
+            rejections[i] += 1
+        else:
+            rejections[i] = 0
 
 
 @numba.njit(cache=True)

@@ -184,6 +184,13 @@ class TiltKalman(_TiltFilter):
     from the accelerometer angle atan2(a_fwd, a_up). Defaults are the library's Q_angle = 0.001,
     Q_bias = 0.003, R_measure = 0.03, which it applies to angles in degrees: here converted to
     radians (× (π/180)²).
+
+    On an actively balanced robot the accelerometer's angle is not the tilt: the base
+    accelerates at about g·θ against the lean, and atan2(a_fwd, a_up) ≈ θ + ẍ/g − (h/g)·θ̈
+    hardly sees θ. With these defaults the filter trusts that angle within a fraction of a
+    second and its bias state integrates the error. On the seed's robot it falls at about
+    5 s even with noise-free sensors (see the tutorial, section 5). The complementary filter
+    with a slow τ and the EKF, which models ẍ, do not.
     """
 
     kind = TILT_KALMAN

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from upright._checks import FloatArray, positive
+from upright._checks import FloatArray, covariance, positive
 from upright._codes import ENC_MOTOR, ENC_NONE, ENC_RAIL
 from upright.errors import ParameterError
 from upright.plants.robot import Robot
@@ -217,20 +217,34 @@ def default_P0(gyro_bias_sigma: float = math.radians(1.0), force_sigma: float = 
 
 
 class KalmanFilter:
-    """The linear Kalman filter on a :class:`LinearFilterModel` (batch update, Joseph form)."""
+    """The linear Kalman filter on a :class:`LinearFilterModel` (batch update, Joseph form),
+    with the EKF's outlier gate (:func:`upright.estimate._kf.gate`): a channel whose sample is
+    missing, or whose innovation fails ν²/S > χ²₁(``gate``) alone, takes no part in that
+    update, so one wild gyro sample cannot throw the estimate; ``gate=None`` turns it off
+    (non-finite samples are still left out)."""
 
     def __init__(self, model: LinearFilterModel, Q: FloatArray, R: FloatArray,
-                 P0: FloatArray | None = None) -> None:
+                 P0: FloatArray | None = None, *, gate: float | None = 0.9999,
+                 max_rejections: int = 1) -> None:
         self.model = model
-        self.Q = np.ascontiguousarray(Q, dtype=np.float64)
-        self.R = np.ascontiguousarray(R, dtype=np.float64)
-        self.P0 = default_P0() if P0 is None else np.asarray(P0)
+        ny = model.C.shape[0]
+        self.Q = covariance("Q", Q, 6)
+        self.R = covariance("R", R, ny, definite=True)
+        self.P0 = default_P0() if P0 is None else covariance("P0", P0, 6)
+        if gate is not None and not 0.0 < gate < 1.0:
+            raise ParameterError("gate", gate, "a probability in (0, 1), or None for no gate")
+        if isinstance(max_rejections, bool) or not isinstance(max_rejections, int) \
+                or max_rejections < 0:
+            raise ParameterError("max_rejections", max_rejections, "an integer >= 0")
+        self.threshold = math.inf if gate is None else chi2_1_quantile(gate)
+        self.max_rejections = max_rejections
         self.reset(np.zeros(4))
 
     def reset(self, x0: FloatArray) -> None:
         """Start at x0 (zero bias, zero disturbance) with covariance P0."""
         self.z = np.concatenate([np.asarray(x0, dtype=np.float64), [0.0, 0.0]])
         self.P = np.ascontiguousarray(self.P0, dtype=np.float64).copy()
+        self.rejections = np.zeros(self.model.C.shape[0], dtype=np.int64)
 
     def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
         """Predict with u over dt, update with y; returns [x, ẋ, θ, θ̇].
@@ -243,7 +257,8 @@ class KalmanFilter:
         from upright.estimate._kf import kf_step
 
         kf_step(self.z, self.P, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
-                m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.Q, self.R)
+                m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.Q, self.R,
+                self.threshold, self.max_rejections, self.rejections)
         return self.z[:4].copy()
 
 
@@ -257,8 +272,8 @@ class SteadyStateKalman:
         from scipy.linalg import solve_discrete_are
 
         self.model = model
-        self.Q = np.ascontiguousarray(Q, dtype=np.float64)
-        self.R = np.ascontiguousarray(R, dtype=np.float64)
+        self.Q = covariance("Q", Q, 6)
+        self.R = covariance("R", R, model.C.shape[0], definite=True)
         P = solve_discrete_are(model.Ad.T, model.C.T, self.Q, self.R)
         S = model.C @ P @ model.C.T + self.R
         self.K = np.ascontiguousarray(np.linalg.solve(S, model.C @ P).T)
@@ -316,16 +331,17 @@ class ExtendedKalmanFilter:
         if not 0.0 < gate < 1.0:
             raise ParameterError("gate", gate, "a probability in (0, 1)")
         self.model = model
-        self.Q = np.ascontiguousarray(Q, dtype=np.float64)
-        self.R = np.asarray(R, dtype=np.float64)
         ny = len(channels)
+        self.R = np.asarray(R, dtype=np.float64)
         if self.R.shape != (ny, ny):
             raise ParameterError("R", self.R.shape, f"{ny} x {ny}")
         if np.count_nonzero(self.R - np.diag(np.diag(self.R))):
             raise ParameterError("R", self.R.tolist(), "a diagonal matrix (independent channels)")
-        if self.Q.shape != (N_Z, N_Z):
-            raise ParameterError("Q", self.Q.shape,
+        self.R = covariance("R", self.R, ny, definite=True)
+        if np.shape(Q) != (N_Z, N_Z):
+            raise ParameterError("Q", np.shape(Q),
                                  f"{N_Z} x {N_Z} (state [x, ẋ, θ, θ̇, b, d])")
+        self.Q = covariance("Q", Q, N_Z)
         self.channels = tuple(channels)
         self._y_shape = (len(self.channels),)
         self.P0 = default_P0() if P0 is None else np.asarray(P0, dtype=np.float64)

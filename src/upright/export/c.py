@@ -61,6 +61,7 @@ typedef double up_real;
 typedef struct {{
     up_real z[6];        /* Kalman filter: [x, x_dot, theta, theta_dot, gyro bias, force] */
     up_real P[36];       /* its covariance, row-major */
+    int rejections[UP_NY];  /* the gate: how many times in a row each channel was left out */
     up_real angle, bias, rate, P2[4], px, pv;  /* TiltKalman and its encoder position */
     up_real integral, y_prev, d_rate;          /* PID */
     int has_prev;

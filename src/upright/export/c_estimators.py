@@ -27,6 +27,44 @@ static void estimator_reset(up_state *s, const up_real x0[4]) {{
 """
 
 
+def _gate_c(est: dict[str, Any], ny: int) -> str:
+    """The Kalman filter's outlier gate (:func:`upright.estimate._kf.gate`), line for line."""
+    threshold = est.get("gate_threshold")
+    limit = "UP_INF" if threshold is None else c_number(threshold)
+    return f"""
+/* The outlier gate: channel i fails when its innovation is not finite or nu_i^2 > T S_ii. One
+   failing channel is a wild sample and is left out of this update; two at once, or one
+   failing again after MAX_REJECTIONS, is the model (a push): every finite channel is used. */
+static const up_real GATE_T = {limit};
+#define MAX_REJECTIONS {int(est.get("max_rejections", 1))}
+
+static void gate(up_state *s, up_real nu[{ny}], up_real S[{ny * ny}], up_real PCt[{6 * ny}]) {{
+    int i, j, failing = 0, again = 0, model_wrong;
+    for (i = 0; i < {ny}; ++i)
+        if (!(isfinite(nu[i]) && nu[i] * nu[i] <= GATE_T * S[i * {ny} + i])) {{
+            ++failing;
+            again = again || s->rejections[i] >= MAX_REJECTIONS;
+        }}
+    model_wrong = failing >= 2 || again;
+    for (i = 0; i < {ny}; ++i) {{
+        int wild = !(nu[i] * nu[i] <= GATE_T * S[i * {ny} + i]);
+        if (!isfinite(nu[i]) || (wild && !model_wrong)) {{
+            for (j = 0; j < {ny}; ++j) {{
+                S[i * {ny} + j] = C(0.0);
+                S[j * {ny} + i] = C(0.0);
+            }}
+            S[i * {ny} + i] = C(1.0);
+            for (j = 0; j < 6; ++j) PCt[j * {ny} + i] = C(0.0);
+            nu[i] = C(0.0);
+            ++s->rejections[i];
+        }} else {{
+            s->rejections[i] = 0;
+        }}
+    }}
+}}
+"""
+
+
 def estimator_c(est: dict[str, Any], record: dict[str, Any], ny: int) -> str:
     """The C of the record's estimator: reset and step."""
     if est["kind"] == "steady_kalman":
@@ -63,7 +101,9 @@ void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x
             "   z' = Ad z + Bd u,  y = C z + D u + y0. Joseph-form batch update. */",
             _linear_model(est, ny, extra=[("QN", "Q", "Q, 6 x 6"), ("RN", "R", f"R, {ny} x {ny}"),
                                           ("P0", "P0", "P0, 6 x 6")],
-                          reset="    for (i = 0; i < 36; ++i) s->P[i] = P0[i];\n"),
+                          reset="    for (i = 0; i < 36; ++i) s->P[i] = P0[i];\n"
+                                "    for (i = 0; i < UP_NY; ++i) s->rejections[i] = 0;\n"),
+            _gate_c(est, ny),
             f"""
 /* x = A^-1 b for the small symmetric S (Gaussian elimination, partial pivoting). */
 static void solve(up_real A[{ny * ny}], up_real b[{ny * 6}]) {{
@@ -137,6 +177,7 @@ void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x
             for (k = 0; k < 6; ++k) v += CM[i * 6 + k] * PCt[k * {ny} + j];
             S[i * {ny} + j] = v + RN[i * {ny} + j];
         }}
+    gate(s, nu, S, PCt);                                /* a wild channel left out */
     for (i = 0; i < {ny}; ++i)
         for (j = 0; j < 6; ++j) Kt[i * 6 + j] = PCt[j * {ny} + i];
     solve(S, Kt);                                       /* K^T = S^-1 (P C^T)^T */

@@ -86,7 +86,8 @@ def _estimator(kind: str, filt: Any) -> dict[str, Any]:
         m = filt.model
         return {"kind": "kalman", "Ad": m.Ad.tolist(), "Bd": m.Bd[:, 0].tolist(),
                 "C": m.C.tolist(), "D": m.D[:, 0].tolist(), "y0": m.y0.tolist(),
-                "Q": filt.Q.tolist(), "R": filt.R.tolist(), "P0": filt.P0.tolist()}
+                "Q": filt.Q.tolist(), "R": filt.R.tolist(), "P0": filt.P0.tolist(),
+                "gate_threshold": filt.threshold, "max_rejections": filt.max_rejections}
     if isinstance(filt, SteadyStateKalman):
         m = filt.model
         return {"kind": "steady_kalman", "Ad": m.Ad.tolist(), "Bd": m.Bd[:, 0].tolist(),

@@ -40,6 +40,7 @@ from upright.sim.tick import STAGES as TICK_STAGES
 from upright.sim.tick import (
     Reference,
     Tick,
+    check_gain,
     check_takes_reference,
     reference_at,
     reference_ticks,
@@ -204,6 +205,8 @@ class Runtime:
         self.log_path = None if log is None else Path(log)
         self.block_rows = block_rows
         self.meta = dict(meta or {})
+        if controller is not None:
+            check_gain(controller)
         self.reference = reference
         self.window = positive("window", window, "s")
         if on_log_failure not in ("stop", "continue"):

@@ -292,7 +292,8 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
                 x_hat[n] = fs[n]
         else:  # the linear Kalman filters: prm is the linear model's (Ad, Bd, C, D, y0)
             if ek == EST_KF:
-                kf_step(z, Pz, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], Q, lin[2])
+                kf_step(z, Pz, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], Q, lin[2],
+                        threshold, max_rejections, rejections)
             else:
                 steady_step(z, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], lin[2])
             for n in range(4):
@@ -359,6 +360,9 @@ def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
         kind = EST_KF if isinstance(ekf, KalmanFilter) else EST_STEADY
         P = ekf.P if isinstance(ekf, KalmanFilter) else np.zeros((6, 6))
         lin = (m.Bd[:, 0].copy(), m.D[:, 0].copy(), np.ascontiguousarray(gain))
+        if isinstance(ekf, KalmanFilter):  # its gate: threshold and rejections, as the EKF's
+            gate = np.array([ekf.threshold, 0.0, ekf.max_rejections, 0.0])
+            book = (gate, ekf.rejections, *book[2:])
         return ((kind, lin, none, np.zeros(filters.TILT_STATE)), m.prm, ekf.z, P,
                 np.ascontiguousarray(ekf.Q), np.zeros(ny), *book)
     fs = np.array(ekf.fs)

@@ -55,7 +55,14 @@ from upright.sense.sensors import SensorSuite
 from upright.sim.plant import SimulatedPlant
 from upright.sim.results import SimResult
 from upright.sim.sensing import SensedRecord, resolve_estimator
-from upright.sim.tick import Reference, Tick, check_takes_reference, reference_ticks, run_tick
+from upright.sim.tick import (
+    Reference,
+    Tick,
+    check_gain,
+    check_takes_reference,
+    reference_ticks,
+    run_tick,
+)
 
 __all__ = ["Scenario", "simulate", "simulate_batch"]
 
@@ -212,6 +219,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                    memory_limit, record, B, N, int(substeps))
     if not isinstance(controller, Controller):
         raise ParameterError("controller", controller, "a Controller (reset() and step())")
+    check_gain(controller)
     r_ticks = None
     if reference is not None:
         check_takes_reference(controller)

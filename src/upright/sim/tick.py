@@ -30,11 +30,19 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray
+from upright.control.controllers import StateFeedback
 from upright.errors import ParameterError
-from upright.interfaces import Backend, BelievesInput, Bounds, Controller, ReadsBattery
+from upright.interfaces import (
+    Backend,
+    BelievesInput,
+    Bounds,
+    Controller,
+    ReadsBattery,
+    innermost,
+)
 
-__all__ = ["STAGES", "Decision", "Tick", "check_takes_reference", "reference_at",
-           "reference_ticks", "run_tick"]
+__all__ = ["STAGES", "Decision", "Tick", "check_gain", "check_takes_reference",
+           "reference_at", "reference_ticks", "run_tick"]
 
 STAGES = ("sense", "estimate", "control", "actuate")
 """The stages of a tick whose durations :func:`run_tick` measures when asked."""
@@ -160,6 +168,16 @@ function of t (s) returning 4 numbers, evaluated at each t_k."""
 
 _WANT = ("4 numbers [x, x_dot, theta, theta_dot], an array with a row of 4 per tick or a "
          "function of t (s) returning 4 numbers")
+
+
+def check_gain(controller: Controller) -> None:
+    """A state feedback (under any wrappers) whose gain does not fit the robot — one input,
+    the four states [x, ẋ, θ, θ̇] — is refused before the run, naming ``K``."""
+    law = innermost(controller)
+    if isinstance(law, StateFeedback) and law.K.shape != (1, 4):
+        raise ParameterError("K", f"a gain of shape {law.K.shape}", "shape (1, 4): one input "
+                             "(the force or torque) and the robot's 4 states [x, x_dot, "
+                             "theta, theta_dot]")
 
 
 def check_takes_reference(controller: Controller) -> None:

@@ -1,0 +1,128 @@
+"""The library refuses what would be wrong, naming the argument — and the linear Kalman filter
+(the one a microcontroller runs) has the EKF's outlier gate: one 1e6 rad/s gyro sample does not
+make the robot fall."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright import (
+    MPU6050,
+    ExtendedKalmanFilter,
+    ParameterError,
+    Robot,
+    RobotFilterModel,
+    Saturation,
+    SensorSuite,
+    StateFeedback,
+    WheelEncoder,
+    lqr,
+    noise_covariances,
+    simulate,
+)
+from upright.estimate._kf import gate
+from upright.estimate.kalman import KalmanFilter, LinearFilterModel, SteadyStateKalman
+
+ROBOT = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
+K = lqr(ROBOT.linearize(), [1, 1, 10, 1], 1).K
+
+
+def suite(**faults: Any) -> SensorSuite:
+    return SensorSuite(imu=MPU6050(height=0.1), encoder=WheelEncoder(1000, 1.0, 0.04), **faults)
+
+
+def kf(sensors: SensorSuite, **options: Any) -> KalmanFilter:
+    Q, R = noise_covariances(sensors, ROBOT, rate=200.0)
+    return KalmanFilter(LinearFilterModel.from_robot(ROBOT, sensors, 0.005), Q, R, **options)
+
+
+def run(estimator: Any, sensors: SensorSuite) -> Any:
+    return simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.05, 0], duration=5.0, sensors=sensors,
+                    estimator=estimator, seed=3, actuator=Saturation(5.0))
+
+
+def test_one_wild_gyro_sample_does_not_make_the_robot_fall() -> None:
+    wild = suite(outliers={"gyro": [(2.0, 1e6)]})
+    gated = run(kf(wild), wild)
+    assert gated.status == "completed"
+    error = np.abs(gated.x_hat[:, 2] - gated.diagnostics["x_true"][:, 2])
+    assert error.max() < np.radians(0.1)
+    ungated = run(kf(wild, gate=None), wild)  # the same sample, the filter without its gate
+    assert ungated.fell and 2.0 < ungated.fell_at < 3.0
+
+
+def test_a_missing_sample_is_left_out_even_without_the_gate() -> None:
+    gaps = suite(dropouts={"gyro": [(2.0, 2.05)]})
+    result = run(kf(gaps, gate=None), gaps)
+    assert result.status == "completed" and np.all(np.isfinite(result.x_hat))
+
+
+def test_leaving_a_channel_out_is_exactly_the_update_without_it() -> None:
+    """The gate zeroes channel i's row and column of S (1 on the diagonal), its column of
+    P Cᵀ and its innovation: the gain is then the one of the filter without channel i —
+    checked against K = P Cₖᵀ (Cₖ P Cₖᵀ + Rₖ)⁻¹ over the kept channels k, by numpy."""
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((6, 6))
+    P = A @ A.T + np.eye(6)
+    C = rng.standard_normal((4, 6))
+    R = np.diag([0.1, 0.2, 0.3, 0.4])
+    nu = np.array([0.1, 1e6, -0.2, 0.05])  # channel 1 is wild
+    PCt = P @ C.T
+    S = C @ PCt + R
+    rejections = np.zeros(4, dtype=np.int64)
+    gate(nu, S, PCt, 15.0, 1, rejections)
+    assert rejections.tolist() == [0, 1, 0, 0] and nu[1] == 0.0
+    gain = np.linalg.solve(S, PCt.T).T
+    kept = [0, 2, 3]
+    reduced = P @ C[kept].T @ np.linalg.inv(C[kept] @ P @ C[kept].T + R[np.ix_(kept, kept)])
+    np.testing.assert_allclose(gain[:, kept], reduced, rtol=1e-10, atol=1e-12)
+    assert np.all(gain[:, 1] == 0.0)
+    nu2 = np.array([0.1, 1e6, -0.2, 0.05])  # the same channel wild again: the model is wrong
+    S2, PCt2 = C @ (P @ C.T) + R, P @ C.T
+    gate(nu2, S2, PCt2, 15.0, 1, rejections)
+    assert nu2[1] == 1e6 and rejections.tolist() == [0, 0, 0, 0]  # used this time
+    two = np.array([1e3, 1e3, 0.0, 0.0])  # two at once (a push): both used
+    gate(two, C @ (P @ C.T) + R, P @ C.T, 15.0, 1, rejections)
+    assert two[0] == 1e3 and two[1] == 1e3
+
+
+def _covariances() -> tuple[SensorSuite, Any, Any]:
+    s = suite()
+    Q, R = noise_covariances(s, ROBOT, rate=200.0)
+    return s, Q, R
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda s, Q, R: KalmanFilter(LinearFilterModel.from_robot(ROBOT, s, 0.005), Q, -R),
+     r"^R = .*: expected a positive definite matrix \(its smallest eigenvalue is -"),
+    (lambda s, Q, R: KalmanFilter(LinearFilterModel.from_robot(ROBOT, s, 0.005),
+                                  Q + np.triu(np.ones_like(Q), 1) * 1e-3, R),
+     "^Q = .*: expected a symmetric matrix"),
+    (lambda s, Q, R: KalmanFilter(LinearFilterModel.from_robot(ROBOT, s, 0.005), Q, 0 * R),
+     "^R = .*: expected a positive definite matrix"),
+    (lambda s, Q, R: SteadyStateKalman(LinearFilterModel.from_robot(ROBOT, s, 0.005), Q, 0 * R),
+     "^R = .*: expected a positive definite matrix"),
+    (lambda s, Q, R: KalmanFilter(LinearFilterModel.from_robot(ROBOT, s, 0.005), Q, R,
+                                  gate=1.5), r"^gate = 1.5: expected a probability in \(0, 1\)"),
+    (lambda s, Q, R: ExtendedKalmanFilter(RobotFilterModel(ROBOT, s), -Q, R,
+                                          channels=s.channels),
+     "^Q = .*: expected a positive semidefinite matrix"),
+    (lambda s, Q, R: ExtendedKalmanFilter(RobotFilterModel(ROBOT, s), Q, -R,
+                                          channels=s.channels),
+     "^R = .*: expected a positive definite matrix"),
+    (lambda s, Q, R: simulate(ROBOT, StateFeedback([1, 2, 3]), x0=[0, 0, 0.1, 0], duration=1.0),
+     r"^K = 'a gain of shape \(1, 3\)': expected shape \(1, 4\)"),
+    (lambda s, Q, R: simulate(ROBOT, StateFeedback(np.ones((2, 4))), x0=[0, 0, 0.1, 0],
+                              duration=1.0), r"^K = 'a gain of shape \(2, 4\)'"),
+    (lambda s, Q, R: simulate(ROBOT, StateFeedback(K), x0=[0, 0, float("nan"), 0],
+                              duration=1.0), "^x0 = .*: expected finite numbers"),
+    (lambda s, Q, R: lqr(ROBOT.linearize(), [1, 1, 10, 1], 0),
+     "^R = 0: expected a positive definite matrix"),
+])
+def test_the_library_refuses_what_would_be_wrong_naming_the_argument(make: Any,
+                                                                     message: str) -> None:
+    with pytest.raises(ParameterError, match=message):
+        make(*_covariances())
