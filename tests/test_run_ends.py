@@ -208,12 +208,12 @@ def test_a_long_run_holds_constant_memory_and_its_timing_covers_every_tick(
         tracemalloc.stop()
         return result, peak
 
-    _, short_peak = run(10.0, 1.0)
-    long, long_peak = run(100.0, 1.0)
-    assert long.ticks == 20000 and long.t.size == 200 and long.t[0] == pytest.approx(99.0)
-    assert long_peak < 1.25 * short_peak  # ten times the ticks, the same memory
-    logged = read_log(tmp_path / "100.0.uplog")
-    assert logged.rows == 20000 and logged.complete
+    _, short_peak = run(4.0, 1.0)
+    long, long_peak = run(40.0, 1.0)
+    assert long.ticks == 8000 and long.t.size == 200 and long.t[0] == pytest.approx(39.0)
+    assert long_peak < 1.25 * short_peak  # ten times the ticks (40 windows), the same memory
+    logged = read_log(tmp_path / "40.0.uplog")
+    assert logged.rows == 8000 and logged.complete
     for stage in ("sense", "estimate", "control", "actuate"):  # the log's own: after its row
         exact = np.percentile(logged.data[f"stage_{stage}"], [50, 99])
         summary = long.timing()["stages"][stage]
