@@ -348,3 +348,33 @@ def test_plot_refuses_a_file_it_cannot_draw(tmp_path: Path,
     code, _, err = run(capsys, "plot", str(tmp_path / "run.npz"), "--out", str(tmp_path / "x.txt"))
     assert code == 2 and "--out " in one_line(err) and "expected a figure file ending in" in err
     assert not (tmp_path / "x.txt").exists()
+
+
+def test_place_refuses_right_half_plane_poles(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "rhp.toml"
+    path.write_text("[place]\npoles = [-1, -2, 0.5, -3]\n")
+    for command in ("check", "design"):
+        code, _, err = run(capsys, command, str(path))
+        assert code == 2 and ("place.poles = [-1.0, -2.0, 0.5, -3.0]: expected poles in the "
+                              "left half-plane (real part < 0): a pole at 0.5 makes the loop "
+                              "unstable") in one_line(err)
+
+
+def test_design_warns_when_the_loop_is_too_slow_for_its_poles(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """|λ|·dt of the fastest closed-loop pole: 0.068 for the seed at 200 Hz (no warning);
+    a fast design at 20 Hz is warned about, in the table, in --json and on stderr."""
+    code, out, err = run(capsys, "design", "--json")
+    sampling = json.loads(out)["sampling"]
+    assert code == 0 and err == "" and sampling["warning"] is None
+    assert sampling["pole_times_dt"] == pytest.approx(13.628 / 200.0, rel=1e-3)
+    path = tmp_path / "slow.toml"
+    path.write_text("[scenario]\nrate = 20.0\n[lqr]\nR = 0.001\n")
+    code, out, err = run(capsys, "design", str(path), "--json")
+    sampling = json.loads(out)["sampling"]
+    assert code == 0 and sampling["pole_times_dt"] > 0.5
+    assert sampling["warning"].startswith("the fastest closed-loop pole")
+    assert err == f"upright: warning: {sampling['warning']}\n"
+    code, out, _ = run(capsys, "design", str(path))
+    assert code == 0 and "WARNING: the fastest closed-loop pole" in " ".join(out.split())

@@ -55,8 +55,13 @@ def _config(args: argparse.Namespace, log: _Log) -> DesignConfig:
 
 def _design(args: argparse.Namespace, log: _Log) -> int:
     config = _config(args, log)
-    report = design_report(config.robot, config.Q, config.R, drive=config.drive)
+    assert config.scenario is not None
+    report = design_report(config.robot, config.Q, config.R, drive=config.drive,
+                           rate=config.scenario.rate)
     log.detail("designed")
+    sampling = report.rate_section()
+    if sampling is not None and sampling["warning"] and args.json:
+        print(f"upright: warning: {sampling['warning']}", file=sys.stderr)
     if args.json:
         print(strict_json(report.to_json()))
     else:

@@ -46,6 +46,23 @@ class DesignReport:
     sensitivity: PoleSensitivity
     x0: np.ndarray
     drive: Any = None  # a MotorDrive: what the torque becomes at the wheels
+    rate: float | None = None  # the loop's rate (Hz), for the sampling check
+
+    def rate_section(self) -> dict[str, Any] | None:
+        """The fastest closed-loop pole against the loop period: |λ|·dt beyond about 0.5 and
+        the continuous design no longer describes the sampled loop."""
+        if self.rate is None:
+            return None
+        fastest = float(np.max(np.abs(self.design.poles)))
+        ratio = fastest / self.rate
+        warning = None
+        if ratio > 0.5:
+            warning = (f"the fastest closed-loop pole, |λ| = {fastest:.3g} 1/s, times the loop "
+                       f"period ({1e3 / self.rate:.3g} ms) is {ratio:.2f}, above 0.5: the "
+                       "sampled loop will not behave as designed; raise scenario.rate, or make "
+                       "the design slower ([lqr] R larger)")
+        return {"rate": self.rate, "fastest_pole": fastest, "pole_times_dt": ratio,
+                "warning": warning}
 
     @property
     def torque_input(self) -> bool:
@@ -120,6 +137,7 @@ class DesignReport:
             },
             "motor": self.motor_section(),
             "reaction_torque": self.reaction_section(),
+            "sampling": self.rate_section(),
         }
 
     def render(self) -> RenderableType:
@@ -156,6 +174,12 @@ class DesignReport:
                               f"{motor['peak_torque_from_x0']:.3g} N·m from x₀"))
             if motor["warning"]:
                 parts.append(Text(f"WARNING: {motor['warning']}", style="bold red"))
+        sampling = self.rate_section()
+        if sampling is not None:
+            parts.append(Text(f"Sampling: |λ|max·dt = {sampling['pole_times_dt']:.3g} at "
+                              f"{sampling['rate']:g} Hz (at most about 0.5)"))
+            if sampling["warning"]:
+                parts.append(Text(f"WARNING: {sampling['warning']}", style="bold red"))
         return Group(*parts)
 
     def print(self, console: Console | None = None) -> None:
@@ -165,14 +189,14 @@ class DesignReport:
 
 def design_report(robot: Any, Q: ArrayLike, R: ArrayLike,
                   x0: ArrayLike = (0.0, 0.0, DEFAULT_TILT, 0.0), *,
-                  drive: Any = None) -> DesignReport:
+                  drive: Any = None, rate: float | None = None) -> DesignReport:
     """Linearise ``robot``, analyse it, design the LQR and measure its cost from ``x0``;
     with a MotorDrive, also the gains in duty and the peak command against the stall limit."""
     model = robot.linearize()
     design = lqr(model, Q, R)
     return DesignReport(robot=robot, model=model, analysis=analyze(model), design=design,
                         sensitivity=pole_sensitivity(model, design.K),
-                        x0=np.asarray(x0, dtype=np.float64), drive=drive)
+                        x0=np.asarray(x0, dtype=np.float64), drive=drive, rate=rate)
 
 
 # -- helpers ----------------------------------------------------------------------------------

@@ -130,6 +130,12 @@ class DesignConfig:
         if name == "place":
             poles = [complex(p[0], p[1]) if isinstance(p, list) else complex(p)
                      for p in tables.place.poles]
+            unstable = [p for p in poles if not p.real < 0.0]
+            if unstable:
+                shown = unstable[0].real if unstable[0].imag == 0 else unstable[0]
+                raise ConfigError(str(ParameterError(
+                    "place.poles", tables.place.poles, f"poles in the left half-plane (real "
+                    f"part < 0): a pole at {shown:g} makes the loop unstable")))
             try:
                 return StateFeedback.from_design(place(self.robot.linearize(), poles))
             except ParameterError as error:
