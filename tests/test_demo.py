@@ -80,6 +80,15 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
                 assert "at the actuator's limit" in said
         else:
             assert "stayed up" in said
+    figures = [i for i, line in enumerate(lines) if line.startswith("## ")][:-1]  # + robot
+    for i in figures:  # each figure is said in a sentence of numbers from its runs
+        assert lines[i + 2].startswith("- ") and any(c.isdigit() for c in lines[i + 2])
+    alternatives = next(lines[i + 2] for i in figures if "alternatives" in lines[i + 4])
+    fell = [name for name, values in metrics.items() if values["fell"] and "ideal" in name]
+    for name in fell:
+        assert f"{name}: did not stay up" in alternatives
+    assert f"{len(metrics) - 1 - len(fell)} of {len(metrics) - 1} runs stayed up" in alternatives
+    assert "pushed at 5 s" in lines[figures[0] + 2]
 
 
 def test_the_animation_has_duration_times_fps_frames_and_draws_the_runs_tilt(

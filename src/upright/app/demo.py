@@ -106,7 +106,7 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any) -> DemoResul
     files.append(metrics_path)
     say("writing the report")
     runs = dict(zip(rows, [full, *alternatives], strict=True))
-    files += _reports(folder, robot, report, full, rows, runs)
+    files += _reports(folder, robot, report, full, rows, runs, tradeoff)
     return DemoResult(files=files, summary=rows, command=full.meta["input"])
 
 
@@ -198,7 +198,8 @@ FIGURES = (("response.png", "The full stack: tilt, position and command over tim
 
 
 def _reports(folder: Path, robot: str, report: Any, full: SimResult,
-             rows: dict[str, dict[str, Any]], runs: dict[str, SimResult]) -> list[Path]:
+             rows: dict[str, dict[str, Any]], runs: dict[str, SimResult],
+             tradeoff: list[tuple[float, float | None, float]]) -> list[Path]:
     data = report.to_json()
     K = np.round(np.asarray(data["lqr"]["K"])[0], 3).tolist()
     poles = ", ".join(f"{re:.3g}{im:+.3g}i" if im else f"{re:.3g}"
@@ -226,8 +227,9 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
     lines.append("")
     lines += [f"- {sentence}" for sentence in run_sentences(runs, rows)]
     lines.append("")
+    said = figure_sentences(full, rows, runs, report, tradeoff)
     for name, caption in FIGURES:
-        lines += [f"## {caption}", "", f"![{caption}]({name})", ""]
+        lines += [f"## {caption}", "", f"- {said[name]}", "", f"![{caption}]({name})", ""]
     lines += ["## The robot", "", "![the robot](robot.gif)", ""]
     markdown = folder / "report.md"
     markdown.write_text("\n".join(lines))
@@ -265,6 +267,40 @@ def table_cells(line: str) -> list[str]:
     each stripped and unescaped."""
     inner = line.strip().removeprefix("|").removesuffix("|")
     return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", inner)]
+
+
+def figure_sentences(full: SimResult, rows: dict[str, dict[str, Any]],
+                     runs: dict[str, SimResult], report: Any,
+                     tradeoff: list[tuple[float, float | None, float]]) -> dict[str, str]:
+    """A sentence a figure, computed from the runs and the design it shows."""
+    m = rows["full stack (LQR + EKF)"]
+    tilt = np.degrees(np.abs(full.x[:, 2]))
+    peak_at = float(full.t[int(np.argmax(tilt))])
+    pushes = [d["time"] for d in full.meta.get("disturbances", []) if d["kind"] == "push"]
+    pushed = f" (pushed at {', '.join(f'{t:g}' for t in pushes)} s)" if pushes else ""
+    response = (f"The robot{pushed} tilted at most {tilt.max():.1f}° (at t = {peak_at:.2f} s) "
+                f"and {'fell' if m['fell'] else 'stayed up'}: {full.reason}.")
+    rms, peak = (np.degrees(m["estimation_rms"][2]), np.degrees(m["estimation_peak"][2])) \
+        if m["estimation_rms"] is not None else (math.nan, math.nan)
+    estimate = (f"The EKF's tilt followed the true tilt within {rms:.3f}° RMS ({peak:.3f}° at "
+                "worst); the accelerometer's own angle is the noisy trace.")
+    shown = {name: run for name, run in runs.items() if run is not full}  # the figure's
+    stayed = [name for name, run in shown.items() if run.status == "completed"]
+    failed = [s for s in run_sentences(shown, rows) if "did not stay up" in s]
+    alternatives = (f"{len(stayed)} of {len(shown)} runs stayed up"
+                    + (f"; {' '.join(failed)}" if failed else "."))
+    opened = report.analysis.eigenvalues
+    closed = report.design.poles
+    poles = (f"Upright is unstable (an open-loop pole at +{float(max(opened.real)):.3g} 1/s); "
+             f"the LQR moves every pole to the left half-plane, the slowest to "
+             f"{float(max(closed.real)):.3g} 1/s.")
+    scales = [row[0] for row in tradeoff]
+    forces = [row[2] for row in tradeoff]
+    trade = (f"Weighting the state {scales[0]:g}× to {scales[-1]:g}× more against the force "
+             f"takes the peak force from {forces[0]:.3g} to {forces[-1]:.3g} N from a 0.1 rad "
+             "tilt: a faster return costs force.")
+    return {"response.png": response, "estimate.png": estimate,
+            "alternatives.png": alternatives, "poles.png": poles, "tradeoff.png": trade}
 
 
 def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -> list[str]:
