@@ -378,3 +378,13 @@ def test_design_warns_when_the_loop_is_too_slow_for_its_poles(
     assert err == f"upright: warning: {sampling['warning']}\n"
     code, out, _ = run(capsys, "design", str(path))
     assert code == 0 and "WARNING: the fastest closed-loop pole" in " ".join(out.split())
+
+
+def test_compare_says_why_a_run_fell_and_why_tilt_kalman_does(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "compare", "--estimators", "ekf,tilt_kalman", "--out",
+                       str(tmp_path))
+    text = " ".join(out.split())
+    assert code == 0 and "ekf: stayed up (ran the full 10 s)." in text
+    assert "tilt_kalman: did not stay up — the body reached the floor" in text
+    assert "TiltKalman trusts the accelerometer's angle" in text

@@ -317,6 +317,14 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
         console = Console()
         console.print(metrics_table(rows, "upright compare — the same scenario, side by side",
                                     command=next(iter(runs.values())).meta["input"]))
+        from upright.app.demo import run_sentences
+
+        for sentence in run_sentences(runs, rows):
+            hint = (" TiltKalman trusts the accelerometer's angle, which a balancing robot's "
+                    "own acceleration hides (the tutorial, section 5)."
+                    if "tilt_kalman" in sentence.split(":")[0] and "did not" in sentence
+                    else "")
+            console.print(f"  {sentence}{hint}")
         for f in files:
             console.print(f"  wrote {f}")
     return EXIT_OK

@@ -306,7 +306,7 @@ def figure_sentences(full: SimResult, rows: dict[str, dict[str, Any]],
 def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -> list[str]:
     """What the table's runs did, in words computed from each run: who stayed up, and for
     a run that did not, when and how it fell and how much of the time its command was at the
-    actuator's limit (a design asking more than the motors give)."""
+    actuator's limit."""
     sentences = []
     for name, run in runs.items():
         row = rows[name]
@@ -314,8 +314,8 @@ def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -
             sentences.append(f"{name}: stayed up ({run.reason}).")
             continue
         at_limit = row.get("saturated_fraction") or 0.0
-        why = (f"; its command was at the actuator's limit {100 * at_limit:.0f}% of the time, "
-               "so it asked more than the motors give" if at_limit > 0.05 else "")
+        why = (f"; its command was at the actuator's limit {100 * at_limit:.0f}% of the time"
+               if at_limit > 0.05 else "")
         sentences.append(f"{name}: did not stay up — {run.reason}{why}.")
     return sentences
 
