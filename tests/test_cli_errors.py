@@ -222,8 +222,8 @@ WORK = {  # what a config asks for, bounded: check refuses it first, and so does
 }
 
 
-@pytest.mark.parametrize("command", ["check", "simulate", "run", "demo", "export"])
-@pytest.mark.parametrize("case", WORK)
+@pytest.mark.parametrize("command", ["check", "simulate", "run"])  # demo and export load the
+@pytest.mark.parametrize("case", WORK)  # config the same way (tests/test_fuzz.py runs export)
 def test_work_beyond_the_limits_is_refused_up_front_naming_the_key(
         command: str, case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     text, expected = WORK[case]

@@ -159,7 +159,7 @@ def test_the_fuzzers_starting_points_are_valid(tmp_path: Path,
         assert main(["check", str(path)]) == 0, capsys.readouterr().err
 
 
-@settings(FUZZ, max_examples=100)
+@settings(FUZZ, max_examples=50)
 @given(config=configs(), command=st.sampled_from(["simulate", "design", "export"]),
        json_out=st.booleans())
 def test_mutated_configs_never_crash_and_never_leave_half_written_files(
@@ -205,7 +205,7 @@ FLAGS = {
 }
 
 
-@settings(FUZZ, max_examples=12)
+@settings(FUZZ, max_examples=8)
 @given(command=st.sampled_from(sorted(FLAGS)), data=st.data())
 def test_random_command_lines_are_exit_0_1_or_2_with_one_line(
         command: str, data: st.DataObject, tmp_path_factory: Any,

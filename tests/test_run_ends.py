@@ -175,7 +175,7 @@ def test_a_full_disk_is_loud_and_stops_the_motors_unless_told_otherwise(
     stderr, exit 1, and the run's result says what happened; with ``continue`` the robot
     balances to the end without its log."""
     process = _start(tmp_path, f'on_log_failure = "{policy}"', "--virtual", "--json",
-                     limit=60_000)
+                     "--duration", "20", limit=60_000)
     out, err = process.communicate(timeout=120)
     lines = err.decode().strip().splitlines()
     assert process.returncode == 1, err.decode()
@@ -185,13 +185,13 @@ def test_a_full_disk_is_loud_and_stops_the_motors_unless_told_otherwise(
     report = json.loads(out)
     assert report["status"] == "telemetry" and report["log_error"] in lines[0]
     if policy == "stop":
-        assert report["timing"]["ticks"] < 12000
+        assert report["timing"]["ticks"] < 4000
         assert report["reason"].endswith("motors stopped")
     else:
-        assert report["timing"]["ticks"] == 12000
-        assert report["reason"].startswith("ran the full 60 s, but the log is incomplete")
+        assert report["timing"]["ticks"] == 4000
+        assert report["reason"].startswith("ran the full 20 s, but the log is incomplete")
     logged = read_log(tmp_path / "run.uplog")  # what reached the disk is readable
-    assert logged.status == "cut" and 0 < logged.rows < 12000
+    assert logged.status == "cut" and 0 < logged.rows < 4000
     assert math.isclose(logged.data["t"][1], 0.005)
 
 

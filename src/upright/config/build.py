@@ -264,7 +264,8 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
 
     def attempt(build: Callable[[], _T], where: str = "") -> _T | None:
         try:
-            return build()
+            with np.errstate(over="raise", invalid="raise"):  # an overflow is an error here
+                return build()
         except ParameterError as error:
             found.append(str(error.within(where) if where else error))
         except ConfigError as error:
