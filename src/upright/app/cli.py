@@ -265,10 +265,10 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
     timing = result.timing()
     if args.json:
-        print(strict_json({"timing": timing, "status": result.status,
-                                  "reason": result.reason, "stopped": result.stopped,
-                                  "signal": result.signal, "log_error": result.log_error,
-                                  "events": result.events, "log": args.log}))
+        print(strict_json({"timing": timing, "status": result.status, "reason": result.reason,
+                           "stopped": result.stopped, "signal": result.signal,
+                           "log_error": result.log_error, "events": result.events,
+                           "log": args.log}))
     else:
         console = Console()
         console.print(timing_table(timing, virtual=args.virtual))
@@ -319,11 +319,11 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
                                     command=next(iter(runs.values())).meta["input"]))
         from upright.app.demo import run_sentences
 
-        for sentence in run_sentences(runs, rows):
+        for (name, run), sentence in zip(runs.items(), run_sentences(runs, rows),
+                                         strict=True):
             hint = (" TiltKalman trusts the accelerometer's angle, which a balancing robot's "
                     "own acceleration hides (the tutorial, section 5)."
-                    if "tilt_kalman" in sentence.split(":")[0] and "did not" in sentence
-                    else "")
+                    if name == "tilt_kalman" and run.status != "completed" else "")
             console.print(f"  {sentence}{hint}")
         for f in files:
             console.print(f"  wrote {f}")
@@ -349,8 +349,7 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
         result = run_demo(stage.path, args.robot, progress=step, config=config)
     result = replace(result, files=[stage.final(f) for f in result.files])
     if args.json:
-        print(strict_json({"metrics": result.summary, "files": [str(f) for f in result.files]},
-                         ))
+        print(strict_json({"metrics": result.summary, "files": [str(f) for f in result.files]}))
         return EXIT_OK
     name = Path(args.config).stem if args.config else args.robot
     console.print(metrics_table(result.summary, f"upright demo — the {name} robot",

@@ -261,6 +261,7 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     except ValidationError as error:
         raise _failed(source, _problems(error) + _beyond(data, error, source)) from None
     found: list[str] = []
+    robot_table = "wheeled_robot" if "wheeled_robot" in data else "robot"
 
     def attempt(build: Callable[[], _T], where: str = "") -> _T | None:
         try:
@@ -273,11 +274,10 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
         except DesignError as error:
             found.append(f"{where}: {error}" if where else str(error))
         except (ArithmeticError, np.linalg.LinAlgError) as error:  # finite but absurd values
-            table = where or ("wheeled_robot" if "wheeled_robot" in data else "robot")
-            found.append(f"{table}: the values give a model that cannot be computed in double "
-                         f"precision ({type(error).__name__}: {error}); expected the SI values "
-                         "of a real robot (masses of grams to tonnes, lengths of millimetres "
-                         "to metres)")
+            found.append(f"{where or robot_table}: the values give a model that cannot be "
+                         f"computed in double precision ({type(error).__name__}: {error}); "
+                         "expected the SI values of a real robot (masses of grams to tonnes, "
+                         "lengths of millimetres to metres)")
         return None
 
     built = attempt(lambda: _robot(parsed, data))
@@ -286,8 +286,7 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     model = None
     if built is not None and Q is not None and R is not None:
         robot = built[0]
-        table = "wheeled_robot" if "wheeled_robot" in data else "robot"
-        model = attempt(lambda: _computable(robot.linearize(), table))
+        model = attempt(lambda: _computable(robot.linearize(), robot_table))
         if model is not None:
             attempt(lambda: lqr(model, Q, R), "lqr")
     sc = parsed.scenario
@@ -378,7 +377,7 @@ def _scenario(parsed: ConfigFile, *, wrote_disturbances: bool = True) -> Scenari
         try:
             ticks = tick_count(sc.duration, sc.rate)
             problems += work_problems(ticks, sc.rate, sc.substeps, sc.delay_ticks,
-                                      channels=bool(parsed.sensors))
+                                      sensed=parsed.sensors is not None)
         except ParameterError as error:
             problems.insert(0, str(error.within("scenario")))
     if not 0 <= sc.seed < 2**63:
@@ -407,10 +406,11 @@ MAX_RATE, MAX_SUBSTEPS, MAX_DELAY = 100_000.0, 10_000, 10_000
 
 
 def work_problems(ticks: int, rate: float, substeps: int, delay: int, *,
-                  channels: bool) -> list[str]:
+                  sensed: bool) -> list[str]:
     """What a scenario asks the simulator to do, against the limits above and the memory
     its records would need (:func:`upright.sim.simulate.record_bytes`: the substep record of
-    ``simulate``, against a quarter of the machine's memory); one line per problem."""
+    ``simulate``, with the four channels of an IMU and encoder when ``sensed``, against a
+    quarter of the machine's memory); one line per problem."""
     from upright.sim.simulate import default_memory_limit, record_bytes
 
     found = []
@@ -429,7 +429,7 @@ def work_problems(ticks: int, rate: float, substeps: int, delay: int, *,
         found.append(ParameterError("scenario.delay_ticks", delay,
                                     f"fewer ticks than the run has ({ticks}) and at most "
                                     f"{MAX_DELAY}"))
-    need = record_bytes("substeps", 1, ticks, substeps, 4 if channels else 0)
+    need = record_bytes("substeps", 1, ticks, substeps, 4 if sensed else 0)
     limit = default_memory_limit()
     if not found and need > limit:
         found.append(ParameterError("scenario.duration", f"{need / 2**30:.3g} GiB of records",

@@ -126,6 +126,16 @@ class _Series:
             self.max = max(self.max, float(values.max()))
             np.add.at(self.counts, np.searchsorted(self.EDGES, values), 1)
 
+    def std(self, window: FloatArray | None) -> float:
+        """The standard deviation: of ``window`` (the whole series) when it fits, else from
+        the running sums."""
+        if window is not None:
+            return float(window.std()) if window.size else math.nan
+        if not self.n:
+            return math.nan
+        mean = self.total / self.n
+        return math.sqrt(max(0.0, self.sq / self.n - mean * mean))
+
     def summary(self, window: FloatArray | None, above: float | None = None) -> dict[str, Any]:
         """mean, p50, p90, p99, max (and how many exceed ``above``); ``window`` the whole
         series when it fits, for exact percentiles."""
@@ -366,7 +376,7 @@ class _Record:
     FOLD = 64  # ticks folded into the timing statistics at a time (a few µs, never a pause)
 
     def __init__(self, N: int, window: int, channels: tuple[str, ...], *, truth: bool) -> None:
-        self.N, self.W = N, max(1, min(N, max(window, self.FOLD)))
+        self.W = max(1, min(N, max(window, self.FOLD)))
         W = self.W
         self.channels = channels
         self.imu = [i for i, c in enumerate(channels) if c in ("accel_fwd", "accel_up", "gyro")]
@@ -439,10 +449,7 @@ class _Record:
                 window(self.stages[name]) if whole else None).items()
                 if key in ("mean", "p99", "max")} for name in STAGES},
         }
-        summary["period_std"] = (float(periods.std()) if periods is not None and periods.size
-                                 else math.sqrt(max(0.0, period.sq / period.n
-                                                    - (period.total / period.n) ** 2))
-                                 if period.n and periods is None else math.nan)
+        summary["period_std"] = period.std(periods)
         return RuntimeRun(rate=rate, t=np.arange(first, n, dtype=np.float64) / rate,
                           y=window(self.y), x_hat=window(self.x_hat),
                           u_cmd=window(self.u_cmd), u_applied=window(self.u_applied),
@@ -466,7 +473,6 @@ class _Loop:
         self.last_imu = 0
         self.previous = 0.0
         self.done = 0
-        self.stopped = False
         self.why_status = "stopped"  # the end status of a stop the tick reports
         self.log_lost: str | None = None  # the log's failure, once seen
         self.events: list[dict[str, Any]] = []
@@ -495,7 +501,6 @@ class _Loop:
     def stop(self, k: int, why: str, backend: Backend, dt: float) -> None:
         """Motors off, and the reason logged."""
         backend.stop_motors()
-        self.stopped = True
         self.event({"kind": "stop", "tick": k, "time": k * dt, "reason": why})
 
     def safety(self, k: int) -> None:

@@ -163,20 +163,18 @@ class Telemetry:
     def to_result(self) -> SimResult:
         """The log as a run, for ``plot`` and ``animate``: the true state where the log has
         it (a simulated robot), else the estimate (a real one)."""
+        where = self.meta.get("path", "the log")
+        if self.rows == 0:
+            raise ConfigError(f"{where}: holds no ticks (the run stopped before its first was "
+                              "logged)")
         tk = self.data["t"]
         x_hat = self.columns("x_hat")
         x_true = self.columns("x_true")
         x = x_true if x_true.shape[1] == 4 else x_hat
-        if self.rows == 0:
-            raise ConfigError(f"{self.meta.get('path', 'the log')}: holds no ticks (the run "
-                              "stopped before its first was logged)")
         if x.shape[1] != 4:
-            raise ConfigError(f"{self.meta.get('path', 'the log')}: not a runtime's log (it "
-                              "has no x_hat columns)")
+            raise ConfigError(f"{where}: not a runtime's log (it has no x_hat columns)")
         u = self.columns("u_applied")
-        dt = 1.0 / float(self.meta["rate"])
-        t = np.append(tk, tk[-1] + dt) if tk.size else np.zeros(1)
-        x_end = x if x.shape[0] else np.zeros((1, 4))
+        t = np.append(tk, tk[-1] + 1.0 / float(self.meta["rate"]))
         if self.status == "cut":
             status, reason = "cut", (f"the log was cut (the process stopped) after "
                                      f"{self.rows} ticks")
@@ -185,8 +183,7 @@ class Telemetry:
         meta = {key: value for key, value in self.meta.items() if key != "columns"}
         meta.setdefault("label", "runtime")
         meta["safety_events"] = [e for e in self.events if e.get("kind") in ("trip", "rearm")]
-        return SimResult(t=t, x=np.vstack([x_end, x_end[-1:]]), u=np.vstack([u, u[-1:]])
-                         if u.shape[0] else np.zeros((1, 1)),
+        return SimResult(t=t, x=np.vstack([x, x[-1:]]), u=np.vstack([u, u[-1:]]),
                          tk=tk, x_hat=x_hat, u_cmd=self.columns("u_cmd"), u_held=u,
                          fell=False, fell_at=None, status=status, reason=reason, meta=meta,
                          y=self.columns("y"))

@@ -193,11 +193,9 @@ def check_takes_reference(controller: Controller) -> None:
         return
 
 
-def reference_at(reference: Reference, k: int, dt: float) -> FloatArray:
-    """r_k of a reference (see :data:`Reference`), checked: shape (4,), finite."""
-    if not callable(reference):
-        row: FloatArray = reference_ticks(reference, k + 1, dt)[k]
-        return row
+def reference_at(reference: Callable[[float], Any], k: int, dt: float) -> FloatArray:
+    """r_k of a reference given as a function of t, called at t_k and checked: shape (4,),
+    finite (an array reference is checked whole by :func:`reference_ticks`)."""
     field = f"reference({k * dt:.6g})"
     given = reference(k * dt)
     try:
