@@ -62,3 +62,14 @@ def run_sh(block: str, capsys: pytest.CaptureFixture[str]) -> None:
             code = subprocess.run(command, shell=True, check=False).returncode
         _, err = capsys.readouterr()
         assert code == expected, f"{line}: exit {code}\n{err}"
+
+
+@pytest.mark.parametrize("robot", ["seed", "hobby"])
+def test_every_key_of_the_init_config_says_what_it_is(robot: str) -> None:
+    from upright.app.template import config_template
+
+    keys = [line for line in config_template(robot).splitlines()  # type: ignore[arg-type]
+            if re.match(r"^(# )?\w+ = ", line)]
+    assert len(keys) > 60
+    unexplained = [line for line in keys if not re.search(r"   # \S", line)]
+    assert unexplained == []

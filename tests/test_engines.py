@@ -95,18 +95,6 @@ def test_auto_takes_the_compiled_engine_where_it_can_and_says_why_not() -> None:
                  engine="fast")  # type: ignore[arg-type]
 
 
-def test_an_ekf_whose_channels_are_not_the_sensors_never_enters_compiled_code() -> None:
-    """It used to corrupt memory in the compiled loop; now the compiled engine refuses it and
-    the reference tick names the mismatch."""
-    wrong = ekf(("accel_fwd", "accel_up", "gyro"))  # the suite has an encoder too
-    with pytest.raises(ParameterError, match="engine = 'compiled': .*channels"):
-        simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0, sensors=SUITE,
-                 estimator=wrong, engine="compiled")
-    with pytest.raises(ParameterError, match=r"^y = \(4,\): expected float64 values, one per"):
-        simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.1, 0], duration=1.0, sensors=SUITE,
-                 estimator=wrong)
-
-
 def test_the_config_and_the_cli_pass_the_engine_through(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
     import json
 

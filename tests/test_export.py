@@ -215,7 +215,7 @@ def test_bad_export_requests(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     config.write_text("[runtime]\nrate = 500.0\n")
     cases = [
         (["export", str(config), "--target", "c"],
-         "runtime.rate = 500: expected the rate the design and the filters were made for "
+         "runtime.rate = 500.0: expected the rate the design and the filters were made for "
          "(scenario.rate = 200 Hz)"),
         (["export", "--target", "verilog"], "--target 'verilog': expected one of c, arduino, "
                                             "json"),

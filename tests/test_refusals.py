@@ -24,7 +24,9 @@ from upright import (
     simulate,
 )
 from upright.estimate._kf import gate
+from upright.estimate.filters import ComplementaryFilter
 from upright.estimate.kalman import KalmanFilter, LinearFilterModel, SteadyStateKalman
+from upright.runtime import Runtime, SimulatedBackend, VirtualClock
 
 ROBOT = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 K = lqr(ROBOT.linearize(), [1, 1, 10, 1], 1).K
@@ -126,3 +128,54 @@ def test_the_library_refuses_what_would_be_wrong_naming_the_argument(make: Any,
                                                                      message: str) -> None:
     with pytest.raises(ParameterError, match=message):
         make(*_covariances())
+
+
+IMU_ONLY = SensorSuite(imu=MPU6050(height=0.1))
+
+
+FULL = suite()
+
+
+@pytest.mark.parametrize("make", [
+    lambda: ExtendedKalmanFilter(RobotFilterModel(ROBOT, FULL),
+                                 *noise_covariances(FULL, ROBOT, rate=200.0),
+                                 channels=FULL.channels),
+    lambda: kf(FULL),
+    lambda: SteadyStateKalman(LinearFilterModel.from_robot(ROBOT, FULL, 0.005),
+                              *noise_covariances(FULL, ROBOT, rate=200.0)),
+    lambda: ComplementaryFilter(FULL),
+], ids=["ekf", "kalman", "steady-kalman", "complementary"])
+@pytest.mark.parametrize("where", ["python", "compiled", "runtime"])
+def test_an_estimator_for_other_sensors_is_refused_before_the_run(make: Any, where: str) -> None:
+    # an estimator made for the IMU and the encoder, given the IMU alone: before, the Kalman
+    # filter's compiled update read past the end of y (the process aborted in free()), the EKF
+    # failed at the first tick naming y, the tilt filter read a fourth value that was not there
+    pattern = r"^estimator = '\w+': expected an estimator for the sensors' "
+    with pytest.raises(ParameterError, match=pattern + r"channels \('accel_fwd', 'accel_up', "
+                       r"'gyro'\), not \('accel_fwd', 'accel_up', 'gyro', 'encoder'\)"):
+        if where == "runtime":
+            backend = SimulatedBackend(ROBOT, IMU_ONLY, x0=[0, 0, 0.05, 0], rate=200.0,
+                                       duration=1.0)
+            Runtime(backend, make(), StateFeedback(K), rate=200.0, clock=VirtualClock())
+        else:
+            simulate(ROBOT, StateFeedback(K), x0=[0, 0, 0.05, 0], duration=1.0,
+                     sensors=IMU_ONLY, estimator=make(), engine=where,
+                     actuator=Saturation(5.0))
+
+
+def test_a_steady_kalman_gain_that_does_not_exist_is_refused_naming_the_model() -> None:
+    # an IMU alone cannot see the base's position: the Riccati equation has no stabilising
+    # solution (before: scipy's LinAlgError reached the user)
+    with pytest.raises(ParameterError, match=r"^model = .*: expected a model whose states the "
+                       r"channels \('accel_fwd', 'accel_up', 'gyro'\) observe"):
+        SteadyStateKalman(LinearFilterModel.from_robot(ROBOT, IMU_ONLY, 0.005),
+                          *noise_covariances(IMU_ONLY, ROBOT, rate=200.0))
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_a_kalman_filter_refuses_a_measurement_of_another_length(n: int) -> None:
+    f = kf(suite())
+    with pytest.raises(ParameterError, match=rf"^y = 'shape \({n},\)': expected 4 values, one "
+                       r"per channel \('accel_fwd', 'accel_up', 'gyro', 'encoder'\)"):
+        f.step(np.zeros(n), 0.0, 0.005)
+    assert np.all(np.isfinite(f.P))  # nothing was read or written past the end

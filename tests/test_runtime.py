@@ -269,7 +269,7 @@ def test_runtime_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     config.write_text("[runtime]\nrate = 100.0\n")
     code = main(["run", str(config), "--sim"])
     err = capsys.readouterr().err
-    assert code == 2 and "runtime.rate = 100: expected the rate the design and the filters " \
+    assert code == 2 and "runtime.rate = 100.0: expected the rate the design and the filters " \
                           "were made for (scenario.rate = 200 Hz)" in err
     assert main(["run", "--virtual"]) == 2
     assert "add --sim" in capsys.readouterr().err

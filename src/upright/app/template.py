@@ -57,6 +57,11 @@ UNITS = {
     "max_late": "periods a tick may start late before the watchdog stops the motors",
     "sensor_timeout": "s without an IMU reading before the watchdog stops the motors",
     "block_rows": "telemetry rows per crash-safe block", "spin": "s busy-waited per deadline",
+    "window": "s of ticks kept in memory (the log keeps every tick)",
+    "on_log_failure": '"stop" (the motors, when the log cannot be written) | "continue"',
+    "inner_kp": "per rad (the tilt loop)", "inner_ki": "per rad·s", "inner_kd": "per rad/s",
+    "outer_kp": "rad of lean per m (the position loop)", "outer_ki": "rad per m·s",
+    "outer_kd": "rad per m/s",
     "i2c_bus": "the MPU-6050's I²C bus", "imu_address": "0x68 (AD0 low) or 0x69",
     "forward_axis": 'the IMU axis along the body\'s forward: "+x" … "-z"',
     "up_axis": "the IMU axis along the body's up", "pitch_axis": "the IMU axis a lean to −x "

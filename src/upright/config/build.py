@@ -204,6 +204,8 @@ class DesignConfig:
 
 
 CONTROLLERS = ("lqr", "pid", "cascade", "place")
+MAX_FORCE_SIGMA = 1e6
+"""N: the largest unmodelled force the filters take (its square is their process noise)."""
 
 
 def _pid(t: PidTable) -> PID:
@@ -293,7 +295,8 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     scenario = attempt(lambda: _scenario(parsed, wrote_disturbances="disturbance" in data))
     tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
                    "scenario")
-    attempt(lambda: check_runtime(parsed.runtime), "runtime")
+    attempt(lambda: check_runtime(parsed.runtime, None if scenario is None else scenario.rate),
+            "runtime")
     if parsed.hardware is not None:
         hardware = parsed.hardware
         attempt(lambda: check_hardware(hardware), "hardware")
@@ -316,13 +319,24 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     for name in CONTROLLERS:  # every table is checked, not only the one a command uses
         attempt(partial(config.controller, name))
 
-    def sensing() -> None:
-        suite = config.sensors()
+    def sensing(default: bool) -> SensorSuite | None:
+        suite = config.sensors(default=default)
         if suite is not None:
             suite.check_rate(scenario.rate)
-            config.estimator(parsed.estimator.kind, suite, scenario.rate)
+        return suite
 
-    attempt(sensing, "sensors")
+    def estimating(suite: SensorSuite) -> None:
+        t = parsed.estimator
+        if not 0.0 < t.force_sigma <= MAX_FORCE_SIGMA:
+            raise ParameterError("force_sigma", t.force_sigma, f"a standard deviation in (0, "
+                                 f"{MAX_FORCE_SIGMA:g}] (N, or N·m on a two-wheeler)")
+        config.estimator(t.kind, suite, scenario.rate)
+
+    # the scenario's sensors (simulate, run --sim) and, with [hardware], the robot's (run)
+    for default in (False, True) if parsed.hardware is not None else (False,):
+        suite = attempt(partial(sensing, default), "sensors")
+        if suite is not None:
+            attempt(partial(estimating, suite), "estimator")
     if found:
         raise _failed(source, found)
     return config

@@ -61,15 +61,38 @@ class HardwareTable(Table):
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
-def check_runtime(table: RuntimeTable) -> None:
-    """The ``[runtime]`` values; errors name the key."""
+MAX_LATE = 1e6
+"""periods: a watchdog that lets a tick start later than this (an hour and more) is none."""
+MAX_SENSOR_TIMEOUT = 1.0
+"""s: a balancing robot falls well within a second without its IMU."""
+GPIO_PINS = range(0, 28)
+"""The Raspberry Pi header's BCM GPIO numbers."""
+I2C1_PINS = (2, 3)
+"""SDA and SCL of I²C bus 1, taken when the IMU is on it."""
+
+
+def check_runtime(table: RuntimeTable, scenario_rate: float | None = None) -> None:
+    """The ``[runtime]`` values; errors name the key. With the scenario's rate (what the
+    design and the filters were made for): ``rate`` must be it and ``spin`` under a period."""
     if table.rate is not None:
         positive("rate", table.rate, "Hz")
-    positive("max_late", table.max_late, "periods")
-    positive("sensor_timeout", table.sensor_timeout, "s")
+        if scenario_rate is not None and abs(table.rate - scenario_rate) > 1e-9 * scenario_rate:
+            raise ParameterError("rate", table.rate, f"the rate the design and the filters were "
+                                 f"made for (scenario.rate = {scenario_rate:g} Hz); run at that "
+                                 "rate or design at this one")
+    if not 0 < table.max_late <= MAX_LATE:
+        raise ParameterError("max_late", table.max_late, f"periods in (0, {MAX_LATE:g}]")
+    if not 0 < table.sensor_timeout <= MAX_SENSOR_TIMEOUT:
+        raise ParameterError("sensor_timeout", table.sensor_timeout,
+                             f"seconds in (0, {MAX_SENSOR_TIMEOUT:g}] (the robot falls in less "
+                             "without its IMU)")
     if not 1 <= table.block_rows <= 100_000:
         raise ParameterError("block_rows", table.block_rows, "an integer from 1 to 100000")
     nonnegative("spin", table.spin, "s")
+    rate = table.rate or scenario_rate
+    if rate is not None and table.spin >= 1.0 / rate:
+        raise ParameterError("spin", table.spin, f"seconds less than one period "
+                             f"({1.0 / rate:g} s at {rate:g} Hz)")
     positive("window", table.window, "s")
 
 
@@ -84,17 +107,31 @@ def check_hardware(table: HardwareTable) -> None:
     if len(set(axes.values())) != 3:
         raise ParameterError("pitch_axis", table.pitch_axis, "three different axes for "
                              "forward, up and pitch")
+    if not 0 <= table.i2c_bus <= 32:
+        raise ParameterError("i2c_bus", table.i2c_bus, "an I²C bus number 0–32 (/dev/i2c-N)")
+    taken: dict[int, str] = ({pin: "I²C bus 1 (SDA, SCL)" for pin in I2C1_PINS}
+                             if table.i2c_bus == 1 else {})
     for key, count in (("left_encoder", 2), ("right_encoder", 2), ("left_motor", 3),
                        ("right_motor", 3)):
         pins = getattr(table, key)
-        if len(pins) != count or any(p < 0 for p in pins):
-            raise ParameterError(key, pins, f"{count} GPIO numbers")
+        if len(pins) != count or any(p not in GPIO_PINS for p in pins):
+            raise ParameterError(key, pins, f"{count} GPIO numbers 0–27")
+        for pin in pins:
+            if pin in taken:
+                raise ParameterError(key, pins, f"GPIO pins nothing else uses (GPIO {pin} is "
+                                     f"taken by {taken[pin]})")
+            taken[pin] = key
     for key in ("imu_address", "battery_address"):
         if not 0x08 <= getattr(table, key) <= 0x77:
             raise ParameterError(key, getattr(table, key), "a 7-bit I²C address 0x08–0x77")
-    if table.calibration_samples < 1:
+    if table.battery_monitor == "ina219" and table.battery_address == table.imu_address:
+        raise ParameterError("battery_address", table.battery_address,
+                             "an address other than the IMU's (imu_address)")
+    if not 1 <= table.calibration_samples <= 100_000:
         raise ParameterError("calibration_samples", table.calibration_samples,
-                             "an integer >= 1")
-    positive("wheel_counts_per_rev", table.wheel_counts_per_rev, "counts")
-    positive("pwm_frequency", table.pwm_frequency, "Hz")
-    positive("battery_voltage", table.battery_voltage, "V")
+                             "an integer from 1 to 100000")
+    for key, unit, top in (("wheel_counts_per_rev", "counts", 1e7),
+                           ("pwm_frequency", "Hz", 1e6), ("battery_voltage", "V", 100.0)):
+        value = positive(key, getattr(table, key), unit)
+        if value > top:
+            raise ParameterError(key, value, f"at most {top:g} {unit}")

@@ -124,6 +124,11 @@ class _TiltFilter:
     def _gains(self) -> tuple[float, float, float, float]:
         return (1.0, 0.0, 0.0, 1.0)
 
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels the filter reads, in the order y holds them: its suite's."""
+        return self.suite.channels
+
     def reset(self, x0: FloatArray) -> None:
         """Start from x0 (zero bias, zero covariance)."""
         self._fp = self.params()

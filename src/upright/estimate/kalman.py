@@ -120,6 +120,8 @@ class LinearFilterModel:
     D: FloatArray
     y0: FloatArray
     dt: float
+    channels: tuple[str, ...] = ()
+    """The names of the rows of C (the suite's channels), empty when unknown."""
 
     @classmethod
     def from_robot(cls, robot: Robot, suite: SensorSuite, dt: float) -> LinearFilterModel:
@@ -138,7 +140,7 @@ class LinearFilterModel:
         y0 = nonlinear.h(zero, 0.0)
         eps = 1e-6  # D = ∂h/∂u, exact for this h (it is linear in u) up to rounding
         D = ((nonlinear.h(zero, eps) - nonlinear.h(zero, -eps)) / (2 * eps)).reshape(-1, 1)
-        return cls(Ad=Ad, Bd=Bd, C=C, D=D, y0=y0, dt=dt)
+        return cls(Ad=Ad, Bd=Bd, C=C, D=D, y0=y0, dt=dt, channels=tuple(suite.channels))
 
     @property
     def prm(self) -> tuple[Any, ...]:
@@ -240,6 +242,11 @@ class KalmanFilter:
         self.max_rejections = max_rejections
         self.reset(np.zeros(4))
 
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels the filter's model measures, in the order y holds them."""
+        return self.model.channels
+
     def reset(self, x0: FloatArray) -> None:
         """Start at x0 (zero bias, zero disturbance) with covariance P0."""
         self.z = np.concatenate([np.asarray(x0, dtype=np.float64), [0.0, 0.0]])
@@ -254,12 +261,23 @@ class KalmanFilter:
         fixed order (:mod:`upright.estimate._kf`): the exported C repeats it to the last bit."""
         m = self.model
         m._check(dt)
+        y = _measurements(y, m)
         from upright.estimate._kf import kf_step
 
-        kf_step(self.z, self.P, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
+        kf_step(self.z, self.P, y, float(u), m.Ad,
                 m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.Q, self.R,
                 self.threshold, self.max_rejections, self.rejections)
         return self.z[:4].copy()
+
+
+def _measurements(y: FloatArray, model: LinearFilterModel) -> FloatArray:
+    """y as contiguous float64, one value per row of C (the compiled update reads exactly
+    that many: a vector of another length is refused, never read past its end)."""
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    if y.shape != (model.C.shape[0],):
+        raise ParameterError("y", f"shape {y.shape}", f"{model.C.shape[0]} values, one per "
+                             f"channel {model.channels or ''}".rstrip())
+    return y
 
 
 class SteadyStateKalman:
@@ -274,10 +292,21 @@ class SteadyStateKalman:
         self.model = model
         self.Q = covariance("Q", Q, 6)
         self.R = covariance("R", R, model.C.shape[0], definite=True)
-        P = solve_discrete_are(model.Ad.T, model.C.T, self.Q, self.R)
+        try:
+            P = solve_discrete_are(model.Ad.T, model.C.T, self.Q, self.R)
+        except (np.linalg.LinAlgError, ValueError):
+            raise ParameterError("model", f"{model.C.shape[0]} channels {model.channels}",
+                                 f"a model whose states the channels {model.channels} observe "
+                                 "(no steady-state gain exists: use KalmanFilter or add the "
+                                 "encoder)") from None
         S = model.C @ P @ model.C.T + self.R
         self.K = np.ascontiguousarray(np.linalg.solve(S, model.C @ P).T)
         self.reset(np.zeros(4))
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels the filter's model measures, in the order y holds them."""
+        return self.model.channels
 
     def reset(self, x0: FloatArray) -> None:
         """Start at x0 (zero bias, zero disturbance)."""
@@ -287,9 +316,10 @@ class SteadyStateKalman:
         """Predict with u over dt, correct with the fixed gain; returns [x, ẋ, θ, θ̇]."""
         m = self.model
         m._check(dt)
+        y = _measurements(y, m)
         from upright.estimate._kf import steady_step
 
-        steady_step(self.z, np.ascontiguousarray(y, dtype=np.float64), float(u), m.Ad,
+        steady_step(self.z, y, float(u), m.Ad,
                     m.Bd[:, 0].copy(), m.C, m.D[:, 0].copy(), m.y0, self.K)
         return self.z[:4].copy()
 

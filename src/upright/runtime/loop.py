@@ -40,6 +40,7 @@ from upright.sim.tick import STAGES as TICK_STAGES
 from upright.sim.tick import (
     Reference,
     Tick,
+    check_channels,
     check_gain,
     check_takes_reference,
     reference_at,
@@ -217,6 +218,7 @@ class Runtime:
         self.meta = dict(meta or {})
         if controller is not None:
             check_gain(controller)
+        check_channels(estimator, tuple(backend.channels))
         self.reference = reference
         self.window = positive("window", window, "s")
         if on_log_failure not in ("stop", "continue"):

@@ -19,16 +19,10 @@ __all__ = ["hardware_runtime", "runtime_rate", "simulated_runtime"]
 
 
 def runtime_rate(config: DesignConfig) -> float:
-    """The runtime's rate: ``[runtime] rate``, which must be the rate the gains and filters
-    were designed for (the scenario's)."""
-    assert config.scenario is not None and config.tables is not None
-    design = config.scenario.rate
-    rate = config.tables.runtime.rate
-    if rate is not None and abs(rate - design) > 1e-9 * design:
-        raise ConfigError(f"runtime.rate = {rate:g}: expected the rate the design and the "
-                          f"filters were made for (scenario.rate = {design:g} Hz); run at "
-                          "that rate or design at this one")
-    return design
+    """The runtime's rate: the scenario's, the rate the gains and filters were designed for
+    (a ``[runtime] rate`` that differs is refused when the config is read)."""
+    assert config.scenario is not None
+    return config.scenario.rate
 
 
 def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual: bool = False,

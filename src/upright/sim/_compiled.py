@@ -568,14 +568,9 @@ def compiled_why_not(controller: Any, actuator: Any, sensors: Any, estimator: An
         return "the sensors are not an IMU (+ encoder)"
     if sensors.dropouts or sensors.stuck or sensors.outliers:
         return "the sensors inject faults"
-    ny = len(sensors.channels)
-    if isinstance(estimator, ExtendedKalmanFilter) and estimator.channels != sensors.channels:
-        return (f"the EKF's channels {estimator.channels} are not the sensors' "
-                f"{sensors.channels}")
+    # the estimator's channels are the sensors' (checked before: sim.tick.check_channels)
     if isinstance(estimator, KalmanFilter | SteadyStateKalman):
         m = estimator.model
-        if m.C.shape[0] != ny:
-            return f"the Kalman filter's model measures {m.C.shape[0]} channels, not {ny}"
         if dt is not None and abs(dt - m.dt) > 1e-12 * m.dt:
             return "the Kalman filter's model was discretised at another period"
     return None

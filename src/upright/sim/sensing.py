@@ -13,6 +13,7 @@ from upright.errors import ParameterError
 from upright.estimate.filters import PassThrough
 from upright.interfaces import Diagnosed, Estimator
 from upright.sense.sensors import SensorSuite
+from upright.sim.tick import check_channels
 
 __all__ = ["SensedRecord", "resolve_estimator"]
 
@@ -31,6 +32,7 @@ def resolve_estimator(sensors: SensorSuite | None, estimator: Any, rate: float) 
         return PassThrough()
     if not isinstance(estimator, Estimator):
         raise ParameterError("estimator", estimator, "an Estimator (reset(x0), step())")
+    check_channels(estimator, sensors.channels)
     return estimator
 
 

@@ -41,7 +41,7 @@ from upright.interfaces import (
     innermost,
 )
 
-__all__ = ["STAGES", "Decision", "Tick", "check_gain", "check_takes_reference",
+__all__ = ["STAGES", "Decision", "Tick", "check_channels", "check_gain", "check_takes_reference",
            "reference_at", "reference_ticks", "run_tick"]
 
 STAGES = ("sense", "estimate", "control", "actuate")
@@ -178,6 +178,21 @@ def check_gain(controller: Controller) -> None:
         raise ParameterError("K", f"a gain of shape {law.K.shape}", "shape (1, 4): one input "
                              "(the force or torque) and the robot's 4 states [x, x_dot, "
                              "theta, theta_dot]")
+
+
+def check_channels(estimator: Any, channels: tuple[str, ...]) -> None:
+    """An estimator that reads other channels than the sensors give — an EKF, a Kalman
+    filter's model or a tilt filter made for another sensor suite — is refused before the
+    run, naming ``estimator``: it would read the wrong number as the gyro, or past the end."""
+    wanted = getattr(estimator, "channels", None)
+    if not isinstance(wanted, tuple):
+        return  # a user's estimator, or the pass-through: it says nothing of its channels
+    C = getattr(getattr(estimator, "model", None), "C", None)
+    count = len(wanted) if wanted or C is None else C.shape[0]
+    if (wanted and wanted != tuple(channels)) or count != len(channels):
+        raise ParameterError("estimator", type(estimator).__name__,
+                             f"an estimator for the sensors' channels {tuple(channels)}, "
+                             f"not {wanted or f'{count} channels'}")
 
 
 def check_takes_reference(controller: Controller) -> None:
