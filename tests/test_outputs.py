@@ -4,6 +4,7 @@ export replaces its own earlier output whole."""
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import sys
@@ -48,6 +49,34 @@ def test_a_command_that_stops_midway_leaves_the_previous_outputs(
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert snapshot(out) == before
     assert leftovers(tmp_path) == []
+
+
+def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_nothing_moved(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # a real SIGINT to this process while the plot is drawn, caught and dropped by the code
+    # it lands in (as some libraries do): the command must still end with 130 and move nothing
+    out = tmp_path / "out"
+    assert main(["simulate", "--out", str(out)]) == 0
+    before = snapshot(out)
+    import upright.app.viz as viz
+
+    drawn = viz.plot
+
+    def swallowing(*args: Any, **kwargs: Any) -> Any:
+        with contextlib.suppress(KeyboardInterrupt):  # swallowed
+            signal.raise_signal(signal.SIGINT)
+        return drawn(*args, **kwargs)
+
+    monkeypatch.setattr(viz, "plot", swallowing)
+    capsys.readouterr()
+    previous = signal.getsignal(signal.SIGINT)
+    assert main(["simulate", "--out", str(out)]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["upright: interrupted"]
+    assert snapshot(out) == before and leftovers(tmp_path) == []
+    assert signal.getsignal(signal.SIGINT) is previous  # the handler was put back
+    monkeypatch.setattr(viz, "plot", drawn)
+    assert main(["simulate", "--out", str(out)]) == 0  # and the next command is not haunted
 
 
 def test_plot_and_animate_replace_their_file_whole_or_not_at_all(

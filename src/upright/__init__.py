@@ -53,7 +53,7 @@ from upright.interfaces import (
     Plant,
     Sensor,
 )
-from upright.plants import Robot, WheeledRobot
+from upright.plants import DiffDriveRobot, Robot, WheeledRobot
 from upright.plants.disturbances import ConstantForce, ConstantTorque, Push
 from upright.sense.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
 from upright.sim import Scenario, simulate, simulate_batch
@@ -125,6 +125,7 @@ __all__ = [
     "DesignConfig",
     "DesignError",
     "DesignReport",
+    "DiffDriveRobot",
     "Estimator",
     "ExtendedKalmanFilter",
     "ForceNoise",

@@ -3,21 +3,69 @@ and moves them into place only once every one of them is written. A command that
 interrupted leaves the previous outputs as they were and no partial file.
 
 The move is one ``os.replace`` per file (atomic on POSIX): a reader sees an old file or a new
-one, never half of one.
+one, never half of one. Under :func:`catching_interrupts` (the command line), a Ctrl-C is
+remembered as well as raised: a stage is never moved into place once one has come, even if a
+library swallowed the ``KeyboardInterrupt``, and one that comes while the files are being moved
+waits until all of them are.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from upright.errors import ConfigError
 
-__all__ = ["Stage", "staged", "staged_file"]
+__all__ = ["Stage", "catching_interrupts", "interrupted", "staged", "staged_file"]
+
+_received = threading.Event()
+_deferred = threading.Event()  # set while files are moved: a Ctrl-C then waits for the end
+
+
+def _on_interrupt(number: int, frame: Any) -> None:
+    _received.set()
+    if not _deferred.is_set():
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def catching_interrupts() -> Iterator[None]:
+    """Within the block (main thread only), SIGINT raises ``KeyboardInterrupt`` as always and
+    is remembered (:func:`interrupted`); the previous handler is put back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _received.clear()
+    previous = signal.signal(signal.SIGINT, _on_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def interrupted() -> bool:
+    """Whether a Ctrl-C came within :func:`catching_interrupts`."""
+    return _received.is_set()
+
+
+@contextmanager
+def _moving() -> Iterator[None]:
+    if _received.is_set():
+        raise KeyboardInterrupt  # it came, and something swallowed it: nothing is moved
+    _deferred.set()
+    try:
+        yield
+    finally:
+        _deferred.clear()
+    if _received.is_set():
+        raise KeyboardInterrupt  # it came while the files moved: they are all in place
 
 
 class Stage:
@@ -34,13 +82,14 @@ class Stage:
     def commit(self) -> list[Path]:
         """Move every staged file into place (sub-folders kept); the files, as moved."""
         moved = []
-        self.target.mkdir(parents=True, exist_ok=True)
-        for source in sorted(p for p in self.path.rglob("*") if p.is_file()):
-            destination = self.final(source)
-            destination.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(source, destination)
-            moved.append(destination)
-        shutil.rmtree(self.path, ignore_errors=True)
+        with _moving():
+            self.target.mkdir(parents=True, exist_ok=True)
+            for source in sorted(p for p in self.path.rglob("*") if p.is_file()):
+                destination = self.final(source)
+                destination.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(source, destination)
+                moved.append(destination)
+            shutil.rmtree(self.path, ignore_errors=True)
         return moved
 
 
@@ -89,7 +138,8 @@ def staged_file(path: str | Path, option: str = "--out") -> Iterator[Path]:
     temporary.chmod(0o666 & ~mask)  # mkstemp's 0600 would be the output's mode
     try:
         yield temporary
-        os.replace(temporary, target)
+        with _moving():
+            os.replace(temporary, target)
     except OSError as error:
         temporary.unlink(missing_ok=True)
         raise ConfigError(f"{option} {path}: cannot write: {error.strerror or error}") from None

@@ -22,7 +22,7 @@ import numpy as np
 from rich.console import Console
 
 from upright._json import dumps as strict_json
-from upright._outputs import staged, staged_file
+from upright._outputs import catching_interrupts, interrupted, staged, staged_file
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.app.report import design_report, metrics_table
 from upright.config.build import CONTROLLERS, ESTIMATORS, DesignConfig, load_config
@@ -375,7 +375,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
                 "plot": _plot, "export": _export}
     try:
-        return commands[args.command](args, _Log(args.verbose))
+        with catching_interrupts():
+            code = commands[args.command](args, _Log(args.verbose))
+        if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends
+            raise KeyboardInterrupt
+        return code
     except UprightError as error:
         print(f"upright: error: {error}", file=sys.stderr)
         return EXIT_USAGE

@@ -1,0 +1,230 @@
+"""The two-wheeled robot that turns, against oracles: its equations derived again another way
+(Lagrange with multipliers for the rolling constraints, in sympy), energy, the two-wheeler it
+must reduce to, spinning in place and steady turns by hand, finite-difference Jacobians."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright import DiffDriveRobot, ParameterError, WheeledRobot
+
+PARTS = dict(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
+             track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85)
+ROBOT = DiffDriveRobot(**PARTS, rolling_friction=0.05, gear_friction=1e-3)
+FREE = DiffDriveRobot(**PARTS)  # no friction
+# a robot with every inertia its own, so that no default can hide a wrong term
+ODD = DiffDriveRobot(body_mass=1.3, com_height=0.13, wheel_radius=0.05, wheel_mass=0.2,
+                     track_width=0.21, body_inertia=4.1e-3, body_roll_inertia=6.3e-3,
+                     body_yaw_inertia=2.2e-3, wheel_inertia=3.1e-4,
+                     wheel_diameter_inertia=1.7e-4, rotor_inertia=3e-7, gear_ratio=30.0,
+                     rolling_friction=0.11, gear_friction=2e-3)
+
+
+@cache
+def multiplier_model() -> Any:
+    """The robot in the coordinates q = (X, Y, ψ, θ, φ_L, φ_R) (φ the wheels' spin angles),
+    its three rolling constraints A(q) q̇ = 0 kept with Lagrange multipliers: returns a
+    function (parameters, q, q̇, τ_L, τ_R) → q̈, solving M q̈ − Aᵀλ = Q − h, A q̈ = −Ȧ q̇."""
+    import sympy as sp
+
+    t = sp.symbols("t")
+    X, Y, psi, th, pl, pr = (sp.Function(n)(t) for n in ("X", "Y", "psi", "th", "pl", "pr"))
+    q = [X, Y, psi, th, pl, pr]
+    qd = [c.diff(t) for c in q]
+    (m, l, g, R, b, mw, Jw, Jd, Jm, N, Ixx, Iyy, Izz, fb, fc, tl, tr) = sp.symbols(
+        "m l g R b mw Jw Jd Jm N Ixx Iyy Izz fb fc tl tr")
+    e1 = sp.Matrix([sp.cos(psi), sp.sin(psi), 0])  # the heading, in the world
+    e2 = sp.Matrix([-sp.sin(psi), sp.cos(psi), 0])  # the axle, to the left
+    e3 = sp.Matrix([0, 0, 1])
+    P = sp.Matrix([X, Y, R])
+    body = P + l * (-sp.sin(th) * e1 + sp.cos(th) * e3)
+    vb = body.diff(t)
+    # the body's angular velocity ψ̇ e3 − θ̇ e2 in its own axes (forward, axle, up)
+    wb = (psi.diff(t) * sp.sin(th), -th.diff(t), psi.diff(t) * sp.cos(th))
+    T = (m * vb.dot(vb) + Ixx * wb[0] ** 2 + Iyy * wb[1] ** 2 + Izz * wb[2] ** 2) / 2
+    for side, phi in ((1, pl), (-1, pr)):
+        vc = (P + side * b * e2).diff(t)
+        T += (mw / 2 * vc.dot(vc) + Jw / 2 * phi.diff(t) ** 2 + Jd / 2 * psi.diff(t) ** 2) / 2
+        T += Jm * (N * (phi.diff(t) + th.diff(t)) - th.diff(t)) ** 2 / 2  # its rotor
+    L = T - m * g * l * sp.cos(th)
+    A = sp.Matrix([[-sp.sin(psi), sp.cos(psi), 0, 0, 0, 0],
+                   [sp.cos(psi), sp.sin(psi), -b, 0, -R, 0],
+                   [sp.cos(psi), sp.sin(psi), b, 0, 0, -R]])
+    # generalised forces: the motors and gear friction on each wheel's turn relative to the
+    # body (φ̇ + θ̇); rolling friction on each wheel's speed along the heading
+    Q = sp.zeros(6, 1)
+    for phi, tau, row in ((pl, tl, 1), (pr, tr, 2)):
+        rel = phi.diff(t) + th.diff(t)
+        torque = tau - fc / 2 * rel
+        Q[q.index(phi)] += torque
+        Q[3] += torque
+        speed = sp.cos(psi) * qd[0] + sp.sin(psi) * qd[1] + (-b if row == 1 else b) * qd[2]
+        for i in range(6):
+            Q[i] += -fb / 2 * speed * sp.diff(speed, qd[i])
+    qdd = [c.diff(t, 2) for c in q]
+    EL = sp.Matrix([sp.diff(L.diff(qd[i]), t) - L.diff(q[i]) for i in range(6)])
+    M = EL.jacobian(qdd)
+    h = EL.subs([(a, 0) for a in qdd])  # EL is affine in q̈
+    Adot_qd = A.diff(t) * sp.Matrix(qd)
+    sq = sp.symbols("q0:6")
+    sqd = sp.symbols("qd0:6")
+    subs = [*zip(qd, sqd, strict=True), *zip(q, sq, strict=True)]  # the rates first
+    args = (m, l, g, R, b, mw, Jw, Jd, Jm, N, Ixx, Iyy, Izz, fb, fc, tl, tr, sq, sqd)
+    funcs = [sp.lambdify(args, expr.subs(subs), "numpy")
+             for expr in (M, h, Q, A, Adot_qd)]
+
+    def qdd_of(prm: tuple[float, ...], qv: Any, qdv: Any) -> Any:
+        Mv, hv, Qv, Av, adv = (np.array(f(*prm, qv, qdv), dtype=float) for f in funcs)
+        K = np.block([[Mv, -Av.T], [Av, np.zeros((3, 3))]])
+        rhs = np.concatenate([(Qv - hv).ravel(), -adv.ravel()])
+        return np.linalg.solve(K, rhs)[:6]
+
+    return qdd_of
+
+
+def _prm(robot: DiffDriveRobot, tl: float, tr: float) -> tuple[float, ...]:
+    p = robot.parameters
+    return (p["body_mass"], p["com_height"], p["gravity"], p["wheel_radius"],
+            robot.half_track, p["wheel_mass"], p["wheel_inertia"], p["wheel_diameter_inertia"],
+            p["rotor_inertia"], p["gear_ratio"], p["body_roll_inertia"], p["body_inertia"],
+            p["body_yaw_inertia"], p["rolling_friction"], p["gear_friction"], tl, tr)
+
+
+@pytest.mark.parametrize("robot", [ROBOT, ODD], ids=["hobby", "odd"])
+def test_the_equations_are_those_of_lagrange_with_multipliers(robot: DiffDriveRobot) -> None:
+    qdd_of = multiplier_model()
+    rng = np.random.default_rng(11)
+    r, b = robot.wheel_radius, robot.half_track
+    for _ in range(12):
+        v, th, om, psi, ps = rng.uniform([-1, -1.2, -3, -3, -4], [1, 1.2, 3, 3, 4])
+        tl, tr = rng.uniform(-0.3, 0.3, 2)
+        # a consistent (X, Y, ψ, θ, φ) velocity: on the heading, the wheels rolling
+        qd = np.array([v * math.cos(psi), v * math.sin(psi), ps, om, (v - b * ps) / r,
+                       (v + b * ps) / r])
+        q = np.array([0.3, -0.2, psi, th, 1.0, 2.0])
+        qdd = qdd_of(_prm(robot, tl, tr), q, qd)
+        vdot = math.cos(psi) * qdd[0] + math.sin(psi) * qdd[1]  # the lateral speed is 0
+        f = robot.dynamics([0.0, v, th, om, psi, ps], [tl, tr])
+        np.testing.assert_allclose([f[1], f[3], f[5]], [vdot, qdd[3], qdd[2]], rtol=1e-9,
+                                   atol=1e-9 * (1 + np.abs(f).max()))
+
+
+def _rk4(robot: DiffDriveRobot, x: Any, u: Any, dt: float, n: int) -> Any:
+    x = np.array(x, dtype=float)
+    out = [x.copy()]
+    for _ in range(n):
+        k1 = robot.dynamics(x, u)
+        k2 = robot.dynamics(x + dt / 2 * k1, u)
+        k3 = robot.dynamics(x + dt / 2 * k2, u)
+        k4 = robot.dynamics(x + dt * k3, u)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(x.copy())
+    return np.array(out)
+
+
+def test_energy_is_conserved_while_it_tilts_and_turns() -> None:
+    x0 = [0.0, 0.4, 0.3, -0.5, 0.0, 3.0]
+    free = DiffDriveRobot(**{**ODD.parameters, "rolling_friction": 0.0, "gear_friction": 0.0})
+    path = _rk4(free, x0, [0.0, 0.0], 2e-4, 2500)
+    E = np.array([free.energy(x) for x in path])
+    assert abs(path[:, 2]).max() > 1.0  # it falls, far from upright
+    assert np.ptp(path[:, 5]) > 0.5 * abs(x0[5])  # and the tilt changes its yaw rate
+    assert np.ptp(E) < 1e-9 * abs(E).max()
+
+
+def test_with_equal_torques_and_no_turn_it_is_the_two_wheeler() -> None:
+    planar = WheeledRobot(**{k: v for k, v in ROBOT.parameters.items()
+                             if k not in ("track_width", "body_roll_inertia", "body_yaw_inertia",
+                                          "wheel_diameter_inertia")}, motors=2)
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, (50, 4))
+    tau = rng.uniform(-0.5, 0.5, 50)
+    X6 = np.column_stack([X, rng.uniform(-3, 3, 50), np.zeros(50)])
+    f = ROBOT.dynamics(X6, np.column_stack([tau / 2, tau / 2]))
+    assert np.array_equal(f[:, :4], planar.dynamics(X, tau[:, None]))
+    assert np.all(f[:, 4:] == 0.0)
+
+
+def test_spinning_in_place_against_the_yaw_inertia_by_hand() -> None:
+    p, b, r = ODD.parameters, ODD.half_track, ODD.wheel_radius
+    # the body about its up axis, the wheels about a diameter and their mass at ±b, and
+    # each wheel's spin and its rotor's (N times faster) as it rolls at ±bψ̇
+    J = (p["body_yaw_inertia"] + p["wheel_diameter_inertia"] + p["wheel_mass"] * b * b
+         + (p["wheel_inertia"] + 2 * p["rotor_inertia"] * p["gear_ratio"] ** 2) * b * b / r**2)
+    free = DiffDriveRobot(**{**p, "rolling_friction": 0.0, "gear_friction": 0.0})
+    f = free.dynamics([0, 0, 0, 0, 0, 0], [-0.1, 0.1])
+    assert f[5] == pytest.approx(2 * 0.1 * b / r / J, rel=1e-12)  # torque 0.2 at ±b, force/r
+    assert f[1] == 0.0 and f[3] == 0.0  # upright, it only turns
+    path = _rk4(free, [0, 0, 0, 0, 0, 0], [-0.1, 0.1], 1e-3, 1000)
+    assert path[-1, 5] == pytest.approx(2 * 0.1 * b / r / J * 1.0, rel=1e-9)
+    assert np.all(path[:, 2] == 0.0)
+
+
+def test_a_steady_turn_needs_the_torques_of_each_wheels_friction() -> None:
+    # upright, at v and ψ̇, each wheel turns at v_i / r relative to the body, v_i = v ∓ bψ̇,
+    # and its motor gives what its gear friction takes, (f_c/2) v_i / r; the motors' reaction
+    # on the body is then the friction's own, and nothing changes. (Rolling friction would
+    # need a lean to hold the reaction: not a steady upright turn.)
+    geared = DiffDriveRobot(**PARTS, gear_friction=1e-3)
+    b, r = geared.half_track, geared.wheel_radius
+    v, w = 0.6, 1.5
+    torques = [1e-3 / 2 * vi / r for vi in (v - b * w, v + b * w)]
+    f = geared.dynamics([3.0, v, 0.0, 0.0, 1.0, w], torques)
+    np.testing.assert_allclose(f, [v, 0, 0, 0, w, 0], atol=1e-15)
+    path = _rk4(geared, [0.0, v, 0.0, 0.0, 0.0, w], torques, 1e-3, 2000)
+    np.testing.assert_allclose(path[-1, [1, 2, 3, 5]], [v, 0, 0, w], atol=1e-12)
+    pose = np.cumsum(geared.pose_rate(path[:-1]) * 1e-3, axis=0)
+    radius = np.hypot(pose[:, 0], pose[:, 1] - v / w)
+    assert np.ptp(radius) < 1e-3 and radius.mean() == pytest.approx(v / w, rel=1e-3)
+
+
+def test_a_turn_past_the_lateral_limit_would_tip_it_over() -> None:
+    p = ROBOT.parameters
+    m, mw, r = p["body_mass"], p["wheel_mass"], p["wheel_radius"]
+    h = (m * (r + p["com_height"]) + mw * r) / (m + mw)  # (0.126 + 0.0032) / 0.98 m
+    limit = 9.81 * 0.08 / h
+    assert ROBOT.lateral_limit() == pytest.approx(limit, rel=1e-12)
+    assert h == pytest.approx(0.13184, abs=1e-5) and limit == pytest.approx(5.953, abs=1e-3)
+    assert not ROBOT.tips_over(1.0, 0.99 * limit) and ROBOT.tips_over(1.0, 1.01 * limit)
+    assert ROBOT.tips_over(-2.0, 0.51 * limit)
+
+
+@pytest.mark.parametrize("robot", [ROBOT, ODD], ids=["hobby", "odd"])
+def test_the_jacobians_are_the_finite_differences(robot: DiffDriveRobot) -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(8):
+        x = rng.uniform(-1, 1, 6) * [1, 1, 1.2, 3, 3, 4]
+        u = rng.uniform(-0.3, 0.3, 2)
+        A, B = robot.jacobian(x, u)
+        h = 1e-6
+        An = np.column_stack([(robot.dynamics(x + h * e, u) - robot.dynamics(x - h * e, u))
+                              / (2 * h) for e in np.eye(6)])
+        Bn = np.column_stack([(robot.dynamics(x, u + h * e) - robot.dynamics(x, u - h * e))
+                              / (2 * h) for e in np.eye(2)])
+        np.testing.assert_allclose(A, An, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(B, Bn, rtol=1e-6, atol=1e-6)
+
+
+def test_upright_yaw_decouples_and_in_a_turn_it_does_not() -> None:
+    rest = ROBOT.linearize()
+    assert np.all(rest.A[:4, 4:] == 0) and np.all(rest.A[4:, :4] == 0)
+    np.testing.assert_array_equal(rest.A[:4, :4], ROBOT.planar.linearize().A)
+    turning = ROBOT.linearize([0, 0.5, 0.05, 0, 0, 2.0], [0.01, 0.02])
+    assert abs(turning.A[1, 5]) > 0 and abs(turning.A[3, 5]) > 0 and abs(turning.A[5, 2]) > 0
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("track_width", 0.0, "track_width = 0.0: expected a finite number > 0"),
+    ("track_width", math.nan, "track_width = nan"),
+    ("body_yaw_inertia", -1e-3, "body_yaw_inertia = -0.001: expected a finite number > 0"),
+    ("wheel_diameter_inertia", math.inf, "wheel_diameter_inertia = inf"),
+    ("com_height", -0.1, "com_height = -0.1"),
+])
+def test_bad_parameters_name_the_key(key: str, value: float, message: str) -> None:
+    with pytest.raises(ParameterError, match=f"^{message}"):
+        DiffDriveRobot(**{**PARTS, key: value})
