@@ -1,0 +1,207 @@
+"""Driving while balancing: speed and yaw-rate commands → a reference the robot can follow →
+LQR on the 6 states with feed-forward → two motor torques, balance first.
+
+The command r = (v_cmd, ω_cmd) (m/s, rad/s) is what a person or a script gives. It goes
+through three stages, each a small piece that can be tested alone:
+
+1. :class:`CommandShaper` limits it to what the robot can do — speed and yaw rate, their rates
+   of change (the acceleration also to what half the motors' torque can give: the other half
+   is kept to balance), and the lateral acceleration |v ω| at which a wheel would lift
+   (:meth:`~upright.plants.diffdrive.DiffDriveRobot.lateral_limit`) — and integrates it into a
+   reference state r_k = [x, v, θ, 0, ψ, ω] whose lean θ is the one the reference acceleration
+   needs: to accelerate forward a balancing robot must first lean forward (θ < 0), which it
+   can only do by rolling back a little.
+2. :func:`feed_forward` gives that lean and the torques that hold the reference's
+   acceleration and yaw acceleration, from the linearisation upright: the reference then
+   satisfies the model, and the feedback only corrects errors.
+3. :func:`mix` limits the torques to the motors' common limit with balance first: the mean
+   torque (balance and speed) is kept whole while it fits and the difference (the turn) gets
+   what is left.
+
+:class:`DriveController` puts them together: u = mix(u_ff − K(x̂ − r_k)), K from the LQR on the
+coupled 6-state linearisation. The reference is held on a leash: it never runs more than
+``leash`` metres or radians ahead of the estimate, so that a robot that cannot keep up (at its
+torque limit, or held) is not asked to catch up in a surge afterwards — the reference's own
+anti-windup.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from upright._checks import FloatArray, finite_array, positive
+from upright.control.design import lqr
+from upright.errors import ParameterError
+from upright.interfaces import Bounds, LinearModel
+from upright.plants.diffdrive import DiffDriveRobot
+
+__all__ = ["CommandShaper", "DriveController", "DriveLimits", "feed_forward", "mix"]
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """What a command is limited to: speed (m/s), acceleration (m/s²), yaw rate (rad/s), yaw
+    acceleration (rad/s²) and lateral acceleration (m/s²; default half the robot's
+    :meth:`~upright.plants.diffdrive.DiffDriveRobot.lateral_limit`, a margin for the turn's
+    transients and the floor's grip)."""
+
+    max_speed: float = 1.0
+    max_accel: float = 1.0
+    max_yaw_rate: float = 3.0
+    max_yaw_accel: float = 10.0
+    max_lateral: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, unit in (("max_speed", "m/s"), ("max_accel", "m/s^2"),
+                           ("max_yaw_rate", "rad/s"), ("max_yaw_accel", "rad/s^2")):
+            positive(name, getattr(self, name), unit)
+        if self.max_lateral is not None:
+            positive("max_lateral", self.max_lateral, "m/s^2")
+
+
+def feed_forward(model: LinearModel, v: float, w: float, a: float, alpha: float
+                 ) -> tuple[float, FloatArray]:
+    """The lean θ (rad) and the torques [τ_L, τ_R] (N·m) with which the robot linearised
+    upright (``model``, :meth:`~upright.plants.diffdrive.DiffDriveRobot.linearize`) moves at
+    speed v and yaw rate w with acceleration a and yaw acceleration alpha: the solution of
+    ẋ_ref = A x_ref + B u_ff for x_ref = [·, v, θ, 0, ·, w]."""
+    A, B = model.A, model.B
+    # speed and pitch rows: a = A₁₁v + A₁₂θ + b₁τ, 0 = A₃₁v + A₃₂θ + b₃τ, τ = τ_L + τ_R
+    M = np.array([[A[1, 2], B[1, 0]], [A[3, 2], B[3, 0]]])
+    theta, tau = np.linalg.solve(M, [a - A[1, 1] * v, -A[3, 1] * v])
+    delta = (alpha - A[5, 5] * w) / B[5, 1]  # τ_R − τ_L
+    return float(theta), np.array([(tau - delta) / 2.0, (tau + delta) / 2.0])
+
+
+def mix(u: ArrayLike, bounds: Bounds) -> FloatArray:
+    """[τ_L, τ_R] within symmetric bounds, balance first: the mean (τ_L + τ_R)/2 is clipped to
+    the limit, then the half-difference to what the mean leaves, so a turn never takes the
+    torque that keeps the robot up. Unbounded inputs pass as they are."""
+    tl, tr = np.asarray(u, dtype=np.float64).reshape(2)
+    limit = float(min(np.min(bounds.upper), -np.max(bounds.lower)))
+    if not math.isfinite(limit):
+        return np.array([tl, tr])
+    mean = min(max((tl + tr) / 2.0, -limit), limit)
+    room = limit - abs(mean)
+    half = min(max((tr - tl) / 2.0, -room), room)
+    return np.array([mean - half, mean + half])
+
+
+class CommandShaper:
+    """Commands → a reference the robot can follow (module docstring, stage 1)."""
+
+    def __init__(self, robot: DiffDriveRobot, limits: DriveLimits | None = None) -> None:
+        self.robot = robot
+        self.model = robot.linearize()
+        self.limits = limits or DriveLimits()
+        self.max_lateral = (self.limits.max_lateral if self.limits.max_lateral is not None
+                            else 0.5 * robot.lateral_limit())
+        self.reset()
+
+    def reset(self, x0: ArrayLike | None = None) -> None:
+        """Start at rest at x0's position and heading (default 0)."""
+        x = np.zeros(6) if x0 is None else np.asarray(x0, dtype=np.float64)
+        self.x, self.v, self.psi, self.w = float(x[0]), 0.0, float(x[4]), 0.0
+
+    def accel_within(self, torque: float, share: float = 0.5) -> float:
+        """The acceleration (m/s²) whose feed-forward takes at most ``share`` of ``torque``
+        (N·m, both motors together) at the reference's speed: the rest is left to balance."""
+        _, at_rest = feed_forward(self.model, self.v, 0.0, 0.0, 0.0)
+        _, per_unit = feed_forward(self.model, 0.0, 0.0, 1.0, 0.0)
+        spare = share * torque - abs(float(at_rest.sum()))
+        return max(spare, 0.0) / abs(float(per_unit.sum()))
+
+    def step(self, v_cmd: float, w_cmd: float, dt: float, max_accel: float = math.inf
+             ) -> tuple[FloatArray, FloatArray]:
+        """Advance the reference by dt towards the command, accelerating at most at the
+        limits' ``max_accel`` and ``max_accel`` here; returns r_k (6,) and u_ff (2,)."""
+        lim = self.limits
+        top = min(lim.max_accel, max_accel)
+        v_goal = min(max(v_cmd, -lim.max_speed), lim.max_speed)
+        w_goal = min(max(w_cmd, -lim.max_yaw_rate), lim.max_yaw_rate)
+        fastest = max(abs(v_goal), abs(self.v))
+        if fastest * abs(w_goal) > self.max_lateral:  # the turn gives way, not the speed
+            w_goal = math.copysign(self.max_lateral / fastest, w_goal)
+        a = min(max((v_goal - self.v) / dt, -top), top)
+        alpha = min(max((w_goal - self.w) / dt, -lim.max_yaw_accel), lim.max_yaw_accel)
+        self.x += (self.v + 0.5 * a * dt) * dt
+        self.psi += (self.w + 0.5 * alpha * dt) * dt
+        self.v += a * dt
+        self.w += alpha * dt
+        theta, u_ff = feed_forward(self.model, self.v, self.w, a, alpha)
+        return np.array([self.x, self.v, theta, 0.0, self.psi, self.w]), u_ff
+
+    def leash(self, x_hat: FloatArray, length: float) -> None:
+        """Hold the reference's position and heading within ``length`` of the estimate."""
+        self.x = min(max(self.x, x_hat[0] - length), x_hat[0] + length)
+        ahead = _wrap(self.psi - x_hat[4])
+        if abs(ahead) > length:
+            self.psi = float(x_hat[4] + math.copysign(length, ahead))
+
+
+def _wrap(angle: float) -> float:
+    """The angle in [−π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class DriveController:
+    """Speed and yaw-rate commands for the turning robot (module docstring).
+
+    Parameters
+    ----------
+    robot : DiffDriveRobot
+    Q, R : array_like
+        LQR weights on the 6 states [x, v, θ, θ̇, ψ, ψ̇] and the 2 torques.
+        The defaults weigh the tilt 10× and the torques 100× (a newton-metre at a 4 cm wheel
+        is 25 N): on the hobby robot the fastest closed-loop pole is then −45 1/s, which a
+        200 Hz loop samples well (|λ|·dt = 0.23).
+    limits : DriveLimits, optional
+    leash : float
+        How far (m, and rad for the heading) the reference may run ahead of the estimate.
+    use_feed_forward : bool
+        Whether the reference carries its lean and torques (default); without, the feedback
+        alone follows a reference that is upright (to compare).
+
+    ``step(x_hat, dt, bounds, r)`` takes r = (v_cmd, ω_cmd); without r it holds still.
+    """
+
+    def __init__(self, robot: DiffDriveRobot, Q: ArrayLike = (1.0, 1.0, 10.0, 1.0, 1.0, 1.0),
+                 R: ArrayLike = (100.0, 100.0), *, limits: DriveLimits | None = None,
+                 leash: float = 0.25, use_feed_forward: bool = True) -> None:
+        if not isinstance(robot, DiffDriveRobot):
+            raise ParameterError("robot", type(robot).__name__, "a DiffDriveRobot")
+        self.robot = robot
+        self.design = lqr(robot.linearize(), Q, R)
+        self.K: FloatArray = self.design.K
+        self.shaper = CommandShaper(robot, limits)
+        self.leash = positive("leash", leash, "m")
+        self.use_feed_forward = bool(use_feed_forward)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to rest; the reference starts where the first estimate is."""
+        self.shaper.reset()
+        self._started = False
+        self.reference = np.zeros(6)
+
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: ArrayLike | None = None) -> FloatArray:
+        """u = mix(u_ff − K(x̂ − r_k)) for the command r = (v_cmd, ω_cmd)."""
+        if not self._started:
+            self.shaper.reset(x_hat)
+            self._started = True
+        v_cmd, w_cmd = (0.0, 0.0) if r is None else finite_array("r", r, (2,))
+        self.shaper.leash(x_hat, self.leash)
+        limit = 2.0 * float(min(np.min(bounds.upper), -np.max(bounds.lower)))
+        ref, u_ff = self.shaper.step(float(v_cmd), float(w_cmd), dt,
+                                     self.shaper.accel_within(limit))
+        if not self.use_feed_forward:
+            ref[2], u_ff = 0.0, np.zeros(2)
+        self.reference = ref
+        e = x_hat - ref
+        e[4] = _wrap(e[4])
+        return mix(u_ff - self.K @ e, bounds)

@@ -1,0 +1,185 @@
+"""Driving while balancing: the command shaper, the feed-forward, the balance-first mixer and
+the 6-state LQR, closed around the nonlinear turning robot (RK4, the command held over each
+200 Hz period)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright import DiffDriveRobot, ParameterError
+from upright.control.drive import (
+    CommandShaper,
+    DriveController,
+    DriveLimits,
+    feed_forward,
+    mix,
+)
+from upright.interfaces import Bounds
+
+ROBOT = DiffDriveRobot(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
+                       track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85,
+                       gear_friction=1e-3)
+RATE, SUBSTEPS = 200.0, 5
+TORQUE = Bounds(lower=np.full(2, -0.5), upper=np.full(2, 0.5))
+
+
+def drive(controller: DriveController, command: Callable[[float], tuple[float, float]],
+          seconds: float, bounds: Bounds = TORQUE, x0: Any = None) -> dict[str, Any]:
+    """The closed loop: at t_k the controller sees the true state and the command, its torques
+    are held over the period while RK4 integrates the robot."""
+    dt, h = 1.0 / RATE, 1.0 / RATE / SUBSTEPS
+    x = np.zeros(6) if x0 is None else np.array(x0, dtype=float)
+    controller.reset()
+    X, U, REF = [], [], []
+    for k in range(round(seconds * RATE)):
+        u = controller.step(x.copy(), dt, bounds, command(k * dt))
+        X.append(x.copy())
+        U.append(u)
+        REF.append(controller.reference.copy())
+        for _ in range(SUBSTEPS):
+            k1 = ROBOT.dynamics(x, u)
+            k2 = ROBOT.dynamics(x + h / 2 * k1, u)
+            k3 = ROBOT.dynamics(x + h / 2 * k2, u)
+            k4 = ROBOT.dynamics(x + h * k3, u)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    t = np.arange(len(X)) * dt
+    return {"t": t, "x": np.array(X), "u": np.array(U), "ref": np.array(REF)}
+
+
+def test_the_default_design_suits_a_200_hz_loop() -> None:
+    c = DriveController(ROBOT)
+    model = ROBOT.linearize()
+    poles = np.linalg.eigvals(model.A - model.B @ c.K)
+    assert np.all(poles.real < -0.5)
+    assert np.abs(poles).max() / RATE < 0.5  # |λ|·dt
+    assert c.K.shape == (2, 6)
+    # upright, the two wheels share balance and speed alike and turn in opposition
+    np.testing.assert_allclose(c.K[0, :4], c.K[1, :4], rtol=1e-9)
+    np.testing.assert_allclose(c.K[0, 4:], -c.K[1, 4:], rtol=1e-9)
+
+
+def test_the_feed_forward_solves_the_model_for_the_reference() -> None:
+    model = ROBOT.linearize()
+    v, w, a, alpha = 0.4, 0.7, 0.8, -2.0
+    theta, u = feed_forward(model, v, w, a, alpha)
+    xdot = model.A @ np.array([0.0, v, theta, 0.0, 0.0, w]) + model.B @ u
+    np.testing.assert_allclose(xdot, [v, a, 0.0, 0.0, w, alpha], atol=1e-12)
+    assert theta < 0  # accelerating forwards: leaning forwards (towards +x)
+    # and on the nonlinear robot, to first order in the acceleration
+    small = 0.05
+    theta_s, u_s = feed_forward(model, 0.0, 0.0, small, 0.0)
+    f = ROBOT.dynamics([0.0, 0.0, theta_s, 0.0, 0.0, 0.0], u_s)
+    assert f[1] == pytest.approx(small, rel=1e-3) and abs(f[3]) < 1e-3 * small * 10
+
+
+def test_a_speed_step_is_followed_after_leaning_forward_and_rolling_back() -> None:
+    run = drive(DriveController(ROBOT), lambda t: (0.5 if t >= 0.5 else 0.0, 0.0), 6.0)
+    x, t = run["x"], run["t"]
+    # the speed, upright again (the slowest closed-loop pole is −1.0 1/s: 5.5 s after the step
+    # the error is 0.4%)
+    assert abs(x[-1, 1] - 0.5) < 5e-3 and abs(x[-1, 2]) < 1e-3
+    moving = np.argmax(x[:, 1] > 0.05)
+    start = np.searchsorted(t, 0.5)
+    assert x[start:moving, 2].min() < -0.01  # it leaned forward before it got going
+    assert x[start:moving, 0].min() < -1e-4  # by rolling back first (non-minimum phase)
+    assert np.abs(x[:, 2]).max() < 0.25
+    # and it keeps the reference's position, within the leash
+    assert abs(x[-1, 0] - run["ref"][-1, 0]) < 0.01
+
+
+def test_the_feed_forward_makes_the_speed_follow_the_ramp() -> None:
+    command = lambda t: (0.6 if 0.2 <= t < 3.0 else 0.0, 0.0)  # noqa: E731
+    with_ff = drive(DriveController(ROBOT), command, 4.0)
+    without = drive(DriveController(ROBOT, use_feed_forward=False), command, 4.0)
+
+    def lag(run: dict[str, Any]) -> float:
+        return float(np.sqrt(np.mean((run["x"][:, 1] - run["ref"][:, 1]) ** 2)))
+
+    assert lag(with_ff) < 0.5 * lag(without)
+
+
+def test_a_yaw_rate_is_followed_and_the_heading_with_it() -> None:
+    run = drive(DriveController(ROBOT), lambda t: (0.3, 1.0), 6.0)
+    x = run["x"]
+    assert abs(x[-1, 5] - 1.0) < 1e-3 and abs(x[-1, 1] - 0.3) < 2e-3
+    assert abs(math.remainder(x[-1, 4] - run["ref"][-1, 4], 2 * math.pi)) < 0.01
+    assert np.abs(x[:, 2]).max() < 0.2
+
+
+def test_a_turn_that_would_tip_it_over_is_limited_not_obeyed() -> None:
+    limits = DriveLimits(max_speed=1.5, max_yaw_rate=6.0)
+    c = DriveController(ROBOT, limits=limits)
+    allowed = 0.5 * ROBOT.lateral_limit()  # 2.98 m/s²
+    assert ROBOT.tips_over(1.2, 6.0)  # 7.2 m/s² asked
+    run = drive(c, lambda t: (1.2, 6.0 if t > 1.5 else 0.0), 5.0)
+    lateral = np.abs(run["x"][:, 1] * run["x"][:, 5])
+    # the reference never asks for more; the robot overshoots it in the transient (by 16%
+    # measured), which is what the margin of half the tipping limit is for
+    assert lateral.max() < 1.2 * allowed and abs(lateral[-1] - allowed) < 0.01 * allowed
+    assert not any(ROBOT.tips_over(v, w) for v, w in run["x"][:, [1, 5]])
+    ref = run["ref"]
+    assert np.abs(ref[:, 1] * ref[:, 5]).max() <= allowed * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_mixer_gives_balance_first(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        u = rng.uniform(-1.5, 1.5, 2)
+        out = mix(u, TORQUE)
+        assert np.all(np.abs(out) <= 0.5 + 1e-15)
+        mean, half = u.mean(), (u[1] - u[0]) / 2
+        if abs(mean) <= 0.5:
+            assert out.mean() == pytest.approx(mean, abs=1e-15)  # balance kept whole
+        else:
+            assert out[0] == out[1] == math.copysign(0.5, mean)  # no torque left to turn
+        got = (out[1] - out[0]) / 2
+        assert abs(got) <= abs(half) + 1e-15 and got * half >= 0  # the turn only shrinks
+        if np.all(np.abs(u) <= 0.5):
+            np.testing.assert_array_equal(out, u)  # within the limits: untouched
+    np.testing.assert_array_equal(mix([3.0, -7.0], Bounds.unbounded(2)), [3.0, -7.0])
+
+
+def test_a_command_beyond_the_motors_is_followed_as_fast_as_they_allow_not_into_a_fall(
+        ) -> None:
+    # ±0.02 N·m a wheel cannot give 1 m/s² (it takes 0.063 N·m in all): the reference's
+    # acceleration is held to what half the torque gives, the rest kept for balance
+    weak = Bounds(lower=np.full(2, -0.02), upper=np.full(2, 0.02))
+    c = DriveController(ROBOT, leash=0.25)
+    run = drive(c, lambda t: (1.0, 0.0), 4.0, bounds=weak)
+    x, ref = run["x"], run["ref"]
+    assert np.abs(x[:, 2]).max() < 0.1  # still up
+    accel = np.diff(ref[:, 1]) * RATE
+    assert 0.2 < accel.max() < 0.4  # 0.5 × 0.04 N·m / 0.063 N·m per m/s²
+    assert abs(x[-1, 1] - ref[-1, 1]) < 0.05  # and it keeps up with that
+    assert (ref[:, 0] - x[:, 0]).max() < 0.25
+
+
+def test_the_shaper_holds_its_limits() -> None:
+    shaper = CommandShaper(ROBOT, DriveLimits(max_speed=0.8, max_accel=2.0, max_yaw_rate=2.0,
+                                              max_yaw_accel=5.0))
+    dt = 1.0 / RATE
+    refs = np.array([shaper.step(5.0, -9.0, dt)[0] for _ in range(400)])
+    assert refs[:, 1].max() == pytest.approx(0.8) and refs[:, 5].min() >= -2.0 - 1e-12
+    assert np.diff(refs[:, 1]).max() <= 2.0 * dt + 1e-12
+    assert np.diff(refs[:, 5]).min() >= -5.0 * dt - 1e-12
+    assert np.abs(refs[:, 1] * refs[:, 5]).max() <= 0.5 * ROBOT.lateral_limit() + 1e-12
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: DriveLimits(max_accel=0.0), "^max_accel = 0.0: expected a finite number > 0"),
+    (lambda: DriveLimits(max_lateral=math.inf), "^max_lateral = inf"),
+    (lambda: DriveController(ROBOT.planar), "^robot = 'WheeledRobot': expected a DiffDrive"),
+    (lambda: DriveController(ROBOT).step(np.zeros(6), 0.005, TORQUE, [1.0]),
+     r"^r = .*: expected"),
+    (lambda: DriveController(ROBOT).step(np.zeros(6), 0.005, TORQUE, [math.nan, 0.0]),
+     r"^r = .*: expected"),
+])
+def test_bad_drive_input_names_the_argument(make: Any, message: str) -> None:
+    with pytest.raises(ParameterError, match=message):
+        make()
