@@ -228,3 +228,49 @@ def test_upright_yaw_decouples_and_in_a_turn_it_does_not() -> None:
 def test_bad_parameters_name_the_key(key: str, value: float, message: str) -> None:
     with pytest.raises(ParameterError, match=f"^{message}"):
         DiffDriveRobot(**{**PARTS, key: value})
+
+
+# -- the turning robot in the simulator -------------------------------------------------------
+class Zero:
+    """No command."""
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+        return np.zeros((1, 2))
+
+
+def test_the_simulator_integrates_it_as_the_model_says() -> None:
+    from upright import simulate
+
+    free = DiffDriveRobot(**{**ODD.parameters, "rolling_friction": 0.0, "gear_friction": 0.0})
+    x0 = [0.0, 0.4, 0.3, -0.5, 0.0, 3.0]
+    run = simulate(free, Zero(), x0=x0, duration=0.5, rate=100.0, substeps=20,
+                   tilt_limit=None)
+    # the same RK4 on the same grid, written on numpy arrays from the model's dynamics
+    np.testing.assert_allclose(run.x, _rk4(free, x0, [0.0, 0.0], 5e-4, 1000), rtol=0,
+                               atol=1e-12)
+    E = np.array([free.energy(x) for x in run.x])
+    assert np.ptp(E) < 1e-8 * abs(E).max() and abs(run.x[:, 2]).max() > 0.8  # RK4 at 0.5 ms
+    assert run.meta["states"] == list(free.state_names) and run.u.shape == (1001, 2)
+
+
+def test_a_push_on_the_turning_robot_not_turning_is_a_push_on_the_two_wheeler() -> None:
+    from upright import Push, WheeledRobot, simulate
+
+    planar = WheeledRobot(**{k: v for k, v in ROBOT.parameters.items()
+                             if k not in ("track_width", "body_roll_inertia", "body_yaw_inertia",
+                                          "wheel_diameter_inertia")}, motors=2)
+
+    class ZeroOne(Zero):
+        def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+            return np.zeros((1, 1))
+
+    push = (Push(time=0.1, impulse=0.3),)
+    turning = simulate(ROBOT, Zero(), x0=[0, 0, 0.05, 0, 1.0, 0], duration=0.6,
+                       disturbances=push, tilt_limit=None)
+    flat = simulate(planar, ZeroOne(), x0=[0, 0, 0.05, 0], duration=0.6, disturbances=push,
+                    tilt_limit=None, engine="python")
+    np.testing.assert_array_equal(turning.x[:, :4], flat.x)
+    assert np.all(turning.x[:, 4] == 1.0) and np.all(turning.x[:, 5] == 0.0)

@@ -183,3 +183,19 @@ def test_the_shaper_holds_its_limits() -> None:
 def test_bad_drive_input_names_the_argument(make: Any, message: str) -> None:
     with pytest.raises(ParameterError, match=message):
         make()
+
+
+def test_simulate_runs_the_same_loop_as_this_file() -> None:
+    from upright import Saturation, simulate
+
+    def command(t: float) -> tuple[float, float]:
+        return (0.5 if t >= 0.3 else 0.0, 1.5 if t >= 1.0 else 0.0)
+
+    here = drive(DriveController(ROBOT), command, 3.0)
+    run = simulate(ROBOT, DriveController(ROBOT), x0=np.zeros(6), duration=3.0, rate=RATE,
+                   substeps=SUBSTEPS, actuator=Saturation(0.5), reference=command,
+                   record="ticks")
+    assert run.status == "completed" and run.meta["engine"] == "python"
+    np.testing.assert_allclose(run.x[:-1], here["x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.u_cmd, here["u"], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(run.r, [command(t) for t in run.tk])

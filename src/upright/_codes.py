@@ -3,8 +3,9 @@ constants: importing them costs nothing, and numba reads them as compile-time co
 
 OK, FELL, NONFINITE = 0, 1, 2
 """Status of one robot in a run: running or completed, on the floor, non-finite state."""
-CARTPOLE, WHEELED = 0, 1
-"""Plant kinds (``Robot.kernel_kind``, ``WheeledRobot.kernel_kind``)."""
+CARTPOLE, WHEELED, DIFFDRIVE = 0, 1, 2
+"""Plant kinds (``Robot.kernel_kind``, ``WheeledRobot.kernel_kind``,
+``DiffDriveRobot.kernel_kind``)."""
 PASS, MOTOR = 0, 1
 """Drive-law kinds: the held command is the plant's input; DC motors on a battery."""
 ENC_NONE, ENC_MOTOR, ENC_RAIL = 0, 1, 2

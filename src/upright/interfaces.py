@@ -148,7 +148,9 @@ class Bounds:
 @runtime_checkable
 class Plant(Protocol):
     """A nonlinear robot x' = f(x, u) with state (x, ẋ, θ, θ̇) and generalised coordinates
-    (x, θ): one dynamics source, ``accel``, used by ``dynamics`` and the compiled integrator."""
+    (x, θ): one dynamics source, ``accel``, used by ``dynamics`` and the compiled integrator.
+    A plant with more states (the turning robot's six) names them in ``state_names``, its
+    inputs in ``input_names`` and what a run's reference holds in ``reference_names``."""
 
     kernel_kind: int
     """Which compiled ``accel`` the integrator calls (:mod:`upright._codes`)."""
@@ -162,8 +164,9 @@ class Plant(Protocol):
     @property
     def parameters(self) -> dict[str, float]: ...
 
-    accel: Callable[..., tuple[Any, Any]]
-    """(p, v, θ, θ̇, F, Q_x, Q_θ) -> (ẍ, θ̈), a plain function numba can compile."""
+    accel: Callable[..., tuple[Any, ...]]
+    """(p, v, θ, θ̇, F, Q_x, Q_θ) -> (ẍ, θ̈), a plain function numba can compile (the turning
+    robot's also takes ψ̇ and the two torques and gives ψ̈)."""
 
     def dynamics(self, x: Any, u: Any, w: Any = None) -> FloatArray: ...
 

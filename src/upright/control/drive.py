@@ -190,7 +190,13 @@ class DriveController:
 
     def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
              r: ArrayLike | None = None) -> FloatArray:
-        """u = mix(u_ff − K(x̂ − r_k)) for the command r = (v_cmd, ω_cmd)."""
+        """u = mix(u_ff − K(x̂ − r_k)) for the command r = (v_cmd, ω_cmd); x̂ of shape (6,) or
+        (1, 6) (one robot: the reference is its own), u of the same leading shape."""
+        batch = np.ndim(x_hat) == 2
+        if np.shape(x_hat)[-1:] != (6,) or (batch and np.shape(x_hat)[0] != 1):
+            raise ParameterError("x_hat", np.shape(x_hat), "one robot's 6 states, shape (6,) "
+                                 "or (1, 6)")
+        x_hat = np.asarray(x_hat, dtype=np.float64).reshape(6)
         if not self._started:
             self.shaper.reset(x_hat)
             self._started = True
@@ -204,4 +210,5 @@ class DriveController:
         self.reference = ref
         e = x_hat - ref
         e[4] = _wrap(e[4])
-        return mix(u_ff - self.K @ e, bounds)
+        u = mix(u_ff - self.K @ e, bounds)
+        return u[np.newaxis] if batch else u

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -51,24 +51,38 @@ from upright.errors import ParameterError
 from upright.interfaces import LinearModel
 from upright.plants.wheeled import WheeledRobot, wheeled_accel
 
-__all__ = ["DIFFDRIVE_STATE_NAMES", "DiffDriveRobot", "diffdrive_accel"]
+__all__ = ["DIFFDRIVE_STATE_NAMES", "DiffDriveRobot", "diffdrive_accel", "turn_forces",
+           "yaw_accel"]
 
 DIFFDRIVE_STATE_NAMES = ("x", "x_dot", "theta", "theta_dot", "psi", "psi_dot")
 
 
-def diffdrive_accel(p: Any, yp: Any, v: Any, theta: Any, omega: Any, r_: Any, tau_l: Any,
-                    tau_r: Any, Qx: Any, Qth: Any, Qpsi: Any) -> tuple[Any, Any, Any]:
-    """ẍ, θ̈ and ψ̈ in plain arithmetic (numpy and numba alike): ``p`` the two-wheeler's
-    :attr:`~upright.plants.wheeled.WheeledRobot.kernel_params`, ``yp`` =
-    :attr:`DiffDriveRobot.yaw_params` [C, J₀, b/r, k_ψ] (J_ψ = J₀ + C sin²θ), ``r_`` = ψ̇."""
+def turn_forces(p: Any, yp: Any, theta: Any, r_: Any) -> tuple[Any, Any]:
+    """The turn's generalised forces on x and θ, (−m l sin θ ψ̇², C sin θ cos θ ψ̇²)."""
+    s, c = np.sin(theta), np.cos(theta)
+    return -p[0] * p[1] * s * r_ * r_, yp[0] * s * c * r_ * r_
+
+
+def yaw_accel(p: Any, yp: Any, v: Any, theta: Any, omega: Any, r_: Any, tau_l: Any,
+              tau_r: Any, Qpsi: Any) -> Any:
+    """ψ̈ (the module docstring's yaw equation), plain arithmetic for numpy and numba alike;
+    ``p`` the two-wheeler's kernel parameters, ``yp`` = :attr:`DiffDriveRobot.yaw_params`
+    [C, J₀, b/r, k_ψ] (J_ψ = J₀ + C sin²θ), ``r_`` = ψ̇."""
     m, l = p[0], p[1]
     C, J0, br, k = yp[0], yp[1], yp[2], yp[3]
     s, c = np.sin(theta), np.cos(theta)
-    xdd, thdd = wheeled_accel(p, v, theta, omega, tau_l + tau_r, Qx - m * l * s * r_ * r_,
-                              Qth + C * s * c * r_ * r_)
-    psidd = ((br * (tau_r - tau_l) + m * l * s * v * r_ - 2.0 * C * s * c * omega * r_
-              - k * r_ + Qpsi) / (J0 + C * s * s))
-    return xdd, thdd, psidd
+    return ((br * (tau_r - tau_l) + m * l * s * v * r_ - 2.0 * C * s * c * omega * r_
+             - k * r_ + Qpsi) / (J0 + C * s * s))
+
+
+def diffdrive_accel(p: Any, yp: Any, v: Any, theta: Any, omega: Any, r_: Any, tau_l: Any,
+                    tau_r: Any, Qx: Any, Qth: Any, Qpsi: Any) -> tuple[Any, Any, Any]:
+    """ẍ, θ̈ and ψ̈: the two-wheeler's :func:`~upright.plants.wheeled.wheeled_accel` under
+    τ_L + τ_R and the :func:`turn_forces`, and :func:`yaw_accel` (the compiled integrator
+    composes the same three functions, :mod:`upright.plants.integrate`)."""
+    qx, qt = turn_forces(p, yp, theta, r_)
+    xdd, thdd = wheeled_accel(p, v, theta, omega, tau_l + tau_r, Qx + qx, Qth + qt)
+    return xdd, thdd, yaw_accel(p, yp, v, theta, omega, r_, tau_l, tau_r, Qpsi)
 
 
 @dataclass(frozen=True)
@@ -110,6 +124,13 @@ class DiffDriveRobot:
     rolling_friction: float = 0.0
     gear_friction: float = 0.0
     planar: WheeledRobot = field(init=False, repr=False, compare=False)
+
+    kernel_kind: ClassVar[int] = 2  # upright._codes.DIFFDRIVE
+    state_names: ClassVar[tuple[str, ...]] = DIFFDRIVE_STATE_NAMES
+    input_names: ClassVar[tuple[str, ...]] = ("tau_left", "tau_right")
+    reference_names: ClassVar[tuple[str, ...]] = ("speed", "yaw_rate")
+    """What the reference r_k of a run holds: the commands, m/s and rad/s."""
+    accel = staticmethod(diffdrive_accel)
 
     def __post_init__(self) -> None:
         planar = WheeledRobot(
@@ -154,6 +175,12 @@ class DiffDriveRobot:
         """J_ψ(θ), the whole robot's inertia about the vertical through the axle's midpoint as
         the wheels roll (kg·m²): J₀ + C sin²θ."""
         return float(self.yaw_params[1] + self.C * math.sin(theta) ** 2)
+
+    @property
+    def kernel_params(self) -> FloatArray:
+        """The two-wheeler's parameters
+        (:attr:`~upright.plants.wheeled.WheeledRobot.kernel_params`)."""
+        return self.planar.kernel_params
 
     @property
     def yaw_params(self) -> FloatArray:
@@ -272,4 +299,4 @@ class DiffDriveRobot:
         u0 = np.zeros(2) if u is None else np.asarray(u, dtype=np.float64).reshape(2)
         A, B = self.jacobian(x0, u0)
         return LinearModel(A=A, B=B, x_eq=x0, u_eq=u0, state_names=DIFFDRIVE_STATE_NAMES,
-                           input_names=("tau_left", "tau_right"))
+                           input_names=self.input_names)

@@ -27,20 +27,32 @@ from typing import Any
 import numba
 import numpy as np
 
-from upright._codes import CARTPOLE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
+from upright._codes import CARTPOLE, DIFFDRIVE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
 from upright.actuate.motors import motor_torque
+from upright.plants.diffdrive import turn_forces, yaw_accel
 from upright.plants.robot import cartpole_accel, cartpole_jacobian
 from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
 
-__all__ = ["CARTPOLE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED", "advance",
-           "advance_parallel", "drive_input", "flush_subnormal", "generalised_forces",
-           "plant_accel", "plant_jacobian", "substeps"]
+__all__ = ["CARTPOLE", "DIFFDRIVE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED",
+           "advance", "advance_diffdrive", "advance_parallel", "drive_input", "flush_subnormal",
+           "generalised_forces", "plant_accel", "plant_jacobian", "substeps"]
 
 _motor_torque = numba.njit(cache=True)(motor_torque)
 _cartpole_accel = numba.njit(cache=True)(cartpole_accel)
 _wheeled_accel = numba.njit(cache=True)(wheeled_accel)
 _cartpole_jacobian = numba.njit(cache=True)(cartpole_jacobian)
 _wheeled_jacobian = numba.njit(cache=True)(wheeled_jacobian)
+_turn_forces = numba.njit(cache=True)(turn_forces)
+_yaw_accel = numba.njit(cache=True)(yaw_accel)
+
+
+@numba.njit(cache=True, inline="always")
+def _diffdrive_accel(p: Any, yp: Any, v: float, th: float, om: float, r_: float, tl: float,
+                     tr: float, Qx: float, Qth: float, Qpsi: float) -> tuple[float, float, float]:
+    """:func:`upright.plants.diffdrive.diffdrive_accel`, composed of the compiled parts."""
+    qx, qt = _turn_forces(p, yp, th, r_)
+    xdd, thdd = _wheeled_accel(p, v, th, om, tl + tr, Qx + qx, Qth + qt)
+    return xdd, thdd, _yaw_accel(p, yp, v, th, om, r_, tl, tr, Qpsi)
 
 
 @numba.njit(cache=True, inline="always")
@@ -191,6 +203,75 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
     """:func:`advance` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
         _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
+
+
+@numba.njit(cache=True, inline="always")
+def _turning_stage(p: Any, yp: Any, s: Any, k: Any, step: float, tl: float, tr: float,
+                   qx: float, tau: float, qh: float, out: Any, stage: Any) -> None:
+    """One RK4 stage: the rates at s + step·k into ``out`` (``stage`` is scratch)."""
+    for j in range(6):
+        stage[j] = s[j] + step * k[j]
+    a, b, c = _diffdrive_accel(p, yp, stage[1], stage[2], stage[3], stage[5], tl, tr, qx,
+                               tau - qh * math.cos(stage[2]), 0.0)
+    out[0], out[1], out[2], out[3], out[4], out[5] = stage[1], a, stage[3], b, stage[5], c
+
+
+@numba.njit(cache=True)
+def _turning_substeps(p: Any, yp: Any, s: Any, tl: float, tr: float, g0: int, g1: int,
+                      h: float, floor: float, i: int, dist: Any, rec: Any) -> tuple[int, int]:
+    """:func:`_substeps` for the turning robot: its state s (6,) [x, v, θ, θ̇, ψ, ψ̇] advanced
+    in place by RK4 under the held torques (τ_L, τ_R); pushes, forces and torques act on x and
+    θ as on the two-wheeler (Q_ψ = 0: they push along the heading, at the axle's midpoint)."""
+    j_at, j_mag, j_arm = dist[5], dist[6], dist[7]
+    record = rec.shape[1] > 1
+    k1, k2, k3, k4 = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    stage = np.empty(6)
+    for g in range(g0, g1):
+        for n in range(j_at.shape[0]):
+            if j_at[n] == g:
+                J = j_mag[n, i]
+                a0, b0, _ = _diffdrive_accel(p, yp, s[1], s[2], s[3], s[5], tl, tr, 0.0, 0.0,
+                                             0.0)
+                aj, bj, _ = _diffdrive_accel(p, yp, s[1], s[2], s[3], s[5], tl, tr, J,
+                                             -J * j_arm[n, i] * math.cos(s[2]), 0.0)
+                s[1] += aj - a0
+                s[3] += bj - b0
+                if record:
+                    rec[i, g, 1] = s[1]
+                    rec[i, g, 3] = s[3]
+        qx, tau, qh = generalised_forces(dist, i, g * h)
+        _turning_stage(p, yp, s, s, 0.0, tl, tr, qx, tau, qh, k1, stage)
+        _turning_stage(p, yp, s, k1, 0.5 * h, tl, tr, qx, tau, qh, k2, stage)
+        _turning_stage(p, yp, s, k2, 0.5 * h, tl, tr, qx, tau, qh, k3, stage)
+        _turning_stage(p, yp, s, k3, h, tl, tr, qx, tau, qh, k4, stage)
+        finite = True
+        for j in range(6):
+            s[j] = s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            finite = finite and math.isfinite(s[j])
+        if not finite:
+            return NONFINITE, g
+        if record:
+            for j in range(6):
+                rec[i, g + 1, j] = s[j]
+        if abs(s[2]) >= floor:
+            return FELL, g
+    return OK, g1
+
+
+@numba.njit(cache=True, nogil=True)
+def advance_diffdrive(P: Any, YP: Any, X: Any, F: Any, g0: int, S: int, h: float,
+                      floor: float, alive: Any, status: Any, event: Any, dist: Any,
+                      rec: Any) -> None:
+    """One tick for every live turning robot: physics steps g0 … g0+S−1 under the held
+    torques F (B, 2)."""
+    for i in range(X.shape[0]):
+        if alive[i]:
+            code, g = _turning_substeps(P[i], YP[i], X[i], F[i, 0], F[i, 1], g0, g0 + S, h,
+                                        floor, i, dist, rec)
+            if code != OK:
+                alive[i] = False
+                status[i] = code
+                event[i] = g
 
 
 def flush_subnormal(X: np.ndarray) -> None:

@@ -140,6 +140,10 @@ class Robot:
     pivot_friction: float = 0.0
 
     kernel_kind: ClassVar[int] = 0  # upright.plants.integrate.CARTPOLE
+    state_names: ClassVar[tuple[str, ...]] = SEED_STATE_NAMES
+    input_names: ClassVar[tuple[str, ...]] = ("F",)
+    reference_names: ClassVar[tuple[str, ...]] = SEED_STATE_NAMES
+    """What the reference r_k of a run holds: a state to regulate to."""
     accel = staticmethod(cartpole_accel)
 
     def __post_init__(self) -> None:

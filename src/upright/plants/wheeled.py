@@ -126,6 +126,10 @@ class WheeledRobot:
     gear_friction: float = 0.0
 
     kernel_kind: ClassVar[int] = 1  # upright.plants.integrate.WHEELED
+    state_names: ClassVar[tuple[str, ...]] = SEED_STATE_NAMES
+    input_names: ClassVar[tuple[str, ...]] = ("tau",)
+    reference_names: ClassVar[tuple[str, ...]] = SEED_STATE_NAMES
+    """What the reference r_k of a run holds: a state to regulate to."""
     accel = staticmethod(wheeled_accel)
 
     def __post_init__(self) -> None:

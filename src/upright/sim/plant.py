@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from upright._checks import FloatArray
-from upright._codes import FELL, NONFINITE
-from upright.interfaces import Actuator, Bounds, HasBattery, Plant
+from upright._codes import DIFFDRIVE, FELL, NONFINITE
+from upright.errors import ParameterError
+from upright.interfaces import SEED_STATE_NAMES, Actuator, Bounds, HasBattery, Plant
+from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import Disturbance, tables
 from upright.sense.sampler import SensorSampler
 from upright.sense.sensors import SensorSuite
@@ -36,8 +38,9 @@ PARALLEL_FROM = 256  # robots: below this the threads cost more than they give
 class SimulatedPlant:
     """B simulated robots of one plant type (see the module docstring).
 
-    ``rec`` (B, N·S + 1, 4) receives the state after every physics step when the substeps are
-    recorded; a (B, 1, 4) array records nothing.
+    ``rec`` (B, N·S + 1, n) receives the state after every physics step when the substeps are
+    recorded; a (B, 1, n) array records nothing. n is the plant's number of states (4; 6 for
+    the turning robot, whose two torques are held as an (B, 2) command).
     """
 
     def __init__(self, plants: Sequence[Plant], X0: FloatArray, *, dt: float, substeps: int,
@@ -45,18 +48,28 @@ class SimulatedPlant:
                  sensors: SensorSuite | None, seed: int | None,
                  rec: FloatArray | None = None) -> None:
         self.plants = list(plants)
-        self.X0 = np.array(X0, dtype=np.float64).reshape(-1, 4)
+        self.names: tuple[str, ...] = tuple(getattr(self.plants[0], "state_names",
+                                                    SEED_STATE_NAMES))
+        self.n = len(self.names)
+        self.X0 = np.array(X0, dtype=np.float64).reshape(-1, self.n)
         self.B = self.X0.shape[0]
         self.dt, self.S, self.h, self.floor = dt, substeps, dt / substeps, floor
         self.actuator, self.sensors, self.seed = actuator, sensors, seed
         self.disturbances = tuple(disturbances)
+        self.pk = int(self.plants[0].kernel_kind)
+        self.turning = self.pk == DIFFDRIVE
+        if self.turning and sensors is not None:
+            raise ParameterError("sensors", type(sensors).__name__, "none for the turning robot "
+                                 "(DiffDriveRobot) yet: it is simulated with its true state")
         self.channels: tuple[str, ...] = (sensors.channels if sensors is not None
-                                          else ("x", "x_dot", "theta", "theta_dot"))
+                                          else self.names)
         self.P = np.ascontiguousarray(np.stack([p.kernel_params for p in self.plants]))
         heights = np.array([float(p.com_height) for p in self.plants])
         self.dist = tables(self.disturbances, heights, self.h)
-        self.pk = int(self.plants[0].kernel_kind)
-        self.rec = np.empty((self.B, 1, 4)) if rec is None else rec
+        self.YP = (np.ascontiguousarray(np.stack([cast(DiffDriveRobot, p).yaw_params
+                                                  for p in self.plants]))
+                   if self.turning else np.zeros((self.B, 0)))
+        self.rec = np.empty((self.B, 1, self.n)) if rec is None else rec
         self._battery = actuator.battery_voltage if isinstance(actuator, HasBattery) else None
         from upright.plants import integrate  # numba: imported when first used
 
@@ -70,7 +83,7 @@ class SimulatedPlant:
         errors (in that order)."""
         self.rng = np.random.default_rng(self.seed)
         self.X = self.X0.copy()
-        self.F = np.zeros(self.B)
+        self.F = np.zeros((self.B, 2)) if self.turning else np.zeros(self.B)
         self.alive = np.ones(self.B, dtype=np.bool_)
         self.status = np.zeros(self.B, dtype=np.int8)
         self.event = np.zeros(self.B, dtype=np.int64)
@@ -107,7 +120,7 @@ class SimulatedPlant:
 
     def bounds(self) -> Bounds:
         """The actuator's bounds."""
-        bounds: Bounds = self.actuator.bounds(1)
+        bounds: Bounds = self.actuator.bounds(2 if self.turning else 1)
         return bounds
 
     def battery_voltage(self) -> float | None:
@@ -119,10 +132,16 @@ class SimulatedPlant:
         one period (S physics steps)."""
         due = np.zeros((self.B, 1)) if self._stopped else np.asarray(command, dtype=np.float64)
         applied = np.asarray(self.actuator.apply(due), dtype=np.float64)
-        self.F[:] = applied[:, 0]
-        self._advance(self.pk, self.dk, self.P, self.X, self.F, k * self.S, self.S, self.h,
-                      self.floor, self.alive, self.status, self.event, self.dist, self.rec,
-                      self.q)
+        if self.turning:
+            self.F[:] = applied
+            self._kernels.advance_diffdrive(self.P, self.YP, self.X, self.F, k * self.S, self.S,
+                                            self.h, self.floor, self.alive, self.status,
+                                            self.event, self.dist, self.rec)
+        else:
+            self.F[:] = applied[:, 0]
+            self._advance(self.pk, self.dk, self.P, self.X, self.F, k * self.S, self.S,
+                          self.h, self.floor, self.alive, self.status, self.event, self.dist,
+                          self.rec, self.q)
         if k % 1000 == 999:
             self._kernels.flush_subnormal(self.X)
         return applied
@@ -146,9 +165,14 @@ class SimulatedPlant:
         """Compile (or load) the sampler's and the integrator's kernels on scratch copies,
         so that the first tick of a real-time run is not late by it."""
         X = self.X.copy()
-        self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
-                      math.inf, np.ones(self.B, dtype=np.bool_), np.zeros(self.B, np.int8),
-                      np.zeros(self.B, np.int64), self.dist, np.empty((self.B, 1, 4)), self.q)
+        flags = (math.inf, np.ones(self.B, dtype=np.bool_), np.zeros(self.B, np.int8),
+                 np.zeros(self.B, np.int64), self.dist, np.empty((self.B, 1, self.n)))
+        if self.turning:
+            self._kernels.advance_diffdrive(self.P, self.YP, X, np.zeros((self.B, 2)), 0,
+                                            self.S, self.h, *flags)
+        else:
+            self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
+                          *flags, self.q)
         if self.sensors is not None:  # a sampler of its own: the run's state is not touched
             scratch = SensorSampler(self.plants[0], self.sensors, self.disturbances,
                                     np.random.default_rng(0), self.actuator)

@@ -105,14 +105,18 @@ class SimResult:
 
     # -- files --------------------------------------------------------------------------------
     def to_csv(self, path: str | Path) -> Path:
-        """The physics grid as CSV: t, x, x_dot, theta, theta_dot, u (a batch adds `robot`)."""
+        """The physics grid as CSV: t, x, x_dot, theta, theta_dot, u (a batch adds `robot`;
+        a plant with other states or several inputs has its own names, ``meta["states"]`` and
+        ``meta["inputs"]``)."""
         path = Path(path)
-        header = ["t", *STATE_COLUMNS, "u"]
+        states = self.meta.get("states", STATE_COLUMNS)
+        inputs = self.meta.get("inputs", ("u",)) if self.u.shape[-1] > 1 else ("u",)
+        header = ["t", *states, *inputs]
         if self.is_batch:
             B, Np = self.x.shape[0], self.t.size
             table = np.column_stack([
                 np.repeat(np.arange(B), Np), np.tile(self.t, B),
-                self.x.reshape(B * Np, 4), self.u.reshape(B * Np, -1)])
+                self.x.reshape(B * Np, -1), self.u.reshape(B * Np, -1)])
             header = ["robot", *header]
         else:
             table = np.column_stack([self.t, self.x, self.u])

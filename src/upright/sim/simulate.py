@@ -40,10 +40,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive
-from upright._codes import FELL, NONFINITE, OK
+from upright._codes import DIFFDRIVE, FELL, NONFINITE, OK
 from upright.actuate.saturation import Ideal
 from upright.errors import ParameterError
-from upright.interfaces import Actuator, Controller, Guarded, Plant
+from upright.interfaces import SEED_STATE_NAMES, Actuator, Controller, Guarded, Plant
 from upright.plants.disturbances import (
     ConstantForce,
     ConstantTorque,
@@ -170,7 +170,7 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
     >>> run.fell, run.status, bool(abs(run.x[-1, 2]) < 1e-3)
     (False, 'completed', True)
     """
-    x0 = _x0(x0, batch=False)
+    x0 = _x0(x0, batch=False, names=_state_names(robot))
     batch = simulate_batch(robot, controller, x0=x0[np.newaxis], duration=duration, rate=rate,
                            substeps=substeps, disturbances=disturbances, actuator=actuator,
                            sensors=sensors, estimator=estimator, seed=seed,
@@ -199,9 +199,13 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     in :func:`simulate`: the records' size is computed first and a run beyond it refused;
     ``engine`` and ``reference`` (the same r_k for every robot) too.
     """
-    X0 = _x0(x0, batch=True)
+    names = _state_names(robots[0] if isinstance(robots, list | tuple) and robots else robots)
+    X0 = _x0(x0, batch=True, names=names)
     B = X0.shape[0]
     plants = _plants(robots, B)
+    n = len(names)
+    m = len(getattr(plants[0], "input_names", ("F",)))
+    turning = int(plants[0].kernel_kind) == DIFFDRIVE
     duration = positive("duration", duration, "s")
     rate = positive("rate", rate, "Hz")
     if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
@@ -219,11 +223,12 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                    memory_limit, record, B, N, int(substeps))
     if not isinstance(controller, Controller):
         raise ParameterError("controller", controller, "a Controller (reset() and step())")
-    check_gain(controller)
+    check_gain(controller, names, m)
+    r_names = tuple(getattr(plants[0], "reference_names", names))
     r_ticks = None
     if reference is not None:
         check_takes_reference(controller)
-        r_ticks = reference_ticks(reference, N, 1.0 / rate)
+        r_ticks = reference_ticks(reference, N, 1.0 / rate, r_names)
     disturbances = tuple(disturbances)
     for d in disturbances:
         _check_disturbance(d, duration, B)
@@ -231,7 +236,6 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     S = int(substeps)
     dt = 1.0 / rate
     h = dt / S
-    m = 1
     # numba's kernels, imported when the first run starts (compiled once, cached on disk)
     from upright.sim._compiled import compiled_why_not, run_feedback, run_fused_stack
 
@@ -242,13 +246,13 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         estimator = resolve_estimator(sensors, estimator, rate)
     # -- records ------------------------------------------------------------------------------
     Np = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
-    x_rec = np.empty((B, Np, 4))
+    x_rec = np.empty((B, Np, n))
     u_rec = np.zeros((B, Np, m))
     x_rec[:, 0] = X0
-    kernel_rec = x_rec if record == "substeps" else np.empty((B, 1, 4))
+    kernel_rec = x_rec if record == "substeps" else np.empty((B, 1, n))
     kernel_u = u_rec if record == "substeps" else np.empty((B, 1, m))
     ticks_kept = N if record != "none" else 0
-    xhat_rec = np.empty((B, ticks_kept, 4))
+    xhat_rec = np.empty((B, ticks_kept, n))
     ucmd_rec = np.empty((B, ticks_kept, m))
     uheld_rec = np.empty((B, ticks_kept, m))
     plant = SimulatedPlant(plants, X0, dt=dt, substeps=S, floor=floor, actuator=actuator,
@@ -256,9 +260,10 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
     law = actuator.drive_law()
     bounds = plant.bounds()
-    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks)  # resets both blocks
+    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks, n=n, m=m)  # resets both
     sensed = None if sensors is None else SensedRecord(sensors.channels, N)
-    why_not = compiled_why_not(controller, actuator, sensors, estimator, B, dt)
+    why_not = ("the turning robot (DiffDriveRobot) runs on the Python engine" if turning
+               else compiled_why_not(controller, actuator, sensors, estimator, B, dt))
     if engine == "compiled" and why_not is not None:
         raise ParameterError("engine", engine, f"a run the compiled engine covers ({why_not}); "
                              "engine='python' or 'auto' runs any block")
@@ -325,6 +330,9 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                     "tilt_limit": None if tilt_limit is None else floor,
                     "disturbances": [describe(d) for d in disturbances],
                     "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
+                    **({"states": list(names),
+                        "inputs": list(getattr(plants[0], "input_names", ()))}
+                       if turning else {}),
                     "input": law.input,
                     "ticks_run": k_done,
                     "engine": "compiled" if use_compiled else "python",
@@ -474,14 +482,20 @@ def _single(batch: SimResult) -> SimResult:
                      diagnostics=one.diagnostics, r=one.r[:ticks])
 
 
-def _x0(x0: ArrayLike, *, batch: bool) -> FloatArray:
+def _state_names(robot: Any) -> tuple[str, ...]:
+    return tuple(getattr(robot, "state_names", SEED_STATE_NAMES))
+
+
+def _x0(x0: ArrayLike, *, batch: bool, names: tuple[str, ...] = SEED_STATE_NAMES
+        ) -> FloatArray:
+    n, listed = len(names), ", ".join(names)
     try:
         array = np.array(x0, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ParameterError("x0", x0, "4 numbers [x, x_dot, theta, theta_dot]") from None
-    shape_ok = array.ndim == 2 and array.shape[1] == 4 if batch else array.shape == (4,)
+        raise ParameterError("x0", x0, f"{n} numbers [{listed}]") from None
+    shape_ok = array.ndim == 2 and array.shape[1] == n if batch else array.shape == (n,)
     if not shape_ok:
-        want = "shape (B, 4)" if batch else "shape (4,): [x, x_dot, theta, theta_dot]"
+        want = f"shape (B, {n})" if batch else f"shape ({n},): [{listed}]"
         raise ParameterError("x0", x0, f"{want}, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ParameterError("x0", x0, "finite numbers")

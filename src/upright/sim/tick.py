@@ -33,6 +33,7 @@ from upright._checks import FloatArray
 from upright.control.controllers import StateFeedback
 from upright.errors import ParameterError
 from upright.interfaces import (
+    SEED_STATE_NAMES,
     Backend,
     BelievesInput,
     Bounds,
@@ -73,23 +74,26 @@ class Tick:
     Parameters
     ----------
     controller : Controller
-        Gets x̂ with shape (B, 4) and returns u with shape (B, 1).
+        Gets x̂ with shape (B, n) and returns u with shape (B, m).
     estimator : Estimator or None
         None: x̂_k = y_k (the true state).
     bounds : Bounds
         The actuator's.
     dt : float
         The control period (s).
-    x0 : array, shape (B, 4)
+    x0 : array, shape (B, n)
         The estimate at t_0.
     delay_ticks : int
         Hold u_{k−d}.
+    n, m : int
+        The plant's numbers of states and inputs (4 and 1; 6 and 2 for the turning robot).
     """
 
     def __init__(self, controller: Controller, estimator: Any, bounds: Bounds, dt: float,
-                 x0: FloatArray, delay_ticks: int = 0) -> None:
+                 x0: FloatArray, delay_ticks: int = 0, *, n: int = 4, m: int = 1) -> None:
         self.controller, self.estimator, self.bounds, self.dt = controller, estimator, bounds, dt
-        self.x0 = np.asarray(x0, dtype=np.float64).reshape(-1, 4)
+        self.n, self.m = n, m
+        self.x0 = np.asarray(x0, dtype=np.float64).reshape(-1, n)
         self.delay = delay_ticks
         self.B = self.x0.shape[0]
         self.lower, self.upper = float(bounds.lower[0]), float(bounds.upper[0])
@@ -103,21 +107,22 @@ class Tick:
         self.controller.reset()
         if self.estimator is not None:
             self.estimator.reset(self.x0[0].copy())
-        self.queue: deque[FloatArray] = deque(np.zeros((self.B, 1)) for _ in range(self.delay))
+        self.queue: deque[FloatArray] = deque(np.zeros((self.B, self.m))
+                                              for _ in range(self.delay))
         self.believed = 0.0
 
     def estimate(self, k: int, y: FloatArray) -> tuple[FloatArray, str | None]:
-        """x̂_k (shape (B, 4)), and why it cannot be used (non-finite), if so."""
+        """x̂_k (shape (B, n)), and why it cannot be used (non-finite), if so."""
         if self.estimator is None:
-            x_hat = np.array(y, dtype=np.float64).reshape(self.B, 4)
+            x_hat = np.array(y, dtype=np.float64).reshape(self.B, self.n)
         elif k == 0:
             x_hat = self.x0.copy()
         else:
             one: FloatArray = np.asarray(self.estimator.step(y, self.believed, self.dt),
                                          dtype=np.float64)
-            if one.shape != (4,):
+            if one.shape != (self.n,):
                 raise ParameterError("estimator.step()", one.shape,
-                                     "an estimate of shape (4,): [x, x_dot, theta, theta_dot]")
+                                     f"an estimate of shape ({self.n},): one value a state")
             x_hat = one[np.newaxis]
         if not math.isfinite(x_hat.sum()):  # one reduction: nan or inf anywhere
             if self.estimator is None:  # the plant's own state: the physics says why
@@ -129,7 +134,7 @@ class Tick:
 
     def control(self, x_hat: FloatArray, voltage: float | None,
                 r: FloatArray | None = None) -> tuple[FloatArray, Any]:
-        """u_k (shape (B, 1)) given the reference r_k (None: the controller's own), and the
+        """u_k (shape (B, m)) given the reference r_k (None: the controller's own), and the
         robots whose command was not finite (None: none were; theirs is set to zero)."""
         if self._reads is not None and voltage is not None:
             self._reads(voltage)
@@ -137,12 +142,12 @@ class Tick:
         command = step(x_hat, self.dt, self.bounds) if r is None else step(x_hat, self.dt,
                                                                             self.bounds, r)
         u = np.asarray(command, dtype=np.float64)
-        if u.shape != (self.B, 1):
-            if u.size == self.B:  # (B,) or a scalar for one robot
-                u = u.reshape(self.B, 1)
+        if u.shape != (self.B, self.m):
+            if u.size == self.B * self.m:  # (B,), (m,) or a scalar for one robot
+                u = u.reshape(self.B, self.m)
             else:
                 raise ParameterError("controller.step()", f"an array of shape {u.shape}",
-                                     f"a command of shape ({self.B}, 1)")
+                                     f"a command of shape ({self.B}, {self.m})")
         if math.isfinite(u.sum()):
             return u, None
         bad = np.asarray(~np.isfinite(u).all(axis=1))
@@ -163,21 +168,24 @@ class Tick:
 
 
 Reference = Any
-"""A run's reference state: 4 numbers (constant), an (N, 4) array (one row per tick) or a
-function of t (s) returning 4 numbers, evaluated at each t_k."""
+"""A run's reference r_k, one number for each of the plant's ``reference_names`` (the state
+[x, x_dot, theta, theta_dot] to regulate to; the turning robot's [speed, yaw_rate] commands):
+those numbers (constant), an (N, n) array (one row per tick) or a function of t (s) returning
+them, evaluated at each t_k."""
 
-_WANT = ("4 numbers [x, x_dot, theta, theta_dot], an array with a row of 4 per tick or a "
-         "function of t (s) returning 4 numbers")
 
 
-def check_gain(controller: Controller) -> None:
-    """A state feedback (under any wrappers) whose gain does not fit the robot — one input,
-    the four states [x, ẋ, θ, θ̇] — is refused before the run, naming ``K``."""
+def check_gain(controller: Controller, names: tuple[str, ...] = SEED_STATE_NAMES,
+               inputs: int = 1) -> None:
+    """A state feedback (under any wrappers) whose gain does not fit the robot — its inputs
+    and its states ``names`` — is refused before the run, naming ``K``."""
     law = innermost(controller)
-    if isinstance(law, StateFeedback) and law.K.shape != (1, 4):
-        raise ParameterError("K", f"a gain of shape {law.K.shape}", "shape (1, 4): one input "
-                             "(the force or torque) and the robot's 4 states [x, x_dot, "
-                             "theta, theta_dot]")
+    n = len(names)
+    if isinstance(law, StateFeedback) and law.K.shape != (inputs, n):
+        what = "one input (the force or torque)" if inputs == 1 else f"{inputs} inputs"
+        raise ParameterError("K", f"a gain of shape {law.K.shape}",
+                             f"shape ({inputs}, {n}): {what} and the robot's {n} states "
+                             f"[{', '.join(names)}]")
 
 
 def check_channels(estimator: Any, channels: tuple[str, ...]) -> None:
@@ -208,33 +216,44 @@ def check_takes_reference(controller: Controller) -> None:
         return
 
 
-def reference_at(reference: Callable[[float], Any], k: int, dt: float) -> FloatArray:
-    """r_k of a reference given as a function of t, called at t_k and checked: shape (4,),
-    finite (an array reference is checked whole by :func:`reference_ticks`)."""
+def reference_at(reference: Callable[[float], Any], k: int, dt: float,
+                 names: tuple[str, ...] = SEED_STATE_NAMES) -> FloatArray:
+    """r_k of a reference given as a function of t, called at t_k and checked: one finite
+    number for each of ``names`` (the plant's ``reference_names``; an array reference is
+    checked whole by :func:`reference_ticks`)."""
     field = f"reference({k * dt:.6g})"
     given = reference(k * dt)
     try:
         value = np.asarray(given, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ParameterError(field, given, "4 numbers [x, x_dot, theta, theta_dot]") from None
-    if value.shape != (4,) or not np.all(np.isfinite(value)):
-        raise ParameterError(field, given, "4 finite numbers [x, x_dot, theta, theta_dot]")
+        raise ParameterError(field, given, _numbers(names)) from None
+    if value.shape != (len(names),) or not np.all(np.isfinite(value)):
+        raise ParameterError(field, given, _numbers(names, "finite "))
     return value
 
 
-def reference_ticks(reference: Reference, N: int, dt: float) -> FloatArray:
-    """r_k for k = 0 … N−1, shape (N, 4), checked (a clear error naming ``reference``)."""
+def _numbers(names: tuple[str, ...], kind: str = "") -> str:
+    return f"{len(names)} {kind}numbers [{', '.join(names)}]"
+
+
+def reference_ticks(reference: Reference, N: int, dt: float,
+                    names: tuple[str, ...] = SEED_STATE_NAMES) -> FloatArray:
+    """r_k for k = 0 … N−1, shape (N, len(names)), checked (a clear error naming
+    ``reference``)."""
+    n = len(names)
     if callable(reference):
-        return np.array([reference_at(reference, k, dt) for k in range(N)]).reshape(N, 4)
+        return np.array([reference_at(reference, k, dt, names) for k in range(N)]).reshape(N, n)
+    want = (f"{_numbers(names)}, an array with a row of {n} per tick or a function of t (s) "
+            f"returning {n} numbers")
     try:
         array = np.array(reference, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ParameterError("reference", reference, _WANT) from None
-    if array.shape == (4,):
+        raise ParameterError("reference", reference, want) from None
+    if array.shape == (n,):
         array = np.tile(array, (N, 1))
-    elif array.ndim != 2 or array.shape[1] != 4 or array.shape[0] < N:
+    elif array.ndim != 2 or array.shape[1] != n or array.shape[0] < N:
         shown = reference if array.ndim < 2 else f"an array of shape {array.shape}"
-        raise ParameterError("reference", shown, f"{_WANT}; the run has {N} ticks")
+        raise ParameterError("reference", shown, f"{want}; the run has {N} ticks")
     if not np.all(np.isfinite(array)):
         raise ParameterError("reference", reference, "finite numbers")
     return array[:N]
@@ -245,7 +264,7 @@ def run_tick(k: int, tick: Tick, backend: Backend, *,
              stages: dict[str, FloatArray] | None = None,
              r: FloatArray | None = None, at: int | None = None) -> Decision:
     """One control period: sense, estimate, control, hold, actuate (this module's docstring),
-    with the reference state ``r`` (r_k, shape (4,)) given to the controller, if any.
+    with the reference ``r`` (r_k) given to the controller, if any.
 
     ``check_sensors`` may stop the tick after sensing (the runtime's sensor timeout: the motors
     are not driven then); ``stages`` receives each stage's duration (s) at index ``at``
@@ -253,11 +272,11 @@ def run_tick(k: int, tick: Tick, backend: Backend, *,
     s0 = time.perf_counter() if stages is not None else 0.0
     y = np.asarray(backend.sense(k), dtype=np.float64)
     s1 = time.perf_counter() if stages is not None else 0.0
-    empty = np.zeros((tick.B, 1))
+    empty = np.zeros((tick.B, tick.m))
     if check_sensors is not None:
         why = check_sensors(k, y)
         if why is not None:
-            return Decision(y, np.full((tick.B, 4), np.nan), empty, empty, empty, stop=why,
+            return Decision(y, np.full((tick.B, tick.n), np.nan), empty, empty, empty, stop=why,
                             stopped_in="sense")
     x_hat, why = tick.estimate(k, y)
     s2 = time.perf_counter() if stages is not None else 0.0
@@ -267,7 +286,7 @@ def run_tick(k: int, tick: Tick, backend: Backend, *,
     u, bad = tick.control(x_hat, voltage, r)
     s3 = time.perf_counter() if stages is not None else 0.0
     if bad is not None and tick.B == 1:
-        return Decision(y, x_hat, np.full((1, 1), np.nan), empty, empty, voltage, bad=bad,
+        return Decision(y, x_hat, np.full((1, tick.m), np.nan), empty, empty, voltage, bad=bad,
                         stop=f"the controller commanded a non-finite force at t = "
                              f"{k * tick.dt:.6g} s; it was not applied, and the run stopped "
                              "there", stopped_in="control")
