@@ -274,3 +274,35 @@ def test_a_push_on_the_turning_robot_not_turning_is_a_push_on_the_two_wheeler() 
                     tilt_limit=None, engine="python")
     np.testing.assert_array_equal(turning.x[:, :4], flat.x)
     assert np.all(turning.x[:, 4] == 1.0) and np.all(turning.x[:, 5] == 0.0)
+
+
+def test_the_pose_goes_round_the_circle_of_a_steady_turn(tmp_path: Any) -> None:
+    from upright import simulate
+
+    geared = DiffDriveRobot(**PARTS, gear_friction=1e-3)
+    b, r = geared.half_track, geared.wheel_radius
+    v, w = 0.6, math.pi / 2  # once round in 4 s
+    torques = np.array([[1e-3 / 2 * vi / r for vi in (v - b * w, v + b * w)]])
+
+    class Hold(Zero):
+        def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+            return torques
+
+    for record in ("substeps", "ticks", "none"):
+        run = simulate(geared, Hold(), x0=[0, v, 0, 0, 0, w], duration=4.0, rate=100.0,
+                       substeps=10, record=record)
+        R = v / w  # the centre at (0, R)
+        np.testing.assert_allclose(np.hypot(run.pose[:, 0], run.pose[:, 1] - R), R,
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(run.pose[-1], [0.0, 0.0], atol=1e-7)  # back at the start
+        assert run.pose.shape == (run.t.size, 2)
+    quarter = simulate(geared, Hold(), x0=[0, v, 0, 0, 0, w], duration=1.0, rate=100.0,
+                       substeps=10)
+    np.testing.assert_allclose(quarter.pose[-1], [R, R], atol=1e-9)
+    from upright.sim.results import SimResult
+
+    back = SimResult.load(quarter.save(tmp_path / "turn.npz"))
+    np.testing.assert_array_equal(back.pose, quarter.pose)
+    fallen = simulate(geared, Zero(), x0=[0, v, 0.3, 0, 0, w], duration=3.0)  # no balance
+    at = int(np.argmax(fallen.t >= fallen.fell_at))
+    assert fallen.fell and np.all(fallen.pose[-1] == fallen.pose[at])  # frozen at the fall

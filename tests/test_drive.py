@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from upright import DiffDriveRobot, ParameterError
+from upright import DiffDriveRobot, ParameterError, lqr
 from upright.control.drive import (
     CommandShaper,
     DriveController,
@@ -199,3 +199,20 @@ def test_simulate_runs_the_same_loop_as_this_file() -> None:
     np.testing.assert_allclose(run.x[:-1], here["x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.u_cmd, here["u"], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(run.r, [command(t) for t in run.tk])
+
+
+def test_the_coupled_lqr_is_python_controls() -> None:
+    import control
+
+    c = DriveController(ROBOT)
+    # about a turn while tilted, where yaw and pitch are coupled, as well as upright
+    for model in (ROBOT.linearize(), ROBOT.linearize([0, 0.5, 0.05, 0, 0, 2.0], [0.01, 0.02])):
+        Q, R = np.diag([1.0, 1.0, 10.0, 1.0, 1.0, 1.0]), np.diag([100.0, 100.0])
+        K, S, _ = control.lqr(model.A, model.B, Q, R)
+        ours = lqr(model, Q, R)
+        np.testing.assert_allclose(ours.K, K, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(ours.P, S, rtol=1e-8, atol=1e-10)
+        assert np.all(np.linalg.eigvals(model.A - model.B @ ours.K).real < 0)
+    np.testing.assert_allclose(c.K, control.lqr(ROBOT.linearize().A, ROBOT.linearize().B,
+                                                np.diag([1.0, 1, 10, 1, 1, 1]),
+                                                np.diag([100.0, 100]))[0], rtol=1e-8)

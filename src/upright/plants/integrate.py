@@ -206,68 +206,80 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
 
 
 @numba.njit(cache=True, inline="always")
-def _turning_stage(p: Any, yp: Any, s: Any, k: Any, step: float, tl: float, tr: float,
+def _turning_stage(p: Any, yp: Any, z: Any, k: Any, step: float, tl: float, tr: float,
                    qx: float, tau: float, qh: float, out: Any, stage: Any) -> None:
-    """One RK4 stage: the rates at s + step·k into ``out`` (``stage`` is scratch)."""
-    for j in range(6):
-        stage[j] = s[j] + step * k[j]
+    """One RK4 stage of z = [x, v, θ, θ̇, ψ, ψ̇, X, Y]: the rates at z + step·k into ``out``
+    (``stage`` is scratch)."""
+    for j in range(8):
+        stage[j] = z[j] + step * k[j]
     a, b, c = _diffdrive_accel(p, yp, stage[1], stage[2], stage[3], stage[5], tl, tr, qx,
                                tau - qh * math.cos(stage[2]), 0.0)
     out[0], out[1], out[2], out[3], out[4], out[5] = stage[1], a, stage[3], b, stage[5], c
+    out[6] = stage[1] * math.cos(stage[4])
+    out[7] = stage[1] * math.sin(stage[4])
 
 
 @numba.njit(cache=True)
-def _turning_substeps(p: Any, yp: Any, s: Any, tl: float, tr: float, g0: int, g1: int,
-                      h: float, floor: float, i: int, dist: Any, rec: Any) -> tuple[int, int]:
-    """:func:`_substeps` for the turning robot: its state s (6,) [x, v, θ, θ̇, ψ, ψ̇] advanced
-    in place by RK4 under the held torques (τ_L, τ_R); pushes, forces and torques act on x and
-    θ as on the two-wheeler (Q_ψ = 0: they push along the heading, at the axle's midpoint)."""
+def _turning_substeps(p: Any, yp: Any, s: Any, pose: Any, tl: float, tr: float, g0: int,
+                      g1: int, h: float, floor: float, i: int, dist: Any, rec: Any,
+                      prec: Any) -> tuple[int, int]:
+    """:func:`_substeps` for the turning robot: its state s (6,) [x, v, θ, θ̇, ψ, ψ̇] and its
+    pose (2,) [X, Y] on the floor advanced in place by RK4 under the held torques (τ_L, τ_R),
+    the pose with the same stages (Ẋ = v cos ψ, Ẏ = v sin ψ). Pushes, forces and torques act
+    on x and θ as on the two-wheeler (Q_ψ = 0: along the heading, at the axle's midpoint)."""
     j_at, j_mag, j_arm = dist[5], dist[6], dist[7]
     record = rec.shape[1] > 1
-    k1, k2, k3, k4 = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
-    stage = np.empty(6)
+    z, zero = np.empty(8), np.zeros(8)
+    k1, k2, k3, k4, stage = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    for j in range(6):
+        z[j] = s[j]
+    z[6], z[7] = pose[0], pose[1]
     for g in range(g0, g1):
         for n in range(j_at.shape[0]):
             if j_at[n] == g:
                 J = j_mag[n, i]
-                a0, b0, _ = _diffdrive_accel(p, yp, s[1], s[2], s[3], s[5], tl, tr, 0.0, 0.0,
+                a0, b0, _ = _diffdrive_accel(p, yp, z[1], z[2], z[3], z[5], tl, tr, 0.0, 0.0,
                                              0.0)
-                aj, bj, _ = _diffdrive_accel(p, yp, s[1], s[2], s[3], s[5], tl, tr, J,
-                                             -J * j_arm[n, i] * math.cos(s[2]), 0.0)
-                s[1] += aj - a0
-                s[3] += bj - b0
+                aj, bj, _ = _diffdrive_accel(p, yp, z[1], z[2], z[3], z[5], tl, tr, J,
+                                             -J * j_arm[n, i] * math.cos(z[2]), 0.0)
+                z[1] += aj - a0
+                z[3] += bj - b0
                 if record:
-                    rec[i, g, 1] = s[1]
-                    rec[i, g, 3] = s[3]
+                    rec[i, g, 1] = z[1]
+                    rec[i, g, 3] = z[3]
         qx, tau, qh = generalised_forces(dist, i, g * h)
-        _turning_stage(p, yp, s, s, 0.0, tl, tr, qx, tau, qh, k1, stage)
-        _turning_stage(p, yp, s, k1, 0.5 * h, tl, tr, qx, tau, qh, k2, stage)
-        _turning_stage(p, yp, s, k2, 0.5 * h, tl, tr, qx, tau, qh, k3, stage)
-        _turning_stage(p, yp, s, k3, h, tl, tr, qx, tau, qh, k4, stage)
+        _turning_stage(p, yp, z, zero, 0.0, tl, tr, qx, tau, qh, k1, stage)
+        _turning_stage(p, yp, z, k1, 0.5 * h, tl, tr, qx, tau, qh, k2, stage)
+        _turning_stage(p, yp, z, k2, 0.5 * h, tl, tr, qx, tau, qh, k3, stage)
+        _turning_stage(p, yp, z, k3, h, tl, tr, qx, tau, qh, k4, stage)
         finite = True
-        for j in range(6):
-            s[j] = s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            finite = finite and math.isfinite(s[j])
+        for j in range(8):
+            z[j] = z[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            finite = finite and math.isfinite(z[j])
         if not finite:
             return NONFINITE, g
+        for j in range(6):
+            s[j] = z[j]
+        pose[0], pose[1] = z[6], z[7]
         if record:
             for j in range(6):
-                rec[i, g + 1, j] = s[j]
-        if abs(s[2]) >= floor:
+                rec[i, g + 1, j] = z[j]
+            prec[i, g + 1, 0], prec[i, g + 1, 1] = z[6], z[7]
+        if abs(z[2]) >= floor:
             return FELL, g
     return OK, g1
 
 
 @numba.njit(cache=True, nogil=True)
-def advance_diffdrive(P: Any, YP: Any, X: Any, F: Any, g0: int, S: int, h: float,
+def advance_diffdrive(P: Any, YP: Any, X: Any, pose: Any, F: Any, g0: int, S: int, h: float,
                       floor: float, alive: Any, status: Any, event: Any, dist: Any,
-                      rec: Any) -> None:
+                      rec: Any, prec: Any) -> None:
     """One tick for every live turning robot: physics steps g0 … g0+S−1 under the held
-    torques F (B, 2)."""
+    torques F (B, 2); ``pose`` (B, 2) and its record ``prec`` (B, Np, 2) beside the state's."""
     for i in range(X.shape[0]):
         if alive[i]:
-            code, g = _turning_substeps(P[i], YP[i], X[i], F[i, 0], F[i, 1], g0, g0 + S, h,
-                                        floor, i, dist, rec)
+            code, g = _turning_substeps(P[i], YP[i], X[i], pose[i], F[i, 0], F[i, 1], g0,
+                                        g0 + S, h, floor, i, dist, rec, prec)
             if code != OK:
                 alive[i] = False
                 status[i] = code

@@ -46,7 +46,7 @@ class SimulatedPlant:
     def __init__(self, plants: Sequence[Plant], X0: FloatArray, *, dt: float, substeps: int,
                  floor: float, actuator: Actuator, disturbances: Sequence[Disturbance],
                  sensors: SensorSuite | None, seed: int | None,
-                 rec: FloatArray | None = None) -> None:
+                 rec: FloatArray | None = None, pose_rec: FloatArray | None = None) -> None:
         self.plants = list(plants)
         self.names: tuple[str, ...] = tuple(getattr(self.plants[0], "state_names",
                                                     SEED_STATE_NAMES))
@@ -70,6 +70,7 @@ class SimulatedPlant:
                                                   for p in self.plants]))
                    if self.turning else np.zeros((self.B, 0)))
         self.rec = np.empty((self.B, 1, self.n)) if rec is None else rec
+        self.pose_rec = np.empty((self.B, 1, 2)) if pose_rec is None else pose_rec
         self._battery = actuator.battery_voltage if isinstance(actuator, HasBattery) else None
         from upright.plants import integrate  # numba: imported when first used
 
@@ -83,6 +84,7 @@ class SimulatedPlant:
         errors (in that order)."""
         self.rng = np.random.default_rng(self.seed)
         self.X = self.X0.copy()
+        self.pose = np.zeros((self.B, 2))  # the turning robot's (X, Y) on the floor
         self.F = np.zeros((self.B, 2)) if self.turning else np.zeros(self.B)
         self.alive = np.ones(self.B, dtype=np.bool_)
         self.status = np.zeros(self.B, dtype=np.int8)
@@ -134,9 +136,10 @@ class SimulatedPlant:
         applied = np.asarray(self.actuator.apply(due), dtype=np.float64)
         if self.turning:
             self.F[:] = applied
-            self._kernels.advance_diffdrive(self.P, self.YP, self.X, self.F, k * self.S, self.S,
-                                            self.h, self.floor, self.alive, self.status,
-                                            self.event, self.dist, self.rec)
+            self._kernels.advance_diffdrive(self.P, self.YP, self.X, self.pose, self.F,
+                                            k * self.S, self.S, self.h, self.floor, self.alive,
+                                            self.status, self.event, self.dist, self.rec,
+                                            self.pose_rec)
         else:
             self.F[:] = applied[:, 0]
             self._advance(self.pk, self.dk, self.P, self.X, self.F, k * self.S, self.S,
@@ -168,8 +171,9 @@ class SimulatedPlant:
         flags = (math.inf, np.ones(self.B, dtype=np.bool_), np.zeros(self.B, np.int8),
                  np.zeros(self.B, np.int64), self.dist, np.empty((self.B, 1, self.n)))
         if self.turning:
-            self._kernels.advance_diffdrive(self.P, self.YP, X, np.zeros((self.B, 2)), 0,
-                                            self.S, self.h, *flags)
+            self._kernels.advance_diffdrive(self.P, self.YP, X, np.zeros((self.B, 2)),
+                                            np.zeros((self.B, 2)), 0, self.S, self.h, *flags,
+                                            np.empty((self.B, 1, 2)))
         else:
             self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
                           *flags, self.q)

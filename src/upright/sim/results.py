@@ -57,6 +57,10 @@ class SimResult:
     r : ndarray (N, 4)
         The reference state given to the controller at each t_k; empty (0, 4) when the run
         had none (the controller's own reference, the upright origin for state feedback).
+        The turning robot's is its commands, (N, 2) [speed, yaw_rate].
+    pose : ndarray (..., Np, 2)
+        The turning robot's position (X, Y) on the floor (m) at the instants of ``x``,
+        integrated with its state; empty for the other plants.
     """
 
     t: FloatArray
@@ -74,6 +78,7 @@ class SimResult:
     y: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     diagnostics: dict[str, Any] = field(default_factory=dict)
     r: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    pose: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def is_batch(self) -> bool:
@@ -101,7 +106,8 @@ class SimResult:
                          u_cmd=self.u_cmd[i], u_held=self.u_held[i], fell=bool(self.fell[i]),
                          fell_at=None if math.isnan(fell_at) else fell_at,
                          status=self.status[i], reason=self.reason[i], meta=dict(self.meta),
-                         y=y, diagnostics=self.diagnostics, r=self.r)
+                         y=y, diagnostics=self.diagnostics, r=self.r,
+                         pose=self.pose[i] if self.pose.ndim == 3 else self.pose)
 
     # -- files --------------------------------------------------------------------------------
     def to_csv(self, path: str | Path) -> Path:
@@ -135,6 +141,7 @@ class SimResult:
         arrays["fell"] = np.asarray(self.fell, dtype=bool)
         arrays["y"] = np.asarray(self.y)
         arrays["r"] = np.asarray(self.r)
+        arrays["pose"] = np.asarray(self.pose)
         for name, value in self.diagnostics.items():
             arrays[f"diag_{name}"] = np.asarray(value)
         arrays["fell_at"] = np.asarray(np.nan if self.fell_at is None else self.fell_at,
@@ -155,6 +162,7 @@ class SimResult:
                 arrays = {name: data[name] for name in _ARRAYS}
                 y = data["y"] if "y" in data.files else np.zeros((0, 0))
                 r = data["r"] if "r" in data.files else np.zeros((0, 4))
+                pose = data["pose"] if "pose" in data.files else np.zeros((0, 2))
                 diagnostics = {name[5:]: data[name] for name in data.files
                                if name.startswith("diag_")}
         except FileNotFoundError:
@@ -174,7 +182,7 @@ class SimResult:
                    x_hat=arrays["x_hat"], u_cmd=arrays["u_cmd"], u_held=arrays["u_held"],
                    fell=arrays["fell"] if batch else bool(arrays["fell"]), fell_at=fell_at,
                    status=status, reason=reason, meta=header["meta"], y=y,
-                   diagnostics=diagnostics, r=r)
+                   diagnostics=diagnostics, r=r, pose=pose)
 
 
 def _write(path: Path, writer: Any) -> None:

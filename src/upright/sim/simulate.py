@@ -250,13 +250,16 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     u_rec = np.zeros((B, Np, m))
     x_rec[:, 0] = X0
     kernel_rec = x_rec if record == "substeps" else np.empty((B, 1, n))
+    pose_rec = np.zeros((B, Np, 2) if turning else (B, 0, 2))
+    kernel_pose = pose_rec if record == "substeps" else np.empty((B, 1, 2))
     kernel_u = u_rec if record == "substeps" else np.empty((B, 1, m))
     ticks_kept = N if record != "none" else 0
     xhat_rec = np.empty((B, ticks_kept, n))
     ucmd_rec = np.empty((B, ticks_kept, m))
     uheld_rec = np.empty((B, ticks_kept, m))
     plant = SimulatedPlant(plants, X0, dt=dt, substeps=S, floor=floor, actuator=actuator,
-                           disturbances=disturbances, sensors=sensors, seed=seed, rec=kernel_rec)
+                           disturbances=disturbances, sensors=sensors, seed=seed, rec=kernel_rec,
+                           pose_rec=kernel_pose)
     X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
     law = actuator.drive_law()
     bounds = plant.bounds()
@@ -315,6 +318,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
             elif record == "ticks":
                 x_rec[:, k + 1] = X
                 u_rec[:, k] = decided.applied
+                if turning:
+                    pose_rec[:, k + 1] = plant.pose
             k_done = k + 1
             if stop_when_all_stopped and not (alive[0] if B == 1 else alive.any()):
                 break
@@ -340,6 +345,9 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                                       else why_not)})
     if r_ticks is not None:
         result = replace(result, r=r_ticks)
+    if turning:
+        result = replace(result, pose=_frozen_pose(pose_rec, plant.pose, record,
+                                                   result.meta["last_index"]))
     if isinstance(controller, Guarded):  # a safety layer's trips and re-arms
         result.meta["safety_events"] = [
             {"time": e.time, "kind": e.kind, "reason": e.reason} for e in controller.events]
@@ -464,6 +472,19 @@ def _tick_record_after_fused(x_rec: FloatArray, u_rec: FloatArray, states: Float
 
 
 # -- helpers ----------------------------------------------------------------------------------
+def _frozen_pose(pose_rec: FloatArray, pose: FloatArray, record: Record,
+                 last_index: list[int]) -> FloatArray:
+    """The pose record as the state's: the end only for ``record="none"``, and a stopped
+    robot's frozen after its last valid instant."""
+    if record == "none":
+        pose_rec[:, 0] = pose
+        return pose_rec
+    for i, last in enumerate(last_index):
+        if last >= 0:
+            pose_rec[i, last + 1:] = pose_rec[i, last]
+    return pose_rec
+
+
 def _single(batch: SimResult) -> SimResult:
     """The B = 1 batch as a single run, cut where it stopped."""
     one = batch.robot(0)
@@ -479,7 +500,7 @@ def _single(batch: SimResult) -> SimResult:
                      x_hat=one.x_hat[:ticks], u_cmd=one.u_cmd[:ticks],
                      u_held=one.u_held[:ticks], fell=one.fell, fell_at=one.fell_at,
                      status=one.status, reason=one.reason, meta=meta, y=one.y[:ticks],
-                     diagnostics=one.diagnostics, r=one.r[:ticks])
+                     diagnostics=one.diagnostics, r=one.r[:ticks], pose=one.pose[:end])
 
 
 def _state_names(robot: Any) -> tuple[str, ...]:
