@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
-from upright.interfaces import Guarded, design_dt
+from upright.interfaces import SEED_STATE_NAMES, Guarded, design_dt
 from upright.runtime.clock import Clock, RealClock
 from upright.runtime.hal import Backend
 from upright.runtime.telemetry import TelemetryLog
@@ -191,11 +191,12 @@ class Runtime:
     reference : array_like or callable, optional
         The reference state r_k given to the controller each tick, as in
         :func:`upright.simulate`: 4 numbers, a row of 4 per tick, or a function of t (s) —
-        called at each tick, so it can follow a person's commands.
+        called at each tick, so it can follow a person's commands (the turning robot's are
+        its [speed, yaw_rate] commands: :mod:`upright.runtime.commands`).
     """
 
     def __init__(self, backend: Backend, estimator: Any, controller: Any, *, rate: float,
-                 x0: ArrayLike = (0.0, 0.0, 0.0, 0.0), clock: Clock | None = None,
+                 x0: ArrayLike | None = None, clock: Clock | None = None,
                  watchdog: Watchdog | None = None, log: str | Path | None = None,
                  block_rows: int = 50, meta: dict[str, Any] | None = None,
                  reference: Reference = None, window: float = 60.0,
@@ -210,14 +211,20 @@ class Runtime:
         if designed is not None and abs(designed - self.dt) > 1e-12 * self.dt:
             raise ParameterError("rate", rate, f"the rate the controller was designed for, "
                                  f"{1.0 / designed:g} Hz")
-        self.x0 = np.asarray(x0, dtype=np.float64).reshape(4)
+        self.names: tuple[str, ...] = tuple(getattr(backend, "names", SEED_STATE_NAMES))
+        self.m = 2 if getattr(backend, "turning", False) else 1
+        robot = getattr(backend, "plants", [None])[0]
+        self.reference_names = tuple(getattr(robot, "reference_names", self.names))
+        n = len(self.names)
+        self.x0 = (np.zeros(n) if x0 is None
+                   else np.asarray(x0, dtype=np.float64).reshape(n))
         self.clock = clock if clock is not None else RealClock()
         self.watchdog = watchdog or Watchdog()
         self.log_path = None if log is None else Path(log)
         self.block_rows = block_rows
         self.meta = dict(meta or {})
         if controller is not None:
-            check_gain(controller)
+            check_gain(controller, self.names, self.m)
         check_channels(estimator, tuple(backend.channels))
         self.reference = reference
         self.window = positive("window", window, "s")
@@ -233,10 +240,11 @@ class Runtime:
         signal, an error or the log stops it; the result and the log's end say which."""
         N = round(nonnegative("duration", duration, "s") * self.rate)
         ref = self.reference
-        self._r = None if ref is None or callable(ref) else reference_ticks(ref, N, self.dt)
+        self._r = (None if ref is None or callable(ref)
+                   else reference_ticks(ref, N, self.dt, self.reference_names))
         backend = self.backend
         record = _Record(N, round(self.window * self.rate), tuple(backend.channels),
-                         truth=isinstance(backend, SimulatedPlant))
+                         truth=isinstance(backend, SimulatedPlant), n=len(self.names), m=self.m)
         log = (TelemetryLog(self.log_path, record.columns,
                             {"rate": self.rate, "channels": list(record.channels), **self.meta},
                             block_rows=self.block_rows) if self.log_path is not None else None)
@@ -244,7 +252,8 @@ class Runtime:
         self._warm_up(bounds, len(record.channels))
         backend.start()
         # the tick resets the controller and the estimator: after the warm-up's steps
-        tick = Tick(self.controller, self.estimator, bounds, self.dt, self.x0[np.newaxis])
+        tick = Tick(self.controller, self.estimator, bounds, self.dt, self.x0[np.newaxis],
+                    n=len(self.names), m=self.m)
         loop = _Loop(tick, record, log, self.controller)
         loop.watchdog = self.watchdog
         guard = _Guard(self, backend) if isinstance(self.clock, RealClock) else None
@@ -329,7 +338,7 @@ class Runtime:
             assert isinstance(backend, SimulatedPlant)
             rec.x_true[i] = backend.state
         r = (self._r[k] if self._r is not None else None if self.reference is None
-             else reference_at(self.reference, k, dt))
+             else reference_at(self.reference, k, dt, self.reference_names))
         decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
                            stages=rec.stages, r=r, at=i)
         rec.y[i] = decided.y
@@ -377,24 +386,26 @@ class _Record:
 
     FOLD = 64  # ticks folded into the timing statistics at a time (a few µs, never a pause)
 
-    def __init__(self, N: int, window: int, channels: tuple[str, ...], *, truth: bool) -> None:
+    def __init__(self, N: int, window: int, channels: tuple[str, ...], *, truth: bool,
+                 n: int = 4, m: int = 1) -> None:
         self.W = max(1, min(N, max(window, self.FOLD)))
         W = self.W
         self.channels = channels
         self.imu = [i for i, c in enumerate(channels) if c in ("accel_fwd", "accel_up", "gyro")]
         self.y = np.full((W, len(channels)), np.nan)
-        self.x_hat = np.full((W, 4), np.nan)
-        self.u_cmd = np.full((W, 1), np.nan)
-        self.u_applied = np.full((W, 1), np.nan)
+        self.x_hat = np.full((W, n), np.nan)
+        self.u_cmd = np.full((W, m), np.nan)
+        self.u_applied = np.full((W, m), np.nan)
         self.late, self.period, self.flags = np.zeros(W), np.zeros(W), np.zeros(W)
         self.stages = {name: np.zeros(W) for name in STAGES}
-        self.x_true = np.full((W, 4), np.nan) if truth else None
+        self.x_true = np.full((W, n), np.nan) if truth else None
         self.series = {name: _Series() for name in ("lateness", "period", *STAGES)}
         self.folded = 0
         self.columns = (["t", "lateness", "period", *[f"stage_{s}" for s in STAGES], "flags"]
-                        + [f"y[{c}]" for c in channels] + [f"x_hat[{i}]" for i in range(4)]
-                        + ["u_cmd[0]", "u_applied[0]", "battery"]
-                        + ([f"x_true[{i}]" for i in range(4)] if truth else []))
+                        + [f"y[{c}]" for c in channels] + [f"x_hat[{i}]" for i in range(n)]
+                        + [f"u_cmd[{j}]" for j in range(m)]
+                        + [f"u_applied[{j}]" for j in range(m)] + ["battery"]
+                        + ([f"x_true[{i}]" for i in range(n)] if truth else []))
 
     def start(self, k: int) -> int:
         """Tick k's slot: its values cleared; the statistics brought up to date every FOLD."""

@@ -20,7 +20,7 @@ from upright.interfaces import Actuator, Plant
 from upright.plants.disturbances import Disturbance
 from upright.sense.sensors import SensorSuite
 from upright.sim.plant import SimulatedPlant
-from upright.sim.simulate import _check_disturbance, _x0
+from upright.sim.simulate import _check_disturbance, _state_names, _x0
 
 __all__ = ["SimulatedBackend"]
 
@@ -41,7 +41,7 @@ class SimulatedBackend(SimulatedPlant):
         if sensors is not None and not isinstance(sensors, SensorSuite):
             raise ParameterError("sensors", sensors, "a SensorSuite (or None: the true state)")
         self.robot = robot
-        self.x0 = _x0(x0, batch=False)
+        self.x0 = _x0(x0, batch=False, names=_state_names(robot))
         self.rate = positive("rate", rate, "Hz")
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ParameterError("substeps", substeps, "an integer >= 1")

@@ -1,0 +1,228 @@
+"""Where the turning robot's commands come from: a script, JSON over UDP, the keyboard.
+
+Each source is a reference for the runtime (``Runtime(..., reference=source)``): it is called
+at each tick with the run's time t and returns the command (speed m/s, yaw rate rad/s). The
+live ones (UDP, keyboard) read whatever has arrived since the last tick without waiting, and
+hold a **timeout**: with no command for ``timeout`` seconds the command is (0, 0) — the robot
+stops where it is and keeps balancing. A malformed packet or key is counted and ignored: what
+a person or a phone sends can never stop the loop.
+
+- :class:`ScriptCommands` — rows of (time, speed, yaw rate), each held until the next
+  (:meth:`ScriptCommands.square` drives a square).
+- :class:`UdpCommands` — datagrams ``{"speed": 0.3, "yaw_rate": 0.5}`` on a local port, the
+  bridge a phone or gamepad app talks to.
+- :class:`KeyboardCommands` — arrow keys from a terminal: ↑/↓ add or take ``speed_step`` of
+  speed, ←/→ ``yaw_step`` of yaw rate (left is positive), space stops.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from upright._checks import positive
+from upright.errors import ParameterError
+
+__all__ = ["KeyboardCommands", "ScriptCommands", "UdpCommands"]
+
+STOP = (0.0, 0.0)
+
+
+class ScriptCommands:
+    """Commands from a script: ``rows`` of (time s, speed m/s, yaw rate rad/s), times
+    increasing; each row holds from its time until the next, the last until the end; before
+    the first, (0, 0)."""
+
+    def __init__(self, rows: Sequence[Sequence[float]]) -> None:
+        table = np.array(rows, dtype=np.float64)
+        if table.ndim != 2 or table.shape[1] != 3 or table.shape[0] < 1:
+            raise ParameterError("rows", rows, "rows of (time, speed, yaw_rate)")
+        if not np.all(np.isfinite(table)):
+            raise ParameterError("rows", rows, "finite numbers")
+        if np.any(np.diff(table[:, 0]) <= 0) or table[0, 0] < 0:
+            raise ParameterError("rows", table[:, 0].tolist(), "times >= 0, increasing")
+        self.table = table
+
+    @classmethod
+    def square(cls, side: float = 1.0, speed: float = 0.3, yaw_rate: float = math.pi / 4,
+               start: float = 0.5, pause: float = 0.5) -> ScriptCommands:
+        """Four straights of ``side`` metres at ``speed``, each followed by a 90° turn on the
+        spot at ``yaw_rate`` (left), with ``pause`` s still between; it starts at ``start``."""
+        side = positive("side", side, "m")
+        speed = positive("speed", speed, "m/s")
+        yaw_rate = positive("yaw_rate", yaw_rate, "rad/s")
+        rows, t = [[0.0, 0.0, 0.0]], positive("start", start, "s")
+        for _ in range(4):
+            rows.append([t, speed, 0.0])
+            t += side / speed
+            rows.append([t, 0.0, 0.0])
+            t += pause
+            rows.append([t, 0.0, yaw_rate])
+            t += (math.pi / 2) / yaw_rate
+            rows.append([t, 0.0, 0.0])
+            t += pause
+        return cls(rows)
+
+    @property
+    def duration(self) -> float:
+        """The time of the last row (s)."""
+        return float(self.table[-1, 0])
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        i = int(np.searchsorted(self.table[:, 0], t, side="right")) - 1
+        if i < 0:
+            return STOP
+        return float(self.table[i, 1]), float(self.table[i, 2])
+
+
+class _Live:
+    """What the live sources share: the last command, when it came, the timeout."""
+
+    def __init__(self, timeout: float) -> None:
+        self.timeout = positive("timeout", timeout, "s")
+        self.command = STOP
+        self.at = -math.inf  # the run time the last command came at
+        self.received = 0
+        self.rejected = 0
+        self.timed_out = False
+
+    def _fresh(self, t: float, command: tuple[float, float] | None) -> tuple[float, float]:
+        if command is not None:
+            self.command, self.at = command, t
+            self.received += 1
+        self.timed_out = t - self.at > self.timeout
+        return STOP if self.timed_out else self.command
+
+
+class UdpCommands(_Live):
+    """JSON commands over UDP on ``host``:``port`` (``port=0``: one the system picks, read it
+    from :attr:`port`). A datagram is an object with ``speed`` (m/s) and ``yaw_rate``
+    (rad/s), finite numbers; anything else is counted in :attr:`rejected`. The newest valid
+    datagram since the last tick is the command."""
+
+    def __init__(self, port: int = 0, *, host: str = "127.0.0.1", timeout: float = 0.5) -> None:
+        super().__init__(timeout)
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise ParameterError("port", port, "a UDP port number 0–65535")
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.socket.bind((host, port))
+        except OSError as error:
+            self.socket.close()
+            raise ParameterError("port", port, f"a port this process can listen on "
+                                 f"({error.strerror or error})") from None
+        self.socket.setblocking(False)
+        self.port: int = self.socket.getsockname()[1]
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        newest = None
+        while True:
+            try:
+                data = self.socket.recv(4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            parsed = parse_command(data)
+            if parsed is None:
+                self.rejected += 1
+            else:
+                newest = parsed
+        return self._fresh(t, newest)
+
+    def close(self) -> None:
+        """Stop listening."""
+        self.socket.close()
+
+
+def parse_command(data: bytes) -> tuple[float, float] | None:
+    """(speed, yaw_rate) of a JSON datagram, or None if it is not one."""
+    try:
+        message = json.loads(data.decode("utf-8"))
+        speed, yaw_rate = float(message["speed"]), float(message["yaw_rate"])
+    except (UnicodeDecodeError, ValueError, TypeError, KeyError, AttributeError):
+        return None
+    if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
+        return None
+    return speed, yaw_rate
+
+
+ARROWS = {b"\x1b[A": (1, 0), b"\x1b[B": (-1, 0), b"\x1b[D": (0, 1), b"\x1b[C": (0, -1)}
+"""The terminal's arrow keys (ANSI): up, down, left, right, as (speed, yaw) steps."""
+
+
+class KeyboardCommands(_Live):
+    """Arrow keys from the terminal on file descriptor ``fd`` (the module docstring). A
+    terminal is put in cbreak mode (keys arrive as typed, not echoed) until :meth:`close`.
+    Each key is a command, so the timeout is a dead man's handle: no key for ``timeout``
+    seconds stops the robot (and resets the command to zero)."""
+
+    def __init__(self, fd: int, *, speed_step: float = 0.1, yaw_step: float = 0.5,
+                 max_speed: float = 1.0, max_yaw_rate: float = 3.0,
+                 timeout: float = 5.0) -> None:
+        super().__init__(timeout)
+        self.fd = fd
+        self.speed_step = positive("speed_step", speed_step, "m/s")
+        self.yaw_step = positive("yaw_step", yaw_step, "rad/s")
+        self.max_speed = positive("max_speed", max_speed, "m/s")
+        self.max_yaw_rate = positive("max_yaw_rate", max_yaw_rate, "rad/s")
+        self._pending = b""
+        self._saved: Any = None
+        if os.isatty(fd):
+            import termios
+            import tty
+
+            self._saved = termios.tcgetattr(fd)
+            tty.setcbreak(fd)
+        os.set_blocking(fd, False)
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        try:
+            self._pending += os.read(self.fd, 1024)
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:  # the terminal went away: no more commands, the timeout stops it
+            pass
+        current = STOP if self.timed_out else self.command  # after a timeout, from zero
+        command = None
+        while self._pending:
+            key, self._pending = self._next_key(self._pending)
+            if key is None:
+                break
+            step = self._apply(key, current)
+            if step is None:
+                self.rejected += 1
+            else:
+                current = command = step
+        return self._fresh(t, command)
+
+    @staticmethod
+    def _next_key(data: bytes) -> tuple[bytes | None, bytes]:
+        if data.startswith(b"\x1b"):
+            if len(data) < 3:
+                return None, data  # the rest of an escape sequence is still to come
+            return data[:3], data[3:]
+        return data[:1], data[1:]
+
+    def _apply(self, key: bytes, current: tuple[float, float]) -> tuple[float, float] | None:
+        v, w = current
+        if key == b" ":
+            return STOP
+        if key not in ARROWS:
+            return None
+        dv, dw = ARROWS[key]
+        v = min(max(v + dv * self.speed_step, -self.max_speed), self.max_speed)
+        w = min(max(w + dw * self.yaw_step, -self.max_yaw_rate), self.max_yaw_rate)
+        return round(v, 12), round(w, 12)
+
+    def close(self) -> None:
+        """Give the terminal back as it was."""
+        if self._saved is not None:
+            import termios
+
+            termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            self._saved = None

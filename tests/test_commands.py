@@ -1,0 +1,194 @@
+"""Driving the turning robot through the runtime: a command script drives a square; UDP
+datagrams through a real socket and keystrokes through a pseudo-terminal do the same; a
+command timeout brings the robot to a stop, balancing."""
+
+from __future__ import annotations
+
+import math
+import os
+import pty
+import socket
+import termios
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright import DiffDriveRobot, ParameterError, Saturation, simulate
+from upright.control.drive import DriveController
+from upright.runtime import RealClock, Runtime, SimulatedBackend, VirtualClock, Watchdog
+from upright.runtime.commands import (
+    KeyboardCommands,
+    ScriptCommands,
+    UdpCommands,
+    parse_command,
+)
+
+ROBOT = DiffDriveRobot(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
+                       track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85,
+                       gear_friction=1e-3)
+RATE = 200.0
+
+
+def runtime(reference: Any, duration: float, clock: Any = None) -> Any:
+    backend = SimulatedBackend(ROBOT, None, x0=np.zeros(6), rate=RATE, duration=duration,
+                               substeps=5, actuator=Saturation(0.5))
+    loop = Runtime(backend, None, DriveController(ROBOT), rate=RATE,
+                   clock=clock or VirtualClock(), reference=reference,
+                   watchdog=Watchdog(max_late=1e4))
+    run = loop.run(duration)
+    return run, backend
+
+
+def heading_error(psi: float) -> float:
+    return abs(math.remainder(psi, 2 * math.pi))
+
+
+def test_a_script_drives_a_square_and_comes_back_to_the_start() -> None:
+    square = ScriptCommands.square(side=1.0, speed=0.3)
+    duration = math.ceil((square.duration + 2.0) * RATE) / RATE
+    run, backend = runtime(square, duration)
+    assert run.status == "completed"
+    x = backend.state
+    X, Y = backend.pose[0]
+    # the true pose: back within 5 cm and 3° of where it started, facing the same way
+    assert math.hypot(X, Y) < 0.05 and heading_error(x[4]) < math.radians(3)
+    assert abs(x[1]) < 0.01 and abs(x[2]) < 0.01  # stopped, upright
+    # and it went round: the far corner is a metre out on each axis
+    sim = simulate(ROBOT, DriveController(ROBOT), x0=np.zeros(6), duration=duration,
+                   substeps=5, actuator=Saturation(0.5), reference=square, record="ticks")
+    assert sim.pose[:, 0].max() > 0.95 and sim.pose[:, 1].max() > 0.95
+    np.testing.assert_array_equal(sim.pose[-1], backend.pose[0])  # the runtime = simulate
+
+
+class Sender:
+    """Sends, at the run's (virtual) time t, the datagrams a schedule gives for t, through a
+    real socket to the source, then asks the source: a phone app that keeps time with the
+    run."""
+
+    def __init__(self, source: Any, schedule: Callable[[float], bytes | None]) -> None:
+        self.source, self.schedule = source, schedule
+        self.out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def close(self) -> None:
+        self.out.close()
+
+    def __call__(self, t: float) -> Any:
+        data = self.schedule(t)
+        if data is not None:
+            self.out.sendto(data, ("127.0.0.1", self.source.port))
+        return self.source(t)
+
+
+def test_udp_packets_drive_the_square_and_silence_stops_it_balancing() -> None:
+    square = ScriptCommands.square(side=1.0, speed=0.3)
+    udp = UdpCommands(0, timeout=0.5)
+    sent_until = square.duration + 0.5
+
+    def schedule(t: float) -> bytes | None:
+        k = round(t * RATE)
+        if t > sent_until or k % 10:  # a packet every 50 ms, then silence
+            return b"not json" if k == 7 else None
+        v, w = square(t)
+        return f'{{"speed": {v}, "yaw_rate": {w}}}'.encode()
+
+    duration = math.ceil((square.duration + 3.0) * RATE) / RATE
+    sender = Sender(udp, schedule)
+    try:
+        run, backend = runtime(sender, duration)
+    finally:
+        sender.close()
+        udp.close()
+    x, (X, Y) = backend.state, backend.pose[0]
+    assert run.status == "completed" and udp.rejected == 1 and udp.received > 400
+    assert math.hypot(X, Y) < 0.05 and heading_error(x[4]) < math.radians(3)
+    assert udp.timed_out and abs(x[1]) < 0.01 and abs(x[2]) < 0.01
+
+
+def test_udp_in_real_time_from_another_thread_then_the_timeout() -> None:
+    udp = UdpCommands(0, timeout=0.3)
+    stop = threading.Event()
+
+    def send() -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:
+            t0 = time.monotonic()
+            while not stop.is_set() and time.monotonic() - t0 < 0.6:
+                out.sendto(b'{"speed": 0.2, "yaw_rate": 0.0}', ("127.0.0.1", udp.port))
+                time.sleep(0.02)
+
+    sender = threading.Thread(target=send)
+    sender.start()
+    try:
+        run, _ = runtime(udp, 2.0, clock=RealClock())
+    finally:
+        stop.set()
+        sender.join()
+        udp.close()
+    v = run.x_true[:, 1]
+    assert run.status == "completed" and udp.received > 10
+    assert v.max() > 0.1  # it drove while the packets came
+    assert udp.timed_out and abs(v[-1]) < 0.05 and abs(run.x_true[-1, 2]) < 0.05
+
+
+def test_keystrokes_through_a_pseudo_terminal_drive_it_and_stop_it() -> None:
+    master, slave = pty.openpty()
+    before = termios.tcgetattr(slave)
+    keys = KeyboardCommands(slave, speed_step=0.1, yaw_step=0.5, timeout=1.5)
+    assert termios.tcgetattr(slave)[3] & termios.ICANON == 0  # cbreak: keys as typed
+    typed = {0.2: b"\x1b[A\x1b[A\x1b[A", 1.2: b"\x1b[D", 1.6: b"x", 2.0: b"\x1b[C",
+             2.4: b" ", 2.6: b"\x1b[A"}  # 0.3 m/s, turn left, a stray key, straight, stop…
+
+    def reference(t: float) -> Any:
+        for at, data in typed.items():
+            if round(at * RATE) == round(t * RATE):
+                os.write(master, data)
+        return keys(t)
+
+    commands = []
+
+    def logged(t: float) -> Any:
+        commands.append(reference(t))
+        return commands[-1]
+
+    try:
+        run, _ = runtime(logged, 6.0)
+    finally:
+        keys.close()
+        restored = termios.tcgetattr(slave)
+        os.close(master)
+        os.close(slave)
+    assert restored[3] == before[3]  # the terminal given back as it was
+    at = {t: commands[round(t * RATE)] for t in (1.0, 1.4, 2.2, 2.5, 3.0, 4.0, 4.2)}
+    assert at[1.0] == (0.3, 0.0) and at[1.4] == (0.3, 0.5) and at[2.2] == (0.3, 0.0)
+    assert at[2.5] == (0.0, 0.0) and at[3.0] == at[4.0] == (0.1, 0.0)
+    assert at[4.2] == (0.0, 0.0) and keys.timed_out  # 1.5 s after the last key
+    assert keys.rejected == 1 and run.status == "completed"
+    assert abs(run.x_true[-1, 2]) < 0.02  # balancing throughout
+
+
+@pytest.mark.parametrize(("data", "parsed"), [
+    (b'{"speed": 0.3, "yaw_rate": -1}', (0.3, -1.0)),
+    (b'{"speed": 0.3}', None), (b'{"speed": NaN, "yaw_rate": 0}', None),
+    (b'{"speed": "fast", "yaw_rate": 0}', None), (b"\xff\xfe", None), (b"[1, 2]", None),
+    (b'{"speed": 1e999, "yaw_rate": 0}', None),
+])
+def test_a_datagram_is_a_command_or_nothing(data: bytes, parsed: Any) -> None:
+    assert parse_command(data) == parsed
+
+
+def test_bad_sources_name_the_argument() -> None:
+    with pytest.raises(ParameterError, match=r"^rows = .*: expected times >= 0, increasing"):
+        ScriptCommands([[1.0, 0.1, 0.0], [0.5, 0.0, 0.0]])
+    with pytest.raises(ParameterError, match=r"^port = 70000: expected a UDP port"):
+        UdpCommands(70000)
+    with pytest.raises(ParameterError, match=r"^timeout = 0.0: expected"):
+        UdpCommands(0, timeout=0.0)
+    taken = UdpCommands(0)
+    try:
+        with pytest.raises(ParameterError, match=rf"^port = {taken.port}: expected a port this"):
+            UdpCommands(taken.port)
+    finally:
+        taken.close()
