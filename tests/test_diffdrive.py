@@ -306,3 +306,63 @@ def test_the_pose_goes_round_the_circle_of_a_steady_turn(tmp_path: Any) -> None:
     fallen = simulate(geared, Zero(), x0=[0, v, 0.3, 0, 0, w], duration=3.0)  # no balance
     at = int(np.argmax(fallen.t >= fallen.fell_at))
     assert fallen.fell and np.all(fallen.pose[-1] == fallen.pose[at])  # frozen at the fall
+
+
+# -- two motors on one battery ------------------------------------------------------------------
+def _drive(friction: float = 0.0) -> Any:
+    from upright.actuate.motors import Battery, DCMotor, MotorDrive
+
+    motor = DCMotor(resistance=2.5, torque_constant=0.3, efficiency=0.8,
+                    friction_torque=friction, rated_voltage=12.0)
+    return MotorDrive(motor, Battery(voltage=12.6, internal_resistance=0.15,
+                                     empty_voltage=9.9), wheel_radius=0.04, motors=2)
+
+
+class Duty(Zero):
+    def __init__(self, duties: Any) -> None:
+        self.duties = np.array([duties], dtype=float)
+
+    def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+        return self.duties
+
+
+def test_the_two_motors_share_the_battery_as_the_circuit_says() -> None:
+    from upright.actuate.motors import motor_torque, motor_torques
+
+    q = _drive(friction=0.02).drive_params()
+    n, R, K, eta, tc, _, _, Voc, Rb = q[:9]
+    for dl, dr, wl, wr in [(0.3, -0.5, 2.0, -3.0), (0.9, 0.1, 10.0, 40.0), (-0.2, -0.7, 0, 5)]:
+        # R i_j = d_j V − K ω_j for each wheel's motor, V = V_oc − R_b (n/2) Σ d_j i_j
+        M = np.array([[R, 0, -dl], [0, R, -dr], [Rb * n / 2 * dl, Rb * n / 2 * dr, 1.0]])
+        il, ir, _ = np.linalg.solve(M, [-K * wl, -K * wr, Voc])
+        # against Coulomb friction: kinetic while it turns, static (up to tc) at rest
+        want = [n / 2 * (eta * K * i - math.copysign(tc, w) if w
+                         else math.copysign(max(abs(eta * K * i) - tc, 0.0), i))
+                for i, w in ((il, wl), (ir, wr))]
+        np.testing.assert_allclose(motor_torques(q, dl, dr, wl, wr), want, rtol=1e-12)
+    # equal duties and speeds: each wheel has half of what the two-wheeler's law gives
+    assert sum(motor_torques(q, 0.4, 0.4, 7.0, 7.0)) == pytest.approx(
+        motor_torque(q, 0.4, 7.0), rel=1e-14)
+
+
+def test_equal_duties_drive_it_as_the_two_wheeler_and_opposite_ones_spin_it() -> None:
+    from upright import WheeledRobot, simulate
+
+    planar = WheeledRobot(**{k: v for k, v in FREE.parameters.items()
+                             if k not in ("track_width", "body_roll_inertia", "body_yaw_inertia",
+                                          "wheel_diameter_inertia")}, motors=2)
+    drive = _drive()
+    turning = simulate(FREE, Duty([0.1, 0.1]), x0=[0, 0, 0.02, 0, 0, 0], duration=0.3,
+                       actuator=drive, tilt_limit=None)
+    flat = simulate(planar, Duty([0.1]), x0=[0, 0, 0.02, 0], duration=0.3, actuator=drive,
+                    tilt_limit=None, engine="python")
+    np.testing.assert_allclose(turning.x[:, :4], flat.x, rtol=1e-11, atol=1e-13)
+    assert np.all(turning.x[:, 5] == 0.0) and abs(turning.x[-1, 1]) > 0.03  # it moved
+    # ±d spins it in place until the back-EMF meets the voltage: no current, no torque, so
+    # each wheel's speed relative to the body is d V_oc / K, i.e. ψ̇ = d V_oc r / (K b)
+    d = 0.2
+    spin = simulate(FREE, Duty([-d, d]), x0=[0, 0, 0, 0, 0, 0], duration=3.0, actuator=drive)
+    q = drive.drive_params()
+    assert spin.x[-1, 5] == pytest.approx(d * q[7] * FREE.wheel_radius / (q[2] * FREE.half_track),
+                                          rel=1e-6)
+    assert np.abs(spin.x[:, [1, 2]]).max() < 1e-12  # and only spins

@@ -30,6 +30,7 @@ __all__ = [
     "MotorDrive",
     "from_datasheet",
     "motor_torque",
+    "motor_torques",
 ]
 
 KG_CM = 9.80665e-2  # N·m per kg·cm
@@ -189,11 +190,47 @@ def motor_torque(q: Any, duty: float, speed: float) -> float:
     return float(n * torque)
 
 
+def motor_torques(q: Any, duty_l: float, duty_r: float, speed_l: float, speed_r: float
+                  ) -> tuple[float, float]:
+    """The left and right wheels' torques (N·m) of the turning robot: n/2 motors a wheel
+    (q as :func:`motor_torque`'s, n = q[0]) on one battery, at their duties and output
+    speeds. The battery's terminal voltage V is shared: with i_j = (d_j V − K ω_j)/R and
+    V = V_oc − R_b (n/2) Σ d_j i_j,
+
+        V = (V_oc + (n/2)(R_b K / R) Σ d_j ω_j) / (1 + (n/2)(R_b / R) Σ d_j²),
+
+    so a turn's unequal duties sag it for both wheels; with equal duties and speeds each
+    wheel's torque is half of :func:`motor_torque`'s. Plain float arithmetic for numba."""
+    n, R, K, eta, tc, ilim, db, Voc, Rb = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]
+    half = 0.5 * n
+    dl = -1.0 if duty_l < -1.0 else (1.0 if duty_l > 1.0 else duty_l)
+    dr = -1.0 if duty_r < -1.0 else (1.0 if duty_r > 1.0 else duty_r)
+    if abs(dl) < db:
+        dl = 0.0
+    if abs(dr) < db:
+        dr = 0.0
+    V = ((Voc + half * Rb * K * (dl * speed_l + dr * speed_r) / R)
+         / (1.0 + half * Rb * (dl * dl + dr * dr) / R))
+    il = (dl * V - K * speed_l) / R
+    ir = (dr * V - K * speed_r) / R
+    il = -ilim if il < -ilim else (ilim if il > ilim else il)
+    ir = -ilim if ir < -ilim else (ilim if ir > ilim else ir)
+    # each against Coulomb friction as motor_torque's (written out: numba compiles this whole)
+    fl, fr = eta * K * il, eta * K * ir
+    tl = (fl - math.copysign(tc, speed_l) if speed_l != 0.0
+          else math.copysign(max(abs(fl) - tc, 0.0), fl))
+    tr = (fr - math.copysign(tc, speed_r) if speed_r != 0.0
+          else math.copysign(max(abs(fr) - tc, 0.0), fr))
+    return float(half * tl), float(half * tr)
+
+
 class MotorDrive:
     """The actuator of a two-wheeled robot: n DC gearmotors on a battery, commanded by PWM duty
     ∈ [−1, 1]; at every physics substep the wheels' torque follows from the duty and the
     wheels' speed relative to the body, (ẋ/r + θ̇) (so the available torque falls with speed:
-    saturation is a voltage limit, not a torque limit)."""
+    saturation is a voltage limit, not a torque limit). On the turning robot the command is
+    two duties [left, right], half the motors a wheel (:func:`motor_torques`), each wheel at its
+    own speed ((v ∓ bψ̇)/r + θ̇)."""
 
     def __init__(self, motor: DCMotor, battery: Battery, wheel_radius: float,
                  motors: int = 2) -> None:

@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from upright._codes import CARTPOLE, DIFFDRIVE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
-from upright.actuate.motors import motor_torque
+from upright.actuate.motors import motor_torque, motor_torques
 from upright.plants.diffdrive import turn_forces, yaw_accel
 from upright.plants.robot import cartpole_accel, cartpole_jacobian
 from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
@@ -38,6 +38,7 @@ __all__ = ["CARTPOLE", "DIFFDRIVE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", 
            "generalised_forces", "plant_accel", "plant_jacobian", "substeps"]
 
 _motor_torque = numba.njit(cache=True)(motor_torque)
+_motor_torques = numba.njit(cache=True)(motor_torques)
 _cartpole_accel = numba.njit(cache=True)(cartpole_accel)
 _wheeled_accel = numba.njit(cache=True)(wheeled_accel)
 _cartpole_jacobian = numba.njit(cache=True)(cartpole_jacobian)
@@ -206,12 +207,18 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
 
 
 @numba.njit(cache=True, inline="always")
-def _turning_stage(p: Any, yp: Any, z: Any, k: Any, step: float, tl: float, tr: float,
-                   qx: float, tau: float, qh: float, out: Any, stage: Any) -> None:
+def _turning_stage(dk: int, q: Any, p: Any, yp: Any, z: Any, k: Any, step: float, ul: float,
+                   ur: float, qx: float, tau: float, qh: float, out: Any, stage: Any) -> None:
     """One RK4 stage of z = [x, v, θ, θ̇, ψ, ψ̇, X, Y]: the rates at z + step·k into ``out``
-    (``stage`` is scratch)."""
+    (``stage`` is scratch), under the held commands (ul, ur): the torques themselves (PASS),
+    or the duties of DC motors whose torques follow from each wheel's speed relative to the
+    body, (v ∓ bψ̇)/r + θ̇ (MOTOR; q[9] is the wheel radius, yp[2] = b/r)."""
     for j in range(8):
         stage[j] = z[j] + step * k[j]
+    tl, tr = ul, ur
+    if dk == MOTOR:
+        spin = stage[1] / q[9] + stage[3]
+        tl, tr = _motor_torques(q, ul, ur, spin - yp[2] * stage[5], spin + yp[2] * stage[5])
     a, b, c = _diffdrive_accel(p, yp, stage[1], stage[2], stage[3], stage[5], tl, tr, qx,
                                tau - qh * math.cos(stage[2]), 0.0)
     out[0], out[1], out[2], out[3], out[4], out[5] = stage[1], a, stage[3], b, stage[5], c
@@ -220,9 +227,9 @@ def _turning_stage(p: Any, yp: Any, z: Any, k: Any, step: float, tl: float, tr: 
 
 
 @numba.njit(cache=True)
-def _turning_substeps(p: Any, yp: Any, s: Any, pose: Any, tl: float, tr: float, g0: int,
-                      g1: int, h: float, floor: float, i: int, dist: Any, rec: Any,
-                      prec: Any) -> tuple[int, int]:
+def _turning_substeps(dk: int, q: Any, p: Any, yp: Any, s: Any, pose: Any, tl: float,
+                      tr: float, g0: int, g1: int, h: float, floor: float, i: int, dist: Any,
+                      rec: Any, prec: Any) -> tuple[int, int]:
     """:func:`_substeps` for the turning robot: its state s (6,) [x, v, θ, θ̇, ψ, ψ̇] and its
     pose (2,) [X, Y] on the floor advanced in place by RK4 under the held torques (τ_L, τ_R),
     the pose with the same stages (Ẋ = v cos ψ, Ẏ = v sin ψ). Pushes, forces and torques act
@@ -248,10 +255,10 @@ def _turning_substeps(p: Any, yp: Any, s: Any, pose: Any, tl: float, tr: float, 
                     rec[i, g, 1] = z[1]
                     rec[i, g, 3] = z[3]
         qx, tau, qh = generalised_forces(dist, i, g * h)
-        _turning_stage(p, yp, z, zero, 0.0, tl, tr, qx, tau, qh, k1, stage)
-        _turning_stage(p, yp, z, k1, 0.5 * h, tl, tr, qx, tau, qh, k2, stage)
-        _turning_stage(p, yp, z, k2, 0.5 * h, tl, tr, qx, tau, qh, k3, stage)
-        _turning_stage(p, yp, z, k3, h, tl, tr, qx, tau, qh, k4, stage)
+        _turning_stage(dk, q, p, yp, z, zero, 0.0, tl, tr, qx, tau, qh, k1, stage)
+        _turning_stage(dk, q, p, yp, z, k1, 0.5 * h, tl, tr, qx, tau, qh, k2, stage)
+        _turning_stage(dk, q, p, yp, z, k2, 0.5 * h, tl, tr, qx, tau, qh, k3, stage)
+        _turning_stage(dk, q, p, yp, z, k3, h, tl, tr, qx, tau, qh, k4, stage)
         finite = True
         for j in range(8):
             z[j] = z[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -271,15 +278,16 @@ def _turning_substeps(p: Any, yp: Any, s: Any, pose: Any, tl: float, tr: float, 
 
 
 @numba.njit(cache=True, nogil=True)
-def advance_diffdrive(P: Any, YP: Any, X: Any, pose: Any, F: Any, g0: int, S: int, h: float,
-                      floor: float, alive: Any, status: Any, event: Any, dist: Any,
-                      rec: Any, prec: Any) -> None:
+def advance_diffdrive(dk: int, q: Any, P: Any, YP: Any, X: Any, pose: Any, F: Any, g0: int,
+                      S: int, h: float, floor: float, alive: Any, status: Any, event: Any,
+                      dist: Any, rec: Any, prec: Any) -> None:
     """One tick for every live turning robot: physics steps g0 … g0+S−1 under the held
-    torques F (B, 2); ``pose`` (B, 2) and its record ``prec`` (B, Np, 2) beside the state's."""
+    commands F (B, 2) — torques, or the motors' duties (drive law ``dk``, parameters q);
+    ``pose`` (B, 2) and its record ``prec`` (B, Np, 2) beside the state's."""
     for i in range(X.shape[0]):
         if alive[i]:
-            code, g = _turning_substeps(P[i], YP[i], X[i], pose[i], F[i, 0], F[i, 1], g0,
-                                        g0 + S, h, floor, i, dist, rec, prec)
+            code, g = _turning_substeps(dk, q, P[i], YP[i], X[i], pose[i], F[i, 0], F[i, 1],
+                                        g0, g0 + S, h, floor, i, dist, rec, prec)
             if code != OK:
                 alive[i] = False
                 status[i] = code

@@ -136,7 +136,8 @@ class SimulatedPlant:
         applied = np.asarray(self.actuator.apply(due), dtype=np.float64)
         if self.turning:
             self.F[:] = applied
-            self._kernels.advance_diffdrive(self.P, self.YP, self.X, self.pose, self.F,
+            self._kernels.advance_diffdrive(self.dk, self.q, self.P, self.YP, self.X,
+                                            self.pose, self.F,
                                             k * self.S, self.S, self.h, self.floor, self.alive,
                                             self.status, self.event, self.dist, self.rec,
                                             self.pose_rec)
@@ -171,7 +172,8 @@ class SimulatedPlant:
         flags = (math.inf, np.ones(self.B, dtype=np.bool_), np.zeros(self.B, np.int8),
                  np.zeros(self.B, np.int64), self.dist, np.empty((self.B, 1, self.n)))
         if self.turning:
-            self._kernels.advance_diffdrive(self.P, self.YP, X, np.zeros((self.B, 2)),
+            self._kernels.advance_diffdrive(self.dk, self.q, self.P, self.YP, X,
+                                            np.zeros((self.B, 2)),
                                             np.zeros((self.B, 2)), 0, self.S, self.h, *flags,
                                             np.empty((self.B, 1, 2)))
         else:
