@@ -216,3 +216,69 @@ def test_the_coupled_lqr_is_python_controls() -> None:
     np.testing.assert_allclose(c.K, control.lqr(ROBOT.linearize().A, ROBOT.linearize().B,
                                                 np.diag([1.0, 1, 10, 1, 1, 1]),
                                                 np.diag([100.0, 100]))[0], rtol=1e-8)
+
+
+# -- through the motors: PWM duties to two DC gearmotors on one battery -----------------------
+class Watched:
+    """The PWM mapper, remembering at each tick whether the torque asked was beyond the
+    motors'."""
+
+    def __init__(self, mapper: Any) -> None:
+        self.mapper, self.saturated = mapper, []
+
+    def reset(self) -> None:
+        self.mapper.reset()
+        self.saturated = []
+
+    def step(self, x_hat: Any, dt: float, bounds: Any, r: Any = None) -> Any:
+        duty = self.mapper.step(x_hat, dt, bounds, r)
+        self.saturated.append(self.mapper.saturated)
+        return duty
+
+
+def through_motors(command: Callable[[float], tuple[float, float]], seconds: float,
+                   limits: DriveLimits | None = None) -> tuple[Any, Watched]:
+    from upright import simulate
+    from upright.actuate.motors import MotorDrive
+    from upright.actuate.pwm import PwmMapper
+    from upright.presets import HOBBY
+
+    drive = MotorDrive(HOBBY.motor, HOBBY.battery, ROBOT.wheel_radius, motors=2)
+    mapper = Watched(PwmMapper(DriveController(ROBOT, limits=limits), HOBBY.motor,
+                               HOBBY.battery.open_circuit, ROBOT.wheel_radius, motors=2,
+                               half_track=ROBOT.half_track))
+    run = simulate(ROBOT, mapper, x0=np.zeros(6), duration=seconds, rate=RATE, substeps=5,
+                   actuator=drive, reference=command, record="ticks")
+    return run, mapper
+
+
+def test_through_the_motors_a_speed_step_is_followed_within_2_percent() -> None:
+    run, mapper = through_motors(lambda t: (0.5 if t >= 0.5 else 0.0, 0.0), 10.0)
+    v = run.x[:, 1]
+    assert run.status == "completed" and np.abs(run.x[:, 2]).max() < 0.25
+    assert abs(v[-1] - 0.5) < 0.01 and np.abs(v[-200:] - 0.5).max() < 0.01  # the last second
+    assert not any(mapper.saturated)
+
+
+def test_through_the_motors_a_90_degree_a_second_turn_keeps_its_balance() -> None:
+    run, mapper = through_motors(lambda t: (0.3, math.pi / 2 if t >= 2.0 else 0.0), 6.0)
+    assert run.status == "completed" and np.abs(run.x[:, 2]).max() < 0.25
+    assert abs(run.x[-1, 5] - math.pi / 2) < 0.01 and abs(run.x[-1, 1] - 0.3) < 0.01
+    assert not any(mapper.saturated)  # the balance never wanted more than the motors had
+    assert np.abs(run.u_cmd).max() < 0.9  # duties
+
+
+def test_through_the_motors_a_speed_they_cannot_give_is_limited_and_it_stays_up() -> None:
+    from upright.presets import HOBBY
+
+    # the 25D motors turn the 40 mm wheels at 0.92 m/s free (220 rpm at 12 V); the limits keep
+    # 35% of their torque for balance: 0.63 m/s at 12.6 V. 3 m/s is asked.
+    limits = DriveLimits.for_motors(HOBBY.motor, HOBBY.battery.open_circuit, 0.04)
+    assert limits.max_speed == pytest.approx(0.631, abs=1e-3)
+    run, mapper = through_motors(lambda t: (3.0, 0.0), 8.0, limits)
+    v = run.x[:, 1]
+    assert run.status == "completed" and np.abs(run.x[:, 2]).max() < 0.3
+    # it overshoots on the way (to 0.90 m/s measured: it lags while the lean builds, then
+    # catches up with the reference's position), still short of the free speed
+    assert abs(v[-1] - limits.max_speed) < 0.01 and v.max() < 0.92
+    assert not any(mapper.saturated)

@@ -58,17 +58,25 @@ class PwmMapper:
         r (m): the wheels turn at ẋ/r + θ̇ relative to the body.
     motors : int
         n.
+    half_track : float, optional
+        b (m), for the turning robot: its controller commands [τ_L, τ_R], each wheel driven by
+        n/2 motors at its own speed (v ∓ bψ̇)/r + θ̇, and the duties are [left, right].
     """
 
     def __init__(self, inner: Controller, motor: DCMotor, battery_voltage: float,
-                 wheel_radius: float, motors: int = 2) -> None:
+                 wheel_radius: float, motors: int = 2, *, half_track: float | None = None
+                 ) -> None:
         self.inner, self.motor = inner, motor
         self.voltage = positive("battery_voltage", battery_voltage, "V")
         self.wheel_radius = positive("wheel_radius", wheel_radius, "m")
         self.motors = motors
+        self.half_track = None if half_track is None else positive("half_track", half_track,
+                                                                   "m")
         self.saturated = False  # the last command was beyond the torque range
         self._speed = 0.0  # the output speed the last command was mapped at (rad/s)
+        self._speeds = np.zeros(2)  # the turning robot's: left and right
         self._mp = self.params()
+        self._wheel = [self.motors / 2.0, *self._mp[1:]]  # one wheel's motors
 
     def params(self) -> list[float]:
         """mp of :func:`pwm_duty` at the present battery reading."""
@@ -80,13 +88,14 @@ class PwmMapper:
     def measure(self, battery_voltage: float) -> None:
         """A new battery-voltage reading (V)."""
         self.voltage = positive("battery_voltage", battery_voltage, "V")
-        self._mp[7] = self.voltage
+        self._mp[7] = self._wheel[7] = self.voltage
 
     def reset(self) -> None:
         """Reset the inner controller."""
         self.inner.reset()
         self.saturated = False
         self._speed = 0.0
+        self._speeds = np.zeros(2)
 
     def torque_range(self, speed: float) -> tuple[float, float]:
         """The least and greatest torque (N·m) the motors give at output speed ω (rad/s)."""
@@ -101,6 +110,8 @@ class PwmMapper:
              r: FloatArray | None = None) -> FloatArray:
         """The inner controller's torque at the available range (given the reference ``r``,
         if any), as a duty of shape (..., 1)."""
+        if self.half_track is not None:
+            return self._step_wheels(x_hat, dt, r)
         x = np.asarray(x_hat, dtype=np.float64).reshape(-1, 4)
         if x.shape[0] != 1:
             raise ParameterError("x_hat", x.shape, "one robot (PwmMapper runs per robot)")
@@ -114,6 +125,27 @@ class PwmMapper:
             return np.array([[math.nan]])
         self.saturated = not (low <= torque <= high)
         return np.array([[self.duty(torque, speed)]])
+
+    def _step_wheels(self, x_hat: FloatArray, dt: float, r: FloatArray | None) -> FloatArray:
+        """The turning robot: each wheel's torque range at its speed, then its duty."""
+        assert self.half_track is not None
+        x = np.asarray(x_hat, dtype=np.float64).reshape(-1, 6)
+        if x.shape[0] != 1:
+            raise ParameterError("x_hat", x.shape, "one robot (PwmMapper runs per robot)")
+        v, omega, yaw = x[0, 1], x[0, 3], x[0, 5]
+        spin, turn = v / self.wheel_radius + omega, self.half_track / self.wheel_radius * yaw
+        speeds = np.array([spin - turn, spin + turn])
+        wheel = self._wheel
+        low = np.array([motor_torque(wheel, -1.0, w) for w in speeds])
+        high = np.array([motor_torque(wheel, 1.0, w) for w in speeds])
+        inner = Bounds(lower=low, upper=high)
+        command = self.inner.step(x, dt, inner) if r is None else self.inner.step(x, dt, inner, r)
+        torques = np.asarray(command, dtype=np.float64).reshape(-1)
+        self._speeds = speeds
+        if torques.shape != (2,) or not np.all(np.isfinite(torques)):
+            return np.full((1, 2), math.nan)
+        self.saturated = bool(np.any((torques < low) | (torques > high)))
+        return np.array([[pwm_duty(wheel, torques[j], speeds[j]) for j in range(2)]])
 
     def expected_input(self, duty: float) -> float:
         """The torque (N·m) the mapper expects ``duty`` to give (what the estimator is told)."""

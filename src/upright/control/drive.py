@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, finite_array, positive
+from upright.actuate.motors import DCMotor
 from upright.control.design import lqr
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, LinearModel
@@ -54,6 +55,31 @@ class DriveLimits:
     max_yaw_rate: float = 3.0
     max_yaw_accel: float = 10.0
     max_lateral: float | None = None
+
+    @classmethod
+    def for_motors(cls, motor: DCMotor, battery_voltage: float, wheel_radius: float, *,
+                   motors_per_wheel: int = 1, reserve: float = 0.35, **limits: float
+                   ) -> DriveLimits:
+        """Limits whose top speed the motors can hold with a ``reserve`` share of their
+        torque at rest left to balance: a DC motor's torque falls with speed (the back-EMF),
+        and a robot at its motors' free speed has none left to catch a lean. The other
+        limits as given (``max_accel`` ...)."""
+        from upright.actuate.motors import motor_torque
+
+        if not 0.0 < reserve < 1.0:
+            raise ParameterError("reserve", reserve, "a share of the torque in (0, 1)")
+        V = positive("battery_voltage", battery_voltage, "V")
+        r = positive("wheel_radius", wheel_radius, "m")
+        q = [float(motors_per_wheel), motor.resistance, motor.torque_constant,
+             motor.efficiency, motor.friction_torque, motor.current_limit, motor.deadband, V,
+             0.0]
+        held = reserve * motor_torque(q, 1.0, 0.0)
+        free = V / motor.torque_constant  # no current: no torque (and friction takes some)
+        low, high = 0.0, free
+        for _ in range(60):  # bisect the speed at which full duty gives the reserve
+            mid = 0.5 * (low + high)
+            low, high = (mid, high) if motor_torque(q, 1.0, mid) > held else (low, mid)
+        return cls(**{"max_speed": low * r, **limits})
 
     def __post_init__(self) -> None:
         for name, unit in (("max_speed", "m/s"), ("max_accel", "m/s^2"),
@@ -115,13 +141,16 @@ class CommandShaper:
         spare = share * torque - abs(float(at_rest.sum()))
         return max(spare, 0.0) / abs(float(per_unit.sum()))
 
-    def step(self, v_cmd: float, w_cmd: float, dt: float, max_accel: float = math.inf
-             ) -> tuple[FloatArray, FloatArray]:
-        """Advance the reference by dt towards the command, accelerating at most at the
-        limits' ``max_accel`` and ``max_accel`` here; returns r_k (6,) and u_ff (2,)."""
+    def step(self, v_cmd: float, w_cmd: float, dt: float, max_accel: float = math.inf,
+             max_speed: float = math.inf) -> tuple[FloatArray, FloatArray]:
+        """Advance the reference by dt towards the command; returns r_k (6,) and u_ff (2,).
+        Speeding up is limited by the limits' ``max_accel`` and ``max_accel`` here, slowing
+        down by the limits' alone; the speed by the limits' and ``max_speed`` here."""
         lim = self.limits
-        top = min(lim.max_accel, max_accel)
-        v_goal = min(max(v_cmd, -lim.max_speed), lim.max_speed)
+        fastest_allowed = min(lim.max_speed, max_speed)
+        v_goal = min(max(v_cmd, -fastest_allowed), fastest_allowed)
+        speeding_up = abs(v_goal) > abs(self.v) and v_goal * self.v >= 0.0
+        top = min(lim.max_accel, max_accel) if speeding_up else lim.max_accel
         w_goal = min(max(w_cmd, -lim.max_yaw_rate), lim.max_yaw_rate)
         fastest = max(abs(v_goal), abs(self.v))
         if fastest * abs(w_goal) > self.max_lateral:  # the turn gives way, not the speed
