@@ -282,3 +282,37 @@ def test_through_the_motors_a_speed_they_cannot_give_is_limited_and_it_stays_up(
     # catches up with the reference's position), still short of the free speed
     assert abs(v[-1] - limits.max_speed) < 0.01 and v.max() < 0.92
     assert not any(mapper.saturated)
+
+
+# -- the hobby firmware's loops ----------------------------------------------------------------
+def test_the_cascade_with_the_lqrs_gains_drives_as_the_lqr() -> None:
+    from upright.control.drive import DriveCascade
+
+    def command(t: float) -> tuple[float, float]:
+        return (0.4 if t >= 0.3 else 0.0, 1.0 if t >= 2.0 else 0.0)
+
+    lqr_run = drive(DriveController(ROBOT), command, 5.0)
+    cascade = DriveCascade.from_lqr(DriveController(ROBOT))
+    run = drive(cascade, command, 5.0)
+    # the speed and yaw PIs' integrals are the position and heading errors by the rectangle
+    # rule, the LQR's by the trapezoid: the commands agree to a few per cent of their range
+    span = np.ptp(lqr_run["u"])
+    assert np.abs(run["u"] - lqr_run["u"]).max() < 0.03 * span
+    np.testing.assert_allclose(run["x"][-1, [1, 5]], [0.4, 1.0], atol=5e-3)
+    assert np.abs(run["x"][:, 2]).max() < 0.25
+
+
+def test_the_cascade_follows_speed_and_turn_steps_with_its_own_gains() -> None:
+    from upright import PID, CascadePID
+    from upright.control.drive import DriveCascade
+
+    # hand-tuned as a hobbyist would: PD on the tilt, PI on the speed, PI on the yaw rate
+    balance = CascadePID(PID(3.0, 0.0, 0.25, derivative="measured"),
+                         PID(0.5, 0.25, 0.0, state_index=1, integral_limits=(-0.1, 0.1)),
+                         max_tilt=0.3)
+    steering = PID(0.02, 0.02, 0.0, state_index=5)
+    c = DriveCascade(balance, steering, ROBOT)
+    run = drive(c, lambda t: (0.3 if t >= 0.5 else 0.0, 1.5 if t >= 3.0 else 0.0), 8.0)
+    x = run["x"]
+    assert np.abs(x[:, 2]).max() < 0.3
+    assert abs(x[-1, 1] - 0.3) < 0.3 * 0.02 and abs(x[-1, 5] - 1.5) < 1.5 * 0.02

@@ -35,12 +35,14 @@ from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, finite_array, positive
 from upright.actuate.motors import DCMotor
+from upright.control.controllers import PID, CascadePID
 from upright.control.design import lqr
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 
-__all__ = ["CommandShaper", "DriveController", "DriveLimits", "feed_forward", "mix"]
+__all__ = ["CommandShaper", "DriveCascade", "DriveController", "DriveLimits", "feed_forward",
+           "mix"]
 
 
 @dataclass(frozen=True)
@@ -240,4 +242,86 @@ class DriveController:
         e = x_hat - ref
         e[4] = _wrap(e[4])
         u = mix(u_ff - self.K @ e, bounds)
+        return u[np.newaxis] if batch else u
+
+
+class DriveCascade:
+    """Hobby firmware's loops on the turning robot: a tilt PD (inner) under a speed PI that
+    commands the lean (outer, every ``outer_every`` ticks), beside a steering PI on the yaw
+    rate; the balance torque shared by the wheels and the steering torque between them, mixed
+    balance first (:func:`mix`). The commands go through the same :class:`CommandShaper`,
+    whose lean and torques it adds as the LQR does.
+
+    :meth:`from_lqr` gives the loops the LQR's gains: the speed PI's integral is then the
+    position error and the steering PI's the heading error (each held within the LQR's leash),
+    so while nothing saturates the cascade is the LQR, up to the integrals' rectangle rule.
+
+    Parameters
+    ----------
+    balance : CascadePID
+        Inner PID on the tilt (state 2, rate 3), outer on the speed (``state_index=1``); its
+        output is the two wheels' torque together (N·m).
+    steering : PID
+        On the yaw rate (``state_index=5``); its output is τ_R − τ_L (N·m).
+    robot : DiffDriveRobot
+    limits : DriveLimits, optional
+    """
+
+    def __init__(self, balance: CascadePID, steering: PID, robot: DiffDriveRobot, *,
+                 limits: DriveLimits | None = None) -> None:
+        if not isinstance(balance, CascadePID) or not isinstance(steering, PID):
+            raise ParameterError("balance/steering", (balance, steering),
+                                 "a CascadePID and a PID")
+        if balance.outer.state_index != 1 or steering.state_index != 5:
+            raise ParameterError("state_index", (balance.outer.state_index,
+                                                 steering.state_index),
+                                 "the speed (1) for the outer loop, the yaw rate (5) to steer")
+        self.balance, self.steering, self.robot = balance, steering, robot
+        self.shaper = CommandShaper(robot, limits)
+        self.reset()
+
+    @classmethod
+    def from_lqr(cls, controller: DriveController, *, max_tilt: float = 0.35,
+                 outer_every: int = 1) -> DriveCascade:
+        """The loops with ``controller``'s LQR gains (the class docstring)."""
+        K = controller.K
+        k = 2.0 * K[0, :4]  # the two wheels' torque together
+        inner = PID(float(k[2]), 0.0, float(k[3]), derivative="measured")
+        # the integrals held within the LQR's leash: no windup while the robot is held back
+        ki_outer, ki_steer = float(-k[0] / k[2]), float(2.0 * K[1, 4])
+        leash = controller.leash
+        outer = PID(float(-k[1] / k[2]), ki_outer, 0.0, state_index=1, anti_windup="none",
+                    integral_limits=(-ki_outer * leash, ki_outer * leash))
+        steer = PID(float(2.0 * K[1, 5]), ki_steer, 0.0, state_index=5, anti_windup="none",
+                    integral_limits=(-ki_steer * leash, ki_steer * leash))
+        return cls(CascadePID(inner, outer, max_tilt=max_tilt, outer_every=outer_every), steer,
+                   controller.robot, limits=controller.shaper.limits)
+
+    def reset(self) -> None:
+        """Both loops and the reference back to rest."""
+        self.balance.reset()
+        self.steering.reset()
+        self.shaper.reset()
+        self.reference = np.zeros(6)
+
+    def step(self, x_hat: FloatArray, dt: float, bounds: Bounds,
+             r: ArrayLike | None = None) -> FloatArray:
+        """[τ_L, τ_R] for the command r = (v_cmd, ω_cmd) (none: hold still)."""
+        batch = np.ndim(x_hat) == 2
+        x = np.asarray(x_hat, dtype=np.float64).reshape(-1)
+        if x.shape != (6,):
+            raise ParameterError("x_hat", np.shape(x_hat), "one robot's 6 states")
+        v_cmd, w_cmd = (0.0, 0.0) if r is None else finite_array("r", r, (2,))
+        limit = float(min(np.min(bounds.upper), -np.max(bounds.lower)))
+        ref, u_ff = self.shaper.step(float(v_cmd), float(w_cmd), dt,
+                                     self.shaper.accel_within(2.0 * limit))
+        self.reference = ref
+        both = Bounds(lower=np.array([-2.0 * limit]), upper=np.array([2.0 * limit]))
+        setpoints = np.array([0.0, ref[1], ref[2], 0.0, 0.0, ref[5]])
+        tau = float(np.asarray(self.balance.step(x, dt, both, setpoints)).reshape(-1)[0])
+        steer = float(np.asarray(self.steering.step(x, dt, Bounds.unbounded(1),
+                                                    setpoints)).reshape(-1)[0])
+        tau += float(u_ff.sum())
+        steer += float(u_ff[1] - u_ff[0])
+        u = mix([(tau - steer) / 2.0, (tau + steer) / 2.0], bounds)
         return u[np.newaxis] if batch else u
