@@ -295,9 +295,9 @@ def test_the_cascade_with_the_lqrs_gains_drives_as_the_lqr() -> None:
     cascade = DriveCascade.from_lqr(DriveController(ROBOT))
     run = drive(cascade, command, 5.0)
     # the speed and yaw PIs' integrals are the position and heading errors by the rectangle
-    # rule, the LQR's by the trapezoid: the commands agree to a few per cent of their range
+    # rule, the LQR's by the trapezoid: the commands agree to 0.011% of their range measured
     span = np.ptp(lqr_run["u"])
-    assert np.abs(run["u"] - lqr_run["u"]).max() < 0.03 * span
+    assert np.abs(run["u"] - lqr_run["u"]).max() < 1e-3 * span
     np.testing.assert_allclose(run["x"][-1, [1, 5]], [0.4, 1.0], atol=5e-3)
     assert np.abs(run["x"][:, 2]).max() < 0.25
 
