@@ -316,3 +316,38 @@ def test_the_cascade_follows_speed_and_turn_steps_with_its_own_gains() -> None:
     x = run["x"]
     assert np.abs(x[:, 2]).max() < 0.3
     assert abs(x[-1, 1] - 0.3) < 0.3 * 0.02 and abs(x[-1, 5] - 1.5) < 1.5 * 0.02
+
+
+# -- what a person sees --------------------------------------------------------------------------
+def test_the_commanded_path_is_the_arcs_of_the_commands() -> None:
+    from upright.app.viz import commanded_path
+
+    dt = 0.005
+    v, w = 0.4, 0.8
+    circle = commanded_path(np.tile([v, w], (2000, 1)), dt)
+    R = v / w
+    np.testing.assert_allclose(np.hypot(circle[:, 0], circle[:, 1] - R), R, atol=1e-12)
+    line = commanded_path(np.tile([0.5, 0.0], (200, 1)), dt)
+    np.testing.assert_allclose(line[-1], [0.5, 0.0], atol=1e-12)
+    # a quarter turn on the spot, then a metre: it goes up the Y axis
+    turn_then_go = np.vstack([np.tile([0.0, math.pi / 2], (200, 1)),
+                              np.tile([1.0, 0.0], (200, 1))])
+    np.testing.assert_allclose(commanded_path(turn_then_go, dt)[-1], [0.0, 1.0], atol=1e-12)
+
+
+def test_a_turning_run_is_plotted_from_above(tmp_path: Any,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from upright import Saturation, simulate
+    from upright.app.cli import main
+    from upright.runtime.commands import ScriptCommands
+
+    square = ScriptCommands.square(side=0.5, speed=0.3, start=0.2, pause=0.2)
+    run = simulate(ROBOT, DriveController(ROBOT), x0=np.zeros(6), duration=12.0, substeps=5,
+                   actuator=Saturation(0.5), reference=square, record="ticks")
+    saved = run.save(tmp_path / "square.npz")
+    assert main(["plot", str(saved), "--out", str(tmp_path / "square.png")]) == 0
+    png = (tmp_path / "square.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+    assert (width, height) == (1320, 770)  # the top-view layout, not the time plots
+    assert "wrote" in capsys.readouterr().out

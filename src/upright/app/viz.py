@@ -1,4 +1,5 @@
-"""Plots of runs: tilt, base position and force over time, with the limit and the pushes.
+"""Plots of runs: tilt, base position and force over time, with the limit and the pushes; for
+the turning robot, its path seen from above, commanded against driven.
 
 Headless (matplotlib's Agg backend); one PNG per call.
 """
@@ -8,16 +9,35 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from upright._checks import FloatArray
 from upright.errors import ConfigError
 from upright.sim.results import SimResult
 
-__all__ = ["plot"]
+__all__ = ["commanded_path", "plot"]
+
+
+def commanded_path(commands: FloatArray, dt: float) -> FloatArray:
+    """The floor path (X, Y) the commands alone would drive from the origin facing +X: each
+    period's (speed, yaw rate), held over dt, an arc of radius v/ω (a line when ω = 0),
+    integrated exactly. Shape (N + 1, 2)."""
+    r = np.asarray(commands, dtype=np.float64).reshape(-1, 2)
+    v, w = r[:, 0], r[:, 1]
+    psi = np.concatenate([[0.0], np.cumsum(w * dt)])
+    a, b = psi[:-1], psi[1:]
+    turning = np.abs(w * dt) > 1e-9
+    safe = np.where(turning, w, 1.0)
+    dX = np.where(turning, v / safe * (np.sin(b) - np.sin(a)), v * dt * np.cos(a))
+    dY = np.where(turning, v / safe * (np.cos(a) - np.cos(b)), v * dt * np.sin(a))
+    return np.column_stack([np.concatenate([[0.0], np.cumsum(dX)]),
+                            np.concatenate([[0.0], np.cumsum(dY)])])
 
 
 def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
@@ -31,6 +51,8 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
     runs = [results] if isinstance(results, SimResult) else list(results)
     if not runs or any(run.is_batch for run in runs):
         raise ValueError("plot() takes one or more single runs")
+    if any(run.pose.size for run in runs):
+        return _drive_plot(runs, Path(path), title)
     fig, (ax_t, ax_x, ax_u) = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
     for run in runs:
         line, = ax_t.plot(run.t, [math.degrees(v) for v in run.x[:, 2]], label=run.label)
@@ -61,7 +83,50 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
     # fixed margins that fit the labels of this layout (tight_layout drew the figure twice:
     # a fifth of a command's plotting time)
     fig.subplots_adjust(left=0.085, right=0.985, bottom=0.07, top=0.94, hspace=0.1)
-    path = Path(path)
+    return _save(fig, Path(path))
+
+
+def _drive_plot(runs: list[SimResult], path: Path, title: str | None) -> Path:
+    """The turning robot: its path from above (driven, and what the commands alone would
+    drive, dashed), and speed, yaw rate and tilt over time (commanded dashed)."""
+    if not all(run.pose.size for run in runs):
+        raise ConfigError("plot: runs of the turning robot and of another plant cannot share "
+                          "a figure")
+    fig = plt.figure(figsize=(12, 7))
+    ax_p = fig.add_axes((0.06, 0.08, 0.44, 0.84))
+    ax_v = fig.add_axes((0.58, 0.69, 0.4, 0.23))
+    ax_w = fig.add_axes((0.58, 0.385, 0.4, 0.23), sharex=ax_v)
+    ax_t = fig.add_axes((0.58, 0.08, 0.4, 0.23), sharex=ax_v)
+    for run in runs:
+        line, = ax_p.plot(run.pose[:, 0], run.pose[:, 1], label=f"{run.label}: driven")
+        color = line.get_color()
+        ax_v.plot(run.t, run.x[:, 1], color=color)
+        ax_w.plot(run.t, run.x[:, 5], color=color)
+        ax_t.plot(run.t, np.degrees(run.x[:, 2]), color=color)
+        if run.r.shape[0] and run.r.shape[1] == 2:
+            path_cmd = commanded_path(run.r, run.dt)
+            ax_p.plot(path_cmd[:, 0], path_cmd[:, 1], "--", color=color, alpha=0.6,
+                      label=f"{run.label}: commanded")
+            ax_v.step(run.tk, run.r[:, 0], "--", where="post", color=color, alpha=0.6)
+            ax_w.step(run.tk, run.r[:, 1], "--", where="post", color=color, alpha=0.6)
+        ax_p.plot(*run.pose[0], "o", color=color)
+        ax_p.plot(*run.pose[-1], "s", color=color)
+    ax_p.set_aspect("equal", adjustable="datalim")
+    ax_p.set_xlabel("X (m)")
+    ax_p.set_ylabel("Y (m)")
+    ax_p.set_title("seen from above (o start, ■ end)")
+    ax_p.legend(loc="best", fontsize=8)
+    ax_v.set_ylabel("speed (m/s)")
+    ax_w.set_ylabel("yaw rate (rad/s)")
+    ax_t.set_ylabel("tilt θ (deg)")
+    ax_t.set_xlabel("time (s)")
+    for ax in (ax_p, ax_v, ax_w, ax_t):
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title or "upright: " + ", ".join(run.label for run in runs))
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: Path) -> Path:
     try:
         fig.savefig(path, dpi=110)
     except OSError as error:
