@@ -192,3 +192,55 @@ def test_bad_sources_name_the_argument() -> None:
             UdpCommands(taken.port)
     finally:
         taken.close()
+
+
+class Logged:
+    """The odometry, remembering its pose estimate at each tick."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.poses = inner, []
+        self.channels = inner.channels
+
+    def reset(self, x0: Any) -> None:
+        self.inner.reset(x0)
+        self.poses = []
+
+    def step(self, y: Any, u: float, dt: float) -> Any:
+        x_hat = self.inner.step(y, u, dt)
+        self.poses.append(self.inner.pose.copy())
+        return x_hat
+
+
+@pytest.mark.parametrize(("seed", "motors"), [(7, False), (9, True)])
+def test_through_its_sensors_the_square_closes_and_the_odometry_knows_where_it_is(
+        seed: int, motors: bool) -> None:
+    # the hobby robot's MPU-6050 and 48-count encoders, an EKF on the pitch (it learns the
+    # gyro's bias), the heading from the wheels and the yaw gyro; with ``motors``, through the
+    # PWM mapper to two 25D gearmotors on the 3S battery (their 0.09 N·m of Coulomb friction
+    # makes the last turn overshoot 4° and settle in about 5 s)
+    from upright.actuate.motors import MotorDrive
+    from upright.actuate.pwm import PwmMapper
+    from upright.estimate.odometry import Odometry
+    from upright.presets import HOBBY
+    from upright.sense.turning import TurningSensors
+
+    sensors = TurningSensors(imu=HOBBY.imu, encoder=HOBBY.encoder, half_track=ROBOT.half_track)
+    odometry = Logged(Odometry(sensors, ROBOT, RATE))
+    square = ScriptCommands.square(side=1.0, speed=0.3)
+    duration = math.ceil((square.duration + (6.0 if motors else 2.0)) * RATE) / RATE
+    controller: Any = DriveController(ROBOT)
+    actuator: Any = Saturation(0.5)
+    if motors:
+        controller = PwmMapper(controller, HOBBY.motor, HOBBY.battery.open_circuit,
+                               ROBOT.wheel_radius, motors=2, half_track=ROBOT.half_track)
+        actuator = MotorDrive(HOBBY.motor, HOBBY.battery, ROBOT.wheel_radius, motors=2)
+    run = simulate(ROBOT, controller, x0=np.zeros(6), duration=duration, substeps=5,
+                   actuator=actuator, reference=square, record="ticks", sensors=sensors,
+                   estimator=odometry, seed=seed)
+    assert run.status == "completed" and run.y.shape[1] == 6
+    X, Y = run.pose[-1]
+    assert math.hypot(X, Y) < 0.05 and heading_error(run.x[-1, 4]) < math.radians(3)
+    estimated = np.array(odometry.poses)  # at t_1 … t_N−1 (t_0 is x0's, not estimated)
+    true = run.pose[1:len(estimated) + 1]  # the tick record: pose[k] is at t_k
+    assert np.hypot(*(estimated - true).T).max() < 0.05
+    assert np.abs(run.x_hat[:, 2] - run.x[:-1, 2]).max() < math.radians(0.5)

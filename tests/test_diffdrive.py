@@ -366,3 +366,37 @@ def test_equal_duties_drive_it_as_the_two_wheeler_and_opposite_ones_spin_it() ->
     assert spin.x[-1, 5] == pytest.approx(d * q[7] * FREE.wheel_radius / (q[2] * FREE.half_track),
                                           rel=1e-6)
     assert np.abs(spin.x[:, [1, 2]]).max() < 1e-12  # and only spins
+
+
+# -- what its sensors read -----------------------------------------------------------------------
+def test_the_imu_reads_what_its_point_feels_derived_again_in_sympy() -> None:
+    import sympy as sp
+
+    from upright.sense.turning import turning_readings
+
+    t, g, h = sp.symbols("t g h")
+    X, Y, psi, th = (sp.Function(n)(t) for n in ("X", "Y", "psi", "th"))
+    e1 = sp.Matrix([sp.cos(psi), sp.sin(psi), 0])
+    e3 = sp.Matrix([0, 0, 1])
+    b1 = sp.cos(th) * e1 + sp.sin(th) * e3  # the body's forward axis (θ > 0 leans back)
+    b3 = -sp.sin(th) * e1 + sp.cos(th) * e3  # and its up axis
+    point = sp.Matrix([X, Y, 0]) + h * b3
+    force = point.diff(t, 2) + g * e3  # the specific force: acceleration less gravity's
+    # the body's angular velocity ψ̇ e3 − θ̇ e2, read about the axle (−e2) and up (b3)
+    e2 = sp.Matrix([-sp.sin(psi), sp.cos(psi), 0])
+    w = psi.diff(t) * e3 - th.diff(t) * e2
+    readings = [force.dot(b1), force.dot(b3), w.dot(-e2), w.dot(b3)]
+    rng = np.random.default_rng(4)
+    for _ in range(6):
+        v, vd, p, pd, pdd, a, ad, add = rng.uniform(-2, 2, 8)
+        # rolling along the heading: Ẋ = v cos ψ, Ẏ = v sin ψ, and their derivatives
+        values = {X.diff(t, 2): vd * math.cos(p) - v * math.sin(p) * pd,
+                  Y.diff(t, 2): vd * math.sin(p) + v * math.cos(p) * pd,
+                  X.diff(t): v * math.cos(p), Y.diff(t): v * math.sin(p),
+                  psi.diff(t, 2): pdd, psi.diff(t): pd, th.diff(t, 2): add, th.diff(t): ad,
+                  psi: p, th: a, g: 9.81, h: 0.12}
+        want = [float(r.subs(values)) for r in readings]
+        x = np.array([0.0, v, a, ad, p, pd])
+        xdot = np.array([v, vd, ad, add, pd, pdd])
+        np.testing.assert_allclose(turning_readings(x, xdot, 9.81, 0.12), want, rtol=1e-12,
+                                   atol=1e-12)

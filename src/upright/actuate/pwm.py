@@ -147,8 +147,13 @@ class PwmMapper:
         self.saturated = bool(np.any((torques < low) | (torques > high)))
         return np.array([[pwm_duty(wheel, torques[j], speeds[j]) for j in range(2)]])
 
-    def expected_input(self, duty: float) -> float:
-        """The torque (N·m) the mapper expects ``duty`` to give (what the estimator is told)."""
+    def expected_input(self, duty: Any) -> Any:
+        """The torque (N·m) the mapper expects ``duty`` to give (what the estimator is told);
+        for the turning robot, each wheel's for its duty [left, right]."""
+        if self.half_track is not None:
+            d = np.asarray(duty, dtype=np.float64).reshape(2)
+            return np.array([motor_torque(self._wheel, float(d[j]), float(self._speeds[j]))
+                             for j in range(2)])
         return float(motor_torque(self._mp, duty, self._speed))
 
 

@@ -34,6 +34,7 @@ from upright._checks import FloatArray, covariance, positive
 from upright._codes import ENC_MOTOR, ENC_NONE, ENC_RAIL
 from upright.errors import ParameterError
 from upright.plants.robot import Robot
+from upright.plants.wheeled import WheeledRobot
 from upright.sense.sensors import SensorSuite
 
 __all__ = [
@@ -178,7 +179,7 @@ def chi2_1_quantile(p: float) -> float:
     return NormalDist().inv_cdf(0.5 * (1.0 + p)) ** 2
 
 
-def noise_covariances(suite: SensorSuite, robot: Robot, rate: float, *,
+def noise_covariances(suite: SensorSuite, robot: Robot | WheeledRobot, rate: float, *,
                       force_sigma: float = 0.3) -> tuple[FloatArray, FloatArray]:
     """Q (6 × 6) and R (channels × channels) from the sensors' datasheet numbers.
 

@@ -19,6 +19,7 @@ from upright.errors import ParameterError
 from upright.interfaces import Actuator, Plant
 from upright.plants.disturbances import Disturbance
 from upright.sense.sensors import SensorSuite
+from upright.sense.turning import Sensors, TurningSensors
 from upright.sim.plant import SimulatedPlant
 from upright.sim.simulate import _check_disturbance, _state_names, _x0
 
@@ -34,12 +35,13 @@ class SimulatedBackend(SimulatedPlant):
     tables.
     """
 
-    def __init__(self, robot: Plant, sensors: SensorSuite | None, *, x0: ArrayLike, rate: float,
+    def __init__(self, robot: Plant, sensors: Sensors | None, *, x0: ArrayLike, rate: float,
                  duration: float, substeps: int = 10, actuator: Actuator | None = None,
                  disturbances: Sequence[Disturbance] = (), seed: int | None = None,
                  tilt_limit: float | None = math.pi / 2) -> None:
-        if sensors is not None and not isinstance(sensors, SensorSuite):
-            raise ParameterError("sensors", sensors, "a SensorSuite (or None: the true state)")
+        if sensors is not None and not isinstance(sensors, SensorSuite | TurningSensors):
+            raise ParameterError("sensors", sensors, "a SensorSuite, TurningSensors for the "
+                                 "turning robot, or None: the true state")
         self.robot = robot
         self.x0 = _x0(x0, batch=False, names=_state_names(robot))
         self.rate = positive("rate", rate, "Hz")

@@ -22,13 +22,14 @@ from typing import Any, cast
 import numpy as np
 
 from upright._checks import FloatArray
-from upright._codes import DIFFDRIVE, FELL, NONFINITE
+from upright._codes import DIFFDRIVE, FELL, MOTOR, NONFINITE
 from upright.errors import ParameterError
 from upright.interfaces import SEED_STATE_NAMES, Actuator, Bounds, HasBattery, Plant
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import Disturbance, tables
 from upright.sense.sampler import SensorSampler
-from upright.sense.sensors import SensorSuite
+from upright.sense.sensors import SensorState, SensorSuite
+from upright.sense.turning import Sensors, TurningSensors
 
 __all__ = ["PARALLEL_FROM", "SimulatedPlant"]
 
@@ -45,7 +46,7 @@ class SimulatedPlant:
 
     def __init__(self, plants: Sequence[Plant], X0: FloatArray, *, dt: float, substeps: int,
                  floor: float, actuator: Actuator, disturbances: Sequence[Disturbance],
-                 sensors: SensorSuite | None, seed: int | None,
+                 sensors: Sensors | None, seed: int | None,
                  rec: FloatArray | None = None, pose_rec: FloatArray | None = None) -> None:
         self.plants = list(plants)
         self.names: tuple[str, ...] = tuple(getattr(self.plants[0], "state_names",
@@ -58,9 +59,9 @@ class SimulatedPlant:
         self.disturbances = tuple(disturbances)
         self.pk = int(self.plants[0].kernel_kind)
         self.turning = self.pk == DIFFDRIVE
-        if self.turning and sensors is not None:
-            raise ParameterError("sensors", type(sensors).__name__, "none for the turning robot "
-                                 "(DiffDriveRobot) yet: it is simulated with its true state")
+        if self.turning and sensors is not None and not isinstance(sensors, TurningSensors):
+            raise ParameterError("sensors", type(sensors).__name__, "TurningSensors for the "
+                                 "turning robot (an IMU and an encoder on each wheel)")
         self.channels: tuple[str, ...] = (sensors.channels if sensors is not None
                                           else self.names)
         self.P = np.ascontiguousarray(np.stack([p.kernel_params for p in self.plants]))
@@ -94,7 +95,10 @@ class SimulatedPlant:
         self.dk, self.q = int(law.kind), np.ascontiguousarray(law.q, dtype=np.float64)
         self.actuator.reset(self.rng)
         self.sampler = None
-        if self.sensors is not None:
+        self._turning_state = SensorState(bias=np.zeros(0), scale=np.zeros(0))
+        if isinstance(self.sensors, TurningSensors):
+            self._turning_state = self.sensors.reset(self.rng)
+        elif self.sensors is not None:
             self.sampler = SensorSampler(self.plants[0], self.sensors, self.disturbances,
                                          self.rng, self.actuator)
             self.sampler.reset()
@@ -114,10 +118,32 @@ class SimulatedPlant:
 
     def sense(self, k: int) -> FloatArray:
         """y_k: the sensors at t_k (one robot), or the true states (B, 4) without sensors."""
+        if self.turning and self.sensors is not None:
+            return self._sense_turning(k)
         if self.sampler is None:
             return self.X.copy()
         y: FloatArray = self.sampler.sample(k * self.dt, self.X[0].copy(), float(self.F[0]),
                                             self.dt)
+        return y
+
+    def _sense_turning(self, k: int) -> FloatArray:
+        """The turning robot's sensors at t_k: its state's derivative under the torques that
+        acted just before (the held command through the drive law) and the constant forces."""
+        from upright.actuate.motors import motor_torques
+
+        x, t = self.X[0], k * self.dt
+        robot = cast(DiffDriveRobot, self.plants[0])
+        torques = self.F[0]
+        if self.dk == MOTOR:
+            spin = x[1] / robot.wheel_radius + x[3]
+            turn = robot.half_track / robot.wheel_radius * x[5]
+            torques = np.array(motor_torques(self.q, float(torques[0]), float(torques[1]),
+                                             spin - turn, spin + turn))
+        qx, tau, qh = self._kernels.generalised_forces(self.dist, 0, t)
+        xdot = robot.dynamics(x, torques, [qx, tau - qh * math.cos(x[2]), 0.0])
+        sensors = cast(TurningSensors, self.sensors)
+        y: FloatArray = sensors.sample(t, x, xdot, robot.gravity, self.dt, self.rng,
+                                       self._turning_state)
         return y
 
     def bounds(self) -> Bounds:
@@ -179,7 +205,7 @@ class SimulatedPlant:
         else:
             self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
                           *flags, self.q)
-        if self.sensors is not None:  # a sampler of its own: the run's state is not touched
+        if isinstance(self.sensors, SensorSuite):  # a sampler of its own: the run's untouched
             scratch = SensorSampler(self.plants[0], self.sensors, self.disturbances,
                                     np.random.default_rng(0), self.actuator)
             scratch.reset()

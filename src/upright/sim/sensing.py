@@ -13,17 +13,19 @@ from upright.errors import ParameterError
 from upright.estimate.filters import PassThrough
 from upright.interfaces import Diagnosed, Estimator
 from upright.sense.sensors import SensorSuite
+from upright.sense.turning import Sensors, TurningSensors
 from upright.sim.tick import check_channels
 
 __all__ = ["SensedRecord", "resolve_estimator"]
 
 
-def resolve_estimator(sensors: SensorSuite | None, estimator: Any, rate: float) -> Estimator:
+def resolve_estimator(sensors: Sensors | None, estimator: Any, rate: float) -> Estimator:
     """The estimator of a sensed run: the one given, or x̂ = y for full-state sensors."""
     if sensors is None:
         raise ParameterError("sensors", None, "a SensorSuite when an estimator is given")
-    if not isinstance(sensors, SensorSuite):
-        raise ParameterError("sensors", sensors, "a SensorSuite")
+    if not isinstance(sensors, SensorSuite | TurningSensors):
+        raise ParameterError("sensors", sensors, "a SensorSuite (TurningSensors for the "
+                             "turning robot)")
     sensors.check_rate(rate)
     if estimator is None:
         if sensors.full_state is None:
@@ -39,11 +41,11 @@ def resolve_estimator(sensors: SensorSuite | None, estimator: Any, rate: float) 
 class SensedRecord:
     """y_k, the true x(t_k) and gyro bias, and the estimator's diagnostics, per tick."""
 
-    def __init__(self, channels: tuple[str, ...], N: int) -> None:
+    def __init__(self, channels: tuple[str, ...], N: int, n: int = 4) -> None:
         self.channels = channels
         self.N = N
         self.y = np.full((N, len(channels)), np.nan)
-        self.x_true = np.full((N, 4), np.nan)
+        self.x_true = np.full((N, n), np.nan)
         self.bias_true = np.full(N, np.nan)
         self.diagnostics: dict[str, FloatArray] = {}
 

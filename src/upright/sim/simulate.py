@@ -52,6 +52,7 @@ from upright.plants.disturbances import (
     describe,
 )
 from upright.sense.sensors import SensorSuite
+from upright.sense.turning import Sensors, TurningSensors
 from upright.sim.plant import SimulatedPlant
 from upright.sim.results import SimResult
 from upright.sim.sensing import SensedRecord, resolve_estimator
@@ -81,7 +82,7 @@ class Scenario:
     disturbances: tuple[Disturbance, ...] = ()
 
     def simulate(self, robot: Plant, controller: Controller, *, actuator: Actuator | None = None,
-                 sensors: SensorSuite | None = None, estimator: Any = None,
+                 sensors: Sensors | None = None, estimator: Any = None,
                  seed: int | None = None, delay_ticks: int = 0,
                  tilt_limit: float | None = math.pi / 2, label: str | None = None,
                  record: Record = "substeps", memory_limit: float | None = None,
@@ -97,7 +98,7 @@ class Scenario:
 
 def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: float,
              rate: float = 200.0, substeps: int = 10, disturbances: Sequence[Disturbance] = (),
-             actuator: Actuator | None = None, sensors: SensorSuite | None = None,
+             actuator: Actuator | None = None, sensors: Sensors | None = None,
              estimator: Any = None, seed: int | None = None, delay_ticks: int = 0,
              tilt_limit: float | None = math.pi / 2, label: str | None = None,
              record: Record = "substeps", memory_limit: float | None = None,
@@ -183,7 +184,7 @@ def simulate(robot: Plant, controller: Controller, *, x0: ArrayLike, duration: f
 def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x0: ArrayLike,
                    duration: float, rate: float = 200.0, substeps: int = 10,
                    disturbances: Sequence[Disturbance] = (), actuator: Actuator | None = None,
-                   sensors: SensorSuite | None = None, estimator: Any = None,
+                   sensors: Sensors | None = None, estimator: Any = None,
                    seed: int | None = None, delay_ticks: int = 0,
                    tilt_limit: float | None = math.pi / 2, label: str | None = None,
                    record: Record = "ticks", memory_limit: float | None = None,
@@ -218,7 +219,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
     floor = math.inf if tilt_limit is None else positive("tilt_limit", tilt_limit, "rad")
     N = tick_count(duration, rate)
-    channels = len(sensors.channels) if isinstance(sensors, SensorSuite) else 0
+    channels = len(sensors.channels) if isinstance(sensors, SensorSuite | TurningSensors) else 0
     _check_memory(record_bytes(record, B, N, int(substeps), channels),
                    memory_limit, record, B, N, int(substeps))
     if not isinstance(controller, Controller):
@@ -264,7 +265,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     law = actuator.drive_law()
     bounds = plant.bounds()
     tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks, n=n, m=m)  # resets both
-    sensed = None if sensors is None else SensedRecord(sensors.channels, N)
+    sensed = None if sensors is None else SensedRecord(sensors.channels, N, n)
     why_not = ("the turning robot (DiffDriveRobot) runs on the Python engine" if turning
                else compiled_why_not(controller, actuator, sensors, estimator, B, dt))
     if engine == "compiled" and why_not is not None:

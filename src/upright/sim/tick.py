@@ -109,7 +109,7 @@ class Tick:
             self.estimator.reset(self.x0[0].copy())
         self.queue: deque[FloatArray] = deque(np.zeros((self.B, self.m))
                                               for _ in range(self.delay))
-        self.believed = 0.0
+        self.believed: Any = 0.0 if self.m == 1 else np.zeros(self.m)
 
     def estimate(self, k: int, y: FloatArray) -> tuple[FloatArray, str | None]:
         """x̂_k (shape (B, n)), and why it cannot be used (non-finite), if so."""
@@ -161,7 +161,13 @@ class Tick:
         return self.queue.popleft()
 
     def told(self, u_due: FloatArray) -> None:
-        """What the estimator will be told acted over this period."""
+        """What the estimator will be told acted over this period (with several inputs, the
+        row of them: the turning robot's two torques)."""
+        if self.m > 1:
+            row = u_due[0]
+            self.believed = (self._believes(row) if self._believes is not None
+                             else np.clip(row, self.bounds.lower, self.bounds.upper))
+            return
         u = float(u_due[0, 0])
         self.believed = (self._believes(u) if self._believes is not None
                          else min(max(u, self.lower), self.upper))

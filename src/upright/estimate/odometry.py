@@ -1,0 +1,77 @@
+"""The turning robot's state from its IMU and wheel encoders, the way hobby firmware does it,
+and its pose on the floor dead-reckoned.
+
+- Pitch, pitch rate, distance and speed: the two-wheeler's extended Kalman filter
+  (:class:`~upright.estimate.kalman.ExtendedKalmanFilter` on the robot's
+  :attr:`~upright.plants.diffdrive.DiffDriveRobot.planar` model, told the two torques' sum) on
+  the accelerometer, the pitch gyro and the mean of the two wheels' encoders (which is the
+  two-wheeler's encoder, x/r + θ). It estimates the pitch gyro's bias: a complementary filter,
+  which does not, leans by bias × τ (1° for a calibrated MPU-6050 and τ = 1 s), and a robot
+  that leans 1° rolls back 30 cm from where its position loop wants it.
+- Heading and yaw rate: a second-order complementary filter. The yaw gyro (over cos θ̂: it
+  turns with the body) is integrated, less its estimated bias; the heading the wheels give,
+  ψ_w = r (e_R − e_L) / (2b), pulls the integral back with time constant ``tau_heading`` and
+  the bias with ``tau_bias``: the gyro's low noise for the rate, the wheels' lack of drift for
+  the heading (on a floor where they do not slip).
+- Pose: X̂, Ŷ advance by each period's distance along the mean heading of the period.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from upright._checks import FloatArray, positive
+from upright.estimate.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
+from upright.plants.diffdrive import DiffDriveRobot
+from upright.sense.turning import TurningSensors
+
+__all__ = ["Odometry"]
+
+
+class Odometry:
+    """x̂ = [x, v, θ, θ̇, ψ, ψ̇] of the turning robot (module docstring); :attr:`pose` is the
+    dead-reckoned (X, Y)."""
+
+    def __init__(self, sensors: TurningSensors, robot: DiffDriveRobot, rate: float, *,
+                 tau_heading: float = 0.2, tau_bias: float = 2.0) -> None:
+        self.sensors = sensors
+        planar = sensors.planar
+        Q, R = noise_covariances(planar, robot.planar, rate)
+        self.tilt = ExtendedKalmanFilter(RobotFilterModel(robot.planar, planar), Q, R,
+                                         channels=planar.channels)
+        self.tau_heading = positive("tau_heading", tau_heading, "s")
+        self.tau_bias = positive("tau_bias", tau_bias, "s")
+        self.reset(np.zeros(6))
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels it reads, in the order y holds them: its sensors'."""
+        return self.sensors.channels
+
+    def reset(self, x0: FloatArray) -> None:
+        """Start at x0, the pose at the origin."""
+        x0 = np.asarray(x0, dtype=np.float64).reshape(6)
+        self.tilt.reset(x0[:4])
+        self.x = x0.copy()
+        self.gyro_z_bias = 0.0
+        self.pose = np.zeros(2)
+
+    def step(self, y: FloatArray, u: FloatArray, dt: float) -> FloatArray:
+        """One tick, told the torques [τ_L, τ_R] believed applied over the last period:
+        [x, v, θ, θ̇, ψ, ψ̇]."""
+        enc = self.sensors.encoder
+        pitch = np.array([y[0], y[1], y[2], 0.5 * (y[4] + y[5])])
+        planar = self.tilt.step(pitch, float(np.sum(u)), dt)
+        wheels = enc.wheel_radius * (y[5] - y[4]) / (2.0 * self.sensors.half_track)
+        rate = y[3] / max(math.cos(planar[2]), 0.1) - self.gyro_z_bias
+        psi_prior = self.x[4] + rate * dt
+        error = wheels - psi_prior
+        psi = psi_prior + dt / self.tau_heading * error
+        self.gyro_z_bias -= dt / (self.tau_heading * self.tau_bias) * error
+        travelled = planar[0] - self.x[0]
+        mid = 0.5 * (self.x[4] + psi)
+        self.pose = self.pose + travelled * np.array([math.cos(mid), math.sin(mid)])
+        self.x = np.array([planar[0], planar[1], planar[2], planar[3], psi, rate])
+        return self.x.copy()
