@@ -244,3 +244,24 @@ def test_through_its_sensors_the_square_closes_and_the_odometry_knows_where_it_i
     true = run.pose[1:len(estimated) + 1]  # the tick record: pose[k] is at t_k
     assert np.hypot(*(estimated - true).T).max() < 0.05
     assert np.abs(run.x_hat[:, 2] - run.x[:-1, 2]).max() < math.radians(0.5)
+
+
+def test_the_runtime_with_the_sensors_is_the_simulator_to_the_bit() -> None:
+    from upright.estimate.odometry import Odometry
+    from upright.presets import HOBBY
+    from upright.sense.turning import TurningSensors
+
+    sensors = TurningSensors(imu=HOBBY.imu, encoder=HOBBY.encoder, half_track=ROBOT.half_track)
+    command = ScriptCommands([[0.0, 0.0, 0.0], [0.2, 0.3, 0.0], [1.5, 0.3, 1.0], [3.0, 0.0, 0.0]])
+    backend = SimulatedBackend(ROBOT, sensors, x0=np.zeros(6), rate=RATE, duration=4.0,
+                               substeps=5, actuator=Saturation(0.5), seed=3)
+    run = Runtime(backend, Odometry(sensors, ROBOT, RATE), DriveController(ROBOT), rate=RATE,
+                  clock=VirtualClock(), reference=command).run(4.0)
+    sim = simulate(ROBOT, DriveController(ROBOT), x0=np.zeros(6), duration=4.0, substeps=5,
+                   actuator=Saturation(0.5), reference=command, sensors=sensors,
+                   estimator=Odometry(sensors, ROBOT, RATE), seed=3, record="ticks")
+    assert run.status == "completed"
+    np.testing.assert_array_equal(run.y, sim.y)
+    np.testing.assert_array_equal(run.x_hat, sim.x_hat)
+    np.testing.assert_array_equal(run.u_cmd, sim.u_cmd)
+    np.testing.assert_array_equal(backend.pose[0], sim.pose[-1])

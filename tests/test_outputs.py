@@ -79,6 +79,39 @@ def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_nothing_mo
     assert main(["simulate", "--out", str(out)]) == 0  # and the next command is not haunted
 
 
+def test_a_ctrl_c_inside_a_callback_from_c_is_one_line_and_130(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # where numba's compiler calls back into Python (its code cache), a KeyboardInterrupt
+    # cannot be raised: Python prints "Exception ignored ..." and a traceback (seen once in the
+    # suite, a Ctrl-C to a demo compiling on a cold cache). Here the same through libc's qsort
+    import ctypes
+
+    out = tmp_path / "out"
+    assert main(["simulate", "--out", str(out)]) == 0
+    before = snapshot(out)
+    import upright.app.viz as viz
+
+    drawn = viz.plot
+    compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
+
+    def interrupted_callback(a: Any, b: Any) -> int:
+        signal.raise_signal(signal.SIGINT)
+        return 0
+
+    def through_c(*args: Any, **kwargs: Any) -> Any:
+        libc = ctypes.CDLL(None)
+        items = (ctypes.c_int * 2)(2, 1)
+        libc.qsort(items, 2, ctypes.sizeof(ctypes.c_int), compare(interrupted_callback))
+        return drawn(*args, **kwargs)
+
+    monkeypatch.setattr(viz, "plot", through_c)
+    capsys.readouterr()
+    assert main(["simulate", "--out", str(out)]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["upright: interrupted"]
+    assert snapshot(out) == before and leftovers(tmp_path) == []
+
+
 def test_plot_and_animate_replace_their_file_whole_or_not_at_all(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -44,10 +45,21 @@ def catching_interrupts() -> Iterator[None]:
         return
     _received.clear()
     previous = signal.signal(signal.SIGINT, _on_interrupt)
+    hook = sys.unraisablehook
+
+    def quiet(unraisable: Any) -> None:
+        # a Ctrl-C that lands in a callback from C (numba's compiler caching its code) cannot
+        # be raised there: Python prints it as "Exception ignored" with a traceback. It is
+        # remembered above and ends the command; the user sees one line, not that.
+        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
+            hook(unraisable)
+
+    sys.unraisablehook = quiet
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = hook
 
 
 def interrupted() -> bool:
