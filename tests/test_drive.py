@@ -28,12 +28,13 @@ RATE, SUBSTEPS = 200.0, 5
 TORQUE = Bounds(lower=np.full(2, -0.5), upper=np.full(2, 0.5))
 
 
-def drive(controller: DriveController, command: Callable[[float], tuple[float, float]],
-          seconds: float, bounds: Bounds = TORQUE, x0: Any = None) -> dict[str, Any]:
-    """The closed loop: at t_k the controller sees the true state and the command, its torques
-    are held over the period while RK4 integrates the robot."""
+def drive_here(controller: Any, command: Callable[[float], tuple[float, float]],
+               seconds: float, bounds: Bounds = TORQUE) -> dict[str, Any]:
+    """The closed loop written out on numpy: at t_k the controller sees the true state and the
+    command, its torques are held over the period while RK4 integrates the model's dynamics.
+    The oracle of :func:`drive` (test_simulate_runs_the_same_loop_as_this_file)."""
     dt, h = 1.0 / RATE, 1.0 / RATE / SUBSTEPS
-    x = np.zeros(6) if x0 is None else np.array(x0, dtype=float)
+    x = np.zeros(6)
     controller.reset()
     X, U, REF = [], [], []
     for k in range(round(seconds * RATE)):
@@ -49,6 +50,35 @@ def drive(controller: DriveController, command: Callable[[float], tuple[float, f
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     t = np.arange(len(X)) * dt
     return {"t": t, "x": np.array(X), "u": np.array(U), "ref": np.array(REF)}
+
+
+class Recording:
+    """A drive controller, its reference kept at each tick."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.references = inner, []
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.references = []
+
+    def step(self, x_hat: Any, dt: float, bounds: Any, r: Any = None) -> Any:
+        u = self.inner.step(x_hat, dt, bounds, r)
+        self.references.append(self.inner.reference.copy())
+        return u
+
+
+def drive(controller: Any, command: Callable[[float], tuple[float, float]], seconds: float,
+          bounds: Bounds = TORQUE) -> dict[str, Any]:
+    """:func:`drive_here`'s loop through ``simulate`` (the compiled RK4: ten times faster)."""
+    from upright import Saturation, simulate
+
+    recording = Recording(controller)
+    limit = float(bounds.upper[0])
+    run = simulate(ROBOT, recording, x0=np.zeros(6), duration=seconds, rate=RATE,
+                   substeps=SUBSTEPS, actuator=Saturation(limit), reference=command,
+                   record="ticks", engine="python")
+    return {"t": run.tk, "x": run.x[:-1], "u": run.u_cmd, "ref": np.array(recording.references)}
 
 
 def test_the_default_design_suits_a_200_hz_loop() -> None:
@@ -191,7 +221,7 @@ def test_simulate_runs_the_same_loop_as_this_file() -> None:
     def command(t: float) -> tuple[float, float]:
         return (0.5 if t >= 0.3 else 0.0, 1.5 if t >= 1.0 else 0.0)
 
-    here = drive(DriveController(ROBOT), command, 3.0)
+    here = drive_here(DriveController(ROBOT), command, 3.0)
     run = simulate(ROBOT, DriveController(ROBOT), x0=np.zeros(6), duration=3.0, rate=RATE,
                    substeps=SUBSTEPS, actuator=Saturation(0.5), reference=command,
                    record="ticks")
