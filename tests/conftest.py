@@ -1,12 +1,36 @@
-"""Shared fixtures: the seed's worked example and a strategy for physically valid robots."""
+"""Shared fixtures: the seed's worked example, a strategy for physically valid robots, the
+turning hobby robot and a plain RK4."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import strategies as st
 
-from upright import Robot
+from upright import DiffDriveRobot, Robot
+
+TURNING = DiffDriveRobot(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
+                         track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85,
+                         gear_friction=1e-3)
+"""The hobby robot's parts with a 16 cm track, the turning robot of the driving tests."""
+
+
+def rk4(robot: Any, x: Any, u: Any, h: float, n: int) -> Any:
+    """n RK4 steps of h under a constant input, on numpy from ``robot.dynamics``: every state,
+    shape (n + 1, ...)."""
+    x = np.array(x, dtype=float)
+    out = [x.copy()]
+    for _ in range(n):
+        k1 = robot.dynamics(x, u)
+        k2 = robot.dynamics(x + h / 2 * k1, u)
+        k3 = robot.dynamics(x + h / 2 * k2, u)
+        k4 = robot.dynamics(x + h * k3, u)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(x.copy())
+    return np.array(out)
+
 
 SEED_Q = np.diag([1.0, 1.0, 10.0, 1.0])
 SEED_R = np.array([[1.0]])

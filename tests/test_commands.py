@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from upright import DiffDriveRobot, ParameterError, Saturation, simulate
+from upright import ParameterError, Saturation, simulate
 from upright.control.drive import DriveController
 from upright.runtime import RealClock, Runtime, SimulatedBackend, VirtualClock, Watchdog
 from upright.runtime.commands import (
@@ -27,9 +27,8 @@ from upright.runtime.commands import (
     parse_command,
 )
 
-ROBOT = DiffDriveRobot(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
-                       track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85,
-                       gear_friction=1e-3)
+from .conftest import TURNING as ROBOT
+
 RATE = 200.0
 
 

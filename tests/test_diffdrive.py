@@ -13,6 +13,8 @@ import pytest
 
 from upright import DiffDriveRobot, ParameterError, WheeledRobot
 
+from .conftest import rk4
+
 PARTS = dict(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
              track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85)
 ROBOT = DiffDriveRobot(**PARTS, rolling_friction=0.05, gear_friction=1e-3)
@@ -114,23 +116,10 @@ def test_the_equations_are_those_of_lagrange_with_multipliers(robot: DiffDriveRo
                                    atol=1e-9 * (1 + np.abs(f).max()))
 
 
-def _rk4(robot: DiffDriveRobot, x: Any, u: Any, dt: float, n: int) -> Any:
-    x = np.array(x, dtype=float)
-    out = [x.copy()]
-    for _ in range(n):
-        k1 = robot.dynamics(x, u)
-        k2 = robot.dynamics(x + dt / 2 * k1, u)
-        k3 = robot.dynamics(x + dt / 2 * k2, u)
-        k4 = robot.dynamics(x + dt * k3, u)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out.append(x.copy())
-    return np.array(out)
-
-
 def test_energy_is_conserved_while_it_tilts_and_turns() -> None:
     x0 = [0.0, 0.4, 0.3, -0.5, 0.0, 3.0]
     free = DiffDriveRobot(**{**ODD.parameters, "rolling_friction": 0.0, "gear_friction": 0.0})
-    path = _rk4(free, x0, [0.0, 0.0], 2e-4, 2500)
+    path = rk4(free, x0, [0.0, 0.0], 2e-4, 2500)
     E = np.array([free.energy(x) for x in path])
     assert abs(path[:, 2]).max() > 1.0  # it falls, far from upright
     assert np.ptp(path[:, 5]) > 0.5 * abs(x0[5])  # and the tilt changes its yaw rate
@@ -160,7 +149,7 @@ def test_spinning_in_place_against_the_yaw_inertia_by_hand() -> None:
     f = free.dynamics([0, 0, 0, 0, 0, 0], [-0.1, 0.1])
     assert f[5] == pytest.approx(2 * 0.1 * b / r / J, rel=1e-12)  # torque 0.2 at ±b, force/r
     assert f[1] == 0.0 and f[3] == 0.0  # upright, it only turns
-    path = _rk4(free, [0, 0, 0, 0, 0, 0], [-0.1, 0.1], 1e-3, 1000)
+    path = rk4(free, [0, 0, 0, 0, 0, 0], [-0.1, 0.1], 1e-3, 1000)
     assert path[-1, 5] == pytest.approx(2 * 0.1 * b / r / J * 1.0, rel=1e-9)
     assert np.all(path[:, 2] == 0.0)
 
@@ -176,7 +165,7 @@ def test_a_steady_turn_needs_the_torques_of_each_wheels_friction() -> None:
     torques = [1e-3 / 2 * vi / r for vi in (v - b * w, v + b * w)]
     f = geared.dynamics([3.0, v, 0.0, 0.0, 1.0, w], torques)
     np.testing.assert_allclose(f, [v, 0, 0, 0, w, 0], atol=1e-15)
-    path = _rk4(geared, [0.0, v, 0.0, 0.0, 0.0, w], torques, 1e-3, 2000)
+    path = rk4(geared, [0.0, v, 0.0, 0.0, 0.0, w], torques, 1e-3, 2000)
     np.testing.assert_allclose(path[-1, [1, 2, 3, 5]], [v, 0, 0, w], atol=1e-12)
     pose = np.cumsum(geared.pose_rate(path[:-1]) * 1e-3, axis=0)
     radius = np.hypot(pose[:, 0], pose[:, 1] - v / w)
@@ -249,7 +238,7 @@ def test_the_simulator_integrates_it_as_the_model_says() -> None:
     run = simulate(free, Zero(), x0=x0, duration=0.5, rate=100.0, substeps=20,
                    tilt_limit=None)
     # the same RK4 on the same grid, written on numpy arrays from the model's dynamics
-    np.testing.assert_allclose(run.x, _rk4(free, x0, [0.0, 0.0], 5e-4, 1000), rtol=0,
+    np.testing.assert_allclose(run.x, rk4(free, x0, [0.0, 0.0], 5e-4, 1000), rtol=0,
                                atol=1e-12)
     E = np.array([free.energy(x) for x in run.x])
     assert np.ptp(E) < 1e-8 * abs(E).max() and abs(run.x[:, 2]).max() > 0.8  # RK4 at 0.5 ms

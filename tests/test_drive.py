@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from upright import DiffDriveRobot, ParameterError, lqr
+from upright import ParameterError, lqr
 from upright.control.drive import (
     CommandShaper,
     DriveController,
@@ -21,9 +21,9 @@ from upright.control.drive import (
 )
 from upright.interfaces import Bounds
 
-ROBOT = DiffDriveRobot(body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08,
-                       track_width=0.16, rotor_inertia=2e-7, gear_ratio=46.85,
-                       gear_friction=1e-3)
+from .conftest import TURNING as ROBOT
+from .conftest import rk4
+
 RATE, SUBSTEPS = 200.0, 5
 TORQUE = Bounds(lower=np.full(2, -0.5), upper=np.full(2, 0.5))
 
@@ -42,12 +42,7 @@ def drive_here(controller: Any, command: Callable[[float], tuple[float, float]],
         X.append(x.copy())
         U.append(u)
         REF.append(controller.reference.copy())
-        for _ in range(SUBSTEPS):
-            k1 = ROBOT.dynamics(x, u)
-            k2 = ROBOT.dynamics(x + h / 2 * k1, u)
-            k3 = ROBOT.dynamics(x + h / 2 * k2, u)
-            k4 = ROBOT.dynamics(x + h * k3, u)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4(ROBOT, x, u, h, SUBSTEPS)[-1]
     t = np.arange(len(X)) * dt
     return {"t": t, "x": np.array(X), "u": np.array(U), "ref": np.array(REF)}
 

@@ -51,11 +51,33 @@ def test_a_command_that_stops_midway_leaves_the_previous_outputs(
     assert leftovers(tmp_path) == []
 
 
-def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_nothing_moved(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+def _swallowed() -> None:
+    with contextlib.suppress(KeyboardInterrupt):  # caught and dropped, as some libraries do
+        signal.raise_signal(signal.SIGINT)
+
+
+def _inside_c() -> None:
+    # where numba's compiler calls back into Python (its code cache) a KeyboardInterrupt
+    # cannot be raised: Python prints "Exception ignored ..." and a traceback (seen once in the
+    # suite, a Ctrl-C to a demo compiling on a cold cache). Here the same through libc's qsort
+    import ctypes
+
+    compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
+
+    def interrupted(a: Any, b: Any) -> int:
+        signal.raise_signal(signal.SIGINT)
+        return 0
+
+    items = (ctypes.c_int * 2)(2, 1)
+    ctypes.CDLL(None).qsort(items, 2, ctypes.sizeof(ctypes.c_int), compare(interrupted))
+
+
+@pytest.mark.parametrize("interrupt", [_swallowed, _inside_c], ids=["swallowed", "inside-c"])
+def test_a_ctrl_c_that_never_surfaces_still_ends_the_command_with_nothing_moved(
+        interrupt: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    # a real SIGINT to this process while the plot is drawn, caught and dropped by the code
-    # it lands in (as some libraries do): the command must still end with 130 and move nothing
+    # a real SIGINT to this process while the plot is drawn, which never reaches the command
+    # as a KeyboardInterrupt: it must still end with 130, in one line, and move nothing
     out = tmp_path / "out"
     assert main(["simulate", "--out", str(out)]) == 0
     before = snapshot(out)
@@ -63,12 +85,11 @@ def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_nothing_mo
 
     drawn = viz.plot
 
-    def swallowing(*args: Any, **kwargs: Any) -> Any:
-        with contextlib.suppress(KeyboardInterrupt):  # swallowed
-            signal.raise_signal(signal.SIGINT)
+    def interrupted_plot(*args: Any, **kwargs: Any) -> Any:
+        interrupt()
         return drawn(*args, **kwargs)
 
-    monkeypatch.setattr(viz, "plot", swallowing)
+    monkeypatch.setattr(viz, "plot", interrupted_plot)
     capsys.readouterr()
     previous = signal.getsignal(signal.SIGINT)
     assert main(["simulate", "--out", str(out)]) == 130
@@ -77,39 +98,6 @@ def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_nothing_mo
     assert signal.getsignal(signal.SIGINT) is previous  # the handler was put back
     monkeypatch.setattr(viz, "plot", drawn)
     assert main(["simulate", "--out", str(out)]) == 0  # and the next command is not haunted
-
-
-def test_a_ctrl_c_inside_a_callback_from_c_is_one_line_and_130(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-        capsys: pytest.CaptureFixture[str]) -> None:
-    # where numba's compiler calls back into Python (its code cache), a KeyboardInterrupt
-    # cannot be raised: Python prints "Exception ignored ..." and a traceback (seen once in the
-    # suite, a Ctrl-C to a demo compiling on a cold cache). Here the same through libc's qsort
-    import ctypes
-
-    out = tmp_path / "out"
-    assert main(["simulate", "--out", str(out)]) == 0
-    before = snapshot(out)
-    import upright.app.viz as viz
-
-    drawn = viz.plot
-    compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
-
-    def interrupted_callback(a: Any, b: Any) -> int:
-        signal.raise_signal(signal.SIGINT)
-        return 0
-
-    def through_c(*args: Any, **kwargs: Any) -> Any:
-        libc = ctypes.CDLL(None)
-        items = (ctypes.c_int * 2)(2, 1)
-        libc.qsort(items, 2, ctypes.sizeof(ctypes.c_int), compare(interrupted_callback))
-        return drawn(*args, **kwargs)
-
-    monkeypatch.setattr(viz, "plot", through_c)
-    capsys.readouterr()
-    assert main(["simulate", "--out", str(out)]) == 130
-    assert capsys.readouterr().err.strip().splitlines() == ["upright: interrupted"]
-    assert snapshot(out) == before and leftovers(tmp_path) == []
 
 
 def test_plot_and_animate_replace_their_file_whole_or_not_at_all(
