@@ -42,7 +42,7 @@ from upright.interfaces import Bounds, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 
 __all__ = ["CommandShaper", "DriveCascade", "DriveController", "DriveLimits", "feed_forward",
-           "mix"]
+           "mix", "wheel_limit"]
 
 
 @dataclass(frozen=True)
@@ -105,12 +105,17 @@ def feed_forward(model: LinearModel, v: float, w: float, a: float, alpha: float
     return float(theta), np.array([(tau - delta) / 2.0, (tau + delta) / 2.0])
 
 
+def wheel_limit(bounds: Bounds) -> float:
+    """The torque (N·m) every wheel can have in either direction within ``bounds``."""
+    return float(min(np.min(bounds.upper), -np.max(bounds.lower)))
+
+
 def mix(u: ArrayLike, bounds: Bounds) -> FloatArray:
     """[τ_L, τ_R] within symmetric bounds, balance first: the mean (τ_L + τ_R)/2 is clipped to
     the limit, then the half-difference to what the mean leaves, so a turn never takes the
     torque that keeps the robot up. Unbounded inputs pass as they are."""
     tl, tr = np.asarray(u, dtype=np.float64).reshape(2)
-    limit = float(min(np.min(bounds.upper), -np.max(bounds.lower)))
+    limit = wheel_limit(bounds)
     if not math.isfinite(limit):
         return np.array([tl, tr])
     mean = min(max((tl + tr) / 2.0, -limit), limit)
@@ -125,6 +130,8 @@ class CommandShaper:
     def __init__(self, robot: DiffDriveRobot, limits: DriveLimits | None = None) -> None:
         self.robot = robot
         self.model = robot.linearize()
+        self._per_speed = float(feed_forward(self.model, 1.0, 0.0, 0.0, 0.0)[1].sum())
+        self._per_accel = float(feed_forward(self.model, 0.0, 0.0, 1.0, 0.0)[1].sum())
         self.limits = limits or DriveLimits()
         self.max_lateral = (self.limits.max_lateral if self.limits.max_lateral is not None
                             else 0.5 * robot.lateral_limit())
@@ -137,22 +144,22 @@ class CommandShaper:
 
     def accel_within(self, torque: float, share: float = 0.5) -> float:
         """The acceleration (m/s²) whose feed-forward takes at most ``share`` of ``torque``
-        (N·m, both motors together) at the reference's speed: the rest is left to balance."""
-        _, at_rest = feed_forward(self.model, self.v, 0.0, 0.0, 0.0)
-        _, per_unit = feed_forward(self.model, 0.0, 0.0, 1.0, 0.0)
-        spare = share * torque - abs(float(at_rest.sum()))
-        return max(spare, 0.0) / abs(float(per_unit.sum()))
+        (N·m, both motors together) at the reference's speed: the rest is left to balance
+        (the feed-forward's torque is linear in the speed and the acceleration)."""
+        spare = share * torque - abs(self._per_speed * self.v)
+        return max(spare, 0.0) / abs(self._per_accel)
 
-    def step(self, v_cmd: float, w_cmd: float, dt: float, max_accel: float = math.inf,
-             max_speed: float = math.inf) -> tuple[FloatArray, FloatArray]:
-        """Advance the reference by dt towards the command; returns r_k (6,) and u_ff (2,).
-        Speeding up is limited by the limits' ``max_accel`` and ``max_accel`` here, slowing
-        down by the limits' alone; the speed by the limits' and ``max_speed`` here."""
+    def step(self, v_cmd: float, w_cmd: float, dt: float, torque: float = math.inf
+             ) -> tuple[FloatArray, FloatArray]:
+        """Advance the reference by dt towards the command, with ``torque`` (N·m, both wheels)
+        the motors can give now; returns r_k (6,) and u_ff (2,). Speeding up is limited by the
+        limits' ``max_accel`` and :meth:`accel_within` the torque, slowing down by the limits'
+        alone."""
         lim = self.limits
-        fastest_allowed = min(lim.max_speed, max_speed)
-        v_goal = min(max(v_cmd, -fastest_allowed), fastest_allowed)
+        v_goal = min(max(v_cmd, -lim.max_speed), lim.max_speed)
         speeding_up = abs(v_goal) > abs(self.v) and v_goal * self.v >= 0.0
-        top = min(lim.max_accel, max_accel) if speeding_up else lim.max_accel
+        top = (min(lim.max_accel, self.accel_within(torque)) if speeding_up
+               else lim.max_accel)
         w_goal = min(max(w_cmd, -lim.max_yaw_rate), lim.max_yaw_rate)
         fastest = max(abs(v_goal), abs(self.v))
         if fastest * abs(w_goal) > self.max_lateral:  # the turn gives way, not the speed
@@ -233,9 +240,7 @@ class DriveController:
             self._started = True
         v_cmd, w_cmd = (0.0, 0.0) if r is None else finite_array("r", r, (2,))
         self.shaper.leash(x_hat, self.leash)
-        limit = 2.0 * float(min(np.min(bounds.upper), -np.max(bounds.lower)))
-        ref, u_ff = self.shaper.step(float(v_cmd), float(w_cmd), dt,
-                                     self.shaper.accel_within(limit))
+        ref, u_ff = self.shaper.step(float(v_cmd), float(w_cmd), dt, 2.0 * wheel_limit(bounds))
         if not self.use_feed_forward:
             ref[2], u_ff = 0.0, np.zeros(2)
         self.reference = ref
@@ -312,9 +317,8 @@ class DriveCascade:
         if x.shape != (6,):
             raise ParameterError("x_hat", np.shape(x_hat), "one robot's 6 states")
         v_cmd, w_cmd = (0.0, 0.0) if r is None else finite_array("r", r, (2,))
-        limit = float(min(np.min(bounds.upper), -np.max(bounds.lower)))
-        ref, u_ff = self.shaper.step(float(v_cmd), float(w_cmd), dt,
-                                     self.shaper.accel_within(2.0 * limit))
+        limit = wheel_limit(bounds)
+        ref, u_ff = self.shaper.step(float(v_cmd), float(w_cmd), dt, 2.0 * limit)
         self.reference = ref
         both = Bounds(lower=np.array([-2.0 * limit]), upper=np.array([2.0 * limit]))
         setpoints = np.array([0.0, ref[1], ref[2], 0.0, 0.0, ref[5]])
