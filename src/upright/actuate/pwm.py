@@ -19,6 +19,7 @@ from upright._checks import FloatArray, positive
 from upright.actuate.motors import DCMotor, motor_torque
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, Controller, LinearModel
+from upright.plants.diffdrive import wheel_speeds
 
 __all__ = ["PwmMapper", "duty_model", "pwm_duty"]
 
@@ -132,9 +133,7 @@ class PwmMapper:
         x = np.asarray(x_hat, dtype=np.float64).reshape(-1, 6)
         if x.shape[0] != 1:
             raise ParameterError("x_hat", x.shape, "one robot (PwmMapper runs per robot)")
-        v, omega, yaw = x[0, 1], x[0, 3], x[0, 5]
-        spin, turn = v / self.wheel_radius + omega, self.half_track / self.wheel_radius * yaw
-        speeds = np.array([spin - turn, spin + turn])
+        speeds = np.array(wheel_speeds(x[0], self.wheel_radius, self.half_track))
         wheel = self._wheel
         low = np.array([motor_torque(wheel, -1.0, w) for w in speeds])
         high = np.array([motor_torque(wheel, 1.0, w) for w in speeds])

@@ -25,7 +25,7 @@ from upright._checks import FloatArray
 from upright._codes import DIFFDRIVE, FELL, MOTOR, NONFINITE
 from upright.errors import ParameterError
 from upright.interfaces import SEED_STATE_NAMES, Actuator, Bounds, HasBattery, Plant
-from upright.plants.diffdrive import DiffDriveRobot
+from upright.plants.diffdrive import DiffDriveRobot, wheel_speeds
 from upright.plants.disturbances import Disturbance, tables
 from upright.sense.sampler import SensorSampler
 from upright.sense.sensors import SensorState, SensorSuite
@@ -135,10 +135,9 @@ class SimulatedPlant:
         robot = cast(DiffDriveRobot, self.plants[0])
         torques = self.F[0]
         if self.dk == MOTOR:
-            spin = x[1] / robot.wheel_radius + x[3]
-            turn = robot.half_track / robot.wheel_radius * x[5]
+            left, right = wheel_speeds(x, robot.wheel_radius, robot.half_track)
             torques = np.array(motor_torques(self.q, float(torques[0]), float(torques[1]),
-                                             spin - turn, spin + turn))
+                                             left, right))
         qx, tau, qh = self._kernels.generalised_forces(self.dist, 0, t)
         xdot = robot.dynamics(x, torques, [qx, tau - qh * math.cos(x[2]), 0.0])
         sensors = cast(TurningSensors, self.sensors)
