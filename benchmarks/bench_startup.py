@@ -70,7 +70,7 @@ def main() -> None:
         "upright simulate robot.toml": [*UPRIGHT, "simulate", "robot.toml", "--out", "sim"],
         "upright run --sim --virtual --duration 10":
             [*UPRIGHT, "run", "robot.toml", "--sim", "--virtual", "--duration", "10",
-             "--log", "rt.uplog"],
+             "--force", "--log", "rt.uplog"],  # run keeps an existing log unless --force
         "README example 2 (10 s simulated)": [PY, "example2.py"],
     }
     if not args.no_demo:
