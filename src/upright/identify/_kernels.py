@@ -1,0 +1,90 @@
+"""The identifier's models of the bench experiments, compiled: a least-squares fit runs them
+hundreds of times. Written from the experiments' equations in :mod:`upright.identify.swing`
+and :mod:`upright.identify.wheels`, not from the simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from upright._checks import FloatArray
+
+__all__ = ["swing_rates", "wheel_angles"]
+
+
+@njit(cache=True)
+def _swing_accel(W2: float, gamma: float, kappa: float, phi: float, rate: float) -> float:
+    drive = -W2 * math.sin(phi) - gamma * rate
+    if rate == 0.0:
+        left = abs(drive) - kappa
+        return math.copysign(left if left > 0.0 else 0.0, drive)
+    return drive - math.copysign(kappa, rate)
+
+
+@njit(cache=True)
+def swing_rates(W2: float, gamma: float, kappa: float, phi0: float, rate0: float, n: int,
+                 dt: float, substeps: int) -> FloatArray:
+    """φ̇ at n samples dt apart of φ̈ = −Ω² sin φ − γ φ̇ − κ sgn φ̇ from (φ0, φ̇0), RK4; it
+    sticks at a turning point where |Ω² sin φ| ≤ κ."""
+    out = np.empty(n)
+    phi, rate = phi0, rate0
+    h = dt / substeps
+    moving = True
+    for k in range(n):
+        out[k] = rate
+        if not moving:
+            continue
+        for _ in range(substeps):
+            k1a, k1b = rate, _swing_accel(W2, gamma, kappa, phi, rate)
+            k2a = rate + 0.5 * h * k1b
+            k2b = _swing_accel(W2, gamma, kappa, phi + 0.5 * h * k1a, k2a)
+            k3a = rate + 0.5 * h * k2b
+            k3b = _swing_accel(W2, gamma, kappa, phi + 0.5 * h * k2a, k3a)
+            k4a = rate + h * k3b
+            k4b = _swing_accel(W2, gamma, kappa, phi + h * k3a, k4a)
+            new = rate + h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0
+            phi += h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0
+            if rate != 0.0 and new * rate < 0.0 and abs(W2 * math.sin(phi)) <= kappa:
+                rate, moving = 0.0, False
+                break
+            rate = new
+    return out
+
+
+@njit(cache=True)
+def wheel_angles(kA: float, kV: float, kS: float, deadband: float, duty: FloatArray,
+                 battery: FloatArray, dt: float) -> FloatArray:
+    """ψ at each sample of kA ψ̈ + kV ψ̇ = u − kS sgn ψ̇ (u = duty · battery, 0 inside the
+    deadband), the duty held over each sample, from rest; solved exactly (exponentials) piece
+    by piece, a speed that reaches 0 where |u| ≤ kS sticks there."""
+    n = duty.size
+    out = np.empty(n)
+    psi, w = 0.0, 0.0
+    T = kA / kV
+    for k in range(n):
+        out[k] = psi
+        d = duty[k]
+        u = 0.0 if abs(d) < deadband else d * battery[k]
+        left = dt
+        while left > 0.0:
+            if w == 0.0:
+                if abs(u) <= kS:
+                    break
+                s = math.copysign(1.0, u)
+            else:
+                s = math.copysign(1.0, w)
+            w_inf = (u - kS * s) / kV
+            # does the speed reach 0 within what is left of the sample?
+            t_zero = math.inf
+            if w != 0.0 and w_inf * s < 0.0:
+                t_zero = T * math.log((w - w_inf) / (0.0 - w_inf))
+            h = left if t_zero >= left else t_zero
+            decay = math.exp(-h / T)
+            psi += w_inf * h + (w - w_inf) * T * (1.0 - decay)
+            w = w_inf + (w - w_inf) * decay
+            left -= h
+            if t_zero < math.inf and h == t_zero:
+                w = 0.0
+    return out
