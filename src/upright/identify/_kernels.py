@@ -54,28 +54,33 @@ def swing_rates(W2: float, gamma: float, kappa: float, phi0: float, rate0: float
 
 
 @njit(cache=True)
-def wheel_angles(kA: float, kV: float, kS: float, deadband: float, duty: FloatArray,
-                 battery: FloatArray, dt: float) -> FloatArray:
-    """ψ at each sample of kA ψ̈ + kV ψ̇ = u − kS sgn ψ̇ (u = duty · battery, 0 inside the
-    deadband), the duty held over each sample, from rest; solved exactly (exponentials) piece
-    by piece, a speed that reaches 0 where |u| ≤ kS sticks there."""
+def wheel_angles(kA: float, K: float, kc: float, kS: float, deadband: float,
+                 duty: FloatArray, Voc: float, rho: float, dt: float) -> FloatArray:
+    """ψ at each sample of d V_oc − K ψ̇ = (1 + ρ d²)(kA ψ̈ + kc ψ̇ + kS sgn ψ̇) from rest — the
+    motor's circuit through the battery's share ρ = n R_b / R of the resistance, at duty d held
+    over each sample (no voltage inside the deadband) — kA ψ̈ = a − (K / (1 + ρ d²) + kc) ψ̇ −
+    kS sgn ψ̇ with a = d V_oc / (1 + ρ d²): linear, solved exactly (exponentials) piece by
+    piece; a speed that reaches 0 where |a| ≤ kS sticks there."""
     n = duty.size
     out = np.empty(n)
     psi, w = 0.0, 0.0
-    T = kA / kV
     for k in range(n):
         out[k] = psi
         d = duty[k]
-        u = 0.0 if abs(d) < deadband else d * battery[k]
+        if abs(d) < deadband:
+            d = 0.0
+        a = d * Voc / (1.0 + rho * d * d)
+        damping = K / (1.0 + rho * d * d) + kc
+        T = kA / damping
         left = dt
         while left > 0.0:
             if w == 0.0:
-                if abs(u) <= kS:
+                if abs(a) <= kS:
                     break
-                s = math.copysign(1.0, u)
+                s = math.copysign(1.0, a)
             else:
                 s = math.copysign(1.0, w)
-            w_inf = (u - kS * s) / kV
+            w_inf = (a - kS * s) / damping
             # does the speed reach 0 within what is left of the sample?
             t_zero = math.inf
             if w != 0.0 and w_inf * s < 0.0:

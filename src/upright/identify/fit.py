@@ -12,7 +12,7 @@ import numpy as np
 
 from upright._checks import FloatArray
 
-__all__ = ["Estimate", "covariance", "derived"]
+__all__ = ["Estimate", "covariance", "derived", "unseen"]
 
 Z95 = 1.959963984540054
 """The normal distribution's 97.5% quantile: a 95% interval is ± Z95 σ."""
@@ -59,20 +59,42 @@ class Estimate:
                 "unit": self.unit, "why": self.why or None, "config": self.config or None}
 
 
-def covariance(jacobian: FloatArray, residuals: FloatArray) -> FloatArray:
-    """The parameters' covariance s² (JᵀJ)⁻¹ of a least-squares fit with white residuals,
-    s² = |r|² / (n − p). Parameters the data cannot tell apart get an infinite variance."""
+def covariance(jacobian: FloatArray, residuals: FloatArray, lags: int = 0) -> FloatArray:
+    """The parameters' covariance of a least-squares fit. ``lags`` = 0: white residuals,
+    s² (JᵀJ)⁻¹ with s² = |r|² / (n − p). ``lags`` > 0: Newey and West's (1987) estimate, robust
+    to residuals correlated over up to that many samples (what a model's small error leaves):
+    (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S = Σ_l w_l Σ_t g_t g_{t−l}ᵀ, g_t = J_t r_t, Bartlett weights
+    w_l = 1 − |l| / (lags + 1). Directions the data cannot see are left out (the
+    pseudo-inverse): a combination it determines keeps its variance, :func:`unseen` says which
+    parameters are not determined one by one."""
     n, p = jacobian.shape
-    s2 = float(residuals @ residuals) / max(n - p, 1)
     _, singular, Vt = np.linalg.svd(jacobian, full_matrices=False)
     tiny = singular < 1e-10 * singular[0]
     inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, singular) ** 2)
-    cov = (Vt.T * inv) @ Vt * s2
-    if np.any(tiny):
-        for j in range(p):
-            if np.any(np.abs(Vt[tiny, j]) > 1e-6):
-                cov[j, j] = math.inf
+    bread = (Vt.T * inv) @ Vt
+    if lags <= 0:
+        cov = bread * float(residuals @ residuals) / max(n - p, 1)
+    else:
+        g = jacobian * residuals[:, None]
+        S = g.T @ g
+        for lag in range(1, min(lags, n - 1) + 1):
+            G = g[lag:].T @ g[:-lag]
+            S += (1.0 - lag / (lags + 1.0)) * (G + G.T)
+        cov = bread @ S @ bread * n / max(n - p, 1)
     return np.asarray(cov)
+
+
+def unseen(jacobian: FloatArray, tolerance: float = 1e-8) -> FloatArray:
+    """Which parameters the fit cannot determine on their own: those with a part in a
+    direction whose singular value is below ``tolerance`` × the largest (columns scaled to
+    unit norm first, so units do not matter)."""
+    norms = np.linalg.norm(jacobian, axis=0)
+    scaled = jacobian / np.where(norms > 0, norms, 1.0)
+    _, singular, Vt = np.linalg.svd(scaled, full_matrices=False)
+    weak = singular < tolerance * singular[0]
+    hidden = np.any(np.abs(Vt[weak]) > 1e-3, axis=0) if np.any(weak) else np.zeros(
+        jacobian.shape[1], dtype=bool)
+    return np.asarray(hidden | (norms == 0))
 
 
 def derived(gradient: FloatArray, cov: FloatArray) -> float:

@@ -1,0 +1,100 @@
+"""The wheels off the ground, identified against the simulator's motors whose constants the
+identifier does not see (hidden truth): random gearmotors, batteries that sag, deadbands,
+gear friction, quantised encoders, SysId's ramps and steps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from upright import ParameterError
+from upright.actuate.motors import Battery, DCMotor
+from upright.identify.wheels import WheelFit, fit_wheels
+from upright.plants.wheeled import WheeledRobot
+from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
+from upright.sim.experiments import quasistatic_and_dynamic, simulate_wheels_off
+
+RATE = 200.0
+SCRIPT = quasistatic_and_dynamic(peak=0.5, ramp=0.15, step=0.4, rest=0.5, hold=1.0)
+
+
+def experiment(seed: int, deadband: float | None = None) -> tuple[dict, dict, float]:
+    """A random robot's wheels-off log, the truth of its constants, and one count (rad)."""
+    rng = np.random.default_rng(seed)
+    N = rng.uniform(20.0, 80.0)
+    K = rng.uniform(0.005, 0.02) * N  # the motor's constant through the gearbox
+    motor = DCMotor(resistance=rng.uniform(1.5, 8.0), torque_constant=K,
+                    efficiency=rng.uniform(0.5, 0.8), friction_torque=rng.uniform(0.01, 0.1) * K,
+                    rated_voltage=12.0,
+                    deadband=rng.uniform(0.05, 0.15) if deadband is None else deadband)
+    battery = Battery(voltage=rng.uniform(7.4, 12.6), internal_resistance=rng.uniform(0.05, 0.3))
+    robot = WheeledRobot(body_mass=1.0, com_height=0.1, wheel_radius=rng.uniform(0.03, 0.06),
+                         wheel_mass=rng.uniform(0.05, 0.2), rotor_inertia=rng.uniform(5e-8, 5e-7),
+                         gear_ratio=N, gear_friction=rng.uniform(0.0, 2e-3))
+    encoder = WheelEncoder(rng.choice([12.0, 48.0]), N, robot.wheel_radius)
+    log = simulate_wheels_off(robot, motor, battery, SensorSuite(imu=MPU6050(), encoder=encoder),
+                              rate=RATE, script=SCRIPT, rng=rng)
+    R, eta, n = motor.resistance, motor.efficiency, robot.motors
+    assert robot.wheel_inertia is not None
+    J = robot.wheel_inertia + robot.reflected_inertia
+    truth = {"kS": R * motor.friction_torque / (eta * K),
+             "kV": K + R * robot.gear_friction / (n * eta * K),
+             "kA": R * J / (n * eta * K), "back_emf": K, "deadband": motor.deadband,
+             "battery_share": n * battery.internal_resistance / R,
+             "breakaway": max(motor.deadband, R * motor.friction_torque / (eta * K)
+                              / battery.voltage),
+             # the deadband shows when its voltage is past the static friction's
+             "visible": motor.deadband * battery.voltage > 1.05 * R * motor.friction_torque
+             / (eta * K)}
+    return log, truth, encoder.radians_per_count
+
+
+def fit(log: dict, step: float) -> WheelFit:
+    return fit_wheels(log["t"], log["duty"], log["battery"], log["encoder"], step=step)
+
+
+def test_the_hobby_robots_motor_constants_are_found_within_1_percent() -> None:
+    """The preset's Pololu 25D 47:1 pair with a 0.12 deadband and gear friction, its 2.2 Ah
+    battery sagging through 0.15 Ω: hidden truth on one robot. (Across random motors the
+    intervals do not yet hold the truth 90% of the time: issue 14's next step.)"""
+    from dataclasses import replace
+
+    from upright import presets
+
+    hobby = presets.HOBBY
+    motor = replace(hobby.motor, deadband=0.12)
+    robot = replace(hobby.robot, gear_friction=1e-3)
+    log = simulate_wheels_off(robot, motor, hobby.battery,
+                              SensorSuite(imu=hobby.imu, encoder=hobby.encoder), rate=RATE,
+                              script=quasistatic_and_dynamic(), rng=np.random.default_rng(2))
+    result = fit(log, hobby.encoder.radians_per_count)
+    R, K, eta, n = motor.resistance, motor.torque_constant, motor.efficiency, robot.motors
+    assert robot.wheel_inertia is not None
+    J = robot.wheel_inertia + robot.reflected_inertia
+    truth = {"kS": R * motor.friction_torque / (eta * K),
+             "kV": K + R * robot.gear_friction / (n * eta * K), "kA": R * J / (n * eta * K),
+             "deadband": 0.12}
+    for name, value in truth.items():
+        assert result[name].value == pytest.approx(value, rel=0.01), name
+    assert result["back_emf"].value == pytest.approx(K, rel=0.01)
+    assert result["battery_share"].value == pytest.approx(n * hobby.battery.internal_resistance / R,
+                                                          rel=0.15)
+    assert result.rms < 0.5 * hobby.encoder.radians_per_count and not result.warnings
+
+
+def test_a_deadband_below_the_static_friction_cannot_be_seen_and_says_so() -> None:
+    log, truth, step = experiment(11, deadband=0.0)
+    estimate = fit(log, step)["deadband"]
+    assert estimate.value is None and "at most" in estimate.why
+    assert estimate.ci is not None
+    assert estimate.ci[1] == pytest.approx(truth["breakaway"], rel=0.05)
+
+
+def test_a_log_where_the_wheels_never_turn_is_refused_by_name() -> None:
+    t = np.arange(400) / RATE
+    with pytest.raises(ParameterError, match="wheels.encoder"):
+        fit_wheels(t, np.full(400, 0.3), np.full(400, 12.0), np.zeros(400), step=0.01)
+    with pytest.raises(ParameterError, match="wheels.battery"):
+        fit_wheels(t, np.full(400, 0.3), np.full(400, math.nan), np.zeros(400), step=0.01)
