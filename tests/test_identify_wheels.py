@@ -17,7 +17,7 @@ from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
 from upright.sim.experiments import quasistatic_and_dynamic, simulate_wheels_off
 
 RATE = 200.0
-SCRIPT = quasistatic_and_dynamic(peak=0.5, ramp=0.15, step=0.4, rest=0.5, hold=1.0)
+SCRIPT = quasistatic_and_dynamic(peak=0.5, ramp=0.1, step=0.4, rest=0.5, hold=1.0)
 
 
 def experiment(seed: int, deadband: float | None = None) -> tuple[dict, dict, float]:
@@ -41,7 +41,7 @@ def experiment(seed: int, deadband: float | None = None) -> tuple[dict, dict, fl
     J = robot.wheel_inertia + robot.reflected_inertia
     truth = {"kS": R * motor.friction_torque / (eta * K),
              "kV": K + R * robot.gear_friction / (n * eta * K),
-             "kA": R * J / (n * eta * K), "back_emf": K, "deadband": motor.deadband,
+             "kA": R * J / (n * eta * K), "deadband": motor.deadband,
              "battery_share": n * battery.internal_resistance / R,
              "breakaway": max(motor.deadband, R * motor.friction_torque / (eta * K)
                               / battery.voltage),
@@ -55,41 +55,37 @@ def fit(log: dict, step: float) -> WheelFit:
     return fit_wheels(log["t"], log["duty"], log["battery"], log["encoder"], step=step)
 
 
-def test_the_hobby_robots_motor_constants_are_found_within_1_percent() -> None:
-    """The preset's Pololu 25D 47:1 pair with a 0.12 deadband and gear friction, its 2.2 Ah
-    battery sagging through 0.15 Ω: hidden truth on one robot. (Across random motors the
-    intervals do not yet hold the truth 90% of the time: issue 14's next step.)"""
-    from dataclasses import replace
-
-    from upright import presets
-
-    hobby = presets.HOBBY
-    motor = replace(hobby.motor, deadband=0.12)
-    robot = replace(hobby.robot, gear_friction=1e-3)
-    log = simulate_wheels_off(robot, motor, hobby.battery,
-                              SensorSuite(imu=hobby.imu, encoder=hobby.encoder), rate=RATE,
-                              script=quasistatic_and_dynamic(), rng=np.random.default_rng(2))
-    result = fit(log, hobby.encoder.radians_per_count)
-    R, K, eta, n = motor.resistance, motor.torque_constant, motor.efficiency, robot.motors
-    assert robot.wheel_inertia is not None
-    J = robot.wheel_inertia + robot.reflected_inertia
-    truth = {"kS": R * motor.friction_torque / (eta * K),
-             "kV": K + R * robot.gear_friction / (n * eta * K), "kA": R * J / (n * eta * K),
-             "deadband": 0.12}
-    for name, value in truth.items():
-        assert result[name].value == pytest.approx(value, rel=0.01), name
-    assert result["back_emf"].value == pytest.approx(K, rel=0.01)
-    assert result["battery_share"].value == pytest.approx(n * hobby.battery.internal_resistance / R,
-                                                          rel=0.15)
-    assert result.rms < 0.5 * hobby.encoder.radians_per_count and not result.warnings
+def test_sysids_constants_are_found_within_5_percent_and_their_intervals_hold() -> None:
+    names = ("kS", "kV", "kA", "deadband")
+    covered = dict.fromkeys(names, 0)
+    worst = dict.fromkeys(names, 0.0)
+    visible = 0
+    for seed in range(50):
+        log, truth, step = experiment(seed)
+        result = fit(log, step)
+        visible += truth["visible"]
+        for name in names:
+            estimate = result[name]
+            if name == "deadband" and not truth["visible"]:
+                continue  # hidden by the static friction: the next test
+            assert estimate.value is not None, (seed, estimate)
+            worst[name] = max(worst[name], abs(estimate.value / truth[name] - 1))
+            covered[name] += estimate.covers(truth[name])
+        assert result.rms < 0.5 * step and result.r2 > 0.9999 and not result.warnings
+    # within 5%; the 95% intervals hold the truth in at least 90% of the seeds (the
+    # deadband: of those where it shows)
+    assert max(worst.values()) < 0.05, worst
+    assert min(covered[name] for name in ("kS", "kV", "kA")) >= 45, (covered, worst)
+    assert covered["deadband"] >= 0.9 * visible, (covered, visible, worst)
 
 
 def test_a_deadband_below_the_static_friction_cannot_be_seen_and_says_so() -> None:
     log, truth, step = experiment(11, deadband=0.0)
     estimate = fit(log, step)["deadband"]
     assert estimate.value is None and "at most" in estimate.why
+    # the bound is where the encoder saw it start: at or a little after the true breakaway
     assert estimate.ci is not None
-    assert estimate.ci[1] == pytest.approx(truth["breakaway"], rel=0.05)
+    assert truth["breakaway"] <= estimate.ci[1] < 2 * truth["breakaway"]
 
 
 def test_a_log_where_the_wheels_never_turn_is_refused_by_name() -> None:

@@ -54,12 +54,13 @@ def swing_rates(W2: float, gamma: float, kappa: float, phi0: float, rate0: float
 
 
 @njit(cache=True)
-def wheel_angles(kA: float, K: float, kc: float, kS: float, deadband: float,
-                 duty: FloatArray, Voc: float, rho: float, dt: float) -> FloatArray:
-    """ψ at each sample of d V_oc − K ψ̇ = (1 + ρ d²)(kA ψ̈ + kc ψ̇ + kS sgn ψ̇) from rest — the
-    motor's circuit through the battery's share ρ = n R_b / R of the resistance, at duty d held
-    over each sample (no voltage inside the deadband) — kA ψ̈ = a − (K / (1 + ρ d²) + kc) ψ̇ −
-    kS sgn ψ̇ with a = d V_oc / (1 + ρ d²): linear, solved exactly (exponentials) piece by
+def wheel_angles(kA: float, kV: float, kS: float, deadband: float, duty: FloatArray,
+                 Voc: float, rho: float, dt: float, viscous: float = 0.0) -> FloatArray:
+    """ψ at each sample of d V_oc − kV ψ̇ = (1 + ρ d²)(kA ψ̈ + kS sgn ψ̇) from rest — the motor's
+    circuit through the battery's share ρ = n R_b / R of the resistance, at duty d held over
+    each sample (no voltage inside the deadband), the viscous friction taken with the
+    back-EMF (what the gear train's adds is ρ d² of it at most) — kA ψ̈ = a − kV ψ̇ / (1 + ρ d²)
+    − kS sgn ψ̇ with a = d V_oc / (1 + ρ d²): linear, solved exactly (exponentials) piece by
     piece; a speed that reaches 0 where |a| ≤ kS sticks there."""
     n = duty.size
     out = np.empty(n)
@@ -70,7 +71,7 @@ def wheel_angles(kA: float, K: float, kc: float, kS: float, deadband: float,
         if abs(d) < deadband:
             d = 0.0
         a = d * Voc / (1.0 + rho * d * d)
-        damping = K / (1.0 + rho * d * d) + kc
+        damping = kV * ((1.0 - viscous) / (1.0 + rho * d * d) + viscous)
         T = kA / damping
         left = dt
         while left > 0.0:

@@ -36,11 +36,12 @@ from scipy.optimize import least_squares
 
 from upright._checks import FloatArray
 from upright.errors import ParameterError
-from upright.identify.fit import Estimate, covariance, derived, unseen
+from upright.identify.fit import Z95, Estimate, covariance, unseen
 
 __all__ = ["WheelFit", "fit_wheels"]
 
 CHI2_95 = 3.841458820694124  # χ²₁'s 95% quantile: the profile's bound
+REST_WEIGHT = 5.0  # the samples a rest counts as
 LAG_SECONDS = 0.5  # the residuals' correlation the intervals allow for (Newey-West)
 
 
@@ -79,108 +80,174 @@ def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: Floa
     if np.count_nonzero(moving) < 20:
         raise ParameterError(f"{name}.encoder", "no motion", "a log of the wheels turning "
                              "under the ramps and steps (did the motors get power?)")
-    speed = np.gradient(angle, dt)
-    # segments: a rest and the motion after it, each with its own angle offset (the rests
-    # stay in: a model that creeps where the wheel stood still, inside the deadband, is wrong)
-    still = np.convolve(~moving, np.ones(5), mode="same") >= 5
-    segment = np.cumsum(np.diff(np.concatenate([[False], still]).astype(int)) == 1)
-    use = np.ones(t.size, dtype=bool)
-    breakaway = _breakaway(duty, angle)
-    # a first guess by SysId's own regression: u = kS sgn ω + kV ω + kA ω̇ where it moves fast
-    u = duty * battery
-    fast = ~still & (np.abs(speed) > 0.2 * np.max(np.abs(speed)))
-    accel = np.gradient(np.convolve(speed, np.ones(5) / 5, mode="same"), dt)
-    X = np.column_stack([np.sign(speed), speed, accel])[fast]
-    guess = np.linalg.lstsq(X, u[fast], rcond=None)[0]
-    guess = np.maximum(np.abs(guess), [1e-3, 1e-3, 1e-5])
-    # the battery at rest (no duty: no current) is its open-circuit voltage; its sag under
-    # load, ρ = n R_b / R, is fitted with the motor
-    idle = duty == 0.0
-    Voc = float(np.median(battery[idle] if np.any(idle) else battery))
-    guess = np.array([guess[0], guess[1], 1e-3 * guess[1], guess[2], 0.01])
-
-    def residual_at(p: FloatArray, deadband: float) -> FloatArray:
-        from upright.identify._kernels import wheel_angles
-
-        model = wheel_angles(p[3], p[1], p[2], p[0], deadband, duty, Voc, p[4], dt)
-        r = (model - angle)[use]
-        for s in np.unique(segment[use]):  # each segment's offset, profiled out
-            mask = segment[use] == s
-            r[mask] -= r[mask].mean()
-        return np.asarray(r)
-
-    def solve(deadband: float, x0: FloatArray) -> tuple[FloatArray, FloatArray, float,
-                                                          FloatArray]:
-        result = least_squares(lambda p: residual_at(p, deadband), x0,
-                               x_scale=np.abs(x0) + np.array([0, 0, 1e-3, 0, 1e-2]),
-                               bounds=(0.0, np.inf))
-        return result.x, result.jac, float(result.fun @ result.fun), result.fun
-
-    # the deadband's profile over the duties below the breakaway, refitted at 9 points; then,
-    # about the best, at every duty the log holds (the model changes only where the deadband
-    # passes one), the others held, and refitted at the best of those
-    top = breakaway if breakaway is not None else float(np.max(np.abs(duty)))
-    profile: dict[float, tuple[float, FloatArray, FloatArray, FloatArray]] = {}
-    p = guess
-    for db in np.linspace(0.0, top, 9):
-        p, jac, cost, fun = solve(float(db), p)
-        profile[float(db)] = (cost, p, jac, fun)
-    coarse = min(profile, key=lambda db: profile[db][0])
-    levels = np.unique(np.abs(duty))
-    near = levels[(levels >= coarse - top / 8) & (levels <= min(coarse + top / 8, top))]
-    candidates = np.unique(np.concatenate([(near[:-1] + near[1:]) / 2, [coarse]]))
-    held = profile[coarse][1]
-    scan = {float(db): float(np.sum(residual_at(held, float(db)) ** 2)) for db in candidates}
-    fine = min(scan, key=lambda db: scan[db])
-    if fine not in profile:
-        p, jac, cost, fun = solve(fine, held)
-        profile[fine] = (cost, p, jac, fun)
-    deadband = min(profile, key=lambda db: profile[db][0])
-    cost, p, jac, fun = profile[deadband]
-    s2 = cost / max(fun.size - p.size - int(segment.max()) - 1, 1)
-    scan = {float(db): float(np.sum(residual_at(p, float(db)) ** 2)) for db in candidates}
-    scan.update({db: row[0] for db, row in profile.items()})
-    inside = sorted(db for db in scan if scan[db] - cost <= CHI2_95 * s2)
+    log = _Log(duty, angle, battery, dt)
+    top = _breakaway(duty, angle, rest=max(round(0.25 / dt), 5))
+    top = top if top is not None else float(np.max(np.abs(duty)))
+    everything = np.ones(t.size, dtype=bool)
+    p, deadband, inside, jac, fun = log.fit(log.guess(), top, everything)
     cov = covariance(jac, fun, lags=round(LAG_SECONDS / dt))
     sigma = np.where(unseen(jac), math.inf, np.sqrt(np.diag(cov)))
+    # Quantisation of a slow wheel leaves errors correlated over seconds, which the
+    # covariance underrates: the intervals are also never narrower than the jackknife's over
+    # the log's segments (each left out in turn, refitted).
+    moved = [s for s in np.unique(log.segment) if np.any(moving & (log.segment == s))]
+    if len(moved) >= 3:  # one Gauss-Newton step from the whole log's fit, a segment left out
+        steps = []
+        for s in moved:
+            keep = log.segment != s
+            steps.append(p - np.linalg.lstsq(jac[keep], fun[keep], rcond=None)[0])
+        jack = np.array(steps)
+        n = len(moved)
+        spread = np.sqrt((n - 1) / n * np.sum((jack - jack.mean(axis=0)) ** 2, axis=0))
+        sigma = np.maximum(sigma, spread)
+    # the deadband's uncertainty moves the others: refitted at its interval's ends, each
+    # parameter's interval reaches what it is there
+    blur = log.blur(p, deadband, step)
+    low, high = min(inside[0], deadband - blur), max(inside[1], deadband + blur)
+    visible = low > 0.0
+    ends = [log.solve(end, p, everything)[0] for end in (low, high)] if visible else []
+    lo = np.minimum.reduce([p - Z95 * sigma, *ends])
+    hi = np.maximum.reduce([p + Z95 * sigma, *ends])
+    sigma = np.maximum(p - lo, hi - p) / Z95
     estimates = [
         Estimate.normal("kS", p[0], sigma[0], "V", positive=True),
-        Estimate.normal("kV", p[1] + p[2], derived(np.array([0, 1, 1, 0, 0.0]), cov),
-                        "V*s/rad", positive=True, config="motor.torque_constant"),
-        Estimate.normal("kA", p[3], sigma[3], "V*s^2/rad", positive=True),
-        Estimate.normal("back_emf", p[1], sigma[1], "V*s/rad", positive=True),
-        Estimate.normal("battery_share", p[4], sigma[4], "", positive=True),
+        Estimate.normal("kV", p[1], sigma[1], "V*s/rad", positive=True,
+                        config="motor.torque_constant"),
+        Estimate.normal("kA", p[2], sigma[2], "V*s^2/rad", positive=True),
+        Estimate.normal("battery_share", p[3], sigma[3], "", positive=True),
     ]
-    if inside[0] == 0.0:
+    if not visible:
         estimates.append(Estimate("deadband", None, (0.0, top), "",
                                   f"no deadband shows: the wheel breaks away at duty {top:.3g}, "
                                   f"where its static friction (k_S = {p[0]:.3g} V) gives way "
                                   "anyway; the deadband is at most that", "motor.deadband"))
     else:
-        below = levels[levels < inside[0]]
-        above = levels[levels > inside[-1]]
-        estimates.append(Estimate("deadband", deadband,
-                                  (float(below[-1]) if below.size else 0.0,
-                                   float(above[0]) if above.size else top), "", "",
-                                  "motor.deadband"))
-    from upright.identify._kernels import wheel_angles
-
-    model = wheel_angles(p[3], p[1], p[2], p[0], deadband, duty, Voc, p[4], dt)
-    offsets = np.zeros(angle.size)
-    for s in np.unique(segment[use]):
-        mask = use & (segment == s)
-        offsets[mask] = np.mean(angle[mask] - model[mask])
-    total = float(np.sum((angle[use] - angle[use].mean()) ** 2))
-    return WheelFit(estimates=tuple(estimates), t=t, angle=angle, model=model + offsets,
-                    r2=1.0 - cost / total, rms=math.sqrt(cost / max(fun.size, 1)),
+        estimates.append(Estimate("deadband", deadband, (low, high), "", "", "motor.deadband"))
+    r = log.residual(p, deadband, everything) / log.weight
+    motion = ~log.still
+    rms = float(np.sqrt(np.mean(r[motion] ** 2)))
+    total = float(np.sum((angle[motion] - angle[motion].mean()) ** 2))
+    return WheelFit(estimates=tuple(estimates), t=t, angle=angle, model=angle + r,
+                    r2=1.0 - float(np.sum(r[motion] ** 2)) / total, rms=rms,
                     warnings=tuple(warnings))
 
 
-def _breakaway(duty: FloatArray, angle: FloatArray, rest: int = 5) -> float | None:
-    """The smallest |duty| under which the wheel, at rest for ``rest`` samples, started to
-    turn (None: it never started from rest)."""
+class _Log:
+    """One motor's log, cut into segments (a rest and the motion after it, each with its own
+    angle offset; the rests stay in: a model that creeps where the wheel stood still, inside
+    the deadband, is wrong), and the model's residual on it."""
+
+    def __init__(self, duty: FloatArray, angle: FloatArray, battery: FloatArray,
+                 dt: float) -> None:
+        self.duty, self.angle, self.battery, self.dt = duty, angle, battery, dt
+        moving = np.abs(np.gradient(angle)) > 0.0
+        self.still = np.convolve(~moving, np.ones(5), mode="same") >= 5
+        self.segment = np.cumsum(np.diff(np.concatenate([[False], self.still]).astype(int))
+                                 == 1)
+        # a rest weighs as REST_WEIGHT samples: its residual is one quantisation error held
+        # (it only has to show a model that creeps); the offsets come from the motion
+        rest_length = np.bincount(self.segment, weights=self.still)[self.segment]
+        self.weight = np.where(self.still, np.sqrt(REST_WEIGHT / np.maximum(rest_length, 1)),
+                               1.0)
+        # the battery at rest (no duty: no current) is its open-circuit voltage; its sag
+        # under load, ρ = n R_b / R, is fitted with the motor
+        idle = duty == 0.0
+        self.Voc = float(np.median(battery[idle] if np.any(idle) else battery))
+        self.levels = np.unique(np.abs(duty))
+
+    def blur(self, p: FloatArray, deadband: float, step: float) -> float:
+        """The duty the ramp moves while the encoder resolves the wheel's change at the
+        deadband: there the acceleration jumps by a = d V_oc / ((1 + ρ d²) kA), which shows as
+        one count after √(2 q / a) (q one count)."""
+        if deadband <= 0.0:
+            return 0.0
+        changes = np.abs(np.diff(self.duty))
+        near = (np.abs(np.abs(self.duty[:-1]) - deadband) < 0.05 * deadband) & (changes > 0)
+        if not np.any(near):
+            return 0.0
+        rate = float(np.median(changes[near])) / self.dt
+        jump = deadband * self.Voc / ((1.0 + p[3] * deadband**2) * p[2])
+        return rate * math.sqrt(2.0 * step / jump)
+
+    def guess(self) -> FloatArray:
+        """[kS, kV, kA, ρ] from SysId's own regression, u = kS sgn ω + kV ω + kA ω̇, where
+        the wheel moves fast."""
+        speed = np.gradient(self.angle, self.dt)
+        fast = ~self.still & (np.abs(speed) > 0.2 * np.max(np.abs(speed)))
+        accel = np.gradient(np.convolve(speed, np.ones(5) / 5, mode="same"), self.dt)
+        X = np.column_stack([np.sign(speed), speed, accel])[fast]
+        kS, kV, kA = np.maximum(np.abs(np.linalg.lstsq(X, (self.duty * self.battery)[fast],
+                                                       rcond=None)[0]), [1e-3, 1e-3, 1e-5])
+        return np.array([kS, kV, kA, 0.01, 0.01])
+
+    def model(self, p: FloatArray, deadband: float) -> FloatArray:
+        from upright.identify._kernels import wheel_angles
+
+        return np.asarray(wheel_angles(p[2], p[1], p[0], deadband, self.duty, self.Voc, p[3],
+                                       self.dt, p[4]))
+
+    def residual(self, p: FloatArray, deadband: float, use: FloatArray) -> FloatArray:
+        r = (self.model(p, deadband) - self.angle)[use]
+        segment, motion = self.segment[use], ~self.still[use]
+        counts = np.bincount(segment, weights=motion)  # each segment's offset, profiled out
+        mean = np.bincount(segment, weights=r * motion) / np.where(counts > 0, counts, 1)
+        return np.asarray((r - mean[segment]) * self.weight[use])
+
+    def solve(self, deadband: float, x0: FloatArray, use: FloatArray
+              ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        result = least_squares(lambda p: self.residual(p, deadband, use), x0,
+                               x_scale=np.abs(x0) + np.array([0, 0, 0, 1e-2, 1e-2]),
+                               bounds=(0.0, [np.inf, np.inf, np.inf, np.inf, 1.0]))
+        return result.x, result.jac, result.fun
+
+    def fit(self, x0: FloatArray, top: float, use: FloatArray, deadband: float | None = None
+            ) -> tuple[FloatArray, float, tuple[float, float], FloatArray, FloatArray]:
+        """The parameters, the deadband and its profile interval, the Jacobian and residual.
+
+        The deadband's profile: fitted at ``deadband`` (default: the breakaway duty, where a
+        deadband that shows is), then the cost scanned, the others held, over the duties the
+        log holds below the breakaway (the model changes only where the deadband passes one);
+        refitted at the best, scanned again about it, and refitted at the best of those."""
+        profile: dict[float, tuple[float, FloatArray, FloatArray, FloatArray]] = {}
+        levels = self.levels[self.levels <= top]
+        candidates = np.concatenate([[0.0], (levels[:-1] + levels[1:]) / 2, [top]])
+        if candidates.size > 80:  # a coarse pass first
+            candidates = candidates[np.linspace(0, candidates.size - 1, 80).round().astype(int)]
+        coarse = candidates
+        db = top if deadband is None else deadband
+        p = x0
+        for _ in range(3):
+            p, jac, fun = self.solve(float(db), p, use)
+            profile[float(db)] = (float(fun @ fun), p, jac, fun)
+            scan = {float(c): float(np.sum(self.residual(p, float(c), use) ** 2))
+                    for c in candidates}
+            db = min(scan, key=lambda c: scan[c])
+            if db in profile:
+                break
+            spacing = float(np.max(np.diff(candidates))) if candidates.size > 1 else top
+            near = levels[np.abs(levels - db) <= spacing]
+            candidates = np.unique(np.concatenate([(near[:-1] + near[1:]) / 2, [db]]))
+        best = min(profile, key=lambda db: profile[db][0])
+        cost, p, jac, fun = profile[best]
+        s2 = cost / max(fun.size - p.size - int(self.segment.max()) - 1, 1)
+        scan = {float(db): float(np.sum(self.residual(p, float(db), use) ** 2))
+                for db in np.union1d(coarse, candidates)}
+        scan.update({db: row[0] for db, row in profile.items()})
+        inside = sorted(db for db in scan if scan[db] - cost <= CHI2_95 * s2)
+        below, above = self.levels[self.levels < inside[0]], self.levels[self.levels > inside[-1]]
+        interval = (float(below[-1]) if below.size and inside[0] > 0 else 0.0,
+                    float(above[0]) if above.size else top)
+        return p, best, interval, jac, fun
+
+
+def _breakaway(duty: FloatArray, angle: FloatArray, rest: int) -> float | None:
+    """The smallest |duty| under which the wheel, still for ``rest`` samples while the duty
+    grew, started to turn (None: it never started from rest). A slow wheel's counts come
+    seconds apart too, so only a growing duty counts: a ramp up, or a step."""
     changed = np.diff(angle) != 0.0
-    starts = [k for k in range(rest, changed.size) if changed[k] and not changed[k - rest:k].any()]
+    growing = np.abs(duty[1:]) >= np.abs(duty[:-1])
+    starts = [k for k in range(rest, changed.size)
+              if changed[k] and not changed[k - rest:k].any() and growing[k - 1]]
     if not starts:
         return None
     return float(np.min(np.abs(duty[starts])))
