@@ -144,10 +144,10 @@ def test_the_runtimes_telemetry_is_a_log_it_reads(tmp_path: Any) -> None:
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["identify", "swing", "LOG"], "experiment 'swing': expected 'imu'"),
+    (["identify", "sway", "LOG"], "experiment 'sway': expected one of imu, swing, wheels"),
     (["identify", "imu", "LOG", "LOG"], "2 logs: expected one"),
     (["identify", "imu", "GAPPY"], "t is not evenly spaced"),
-    (["identify", "imu", "NOGYRO"], "expected columns accel_fwd, accel_up and gyro"),
+    (["identify", "imu", "NOGYRO"], "no gyro column: expected accel_fwd, accel_up, gyro"),
     (["identify", "imu", "LOG", "--bandwidth", "150"], "at most half the log's rate"),
 ])
 def test_bad_identify_requests_are_one_line(tmp_path: Any, capsys: pytest.CaptureFixture[str],

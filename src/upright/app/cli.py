@@ -254,6 +254,8 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
 
     config = _config(args, log)
     assert config.scenario is not None
+    if args.experiment is not None:
+        return _experiment(args, config, log)
     duration = config.scenario.duration if args.duration is None else args.duration
     if not (math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
@@ -303,6 +305,52 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         print(f"upright: {result.reason}", file=sys.stderr)
         return 128 + result.signal
     return EXIT_FAILED if result.stopped else EXIT_OK
+
+
+def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> int:
+    """``run --experiment``: the simulated robot's log of a bench experiment, as the CSV."""
+    from upright.identify.logs import write_samples
+    from upright.sim import experiments
+
+    if not args.sim:
+        raise ConfigError(f"--experiment {args.experiment}: on the robot not yet (add --sim "
+                          "for the simulated robot's log)")
+    if config.drive is None or config.turning:
+        raise ConfigError(f"--experiment {args.experiment}: expected a config with a "
+                          "[wheeled_robot] table (the two-wheeled robot)")
+    path = Path("upright-" + args.experiment + ".csv" if args.log == "upright-run.uplog"
+                else args.log)
+    if path.exists() and not args.force:
+        raise ConfigError(f"--log {path}: exists already; use --force to overwrite it")
+    sensors = config.sensors(default=True)
+    assert config.scenario is not None and sensors is not None
+    rate, rng = config.scenario.rate, np.random.default_rng(config.seed)
+    if args.experiment == "swing":
+        if not (math.isfinite(args.angle) and 0 < args.angle < 90):
+            raise ConfigError(f"--angle {args.angle}: expected degrees in (0, 90)")
+        for option, value in (("--added-mass", args.added_mass),
+                              ("--added-distance", args.added_distance)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{option} {value}: expected a number >= 0")
+        duration = 20.0 if args.duration is None else args.duration
+        columns = experiments.simulate_swing(config.robot, sensors, rate=rate, seconds=duration,
+                                             angle=math.radians(args.angle), rng=rng,
+                                             added_mass=args.added_mass,
+                                             added_distance=args.added_distance)
+    else:
+        drive = config.drive
+        columns = experiments.simulate_wheels_off(
+            config.robot, drive.motor, drive.battery, sensors, rate=rate,
+            script=experiments.quasistatic_and_dynamic(), rng=rng)
+    write_samples(path, columns, comment=f"upright run --sim --experiment {args.experiment}: "
+                                         f"{rate:g} Hz, seed {config.seed}")
+    log.detail(f"{len(columns['t'])} samples")
+    if args.json:
+        print(strict_json({"experiment": args.experiment, "log": str(path),
+                           "samples": len(columns["t"]), "rate": rate}))
+    else:
+        Console().print(f"  wrote {path} ({len(columns['t'])} samples at {rate:g} Hz)")
+    return EXIT_OK
 
 
 def _command_source(args: argparse.Namespace, config: DesignConfig) -> Any:
@@ -416,90 +464,9 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
 
 
 def _identify(args: argparse.Namespace, log: _Log) -> int:
-    import tomllib
+    from upright.app.identify import identify
 
-    from upright.identify.imu import identify_imu
-    from upright.identify.logs import IMU_CHANNELS, read_samples
-
-    if args.experiment != "imu":
-        raise ConfigError(f"experiment {args.experiment!r}: expected 'imu' (the robot standing "
-                          "still; the other experiments are to come)")
-    if len(args.logs) != 1:
-        raise ConfigError(f"imu: {len(args.logs)} logs: expected one stationary log (an Allan "
-                          "deviation needs one unbroken record)")
-    data: dict[str, Any] = {}
-    if args.config is not None:
-        config = load_config(args.config)  # validated first: --out must stay a good config
-        del config
-        data = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
-    imu_table: dict[str, Any] = data.get("sensors", {}).get("imu", {})
-    bandwidth = (args.bandwidth if args.bandwidth is not None
-                 else float(imu_table.get("bandwidth", 94.0)))
-    if not (math.isfinite(bandwidth) and bandwidth > 0):
-        raise ConfigError(f"--bandwidth {bandwidth}: expected a number of Hz > 0")
-    columns, rate = read_samples(args.logs[0])
-    channels = tuple(c for c in IMU_CHANNELS if c in columns)
-    if not {"accel_fwd", "accel_up", "gyro"} <= set(channels):
-        raise ConfigError(f"{args.logs[0]}: expected columns accel_fwd, accel_up and gyro; "
-                          f"it has {', '.join(sorted(columns))}")
-    if bandwidth > rate / 2:
-        raise ConfigError(f"--bandwidth {bandwidth:g}: expected at most half the log's rate "
-                          f"({rate / 2:g} Hz)")
-    plant: dict[str, Any] = data.get("wheeled_robot", data.get("robot", {}))
-    gravity = float(plant.get("gravity", 9.81))
-    y = np.column_stack([columns[c] for c in channels])
-    fits = identify_imu(y, rate, bandwidth, gravity=gravity, channels=channels)
-    log.detail(f"{y.shape[0]} samples at {rate:g} Hz, bandwidth {bandwidth:g} Hz")
-    gyro_density = fits["gyro"].density
-    accel_density = 0.5 * (fits["accel_fwd"].density + fits["accel_up"].density)
-    written = None
-    if args.out is not None:
-        import tomli_w
-
-        sensors = dict(data.get("sensors", {}))
-        imu = {**dict(sensors.get("imu", {})), "bandwidth": bandwidth,
-               "gyro_noise_density": gyro_density, "accel_noise_density": accel_density}
-        out = {**data, "sensors": {**sensors, "imu": imu}}
-        text = ("# upright identify imu " + " ".join(args.logs) + ": [sensors.imu]'s noise "
-                "densities identified\n" + tomli_w.dumps(out))
-        from upright.config.build import parse_config
-
-        parse_config(tomllib.loads(text), source=args.out)  # a config upright takes as it is
-        with staged_file(Path(args.out)) as temporary:
-            temporary.write_text(text)
-        written = args.out
-    result = {"experiment": "imu", "log": args.logs[0], "rate": rate, "bandwidth": bandwidth,
-              "channels": {name: fit.as_dict() for name, fit in fits.items()},
-              "warnings": [why for fit in fits.values() for why in fit.why], "out": written}
-    if args.json:
-        print(strict_json(result))
-        return EXIT_OK
-    from rich.table import Table
-
-    table = Table(title=f"upright identify imu — {args.logs[0]} ({y.shape[0]} samples at "
-                        f"{rate:g} Hz, DLPF {bandwidth:g} Hz)", title_justify="left")
-    for column in ("channel", "noise density [95%]", "bias walk K [95%]", "bias [95%]",
-                   "bias instability"):
-        table.add_column(column, justify="left" if column == "channel" else "right")
-    units = {"gyro": ("rad/s/√Hz", "rad/s/√s", "rad/s"), "gyro_z": ("rad/s/√Hz", "rad/s/√s",
-                                                                     "rad/s")}
-    for name, fit in fits.items():
-        unit = units.get(name, ("m/s²/√Hz", "m/s²/√s", "m/s²"))
-        walk = ("not identifiable" if fit.K is None or fit.K_ci is None else
-                f"{fit.K:.3g} [{fit.K_ci[0]:.3g}, {fit.K_ci[1]:.3g}] {unit[1]}")
-        instability = ("—" if fit.instability is None else
-                       f"{fit.instability:.3g} {unit[2]} at {fit.instability_tau:.3g} s")
-        table.add_row(name, f"{fit.density:.3g} [{fit.density_ci[0]:.3g}, "
-                            f"{fit.density_ci[1]:.3g}] {unit[0]}", walk,
-                      f"{fit.bias:.3g} [{fit.bias_ci[0]:.3g}, {fit.bias_ci[1]:.3g}] {unit[2]}",
-                      instability)
-    console = Console()
-    console.print(table)
-    for warning in [why for fit in fits.values() for why in fit.why]:
-        console.print(f"  {warning}")
-    if written:
-        console.print(f"  wrote {written}")
-    return EXIT_OK
+    return identify(args, log.detail)
 
 
 def _json(path: Path, data: object) -> Path:

@@ -144,7 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
                "  upright run robot.toml --sim --virtual --log run.uplog --json\n"
                "  upright run robot.toml --duration 60        (on the robot)\n"
                "  upright run turning.toml --sim --teleop --duration 120   (arrow keys)\n"
-               "  upright run turning.toml --sim --udp 5005   (a phone or gamepad bridge)",
+               "  upright run turning.toml --sim --udp 5005   (a phone or gamepad bridge)\n"
+               "  upright run hobby.toml --sim --experiment wheels --log wheels.csv",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
     run.add_argument("--sim", action="store_true", help="the simulated robot, not hardware")
@@ -157,6 +158,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true",
                      help="overwrite an existing log (it may be the only record of a crash)")
     run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
+    run.add_argument("--experiment", choices=("swing", "wheels"), default=None,
+                     help="with --sim: an identification experiment's log instead (swing: hung "
+                          "by its axle and let go; wheels: off the ground under SysId's ramps "
+                          "and steps), written as the CSV `upright identify` reads")
+    run.add_argument("--angle", type=float, default=20.0, metavar="DEG",
+                     help="swing: where it is let go from, degrees from hanging (default 20)")
+    run.add_argument("--added-mass", type=float, default=0.0, metavar="KG",
+                     help="swing: a mass clamped to the body below the axle (default none)")
+    run.add_argument("--added-distance", type=float, default=0.0, metavar="M",
+                     help="swing: how far below the axle its centre is")
     drive = run.add_mutually_exclusive_group()
     drive.add_argument("--teleop", action="store_true",
                        help="the robot that turns: drive it with the arrow keys (space stops)")
@@ -170,24 +181,40 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --teleop or --udp: seconds without a command before the robot "
                           "stops, balancing (default 5 for keys, 0.5 for UDP)")
     identify = sub(
-        "identify", help="a robot's parameters from its own logs (issue 14: the IMU at rest)",
-        description="Identify parameters from logs the robot made: `imu`, a log of the robot "
-                    "standing still, gives each IMU axis's noise density, bias random walk, "
-                    "bias instability and bias (Allan deviation), each with its 95% interval, "
-                    "and says what the log is too short to show. Logs: the runtime's telemetry "
-                    "or a CSV with a header (t, accel_fwd, accel_up, gyro[, gyro_z]; SI).",
+        "identify", help="a robot's parameters from its own logs (issue 14)",
+        description="Identify parameters from logs the robot made, each with its 95% interval, "
+                    "and say what a log is too short or too flat to show.\n"
+                    "  imu     one log of the robot standing still: each IMU axis's noise "
+                    "density, bias walk, bias instability and bias (Allan deviation)\n"
+                    "  swing   the robot hung by its axle and let swing; a second log with a "
+                    "weighed mass clamped below the axle gives the centre of mass's height: "
+                    "com_height and body_inertia\n"
+                    "  wheels  the wheels off the ground under PWM ramps and steps: each "
+                    "motor's k_S, k_V, k_A and the deadband (SysId's constants), and [motor]\n"
+                    "Logs: the runtime's telemetry or a CSV with a header (t and the channels "
+                    "by name, SI; see docs/identify.md).",
         epilog="examples:\n  upright identify imu still.csv --bandwidth 94\n"
-               "  upright identify imu still.uplog --config robot.toml --out identified.toml",
+               "  upright identify swing bare.csv loaded.csv --added-mass 0.2 "
+               "--added-distance 0.25 --config robot.toml --out identified.toml\n"
+               "  upright identify wheels wheels.uplog --config robot.toml --plot wheels.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    identify.add_argument("experiment", metavar="EXPERIMENT", help="imu")
-    identify.add_argument("logs", nargs="+", metavar="LOG", help="the log (imu: one)")
+    identify.add_argument("experiment", metavar="EXPERIMENT", help="imu, swing or wheels")
+    identify.add_argument("logs", nargs="+", metavar="LOG",
+                          help="the log (swing: the bare swing, then the loaded one)")
     identify.add_argument("--bandwidth", type=float, default=None,
-                          help="Hz, the IMU's low-pass when the log was taken (default: the "
-                               "config's [sensors.imu] bandwidth, else 94)")
+                          help="imu: Hz, the IMU's low-pass when the log was taken (default: "
+                               "the config's [sensors.imu] bandwidth, else 94)")
+    identify.add_argument("--added-mass", type=float, default=None, metavar="KG",
+                          help="swing: the mass clamped to the body for the second log")
+    identify.add_argument("--added-distance", type=float, default=None, metavar="M",
+                          help="swing: how far below the axle its centre is")
     identify.add_argument("--config", default=None,
-                          help="the robot's config: its IMU bandwidth, and the base of --out")
+                          help="the robot's config: what the fit takes as known, and the base "
+                               "of --out")
     identify.add_argument("--out", default=None,
                           help="write the config with the identified values (TOML)")
+    identify.add_argument("--plot", default=None, metavar="PNG",
+                          help="swing, wheels: the data against the model, and the residual")
     identify.add_argument("--json", action="store_true", help="print one JSON object")
     export = sub(
         "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",

@@ -9,8 +9,14 @@ The CSV: a header line naming the columns, then one row a sample, comma-separate
   at rest upright: 0 and +g);
 - ``gyro`` — the pitch rate (rad/s, positive as θ grows: the body leaning towards −x);
 - optionally ``gyro_z`` (rad/s, counter-clockwise seen from above), ``encoder`` or
-  ``encoder_left``/``encoder_right`` (rad), ``duty`` … — columns the experiment does not use
-  are ignored.
+  ``encoder_left``/``encoder_right`` (rad: the wheel's rotation relative to the body, positive
+  as the robot drives towards +x), ``duty`` or ``duty_left``/``duty_right`` (the PWM duty
+  commanded, in [−1, 1], positive driving towards +x) and ``battery`` (V, at its terminals) —
+  columns the experiment does not use are ignored.
+
+The runtime's telemetry names its channels ``y[gyro]`` and so on and its duties
+``u_applied[j]``: they are read as the CSV's names (one duty: ``duty``; two: ``duty_left``,
+``duty_right``).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import numpy as np
 from upright._checks import FloatArray
 from upright.errors import ConfigError
 
-__all__ = ["IMU_CHANNELS", "read_samples"]
+__all__ = ["IMU_CHANNELS", "read_samples", "write_samples"]
 
 IMU_CHANNELS = ("accel_fwd", "accel_up", "gyro", "gyro_z")
 
@@ -41,6 +47,9 @@ def read_samples(path: str | Path) -> tuple[dict[str, FloatArray], float]:
         log = read_log(path)
         columns = {name[2:-1] if name.startswith("y[") else name: values
                    for name, values in log.data.items()}
+        duties = sorted(name for name in columns if name.startswith("u_applied["))
+        names = ["duty"] if len(duties) == 1 else ["duty_left", "duty_right"]
+        columns.update(zip(names, (columns[d] for d in duties), strict=False))
     else:
         columns = _csv(path)
     if "t" not in columns:
@@ -80,3 +89,17 @@ def _csv(path: Path) -> dict[str, FloatArray]:
             raise ConfigError(f"{path}: line {number} = {line!r}: expected numbers") from None
     table = np.array(rows, dtype=np.float64)
     return {name: table[:, i].copy() for i, name in enumerate(names)}
+
+
+def write_samples(path: str | Path, columns: dict[str, FloatArray], *, comment: str = ""
+                  ) -> None:
+    """Write ``columns`` as the documented CSV (a header, then one row a sample, each number
+    as Python's repr: it reads back bit for bit), in one move."""
+    from upright._outputs import staged_file
+
+    names = list(columns)
+    table = np.column_stack([np.asarray(columns[n], dtype=np.float64) for n in names])
+    lines = [f"# {line}" for line in comment.splitlines()] + [",".join(names)]
+    lines += [",".join(repr(float(v)) for v in row) for row in table]
+    with staged_file(Path(path), "--log") as temporary:
+        temporary.write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -1,0 +1,101 @@
+"""``upright run --sim --experiment`` writes the bench experiments' logs as the documented CSV,
+and ``upright identify swing|wheels`` reads them back into a config ``upright design`` takes:
+the hobby robot's own numbers (hidden truth: the identifier sees only the logs and what the
+config says is known)."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from upright import presets
+from upright.app.cli import main
+from upright.identify.logs import read_samples
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The hobby robot's config and its three logs: two swings and the wheels."""
+    folder = tmp_path_factory.mktemp("bench")
+    config = folder / "hobby.toml"
+    assert main(["init", "--robot", "hobby", str(config)]) == 0
+    for name, extra in (("bare", []), ("loaded", ["--added-mass", "0.2", "--added-distance",
+                                                  "0.25"])):
+        assert main(["run", str(config), "--sim", "--experiment", "swing", "--duration", "10",
+                     "--log", str(folder / f"{name}.csv"), *extra]) == 0
+    assert main(["run", str(config), "--sim", "--experiment", "wheels",
+                 "--log", str(folder / "wheels.csv")]) == 0
+    return folder
+
+
+def identified(folder: Path, capsys: pytest.CaptureFixture[str], *argv: str
+               ) -> tuple[dict, dict]:
+    out = folder / f"{argv[0]}-identified.toml"
+    capsys.readouterr()
+    assert main(["identify", *argv, "--config", str(folder / "hobby.toml"), "--out", str(out),
+                 "--plot", str(folder / f"{argv[0]}.png"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (folder / f"{argv[0]}.png").stat().st_size > 10_000
+    assert main(["design", str(out)]) == 0  # the config upright takes as it is
+    return result, tomllib.loads(out.read_text())
+
+
+def test_the_experiment_logs_are_the_documented_csv(bench: Path) -> None:
+    columns, rate = read_samples(bench / "wheels.csv")
+    assert rate == pytest.approx(200.0)
+    assert {"t", "duty", "battery", "accel_fwd", "accel_up", "gyro", "encoder"} <= set(columns)
+    assert np.max(np.abs(columns["duty"])) == pytest.approx(0.6)
+    # the battery sags under the steps' current and is at its open circuit at rest
+    rest = columns["duty"] == 0.0
+    assert np.all(columns["battery"][rest] == pytest.approx(12.6))
+    assert np.min(columns["battery"]) < 12.6 - 0.1
+
+
+def test_two_swings_give_the_com_height_and_inertia_into_the_config(
+        bench: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    result, config = identified(bench, capsys, "swing", str(bench / "bare.csv"),
+                                str(bench / "loaded.csv"), "--added-mass", "0.2",
+                                "--added-distance", "0.25")
+    truth = presets.HOBBY.robot
+    robot = config["wheeled_robot"]
+    assert robot["com_height"] == pytest.approx(truth.com_height, rel=0.01)
+    assert robot["body_inertia"] == pytest.approx(truth.I, rel=0.02)
+    for name, value in (("com_height", truth.com_height), ("body_inertia", truth.I)):
+        low, high = result["parameters"][name]["ci"]
+        assert low <= value <= high, name
+    assert all(fit["r2"] > 0.999 for fit in result["fits"])
+
+
+def test_the_wheels_give_the_motor_into_the_config(bench: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    result, config = identified(bench, capsys, "wheels", str(bench / "wheels.csv"))
+    motor, truth = config["motor"], presets.HOBBY.motor
+    assert motor["torque_constant"] == pytest.approx(truth.torque_constant, rel=0.01)
+    assert motor["friction_torque"] == pytest.approx(truth.friction_torque, rel=0.02)
+    assert config["wheeled_robot"]["rotor_inertia"] == pytest.approx(
+        presets.HOBBY.robot.rotor_inertia, rel=0.05)
+    # the preset has no deadband: the static friction hides it, and the log says so
+    assert result["wheels"]["encoder"]["parameters"]["deadband"]["value"] is None
+    assert any("deadband" in warning for warning in result["warnings"])
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["run", "HOBBY", "--experiment", "swing"], "on the robot not yet (add --sim"),
+    (["run", "HOBBY", "--sim", "--experiment", "swing", "--angle", "120"], "--angle 120.0"),
+    (["run", "--sim", "--experiment", "wheels"], "expected a config with a [wheeled_robot]"),
+    (["identify", "swing", "BARE", "BARE", "--config", "HOBBY"], "--added-mass KG"),
+    (["identify", "swing", "WHEELS", "--config", "HOBBY"], "no swing"),
+    (["identify", "wheels", "BARE", "--config", "HOBBY"], "no battery column"),
+    (["identify", "wheels", "WHEELS"], "[wheeled_robot] and [motor]"),
+])
+def test_bad_experiment_requests_are_one_line(bench: Path, capsys: pytest.CaptureFixture[str],
+                                              argv: list[str], message: str) -> None:
+    files = {"HOBBY": bench / "hobby.toml", "BARE": bench / "bare.csv",
+             "WHEELS": bench / "wheels.csv"}
+    code = main([str(files[a]) if a in files else a for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
