@@ -337,11 +337,15 @@ def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> in
                                              angle=math.radians(args.angle), rng=rng,
                                              added_mass=args.added_mass,
                                              added_distance=args.added_distance)
-    else:
+    else:  # the wheels off the ground: under the script, or (imu) held still, no duty
         drive = config.drive
-        columns = experiments.simulate_wheels_off(
-            config.robot, drive.motor, drive.battery, sensors, rate=rate,
-            script=experiments.quasistatic_and_dynamic(), rng=rng)
+        duration = 60.0 if args.duration is None else args.duration
+        if not (math.isfinite(duration) and duration > 0):
+            raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
+        script = (experiments.quasistatic_and_dynamic() if args.experiment == "wheels"
+                  else [(0.0, 0.0), (duration - 1.0 / rate, 0.0)])
+        columns = experiments.simulate_wheels_off(config.robot, drive.motor, drive.battery,
+                                                  sensors, rate=rate, script=script, rng=rng)
     write_samples(path, columns, comment=f"upright run --sim --experiment {args.experiment}: "
                                          f"{rate:g} Hz, seed {config.seed}")
     log.detail(f"{len(columns['t'])} samples")
