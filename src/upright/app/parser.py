@@ -54,11 +54,16 @@ def build_parser() -> argparse.ArgumentParser:
         "design", help="linearise, analyse and design the LQR; print the report",
         description="Linearise the robot about upright, read its eigenvalues and "
                     "controllability, design the LQR and print the report.",
-        epilog="examples:\n  upright design\n  upright design robot.toml --json",
+        epilog="examples:\n  upright design\n  upright design robot.toml --json\n"
+               "  upright design identified.toml --compare robot.toml",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     design.add_argument("config", nargs="?", help="TOML file with [robot] and [lqr] tables "
                         "(default: the seed's worked example)")
     design.add_argument("--json", action="store_true", help="print one JSON object instead")
+    design.add_argument("--compare", default=None, metavar="OLD",
+                        help="the config before identification: both designs (gains, poles, "
+                             "gain margins, the scenario's run) on the robot this config "
+                             "describes")
 
     simulate = sub(
         "simulate", help="run the scenario with one controller; write the plot, CSV, metrics",

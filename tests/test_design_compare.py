@@ -1,0 +1,83 @@
+"""``upright design NEW --compare OLD``: both designs on the robot NEW describes. The sampled
+loop's gain margins are checked by a second route: the loop transfer function evaluated at the
+phase crossovers python-control finds (its own gains there are only approximate for the
+lightly damped crossing), and at the Nyquist frequency; and the loop just inside a margin is
+stable, just outside not."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from upright.app.cli import main
+from upright.app.compare import _radius, gain_margins, sampled_loop
+from upright.config.build import load_config
+
+
+@pytest.fixture(scope="module")
+def configs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("compare")
+    right = folder / "hobby.toml"
+    assert main(["init", "--robot", "hobby", str(right)]) == 0
+    text = right.read_text()
+    assert "\ncom_height = 0.1 " in text
+    wrong = folder / "wrong.toml"  # the centre of mass 30% high, so the inertia too
+    wrong.write_text(text.replace("\ncom_height = 0.1 ", "\ncom_height = 0.13 "))
+    return right, wrong
+
+
+def test_the_gain_margins_are_where_the_loop_gain_crosses_minus_one(
+        configs: tuple[Path, Path]) -> None:
+    config = load_config(configs[0])
+    Phi, Gamma, K_c, K_f = sampled_loop(config, config)
+    down, up = gain_margins(Phi, Gamma, K_c, K_f)
+    assert down is not None and up is not None and 0.3 < down < 1.0 < up
+    dt = 1.0 / 200.0
+    A = Phi - Gamma @ K_f
+
+    def L(z: complex) -> complex:
+        return complex((K_c @ np.linalg.solve(z * np.eye(A.shape[0]) - A, Gamma))[0, 0])
+
+    _, _, _, w_pc, _, _ = control.stability_margins(
+        control.ss(A, Gamma, K_c, np.zeros((1, 1)), dt), returnall=True)
+    crossing = [w for w in w_pc if w > 0]
+    assert crossing, w_pc
+    loop = L(np.exp(1j * crossing[0] * dt))
+    assert abs(loop.imag) < 1e-3 * abs(loop) and loop.real < 0
+    assert down == pytest.approx(1.0 / abs(loop), rel=1e-5)
+    at_nyquist = L(-1.0)
+    assert up == pytest.approx(1.0 / abs(at_nyquist), rel=1e-5) and at_nyquist.real < 0
+    for margin in (down, up):
+        assert _radius(Phi, Gamma, K_c, margin * (1 + 1e-4) if margin > 1 else
+                       margin * (1 - 1e-4), K_f) > 1.0
+        assert _radius(Phi, Gamma, K_c, margin * (1 - 1e-4) if margin > 1 else
+                       margin * (1 + 1e-4), K_f) < 1.0
+
+
+def test_the_old_design_on_the_identified_robot(configs: tuple[Path, Path],
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    right, wrong = configs
+    capsys.readouterr()
+    assert main(["design", str(right), "--compare", str(wrong), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["parameters"]["com_height"] == [0.13, 0.1]
+    old, new = result["old"], result["new"]
+    assert old["gains"] != new["gains"] and old["stable"] and new["stable"]
+    # the design made for the wrong robot (its estimator's model too) leans over 3× as far
+    # through the push (measured: 19.5° against 5.7°)
+    assert old["run"]["peak_tilt_deg"] > 3 * new["run"]["peak_tilt_deg"]
+    assert main(["design", str(right), "--compare", str(wrong)]) == 0
+    assert "stayed up" in capsys.readouterr().out
+
+
+def test_comparing_different_robots_is_one_line(configs: tuple[Path, Path],
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    capsys.readouterr()
+    assert main(["design", str(configs[0]), "--compare", "nonexistent.toml"]) == 2
+    assert main(["design", "--compare", str(configs[0])]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "no such file" in err[0] and "same two-wheeled" in err[1]
