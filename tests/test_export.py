@@ -191,9 +191,10 @@ def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Pat
     first = export(config, "arduino", tmp_path / "a")
     names = sorted(str(p.relative_to(tmp_path / "a")) for p in first)
     assert names == ["upright_robot/upright_loop.c", "upright_robot/upright_loop.h",
-                     "upright_robot/upright_robot.ino"]
+                     "upright_robot/upright_robot.ino", "upright_robot/upright_telemetry.c",
+                     "upright_robot/upright_telemetry.h"]
     sketch = tmp_path / "a" / "upright_robot"
-    compile_sketch(sketch, tmp_path, ("upright_loop.c",))
+    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c"))
     text = (sketch / "upright_robot.ino").read_text()
     assert "FWD_AXIS = 1" in text and "FWD_SIGN = -1.0f" in text and "PERIOD_US = 5000UL" in text
     assert "#define UP_USE_FLOAT" in (sketch / "upright_loop.h").read_text()
@@ -365,8 +366,10 @@ def test_the_turning_robots_sketch_compiles_and_parses_its_serial_commands(
     sketch = tmp_path / "a" / "upright_robot"
     assert sorted(p.name for p in files) == ["upright_command.c", "upright_command.h",
                                              "upright_loop.c", "upright_loop.h",
-                                             "upright_robot.ino"]
-    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_command.c"))
+                                             "upright_robot.ino", "upright_telemetry.c",
+                                             "upright_telemetry.h"]
+    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_command.c",
+                                      "upright_telemetry.c"))
     text = (sketch / "upright_robot.ino").read_text()
     assert "up_step(&loop_state, y, battery, cmd, x_hat, duty);" in text
     assert "Serial.begin(115200UL);" in text and "COMMAND_TIMEOUT_US = 500000UL" in text

@@ -2,6 +2,7 @@
    (the real core provides these; the check is that the sketch compiles warning-free). */
 #ifndef ARDUINO_STUB_H
 #define ARDUINO_STUB_H
+#include <stddef.h>
 #include <stdint.h>
 #include <math.h>
 #define HIGH 1
@@ -22,11 +23,14 @@ void attachInterrupt(int interrupt, void (*isr)(void), int mode);
 void noInterrupts(void);
 void interrupts(void);
 #ifdef __cplusplus
-class HardwareSerial {  /* the serial port, as far as the turning robot's sketch reads it */
+class HardwareSerial {  /* the serial port, as far as the sketches use it */
 public:
     void begin(unsigned long baud);
     int available();
     int read();
+    int availableForWrite();
+    size_t write(const uint8_t *buffer, size_t size);
+    size_t println(const char *text);
 };
 extern HardwareSerial Serial;
 #endif

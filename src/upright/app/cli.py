@@ -277,7 +277,8 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
         print("upright: note: the EKF is not exported; the Kalman filter on its linearisation "
               "about upright is (--estimator kalman|tilt_kalman to choose)", file=sys.stderr)
     files = export(config, args.target, args.out, controller=args.controller,
-                   estimator=args.estimator, precision=args.precision)
+                   estimator=args.estimator, precision=args.precision,
+                   telemetry_rate=args.telemetry_rate)
     if args.json:
         print(strict_json({"target": args.target, "files": [str(f) for f in files]}))
     else:
@@ -506,6 +507,12 @@ def _demo(args: argparse.Namespace, log: _Log) -> int:
     return EXIT_OK
 
 
+def _record(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.record import record
+
+    return record(args, log.detail)
+
+
 def _identify(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.identify import identify
 
@@ -526,7 +533,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
-                "plot": _plot, "export": _export, "identify": _identify}
+                "plot": _plot, "export": _export, "identify": _identify,
+                "record": _record}
     try:
         with catching_interrupts():
             code = commands[args.command](args, _Log(args.verbose))

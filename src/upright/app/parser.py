@@ -222,6 +222,25 @@ def build_parser() -> argparse.ArgumentParser:
     identify.add_argument("--plot", default=None, metavar="PNG",
                           help="swing, wheels: the data against the model, and the residual")
     identify.add_argument("--json", action="store_true", help="print one JSON object")
+    record = sub(
+        "record", help="the exported sketch's telemetry from a serial port into the CSV",
+        description="Read the telemetry the exported Arduino sketch prints on its serial port "
+                    "(a header line, then CSV rows; pyserial, the 'serial' extra) into the "
+                    "documented CSV that `upright identify` reads. Lines before the header "
+                    "are skipped, rows that do not parse are counted and left out; it stops "
+                    "after --lines rows, --duration seconds or Ctrl-C and writes --out in "
+                    "one move.",
+        epilog="examples:\n  upright record --port /dev/ttyACM0 --out still.csv --duration 60\n"
+               "  upright record --port COM3 --out swing.csv --lines 4000",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    record.add_argument("--port", required=True, help="the serial port (/dev/ttyACM0, COM3)")
+    record.add_argument("--out", required=True, help="the CSV to write")
+    record.add_argument("--baud", type=int, default=115200, help="default 115200, the sketch's")
+    record.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after this many seconds")
+    record.add_argument("--lines", type=int, default=None, metavar="N",
+                        help="stop after this many rows")
+    record.add_argument("--json", action="store_true", help="print the result as JSON")
     export = sub(
         "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",
         description="Generate the estimator, the controller (with its anti-windup and "
@@ -242,6 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the estimator to export (default: the config's)")
     export.add_argument("--precision", default=None, metavar="{double,float}",
                         help="the C type (default double; float for arduino)")
+    export.add_argument("--telemetry-rate", type=float, default=50.0, metavar="HZ",
+                        help="arduino: how often the sketch prints its telemetry line on the "
+                             "serial port, which `upright record` reads (default 50; 0: none)")
     export.add_argument("--json", action="store_true", help="print the files as JSON")
     plot_cmd = sub(
         "plot", help="plot saved runs or telemetry logs",

@@ -15,11 +15,12 @@ class DriverMissingError(UprightError):
     """A hardware driver's package is not installed."""
 
 
-def require(module: str, part: str) -> ModuleType:
+def require(module: str, part: str, *, extra: str = "hardware",
+            package: str | None = None) -> ModuleType:
     """Import ``module`` or say which ``pip install`` gives it."""
     try:
         return importlib.import_module(module)
     except ImportError:
         raise DriverMissingError(
-            f"the {part} driver needs the {module.split('.')[0]} package, which is not "
-            "installed: pip install 'upright[hardware]'") from None
+            f"the {part} driver needs the {package or module.split('.')[0]} package, which is "
+            f"not installed: pip install 'upright[{extra}]'") from None

@@ -10,7 +10,14 @@ from upright._json import dumps as strict_json
 from upright._outputs import staged
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
-from upright.export.arduino import COMMAND_C, COMMAND_H, arduino_sketch
+from upright.export.arduino import (
+    COMMAND_C,
+    COMMAND_H,
+    TELEMETRY_C,
+    TELEMETRY_H,
+    TELEMETRY_RATE,
+    arduino_sketch,
+)
 from upright.export.c import c_sources
 from upright.export.c_drive import drive_sources
 from upright.export.record import ESTIMATORS, design_record
@@ -21,7 +28,8 @@ TARGETS = ("c", "arduino", "json")
 
 
 def export(config: DesignConfig, target: str, out: str | Path, *, controller: str = "lqr",
-           estimator: str | None = None, precision: str | None = None) -> list[Path]:
+           estimator: str | None = None, precision: str | None = None,
+           telemetry_rate: float = TELEMETRY_RATE) -> list[Path]:
     """Write the export for ``target`` into folder ``out``; the files written."""
     if target not in TARGETS:
         raise ConfigError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
@@ -41,9 +49,11 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         if turning:  # its serial commands' parser, host-testable C
             sources = {**sources, "upright_command.h": COMMAND_H,
                        "upright_command.c": COMMAND_C}
+        sources = {**sources, "upright_telemetry.h": TELEMETRY_H,  # its telemetry's format
+                   "upright_telemetry.c": TELEMETRY_C}
         files = {f"upright_robot/{name}": text for name, text in sources.items()}
-        files["upright_robot/upright_robot.ino"] = arduino_sketch(record,
-                                                                  config.tables.hardware)
+        files["upright_robot/upright_robot.ino"] = arduino_sketch(
+            record, config.tables.hardware, telemetry_rate=telemetry_rate)
     folder = Path(out)
     manifest = folder / MANIFEST
     earlier = _manifest(manifest)

@@ -1,0 +1,118 @@
+"""``upright record --port PORT --out log.csv``: the exported sketch's telemetry, read from the
+serial port (pyserial, the ``serial`` extra) into the documented CSV that ``upright identify``
+reads.
+
+The sketch prints a header line (``t,`` and the column names) when it starts, then a row every
+few ticks, each ending in NMEA's check ``*HH`` (the XOR of the bytes before the ``*``).
+Whatever comes before the header (a boot message, half a line) is skipped; a row whose check
+fails or that does not have one number a column is counted and left out (a byte lost on the
+wire); the rows are kept as their text says, each number as printed. It stops after
+``--lines`` rows or ``--duration`` seconds, or at Ctrl-C, and writes the file in one move.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from typing import Any
+
+from upright._json import dumps as strict_json
+from upright.app.parser import EXIT_OK
+from upright.errors import ConfigError
+
+__all__ = ["record"]
+
+HEADER_WAIT = 10.0  # s to wait for the header before saying there is none
+
+
+def record(args: argparse.Namespace, detail: Any) -> int:
+    """Read the port into ``args.out``; the exit code."""
+    import numpy as np
+
+    from upright.drivers._extras import require
+    from upright.identify.logs import write_samples
+
+    if args.lines is not None and args.lines < 1:
+        raise ConfigError(f"--lines {args.lines}: expected a number of rows >= 1")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration}: expected a number of seconds > 0")
+    serial = require("serial", "serial link", extra="serial", package="pyserial")
+    try:
+        port = serial.Serial(args.port, args.baud, timeout=0.1)
+    except (serial.SerialException, OSError, ValueError) as error:
+        raise ConfigError(f"--port {args.port}: cannot open it: {error}") from None
+    names: list[str] | None = None
+    rows: list[list[float]] = []
+    malformed = 0
+    pending = b""
+    start = time.monotonic()
+    try:
+        with port:
+            while True:
+                now = time.monotonic() - start
+                if args.duration is not None and now >= args.duration:
+                    break
+                if names is None and now >= HEADER_WAIT:
+                    raise ConfigError(f"--port {args.port}: no telemetry header in "
+                                      f"{HEADER_WAIT:g} s: expected a line 't,...' (is the "
+                                      "sketch exported with --telemetry-rate > 0, and the "
+                                      "baud rate its?)")
+                try:
+                    chunk = port.read(4096)
+                except serial.SerialException as error:
+                    raise ConfigError(f"--port {args.port}: {error}") from None
+                pending += chunk
+                *lines, pending = pending.split(b"\n")
+                for raw in lines:
+                    text = raw.decode("ascii", errors="replace").strip()
+                    if names is None:
+                        if text.startswith("t,"):
+                            names = [name.strip() for name in text.split(",")]
+                        continue
+                    values = _row(text, len(names))
+                    if values is None:
+                        malformed += 1
+                    else:
+                        rows.append(values)
+                if args.lines is not None and len(rows) >= args.lines:
+                    rows = rows[:args.lines]
+                    break
+    except KeyboardInterrupt:
+        detail("interrupted: writing what was read")
+    if names is None or not rows:
+        raise ConfigError(f"--port {args.port}: " + ("no telemetry header" if names is None
+                                                     else "a header but no rows") +
+                          " before it ended")
+    table = np.array(rows)
+    columns = {name: table[:, i] for i, name in enumerate(names)}
+    write_samples(args.out, columns, comment=f"upright record --port {args.port}: "
+                                             f"{len(rows)} rows, {malformed} malformed left out")
+    result = {"port": args.port, "out": args.out, "rows": len(rows), "malformed": malformed,
+              "columns": names}
+    if args.json:
+        print(strict_json(result))
+    else:
+        print(f"  wrote {args.out}: {len(rows)} rows of {', '.join(names)}"
+              + (f" ({malformed} malformed lines left out)" if malformed else ""))
+    return EXIT_OK
+
+
+def _row(text: str, count: int) -> list[float] | None:
+    """The row's numbers, or None when its check (``*HH``: the XOR of the bytes before the
+    ``*``) is missing or wrong, or a cell is not a number."""
+    body, star, check = text.rpartition("*")
+    if not star or len(check) != 2:
+        return None
+    xor = 0
+    for byte in body.encode("ascii", errors="replace"):
+        xor ^= byte
+    if f"{xor:02X}" != check:
+        return None
+    cells = body.split(",")
+    if len(cells) != count:
+        return None
+    try:
+        return [float(cell) for cell in cells]
+    except ValueError:
+        return None

@@ -1,0 +1,144 @@
+"""``upright record`` reads a pseudo-terminal on whose other end a simulated robot prints its
+telemetry byte for byte as the exported sketch does: the sketch's own formatting code
+(``upright_telemetry.c``, compiled for the host, with its NMEA check) and its header line
+(``Serial.println``: CR LF), with boot noise before it and a row that lost a byte inside.
+The recorded CSV holds exactly the numbers the lines say, and ``upright identify`` reads
+it."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from upright import presets
+from upright.app.cli import main
+from upright.identify.logs import read_samples
+
+GCC = shutil.which("gcc")
+pytestmark = pytest.mark.skipif(GCC is None, reason="needs the system's C compiler (gcc)")
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "upright_telemetry.h"
+/* rows of "t_us v1 ... vn battery" on stdin -> the sketch's lines on stdout */
+int main(int argc, char **argv) {
+    int count = argc > 1 ? atoi(argv[1]) : 0, i, n;
+    unsigned long t;
+    float values[16], battery;
+    char text[192];
+    while (scanf("%lu", &t) == 1) {
+        for (i = 0; i < count; ++i) if (scanf("%f", &values[i]) != 1) return 1;
+        if (scanf("%f", &battery) != 1) return 1;
+        n = up_telemetry_line(text, (int)sizeof text, t, values, count, battery);
+        if (n == 0) return 2;
+        fwrite(text, 1, (size_t)n, stdout);
+    }
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes, list[str]]:
+    """The hobby robot's config, the bytes its sketch prints for a simulated wheels-off run,
+    and the header's columns."""
+    folder = tmp_path_factory.mktemp("record")
+    config = folder / "hobby.toml"
+    assert main(["init", "--robot", "hobby", str(config)]) == 0
+    assert main(["export", str(config), "--target", "arduino", "--out", str(folder / "x"),
+                 "--estimator", "kalman", "--telemetry-rate", "200"]) == 0
+    sketch = folder / "x" / "upright_robot"
+    header = re.search(r'Serial\.println\("([^"]+)"\)', (sketch / "upright_robot.ino")
+                       .read_text())
+    assert header is not None
+    names = header.group(1).split(",")
+    assert names == ["t", "accel_fwd", "accel_up", "gyro", "encoder", "duty", "battery"]
+    (folder / "driver.c").write_text(DRIVER)
+    program = folder / "telemetry"
+    subprocess.run([GCC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-I", str(sketch), "-o",
+                    str(program), str(folder / "driver.c"), str(sketch / "upright_telemetry.c"),
+                    "-lm"], check=True)
+    assert main(["run", str(config), "--sim", "--experiment", "wheels", "--log",
+                 str(folder / "truth.csv")]) == 0
+    columns, _ = read_samples(folder / "truth.csv")
+    t_us = np.round(columns["t"] * 1e6).astype(np.int64)
+    rows = "\n".join(" ".join([str(t), *(repr(float(columns[c][k])) for c in names[1:])])
+                     for k, t in enumerate(t_us))
+    lines = subprocess.run([str(program), str(len(names) - 2)], input=rows.encode(),
+                           capture_output=True, check=True).stdout
+    return config, b"MPU-6050 ok\r\n" + header.group(1).encode() + b"\r\n" + lines, names
+
+
+def serve(data: bytes) -> tuple[str, threading.Thread, int]:
+    """A pseudo-terminal: its name, and a thread writing ``data`` into it in chunks."""
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+
+    def write() -> None:
+        time.sleep(0.3)  # while the reader opens and configures the port
+        for i in range(0, len(data), 997):
+            os.write(master, data[i:i + 997])
+            time.sleep(0.001)
+
+    thread = threading.Thread(target=write, daemon=True)
+    thread.start()
+    return name, thread, slave
+
+
+def test_record_reads_the_sketchs_stream_into_the_csv(robot: tuple[Path, bytes, list[str]],
+                                                      tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    config, data, names = robot
+    lines = data.split(b"\r\n", 2)[2].splitlines()
+    # the first row damaged on the wire: a byte lost (a row lost later would leave a gap,
+    # which `identify` refuses: it needs one row a tick)
+    broken = lines[0][:10] + lines[0][11:]
+    data = data.replace(lines[0] + b"\n", broken + b"\n", 1)
+    name, thread, slave = serve(data)
+    out = tmp_path / "wheels.csv"
+    try:
+        assert main(["record", "--port", name, "--out", str(out), "--lines",
+                     str(len(lines) - 1)]) == 0
+    finally:
+        thread.join()
+        os.close(slave)
+    assert "1 malformed" in capsys.readouterr().out
+    columns, rate = read_samples(out)
+    assert list(columns) == names and rate == pytest.approx(200.0)
+    expected = np.array([[float(v) for v in line.decode().split("*")[0].split(",")]
+                         for line in lines[1:]])
+    got = np.column_stack([columns[n] for n in names])
+    np.testing.assert_array_equal(got, expected)  # every number as the sketch printed it
+    assert main(["identify", "wheels", str(out), "--config", str(config), "--json"]) == 0
+    result = capsys.readouterr().out
+    kV = float(re.search(r'"kV": \{"value": ([0-9.e-]+)', result).group(1))  # type: ignore[union-attr]
+    assert kV == pytest.approx(presets.HOBBY.motor.torque_constant, rel=0.01)
+
+
+def test_record_without_a_header_or_a_port_is_one_line(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str],
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import upright.app.record as record
+
+    monkeypatch.setattr(record, "HEADER_WAIT", 0.5)
+    name, thread, slave = serve(b"boot noise\r\nmore noise\r\n")
+    try:
+        assert main(["record", "--port", name, "--out", str(tmp_path / "x.csv")]) == 2
+    finally:
+        thread.join()
+        os.close(slave)
+    assert main(["record", "--port", str(tmp_path / "nothing"), "--out", "x.csv"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "no telemetry header in 0.5 s" in err[0]
+    assert "cannot open it" in err[1]
+    assert not (tmp_path / "x.csv").exists()
