@@ -84,7 +84,7 @@ def test_the_wheels_give_the_motor_into_the_config(bench: Path,
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["run", "HOBBY", "--experiment", "swing"], "on the robot not yet (add --sim"),
+    (["run", "NOHW", "--experiment", "swing"], "a [hardware] table (pins, I²C bus) is needed"),
     (["run", "HOBBY", "--sim", "--experiment", "swing", "--angle", "120"], "--angle 120.0"),
     (["run", "--sim", "--experiment", "wheels"], "expected a config with a [wheeled_robot]"),
     (["identify", "swing", "BARE", "BARE", "--config", "HOBBY"], "--added-mass KG"),
@@ -94,8 +94,45 @@ def test_the_wheels_give_the_motor_into_the_config(bench: Path,
 ])
 def test_bad_experiment_requests_are_one_line(bench: Path, capsys: pytest.CaptureFixture[str],
                                               argv: list[str], message: str) -> None:
+    (bench / "nohw.toml").write_text("[wheeled_robot]\n[sensors.imu]\n[sensors.encoder]\n")
     files = {"HOBBY": bench / "hobby.toml", "BARE": bench / "bare.csv",
-             "WHEELS": bench / "wheels.csv"}
+             "WHEELS": bench / "wheels.csv", "NOHW": bench / "nohw.toml"}
     code = main([str(files[a]) if a in files else a for a in argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_the_wheels_script_runs_on_the_robot_through_the_runtime(
+        bench: Path, tmp_path: Path) -> None:
+    """On the robot (a fake MPU-6050 on I²C, fake encoders and H-bridge): the runtime plays
+    the wheels-off script open loop through the safety layer and logs what identify reads."""
+    from upright.config.build import load_config
+    from upright.control.script import DutyScript
+    from upright.drivers.battery import FixedBattery
+    from upright.drivers.mpu6050 import MPU6050Driver
+    from upright.runtime import HardwareBackend, VirtualClock
+    from upright.runtime.setup import experiment_loop
+    from upright.sim.experiments import quasistatic_and_dynamic
+
+    from .test_drivers import Encoder, FakeMPU6050Bus, Motors
+
+    config = load_config(bench / "hobby.toml")
+    imu = MPU6050Driver(FakeMPU6050Bus(), sleep=lambda s: None, calibration_samples=10)
+    motors = Motors()
+    backend = HardwareBackend(imu, [Encoder(), Encoder()], motors, FixedBattery(12.3))
+    corners = quasistatic_and_dynamic(peak=0.5, ramp=0.5, step=0.4, rest=0.2, hold=0.3)
+    script = DutyScript(corners)
+    suite = config.sensors(default=True)
+    assert suite is not None
+    runtime = experiment_loop(config, backend, script, log=tmp_path / "wheels.uplog",
+                              guarded=True, clock=VirtualClock(),
+                              estimator=config.estimator("complementary", suite, 200.0))
+    run = runtime.run(script.duration)
+    assert run.status == "completed"
+    times = np.arange(run.ticks) / 200.0
+    expected = np.interp(times, [c[0] for c in corners], [c[1] for c in corners])
+    np.testing.assert_allclose(motors.duties[:run.ticks], expected, atol=1e-12)
+    columns, rate = read_samples(tmp_path / "wheels.uplog")
+    assert rate == pytest.approx(200.0)
+    np.testing.assert_allclose(columns["duty"], expected, atol=1e-12)
+    assert np.all(columns["battery"] == 12.3) and "gyro" in columns and "encoder" in columns

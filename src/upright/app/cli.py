@@ -352,16 +352,16 @@ def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> in
     from upright.identify.logs import write_samples
     from upright.sim import experiments
 
-    if not args.sim:
-        raise ConfigError(f"--experiment {args.experiment}: on the robot not yet (add --sim "
-                          "for the simulated robot's log)")
     if config.drive is None or config.turning:
         raise ConfigError(f"--experiment {args.experiment}: expected a config with a "
                           "[wheeled_robot] table (the two-wheeled robot)")
-    path = Path("upright-" + args.experiment + ".csv" if args.log == "upright-run.uplog"
+    suffix = ".csv" if args.sim else ".uplog"
+    path = Path("upright-" + args.experiment + suffix if args.log == "upright-run.uplog"
                 else args.log)
     if path.exists() and not args.force:
         raise ConfigError(f"--log {path}: exists already; use --force to overwrite it")
+    if not args.sim:
+        return _experiment_on_the_robot(args, config, path, log)
     sensors = config.sensors(default=True)
     assert config.scenario is not None and sensors is not None
     rate, rng = config.scenario.rate, np.random.default_rng(config.seed)
@@ -395,6 +395,41 @@ def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> in
     else:
         Console().print(f"  wrote {path} ({len(columns['t'])} samples at {rate:g} Hz)")
     return EXIT_OK
+
+
+def _experiment_on_the_robot(args: argparse.Namespace, config: DesignConfig, path: Path,
+                             log: _Log) -> int:
+    """``run --experiment`` on the robot: the open-loop duty script through the runtime, its
+    telemetry logged (``upright identify`` reads it)."""
+    from upright.control.script import DutyScript
+    from upright.runtime.setup import experiment_runtime
+    from upright.sim.experiments import quasistatic_and_dynamic
+
+    duration = (None if args.duration is None else float(args.duration))
+    if args.experiment == "wheels":
+        script = DutyScript(quasistatic_and_dynamic())
+        duration = script.duration if duration is None else duration
+    else:  # standing still (imu) or swinging (swing): no duty
+        duration = (60.0 if args.experiment == "imu" else 20.0) if duration is None else duration
+        script = DutyScript([[0.0, 0.0]])
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
+    runtime = experiment_runtime(config, script, log=path,
+                                 guarded=args.experiment != "swing")
+    print({"imu": "upright: hold the robot still and upright, on its stand",
+           "swing": "upright: hang the robot by its axle, its motors unplugged; let it go now",
+           "wheels": "upright: hold the body still with its wheels off the ground: the "
+                     "wheels will turn"}[args.experiment], file=sys.stderr)
+    result = runtime.run(duration)
+    log.detail(result.reason)
+    if args.json:
+        print(strict_json({"experiment": args.experiment, "log": str(path),
+                           "status": result.status, "reason": result.reason}))
+    else:
+        Console().print(f"  {result.reason}\n  wrote {path}")
+    if result.signal is not None:
+        return 128 + result.signal
+    return EXIT_FAILED if result.stopped else EXIT_OK
 
 
 def _command_source(args: argparse.Namespace, config: DesignConfig) -> Any:

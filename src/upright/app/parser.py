@@ -164,10 +164,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="overwrite an existing log (it may be the only record of a crash)")
     run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
     run.add_argument("--experiment", choices=("imu", "swing", "wheels"), default=None,
-                     help="with --sim: an identification experiment's log instead (imu: held "
-                          "still, upright, for --duration, default 60 s; swing: hung by its "
-                          "axle and let go; wheels: off the ground under SysId's ramps and "
-                          "steps), written as the CSV `upright identify` reads")
+                     help="an identification experiment instead (imu: held still, upright, "
+                          "for --duration, default 60 s; swing: hung by its axle and let go, "
+                          "20 s; wheels: off the ground under SysId's ramps and steps): on the "
+                          "robot, its open-loop script through the runtime and its telemetry "
+                          "log; with --sim, the simulated robot's log as the CSV")
     run.add_argument("--angle", type=float, default=20.0, metavar="DEG",
                      help="swing: where it is let go from, degrees from hanging (default 20)")
     run.add_argument("--added-mass", type=float, default=0.0, metavar="KG",

@@ -1,11 +1,14 @@
-"""A runtime from a config: the simulated robot (``upright run --sim``) or the real one."""
+"""A runtime from a config: the simulated robot (``upright run --sim``) or the real one, and
+the real one running an identification experiment's open-loop script."""
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 from upright.config.build import DesignConfig
+from upright.config.real import wrap
 from upright.errors import ConfigError
 from upright.interfaces import Estimator
 from upright.plants.disturbances import describe
@@ -15,7 +18,8 @@ from upright.runtime.loop import Runtime, Watchdog
 from upright.runtime.simulated import SimulatedBackend
 from upright.sim.tick import Reference
 
-__all__ = ["hardware_runtime", "runtime_rate", "simulated_runtime"]
+__all__ = ["experiment_loop", "experiment_runtime", "hardware_runtime", "runtime_rate",
+           "simulated_runtime"]
 
 
 def runtime_rate(config: DesignConfig) -> float:
@@ -65,6 +69,46 @@ def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
                     controller, RealClock(tables.runtime.spin), log, rate=rate,
                     x0=[0.0] * len(config.robot.state_names), label=f"{controller} (robot)",
                     reference=reference)
+
+
+def experiment_runtime(config: DesignConfig, script: Any, *, log: str | Path | None = None,
+                       guarded: bool = True) -> Runtime:
+    """The robot itself running an identification experiment's open-loop ``script`` (a
+    :class:`~upright.control.script.DutyScript`), through the safety layer when ``guarded``
+    (the wheels off the ground; not the swing, which hangs upside down with its motors
+    unplugged), logging its telemetry to ``log``."""
+    from upright.drivers import build_backend
+
+    tables = config.tables
+    assert tables is not None
+    if tables.hardware is None:
+        raise ConfigError("hardware: a [hardware] table (pins, I²C bus) is needed to run the "
+                          "experiment on the robot; or use --sim")
+    rate = runtime_rate(config)
+    suite = config.sensors(default=True)
+    assert suite is not None
+    backend: HardwareBackend = build_backend(tables.hardware, turning=config.turning)
+    # the complementary filter: its tilt needs no model, which a robot held or hung breaks
+    return experiment_loop(config, backend, script, log=log, guarded=guarded,
+                           clock=RealClock(tables.runtime.spin),
+                           estimator=config.estimator("complementary", suite, rate))
+
+
+def experiment_loop(config: DesignConfig, backend: Backend, script: Any, *,
+                    log: str | Path | None, guarded: bool, clock: Clock,
+                    estimator: Estimator | None) -> Runtime:
+    """The runtime of an experiment on ``backend`` (the robot, or a test's fake of it)."""
+    assert config.tables is not None
+    t = config.tables.runtime
+    controller = wrap(script, None, config.tables.safety if guarded else None)
+    meta = {"label": "identification experiment", "robot": config.robot.parameters,
+            "plant": type(config.robot).__name__, "input": "duty", "force_limit": None,
+            "disturbances": []}
+    return Runtime(backend, estimator, controller, rate=runtime_rate(config),
+                   x0=[0.0] * len(config.robot.state_names), clock=clock,
+                   watchdog=Watchdog(t.max_late, t.sensor_timeout), log=log,
+                   block_rows=t.block_rows, meta=meta, window=t.window,
+                   on_log_failure=t.on_log_failure)
 
 
 def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None,
