@@ -54,17 +54,9 @@ def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual:
 def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
                      log: str | Path | None = None, reference: Reference = None) -> Runtime:
     """The robot itself, wired as ``[hardware]`` says (needs the ``hardware`` extra)."""
-    from upright.drivers import build_backend
-
+    backend, suite, rate = _robot(config, "to run on the robot")
     tables = config.tables
     assert tables is not None
-    if tables.hardware is None:
-        raise ConfigError("hardware: a [hardware] table (pins, I²C bus) is needed to run on "
-                          "the robot; or use --sim")
-    rate = runtime_rate(config)
-    suite = config.sensors(default=True)
-    assert suite is not None
-    backend: HardwareBackend = build_backend(tables.hardware, turning=config.turning)
     return _runtime(config, backend, config.estimator(tables.estimator.kind, suite, rate),
                     controller, RealClock(tables.runtime.spin), log, rate=rate,
                     x0=[0.0] * len(config.robot.state_names), label=f"{controller} (robot)",
@@ -77,21 +69,28 @@ def experiment_runtime(config: DesignConfig, script: Any, *, log: str | Path | N
     :class:`~upright.control.script.DutyScript`), through the safety layer when ``guarded``
     (the wheels off the ground; not the swing, which hangs upside down with its motors
     unplugged), logging its telemetry to ``log``."""
+    backend, suite, rate = _robot(config, "to run the experiment on the robot")
+    tables = config.tables
+    assert tables is not None
+    # the complementary filter: its tilt needs no model, which a robot held or hung breaks
+    return experiment_loop(config, backend, script, log=log, guarded=guarded,
+                           clock=RealClock(tables.runtime.spin),
+                           estimator=config.estimator("complementary", suite, rate))
+
+
+def _robot(config: DesignConfig, why: str) -> tuple[HardwareBackend, Any, float]:
+    """The robot's backend as ``[hardware]`` wires it, its sensor suite and the loop rate."""
     from upright.drivers import build_backend
 
     tables = config.tables
     assert tables is not None
     if tables.hardware is None:
-        raise ConfigError("hardware: a [hardware] table (pins, I²C bus) is needed to run the "
-                          "experiment on the robot; or use --sim")
-    rate = runtime_rate(config)
+        raise ConfigError(f"hardware: a [hardware] table (pins, I²C bus) is needed {why}; "
+                          "or use --sim")
     suite = config.sensors(default=True)
     assert suite is not None
-    backend: HardwareBackend = build_backend(tables.hardware, turning=config.turning)
-    # the complementary filter: its tilt needs no model, which a robot held or hung breaks
-    return experiment_loop(config, backend, script, log=log, guarded=guarded,
-                           clock=RealClock(tables.runtime.spin),
-                           estimator=config.estimator("complementary", suite, rate))
+    return (build_backend(tables.hardware, turning=config.turning), suite,
+            runtime_rate(config))
 
 
 def experiment_loop(config: DesignConfig, backend: Backend, script: Any, *,
