@@ -361,11 +361,19 @@ def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> in
     if path.exists() and not args.force:
         raise ConfigError(f"--log {path}: exists already; use --force to overwrite it")
     if not args.sim:
+        if args.experiment == "balance":
+            raise ConfigError("--experiment balance: on the robot not yet (add --sim for the "
+                              "simulated robot's log)")
         return _experiment_on_the_robot(args, config, path, log)
     sensors = config.sensors(default=True)
     assert config.scenario is not None and sensors is not None
     rate, rng = config.scenario.rate, np.random.default_rng(config.seed)
-    if args.experiment == "swing":
+    if args.experiment == "balance":
+        from upright.identify.balance import balance_log
+
+        columns = balance_log(config, seed=config.seed, **(
+            {} if args.duration is None else {"seconds": float(args.duration)}))
+    elif args.experiment == "swing":
         if not (math.isfinite(args.angle) and 0 < args.angle < 90):
             raise ConfigError(f"--angle {args.angle}: expected degrees in (0, 90)")
         for option, value in (("--added-mass", args.added_mass),

@@ -6,6 +6,9 @@ show, a figure of the data against the model, and the config with the identified
 - ``swing``: the bare swing's log, and a second with ``--added-mass`` kg clamped
   ``--added-distance`` m below the axle → ``[wheeled_robot]`` com_height and body_inertia (or
   one log, the com_height taken from the config, measured on an edge).
+- ``balance``: the robot's log driving slowly with the excitation (``run --experiment
+  balance``) → ``[wheeled_robot]`` com_height and body_inertia, from the whole model's
+  prediction-error fit with the config's values as priors.
 - ``wheels``: the wheels-off log (each wheel's duty and encoder, the battery) → ``[motor]``
   deadband, friction and constants: SysId's k_S, k_V, k_A in volts, turned into torques with
   the config's R / (η K) (the datasheet's until the balancing log measures it).
@@ -30,7 +33,7 @@ from upright.errors import ConfigError
 
 __all__ = ["identify"]
 
-EXPERIMENTS = ("imu", "swing", "wheels")
+EXPERIMENTS = ("imu", "swing", "wheels", "balance")
 
 
 def identify(args: argparse.Namespace, detail: Any) -> int:
@@ -42,7 +45,8 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
     config = load_config(args.config)  # validated first: --out must stay a good config
     if args.config is not None:
         data = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
-    run = {"imu": _imu, "swing": _swing, "wheels": _wheels}[args.experiment]
+    run = {"imu": _imu, "swing": _swing, "wheels": _wheels,
+           "balance": _balance}[args.experiment]
     result, updates, figure = run(args, config, data, detail)
     result["warnings"] = [*result.get("warnings", [])]
     result["out"] = _write(args, data, updates) if args.out is not None else None
@@ -229,6 +233,46 @@ def _wheels(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any]
               "warnings": warnings}
     return result, updates, _figure([(f.t, f.angle, f.model, e, "wheel angle (rad)")
                                      for e, f in fits.items()])
+
+
+def _balance(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any],
+             detail: Any) -> tuple[dict[str, Any], dict[str, dict[str, Any]], Any]:
+    from upright.identify.balance import fit_balance
+    from upright.plants.wheeled import WheeledRobot
+
+    drive, robot = config.drive, config.robot
+    if drive is None or not isinstance(robot, WheeledRobot) or config.turning:
+        raise ConfigError("balance: expected a config with [wheeled_robot] and [motor] tables "
+                          "(the two-wheeled robot)")
+    if len(args.logs) != 1:
+        raise ConfigError(f"balance: {len(args.logs)} logs: expected one balancing log")
+    columns, rate = _columns(args.logs[0], ("t", "gyro", "accel_fwd", "encoder", "duty",
+                                            "battery"))
+    assert config.scenario is not None
+    if abs(rate / config.scenario.rate - 1.0) > 0.01:
+        raise ConfigError(f"{args.logs[0]}: {rate:g} Hz: expected the loop's rate, "
+                          f"{config.scenario.rate:g} Hz (one row a tick)")
+    suite = config.sensors(default=True)
+    imu = getattr(suite, "imu", None)
+    step = _count(config)
+    if imu is None or step == 0.0:
+        raise ConfigError("balance: expected [sensors.imu] and a [sensors.encoder] on the "
+                          "motors")
+    bandwidth = imu.bandwidth
+    sigma = (imu.gyro.noise_density * math.sqrt(bandwidth),
+             imu.accel.noise_density * math.sqrt(bandwidth), step / math.sqrt(12.0))
+    fit = fit_balance(columns["duty"], columns["battery"], columns["gyro"],
+                      columns["accel_fwd"], columns["encoder"], rate=rate, robot=robot,
+                      motor=drive.motor, imu_height=imu.height, sigma=sigma)
+    detail(f"{fit.samples} ticks, whitened innovations' RMS {fit.whitened_rms:.3f}")
+    updates = {"wheeled_robot": {e.config.split(".")[1]: float(e.value)
+                                 for e in fit.estimates if e.config and e.value is not None}}
+    result = {"experiment": "balance", "logs": list(args.logs),
+              "parameters": {e.name: e.as_dict() for e in fit.estimates},
+              "whitened_rms": fit.whitened_rms,
+              "warnings": [*fit.warnings, *(f"{e.name}: {e.why}" for e in fit.estimates
+                                           if e.value is None)]}
+    return result, updates, None
 
 
 def _count(config: DesignConfig) -> float:

@@ -163,12 +163,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true",
                      help="overwrite an existing log (it may be the only record of a crash)")
     run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
-    run.add_argument("--experiment", choices=("imu", "swing", "wheels"), default=None,
+    run.add_argument("--experiment", choices=("imu", "swing", "wheels", "balance"),
+                     default=None,
                      help="an identification experiment instead (imu: held still, upright, "
                           "for --duration, default 60 s; swing: hung by its axle and let go, "
-                          "20 s; wheels: off the ground under SysId's ramps and steps): on the "
-                          "robot, its open-loop script through the runtime and its telemetry "
-                          "log; with --sim, the simulated robot's log as the CSV")
+                          "20 s; wheels: off the ground under SysId's ramps and steps; "
+                          "balance: driving at 0.15 m/s for 15 s with a ±0.01 duty "
+                          "excitation): with --sim, the simulated robot's log as the CSV; on "
+                          "the robot, the open-loop scripts through the runtime and its log")
     run.add_argument("--angle", type=float, default=20.0, metavar="DEG",
                      help="swing: where it is let go from, degrees from hanging (default 20)")
     run.add_argument("--added-mass", type=float, default=0.0, metavar="KG",
@@ -198,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "com_height and body_inertia\n"
                     "  wheels  the wheels off the ground under PWM ramps and steps: each "
                     "motor's k_S, k_V, k_A and the deadband (SysId's constants), and [motor]\n"
+                    "  balance the robot driving slowly with a small excitation: the whole "
+                    "model's grey-box fit, com_height and body_inertia\n"
                     "Logs: the runtime's telemetry or a CSV with a header (t and the channels "
                     "by name, SI; see docs/identify.md).",
         epilog="examples:\n  upright identify imu still.csv --bandwidth 94\n"
@@ -205,7 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
                "--added-distance 0.25 --config robot.toml --out identified.toml\n"
                "  upright identify wheels wheels.uplog --config robot.toml --plot wheels.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    identify.add_argument("experiment", metavar="EXPERIMENT", help="imu, swing or wheels")
+    identify.add_argument("experiment", metavar="EXPERIMENT",
+                          help="imu, swing, wheels or balance")
     identify.add_argument("logs", nargs="+", metavar="LOG",
                           help="the log (swing: the bare swing, then the loaded one)")
     identify.add_argument("--bandwidth", type=float, default=None,

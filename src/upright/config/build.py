@@ -155,14 +155,17 @@ class DesignConfig:
             seed=self.seed, delay_ticks=self.delay_ticks, tilt_limit=self.tilt_limit,
             label=label or name, engine=engine, reference=reference)
 
-    def controller(self, name: str) -> Controller:
+    def controller(self, name: str, *, excitation: dict[str, Any] | None = None
+                   ) -> Controller:
         """The controller ``name`` ("lqr", "pid", "cascade" or "place") of this config, as
-        it runs on the robot (through the PWM mapper and the safety layer when configured)."""
+        it runs on the robot (through the PWM mapper and the safety layer when configured;
+        with an identification's ``excitation`` added to the command, if given)."""
         tables = self.tables or ConfigFile()
         try:
             controller: Controller = wrap(
                 self._law(name), self.drive, tables.safety,
-                half_track=self.robot.half_track if self.turning else None)
+                half_track=self.robot.half_track if self.turning else None,
+                excitation=excitation)
             return controller
         except ParameterError as error:
             raise ConfigError(str(error)) from None

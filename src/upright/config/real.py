@@ -172,13 +172,19 @@ def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: Batt
 
 
 def wrap(inner: Any, drive: MotorDrive | None, safety: SafetyTable | None, *,
-         half_track: float | None = None) -> Any:
+         half_track: float | None = None, excitation: dict[str, Any] | None = None) -> Any:
     """The controller as it runs on the real robot: through the PWM mapper (a duty a wheel
-    given the turning robot's ``half_track``), then the safety."""
+    given the turning robot's ``half_track``), with the identification's ``excitation``
+    (:class:`~upright.control.excitation.Excited`'s keywords) added to its command if given,
+    then the safety."""
     controller = inner
     if drive is not None:
         controller = PwmMapper(inner, drive.motor, drive.battery.open_circuit,
                                drive.wheel_radius, drive.motors, half_track=half_track)
+    if excitation is not None:
+        from upright.control.excitation import Excited
+
+        controller = Excited(controller, **excitation)
     if safety is not None:
         try:
             positive("tilt_cutoff_deg", safety.tilt_cutoff_deg, "deg")

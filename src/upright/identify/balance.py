@@ -1,0 +1,243 @@
+r"""Balancing: a closed-loop log of the robot driving slowly while a small pseudo-random
+excitation is added to its command (:class:`~upright.control.excitation.Excited`), and a
+grey-box fit of the whole model — the centre of mass's height l, the body's inertia I and the
+motors' torque scale — with the config's values (what the earlier experiments found) as
+priors.
+
+The robot is unstable without its controller, so its model cannot be run open-loop against the
+log: the fit is the **prediction error** method (Ljung; MATLAB's ``greyest``). For each
+candidate θ the linear model about upright (the plant's own linearisation with θ's values, the
+motors' back-EMF in it, as :func:`~upright.actuate.pwm.duty_model`), sampled at the loop rate
+(zero-order hold), drives a steady-state Kalman filter through the log: the logged duty (none
+inside the deadband) times the battery gives the torque, less the motors' Coulomb friction.
+The filter predicts each sample from the ones before, and the fit minimises its whitened
+innovations
+
+    e_k = y_k − C x̂_k⁻ − D τ_{k−1},    y = [gyro, accel_fwd, encoder]
+
+(the accelerometer feels the accelerations the torque just gave, hence D) with the gyro's
+bias and scale error and the accelerometer's bias, and the priors as extra residuals. The 95%
+intervals come from the fit's covariance, robust to innovations correlated over a second
+(Newey–West).
+
+Chosen here: the robot **drives** (0.15 m/s) during the experiment. The gearmotors' Coulomb
+friction is a large torque (on the hobby robot a fifth of m g l) whose sign is the wheels'
+speed relative to the body; balancing in place, that speed hovers about zero, below what the
+encoder resolves in a tick, and the friction's sign cannot be told from the log — the fit then
+misses l by 13% and I by 45%. Driving, the wheels turn one way and the friction is a known
+constant. The fit warns when the wheels reversed in more than a few ticks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numba import njit
+from scipy.linalg import expm, solve_discrete_are
+from scipy.optimize import least_squares
+
+from upright._checks import FloatArray
+from upright.actuate.motors import DCMotor
+from upright.errors import ParameterError
+from upright.identify.fit import Estimate, covariance
+from upright.plants.wheeled import WheeledRobot
+
+__all__ = ["EXPERIMENT", "BalanceFit", "balance_log", "fit_balance"]
+
+EXPERIMENT = {"seconds": 15.0, "speed": 0.15, "amplitude": 0.01, "switch": 0.1}
+"""The balancing experiment: 15 s driving at 0.15 m/s, ±0.01 duty switching sign with
+probability 0.1 a tick."""
+
+PROCESS = (0.05, 1.0)
+"""The filter's process noise: white accelerations (m/s², rad/s² per √Hz) on ẍ and θ̈ — what
+the linear model leaves out (the sag, the lean's nonlinearity)."""
+BURN_IN = 1.0  # s of innovations left out while the filter settles from its guess
+LAG_SECONDS = 1.0  # the innovations' correlation the intervals allow for
+SCALE_SIGMA = 0.01  # the gyro's scale factor's prior (the MPU-6050's ±3% as 3σ)
+SMOOTH = 0.05  # rad/s: the friction's sign, smoothed over the measured speed's resolution
+SPAN = 2  # ticks each side of the centred difference that measures the wheels' speed
+REVERSALS = 0.02  # the fraction of ticks with the wheels reversing beyond which it warns
+
+
+@dataclass(frozen=True)
+class BalanceFit:
+    """The estimates, the whitened innovations' RMS (1 when the noise is as modelled), the
+    log's ticks and its warnings."""
+
+    estimates: tuple[Estimate, ...]
+    whitened_rms: float
+    samples: int
+    warnings: tuple[str, ...]
+
+    def __getitem__(self, name: str) -> Estimate:
+        return next(e for e in self.estimates if e.name == name)
+
+
+def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_fwd: FloatArray,
+                encoder: FloatArray, *, rate: float, robot: WheeledRobot, motor: DCMotor,
+                imu_height: float, sigma: tuple[float, float, float],
+                prior: float = 0.5) -> BalanceFit:
+    """Fit the balancing log (one row a tick: the duty applied, the battery read, and the
+    gyro, forward accelerometer and encoder read at the tick's start). ``robot`` and ``motor``
+    are the config's: the start and the priors (l, I and the torque scale each ± ``prior``
+    relative); ``sigma`` the three channels' noise per sample (rad/s, m/s², rad)."""
+    columns = [np.asarray(a, dtype=np.float64) for a in (duty, battery, gyro, accel_fwd,
+                                                         encoder)]
+    n = columns[0].size
+    for name, values in zip(("duty", "battery", "gyro", "accel_fwd", "encoder"), columns,
+                            strict=True):
+        if values.size != n or not np.all(np.isfinite(values)):
+            raise ParameterError(f"balance.{name}", "missing or non-finite samples",
+                                 "a finite value every tick")
+    duty, battery, gyro, accel, enc = columns
+    if n < 10 * rate:
+        raise ParameterError("balance", f"{n} ticks", f"at least 10 s of balancing "
+                             f"({10 * rate:g} ticks at this rate)")
+    dt = 1.0 / rate
+    volts = np.where(np.abs(duty) < motor.deadband, 0.0, duty) * battery
+    # the wheels' speed relative to the body over each tick, from the encoder (it reads that
+    # very rotation) by a centred difference: the sign the friction takes
+    m = SPAN
+    padded = np.concatenate([np.full(m, enc[0]), enc, np.full(m + 1, enc[-1])])
+    w = (padded[2 * m + 1:2 * m + 1 + n] - padded[:n]) / ((2 * m + 1) * dt)
+    sign = np.tanh(w / SMOOTH)
+    warnings: list[str] = []
+    reversing = float(np.mean(np.abs(w) < 2 * SMOOTH))
+    if reversing > REVERSALS:
+        warnings.append(f"the wheels stood or reversed in {100 * reversing:.0f}% of the ticks: "
+                        "the friction's sign is uncertain there (drive faster during the "
+                        "experiment)")
+    if np.max(np.abs(duty)) >= 1.0:
+        warnings.append("the duty reached full scale: the linear model does not see the "
+                        "saturation (a smaller excitation, or a gentler design)")
+    y = np.column_stack([gyro, accel, enc])
+    start = np.array([robot.com_height, robot.I, 1.0])
+    burn = round(BURN_IN * rate)
+    friction = robot.motors * motor.friction_torque
+
+    def residual(q: FloatArray) -> FloatArray:
+        Phi, Gamma, C, D, L, W, beta = _model(q[:3], robot, motor, imu_height, sigma, dt)
+        measured = (y - np.array([q[3], q[4], 0.0])) / np.array([1.0 + q[5], 1.0, 1.0])
+        e = _innovations(Phi, Gamma, C, D, L, measured, volts * beta - friction * sign,
+                         robot.wheel_radius)
+        white = (e[burn:] @ W.T).reshape(-1)
+        return np.concatenate([white, (q[:3] - start) / (prior * start),
+                               [q[5] / SCALE_SIGMA]])
+
+    x0 = np.array([*start, float(np.mean(gyro)), 0.0, 0.0])
+    result = least_squares(residual, x0, x_scale=np.array([*start * 0.1, 0.01, 0.01, 0.01]),
+                           bounds=([1e-3, 1e-6, 0.1, -1.0, -5.0, -0.2],
+                                   [2.0, 1.0, 10.0, 1.0, 5.0, 0.2]))
+    p = result.x
+    white = result.fun[:-4]
+    cov = covariance(result.jac, result.fun, lags=3 * round(LAG_SECONDS * rate))
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    estimates = (
+        Estimate.normal("com_height", p[0], sd[0], "m", positive=True,
+                        config="wheeled_robot.com_height"),
+        Estimate.normal("body_inertia", p[1], sd[1], "kg*m^2", positive=True,
+                        config="wheeled_robot.body_inertia"),
+        Estimate.normal("torque_scale", p[2], sd[2], "", positive=True),
+        Estimate.normal("gyro_bias", p[3], sd[3], "rad/s"),
+        Estimate.normal("accel_bias", p[4], sd[4], "m/s^2"),
+        Estimate.normal("gyro_scale_error", p[5], sd[5], ""),
+    )
+    for e in estimates[:3]:
+        if e.ci is not None and e.value is not None and e.ci[1] - e.ci[0] > prior * e.value:
+            warnings.append(f"{e.name}: the log barely narrows its prior (excite more, or "
+                            "log longer)")
+    return BalanceFit(estimates=estimates, whitened_rms=float(np.sqrt(np.mean(white**2))),
+                      samples=n, warnings=tuple(warnings))
+
+
+def balance_log(config: Any, *, robot: Any = None, seed: int = 0,
+                **experiment: float) -> dict[str, FloatArray]:
+    """The simulated balancing experiment's log (the documented CSV's columns): ``config``'s
+    controller and estimator, with the excitation, driving ``robot`` (default the config's own;
+    a test's hidden truth otherwise) at the experiment's speed, from rest."""
+    from upright.sim.simulate import Scenario
+
+    settings = {**EXPERIMENT, **experiment}
+    scenario = config.scenario
+    suite = config.sensors(default=True)
+    speed = settings["speed"]
+    run = Scenario(x0=np.zeros(4), duration=settings["seconds"], rate=scenario.rate,
+                   substeps=scenario.substeps).simulate(
+        config.robot if robot is None else robot,
+        config.controller("lqr", excitation={"amplitude": settings["amplitude"],
+                                             "switch": settings["switch"], "seed": seed}),
+        actuator=config.actuator, sensors=suite,
+        estimator=config.estimator((config.tables.estimator.kind if config.tables else "ekf"),
+                                   suite, scenario.rate),
+        seed=seed, tilt_limit=config.tilt_limit, label="balancing experiment",
+        reference=lambda t: [speed * t, speed, 0.0, 0.0])
+    columns = {"t": np.asarray(run.tk)}
+    columns.update({name: run.y[:, i] for i, name in enumerate(run.meta["channels"])})
+    columns["duty"] = run.u_held[:, 0]
+    columns["battery"] = np.full(run.tk.size, config.drive.battery.open_circuit)
+    if run.status != "completed":
+        raise ParameterError("balance", run.reason, "a run that stays up: a smaller "
+                             "excitation, or a slower drive")
+    return columns
+
+
+def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float,
+           sigma: tuple[float, float, float], dt: float) -> tuple[FloatArray, ...]:
+    """Φ, Γ, C, D, the steady-state gain L, the innovations' whitening W and the torque per
+    volt β of θ = (l, I, torque scale)."""
+    plant = replace(robot, com_height=p[0], body_inertia=p[1])
+    base = plant.linearize()
+    beta = p[2] * plant.motors * motor.efficiency * motor.torque_constant / motor.resistance
+    speed = np.array([[0.0, 1.0 / plant.wheel_radius, 0.0, 1.0]])
+    A = base.A - base.B @ speed * beta * motor.torque_constant
+    B = base.B
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4:] = A * dt, B * dt
+    E = expm(M)
+    Phi, Gamma = E[:4, :4], E[:4, 4]
+    g, h = plant.gravity, imu_height
+    C = np.array([[0.0, 0.0, 0.0, 1.0],
+                  A[1] - h * A[3] + g * np.array([0.0, 0.0, 1.0, 0.0]),
+                  [1.0 / plant.wheel_radius, 0.0, 1.0, 0.0]])
+    D = np.array([0.0, B[1, 0] - h * B[3, 0], 0.0])
+    Q = np.diag([0.0, PROCESS[0] ** 2, 0.0, PROCESS[1] ** 2]) * dt + 1e-14 * np.eye(4)
+    R = np.diag(np.square(sigma))
+    P = solve_discrete_are(Phi.T, C.T, Q, R)
+    S = C @ P @ C.T + R
+    L = P @ C.T @ np.linalg.inv(S)
+    W = np.linalg.inv(np.linalg.cholesky(S))
+    return Phi, Gamma, C, D, L, W, beta
+
+
+@njit(cache=True)
+def _innovations(Phi: FloatArray, Gamma: FloatArray, C: FloatArray, D: FloatArray,
+                 L: FloatArray, y: FloatArray, torque: FloatArray, r: float) -> FloatArray:
+    """The steady-state filter's innovations over the log, driven by each tick's torque; it
+    starts at rest, upright, where the encoder's first reading (wheels of radius r) says."""
+    n = y.shape[0]
+    e = np.zeros((n, 3))
+    x = np.zeros(4)
+    x[0] = r * y[0, 2]
+    tau_prev = 0.0
+    for k in range(n):
+        for i in range(3):
+            pred = D[i] * tau_prev
+            for j in range(4):
+                pred += C[i, j] * x[j]
+            e[k, i] = y[k, i] - pred
+        post = x.copy()
+        for j in range(4):
+            for i in range(3):
+                post[j] += L[j, i] * e[k, i]
+        tau = torque[k]
+        nxt = np.zeros(4)
+        for i in range(4):
+            acc = Gamma[i] * tau
+            for j in range(4):
+                acc += Phi[i, j] * post[j]
+            nxt[i] = acc
+        x = nxt
+        tau_prev = tau
+    return e
