@@ -31,6 +31,20 @@ def rk4(robot: Any, x: Any, u: Any, h: float, n: int) -> Any:
     return np.array(out)
 
 
+def hobby_and_wrong(folder: Any) -> tuple[Any, Any]:
+    """``upright init --robot hobby`` into ``folder``, and the same config with the centre of
+    mass 30% high (13 cm for 10, so its default inertia m l²/3 69% high): their paths."""
+    from upright.app.cli import main
+
+    right = folder / "hobby.toml"
+    assert main(["init", "--robot", "hobby", str(right)]) == 0
+    text = right.read_text()
+    assert "\ncom_height = 0.1 " in text
+    wrong = folder / "wrong.toml"
+    wrong.write_text(text.replace("\ncom_height = 0.1 ", "\ncom_height = 0.13 "))
+    return right, wrong
+
+
 SEED_Q = np.diag([1.0, 1.0, 10.0, 1.0])
 SEED_R = np.array([[1.0]])
 

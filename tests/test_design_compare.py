@@ -17,17 +17,12 @@ from upright.app.cli import main
 from upright.app.compare import _radius, gain_margins, sampled_loop
 from upright.config.build import load_config
 
+from .conftest import hobby_and_wrong
+
 
 @pytest.fixture(scope="module")
 def configs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    folder = tmp_path_factory.mktemp("compare")
-    right = folder / "hobby.toml"
-    assert main(["init", "--robot", "hobby", str(right)]) == 0
-    text = right.read_text()
-    assert "\ncom_height = 0.1 " in text
-    wrong = folder / "wrong.toml"  # the centre of mass 30% high, so the inertia too
-    wrong.write_text(text.replace("\ncom_height = 0.1 ", "\ncom_height = 0.13 "))
-    return right, wrong
+    return hobby_and_wrong(tmp_path_factory.mktemp("compare"))
 
 
 def test_the_gain_margins_are_where_the_loop_gain_crosses_minus_one(

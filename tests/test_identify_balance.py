@@ -19,18 +19,14 @@ from upright.identify.balance import balance_log, fit_balance
 from upright.plants.disturbances import Push
 from upright.sim.simulate import Scenario
 
+from .conftest import hobby_and_wrong
+
 PUSH = 0.4  # N·s at the centre of mass: the wrong design falls, the right one leans 6°
 
 
 @pytest.fixture(scope="module")
 def configs(tmp_path_factory: pytest.TempPathFactory) -> tuple[DesignConfig, DesignConfig]:
-    folder = tmp_path_factory.mktemp("balance")
-    right = folder / "hobby.toml"
-    assert main(["init", "--robot", "hobby", str(right)]) == 0
-    text = right.read_text()
-    assert "\ncom_height = 0.1 " in text
-    wrong = folder / "wrong.toml"
-    wrong.write_text(text.replace("\ncom_height = 0.1 ", "\ncom_height = 0.13 "))
+    right, wrong = hobby_and_wrong(tmp_path_factory.mktemp("balance"))
     return load_config(right), load_config(wrong)
 
 
@@ -88,10 +84,7 @@ def test_the_balancing_experiment_from_the_command_line(tmp_path: Path,
     import json
     import tomllib
 
-    right = tmp_path / "hobby.toml"
-    assert main(["init", "--robot", "hobby", str(right)]) == 0
-    wrong = tmp_path / "wrong.toml"
-    wrong.write_text(right.read_text().replace("\ncom_height = 0.1 ", "\ncom_height = 0.13 "))
+    right, wrong = hobby_and_wrong(tmp_path)
     log, out = tmp_path / "balance.csv", tmp_path / "identified.toml"
     assert main(["run", str(right), "--sim", "--experiment", "balance", "--log", str(log)]) == 0
     capsys.readouterr()
