@@ -95,5 +95,45 @@ def test_the_balancing_experiment_from_the_command_line(tmp_path: Path,
     assert robot["com_height"] == pytest.approx(0.1, rel=0.03)
     assert robot["body_inertia"] == pytest.approx(0.003, rel=0.10)
     assert result["parameters"]["com_height"]["ci"][0] <= 0.1
-    assert main(["run", str(right), "--experiment", "balance"]) == 2  # on the robot: not yet
-    assert "on the robot not yet" in capsys.readouterr().err
+
+
+
+def test_the_balancing_experiment_on_the_robot_adds_the_excitation(tmp_path: Path) -> None:
+    """On the robot (a fake MPU-6050, encoders and H-bridge): the balancing runtime's
+    controller adds the excitation's ±0.01 sequence, a new sign with probability 0.1 a tick,
+    to what the mapper asks (the first tick, from the same state, differs by exactly it)."""
+    from upright.drivers.battery import FixedBattery
+    from upright.drivers.mpu6050 import MPU6050Driver
+    from upright.runtime import HardwareBackend, VirtualClock
+    from upright.runtime.setup import _runtime
+
+    from .test_drivers import Encoder, FakeMPU6050Bus, Motors
+
+    right, _ = hobby_and_wrong(tmp_path)
+    config = load_config(right)
+    assert config.tables is not None  # the fake IMU is no robot: its tilt would trip the cut-off
+    config = replace(config, tables=config.tables.model_copy(update={"safety": None}))
+    suite = config.sensors(default=True)
+    assert suite is not None
+    from upright.control.excitation import Excited
+
+    duties, controllers = [], []
+    for excitation in (None, {"amplitude": 0.01, "switch": 0.1, "seed": 4}):
+        imu = MPU6050Driver(FakeMPU6050Bus(), sleep=lambda s: None, calibration_samples=10)
+        motors = Motors()
+        backend = HardwareBackend(imu, [Encoder(), Encoder()], motors, FixedBattery(12.0))
+        runtime = _runtime(config, backend, config.estimator("ekf", suite, 200.0), "lqr",
+                           VirtualClock(), None, rate=200.0, x0=[0.0] * 4, label="test",
+                           reference=lambda t: [0.15 * t, 0.15, 0.0, 0.0],
+                           excitation=excitation)
+        run = runtime.run(1.0)
+        assert run.status == "completed"
+        duties.append(np.array(motors.duties[:run.ticks]))
+        controllers.append(runtime.controller)
+    excited = controllers[1]
+    assert isinstance(excited, Excited) and not isinstance(controllers[0], Excited)
+    sequence = np.array(excited.excitation)
+    assert sequence.size >= run.ticks and np.all(np.abs(sequence) == 0.01)
+    assert 5 < np.count_nonzero(np.diff(sequence)) < 60  # ~0.1 a tick of 200
+    first = duties[1][0] - duties[0][0]
+    assert first == pytest.approx(sequence[-run.ticks], abs=1e-12)

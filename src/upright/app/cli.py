@@ -361,9 +361,6 @@ def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> in
     if path.exists() and not args.force:
         raise ConfigError(f"--log {path}: exists already; use --force to overwrite it")
     if not args.sim:
-        if args.experiment == "balance":
-            raise ConfigError("--experiment balance: on the robot not yet (add --sim for the "
-                              "simulated robot's log)")
         return _experiment_on_the_robot(args, config, path, log)
     sensors = config.sensors(default=True)
     assert config.scenario is not None and sensors is not None
@@ -410,10 +407,21 @@ def _experiment_on_the_robot(args: argparse.Namespace, config: DesignConfig, pat
     """``run --experiment`` on the robot: the open-loop duty script through the runtime, its
     telemetry logged (``upright identify`` reads it)."""
     from upright.control.script import DutyScript
-    from upright.runtime.setup import experiment_runtime
+    from upright.identify.balance import EXPERIMENT
+    from upright.runtime.setup import experiment_runtime, hardware_runtime
     from upright.sim.experiments import quasistatic_and_dynamic
 
     duration = (None if args.duration is None else float(args.duration))
+    if args.experiment == "balance":  # balancing, driving slowly, the excitation added
+        speed = EXPERIMENT["speed"]
+        runtime = hardware_runtime(
+            config, "lqr", log=path, reference=lambda t: [speed * t, speed, 0.0, 0.0],
+            excitation={"amplitude": EXPERIMENT["amplitude"], "switch": EXPERIMENT["switch"],
+                        "seed": config.seed})
+        print("upright: let it go upright on the floor, with 3 m of room ahead: it drives "
+              f"at {speed:g} m/s", file=sys.stderr)
+        return _finish_experiment(args, runtime.run(EXPERIMENT["seconds"] if duration is None
+                                                    else duration), path, log)
     if args.experiment == "wheels":
         script = DutyScript(quasistatic_and_dynamic())
         duration = script.duration if duration is None else duration
@@ -428,7 +436,10 @@ def _experiment_on_the_robot(args: argparse.Namespace, config: DesignConfig, pat
            "swing": "upright: hang the robot by its axle, its motors unplugged; let it go now",
            "wheels": "upright: hold the body still with its wheels off the ground: the "
                      "wheels will turn"}[args.experiment], file=sys.stderr)
-    result = runtime.run(duration)
+    return _finish_experiment(args, runtime.run(duration), path, log)
+
+
+def _finish_experiment(args: argparse.Namespace, result: Any, path: Path, log: _Log) -> int:
     log.detail(result.reason)
     if args.json:
         print(strict_json({"experiment": args.experiment, "log": str(path),
@@ -436,7 +447,7 @@ def _experiment_on_the_robot(args: argparse.Namespace, config: DesignConfig, pat
     else:
         Console().print(f"  {result.reason}\n  wrote {path}")
     if result.signal is not None:
-        return 128 + result.signal
+        return 128 + int(result.signal)
     return EXIT_FAILED if result.stopped else EXIT_OK
 
 

@@ -52,15 +52,17 @@ def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual:
 
 
 def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
-                     log: str | Path | None = None, reference: Reference = None) -> Runtime:
-    """The robot itself, wired as ``[hardware]`` says (needs the ``hardware`` extra)."""
+                     log: str | Path | None = None, reference: Reference = None,
+                     excitation: dict[str, Any] | None = None) -> Runtime:
+    """The robot itself, wired as ``[hardware]`` says (needs the ``hardware`` extra); with
+    an identification's ``excitation`` added to the controller's command if given."""
     backend, suite, rate = _robot(config, "to run on the robot")
     tables = config.tables
     assert tables is not None
     return _runtime(config, backend, config.estimator(tables.estimator.kind, suite, rate),
                     controller, RealClock(tables.runtime.spin), log, rate=rate,
                     x0=[0.0] * len(config.robot.state_names), label=f"{controller} (robot)",
-                    reference=reference)
+                    reference=reference, excitation=excitation)
 
 
 def experiment_runtime(config: DesignConfig, script: Any, *, log: str | Path | None = None,
@@ -113,7 +115,8 @@ def experiment_loop(config: DesignConfig, backend: Backend, script: Any, *,
 def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None,
              controller: str,
              clock: Clock, log: str | Path | None, *, rate: float, x0: list[float],
-             label: str, reference: Reference) -> Runtime:
+             label: str, reference: Reference,
+             excitation: dict[str, Any] | None = None) -> Runtime:
     assert config.scenario is not None and config.tables is not None
     t = config.tables.runtime
     if reference is None and config.turning:
@@ -125,7 +128,8 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None
             "force_limit": (float(bounds.upper[0]) if math.isfinite(bounds.upper[0])
                             else None),
             "disturbances": [describe(d) for d in config.scenario.disturbances]}
-    return Runtime(backend, estimator, config.controller(controller), rate=rate,
+    return Runtime(backend, estimator, config.controller(controller, excitation=excitation),
+                   rate=rate,
                    x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
                    log=log, block_rows=t.block_rows, meta=meta, reference=reference,
                    window=t.window, on_log_failure=t.on_log_failure)
