@@ -3,6 +3,7 @@ each experiment's parameters with their 95% intervals, the fit's quality, what t
 show, a figure of the data against the model, and the config with the identified values.
 
 - ``imu``: one stationary log → ``[sensors.imu]``'s noise densities (Allan deviation).
+  ``--plot``: each axis's Allan deviation against its fit.
 - ``swing``: the bare swing's log, and a second with ``--added-mass`` kg clamped
   ``--added-distance`` m below the axle → ``[wheeled_robot]`` com_height and body_inertia (or
   one log, the com_height taken from the config, measured on an edge).
@@ -124,7 +125,7 @@ def _imu(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any],
               "samples": y.shape[0],
               "channels": {name: fit.as_dict() for name, fit in fits.items()},
               "warnings": [why for fit in fits.values() for why in fit.why]}
-    return result, updates, None
+    return result, updates, _allan_figure(fits)
 
 
 def _swing(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any],
@@ -272,7 +273,35 @@ def _balance(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any
               "whitened_rms": fit.whitened_rms,
               "warnings": [*fit.warnings, *(f"{e.name}: {e.why}" for e in fit.estimates
                                            if e.value is None)]}
-    return result, updates, None
+    t = columns["t"] - columns["t"][0]
+    labels = ("pitch rate (rad/s)", "forward specific force (m/s²)", "wheel angle (rad)")
+    return result, updates, _figure([
+        (t, fit.measured[:, i], fit.predicted[:, i], f"{name}: data and the one-tick "
+         "prediction", label) for i, (name, label) in enumerate(zip(
+             ("gyro", "accel_fwd", "encoder"), labels, strict=True))])
+
+
+def _allan_figure(fits: dict[str, Any]) -> Any:
+    """Each axis's overlapping Allan deviation against the fitted N²/τ + K²τ/3."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for name, fit in fits.items():
+        ax = axes[0 if name.startswith("gyro") else 1]
+        line = ax.loglog(fit.taus, fit.adev, ".", ms=5, label=f"{name}")[0]
+        K = fit.K or 0.0
+        model = np.sqrt(fit.N**2 / fit.taus + K**2 * fit.taus / 3.0)
+        ax.loglog(fit.taus, model, "-", lw=1, color=line.get_color())
+    for ax, unit in zip(axes, ("rad/s", "m/s²"), strict=True):
+        ax.set_xlabel("cluster time τ (s)")
+        ax.set_ylabel(f"Allan deviation ({unit})")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(title="dots: data, lines: fit")
+    fig.tight_layout()
+    return fig
 
 
 def _count(config: DesignConfig) -> float:

@@ -226,7 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     identify.add_argument("--out", default=None,
                           help="write the config with the identified values (TOML)")
     identify.add_argument("--plot", default=None, metavar="PNG",
-                          help="swing, wheels: the data against the model, and the residual")
+                          help="the data against the model, and the residual (imu: the Allan "
+                               "deviation against its fit)")
     identify.add_argument("--json", action="store_true", help="print one JSON object")
     record = sub(
         "record", help="the exported sketch's telemetry from a serial port into the CSV",

@@ -64,12 +64,16 @@ REVERSALS = 0.02  # the fraction of ticks with the wheels reversing beyond which
 @dataclass(frozen=True)
 class BalanceFit:
     """The estimates, the whitened innovations' RMS (1 when the noise is as modelled), the
-    log's ticks and its warnings."""
+    log's ticks and its warnings; ``measured`` and ``predicted`` the three channels (gyro,
+    accel_fwd, encoder; biases and scale taken off) and the filter's one-tick predictions of
+    them, for the plot."""
 
     estimates: tuple[Estimate, ...]
     whitened_rms: float
     samples: int
     warnings: tuple[str, ...]
+    measured: FloatArray
+    predicted: FloatArray
 
     def __getitem__(self, name: str) -> Estimate:
         return next(e for e in self.estimates if e.name == name)
@@ -117,11 +121,15 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     burn = round(BURN_IN * rate)
     friction = robot.motors * motor.friction_torque
 
-    def residual(q: FloatArray) -> FloatArray:
+    def innovations(q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         Phi, Gamma, C, D, L, W, beta = _model(q[:3], robot, motor, imu_height, sigma, dt)
         measured = (y - np.array([q[3], q[4], 0.0])) / np.array([1.0 + q[5], 1.0, 1.0])
         e = _innovations(Phi, Gamma, C, D, L, measured, volts * beta - friction * sign,
                          robot.wheel_radius)
+        return measured, e, W
+
+    def residual(q: FloatArray) -> FloatArray:
+        _, e, W = innovations(q)
         white = (e[burn:] @ W.T).reshape(-1)
         return np.concatenate([white, (q[:3] - start) / (prior * start),
                                [q[5] / SCALE_SIGMA]])
@@ -148,8 +156,10 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
         if e.ci is not None and e.value is not None and e.ci[1] - e.ci[0] > prior * e.value:
             warnings.append(f"{e.name}: the log barely narrows its prior (excite more, or "
                             "log longer)")
+    measured, errors, _ = innovations(p)
     return BalanceFit(estimates=estimates, whitened_rms=float(np.sqrt(np.mean(white**2))),
-                      samples=n, warnings=tuple(warnings))
+                      samples=n, warnings=tuple(warnings), measured=measured,
+                      predicted=measured - errors)
 
 
 def balance_log(config: Any, *, robot: Any = None, seed: int = 0,
