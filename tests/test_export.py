@@ -190,11 +190,27 @@ def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Pat
                                                      "pitch_axis": "+z"}})
     first = export(config, "arduino", tmp_path / "a")
     names = sorted(str(p.relative_to(tmp_path / "a")) for p in first)
-    assert names == ["upright_robot/upright_loop.c", "upright_robot/upright_loop.h",
+    assert names == ["upright_robot/upright_experiment.c", "upright_robot/upright_experiment.h",
+                     "upright_robot/upright_loop.c", "upright_robot/upright_loop.h",
                      "upright_robot/upright_robot.ino", "upright_robot/upright_telemetry.c",
                      "upright_robot/upright_telemetry.h"]
     sketch = tmp_path / "a" / "upright_robot"
-    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c"))
+    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c",
+                                      "upright_experiment.c"))
+    # the experiments' duty lines, parsed as the sketch parses them (compiled for the host)
+    library = tmp_path / "libexperiment.so"
+    subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
+                    str(sketch / "upright_experiment.c"), "-lm"], check=True)
+    parse = ctypes.CDLL(str(library)).up_parse_duty
+    parse.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
+    cases = {b"duty 0.25": 0.25, b"duty -1\r": -1.0, b"  duty\t0": 0.0, b"duty 1e-2": 0.01,
+             b"duty 1.5": None, b"duty nan": None, b"duty": None, b"duty 0.2 x": None,
+             b"duties 0.2": None, b"0.2": None, b"": None}
+    for line, expected in cases.items():
+        out = ctypes.c_double(7.0)
+        ok = parse(line, ctypes.byref(out))
+        assert bool(ok) == (expected is not None), line
+        assert out.value == (expected if expected is not None else 7.0), line
     text = (sketch / "upright_robot.ino").read_text()
     assert "FWD_AXIS = 1" in text and "FWD_SIGN = -1.0f" in text and "PERIOD_US = 5000UL" in text
     assert "#define UP_USE_FLOAT" in (sketch / "upright_loop.h").read_text()
@@ -365,11 +381,12 @@ def test_the_turning_robots_sketch_compiles_and_parses_its_serial_commands(
     files = export(config, "arduino", tmp_path / "a")
     sketch = tmp_path / "a" / "upright_robot"
     assert sorted(p.name for p in files) == ["upright_command.c", "upright_command.h",
+                                             "upright_experiment.c", "upright_experiment.h",
                                              "upright_loop.c", "upright_loop.h",
                                              "upright_robot.ino", "upright_telemetry.c",
                                              "upright_telemetry.h"]
     compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_command.c",
-                                      "upright_telemetry.c"))
+                                      "upright_telemetry.c", "upright_experiment.c"))
     text = (sketch / "upright_robot.ino").read_text()
     assert "up_step(&loop_state, y, battery, cmd, x_hat, duty);" in text
     assert "Serial.begin(115200UL);" in text and "COMMAND_TIMEOUT_US = 500000UL" in text

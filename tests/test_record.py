@@ -142,3 +142,67 @@ def test_record_without_a_header_or_a_port_is_one_line(tmp_path: Path,
     assert len(err) == 2 and "no telemetry header in 0.5 s" in err[0]
     assert "cannot open it" in err[1]
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
+        robot: tuple[Path, bytes, list[str]], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--experiment wheels``: from the header on, ``duty D`` lines of the script every
+    20 ms, which the sketch's own parser (compiled for the host) takes, following the script;
+    it stops half a second after the script's end."""
+    import ctypes
+    import select
+
+    import upright.app.record as record
+
+    corners = [(0.0, 0.0), (0.2, 0.3), (0.4, 0.3), (0.6, -0.3), (0.8, 0.0)]
+    monkeypatch.setattr(record, "_script", lambda: corners)
+    config, data, _ = robot
+    folder = config.parent
+    library = folder / "libexperiment.so"
+    subprocess.run([GCC, "-std=c99", "-shared", "-fPIC", "-o", str(library),
+                    str(folder / "x" / "upright_robot" / "upright_experiment.c"), "-lm"],
+                   check=True)
+    parse = ctypes.CDLL(str(library)).up_parse_duty
+    parse.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
+    master, slave = os.openpty()
+    received: list[tuple[float, bytes]] = []
+    head, rest = data.split(b"\r\n", 2)[1], data.split(b"\r\n", 2)[2].splitlines(True)
+
+    done = threading.Event()
+
+    def robot_side() -> None:  # the sketch: its header, a row every 5 ms, reading the port
+        time.sleep(0.3)
+        os.write(master, head + b"\r\n")
+        start, pending = time.monotonic(), b""
+        for line in rest[:600]:
+            if done.is_set():  # the reader has gone: nothing drains the port any more
+                break
+            os.write(master, line)
+            while select.select([master], [], [], 0.005)[0]:
+                pending += os.read(master, 4096)
+                *lines, pending = pending.split(b"\n")
+                received.extend((time.monotonic() - start, x) for x in lines)
+
+    thread = threading.Thread(target=robot_side, daemon=True)
+    thread.start()
+    out = tmp_path / "wheels.csv"
+    try:
+        assert main(["record", "--port", os.ttyname(slave), "--out", str(out),
+                     "--experiment", "wheels"]) == 0
+    finally:
+        done.set()
+        thread.join()
+        os.close(slave)
+    duties = []
+    for at, line in received:
+        value = ctypes.c_double(7.0)
+        assert parse(line, ctypes.byref(value)) == 1, line  # every line the sketch takes
+        duties.append((at, value.value))
+    times, values = np.array(duties).T
+    assert 40 < len(values) < 90  # 20 ms apart over the script and its half-second rest
+    assert max(values) == pytest.approx(0.3, abs=0.02)
+    assert min(values) == pytest.approx(-0.3, abs=0.02)
+    script = np.interp(times - 0.01, [c[0] for c in corners], [c[1] for c in corners])
+    assert np.median(np.abs(values - script)) < 0.05  # on the script's time, within latency
+    assert times[-1] == pytest.approx(corners[-1][0] + 0.5, abs=0.15)

@@ -8,6 +8,12 @@ Whatever comes before the header (a boot message, half a line) is skipped; a row
 fails or that does not have one number a column is counted and left out (a byte lost on the
 wire); the rows are kept as their text says, each number as printed. It stops after
 ``--lines`` rows or ``--duration`` seconds, or at Ctrl-C, and writes the file in one move.
+
+With ``--experiment wheels`` it also drives the experiment: from the header on, every 20 ms it
+sends the sketch a line ``duty D`` of SysId's ramps and steps
+(:func:`~upright.sim.experiments.quasistatic_and_dynamic`), which opens the sketch's loop, and
+it stops half a second after the script's end (the sketch's motors stop 0.5 s after the last
+line).
 """
 
 from __future__ import annotations
@@ -24,6 +30,13 @@ from upright.errors import ConfigError
 __all__ = ["record"]
 
 HEADER_WAIT = 10.0  # s to wait for the header before saying there is none
+SEND_EVERY = 0.02  # s between the experiment's duty lines (the sketch stops after 0.5 s of none)
+
+
+def _script() -> Any:
+    from upright.sim.experiments import quasistatic_and_dynamic
+
+    return quasistatic_and_dynamic()
 
 
 def record(args: argparse.Namespace, detail: Any) -> int:
@@ -38,8 +51,12 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError(f"--duration {args.duration}: expected a number of seconds > 0")
     serial = require("serial", "serial link", extra="serial", package="pyserial")
+    script = None
+    if getattr(args, "experiment", None) == "wheels":
+        corners = np.array(_script())
+        script = (corners[:, 0], corners[:, 1])
     try:
-        port = serial.Serial(args.port, args.baud, timeout=0.1)
+        port = serial.Serial(args.port, args.baud, timeout=0.01 if script else 0.1)
     except (serial.SerialException, OSError, ValueError) as error:
         raise ConfigError(f"--port {args.port}: cannot open it: {error}") from None
     names: list[str] | None = None
@@ -47,12 +64,22 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     malformed = 0
     pending = b""
     start = time.monotonic()
+    began: float | None = None  # when the header came: the script's t = 0
+    sent = -math.inf
     try:
         with port:
             while True:
                 now = time.monotonic() - start
                 if args.duration is not None and now >= args.duration:
                     break
+                if script is not None and began is not None:
+                    t = now - began
+                    if t > script[0][-1] + 0.5:  # the script is done, and its rest
+                        break
+                    if now - sent >= SEND_EVERY:
+                        duty = float(np.interp(t, *script))
+                        port.write(f"duty {duty:.4f}\n".encode())
+                        sent = now
                 if names is None and now >= HEADER_WAIT:
                     raise ConfigError(f"--port {args.port}: no telemetry header in "
                                       f"{HEADER_WAIT:g} s: expected a line 't,...' (is the "
@@ -69,6 +96,7 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                     if names is None:
                         if text.startswith("t,"):
                             names = [name.strip() for name in text.split(",")]
+                            began = time.monotonic() - start
                         continue
                     values = _row(text, len(names))
                     if values is None:

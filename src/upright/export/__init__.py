@@ -13,6 +13,8 @@ from upright.errors import ConfigError
 from upright.export.arduino import (
     COMMAND_C,
     COMMAND_H,
+    EXPERIMENT_C,
+    EXPERIMENT_H,
     TELEMETRY_C,
     TELEMETRY_H,
     TELEMETRY_RATE,
@@ -50,7 +52,8 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
             sources = {**sources, "upright_command.h": COMMAND_H,
                        "upright_command.c": COMMAND_C}
         sources = {**sources, "upright_telemetry.h": TELEMETRY_H,  # its telemetry's format
-                   "upright_telemetry.c": TELEMETRY_C}
+                   "upright_telemetry.c": TELEMETRY_C,  # and the experiments' duty lines
+                   "upright_experiment.h": EXPERIMENT_H, "upright_experiment.c": EXPERIMENT_C}
         files = {f"upright_robot/{name}": text for name, text in sources.items()}
         files["upright_robot/upright_robot.ino"] = arduino_sketch(
             record, config.tables.hardware, telemetry_rate=telemetry_rate)
