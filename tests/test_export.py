@@ -90,21 +90,24 @@ class CController:
     def measure(self, voltage: float) -> None:
         self.loop.lib.up_measure(self.loop.state, voltage)
 
-    def step(self, x_hat: Any, dt: float, bounds: Any) -> Any:
+    def step(self, x_hat: Any, dt: float, bounds: Any, r: Any = None) -> Any:
         x = self.loop.vector(np.asarray(x_hat).reshape(4))
+        if r is not None:
+            self.loop.lib.up_reference(self.loop.state, self.loop.vector(r))
         return np.array([[self.loop.lib.up_controller_step(self.loop.state, x)]])
 
     def expected_input(self, command: float) -> float:
         return float(self.loop.lib.up_expected_input(self.loop.state, command))
 
 
-def closed_loop(config: DesignConfig, controller: str, lib: Any, precision: str) -> Any:
+def closed_loop(config: DesignConfig, controller: str, lib: Any, precision: str,
+                reference: Any = None) -> Any:
     loop = CLoop(lib, precision)
     scenario = config.scenario
     suite = config.sensors()
     return scenario.simulate(config.robot, CController(loop), actuator=config.actuator,
                              sensors=suite, estimator=CEstimator(loop), seed=config.seed,
-                             tilt_limit=config.tilt_limit, label="C")
+                             tilt_limit=config.tilt_limit, label="C", reference=reference)
 
 
 SEED_SS = {**SEED_KF, "estimator": {"kind": "steady_kalman"}}
@@ -142,6 +145,24 @@ def test_the_c_loop_closes_around_the_simulated_robot_as_the_python_loop_does(
     else:
         assert python.status == "completed" and run.status == "completed"
         assert np.abs(python.x[:, 2]).max() > 0.05  # the push was felt
+
+
+def test_the_c_state_feedback_follows_a_reference_as_the_python_does(tmp_path: Path) -> None:
+    """up_reference: the hobby robot driving at 0.15 m/s (the balancing experiment's
+    reference), the C loop against the Python one."""
+    config = parse_config(HOBBY_KF)
+    speed = 0.15
+
+    def reference(t: float) -> list[float]:
+        return [speed * t, speed, 0.0, 0.0]
+
+    python = config.run("lqr", reference=reference)
+    lib = build(config, "lqr", tmp_path, "double")
+    run = closed_loop(config, "lqr", lib, "double", reference=reference)
+    assert python.status == run.status == "completed"
+    np.testing.assert_allclose(run.u_cmd, python.u_cmd, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(run.x, python.x, rtol=0, atol=1e-9)
+    assert python.x[-1, 0] > 0.5 * speed * python.t[-1]  # it drove
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -211,6 +232,16 @@ def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Pat
         ok = parse(line, ctypes.byref(out))
         assert bool(ok) == (expected is not None), line
         assert out.value == (expected if expected is not None else 7.0), line
+    balance = ctypes.CDLL(str(library)).up_parse_balance
+    balance.argtypes = [ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p]
+    pairs = {b"balance 0.15 0.01": (0.15, 0.01), b"balance -0.1\t0\r": (-0.1, 0.0),
+             b"balance 0.15": None, b"balance 2 0.01": None, b"balance 0.1 0.5": None,
+             b"balance 0.1 -0.01": None, b"balance 0.1 0.01 3": None, b"duty 0.1": None}
+    for line, pair in pairs.items():
+        speed, amplitude = ctypes.c_double(7.0), ctypes.c_double(7.0)
+        ok = balance(line, ctypes.byref(speed), ctypes.byref(amplitude))
+        assert bool(ok) == (pair is not None), line
+        assert (speed.value, amplitude.value) == (pair or (7.0, 7.0)), line
     text = (sketch / "upright_robot.ino").read_text()
     assert "FWD_AXIS = 1" in text and "FWD_SIGN = -1.0f" in text and "PERIOD_US = 5000UL" in text
     assert "#define UP_USE_FLOAT" in (sketch / "upright_loop.h").read_text()

@@ -7,13 +7,16 @@ it."""
 
 from __future__ import annotations
 
+import ctypes
 import os
 import re
+import select
 import shutil
 import subprocess
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -150,25 +153,64 @@ def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
     """``--experiment wheels``: from the header on, ``duty D`` lines of the script every
     20 ms, which the sketch's own parser (compiled for the host) takes, following the script;
     it stops half a second after the script's end."""
-    import ctypes
-    import select
-
     import upright.app.record as record
 
     corners = [(0.0, 0.0), (0.2, 0.3), (0.4, 0.3), (0.6, -0.3), (0.8, 0.0)]
     monkeypatch.setattr(record, "_script", lambda: corners)
     config, data, _ = robot
-    folder = config.parent
+    parse = parser(config.parent, "up_parse_duty", 1)
+    duties = []
+    for at, line in conversation(data, tmp_path, "wheels"):
+        value = ctypes.c_double(7.0)
+        assert parse(line, ctypes.byref(value)) == 1, line  # every line the sketch takes
+        duties.append((at, value.value))
+    times, values = np.array(duties).T
+    assert 40 < len(values) < 90  # 20 ms apart over the script and its half-second rest
+    assert max(values) == pytest.approx(0.3, abs=0.02)
+    assert min(values) == pytest.approx(-0.3, abs=0.02)
+    script = np.interp(times - 0.01, [c[0] for c in corners], [c[1] for c in corners])
+    assert np.median(np.abs(values - script)) < 0.05  # on the script's time, within latency
+    assert times[-1] == pytest.approx(corners[-1][0] + 0.5, abs=0.15)
+
+
+def test_record_drives_the_balancing_experiment(robot: tuple[Path, bytes, list[str]],
+                                                tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--experiment balance``: ``balance 0.15 0.01`` lines (which the sketch's parser
+    takes) for the experiment's time, then ``balance 0 0``: it stops where it is."""
+    from upright.identify import balance
+
+    monkeypatch.setitem(balance.EXPERIMENT, "seconds", 0.6)
+    config, data, _ = robot
+    parse = parser(config.parent, "up_parse_balance", 2)
+    pairs = []
+    for _, line in conversation(data, tmp_path, "balance"):
+        speed, amplitude = ctypes.c_double(7.0), ctypes.c_double(7.0)
+        assert parse(line, ctypes.byref(speed), ctypes.byref(amplitude)) == 1, line
+        pairs.append((speed.value, amplitude.value))
+    assert pairs[0] == (0.15, 0.01) and pairs[-1] == (0.0, 0.0)
+    assert 20 < len(pairs) < 70 and pairs.count((0.15, 0.01)) > 20
+
+
+def parser(folder: Path, name: str, outputs: int) -> Any:
+    """The exported sketch's experiment-line parser ``name``, compiled for the host."""
     library = folder / "libexperiment.so"
-    subprocess.run([GCC, "-std=c99", "-shared", "-fPIC", "-o", str(library),
-                    str(folder / "x" / "upright_robot" / "upright_experiment.c"), "-lm"],
-                   check=True)
-    parse = ctypes.CDLL(str(library)).up_parse_duty
-    parse.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
+    if not library.exists():
+        subprocess.run([GCC, "-std=c99", "-shared", "-fPIC", "-o", str(library),
+                        str(folder / "x" / "upright_robot" / "upright_experiment.c"), "-lm"],
+                       check=True)
+    function = getattr(ctypes.CDLL(str(library)), name)
+    function.argtypes = [ctypes.c_char_p, *[ctypes.c_void_p] * outputs]
+    return function
+
+
+def conversation(data: bytes, tmp_path: Path, experiment: str) -> list[tuple[float, bytes]]:
+    """``upright record --experiment`` against a fake sketch on a pseudo-terminal that prints
+    ``data``'s header and then a row every 5 ms: the lines record sent it, with their times
+    (s after the header)."""
     master, slave = os.openpty()
     received: list[tuple[float, bytes]] = []
     head, rest = data.split(b"\r\n", 2)[1], data.split(b"\r\n", 2)[2].splitlines(True)
-
     done = threading.Event()
 
     def robot_side() -> None:  # the sketch: its header, a row every 5 ms, reading the port
@@ -186,23 +228,12 @@ def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
 
     thread = threading.Thread(target=robot_side, daemon=True)
     thread.start()
-    out = tmp_path / "wheels.csv"
     try:
-        assert main(["record", "--port", os.ttyname(slave), "--out", str(out),
-                     "--experiment", "wheels"]) == 0
+        assert main(["record", "--port", os.ttyname(slave), "--out",
+                     str(tmp_path / f"{experiment}.csv"), "--experiment", experiment]) == 0
     finally:
         done.set()
         thread.join()
         os.close(slave)
-    duties = []
-    for at, line in received:
-        value = ctypes.c_double(7.0)
-        assert parse(line, ctypes.byref(value)) == 1, line  # every line the sketch takes
-        duties.append((at, value.value))
-    times, values = np.array(duties).T
-    assert 40 < len(values) < 90  # 20 ms apart over the script and its half-second rest
-    assert max(values) == pytest.approx(0.3, abs=0.02)
-    assert min(values) == pytest.approx(-0.3, abs=0.02)
-    script = np.interp(times - 0.01, [c[0] for c in corners], [c[1] for c in corners])
-    assert np.median(np.abs(values - script)) < 0.05  # on the script's time, within latency
-    assert times[-1] == pytest.approx(corners[-1][0] + 0.5, abs=0.15)
+        os.close(master)
+    return received

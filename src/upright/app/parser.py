@@ -247,9 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="stop after this many seconds")
     record.add_argument("--lines", type=int, default=None, metavar="N",
                         help="stop after this many rows")
-    record.add_argument("--experiment", choices=("wheels",), default=None,
+    record.add_argument("--experiment", choices=("wheels", "balance"), default=None,
                         help="drive the experiment too: send the sketch the wheels-off script "
-                             "as 'duty D' lines (the wheels must be off the ground)")
+                             "as 'duty D' lines (the wheels off the ground), or the balancing "
+                             "experiment's 'balance V A' (it drives, excited)")
     record.add_argument("--json", action="store_true", help="print the result as JSON")
     export = sub(
         "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",

@@ -13,7 +13,8 @@ With ``--experiment wheels`` it also drives the experiment: from the header on, 
 sends the sketch a line ``duty D`` of SysId's ramps and steps
 (:func:`~upright.sim.experiments.quasistatic_and_dynamic`), which opens the sketch's loop, and
 it stops half a second after the script's end (the sketch's motors stop 0.5 s after the last
-line).
+line). With ``--experiment balance`` it sends ``balance 0.15 0.01`` for the experiment's 15 s
+(the sketch drives at 0.15 m/s and adds its ±0.01 duty excitation), then ``balance 0 0``.
 """
 
 from __future__ import annotations
@@ -51,10 +52,14 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError(f"--duration {args.duration}: expected a number of seconds > 0")
     serial = require("serial", "serial link", extra="serial", package="pyserial")
-    script = None
+    script: tuple[Any, Any] | None = None
     if getattr(args, "experiment", None) == "wheels":
         corners = np.array(_script())
         script = (corners[:, 0], corners[:, 1])
+    elif getattr(args, "experiment", None) == "balance":
+        from upright.identify.balance import EXPERIMENT
+
+        script = (np.array([0.0, EXPERIMENT["seconds"]]), None)
     try:
         port = serial.Serial(args.port, args.baud, timeout=0.01 if script else 0.1)
     except (serial.SerialException, OSError, ValueError) as error:
@@ -77,8 +82,7 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                     if t > script[0][-1] + 0.5:  # the script is done, and its rest
                         break
                     if now - sent >= SEND_EVERY:
-                        duty = float(np.interp(t, *script))
-                        port.write(f"duty {duty:.4f}\n".encode())
+                        port.write(_line(script, t).encode())
                         sent = now
                 if names is None and now >= HEADER_WAIT:
                     raise ConfigError(f"--port {args.port}: no telemetry header in "
@@ -124,6 +128,21 @@ def record(args: argparse.Namespace, detail: Any) -> int:
         print(f"  wrote {args.out}: {len(rows)} rows of {', '.join(names)}"
               + (f" ({malformed} malformed lines left out)" if malformed else ""))
     return EXIT_OK
+
+
+def _line(script: tuple[Any, Any], t: float) -> str:
+    """The experiment's line at t: the wheels' duty, or the balancing experiment's speed and
+    excitation (0 0 after its end: it stops where it is)."""
+    import numpy as np
+
+    times, duties = script
+    if duties is not None:
+        return f"duty {float(np.interp(t, times, duties)):.4f}\n"
+    from upright.identify.balance import EXPERIMENT
+
+    if t > times[-1]:
+        return "balance 0 0\n"
+    return f"balance {EXPERIMENT['speed']:g} {EXPERIMENT['amplitude']:g}\n"
 
 
 def _row(text: str, count: int) -> list[float] | None:

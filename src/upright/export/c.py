@@ -70,6 +70,8 @@ typedef struct {{
     int tripped, trips;
     up_real x0[4], believed;                   /* the loop */
     int started;
+    up_real ref[4];                            /* the reference state (up_reference) */
+    int has_ref;
 }} up_state;
 
 /* Start: the estimate at x0, the controller, PWM mapper and safety layer reset. */
@@ -84,6 +86,9 @@ up_real up_controller_step(up_state *s, const up_real x_hat[4]);
 /* What the estimator is told the command gave (the motors' torque at the speed mapped, or the
    command within the actuator's bounds). */
 up_real up_expected_input(const up_state *s, up_real command);
+/* The reference state r the state feedback regulates to from now on (u = u_eq - K (x - r));
+   NULL: the design's own. A PID keeps its setpoint. */
+void up_reference(up_state *s, const up_real r[4]);
 /* One tick of the loop: estimate (x_hat = x0 on the first), measure, control. */
 up_real up_step(up_state *s, const up_real y[UP_NY], up_real battery_voltage, up_real x_hat[4]);
 /* Safety: 1 while the motors are cut; how many trips so far. */
@@ -137,16 +142,25 @@ def _controller_c(ctl: dict[str, Any]) -> str:
     if ctl["kind"] == "state_feedback":
         K = ctl["K"]
         sum_terms = "\n".join(f"    acc = acc + x[{n}] * K[{n}];" for n in range(1, len(K)))
+        ref_terms = "\n".join(f"        ref = ref + s->ref[{n}] * K[{n}];"
+                               for n in range(1, len(K)))
         return (c_array("K", K, "the gain: u = offset - K x (N or N*m per state unit)")
                 + f"""static const up_real OFFSET = {c_number(ctl['offset'])};  /* u_eq + K x_ref */
+static const up_real U_EQ = {c_number(ctl['u_eq'])};  /* the input at the equilibrium */
 
 static void law_reset(up_state *s) {{ (void)s; }}
 
 static up_real law_step(up_state *s, const up_real x[4], up_real lo, up_real hi) {{
     up_real acc = x[0] * K[0];  /* summed in this order, as the simulator sums it */
-    (void)s; (void)lo; (void)hi;
+    up_real offset = OFFSET;
+    (void)lo; (void)hi;
 {sum_terms}
-    return OFFSET - acc;
+    if (s->has_ref) {{  /* u_eq + K r, in the same order */
+        up_real ref = s->ref[0] * K[0];
+{ref_terms}
+        offset = U_EQ + ref;
+    }}
+    return offset - acc;
 }}
 """)
     lo, hi = ctl["output_limits"]
@@ -349,6 +363,13 @@ void up_reset(up_state *s, const up_real x0[4]) {{
     for (i = 0; i < 4; ++i) s->x0[i] = start[i];
     s->believed = C(0.0);
     s->started = 0;
+    s->has_ref = 0;
+}}
+
+void up_reference(up_state *s, const up_real r[4]) {{
+    int i;
+    s->has_ref = r != 0;
+    for (i = 0; i < 4; ++i) s->ref[i] = r ? r[i] : C(0.0);
 }}
 
 void up_measure(up_state *s, up_real battery_voltage) {{

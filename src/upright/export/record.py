@@ -70,7 +70,7 @@ def design_record(config: DesignConfig, controller: str = "lqr",
 def _controller(name: str, law: Any) -> dict[str, Any]:
     if isinstance(law, StateFeedback):
         return {"kind": "state_feedback", "name": name, "K": law.K[0].tolist(),
-                "offset": float(law.offset[0])}
+                "offset": float(law.offset[0]), "u_eq": float(law.u_eq[0])}
     if isinstance(law, PID):
         return {"kind": "pid", "name": name, "kp": law.kp, "ki": law.ki, "kd": law.kd,
                 "setpoint": law.setpoint, "state_index": law.state_index,
