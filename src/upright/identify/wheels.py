@@ -18,12 +18,18 @@ robot's relative rotation sees K and c together).
 
 The fit is the output error of the encoder's angle against the model solved exactly from rest
 (exponentials between the speed's zero crossings, :func:`upright.identify._kernels.wheel_angles`),
-one free angle offset per segment of motion so that a small error does not accumulate, the
-residual the encoder's quantisation. The deadband, about which the angle is flat, is profiled:
-the fit is repeated over a grid of deadbands, and its 95% interval is where the residual sum
-stays within the χ² bound of its minimum. When the static friction's voltage k_S exceeds the
-deadband's, the wheel does not start until k_S anyway and the deadband cannot be seen: it is
-reported as at most the breakaway duty.
+with the battery's sag (its share ρ = n R_b / R of the resistance, fitted; the back-EMF and the
+gear's viscous part of k_V are told apart only through it). Each rest and the motion after it
+has its own angle offset, taken from the motion, so that a small error does not accumulate;
+the rests stay in, weighing as a few samples, to show a model that creeps where the wheel
+stood. The deadband changes the model only where it passes one of the log's duties: it starts
+at the breakaway (where a deadband that shows is), its cost is scanned over those duties with
+the others held, and it is refitted at the best. Its interval is where the cost stays within
+the χ² bound, widened by the ramp's duty while the encoder resolves the change; the others'
+intervals are never narrower than a segment jackknife's and reach their refits at the
+deadband interval's ends. When the static friction's voltage k_S exceeds the deadband's, the
+wheel does not start until k_S anyway and the deadband cannot be seen: it is reported as at
+most the breakaway duty.
 """
 
 from __future__ import annotations
@@ -89,9 +95,9 @@ def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: Floa
     sigma = np.where(unseen(jac), math.inf, np.sqrt(np.diag(cov)))
     # Quantisation of a slow wheel leaves errors correlated over seconds, which the
     # covariance underrates: the intervals are also never narrower than the jackknife's over
-    # the log's segments (each left out in turn, refitted).
+    # the log's segments (each left out in turn: one Gauss-Newton step from the whole fit).
     moved = [s for s in np.unique(log.segment) if np.any(moving & (log.segment == s))]
-    if len(moved) >= 3:  # one Gauss-Newton step from the whole log's fit, a segment left out
+    if len(moved) >= 3:
         steps = []
         for s in moved:
             keep = log.segment != s
