@@ -58,8 +58,9 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes, list[s
     config = folder / "hobby.toml"
     assert main(["init", "--robot", "hobby", str(config)]) == 0
     assert main(["export", str(config), "--target", "arduino", "--out", str(folder / "x"),
-                 "--estimator", "kalman", "--telemetry-rate", "200"]) == 0
+                 "--estimator", "kalman", "--telemetry-rate", "200", "--baud", "500000"]) == 0
     sketch = folder / "x" / "upright_robot"
+    assert "Serial.begin(500000UL);" in (sketch / "upright_robot.ino").read_text()
     header = re.search(r'Serial\.println\("([^"]+)"\)', (sketch / "upright_robot.ino")
                        .read_text())
     assert header is not None
@@ -141,9 +142,11 @@ def test_record_without_a_header_or_a_port_is_one_line(tmp_path: Path,
         thread.join()
         os.close(slave)
     assert main(["record", "--port", str(tmp_path / "nothing"), "--out", "x.csv"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and "no telemetry header in 0.5 s" in err[0]
-    assert "cannot open it" in err[1]
+    assert main(["export", "--target", "arduino", "--out", str(tmp_path / "s"), "--baud",
+                 "123456"]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "error:" in line]
+    assert len(err) == 3 and "no telemetry header in 0.5 s" in err[0]
+    assert "cannot open it" in err[1] and "--baud 123456: expected one of" in err[2]
     assert not (tmp_path / "x.csv").exists()
 
 

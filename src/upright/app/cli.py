@@ -278,7 +278,7 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
               "about upright is (--estimator kalman|tilt_kalman to choose)", file=sys.stderr)
     files = export(config, args.target, args.out, controller=args.controller,
                    estimator=args.estimator, precision=args.precision,
-                   telemetry_rate=args.telemetry_rate)
+                   telemetry_rate=args.telemetry_rate, baud=args.baud)
     if args.json:
         print(strict_json({"target": args.target, "files": [str(f) for f in files]}))
     else:

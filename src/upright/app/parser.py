@@ -275,6 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--telemetry-rate", type=float, default=50.0, metavar="HZ",
                         help="arduino: how often the sketch prints its telemetry line on the "
                              "serial port, which `upright record` reads (default 50; 0: none)")
+    export.add_argument("--baud", type=int, default=115200,
+                        help="arduino: the serial port's rate (default 115200; a row a tick "
+                             "at 200 Hz needs 500000)")
     export.add_argument("--json", action="store_true", help="print the files as JSON")
     plot_cmd = sub(
         "plot", help="plot saved runs or telemetry logs",

@@ -11,6 +11,7 @@ from upright._outputs import staged
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
 from upright.export.arduino import (
+    BAUD,
     COMMAND_C,
     COMMAND_H,
     EXPERIMENT_C,
@@ -31,7 +32,7 @@ TARGETS = ("c", "arduino", "json")
 
 def export(config: DesignConfig, target: str, out: str | Path, *, controller: str = "lqr",
            estimator: str | None = None, precision: str | None = None,
-           telemetry_rate: float = TELEMETRY_RATE) -> list[Path]:
+           telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD) -> list[Path]:
     """Write the export for ``target`` into folder ``out``; the files written."""
     if target not in TARGETS:
         raise ConfigError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
@@ -56,7 +57,7 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
                    "upright_experiment.h": EXPERIMENT_H, "upright_experiment.c": EXPERIMENT_C}
         files = {f"upright_robot/{name}": text for name, text in sources.items()}
         files["upright_robot/upright_robot.ino"] = arduino_sketch(
-            record, config.tables.hardware, telemetry_rate=telemetry_rate)
+            record, config.tables.hardware, telemetry_rate=telemetry_rate, baud=baud)
     folder = Path(out)
     manifest = folder / MANIFEST
     earlier = _manifest(manifest)

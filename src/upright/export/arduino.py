@@ -24,8 +24,8 @@ from upright._version import __version__
 from upright.config.runtime import HardwareTable
 from upright.errors import ConfigError
 
-__all__ = ["BAUD", "COMMAND_C", "COMMAND_H", "COMMAND_TIMEOUT", "EXPERIMENT_C", "EXPERIMENT_H",
-           "TELEMETRY_C", "TELEMETRY_H", "TELEMETRY_RATE", "arduino_sketch",
+__all__ = ["BAUD", "BAUDS", "COMMAND_C", "COMMAND_H", "COMMAND_TIMEOUT", "EXPERIMENT_C",
+           "EXPERIMENT_H", "TELEMETRY_C", "TELEMETRY_H", "TELEMETRY_RATE", "arduino_sketch",
            "telemetry_columns"]
 
 
@@ -238,8 +238,13 @@ def telemetry_columns(record: dict[str, Any]) -> list[str]:
     return ["t", *record["channels"], *duties, "battery"]
 
 
+BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 250000, 460800, 500000, 1000000, 2000000)
+"""The serial port's rates the sketch may be exported with (an ATmega at 16 MHz runs 250000,
+500000, 1000000 and 2000000 exactly)."""
+
+
 def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
-                   telemetry_rate: float = TELEMETRY_RATE) -> str:
+                   telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD) -> str:
     """The text of ``upright_robot.ino``."""
     hw = hardware or HardwareTable()
     turning = record["robot"] == "DiffDriveRobot"
@@ -253,7 +258,7 @@ def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
         encoder_line = ("    y[4] = (float)left * RAD_PER_COUNT;\n"
                         "    y[5] = (float)right * RAD_PER_COUNT;")
     what = ("The loop of the robot that turns" if turning else "The balancing loop")
-    notes = (f'\n * Commands: lines "speed yaw_rate" (m/s, rad/s) at {BAUD} baud on the serial'
+    notes = (f'\n * Commands: lines "speed yaw_rate" (m/s, rad/s) at {baud} baud on the serial'
              f"\n * port; none for {COMMAND_TIMEOUT:g} s: it stops, balancing." if turning else "")
     notes += ('\n * Identification: a line "duty D" opens the loop and drives the motors at D'
               "\n * (upright record --experiment wheels sends them); none for "
@@ -268,7 +273,9 @@ def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
                           f"rate {record['rate']:g}] (0: no telemetry)")
     every = 0 if telemetry_rate == 0 else max(round(record["rate"] / telemetry_rate), 1)
     header = ",".join(telemetry_columns(record))
-    begin = (f"\n    Serial.begin({BAUD}UL);")
+    if baud not in BAUDS:
+        raise ConfigError(f"--baud {baud}: expected one of {', '.join(map(str, BAUDS))}")
+    begin = (f"\n    Serial.begin({baud}UL);")
     duties = 2 if turning else 1
     telemetry = f"""
 static const unsigned int TELEMETRY_EVERY = {every}U;  /* ticks between lines; 0: none */
