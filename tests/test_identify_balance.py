@@ -46,9 +46,8 @@ def test_a_wrong_design_is_identified_from_its_own_balancing_log_and_redesigned(
     log = balance_log(wrong, robot=right.robot, seed=1)
     suite = right.sensors(default=True)
     assert suite is not None and suite.imu is not None and suite.encoder is not None
-    imu, bandwidth = suite.imu, suite.imu.bandwidth
-    sigma = (imu.gyro.noise_density * math.sqrt(bandwidth),
-             imu.accel.noise_density * math.sqrt(bandwidth),
+    imu = suite.imu
+    sigma = (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
              suite.encoder.radians_per_count / math.sqrt(12.0))
     assert wrong.drive is not None
     fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],

@@ -21,11 +21,10 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-from upright.control.design import lqr
+from upright.control.design import discretize, lqr
 from upright.errors import ConfigError
 
 __all__ = ["compare_designs", "gain_margins", "sampled_loop"]
@@ -60,10 +59,8 @@ def sampled_loop(plant: DesignConfig, design: DesignConfig
         speed = np.array([[0.0, 1.0 / mapper.wheel_radius, 0.0, 1.0]])
         K_c, K_f = K / (beta * V), -m.torque_constant * speed / V
     n, p = A.shape[0], B.shape[1]
-    M = np.zeros((n + p, n + p))
-    M[:n, :n], M[:n, n:] = A * dt, B * dt
-    E = expm(M)
-    Phi, Gamma = E[:n, :n], E[:n, n:]
+    sampled = discretize(model, dt)
+    Phi, Gamma = sampled.A, sampled.B
     delay = plant.delay_ticks
     if delay >= 1:  # u_k is applied `delay` periods after it is computed
         size = n + delay * p

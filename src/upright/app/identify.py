@@ -259,9 +259,8 @@ def _balance(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any
     if imu is None or step == 0.0:
         raise ConfigError("balance: expected [sensors.imu] and a [sensors.encoder] on the "
                           "motors")
-    bandwidth = imu.bandwidth
-    sigma = (imu.gyro.noise_density * math.sqrt(bandwidth),
-             imu.accel.noise_density * math.sqrt(bandwidth), step / math.sqrt(12.0))
+    sigma = (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
+             step / math.sqrt(12.0))
     fit = fit_balance(columns["duty"], columns["battery"], columns["gyro"],
                       columns["accel_fwd"], columns["encoder"], rate=rate, robot=robot,
                       motor=drive.motor, imu_height=imu.height, sigma=sigma)

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import solve_discrete_are
 from scipy.optimize import least_squares
 
 from upright._checks import FloatArray
@@ -194,19 +194,20 @@ def balance_log(config: Any, *, robot: Any = None, seed: int = 0,
 
 
 def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float,
-           sigma: tuple[float, float, float], dt: float) -> tuple[FloatArray, ...]:
+           sigma: tuple[float, float, float], dt: float) -> tuple[Any, ...]:
     """Φ, Γ, C, D, the steady-state gain L, the innovations' whitening W and the torque per
     volt β of θ = (l, I, torque scale)."""
+    from upright.actuate.pwm import duty_model
+    from upright.control.design import discretize
+
     plant = replace(robot, com_height=p[0], body_inertia=p[1])
-    base = plant.linearize()
-    beta = p[2] * plant.motors * motor.efficiency * motor.torque_constant / motor.resistance
-    speed = np.array([[0.0, 1.0 / plant.wheel_radius, 0.0, 1.0]])
-    A = base.A - base.B @ speed * beta * motor.torque_constant
-    B = base.B
-    M = np.zeros((5, 5))
-    M[:4, :4], M[:4, 4:] = A * dt, B * dt
-    E = expm(M)
-    Phi, Gamma = E[:4, :4], E[:4, 4]
+    scaled = replace(motor, resistance=motor.resistance / p[2])  # the torque scale, as 1/R
+    beta = plant.motors * scaled.efficiency * scaled.torque_constant / scaled.resistance
+    B = plant.linearize().B  # torque in: the back-EMF is in A (duty_model's)
+    model = duty_model(plant, scaled, 1.0, plant.motors).replace(B=B, input_names=("tau",))
+    A = model.A
+    sampled = discretize(model, dt)
+    Phi, Gamma = sampled.A, sampled.B[:, 0]
     g, h = plant.gravity, imu_height
     C = np.array([[0.0, 0.0, 0.0, 1.0],
                   A[1] - h * A[3] + g * np.array([0.0, 0.0, 1.0, 0.0]),
