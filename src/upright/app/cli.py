@@ -61,9 +61,14 @@ def _design(args: argparse.Namespace, log: _Log) -> int:
     assert config.scenario is not None
     if args.compare is not None:
         return _compare_designs(args, config, log)
+    from upright.robust.loops import loop_margins
+
     report = design_report(config.robot, config.Q, config.R, drive=config.drive,
-                           rate=config.scenario.rate)
+                           rate=config.scenario.rate, margins=loop_margins(config))
     log.detail("designed")
+    if args.json:
+        for warning in report.margin_warnings():
+            print(f"upright: warning: {warning}", file=sys.stderr)
     sampling = report.rate_section()
     if sampling is not None and sampling["warning"] and args.json:
         print(f"upright: warning: {sampling['warning']}", file=sys.stderr)

@@ -49,6 +49,30 @@ class DesignReport:
     x0: np.ndarray
     drive: Any = None  # a MotorDrive: what the torque becomes at the wheels
     rate: float | None = None  # the loop's rate (Hz), for the sampling check
+    margins: list[dict[str, Any]] | None = None  # upright.robust.loops.loop_margins's rows
+
+    def margin_warnings(self) -> list[str]:
+        """The sampled loops' delay margins below two periods, and gain margins within 10%."""
+        found = []
+        for row in self.margins or []:
+            if row["loop"] == "lqr":
+                continue
+            if not row["stable"]:
+                found.append(f"{row['name']}: the sampled loop is unstable as designed")
+                continue
+            periods = row["delay_periods"]
+            if periods is not None and periods < 2.0:
+                found.append(f"{row['name']}: the delay margin is {periods:.2g} loop periods "
+                             f"({1e3 * row['delay_s']:.3g} ms), less than two: a late tick or "
+                             "a slower sensor makes it fall; lower the delay or raise the rate")
+            down, up = row["gain_down"], row["gain_up"]
+            if (down is not None and down > 0.9) or (up is not None and up < 1.1):
+                unit = "duty" if self.drive is not None else "command"
+                found.append(f"{row['name']}: it stays up only while the {unit} reaching the "
+                             f"plant is between {_ratio(down)} and {_ratio(up)} of what it "
+                             "commands (a battery or motor constant that far off makes it "
+                             "fall)")
+        return found
 
     def rate_section(self) -> dict[str, Any] | None:
         """The fastest closed-loop pole against the loop period: |λ|·dt beyond about 0.5 and
@@ -153,6 +177,8 @@ class DesignReport:
             "motor": self.motor_section(),
             "reaction_torque": self.reaction_section(),
             "sampling": self.rate_section(),
+            "margins": None if self.margins is None else {
+                "loops": self.margins, "warnings": self.margin_warnings()},
         }
 
     def render(self) -> RenderableType:
@@ -203,6 +229,10 @@ class DesignReport:
                               f"{sampling['rate']:g} Hz (at most about 0.5)"))
             if sampling["warning"]:
                 parts.append(Text(f"WARNING: {sampling['warning']}", style="bold red"))
+        if self.margins:
+            parts.append(_margins_table(self.margins, self.drive is not None))
+            for warning in self.margin_warnings():
+                parts.append(Text(f"WARNING: {warning}", style="bold red"))
         return Group(*parts)
 
     def print(self, console: Console | None = None) -> None:
@@ -212,7 +242,8 @@ class DesignReport:
 
 def design_report(robot: Any, Q: ArrayLike, R: ArrayLike,
                   x0: ArrayLike | None = None, *,
-                  drive: Any = None, rate: float | None = None) -> DesignReport:
+                  drive: Any = None, rate: float | None = None,
+                  margins: list[dict[str, Any]] | None = None) -> DesignReport:
     """Linearise ``robot``, analyse it, design the LQR and measure its cost from ``x0``
     (default a tilt of 0.1 rad, at rest); with a MotorDrive, also the gains in duty and the
     peak command against the stall limit."""
@@ -223,10 +254,37 @@ def design_report(robot: Any, Q: ArrayLike, R: ArrayLike,
         x0[2] = DEFAULT_TILT
     return DesignReport(robot=robot, model=model, analysis=analyze(model), design=design,
                         sensitivity=pole_sensitivity(model, design.K),
-                        x0=np.asarray(x0, dtype=np.float64), drive=drive, rate=rate)
+                        x0=np.asarray(x0, dtype=np.float64), drive=drive, rate=rate,
+                        margins=margins)
 
 
 # -- helpers ----------------------------------------------------------------------------------
+def _ratio(value: float | None) -> str:
+    return "∞" if value is None else f"{value:.3g}"
+
+
+def _margins_table(rows: list[dict[str, Any]], duty: bool) -> Table:
+    where = "the duty" if duty else "the plant's input"
+    table = Table(title=f"Margins, the loop broken at {where} (eigenvalue crossings)",
+                  title_justify="left")
+    for column in ("loop", "gain down", "gain up", "phase", "delay", "disk α (gain, phase)"):
+        table.add_column(column, justify="left" if column == "loop" else "right")
+    for row in rows:
+        if not row["stable"]:
+            table.add_row(row["name"], "unstable", "", "", "", "")
+            continue
+        delay = f"{1e3 * row['delay_s']:.3g} ms" if row["delay_s"] is not None else "—"
+        if row["delay_periods"] is not None:
+            delay += f" ({row['delay_periods']:.3g} periods)"
+        lo, hi = row["disk_gain"] or (None, None)
+        disk = (f"{row['disk_alpha']:.3g} ({_ratio(lo)}–{_ratio(hi)}, "
+                f"±{row['disk_phase_deg']:.3g}°)" if row["disk_alpha"] is not None else "—")
+        table.add_row(row["name"], _ratio(row["gain_down"]), _ratio(row["gain_up"]),
+                      f"{row['phase_deg']:.3g}°" if row["phase_deg"] is not None else "—",
+                      delay, disk)
+    return table
+
+
 def _pairs(values: np.ndarray) -> list[list[float]]:
     return [[float(v.real), float(v.imag)] for v in values]
 

@@ -1,0 +1,219 @@
+"""A config's loop, broken at the plant input, as a :class:`~upright.robust.margins.Loop`.
+
+- :func:`ideal_loop`: the continuous LQR, L(s) = K (sI − A)⁻¹ B (the textbook's loop, with its
+  guaranteed margins: gain from ½ to ∞, phase at least 60°).
+- :func:`sampled_loop`: the loop the robot runs, at the loop rate: the plant's linear model
+  held over each period (zero-order hold, exact), the measurements it gives each tick (the
+  accelerometer sees the input held over the last period), the estimator as designed — its
+  linearisation at upright with its steady-state gain —, the LQR's gains, the PWM mapper's
+  torque-to-duty map and back-EMF feed-forward (motors), the configured delay (the estimator
+  is told the command the motors hold), and the input the estimator is told. With motors the
+  plant's input is the duty: a gain there is the battery's voltage off by that factor.
+
+The perturbation f multiplies what reaches the plant, not what the estimator is told — that
+is Doyle's LQG loop, whose margins no theorem guarantees. ``latency(τ)`` rebuilds the loop
+with the plant's input arriving τ later (exactly: within a period the plant sees the previous
+command for the fraction of τ beyond whole periods).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm, solve_discrete_are
+
+from upright._checks import FloatArray
+from upright.config.build import DesignConfig
+from upright.control.design import lqr
+from upright.errors import ConfigError
+from upright.robust.margins import Loop
+
+__all__ = ["LOOP_ESTIMATORS", "ideal_loop", "loop_margins", "sampled_loop"]
+
+LOOP_ESTIMATORS = ("ekf", "kalman", "steady_kalman")
+"""The estimators whose loop is built: the model-based filters (linear at upright)."""
+
+
+def _gain(config: DesignConfig) -> FloatArray:
+    if config.turning:
+        raise ConfigError("margins: the robot that turns has two inputs; margins are the "
+                          "two-wheeler's and the pendulum's (one input)")
+    return np.asarray(lqr(config.robot.linearize(), config.Q, config.R).K, dtype=np.float64)
+
+
+def ideal_loop(config: DesignConfig) -> Loop:
+    """The continuous LQR state feedback on the robot's torque (force) input."""
+    model = config.robot.linearize()
+    K = _gain(config)
+    return Loop(np.asarray(model.A, float), np.asarray(model.B, float), -K, None,
+                "LQR, continuous")
+
+
+def _hold(A: FloatArray, B: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
+    """(e^{At}, ∫₀ᵗ e^{As} ds B) from one matrix exponential."""
+    n, m = A.shape[0], B.shape[1]
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = A * t, B * t
+    E = expm(block)
+    return E[:n, :n], E[:n, n:]
+
+
+def _jacobians(model: Any, dt: float) -> tuple[FloatArray, ...]:
+    """(F, G, H, D, F_cov) of a filter model at z = 0, u = 0: f's and h's derivatives (central
+    differences; exact for the linear model) and the F its covariance propagates with."""
+    nz = 6
+    z0 = np.zeros(nz)
+    eps = 1e-6
+    F = np.zeros((nz, nz))
+    for j in range(nz):
+        e = np.zeros(nz)
+        e[j] = eps
+        F[:, j] = (model.f(z0 + e, 0.0, dt) - model.f(z0 - e, 0.0, dt)) / (2 * eps)
+    G = ((model.f(z0, eps, dt) - model.f(z0, -eps, dt)) / (2 * eps)).reshape(-1, 1)
+    H = np.asarray(model.H(z0, 0.0), dtype=np.float64)
+    D = ((model.h(z0, eps) - model.h(z0, -eps)) / (2 * eps)).reshape(-1, 1)
+    return F, G, H, D, np.asarray(model.F(z0, 0.0, dt), dtype=np.float64)
+
+
+def _steady_gain(estimator: Any, F_cov: FloatArray, H: FloatArray) -> FloatArray:
+    """The Kalman gain the filter settles to at upright: the steady-state filter's own, or
+    P⁻ H' (H P⁻ H' + R)⁻¹ with P⁻ the filtering Riccati equation's solution."""
+    if hasattr(estimator, "K"):
+        return np.asarray(estimator.K, dtype=np.float64)
+    Q = np.asarray(estimator.Q, dtype=np.float64)
+    R = np.asarray(estimator.R, dtype=np.float64)
+    try:
+        P = solve_discrete_are(F_cov.T, H.T, Q, R)
+    except (ValueError, np.linalg.LinAlgError):  # iterate the recursion instead
+        P = np.eye(F_cov.shape[0])
+        for _ in range(100000):
+            S = H @ P @ H.T + R
+            Pf = P - P @ H.T @ np.linalg.solve(S, H @ P)
+            nxt = F_cov @ Pf @ F_cov.T + Q
+            if np.max(np.abs(nxt - P)) <= 1e-15 * max(1.0, float(np.max(np.abs(P)))):
+                P = nxt
+                break
+            P = nxt
+    S = H @ P @ H.T + R
+    return np.asarray(np.linalg.solve(S, H @ P).T, dtype=np.float64)
+
+
+def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
+    """The loop at the config's rate and delay, through ``estimator`` (None: the controller
+    reads the true state each tick)."""
+    from upright.estimate.kalman import LinearFilterModel
+
+    assert config.scenario is not None
+    if estimator is not None and estimator not in LOOP_ESTIMATORS:
+        raise ConfigError(f"margins: estimator = {estimator!r}: the loop is built for "
+                          f"{', '.join(LOOP_ESTIMATORS)} (linear at upright); the hobby "
+                          "tilt filters' encoder differencing is not modelled")
+    rate = config.scenario.rate
+    dt = 1.0 / rate
+    K = _gain(config)
+    robot = config.robot
+    base = robot.linearize()
+    A_t, B_t = np.asarray(base.A, float), np.asarray(base.B, float)  # torque (force) input
+    n = A_t.shape[0]
+    suite = config.sensors(default=True) if estimator is not None else None
+    if config.drive is not None:
+        from upright.actuate.pwm import duty_model
+
+        d = config.drive
+        V = d.battery.open_circuit
+        plant = duty_model(robot, d.motor, V, d.motors)
+        A_p, B_p = np.asarray(plant.A, float), np.asarray(plant.B, float)
+        m = d.motor
+        beta = d.motors * m.efficiency * m.torque_constant / m.resistance
+        C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
+        K_d = K / (beta * V) - m.torque_constant * C_w / V  # duty = −K_d x̂
+        emf = -beta * m.torque_constant * C_w  # τ = β V d + emf·x: the torque a duty gives
+        told_held, told_x = beta * V, emf  # the torque the estimator is told: at x̂
+    else:
+        A_p, B_p = A_t, B_t
+        K_d, told_held, told_x = K, 1.0, np.zeros((1, n))
+        emf = np.zeros((1, n))
+    if suite is not None:
+        assert estimator is not None
+        est = config.estimator(estimator, suite, rate)
+        F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)
+        L_e = _steady_gain(est, F_cov, H_e)
+        true = LinearFilterModel.from_robot(robot, suite, dt)
+        # the plant's measurements: C x + D τ, τ the torque the held duty gives at the true x
+        C_y = true.C[:, :n] + true.D @ emf
+        D_y = true.D * told_held
+    delay = config.delay_ticks
+
+    def build(latency: float) -> Loop:
+        whole = math.floor(latency / dt + 1e-12)
+        frac = latency / dt - whole
+        if frac < 1e-12:
+            frac = 0.0
+        Phi, Gamma = _hold(A_p, B_p, dt)
+        if frac > 0.0:
+            E_b, G_b = _hold(A_p, B_p, (1.0 - frac) * dt)
+            _, G_a0 = _hold(A_p, B_p, frac * dt)
+            G_late, G_early = G_b, E_b @ G_a0
+        else:
+            G_late, G_early = Gamma, np.zeros_like(Gamma)
+        nh = whole + 1  # w_{k−1} … w_{k−whole−1}
+        nz = 0 if suite is None else F_e.shape[0]
+        nb = 0 if suite is None else 1
+        sizes = [n, nh, nz, nb, delay]
+        offsets = np.cumsum([0, *sizes])
+        N = int(offsets[-1])
+
+        def parts(s: FloatArray) -> list[FloatArray]:
+            return [s[offsets[i]:offsets[i + 1]] for i in range(len(sizes))]
+
+        def step(s: FloatArray, w: float) -> tuple[FloatArray, float]:
+            x, hist, z, b, queue = parts(s)
+            if suite is None:
+                x_hat = x
+                z_next = z
+            else:
+                y = C_y @ x + D_y[:, 0] * hist[whole]
+                z_prior = F_e @ z + G_e[:, 0] * b[0]
+                z_next = z_prior + L_e @ (y - H_e @ z_prior - D_e[:, 0] * b[0])
+                x_hat = z_next[:n]
+            command = float(-(K_d @ x_hat)[0])
+            held = float(queue[delay - 1]) if delay >= 1 else command
+            queue_next = np.concatenate([[command], queue[:-1]]) if delay >= 1 else queue
+            b_next = (np.array([told_held * held + float((told_x @ x_hat)[0])])
+                      if nb else b)
+            applied_now = w if whole == 0 else hist[whole - 1]  # what the plant holds now
+            x_next = Phi @ x + G_late[:, 0] * applied_now + G_early[:, 0] * hist[whole]
+            hist_next = np.concatenate([[w], hist[:-1]])
+            return np.concatenate([x_next, hist_next, z_next, b_next, queue_next]), held
+
+        A = np.zeros((N, N))
+        C = np.zeros((1, N))
+        for j in range(N):
+            e = np.zeros(N)
+            e[j] = 1.0
+            A[:, j], C[0, j] = step(e, 0.0)
+        B = step(np.zeros(N), 1.0)[0].reshape(-1, 1)
+        name = f"LQR at {rate:g} Hz" if suite is None else f"LQR + {estimator} at {rate:g} Hz"
+        return Loop(A, B, C, dt, name, latency=build)
+
+    return build(0.0)
+
+
+def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
+                 ) -> list[dict[str, Any]]:
+    """The margins of the continuous LQR, the sampled state feedback and the sampled loop
+    through each of ``estimators`` (default: the config's own, when it is model-based), as
+    rows for the design report; the turning robot has none."""
+    from upright.config.tables import ConfigFile
+    from upright.robust.margins import margins
+
+    if config.turning:
+        return []
+    if estimators is None:
+        kind = (config.tables or ConfigFile()).estimator.kind
+        estimators = (kind,) if kind in LOOP_ESTIMATORS else ()
+    loops = [("lqr", ideal_loop(config)), ("sampled", sampled_loop(config))]
+    loops += [(kind, sampled_loop(config, kind)) for kind in estimators]
+    return [{"loop": key, "name": loop.name, **margins(loop).as_dict()} for key, loop in loops]

@@ -1,0 +1,174 @@
+"""Margins of the loop broken at the plant input (issue 15): by the closed loop's eigenvalues
+(bisection) and by the crossings python-control finds on the same loop transfer function."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import pytest
+
+from upright.config.build import load_config
+from upright.robust.loops import ideal_loop, sampled_loop
+from upright.robust.margins import Loop, crossings, margins
+
+SEED, HOBBY = "seed", "hobby"
+
+
+@pytest.fixture(scope="module")
+def configs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    found = {}
+    for robot in (SEED, HOBBY):
+        path = tmp_path_factory.mktemp(robot) / "robot.toml"
+        subprocess.run([sys.executable, "-m", "upright", "init", str(path), "--robot", robot],
+                       check=True, capture_output=True)
+        found[robot] = load_config(path)
+    return found
+
+
+def _ss(loop: Loop) -> ct.StateSpace:
+    return ct.ss(loop.A, loop.B, -loop.C, 0, loop.dt if loop.dt is not None else 0)
+
+
+def _frd(loop: Loop) -> ct.FrequencyResponseData:
+    omega = loop.grid(3000)
+    return ct.frd(_ss(loop), omega[omega < loop.nyquist()])
+
+
+def test_the_ideal_lqr_has_its_guaranteed_margins_and_python_controls_crossings(configs):
+    for robot in (SEED, HOBBY):
+        loop = ideal_loop(configs[robot])
+        m = margins(loop)
+        # the textbook guarantee of state-feedback LQR: gain from 1/2 to ∞, phase ≥ 60°
+        assert m.stable and m.gain_down <= 0.5 and m.gain_up is None and m.phase >= 60.0
+        gm, pm, _, wpc, wgc, _ = ct.stability_margins(_ss(loop), returnall=True)
+        found = crossings(loop)
+        assert len(gm) == len(found.gain_margin) == 1 and len(pm) == 1
+        assert m.gain_down == pytest.approx(gm[0], rel=1e-6)
+        assert m.phase == pytest.approx(pm[0], rel=1e-6)
+        assert found.phase_crossover[0] == pytest.approx(wpc[0], rel=1e-6)
+        assert found.gain_crossover[0] == pytest.approx(wgc[0], rel=1e-6)
+        # the continuous delay margin: the phase margin spent at the crossover
+        assert m.delay == pytest.approx(math.radians(pm[0]) / wgc[0], rel=1e-6)
+        alpha, _, _ = ct.disk_margins(_ss(loop), loop.grid(5000), skew=0.0)
+        assert m.disk == pytest.approx(alpha, rel=1e-5)
+
+
+def test_the_sampled_loops_margins_agree_by_eigenvalues_and_by_crossings(configs):
+    for robot in (SEED, HOBBY):
+        for estimator in (None, "ekf"):
+            loop = sampled_loop(configs[robot], estimator)
+            m = margins(loop)
+            assert m.stable
+            # python-control on the frequency response of the same state space
+            gm, pm, _, _wpc, _wgc, _ = ct.stability_margins(_frd(loop), returnall=True)
+            below = [g for g in gm if g < 1]
+            above = [g for g in gm if g > 1]
+            assert m.gain_down == pytest.approx(max(below), rel=1e-6)
+            nyquist = 1.0 / abs(loop.L(loop.nyquist())[0])  # a crossing at ω = π/dt
+            assert m.gain_up == pytest.approx(min([*above, nyquist]), rel=1e-6)
+            # the phase margin: the smallest |∠L + 180°| over the gain crossovers
+            assert m.phase == pytest.approx(min(abs(p) for p in pm), rel=1e-6)
+            # the eigenvalues cross the unit circle exactly there
+            for f, inside in ((m.gain_down * (1 + 1e-6), True), (m.gain_down * (1 - 1e-6), False),
+                              (m.gain_up * (1 - 1e-6), True), (m.gain_up * (1 + 1e-6), False)):
+                assert loop.stable(f) is inside, (robot, estimator, f)
+            phase = math.radians(m.phase)
+            assert loop.stable(np.exp(-1j * phase * (1 - 1e-6)))
+            assert not loop.stable(np.exp(-1j * phase * (1 + 1e-6)))
+
+
+def test_python_controls_polynomial_route_names_crossings_that_are_not_there(configs):
+    """Converted to a transfer function, the sampled loop's polynomials are ill-conditioned:
+    python-control then lists a gain crossover where |L| is far from 1 (so the report uses
+    the state space's own frequency response)."""
+    loop = sampled_loop(configs[SEED])
+    _, pm, _, _, wgc, _ = ct.stability_margins(_ss(loop), returnall=True)
+    magnitudes = np.abs(loop.L(np.asarray(wgc)))
+    assert np.max(np.abs(magnitudes - 1.0)) > 0.5  # a "crossover" with |L| ≠ 1
+    assert min(pm) < 0  # and a negative phase margin on a loop that is stable
+    assert margins(loop).stable and margins(loop).phase > 60
+
+
+def test_the_delay_margin_by_latency_eigenvalues_and_by_whole_periods(configs):
+    for robot, estimator in ((SEED, None), (SEED, "ekf"), (HOBBY, None), (HOBBY, "ekf")):
+        loop = sampled_loop(configs[robot], estimator)
+        m = margins(loop)
+        assert loop.latency is not None and m.delay_route == "eigenvalues"
+        rebuilt = loop.latency
+        assert rebuilt(m.delay * (1 - 1e-6)).stable()
+        assert not rebuilt(m.delay * (1 + 1e-6)).stable()
+        # whole periods of latency are z^−d L(z): the crossings' lag/ω decides them exactly
+        lag = min(crossings(loop).lag_delay) / loop.dt
+        assert rebuilt(math.floor(lag) * loop.dt).stable()
+        assert not rebuilt(math.ceil(lag) * loop.dt).stable()
+        assert abs(m.delay_periods - lag) < 0.1 * lag  # the fraction: close to lag/ω
+
+
+def test_the_disk_margin_is_where_a_complex_perturbation_first_destabilises(configs):
+    loop = sampled_loop(configs[HOBBY], "ekf")
+    m = margins(loop)
+    psi = np.linspace(0, 2 * np.pi, 721)
+
+    def worst(alpha: float) -> float:
+        delta = alpha * np.exp(1j * psi)
+        return max(loop.growth((1 + d / 2) / (1 - d / 2)) for d in delta)
+
+    assert worst(m.disk * 0.999) < 0 < worst(m.disk * 1.01)
+    alpha, _, _ = ct.disk_margins(_ss(loop), loop.grid(5000)[:-1], skew=0.0)
+    assert m.disk == pytest.approx(alpha, rel=1e-5)
+
+
+def test_a_gain_inside_the_margin_settles_and_outside_grows_in_the_linear_loop(configs):
+    loop = sampled_loop(configs[HOBBY], "ekf")
+    m = margins(loop)
+    x0 = np.zeros(loop.A.shape[0])
+    x0[2] = 0.01  # a tilt
+
+    def peak_late(f: float) -> float:
+        Acl = loop.closed(f)
+        x = x0.copy()
+        for _ in range(40000):  # 200 s: the slowest mode near the margin is slow
+            x = Acl @ x
+        return float(np.max(np.abs(x[:4])))
+
+    for f in (m.gain_down, m.gain_up):
+        assert peak_late(f * (1.01 if f < 1 else 0.99)) < 1e-3
+        assert peak_late(f * (0.99 if f < 1 else 1.01)) > 1.0
+
+
+def test_the_nonlinear_robot_survives_the_delay_the_margin_allows(configs):
+    """The seed's sampled state feedback with whole periods of delay: the simulator's own loop
+    (the controller's command held ``delay_ticks`` late) stays up below the margin and falls
+    beyond it."""
+    config = configs[SEED]
+    periods = margins(sampled_loop(config)).delay_periods
+    scenario = dataclasses.replace(config.scenario, duration=10.0, disturbances=(),
+                                   x0=[0.0, 0.0, 0.02, 0.0])
+    for delay, up in ((math.floor(periods), True), (math.ceil(periods), False)):
+        run = dataclasses.replace(config, scenario=scenario, delay_ticks=delay).run(
+            "lqr", sensed=False)
+        fell = run.x[:, 2].size < 2001 or np.max(np.abs(run.x[-200:, 2])) > 0.5
+        assert fell is not up, (delay, periods)
+
+
+def test_design_reports_the_margins_and_warns_below_two_periods(configs, tmp_path: Path):
+    base = tmp_path / "seed.toml"
+    subprocess.run([sys.executable, "-m", "upright", "init", str(base)], check=True)
+    late = tmp_path / "late.toml"
+    late.write_text(base.read_text().replace("delay_ticks = 0", "delay_ticks = 10"))
+    for path, warned in ((base, False), (late, True)):
+        done = subprocess.run([sys.executable, "-m", "upright", "design", str(path), "--json"],
+                              capture_output=True, text=True, check=True)
+        rows = {r["loop"]: r for r in json.loads(done.stdout)["margins"]["loops"]}
+        assert set(rows) == {"lqr", "sampled", "ekf"}
+        assert rows["lqr"]["gain_down"] <= 0.5 and rows["lqr"]["phase_deg"] >= 60
+        periods = rows["ekf"]["delay_periods"]
+        assert (periods < 2) is warned
+        assert ("less than two" in done.stderr) is warned
