@@ -492,6 +492,34 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     return config
 
 
+def plant_config(data: dict[str, Any], design: DesignConfig, *, source: str = "sample"
+                 ) -> DesignConfig:
+    """The robot, motors, sensors and scenario ``data`` describes, with ``design``'s weights and
+    tilt limit, validated as :func:`parse_config` validates them but neither designed nor its
+    controllers built: a Monte Carlo sample's true robot (:mod:`upright.robust`)."""
+    try:
+        parsed = ConfigFile.model_validate(data)
+    except ValidationError as error:
+        raise _failed(source, _problems(error)) from None
+    try:
+        robot, drive = _robot(parsed, data)
+        n = 6 if isinstance(robot, DiffDriveRobot) else 4
+        scenario = _scenario(parsed, wrote_disturbances="disturbance" in data, n=n,
+                             wrote_x0="x0" in data.get("scenario", {}))
+    except ParameterError as error:
+        raise ConfigError(f"{source}: {error}") from None
+    except ConfigError as error:
+        raise ConfigError(f"{source}: {error}", [f"{source}: {p}" for p in error.problems]
+                          ) from None
+    force = parsed.actuator.max_force
+    actuator: Actuator | None = drive if drive is not None else (
+        Saturation(force) if force > 0 else None)
+    return DesignConfig(robot=robot, Q=design.Q, R=design.R, scenario=scenario,
+                        actuator=actuator, tables=parsed, seed=parsed.scenario.seed,
+                        delay_ticks=parsed.scenario.delay_ticks, tilt_limit=design.tilt_limit,
+                        drive=drive)
+
+
 def _failed(source: str, problems: list[str]) -> ConfigError:
     """One error for every problem: the first in the message, all of them in ``problems``."""
     lines = [f"{source}: {problem}" for problem in dict.fromkeys(problems)]
@@ -750,6 +778,8 @@ def _problems(error: ValidationError) -> list[str]:
             text = f"unknown key {location!r}"
         elif kind == "missing":
             text = f"{location}: missing"
+        elif kind == "value_error":  # a validator's own message, which names the key
+            text = f"{location}.{problem['msg'].removeprefix('Value error, ')}"
         else:
             text = (f"{location} = {problem.get('input')!r}: expected "
                     f"{_expected(kind, problem['msg'])}")

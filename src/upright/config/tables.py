@@ -4,9 +4,9 @@ seed's worked example and a pushed scenario). What the values mean together is c
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from upright.config.base import Table
 from upright.config.real import (
@@ -26,6 +26,7 @@ __all__ = [
     "CascadeTable",
     "CommandTable",
     "ConfigFile",
+    "DistributionTable",
     "DisturbanceTable",
     "EncoderTable",
     "EstimatorTable",
@@ -34,6 +35,7 @@ __all__ = [
     "PidTable",
     "PlaceTable",
     "RobotTable",
+    "RobustTable",
     "ScenarioTable",
     "SensorsTable",
     "WaypointTable",
@@ -182,6 +184,75 @@ class EstimatorTable(Table):
     force_sigma: float = 0.3
 
 
+class DistributionTable(Table):
+    """One uncertain parameter of ``[robust]``: ``{dist = "normal", rel_sigma = 0.1}`` and the
+    like. normal: ``mean`` (default: the config's value) and ``sigma`` or ``rel_sigma``;
+    uniform: ``low`` and ``high``, or ``rel_range`` (± that fraction of the config's value) or
+    ``range`` (± that much); choice: ``values``, equally likely."""
+
+    dist: Literal["normal", "uniform", "choice"]
+    mean: float | None = None
+    sigma: float | None = None
+    rel_sigma: float | None = None
+    low: float | None = None
+    high: float | None = None
+    rel_range: float | None = None
+    range: float | None = None
+    values: list[float] | None = None
+
+
+ROBUST_SETTINGS = ("samples", "seed", "duration", "controller", "estimator", "sensed", "chunk",
+                   "worst")
+
+
+class RobustTable(Table):
+    """``[robust]``: how many Monte Carlo samples, of which run, and the uncertain parameters —
+    every other key names a config key (``com_height``, ``battery.voltage``,
+    ``disturbance[0].impulse``, ``x0[2]``) and holds its distribution."""
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False, strict=True, frozen=True)
+
+    samples: int = 1000
+    seed: int = 0
+    duration: float = 5.0
+    controller: str = "lqr"
+    estimator: str | None = None
+    sensed: bool = True
+    chunk: int = 100
+    worst: int = 5
+
+    @model_validator(mode="before")
+    @classmethod
+    def _distributions(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        out = {}
+        for key, value in data.items():
+            if key in ROBUST_SETTINGS:
+                out[key] = value
+                continue
+            if not isinstance(value, dict):
+                raise ValueError(f"{key} = {value!r}: expected one of the settings "
+                                 f"({', '.join(ROBUST_SETTINGS)}) or a parameter's distribution "
+                                 "table, such as {dist = \"normal\", rel_sigma = 0.1}")
+            try:
+                out[key] = DistributionTable.model_validate(value)
+            except ValidationError as error:
+                first = error.errors()[0]
+                where = ".".join(str(p) for p in first["loc"])
+                what = ("unknown key" if first["type"] == "extra_forbidden"
+                        else f"expected {first['msg'].removeprefix('Input should be ')}")
+                raise ValueError(f"{key}.{where} = {first.get('input')!r}: {what} (a "
+                                 "distribution takes dist, mean, sigma, rel_sigma, low, high, "
+                                 "rel_range, range, values)") from None
+        return out
+
+    @property
+    def parameters(self) -> dict[str, DistributionTable]:
+        """The uncertain parameters, in the order written."""
+        return dict(self.model_extra or {})
+
+
 class ConfigFile(Table):
     """The whole file."""
 
@@ -205,3 +276,4 @@ class ConfigFile(Table):
     drive: DriveTable | None = None
     command: list[CommandTable] = Field(default_factory=list)
     waypoint: list[WaypointTable] = Field(default_factory=list)
+    robust: RobustTable | None = None

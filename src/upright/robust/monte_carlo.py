@@ -1,0 +1,425 @@
+"""Monte Carlo over a config's uncertain parameters: the design as written, run against robots
+drawn from the ``[robust]`` table's distributions.
+
+Each sample is the nominal design — its LQR gains, its PWM mapper's motor numbers, its
+estimator and its model — driving a true robot whose parameters (robot, motors, battery,
+sensors, delay, initial state, pushes: any numeric key of the config) are drawn for that
+sample, through the full stack: sensors with their noise, bias and scale, the estimator, the
+controller, saturation, the motors, the nonlinear plant. A sample's random numbers come from
+``numpy.random.default_rng([seed, index])`` alone — its parameters, then its run's seed — so a
+sample is the same whichever process, worker or chunk runs it.
+
+:func:`summarize` gives the survival probability with its 95% Wilson interval, the
+distributions of peak tilt, drift and effort, the parameters that matter most (Spearman's rank
+correlation with survival and with the peak tilt) and the worst samples.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from upright.config.build import DesignConfig, parse_config, plant_config
+from upright.config.tables import DistributionTable, RobustTable
+from upright.errors import ConfigError, ParameterError
+from upright.sim.results import SimResult
+
+__all__ = ["COLUMNS", "Parameter", "Study", "run_document", "run_sample", "summarize", "wilson"]
+
+COLUMNS = ("index", "survived", "status", "peak_tilt_deg", "drift_m", "effort_rms",
+           "effort_peak", "fall_time", "run_seed")
+"""A sample's columns besides its parameters (named by their keys as written)."""
+
+Z95 = 1.959963984540054
+_PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One uncertain parameter: the key as written, its place in the config, its nominal
+    value and its distribution."""
+
+    key: str
+    path: tuple[str | int, ...]
+    nominal: float
+    table: DistributionTable
+    integer: bool = False
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One value (a fresh draw from ``rng``)."""
+        t = self.table
+        if t.dist == "normal":
+            mean = self.nominal if t.mean is None else t.mean
+            sigma = t.sigma if t.sigma is not None else abs(mean) * float(t.rel_sigma or 0.0)
+            value = float(rng.normal(mean, sigma))
+        elif t.dist == "uniform":
+            if t.low is not None and t.high is not None:
+                low, high = t.low, t.high
+            else:
+                half = (t.range if t.range is not None
+                        else abs(self.nominal) * float(t.rel_range or 0.0))
+                low, high = self.nominal - half, self.nominal + half
+            value = float(rng.uniform(low, high))
+        else:
+            values = t.values or []
+            value = float(values[int(rng.integers(len(values)))])
+        return float(round(value)) if self.integer else value
+
+
+def _check_distribution(key: str, t: DistributionTable, nominal: float | None) -> None:
+    where = f"robust.{key}"
+    if t.dist == "normal":
+        if (t.sigma is None) == (t.rel_sigma is None):
+            raise ConfigError(f"{where}: a normal distribution takes sigma or rel_sigma (one)")
+        spread = t.sigma if t.sigma is not None else t.rel_sigma
+        if spread is None or spread < 0:
+            raise ConfigError(f"{where}: sigma = {spread}: expected a number >= 0")
+        if t.mean is None and nominal is None:
+            raise ConfigError(f"{where}: the config has no value for it: give mean")
+    elif t.dist == "uniform":
+        given = [t.low is not None and t.high is not None, t.rel_range is not None,
+                 t.range is not None]
+        if sum(given) != 1:
+            raise ConfigError(f"{where}: a uniform distribution takes low and high, rel_range "
+                              "or range (one of them)")
+        if given[0] and not (t.low is not None and t.high is not None and t.low <= t.high):
+            raise ConfigError(f"{where}: low = {t.low}, high = {t.high}: expected low <= high")
+        for name in ("rel_range", "range"):
+            if getattr(t, name) is not None and getattr(t, name) < 0:
+                raise ConfigError(f"{where}.{name} = {getattr(t, name)}: expected a number >= 0")
+        if not given[0] and nominal is None:
+            raise ConfigError(f"{where}: the config has no value for it: give low and high")
+    elif not t.values:
+        raise ConfigError(f"{where}: a choice takes values = [...], at least one")
+
+
+def _split(key: str) -> tuple[str | int, ...]:
+    """``disturbance[0].impulse`` → ("disturbance", 0, "impulse")."""
+    parts: list[str | int] = []
+    for piece in key.split("."):
+        match = _PART.match(piece)
+        if not match:
+            raise ConfigError(f"robust.{key}: not a config key (table.key, list[i])")
+        parts.append(match.group(1))
+        parts += [int(i) for i in re.findall(r"\[(\d+)\]", match.group(2))]
+    return tuple(parts)
+
+
+def _leaves(node: Any, prefix: tuple[str | int, ...] = ()) -> list[tuple[tuple[str | int, ...],
+                                                                          Any]]:
+    if isinstance(node, dict):
+        return [leaf for key, value in node.items() for leaf in _leaves(value, (*prefix, key))]
+    if isinstance(node, list):
+        return [leaf for i, value in enumerate(node) for leaf in _leaves(value, (*prefix, i))]
+    return [(prefix, node)]
+
+
+def _get(node: Any, path: tuple[str | int, ...]) -> Any:
+    for part in path:
+        node = node[part]
+    return node
+
+
+def _set(node: Any, path: tuple[str | int, ...], value: Any, defaults: Any = None) -> None:
+    """node[path] = value; a table or list the document does not have is first copied from
+    ``defaults`` (the parsed tables: the values the config gets when it does not write them)."""
+    for depth, part in enumerate(path[:-1]):
+        if isinstance(part, str) and part not in node:
+            default = None
+            if defaults is not None:
+                try:
+                    default = _get(defaults, path[:depth + 1])
+                except (KeyError, IndexError, TypeError):
+                    default = None
+            node[part] = copy.deepcopy(default) if isinstance(default, dict | list) else {}
+        node = node[part]
+    node[path[-1]] = value
+
+
+def _resolve(key: str, data: dict[str, Any], tables: dict[str, Any]) -> tuple[str | int, ...]:
+    """Where ``key`` lives: a full path as written, or a bare name (``com_height``,
+    ``x0[2]``) found once among the written tables (their defaults included)."""
+    path = _split(key)
+    written = {k: v for k, v in tables.items() if k in data and k != "robust"}
+    if isinstance(path[0], str) and path[0] in written:
+        try:
+            _get(written, path)
+            return path
+        except (KeyError, IndexError, TypeError):
+            raise ConfigError(f"robust.{key}: [{path[0]}] has no such key") from None
+    found = [p for p, _ in _leaves(written) if p[-len(path):] == path and len(p) > len(path)]
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise ConfigError(f"robust.{key}: no such key in the config's tables "
+                          f"({', '.join(sorted(written))}); expected a key such as "
+                          "com_height, battery.voltage, disturbance[0].impulse or x0[2]")
+    shown = ", ".join(".".join(str(p) for p in f) for f in found[:4])
+    raise ConfigError(f"robust.{key}: several keys have that name ({shown}); write it in full")
+
+
+@dataclass(frozen=True, eq=False)
+class Study:
+    """A Monte Carlo study: the nominal config's document, its ``[robust]`` settings and the
+    uncertain parameters."""
+
+    data: dict[str, Any]
+    source: str
+    settings: RobustTable
+    parameters: tuple[Parameter, ...]
+
+    @classmethod
+    def from_file(cls, path: str | Path, **overrides: Any) -> Study:
+        """The study a TOML config describes (``overrides``: settings such as samples)."""
+        path = Path(path)
+        load = parse_config  # the nominal file is checked whole, as every command checks it
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: no such file") from None
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+            raise ConfigError(f"{path}: cannot read: {error}") from None
+        load(data, source=str(path))
+        return cls.from_data(data, source=str(path), **overrides)
+
+    @classmethod
+    def from_data(cls, data: dict[str, Any], *, source: str = "config",
+                  **overrides: Any) -> Study:
+        """The study of a parsed TOML document."""
+        design = parse_config(data, source=source)
+        assert design.tables is not None
+        given = design.tables.robust or RobustTable()
+        settings = given.model_copy(update={k: v for k, v in overrides.items()
+                                            if v is not None})
+        for key, least in (("samples", 1), ("chunk", 1), ("worst", 0)):
+            value = getattr(settings, key)
+            if value < least:
+                raise ConfigError(str(ParameterError(f"robust.{key}", value,
+                                                     f"an integer >= {least}")))
+        if not 0 <= settings.seed < 2**63:
+            raise ConfigError(str(ParameterError("robust.seed", settings.seed,
+                                                 "an integer from 0 to 2**63 - 1")))
+        if not settings.duration > 0:
+            raise ConfigError(str(ParameterError("robust.duration", settings.duration,
+                                                 "a duration > 0 (s)")))
+        if settings.controller not in design.controllers:
+            raise ConfigError(str(ParameterError("robust.controller", settings.controller,
+                                                 f"one of {', '.join(design.controllers)}")))
+        if design.turning:
+            raise ConfigError("robust: the Monte Carlo runs the two-wheeler and the pendulum; "
+                              "the robot that turns (a track_width) is not covered")
+        tables = design.tables.model_dump()
+        parameters = []
+        for key, table in given.parameters.items():
+            path = _resolve(key, data, tables)
+            nominal = _get(tables, path)
+            if nominal is not None and (isinstance(nominal, bool)
+                                        or not isinstance(nominal, int | float)):
+                raise ConfigError(f"robust.{key}: {nominal!r} is not a number")
+            _check_distribution(key, table, None if nominal is None else float(nominal))
+            parameters.append(Parameter(key, path, math.nan if nominal is None
+                                        else float(nominal), table,
+                                        integer=isinstance(nominal, int)))
+        study = cls(data, source, settings, tuple(parameters))
+        study.nominal()  # the nominal run with this duration is valid
+        return study
+
+    @property
+    def key(self) -> str:
+        """A digest of everything a sample depends on (its results' provenance)."""
+        cached = self.__dict__.get("_key")
+        if cached is not None:
+            return str(cached)
+        settings = self.settings.model_dump(exclude={"samples", "worst"})
+        text = json.dumps({"data": {k: v for k, v in self.data.items() if k != "robust"},
+                           "settings": settings}, sort_keys=True, default=str)
+        digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+        object.__setattr__(self, "_key", digest)
+        return digest
+
+    def document(self, index: int | None) -> tuple[dict[str, Any], dict[str, float], int]:
+        """Sample ``index``'s config document, its drawn values and its run's seed (None: the
+        nominal document, seed the config's)."""
+        data = copy.deepcopy(self.data)
+        data.pop("robust", None)
+        _set(data, ("scenario", "duration"), self.settings.duration)
+        if index is None:
+            return data, {}, int(data["scenario"].get("seed", 0))
+        rng = np.random.default_rng([self.settings.seed, index])
+        values = {}
+        defaults = self._defaults()
+        for p in self.parameters:
+            value = p.draw(rng)
+            values[p.key] = value
+            _set(data, p.path, int(value) if p.integer else value, defaults)
+        return data, values, int(rng.integers(2**63 - 1))
+
+    def with_values(self, values: dict[str, float]) -> dict[str, Any]:
+        """The nominal document with these keys (as :func:`_resolve` finds them) set."""
+        data, _, _ = self.document(None)
+        tables = self._defaults()
+        known = {p.key: p.path for p in self.parameters}
+        for key, value in values.items():
+            path = known.get(key) or _resolve(key, data, tables)
+            current = _get(tables, path)
+            _set(data, path, round(value) if isinstance(current, int)
+                 and not isinstance(current, bool) else float(value), tables)
+        return data
+
+    def _defaults(self) -> dict[str, Any]:
+        cached = self.__dict__.get("_tables")
+        if cached is None:
+            tables = self.nominal().design.tables
+            assert tables is not None
+            cached = tables.model_dump()
+            object.__setattr__(self, "_tables", cached)
+        return dict(cached)
+
+    def nominal(self) -> _Nominal:
+        """The design every sample runs (built once a process)."""
+        found = _NOMINALS.get(self.key)
+        if found is None:
+            data, _, _ = self.document(None)
+            try:
+                design = parse_config(data, source=f"{self.source} with [robust] duration = "
+                                      f"{self.settings.duration:g}")
+            except ConfigError as error:
+                raise ConfigError(str(error), error.problems) from None
+            found = _Nominal.of(design, self.settings)
+            _NOMINALS.clear()
+            _NOMINALS[self.key] = found
+        return found
+
+
+@dataclass(frozen=True, eq=False)
+class _Nominal:
+    design: DesignConfig
+    controller: Any
+    estimator: Any
+    sensed: bool
+
+    @classmethod
+    def of(cls, design: DesignConfig, settings: RobustTable) -> _Nominal:
+        assert design.scenario is not None and design.tables is not None
+        estimator = None
+        if settings.sensed:
+            suite = design.sensors(default=True)
+            assert suite is not None
+            kind = settings.estimator or design.tables.estimator.kind
+            estimator = design.estimator(kind, suite, design.scenario.rate)
+        return cls(design, design.controller(settings.controller), estimator, settings.sensed)
+
+
+_NOMINALS: dict[str, _Nominal] = {}
+
+
+def run_sample(study: Study, index: int, *, record: bool = False
+               ) -> tuple[dict[str, Any], SimResult | None]:
+    """Sample ``index``: its row (parameters and outcome) and, with ``record``, its run."""
+    data, values, run_seed = study.document(index)
+    row: dict[str, Any] = {"index": index, **values, "run_seed": run_seed}
+    return run_document(study, data, run_seed, row, record=record, source=f"sample {index}")
+
+
+def run_document(study: Study, data: dict[str, Any], run_seed: int, row: dict[str, Any], *,
+                 record: bool = False, source: str = "sample"
+                 ) -> tuple[dict[str, Any], SimResult | None]:
+    """The design driving the robot ``data`` describes: ``row`` with the run's outcome."""
+    nominal = study.nominal()
+    try:
+        truth = plant_config(data, nominal.design, source=source)
+    except ConfigError as error:
+        row.update(survived=False, status=f"invalid: {error}", peak_tilt_deg=math.nan,
+                   drift_m=math.nan, effort_rms=math.nan, effort_peak=math.nan,
+                   fall_time=math.nan)
+        return row, None
+    assert truth.scenario is not None
+    suite = truth.sensors(default=True) if nominal.sensed else None
+    # the design's controller and estimator, reset by the run (a run starts from their reset
+    # state, so a sample does not depend on the samples run before it in this process)
+    result = truth.scenario.simulate(
+        truth.robot, nominal.controller, actuator=truth.actuator, sensors=suite,
+        estimator=nominal.estimator, seed=run_seed,
+        delay_ticks=truth.delay_ticks, tilt_limit=truth.tilt_limit, record="ticks",
+        label=source)
+    row.update(_outcome(result))
+    return row, result if record else None
+
+
+def _outcome(result: SimResult) -> dict[str, Any]:
+    x, u = result.x, result.u_held
+    status = "up" if not result.fell and result.status == "completed" else (
+        "fell" if result.fell else str(result.status))
+    effort = u[:, 0] if u.size else np.zeros(1)
+    return {"survived": status == "up", "status": status,
+            "peak_tilt_deg": math.degrees(float(np.max(np.abs(x[:, 2])))),
+            "drift_m": float(np.max(np.abs(x[:, 0] - x[0, 0]))),
+            "effort_rms": float(np.sqrt(np.mean(effort**2))),
+            "effort_peak": float(np.max(np.abs(effort))),
+            "fall_time": math.nan if result.fell_at is None else float(result.fell_at)}
+
+
+def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95% by default)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(columns: dict[str, Any], study: Study) -> dict[str, Any]:
+    """The study's results from its columns (arrays, one entry a sample)."""
+    from scipy.stats import spearmanr
+
+    status = np.asarray(columns["status"]).astype(str)
+    valid = ~np.char.startswith(status, "invalid")
+    survived = np.asarray(columns["survived"], dtype=bool) & valid
+    n, k = int(valid.sum()), int(survived.sum())
+    low, high = wilson(k, n)
+    out: dict[str, Any] = {
+        "samples": int(status.size), "valid": n, "survived": k,
+        "survival": k / n if n else math.nan, "survival_ci95": [low, high],
+        "invalid": int((~valid).sum()),
+        "first_invalid": str(status[~valid][0]) if (~valid).any() else None,
+        "statuses": {s: int((status == s).sum()) for s in sorted(set(status[valid]))},
+    }
+    for name in ("peak_tilt_deg", "drift_m", "effort_rms", "effort_peak"):
+        values = np.asarray(columns[name], dtype=np.float64)[valid]
+        out[name] = None if values.size == 0 else {
+            "mean": float(np.mean(values)), "p5": float(np.percentile(values, 5)),
+            "p50": float(np.percentile(values, 50)), "p95": float(np.percentile(values, 95)),
+            "max": float(np.max(values))}
+    ranks = []
+    tilt = np.asarray(columns["peak_tilt_deg"], dtype=np.float64)[valid]
+    for p in study.parameters:
+        drawn = np.asarray(columns[p.key], dtype=np.float64)[valid]
+        row: dict[str, Any] = {"parameter": p.key}
+        for name, target in (("survival", survived[valid].astype(float)),
+                             ("peak_tilt", tilt)):
+            constant = drawn.size < 3 or np.ptp(drawn) == 0 or np.ptp(target) == 0
+            row[f"rho_{name}"] = (None if constant
+                                  else float(spearmanr(drawn, target).statistic))
+        ranks.append(row)
+    out["sensitivity"] = sorted(
+        ranks, key=lambda r: -max(abs(r["rho_survival"] or 0.0), abs(r["rho_peak_tilt"] or 0.0)))
+    order = np.lexsort((-np.nan_to_num(np.asarray(columns["peak_tilt_deg"], dtype=float),
+                                       nan=-1.0), survived))
+    worst = [int(np.asarray(columns["index"])[i]) for i in order if valid[i]]
+    out["worst"] = worst[:study.settings.worst]
+    return out
+
+
+def replace_settings(study: Study, **changes: Any) -> Study:
+    """The same study with other settings (samples, seed, …)."""
+    return replace(study, settings=study.settings.model_copy(update=changes))
