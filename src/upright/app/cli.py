@@ -572,6 +572,12 @@ def _record(args: argparse.Namespace, log: _Log) -> int:
     return record(args, log.detail)
 
 
+def _robust(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.robust import robust
+
+    return robust(args, log.detail)
+
+
 def _identify(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.identify import identify
 
@@ -593,7 +599,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
                 "plot": _plot, "export": _export, "identify": _identify,
-                "record": _record}
+                "record": _record, "robust": _robust}
     try:
         with catching_interrupts():
             code = commands[args.command](args, _Log(args.verbose))

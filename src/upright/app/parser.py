@@ -229,6 +229,51 @@ def build_parser() -> argparse.ArgumentParser:
                           help="the data against the model, and the residual (imu: the Allan "
                                "deviation against its fit)")
     identify.add_argument("--json", action="store_true", help="print one JSON object")
+    robust = sub(
+        "robust", help="how close to falling: Monte Carlo, survival maps (issue 15)",
+        description="Run the design as written against the robots the config's [robust] table "
+                    "describes: each sample draws the uncertain parameters (any config key: "
+                    "com_height = {dist = \"normal\", rel_sigma = 0.1}, battery.voltage, "
+                    "disturbance[0].impulse, x0[2], …) and runs the full stack. It prints the "
+                    "survival probability with its 95%% interval, the distributions of peak "
+                    "tilt, drift and effort, and the parameters that matter most, and writes "
+                    "OUT/samples.parquet (chunk by chunk: a killed sweep resumes), the worst "
+                    "runs and a figure. --map push|roa|grid draws a survival map instead.",
+        epilog="examples:\n  upright robust robot.toml --samples 2000\n"
+               "  upright robust robot.toml --samples 100000 --workers 2 --out mc\n"
+               "  upright robust robot.toml --scheduler tcp://10.0.0.5:8786\n"
+               "  upright robust robot.toml --map push --samples 50\n"
+               "  upright robust robot.toml --map roa --points 21\n"
+               "  upright robust robot.toml --map grid --x disturbance[0].impulse=0:1 "
+               "--y com_height=0.08:0.12\n"
+               "  upright robust robot.toml --replay 17",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    robust.add_argument("config", help="TOML file with a [robust] table")
+    robust.add_argument("--samples", type=int, default=None, metavar="N",
+                        help="how many (default: [robust] samples, else 1000)")
+    robust.add_argument("--seed", type=int, default=None,
+                        help="the study's seed (default: [robust] seed, else 0)")
+    robust.add_argument("--chunk", type=int, default=None, metavar="N",
+                        help="samples a task and a Parquet part (default 100)")
+    robust.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="run on a Dask LocalCluster of N worker processes (the 'cluster' "
+                             "extra)")
+    robust.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run on the Dask cluster at ADDRESS (tcp://host:8786)")
+    robust.add_argument("--out", default="upright-robust", metavar="DIR",
+                        help="where the samples, figures and worst runs go (default "
+                             "./upright-robust); a sweep found there is resumed")
+    robust.add_argument("--map", choices=("push", "roa", "grid"), default=None,
+                        help="push: the largest push each of --samples robots survives "
+                             "(bisection); roa: the region of attraction in (θ₀, θ̇₀); grid: "
+                             "survival over --x × --y")
+    robust.add_argument("--x", default=None, metavar="KEY=LOW:HIGH", help="--map grid's x axis")
+    robust.add_argument("--y", default=None, metavar="KEY=LOW:HIGH", help="--map grid's y axis")
+    robust.add_argument("--points", type=int, default=11, metavar="N",
+                        help="--map roa and grid: points an axis (default 11)")
+    robust.add_argument("--replay", type=int, default=None, metavar="I",
+                        help="run sample I again and save its run (OUT/sample-I.npz)")
+    robust.add_argument("--json", action="store_true", help="print one JSON object")
     record = sub(
         "record", help="the exported sketch's telemetry from a serial port into the CSV",
         description="Read the telemetry the exported Arduino sketch prints on its serial port "

@@ -16,7 +16,6 @@ correlation with survival and with the peak tilt) and the worst samples.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
@@ -130,18 +129,21 @@ def _get(node: Any, path: tuple[str | int, ...]) -> Any:
 
 
 def _set(node: Any, path: tuple[str | int, ...], value: Any, defaults: Any = None) -> None:
-    """node[path] = value; a table or list the document does not have is first copied from
-    ``defaults`` (the parsed tables: the values the config gets when it does not write them)."""
+    """node[path] = value, copying each table and list on the way (copy on write: the
+    document ``node`` was shallow-copied from is left as it was); one the document does not
+    have is first copied from ``defaults`` (the parsed tables: what the config gets when it
+    does not write them)."""
     for depth, part in enumerate(path[:-1]):
-        if isinstance(part, str) and part not in node:
-            default = None
-            if defaults is not None:
-                try:
-                    default = _get(defaults, path[:depth + 1])
-                except (KeyError, IndexError, TypeError):
-                    default = None
-            node[part] = copy.deepcopy(default) if isinstance(default, dict | list) else {}
-        node = node[part]
+        child = node[part] if not (isinstance(part, str) and part not in node) else None
+        if child is None and defaults is not None:
+            try:
+                child = _get(defaults, path[:depth + 1])
+            except (KeyError, IndexError, TypeError):
+                child = None
+        child = (dict(child) if isinstance(child, dict) else list(child)
+                 if isinstance(child, list) else {})
+        node[part] = child
+        node = child
     node[path[-1]] = value
 
 
@@ -249,8 +251,7 @@ class Study:
     def document(self, index: int | None) -> tuple[dict[str, Any], dict[str, float], int]:
         """Sample ``index``'s config document, its drawn values and its run's seed (None: the
         nominal document, seed the config's)."""
-        data = copy.deepcopy(self.data)
-        data.pop("robust", None)
+        data = {k: v for k, v in self.data.items() if k != "robust"}  # copied on write
         _set(data, ("scenario", "duration"), self.settings.duration)
         if index is None:
             return data, {}, int(data["scenario"].get("seed", 0))
@@ -373,6 +374,9 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     if n == 0:
         return (0.0, 1.0)
     p = successes / n
+    if successes in (0, n):  # the interval's closed end, exactly
+        bound = z * z / (n + z * z)
+        return (0.0, bound) if successes == 0 else (1.0 - bound, 1.0)
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return (max(0.0, centre - half), min(1.0, centre + half))
