@@ -1,0 +1,244 @@
+"""Monte Carlo, sweeps and survival maps (issue 15): samples that depend only on the study's
+seed and their index; serial, Dask and resumed sweeps that write the same file; a survival
+interval that holds the truth; maps whose edges behave as they say."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from upright.errors import ConfigError
+from upright.robust import maps
+from upright.robust.monte_carlo import Study, run_sample, summarize, wilson
+from upright.robust.sweep import read_samples, sweep
+
+ROBUST = """
+[robust]
+samples = {samples}
+duration = 2.0
+sensed = false
+chunk = {chunk}
+"disturbance[0].impulse" = {{dist = "uniform", low = 0.0, high = 1.5}}
+com_height = {{dist = "normal", rel_sigma = 0.1}}
+"x0[0]" = {{dist = "uniform", low = -0.01, high = 0.01}}
+"""
+
+
+_TEXTS: dict[str, str] = {}
+
+
+def _seed_config(tmp: Path, robot: str = "seed") -> str:
+    """``upright init --robot ROBOT``'s file (made once), its push at 0.5 s."""
+    if robot not in _TEXTS:
+        path = tmp / f"{robot}.toml"
+        subprocess.run([sys.executable, "-m", "upright", "init", str(path), "--robot", robot],
+                       check=True, capture_output=True)
+        _TEXTS[robot] = path.read_text()
+    return _TEXTS[robot].replace("time = 5.0 ", "time = 0.5 ")
+
+
+@pytest.fixture(scope="module")
+def cheap(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The seed's robot on its true state (no sensors: fast), pushed by 0–1.5 N·s at 0.5 s."""
+    tmp = tmp_path_factory.mktemp("cheap")
+    path = tmp / "cheap.toml"
+    path.write_text(_seed_config(tmp) + ROBUST.format(samples=300, chunk=50))
+    return path
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_a_sample_depends_on_the_seed_and_its_index_only(cheap: Path) -> None:
+    study = Study.from_file(cheap)
+    forward = [run_sample(study, i)[0] for i in range(6)]
+    backward = [run_sample(study, i)[0] for i in reversed(range(6))][::-1]
+    assert json.dumps(forward, default=str) == json.dumps(backward, default=str)
+    other = Study.from_file(cheap, seed=1)
+    assert run_sample(other, 0)[0]["com_height"] != forward[0]["com_height"]
+    # the draws follow the declared distributions
+    drawn = [study.document(i)[1] for i in range(400)]
+    pushes = np.array([d["disturbance[0].impulse"] for d in drawn])
+    heights = np.array([d["com_height"] for d in drawn])
+    assert 0.0 <= pushes.min() and pushes.max() <= 1.5
+    assert abs(np.mean(heights) / 0.15 - 1) < 0.03 and abs(np.std(heights) / 0.015 - 1) < 0.15
+
+
+def test_serial_and_a_two_worker_local_cluster_write_the_same_file(cheap: Path,
+                                                                  tmp_path: Path) -> None:
+    study = Study.from_file(cheap, samples=400, chunk=40)
+    serial = sweep(study, tmp_path / "serial")
+    parallel = sweep(study, tmp_path / "dask", workers=2)
+    assert _digest(serial) == _digest(parallel)
+    columns = read_samples(serial)
+    assert columns["index"].tolist() == list(range(400))
+    # and each row is what the sample gives on its own
+    for i in (0, 123, 399):
+        row, _ = run_sample(study, i)
+        assert columns["peak_tilt_deg"][i] == row["peak_tilt_deg"]
+        assert bool(columns["survived"][i]) is row["survived"]
+
+
+def test_a_killed_sweep_resumes_and_ends_with_the_same_file(cheap: Path, tmp_path: Path) -> None:
+    command = [sys.executable, "-m", "upright", "robust", str(cheap), "--samples", "400",
+               "--chunk", "20", "--json"]
+    whole = tmp_path / "whole"
+    subprocess.run([*command, "--out", str(whole)], check=True, capture_output=True)
+    killed = tmp_path / "killed"
+    job = subprocess.Popen([*command, "--out", str(killed)], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while len(list((killed / "parts").glob("*.parquet"))) < 5:
+        assert time.monotonic() < deadline and job.poll() is None
+        time.sleep(0.05)
+    os.kill(job.pid, signal.SIGKILL)
+    job.wait()
+    done = len(list((killed / "parts").glob("*.parquet")))
+    assert 5 <= done < 20 and not (killed / "samples.parquet").exists()
+    resumed = subprocess.run([*command, "--out", str(killed)], check=True, capture_output=True,
+                             text=True)
+    timing = json.loads(resumed.stdout)["summary"]["timing"]
+    assert timing["resumed_with"] >= 20 * done and timing["samples_run"] == 400 - timing[
+        "resumed_with"]
+    assert _digest(whole / "samples.parquet") == _digest(killed / "samples.parquet")
+
+
+def test_a_sweep_of_another_study_is_not_resumed(cheap: Path, tmp_path: Path) -> None:
+    study = Study.from_file(cheap, samples=20, chunk=10)
+    sweep(study, tmp_path / "out")
+    with pytest.raises(ConfigError, match="another study"):
+        sweep(Study.from_file(cheap, samples=20, chunk=10, seed=7), tmp_path / "out")
+
+
+def test_the_survival_interval_covers_a_ten_times_larger_run(cheap: Path,
+                                                             tmp_path: Path) -> None:
+    small = Study.from_file(cheap, samples=300, chunk=100)
+    large = Study.from_file(cheap, samples=3000, chunk=500, seed=12345)
+    a = summarize(read_samples(sweep(small, tmp_path / "small")), small)
+    b = summarize(read_samples(sweep(large, tmp_path / "large")), large)
+    assert 0.2 < b["survival"] < 0.8  # a study where the answer is not trivially 0 or 1
+    low, high = a["survival_ci95"]
+    assert low <= b["survival"] <= high, (a["survival_ci95"], b["survival"])
+    # the push is what matters; the position offset does not
+    ranks = {r["parameter"]: r for r in b["sensitivity"]}
+    assert b["sensitivity"][0]["parameter"] == "disturbance[0].impulse"
+    assert ranks["disturbance[0].impulse"]["rho_survival"] < -0.5
+    assert abs(ranks["x0[0]"]["rho_survival"]) < 0.1
+    # the worst samples are falls
+    fell = set(np.flatnonzero(~read_samples(tmp_path / "large" / "samples.parquet")["survived"]))
+    assert set(b["worst"]) <= fell
+
+
+def test_the_wilson_interval() -> None:
+    low, high = wilson(50, 100)
+    assert low == pytest.approx(0.4038, abs=1e-4) and high == pytest.approx(0.5962, abs=1e-4)
+    assert wilson(10, 10)[1] == 1.0 and wilson(0, 10)[0] == 0.0
+    # its coverage: 95% within a few percent, on binomial draws of a known p
+    rng = np.random.default_rng(1)
+    hits = [lo <= 0.9 <= hi for lo, hi in
+            (wilson(int(k), 200) for k in rng.binomial(200, 0.9, 4000))]
+    assert 0.93 < np.mean(hits) < 0.97
+
+
+def test_the_largest_push_survives_and_a_little_more_falls(cheap: Path) -> None:
+    study = Study.from_file(cheap)
+    largest = maps.largest_push(study, rel_tol=0.002)
+    key = maps.push_key(study)
+    seed = int(np.random.default_rng([study.settings.seed, 2**31]).integers(2**63 - 1))
+    assert maps._survives(study, {key: largest}, seed)["survived"]
+    assert not maps._survives(study, {key: largest * 1.01}, seed)["survived"]
+    # a taller robot (slower to fall) survives a larger push under the same design
+    assert maps.largest_push(study, {"com_height": 0.2}) > largest
+
+
+def test_the_region_of_attraction_holds_upright_and_not_its_corners(cheap: Path) -> None:
+    study = Study.from_file(cheap)
+    grid = maps.region_of_attraction(study, theta_deg=60, rate_deg=400, points=7)
+    assert grid.survived[3, 3] == 1.0  # from upright at rest
+    assert grid.survived[0, 0] == 0.0 and grid.survived[-1, -1] == 0.0  # falling, and faster
+    # symmetric: the robot is
+    assert np.array_equal(grid.survived, grid.survived[::-1, ::-1])
+
+
+def test_a_two_key_map_gets_worse_with_the_push(cheap: Path) -> None:
+    study = Study.from_file(cheap)
+    grid = maps.parameter_map(study, "disturbance[0].impulse", (0.0, 3.0), "com_height",
+                              (0.12, 0.18), points=5)
+    assert grid.survived[:, 0].all() and not grid.survived[:, -1].any()
+    assert np.all(np.diff(grid.survived, axis=1) <= 0)  # more push never helps
+
+
+def test_the_full_stack_sample_runs_the_estimator_and_the_motors(tmp_path: Path) -> None:
+    text = _seed_config(tmp_path, "hobby").replace("time = 0.5 ", "time = 1.0 ")
+    path = tmp_path / "hobby.toml"
+    path.write_text(text + """
+[robust]
+samples = 4
+duration = 2.0
+"battery.voltage" = {dist = "uniform", low = 10.0, high = 12.6}
+"imu.gyro_noise_density" = {dist = "uniform", low = 0.0001, high = 0.001}
+""")
+    study = Study.from_file(path)
+    row, result = run_sample(study, 0, record=True)
+    assert result is not None and result.meta["engine"] == "compiled"
+    assert result.y.shape[-1] == 4 and result.meta["input"] == "duty"  # sensed, through PWM
+    assert row["survived"] and 10.0 <= row["battery.voltage"] <= 12.6
+    assert not np.array_equal(result.x_hat, result.x[:-1])  # the estimate is not the truth
+
+
+@pytest.mark.parametrize(("table", "expected"), [
+    ('mass = {dist = "normal", rel_sigma = 0.1}', "robust.mass: no such key"),
+    ('com_height = {dist = "normal"}', "robust.com_height: a normal distribution takes"),
+    ('com_height = {dist = "uniform", low = 2, high = 1}', "expected low <= high"),
+    ('com_height = {dist = "gamma", rel_sigma = 0.1}', "robust.com_height.dist"),
+    ('"robot.nothing" = {dist = "normal", sigma = 1}', r"\[robot\] has no such key"),
+    ("samples = 0", "robust.samples = 0: expected an integer >= 1"),
+])
+def test_a_bad_robust_table_is_one_line_naming_the_key(tmp_path: Path, table: str,
+                                                       expected: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(_seed_config(tmp_path) + "\n[robust]\n" + table + "\n")
+    done = subprocess.run([sys.executable, "-m", "upright", "robust", str(path), "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("upright: error:")
+    import re
+    assert re.search(expected, lines[0]), lines[0]
+
+
+def test_the_cli_summary_the_replay_and_the_maps(cheap: Path, tmp_path: Path) -> None:
+    out = tmp_path / "mc"
+    done = subprocess.run([sys.executable, "-m", "upright", "robust", str(cheap), "--samples",
+                           "60", "--json", "--out", str(out)], capture_output=True, text=True,
+                          check=True)
+    result = json.loads(done.stdout)
+    summary = result["summary"]
+    assert summary["valid"] == 60 and 0 < summary["survived"] < 60
+    assert (out / "robust.png").stat().st_size > 10_000
+    worst = summary["worst"][0]
+    assert (out / "worst" / f"sample-{worst}.npz").exists()
+    replay = subprocess.run([sys.executable, "-m", "upright", "robust", str(cheap), "--replay",
+                             str(worst), "--json", "--out", str(out)], capture_output=True,
+                            text=True, check=True)
+    row = json.loads(replay.stdout)["sample"]
+    columns = read_samples(out / "samples.parquet")
+    assert row["peak_tilt_deg"] == columns["peak_tilt_deg"][worst]
+    grid = subprocess.run([sys.executable, "-m", "upright", "robust", str(cheap), "--map",
+                           "grid", "--x", "disturbance[0].impulse=0:3", "--y",
+                           "com_height=0.12:0.18", "--points", "3", "--json", "--out",
+                           str(out)], capture_output=True, text=True, check=True)
+    cells = json.loads(grid.stdout)
+    assert len(cells["survived"]) == 3 and (out / "grid.png").exists()
+    assert math.isclose(cells["x"][-1], 3.0)
