@@ -112,25 +112,30 @@ def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
     ``[sensors]`` table the full-stack run uses an MPU-6050 and a wheel encoder."""
     if robot not in ("seed", "hobby"):
         raise ConfigError(f"--robot {robot!r}: expected 'seed' or 'hobby'")
+    document: dict[str, Any] | None = None  # the TOML document, for the robustness section
     if isinstance(config, DesignConfig):
         setup, name = config, "configured"
     elif config is not None:
         setup = load_config(config)
         name = Path(config).stem
+        import tomllib
+
+        document = tomllib.loads(Path(config).read_text(encoding="utf-8"))
     else:
-        setup = parse_config(SEED_DEMO if robot == "seed" else HOBBY_DEMO,
-                             source=f"{robot} demo")
+        document = SEED_DEMO if robot == "seed" else HOBBY_DEMO
+        setup = parse_config(document, source=f"{robot} demo")
         name = robot
     say = progress or (lambda message: None)
     course = (parse_config(_course_config(), source="hobby course")
               if config is None and robot == "hobby" else None)
     with staged(out) as stage:
-        result = _demo(setup, name, stage.path, say, course)
+        result = _demo(setup, name, stage.path, say, course, document)
     return replace(result, files=[stage.final(f) for f in result.files])
 
 
 def _demo(config: DesignConfig, robot: str, folder: Path, say: Any,
-          course_config: DesignConfig | None = None) -> DemoResult:
+          course_config: DesignConfig | None = None,
+          document: dict[str, Any] | None = None) -> DemoResult:
     if config.turning:  # a config of the robot that turns: its course is the demo
         course_config = config
     course = None
@@ -173,9 +178,17 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any,
         rows["course (robot that turns, full stack)"] = metrics(course.run).as_dict()
         files += course_files
     metrics_path.write_text(strict_json(rows, indent=2) + "\n")
+    extra: list[str] = []
+    if document is not None:
+        from upright.app.robustness import robustness_section
+
+        extra, figures, numbers = robustness_section(document, config, folder, say)
+        robust_path = folder / "robustness.json"
+        robust_path.write_text(strict_json(numbers, indent=2) + "\n")
+        files += [*figures, robust_path]
     say("writing the report")
     runs = dict(zip(rows, [full, *alternatives], strict=False))  # the course: its own section
-    files += _reports(folder, robot, report, full, rows, runs, tradeoff, course)
+    files += _reports(folder, robot, report, full, rows, runs, tradeoff, course, extra)
     return DemoResult(files=files, summary=rows, command=full.meta["input"])
 
 
@@ -284,7 +297,7 @@ FIGURES = (("response.png", "The full stack: tilt, position and command over tim
 def _reports(folder: Path, robot: str, report: Any, full: SimResult,
              rows: dict[str, dict[str, Any]], runs: dict[str, SimResult],
              tradeoff: list[tuple[float, float | None, float]],
-             course: Course | None = None) -> list[Path]:
+             course: Course | None = None, extra: list[str] | None = None) -> list[Path]:
     data = report.to_json()
     K = np.round(np.asarray(data["lqr"]["K"])[0], 3).tolist()
     poles = ", ".join(f"{re:.3g}{im:+.3g}i" if im else f"{re:.3g}"
@@ -320,7 +333,7 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
         lines += ["## Driving: a 1 m square", "", f"- {course.sentence()}", "",
                   "![The course from above](course.png)", "",
                   "![The robot driving it](course.gif)", ""]
-    return _pages(folder, lines)
+    return _pages(folder, lines + (extra or []))
 
 
 def _pages(folder: Path, lines: list[str]) -> list[Path]:

@@ -20,7 +20,7 @@ from upright.app.parser import EXIT_OK
 from upright.errors import ConfigError
 from upright.robust.monte_carlo import Study, run_sample, summarize
 
-__all__ = ["robust", "survival_figure"]
+__all__ = ["grid_figure", "robust", "survival_figure"]
 
 
 def robust(args: argparse.Namespace, detail: Any) -> int:
@@ -191,7 +191,7 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
             (xk, xr), (yk, yr) = _axis("--x", args.x), _axis("--y", args.y)
             grid = maps.parameter_map(study, xk, xr, yk, yr, points=args.points)
         result = {"map": args.map, **grid.as_dict()}
-        figure = _grid_figure(grid, args.map)
+        figure = grid_figure(grid, args.map)
     path = out / f"{args.map}.png"
     with staged_file(path) as staged:
         figure.savefig(staged, dpi=110)
@@ -251,7 +251,7 @@ def _push_figure(values: Any, nominal: float, key: str) -> Any:
     return fig
 
 
-def _grid_figure(grid: Any, kind: str) -> Any:
+def grid_figure(grid: Any, kind: str) -> Any:
     import matplotlib
 
     matplotlib.use("Agg")

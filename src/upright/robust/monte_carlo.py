@@ -152,9 +152,11 @@ def _resolve(key: str, data: dict[str, Any], tables: dict[str, Any]) -> tuple[st
     ``x0[2]``) found once among the written tables (their defaults included)."""
     path = _split(key)
     written = {k: v for k, v in tables.items() if k in data and k != "robust"}
-    if isinstance(path[0], str) and path[0] in written:
+    inactive = "robot" if "wheeled_robot" in data else "wheeled_robot"
+    full = {k: v for k, v in tables.items() if v is not None and k not in ("robust", inactive)}
+    if isinstance(path[0], str) and path[0] in full:  # a table's key (its default, if unwritten)
         try:
-            _get(written, path)
+            _get(full, path)
             return path
         except (KeyError, IndexError, TypeError):
             raise ConfigError(f"robust.{key}: [{path[0]}] has no such key") from None
