@@ -61,9 +61,11 @@ def single(path: Path, repeats: int = 30) -> float:
 
 def command(path: Path, out: Path, samples: int, *extra: str) -> float:
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "upright", "robust", str(path), "--samples",
-                    str(samples), "--out", str(out), "--json", *extra], check=True,
-                   capture_output=True)
+    done = subprocess.run([sys.executable, "-m", "upright", "robust", str(path), "--samples",
+                           str(samples), "--out", str(out), "--json", "-v", *extra],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"exit {done.returncode}: {done.stderr[-3000:]}")
     return time.perf_counter() - start
 
 

@@ -172,3 +172,25 @@ def test_design_reports_the_margins_and_warns_below_two_periods(configs, tmp_pat
         periods = rows["ekf"]["delay_periods"]
         assert (periods < 2) is warned
         assert ("less than two" in done.stderr) is warned
+
+
+def test_the_nonlinear_hobby_robot_falls_beyond_its_duty_margins(configs, monkeypatch):
+    """The duty reaching the motors f times what the mapper means — the mapper told a battery
+    voltage 1/f of the true one — on the nonlinear robot with its motors' friction and the
+    battery's sag: well inside the sampled loop's gain margins it stays up, beyond them it
+    falls."""
+    from upright.sim import plant
+
+    config = configs[HOBBY]
+    m = margins(sampled_loop(config))
+    assert 0.9 < m.gain_down < 0.97 and 1.2 < m.gain_up < 1.35
+    scenario = dataclasses.replace(config.scenario, duration=30.0, disturbances=(),
+                                   x0=[0.0, 0.0, 0.02, 0.0])
+    run_config = dataclasses.replace(config, scenario=scenario)
+    reading = plant.SimulatedPlant.battery_voltage
+    for f, up in ((m.gain_down - 0.02, False), (m.gain_down + 0.02, True),
+                  (m.gain_up - 0.1, True), (m.gain_up + 0.12, False)):
+        monkeypatch.setattr(plant.SimulatedPlant, "battery_voltage",
+                            lambda self, f=f: reading(self) / f)
+        run = run_config.run("lqr", sensed=False)
+        assert (not run.fell) is up, (f, m.gain_down, m.gain_up)

@@ -145,13 +145,13 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         C_y = true.C[:, :n] + true.D @ emf
         D_y = true.D * told_held
     delay = config.delay_ticks
+    Phi, Gamma = _hold(A_p, B_p, dt)
 
     def build(latency: float) -> Loop:
         whole = math.floor(latency / dt + 1e-12)
         frac = latency / dt - whole
         if frac < 1e-12:
             frac = 0.0
-        Phi, Gamma = _hold(A_p, B_p, dt)
         if frac > 0.0:
             E_b, G_b = _hold(A_p, B_p, (1.0 - frac) * dt)
             _, G_a0 = _hold(A_p, B_p, frac * dt)
@@ -168,33 +168,30 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         def parts(s: FloatArray) -> list[FloatArray]:
             return [s[offsets[i]:offsets[i + 1]] for i in range(len(sizes))]
 
-        def step(s: FloatArray, w: float) -> tuple[FloatArray, float]:
+        def step(s: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+            """One tick, on many states at once: s (N, M) and w (M,) → (s⁺, held (M,))."""
             x, hist, z, b, queue = parts(s)
             if suite is None:
                 x_hat = x
                 z_next = z
             else:
-                y = C_y @ x + D_y[:, 0] * hist[whole]
-                z_prior = F_e @ z + G_e[:, 0] * b[0]
-                z_next = z_prior + L_e @ (y - H_e @ z_prior - D_e[:, 0] * b[0])
+                y = C_y @ x + D_y @ hist[whole:whole + 1]
+                z_prior = F_e @ z + G_e @ b
+                z_next = z_prior + L_e @ (y - H_e @ z_prior - D_e @ b)
                 x_hat = z_next[:n]
-            command = float(-(K_d @ x_hat)[0])
-            held = float(queue[delay - 1]) if delay >= 1 else command
-            queue_next = np.concatenate([[command], queue[:-1]]) if delay >= 1 else queue
-            b_next = (np.array([told_held * held + float((told_x @ x_hat)[0])])
-                      if nb else b)
-            applied_now = w if whole == 0 else hist[whole - 1]  # what the plant holds now
-            x_next = Phi @ x + G_late[:, 0] * applied_now + G_early[:, 0] * hist[whole]
-            hist_next = np.concatenate([[w], hist[:-1]])
-            return np.concatenate([x_next, hist_next, z_next, b_next, queue_next]), held
+            command = -(K_d @ x_hat)  # (1, M)
+            held = queue[delay - 1:delay] if delay >= 1 else command
+            queue_next = np.vstack([command, queue[:-1]]) if delay >= 1 else queue
+            b_next = told_held * held + told_x @ x_hat if nb else b
+            applied_now = w[None, :] if whole == 0 else hist[whole - 1:whole]  # held now
+            x_next = Phi @ x + G_late @ applied_now + G_early @ hist[whole:whole + 1]
+            hist_next = np.vstack([w[None, :], hist[:-1]])
+            return np.vstack([x_next, hist_next, z_next, b_next, queue_next]), held[0]
 
-        A = np.zeros((N, N))
-        C = np.zeros((1, N))
-        for j in range(N):
-            e = np.zeros(N)
-            e[j] = 1.0
-            A[:, j], C[0, j] = step(e, 0.0)
-        B = step(np.zeros(N), 1.0)[0].reshape(-1, 1)
+        # the tick is linear: its matrices are its images of the unit states and input
+        A, C = step(np.eye(N), np.zeros(N))
+        B = step(np.zeros((N, 1)), np.ones(1))[0]
+        C = C.reshape(1, -1)
         name = f"LQR at {rate:g} Hz" if suite is None else f"LQR + {estimator} at {rate:g} Hz"
         return Loop(A, B, C, dt, name, latency=build)
 

@@ -41,7 +41,7 @@ from upright._checks import FloatArray
 
 __all__ = ["Crossings", "Loop", "Margins", "crossings", "margins"]
 
-TOL = 1e-9
+TOL = 1e-8
 """Bisection's relative tolerance on a margin (the issue asks 1e-6)."""
 
 
@@ -177,7 +177,7 @@ def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
         dt = loop.dt
         delay = _first_unstable(lambda tau: rebuilt(tau).stable(),
                                 np.linspace(0.0, max_delay_periods * dt,
-                                            int(2 * max_delay_periods) + 1), tol, log=False)
+                                            int(max_delay_periods) + 1), tol, log=False)
         route = "eigenvalues"
     else:
         lags = [t for t in crossings(loop).lag_delay if math.isfinite(t)]

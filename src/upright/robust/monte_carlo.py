@@ -29,7 +29,7 @@ import numpy as np
 
 from upright.config.build import DesignConfig, parse_config, plant_config
 from upright.config.tables import DistributionTable, RobustTable
-from upright.errors import ConfigError, ParameterError
+from upright.errors import ConfigError, ParameterError, UprightError
 from upright.sim.results import SimResult
 
 __all__ = ["COLUMNS", "Parameter", "Study", "run_document", "run_sample", "summarize", "wilson"]
@@ -340,20 +340,20 @@ def run_document(study: Study, data: dict[str, Any], run_seed: int, row: dict[st
     nominal = study.nominal()
     try:
         truth = plant_config(data, nominal.design, source=source)
-    except ConfigError as error:
+        assert truth.scenario is not None
+        suite = truth.sensors(default=True) if nominal.sensed else None
+        # the design's controller and estimator, reset by the run (a run starts from their
+        # reset state, so a sample does not depend on the samples run before it here)
+        result = truth.scenario.simulate(
+            truth.robot, nominal.controller, actuator=truth.actuator, sensors=suite,
+            estimator=nominal.estimator, seed=run_seed,
+            delay_ticks=truth.delay_ticks, tilt_limit=truth.tilt_limit, record="ticks",
+            label=source)
+    except UprightError as error:  # the drawn robot is not one the config could describe
         row.update(survived=False, status=f"invalid: {error}", peak_tilt_deg=math.nan,
                    drift_m=math.nan, effort_rms=math.nan, effort_peak=math.nan,
                    fall_time=math.nan)
         return row, None
-    assert truth.scenario is not None
-    suite = truth.sensors(default=True) if nominal.sensed else None
-    # the design's controller and estimator, reset by the run (a run starts from their reset
-    # state, so a sample does not depend on the samples run before it in this process)
-    result = truth.scenario.simulate(
-        truth.robot, nominal.controller, actuator=truth.actuator, sensors=suite,
-        estimator=nominal.estimator, seed=run_seed,
-        delay_ticks=truth.delay_ticks, tilt_limit=truth.tilt_limit, record="ticks",
-        label=source)
     row.update(_outcome(result))
     return row, result if record else None
 
