@@ -185,14 +185,12 @@ class Study:
     def from_file(cls, path: str | Path, **overrides: Any) -> Study:
         """The study a TOML config describes (``overrides``: settings such as samples)."""
         path = Path(path)
-        load = parse_config  # the nominal file is checked whole, as every command checks it
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such file") from None
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
             raise ConfigError(f"{path}: cannot read: {error}") from None
-        load(data, source=str(path))
         return cls.from_data(data, source=str(path), **overrides)
 
     @classmethod
@@ -292,11 +290,8 @@ class Study:
         found = _NOMINALS.get(self.key)
         if found is None:
             data, _, _ = self.document(None)
-            try:
-                design = parse_config(data, source=f"{self.source} with [robust] duration = "
-                                      f"{self.settings.duration:g}")
-            except ConfigError as error:
-                raise ConfigError(str(error), error.problems) from None
+            design = parse_config(data, source=f"{self.source} with [robust] duration = "
+                                  f"{self.settings.duration:g}")
             found = _Nominal.of(design, self.settings)
             _NOMINALS.clear()
             _NOMINALS[self.key] = found
