@@ -194,3 +194,27 @@ def test_the_nonlinear_hobby_robot_falls_beyond_its_duty_margins(configs, monkey
                             lambda self, f=f: reading(self) / f)
         run = run_config.run("lqr", sensed=False)
         assert (not run.fell) is up, (f, m.gain_down, m.gain_up)
+
+
+def test_the_hobby_filters_loops_are_unstable_where_the_nonlinear_robot_falls(configs):
+    """The tilt filters are not told the input; linearised, the seed's complementary filter
+    closes a loop that grows e-fold every ~20 s — the 10 s scenario stays up, a long run
+    falls — and on the hobby robot every tilt filter's loop is unstable and the robot falls."""
+    seed = configs[SEED]
+    loop = sampled_loop(seed, "complementary")
+    radius = 1.0 + loop.growth()
+    assert not loop.stable() and 1.0 < radius < 1.001
+    efold = loop.dt / math.log(radius)
+    assert 10.0 < efold < 40.0
+    for robot, estimator, duration, falls in ((SEED, "complementary", 10.0, False),
+                                              (SEED, "complementary", 150.0, True),
+                                              (HOBBY, "complementary", 20.0, True),
+                                              (HOBBY, "tilt_kalman", 20.0, True)):
+        config = configs[robot]
+        assert not sampled_loop(config, estimator).stable()
+        scenario = dataclasses.replace(config.scenario, duration=duration, disturbances=(),
+                                       x0=[0.0, 0.0, 0.02, 0.0])
+        run = dataclasses.replace(config, scenario=scenario).run("lqr", estimator=estimator)
+        assert run.fell is falls, (robot, estimator, duration)
+    # the same filters' linearisation is right where the loop is stable: the EKF's
+    assert sampled_loop(seed, "ekf").stable()

@@ -58,7 +58,9 @@ class DesignReport:
             if row["loop"] == "lqr":
                 continue
             if not row["stable"]:
-                found.append(f"{row['name']}: the sampled loop is unstable as designed")
+                found.append(f"{row['name']}: the sampled loop is unstable as designed: it "
+                             f"grows e-fold every {1 / row['growth_per_s']:.3g} s (a short run "
+                             "may not show it); choose another estimator or design")
                 continue
             periods = row["delay_periods"]
             if periods is not None and periods < 2.0:

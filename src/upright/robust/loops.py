@@ -32,8 +32,11 @@ from upright.robust.margins import Loop
 
 __all__ = ["LOOP_ESTIMATORS", "ideal_loop", "loop_margins", "sampled_loop"]
 
-LOOP_ESTIMATORS = ("ekf", "kalman", "steady_kalman")
-"""The estimators whose loop is built: the model-based filters (linear at upright)."""
+MODEL_ESTIMATORS = ("ekf", "kalman", "steady_kalman")
+"""The model-based filters: linearised at upright, at their steady-state gain."""
+LOOP_ESTIMATORS = (*MODEL_ESTIMATORS, "complementary", "tilt_kalman", "raw")
+"""Every estimator's loop is built; the hobby tilt filters (which are not told the input)
+linearised about upright at rest, the tilt Kalman's covariance settled."""
 
 
 def _gain(config: DesignConfig) -> FloatArray:
@@ -100,6 +103,43 @@ def _steady_gain(estimator: Any, F_cov: FloatArray, H: FloatArray) -> FloatArray
     return np.asarray(np.linalg.solve(S, H @ P).T, dtype=np.float64)
 
 
+def _tilt_filter(est: Any, y0: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """A hobby tilt filter's tick about upright at rest, as z⁺ = F_z z + F_y y on its floats
+    [x, ẋ, θ, θ̇] and the tilt Kalman's gyro bias (central differences of the filter's own
+    :func:`~upright.estimate.filters.tilt_update`, its covariance settled at rest first)."""
+    from upright.estimate.filters import tilt_update
+
+    fp = est.params()
+    rest = [float(v) for v in y0] + [math.nan] * (4 - len(y0))
+    settled = [0.0] * 9
+    for _ in range(int(60.0 / dt)):  # a minute at rest: the tilt Kalman's P converges
+        tilt_update(fp, settled, rest[0], rest[1], rest[2], rest[3], dt)
+    from upright.estimate.filters import TILT_KALMAN
+
+    ny = len(y0)
+    nz = 5 if fp[0] == TILT_KALMAN else 4  # the others keep no bias: its float stays 0
+
+    def tick(z: FloatArray, y: FloatArray) -> FloatArray:
+        fs = list(settled)
+        fs[:nz] = [float(v) for v in z]
+        reading = [float(v) for v in y] + [math.nan] * (4 - ny)
+        tilt_update(fp, fs, reading[0], reading[1], reading[2], reading[3], dt)
+        return np.array(fs[:nz])
+
+    z0, eps = np.array(settled[:nz]), 1e-6
+    F_z = np.zeros((nz, nz))
+    F_y = np.zeros((nz, ny))
+    for j in range(nz):
+        e = np.zeros(nz)
+        e[j] = eps
+        F_z[:, j] = (tick(z0 + e, y0) - tick(z0 - e, y0)) / (2 * eps)
+    for j in range(ny):
+        e = np.zeros(ny)
+        e[j] = eps
+        F_y[:, j] = (tick(z0, y0 + e) - tick(z0, y0 - e)) / (2 * eps)
+    return F_z, F_y
+
+
 def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
     """The loop at the config's rate and delay, through ``estimator`` (None: the controller
     reads the true state each tick)."""
@@ -107,9 +147,8 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
 
     assert config.scenario is not None
     if estimator is not None and estimator not in LOOP_ESTIMATORS:
-        raise ConfigError(f"margins: estimator = {estimator!r}: the loop is built for "
-                          f"{', '.join(LOOP_ESTIMATORS)} (linear at upright); the hobby "
-                          "tilt filters' encoder differencing is not modelled")
+        raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
+                          f"{', '.join(LOOP_ESTIMATORS)}")
     rate = config.scenario.rate
     dt = 1.0 / rate
     K = _gain(config)
@@ -138,12 +177,19 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
     if suite is not None:
         assert estimator is not None
         est = config.estimator(estimator, suite, rate)
-        F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)
-        L_e = _steady_gain(est, F_cov, H_e)
         true = LinearFilterModel.from_robot(robot, suite, dt)
         # the plant's measurements: C x + D τ, τ the torque the held duty gives at the true x
         C_y = true.C[:, :n] + true.D @ emf
         D_y = true.D * told_held
+        # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
+        if estimator in MODEL_ESTIMATORS:
+            F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)
+            L_e = _steady_gain(est, F_cov, H_e)
+            IKH = np.eye(F_e.shape[0]) - L_e @ H_e
+            F_z, F_y, F_b = IKH @ F_e, L_e, IKH @ G_e - L_e @ D_e
+        else:
+            F_z, F_y = _tilt_filter(est, true.y0, dt)
+            F_b = np.zeros((F_z.shape[0], 1))
     delay = config.delay_ticks
     Phi, Gamma = _hold(A_p, B_p, dt)
 
@@ -159,7 +205,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         else:
             G_late, G_early = Gamma, np.zeros_like(Gamma)
         nh = whole + 1  # w_{k−1} … w_{k−whole−1}
-        nz = 0 if suite is None else F_e.shape[0]
+        nz = 0 if suite is None else F_z.shape[0]
         nb = 0 if suite is None else 1
         sizes = [n, nh, nz, nb, delay]
         offsets = np.cumsum([0, *sizes])
@@ -176,8 +222,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
                 z_next = z
             else:
                 y = C_y @ x + D_y @ hist[whole:whole + 1]
-                z_prior = F_e @ z + G_e @ b
-                z_next = z_prior + L_e @ (y - H_e @ z_prior - D_e @ b)
+                z_next = F_z @ z + F_y @ y + F_b @ b
                 x_hat = z_next[:n]
             command = -(K_d @ x_hat)  # (1, M)
             held = queue[delay - 1:delay] if delay >= 1 else command
@@ -210,7 +255,14 @@ def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
         return []
     if estimators is None:
         kind = (config.tables or ConfigFile()).estimator.kind
-        estimators = (kind,) if kind in LOOP_ESTIMATORS else ()
+        estimators = (kind,)
     loops = [("lqr", ideal_loop(config)), ("sampled", sampled_loop(config))]
     loops += [(kind, sampled_loop(config, kind)) for kind in estimators]
-    return [{"loop": key, "name": loop.name, **margins(loop).as_dict()} for key, loop in loops]
+    rows = []
+    for key, loop in loops:
+        row = {"loop": key, "name": loop.name, **margins(loop).as_dict()}
+        growth = loop.growth()  # max|z| − 1, or max Re s
+        rate = growth if loop.dt is None else math.log1p(growth) / loop.dt
+        row["growth_per_s"] = None if row["stable"] else rate  # its e-fold rate, unstable
+        rows.append(row)
+    return rows
