@@ -242,3 +242,32 @@ def test_the_cli_summary_the_replay_and_the_maps(cheap: Path, tmp_path: Path) ->
     cells = json.loads(grid.stdout)
     assert len(cells["survived"]) == 3 and (out / "grid.png").exists()
     assert math.isclose(cells["x"][-1], 3.0)
+
+
+def test_a_sample_that_raises_is_kept_and_the_sweep_ends_with_exit_3(
+        cheap: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A bug in one sample's run does not end a sweep: the row says so, the others' results
+    are written, and the command ends with exit 3 and one line naming the sample."""
+    from upright.app.cli import main
+    from upright.sim.simulate import Scenario
+
+    real = Scenario.simulate
+
+    def flaky(self, robot, controller, **kwargs):  # type: ignore[no-untyped-def]
+        if kwargs.get("label") == "sample 7":
+            raise ZeroDivisionError("division by zero")
+        return real(self, robot, controller, **kwargs)
+
+    monkeypatch.setattr(Scenario, "simulate", flaky)
+    code = main(["robust", str(cheap), "--samples", "20", "--out", str(tmp_path / "o"),
+                 "--json"])
+    out, err = capsys.readouterr()
+    assert code == 3
+    [line] = err.strip().splitlines()
+    assert line.startswith("upright: internal error: 1 samples raised (the first, sample 7: "
+                           "error: ZeroDivisionError")
+    summary = json.loads(out)["summary"]
+    assert summary["errors"] == [7] and summary["valid"] == 19
+    columns = read_samples(tmp_path / "o" / "samples.parquet")
+    assert columns["status"][7].startswith("error: ZeroDivisionError")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -16,9 +17,9 @@ from rich.markup import escape
 
 from upright._json import dumps as strict_json
 from upright._outputs import staged_file
-from upright.app.parser import EXIT_OK
+from upright.app.parser import EXIT_INTERNAL, EXIT_OK
 from upright.errors import ConfigError
-from upright.robust.monte_carlo import Study, run_sample, summarize
+from upright.robust.monte_carlo import Study, ran, run_sample, summarize
 
 __all__ = ["grid_figure", "robust", "survival_figure"]
 
@@ -80,8 +81,14 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
     detail(f"{seconds:.3g} s")
     if args.json:
         print(strict_json({"summary": summary, "files": files}))
-        return EXIT_OK
-    _print_summary(summary, study, files)
+    else:
+        _print_summary(summary, study, files)
+    if summary["errors"]:  # a bug in upright: the sweep's results are written, and it says so
+        print(f"upright: internal error: {len(summary['errors'])} samples raised (the first, "
+              f"sample {summary['errors'][0]}: {summary['first_error']}; replay it with "
+              f"--replay {summary['errors'][0]} -v); the others' results are in {out} (this "
+              "is a bug in upright; please report it)", file=sys.stderr)
+        return EXIT_INTERNAL
     return EXIT_OK
 
 
@@ -136,8 +143,7 @@ def survival_figure(columns: dict[str, Any], summary: dict[str, Any], study: Stu
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    status = np.asarray(columns["status"]).astype(str)
-    valid = ~np.char.startswith(status, "invalid")
+    valid = ran(columns["status"])
     up = np.asarray(columns["survived"], dtype=bool)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for ax, name, label in ((axes[0], "peak_tilt_deg", "peak tilt (°)"),
@@ -276,7 +282,14 @@ def grid_figure(grid: Any, kind: str) -> Any:
 def _replay(args: argparse.Namespace, study: Study, out: Path) -> int:
     if args.replay < 0:
         raise ConfigError(f"--replay {args.replay}: expected a sample index >= 0")
-    row, result = run_sample(study, args.replay, record=True)
+    from upright.robust.monte_carlo import run_document
+
+    data, values, run_seed = study.document(args.replay)
+    if args.verbose:  # the run itself, not caught: a bug shows its traceback
+        row: dict[str, Any] = {"index": args.replay, **values, "run_seed": run_seed}
+        row, result = run_document(study, data, run_seed, row, record=True, catch=False)
+    else:
+        row, result = run_sample(study, args.replay, record=True)
     out.mkdir(parents=True, exist_ok=True)
     files = []
     if result is not None:

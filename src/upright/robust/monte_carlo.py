@@ -32,7 +32,8 @@ from upright.config.tables import DistributionTable, RobustTable
 from upright.errors import ConfigError, ParameterError, UprightError
 from upright.sim.results import SimResult
 
-__all__ = ["COLUMNS", "Parameter", "Study", "run_document", "run_sample", "summarize", "wilson"]
+__all__ = ["COLUMNS", "Parameter", "Study", "ran", "run_document", "run_sample", "summarize",
+           "wilson"]
 
 COLUMNS = ("index", "survived", "status", "peak_tilt_deg", "drift_m", "effort_rms",
            "effort_peak", "fall_time", "run_seed")
@@ -329,7 +330,7 @@ def run_sample(study: Study, index: int, *, record: bool = False
 
 
 def run_document(study: Study, data: dict[str, Any], run_seed: int, row: dict[str, Any], *,
-                 record: bool = False, source: str = "sample"
+                 record: bool = False, source: str = "sample", catch: bool = True
                  ) -> tuple[dict[str, Any], SimResult | None]:
     """The design driving the robot ``data`` describes: ``row`` with the run's outcome."""
     nominal = study.nominal()
@@ -345,12 +346,20 @@ def run_document(study: Study, data: dict[str, Any], run_seed: int, row: dict[st
             delay_ticks=truth.delay_ticks, tilt_limit=truth.tilt_limit, record="ticks",
             label=source)
     except UprightError as error:  # the drawn robot is not one the config could describe
-        row.update(survived=False, status=f"invalid: {error}", peak_tilt_deg=math.nan,
-                   drift_m=math.nan, effort_rms=math.nan, effort_peak=math.nan,
-                   fall_time=math.nan)
-        return row, None
+        return _failed(row, f"invalid: {error}"), None
+    except Exception as error:  # a bug: kept in the row, so one sample does not end a sweep
+        if not catch:
+            raise
+        text = " ".join(str(error).split())[:200]
+        return _failed(row, f"error: {type(error).__name__}: {text}"), None
     row.update(_outcome(result))
     return row, result if record else None
+
+
+def _failed(row: dict[str, Any], status: str) -> dict[str, Any]:
+    row.update(survived=False, status=status, peak_tilt_deg=math.nan, drift_m=math.nan,
+               effort_rms=math.nan, effort_peak=math.nan, fall_time=math.nan)
+    return row
 
 
 def _outcome(result: SimResult) -> dict[str, Any]:
@@ -364,6 +373,13 @@ def _outcome(result: SimResult) -> dict[str, Any]:
             "effort_rms": float(np.sqrt(np.mean(effort**2))),
             "effort_peak": float(np.max(np.abs(effort))),
             "fall_time": math.nan if result.fell_at is None else float(result.fell_at)}
+
+
+def ran(status: Any) -> Any:
+    """Which rows have an outcome: not a drawn robot refused ("invalid: …"), not a run that
+    raised ("error: …")."""
+    text = np.asarray(status).astype(str)
+    return ~np.char.startswith(text, "invalid") & ~np.char.startswith(text, "error")
 
 
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -384,15 +400,19 @@ def summarize(columns: dict[str, Any], study: Study) -> dict[str, Any]:
     from scipy.stats import spearmanr
 
     status = np.asarray(columns["status"]).astype(str)
-    valid = ~np.char.startswith(status, "invalid")
+    errors = np.char.startswith(status, "error")
+    valid = ran(status)
     survived = np.asarray(columns["survived"], dtype=bool) & valid
     n, k = int(valid.sum()), int(survived.sum())
     low, high = wilson(k, n)
     out: dict[str, Any] = {
         "samples": int(status.size), "valid": n, "survived": k,
         "survival": k / n if n else math.nan, "survival_ci95": [low, high],
-        "invalid": int((~valid).sum()),
-        "first_invalid": str(status[~valid][0]) if (~valid).any() else None,
+        "invalid": int((~valid & ~errors).sum()),
+        "first_invalid": (str(status[~valid & ~errors][0]) if (~valid & ~errors).any()
+                          else None),
+        "errors": [int(i) for i in np.asarray(columns["index"])[errors]],
+        "first_error": str(status[errors][0]) if errors.any() else None,
         "statuses": {s: int((status == s).sum()) for s in sorted(set(status[valid]))},
     }
     for name in ("peak_tilt_deg", "drift_m", "effort_rms", "effort_peak"):
