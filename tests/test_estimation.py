@@ -256,3 +256,18 @@ def test_why_tilt_kalman_falls_on_a_balanced_robot() -> None:
     assert fell.fell and 3.0 < fell.fell_at < 8.0 and abs(tkj.bias) > 0.3  # the bias ran away
     assert run(ComplementaryFilter(suite, tau=1.0)).status == "completed"
     assert run(TiltKalman(suite, q_bias=0.0)).status == "completed"
+
+
+def test_a_singular_innovation_covariance_gives_nan_as_ieee_not_an_exception() -> None:
+    """A filter that has diverged (found in a Monte Carlo sample: the gyro clipped while the
+    robot fell, the EKF's state reached 1e6) can meet an exactly singular S: the compiled
+    solve divides as IEEE 754 and the exported C do, so the estimate is non-finite and the
+    run stops with that reason instead of raising ZeroDivisionError."""
+    from upright.estimate._kf import solve_in_place
+
+    b = np.ones((2, 1))
+    solve_in_place(np.zeros((2, 2)), b)
+    assert not np.isfinite(b).all()
+    b = np.array([[1.0], [2.0]])
+    solve_in_place(np.array([[2.0, 0.0], [0.0, 4.0]]), b)
+    assert b[:, 0].tolist() == [0.5, 0.5]

@@ -316,7 +316,7 @@ def _joint_nis(Hz: Any, Pp: Any, Rd: Any, nu_pred: Any, idx: Any) -> float:
     return _solve_quadratic_form(S, nu)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # IEEE division, as solve_in_place
 def _gate(Hz: Any, Pp: Any, Rd: Any, nu_pred: Any, idx: Any, threshold: float,
           rejections: Any, max_rejections: int) -> tuple[Any, bool]:
     """Which channels fail the gate, and whether the model (not a sensor) is wrong."""
@@ -347,7 +347,7 @@ def _widen(Pp: Any, G: Any, dt: float, push_var: float) -> None:
             Pp[r, c] += both * push_var
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # IEEE division, as solve_in_place
 def _sequential_update(z: Any, z_pred: Any, Pp: Any, Hz: Any, nu_pred: Any, Rd: Any,
                        idx: Any, outlier: Any) -> Any:
     """Scalar Joseph updates channel by channel, linearised about the prediction."""

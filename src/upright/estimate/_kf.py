@@ -13,9 +13,11 @@ import numpy as np
 __all__ = ["gate", "kf_step", "solve_in_place", "steady_step"]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def solve_in_place(A: Any, b: Any) -> None:
-    """b ← A⁻¹ b for a small A (Gaussian elimination with partial pivoting), in place."""
+    """b ← A⁻¹ b for a small A (Gaussian elimination with partial pivoting), in place. A
+    singular A divides by zero as IEEE 754 does (inf, nan), as the exported C does: a filter
+    that has diverged gives a non-finite estimate, which stops the run, rather than raising."""
     n, m = A.shape[0], b.shape[1]
     for k in range(n):
         pivot = k
