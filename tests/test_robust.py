@@ -271,3 +271,16 @@ def test_a_sample_that_raises_is_kept_and_the_sweep_ends_with_exit_3(
     assert summary["errors"] == [7] and summary["valid"] == 19
     columns = read_samples(tmp_path / "o" / "samples.parquet")
     assert columns["status"][7].startswith("error: ZeroDivisionError")
+
+
+def test_check_resolves_the_robust_tables_keys(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text(_seed_config(tmp_path) + '\n[robust]\nmass = {dist = "normal", '
+                    'rel_sigma = 0.1}\n')
+    done = subprocess.run([sys.executable, "-m", "upright", "check", str(path)],
+                          capture_output=True, text=True)
+    assert done.returncode == 2
+    [line] = done.stderr.strip().splitlines()
+    assert line.startswith(f"upright: error: {path}: robust.mass: no such key in the tables "
+                           "the file writes (actuator, ")
+    assert "robot, " in line and line.endswith("disturbance[0].impulse or x0[2]")

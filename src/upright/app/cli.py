@@ -184,6 +184,10 @@ def _init(args: argparse.Namespace, log: _Log) -> int:
 def _check(args: argparse.Namespace, log: _Log) -> int:
     try:
         config = load_config(args.file)
+        if config.tables is not None and config.tables.robust is not None:
+            from upright.robust.monte_carlo import Study  # its keys, its distributions
+
+            Study.from_file(args.file)
     except ConfigError as error:
         if args.json:
             print(strict_json({"file": args.file, "ok": False, "problems": error.problems}))

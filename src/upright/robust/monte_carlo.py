@@ -165,8 +165,10 @@ def _resolve(key: str, data: dict[str, Any], tables: dict[str, Any]) -> tuple[st
     if len(found) == 1:
         return found[0]
     if not found:
-        raise ConfigError(f"robust.{key}: no such key in the config's tables "
-                          f"({', '.join(sorted(written))}); expected a key such as "
+        among = (f"the tables the file writes ({', '.join(sorted(written))})" if written
+                 else "the file's tables (it writes none: give the key in full, such as "
+                 "robot.com_height)")
+        raise ConfigError(f"robust.{key}: no such key in {among}; expected a key such as "
                           "com_height, battery.voltage, disturbance[0].impulse or x0[2]")
     shown = ", ".join(".".join(str(p) for p in f) for f in found[:4])
     raise ConfigError(f"robust.{key}: several keys have that name ({shown}); write it in full")
@@ -192,7 +194,14 @@ class Study:
             raise ConfigError(f"{path}: no such file") from None
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
             raise ConfigError(f"{path}: cannot read: {error}") from None
-        return cls.from_data(data, source=str(path), **overrides)
+        try:
+            return cls.from_data(data, source=str(path), **overrides)
+        except ConfigError as error:
+            text = str(error)
+            if text.startswith(str(path)):
+                raise
+            raise ConfigError(f"{path}: {text}", [f"{path}: {p}" for p in error.problems]
+                              ) from None
 
     @classmethod
     def from_data(cls, data: dict[str, Any], *, source: str = "config",
