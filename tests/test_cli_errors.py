@@ -376,7 +376,11 @@ def test_design_warns_when_the_loop_is_too_slow_for_its_poles(
     sampling = json.loads(out)["sampling"]
     assert code == 0 and sampling["pole_times_dt"] > 0.5
     assert sampling["warning"].startswith("the fastest closed-loop pole")
-    assert err == f"upright: warning: {sampling['warning']}\n"
+    assert f"upright: warning: {sampling['warning']}\n" in err
+    # and the sampled loops' margins say what the warning fears: they are unstable
+    margins = json.loads(out)["margins"]
+    assert [row["stable"] for row in margins["loops"]] == [True, False, False]
+    assert err.count("the sampled loop is unstable as designed") == 2
     code, out, _ = run(capsys, "design", str(path))
     assert code == 0 and "WARNING: the fastest closed-loop pole" in " ".join(out.split())
 

@@ -20,7 +20,7 @@ from upright.app.animation import animate, frame_times
 
 EXPECTED = ("report.md", "report.html", "response.png", "alternatives.png", "estimate.png",
             "poles.png", "tradeoff.png", "robot.gif", "robot.mp4", "run.csv", "run.npz",
-            "metrics.json")
+            "metrics.json", "survival.png", "attraction.png", "robustness.json")
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def test_demo_writes_every_file_and_a_self_contained_page(demo: tuple[Path, str]
         assert name in out
     page = (tmp_path / "report.html").read_text()
     images = re.findall(r'src="data:image/(png|gif);base64,([^"]+)"', page)
-    assert len(images) == 6
+    assert len(images) == 8
     for kind, data in images:
         raw = base64.b64decode(data)
         assert raw[:4] == (b"\x89PNG" if kind == "png" else b"GIF8")
@@ -59,14 +59,22 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
 
     folder, _ = demo
     lines = (folder / "report.md").read_text().splitlines()
-    table = [line for line in lines if line.startswith("|") and not set(line) <= set("|-")]
+    tables: list[list[str]] = []  # each run of table lines, its separator left out
+    for i, line in enumerate(lines):
+        if line.startswith("|") and not set(line) <= set("|-"):
+            if i == 0 or not lines[i - 1].startswith("|"):
+                tables.append([])
+            tables[-1].append(line)
+    table, margins = tables  # the runs, then the margins
     header = table_cells(table[0])
     assert "peak |x| (m)" in header and len(header) == 6
     assert all(len(table_cells(row)) == 6 for row in table)
+    assert len(margins) == 4 and all(len(table_cells(row)) == 7 for row in margins)
     page = (folder / "report.html").read_text()
     rows = re.findall(r"<tr>(.*?)</tr>", page)
-    assert len(rows) == len(table)
-    assert all(row.count("<td>") == 6 for row in rows)
+    assert len(rows) == len(table) + len(margins)
+    assert all(row.count("<td>") == 6 for row in rows[:len(table)])
+    assert all(row.count("<td>") == 7 for row in rows[len(table):])
     assert "<td>peak |x| (m)</td>" in page
     metrics = json.loads((folder / "metrics.json").read_text())
     sentences = [line[2:] for line in lines if line.startswith("- ") and ": " in line
@@ -80,7 +88,11 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
                 assert "at the actuator's limit" in said
         else:
             assert "stayed up" in said
-    figures = [i for i, line in enumerate(lines) if line.startswith("## ")][:-1]  # + robot
+    from upright.app.demo import FIGURES
+
+    captions = {caption for _, caption in FIGURES}
+    figures = [i for i, line in enumerate(lines) if line[3:] in captions]
+    assert len(figures) == len(FIGURES)
     for i in figures:  # each figure is said in a sentence of numbers from its runs
         assert lines[i + 2].startswith("- ") and any(c.isdigit() for c in lines[i + 2])
     alternatives = next(lines[i + 2] for i in figures if "alternatives" in lines[i + 4])
@@ -89,6 +101,31 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
         assert f"{name}: did not stay up" in alternatives
     assert f"{len(metrics) - 1 - len(fell)} of {len(metrics) - 1} runs stayed up" in alternatives
     assert "pushed at 5 s" in lines[figures[0] + 2]
+
+
+def test_the_robustness_section_says_what_its_numbers_are(demo: tuple[Path, str]) -> None:
+    """The margins of LQR against LQR + EKF, the Monte Carlo's survival and the largest push:
+    the report's sentences are robustness.json's numbers."""
+    import json
+
+    folder, _ = demo
+    text = (folder / "report.md").read_text()
+    numbers = json.loads((folder / "robustness.json").read_text())
+    assert [row["loop"] for row in numbers["margins"]] == ["lqr", "sampled", "ekf"]
+    lqr, lqg = numbers["margins"][0], numbers["margins"][-1]
+    assert lqr["gain_down"] <= 0.5 and lqr["gain_up"] is None and lqr["phase_deg"] >= 60
+    assert f"phase {lqg['phase_deg']:.3g}°" in text
+    mc = numbers["monte_carlo"]
+    assert mc["valid"] == 200 and mc["samples"] == 200
+    low, high = mc["survival_ci95"]
+    assert low <= mc["survival"] <= high
+    assert (f"{mc['survived']} of {mc['valid']} robots stayed up "
+            f"({100 * mc['survival']:.1f}%, 95% interval {100 * low:.1f}–{100 * high:.1f}%)"
+            in text)
+    push = numbers["largest_push"]
+    assert f"survives a push of up to {push:.3g} N·s" in text
+    grid = numbers["region_of_attraction"]
+    assert grid["survived"][4][4] == 1.0  # from upright at rest
 
 
 def test_the_animation_has_duration_times_fps_frames_and_draws_the_runs_tilt(
@@ -189,6 +226,6 @@ def test_the_html_report_opens_in_headless_chromium_and_every_image_loads(
         browser.close()
     assert errors == []
     assert title == "upright demo"
-    assert len(images) == 6
+    assert len(images) == 8
     for alt, complete, width, height in images:
         assert complete and width > 100 and height > 100, alt
