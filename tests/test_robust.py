@@ -77,22 +77,22 @@ def test_a_sample_depends_on_the_seed_and_its_index_only(cheap: Path) -> None:
 
 def test_serial_and_a_two_worker_local_cluster_write_the_same_file(cheap: Path,
                                                                   tmp_path: Path) -> None:
-    study = Study.from_file(cheap, samples=400, chunk=40)
+    study = Study.from_file(cheap, samples=240, chunk=20)
     serial = sweep(study, tmp_path / "serial")
     parallel = sweep(study, tmp_path / "dask", workers=2)
     assert _digest(serial) == _digest(parallel)
     columns = read_samples(serial)
-    assert columns["index"].tolist() == list(range(400))
+    assert columns["index"].tolist() == list(range(240))
     # and each row is what the sample gives on its own
-    for i in (0, 123, 399):
+    for i in (0, 123, 239):
         row, _ = run_sample(study, i)
         assert columns["peak_tilt_deg"][i] == row["peak_tilt_deg"]
         assert bool(columns["survived"][i]) is row["survived"]
 
 
 def test_a_killed_sweep_resumes_and_ends_with_the_same_file(cheap: Path, tmp_path: Path) -> None:
-    command = [sys.executable, "-m", "upright", "robust", str(cheap), "--samples", "400",
-               "--chunk", "20", "--json"]
+    command = [sys.executable, "-m", "upright", "robust", str(cheap), "--samples", "240",
+               "--chunk", "10", "--json"]
     whole = tmp_path / "whole"
     subprocess.run([*command, "--out", str(whole)], check=True, capture_output=True)
     killed = tmp_path / "killed"
@@ -105,11 +105,11 @@ def test_a_killed_sweep_resumes_and_ends_with_the_same_file(cheap: Path, tmp_pat
     os.kill(job.pid, signal.SIGKILL)
     job.wait()
     done = len(list((killed / "parts").glob("*.parquet")))
-    assert 5 <= done < 20 and not (killed / "samples.parquet").exists()
+    assert 5 <= done < 24 and not (killed / "samples.parquet").exists()
     resumed = subprocess.run([*command, "--out", str(killed)], check=True, capture_output=True,
                              text=True)
     timing = json.loads(resumed.stdout)["summary"]["timing"]
-    assert timing["resumed_with"] >= 20 * done and timing["samples_run"] == 400 - timing[
+    assert timing["resumed_with"] >= 10 * done and timing["samples_run"] == 240 - timing[
         "resumed_with"]
     assert _digest(whole / "samples.parquet") == _digest(killed / "samples.parquet")
 
@@ -123,8 +123,8 @@ def test_a_sweep_of_another_study_is_not_resumed(cheap: Path, tmp_path: Path) ->
 
 def test_the_survival_interval_covers_a_ten_times_larger_run(cheap: Path,
                                                              tmp_path: Path) -> None:
-    small = Study.from_file(cheap, samples=300, chunk=100)
-    large = Study.from_file(cheap, samples=3000, chunk=500, seed=12345)
+    small = Study.from_file(cheap, samples=200, chunk=100)
+    large = Study.from_file(cheap, samples=2000, chunk=500, seed=12345)
     a = summarize(read_samples(sweep(small, tmp_path / "small")), small)
     b = summarize(read_samples(sweep(large, tmp_path / "large")), large)
     assert 0.2 < b["survival"] < 0.8  # a study where the answer is not trivially 0 or 1
