@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -304,7 +303,3 @@ def _replay(args: argparse.Namespace, study: Study, out: Path) -> int:
         console.print(f"  wrote {f}")
     return EXIT_OK
 
-
-def cores() -> int:
-    """This machine's cores."""
-    return os.cpu_count() or 1

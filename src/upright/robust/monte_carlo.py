@@ -21,7 +21,7 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -449,7 +449,3 @@ def summarize(columns: dict[str, Any], study: Study) -> dict[str, Any]:
     out["worst"] = worst[:study.settings.worst]
     return out
 
-
-def replace_settings(study: Study, **changes: Any) -> Study:
-    """The same study with other settings (samples, seed, …)."""
-    return replace(study, settings=study.settings.model_copy(update=changes))

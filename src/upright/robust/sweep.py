@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import math
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -217,10 +216,3 @@ def rich_progress(total: int, *, enabled: bool | None = None) -> tuple[Any, Prog
         bar.update(task, advance=n)
 
     return bar, advance
-
-
-def rate(samples: int, seconds: float, cores: int) -> dict[str, float]:
-    """Samples a second, and a second per core."""
-    per_second = samples / seconds if seconds > 0 else math.inf
-    return {"seconds": seconds, "samples_per_second": per_second,
-            "samples_per_second_per_core": per_second / max(cores, 1)}
