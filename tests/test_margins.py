@@ -6,8 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import control as ct
@@ -23,11 +21,12 @@ SEED, HOBBY = "seed", "hobby"
 
 @pytest.fixture(scope="module")
 def configs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    from upright.app.template import config_template
+
     found = {}
     for robot in (SEED, HOBBY):
         path = tmp_path_factory.mktemp(robot) / "robot.toml"
-        subprocess.run([sys.executable, "-m", "upright", "init", str(path), "--robot", robot],
-                       check=True, capture_output=True)
+        path.write_text(config_template(robot))  # what `upright init --robot ROBOT` writes
         found[robot] = load_config(path)
     return found
 
@@ -158,20 +157,24 @@ def test_the_nonlinear_robot_survives_the_delay_the_margin_allows(configs):
         assert fell is not up, (delay, periods)
 
 
-def test_design_reports_the_margins_and_warns_below_two_periods(configs, tmp_path: Path):
+def test_design_reports_the_margins_and_warns_below_two_periods(configs, tmp_path: Path,
+                                                                capsys):
+    from upright.app.cli import main
+
     base = tmp_path / "seed.toml"
-    subprocess.run([sys.executable, "-m", "upright", "init", str(base)], check=True)
+    assert main(["init", str(base)]) == 0
     late = tmp_path / "late.toml"
     late.write_text(base.read_text().replace("delay_ticks = 0", "delay_ticks = 10"))
+    capsys.readouterr()
     for path, warned in ((base, False), (late, True)):
-        done = subprocess.run([sys.executable, "-m", "upright", "design", str(path), "--json"],
-                              capture_output=True, text=True, check=True)
-        rows = {r["loop"]: r for r in json.loads(done.stdout)["margins"]["loops"]}
+        assert main(["design", str(path), "--json"]) == 0
+        done = capsys.readouterr()
+        rows = {r["loop"]: r for r in json.loads(done.out)["margins"]["loops"]}
         assert set(rows) == {"lqr", "sampled", "ekf"}
         assert rows["lqr"]["gain_down"] <= 0.5 and rows["lqr"]["phase_deg"] >= 60
         periods = rows["ekf"]["delay_periods"]
         assert (periods < 2) is warned
-        assert ("less than two" in done.stderr) is warned
+        assert ("less than two" in done.err) is warned
 
 
 def test_the_nonlinear_hobby_robot_falls_beyond_its_duty_margins(configs, monkeypatch):

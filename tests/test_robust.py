@@ -40,10 +40,9 @@ _TEXTS: dict[str, str] = {}
 def _seed_config(tmp: Path, robot: str = "seed") -> str:
     """``upright init --robot ROBOT``'s file (made once), its push at 0.5 s."""
     if robot not in _TEXTS:
-        path = tmp / f"{robot}.toml"
-        subprocess.run([sys.executable, "-m", "upright", "init", str(path), "--robot", robot],
-                       check=True, capture_output=True)
-        _TEXTS[robot] = path.read_text()
+        from upright.app.template import config_template
+
+        _TEXTS[robot] = config_template(robot)  # type: ignore[arg-type]
     return _TEXTS[robot].replace("time = 5.0 ", "time = 0.5 ")
 
 
@@ -205,41 +204,40 @@ duration = 2.0
     ('"robot.nothing" = {dist = "normal", sigma = 1}', r"\[robot\] has no such key"),
     ("samples = 0", "robust.samples = 0: expected an integer >= 1"),
 ])
-def test_a_bad_robust_table_is_one_line_naming_the_key(tmp_path: Path, table: str,
-                                                       expected: str) -> None:
+def test_a_bad_robust_table_is_one_line_naming_the_key(
+        tmp_path: Path, table: str, expected: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from upright.app.cli import main
+
     path = tmp_path / "bad.toml"
     path.write_text(_seed_config(tmp_path) + "\n[robust]\n" + table + "\n")
-    done = subprocess.run([sys.executable, "-m", "upright", "robust", str(path), "--out",
-                           str(tmp_path / "o")], capture_output=True, text=True)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
+    code = main(["robust", str(path), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("upright: error:")
     import re
     assert re.search(expected, lines[0]), lines[0]
 
 
-def test_the_cli_summary_the_replay_and_the_maps(cheap: Path, tmp_path: Path) -> None:
+def test_the_cli_summary_the_replay_and_the_maps(cheap: Path, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from upright.app.cli import main
+
+    def robust(*args: str) -> dict:  # type: ignore[type-arg]
+        assert main(["robust", str(cheap), "--json", "--out", str(out), *args]) == 0
+        return json.loads(capsys.readouterr().out)  # type: ignore[no-any-return]
+
     out = tmp_path / "mc"
-    done = subprocess.run([sys.executable, "-m", "upright", "robust", str(cheap), "--samples",
-                           "60", "--json", "--out", str(out)], capture_output=True, text=True,
-                          check=True)
-    result = json.loads(done.stdout)
-    summary = result["summary"]
+    summary = robust("--samples", "60")["summary"]
     assert summary["valid"] == 60 and 0 < summary["survived"] < 60
     assert (out / "robust.png").stat().st_size > 10_000
     worst = summary["worst"][0]
     assert (out / "worst" / f"sample-{worst}.npz").exists()
-    replay = subprocess.run([sys.executable, "-m", "upright", "robust", str(cheap), "--replay",
-                             str(worst), "--json", "--out", str(out)], capture_output=True,
-                            text=True, check=True)
-    row = json.loads(replay.stdout)["sample"]
+    row = robust("--replay", str(worst))["sample"]
     columns = read_samples(out / "samples.parquet")
     assert row["peak_tilt_deg"] == columns["peak_tilt_deg"][worst]
-    grid = subprocess.run([sys.executable, "-m", "upright", "robust", str(cheap), "--map",
-                           "grid", "--x", "disturbance[0].impulse=0:3", "--y",
-                           "com_height=0.12:0.18", "--points", "3", "--json", "--out",
-                           str(out)], capture_output=True, text=True, check=True)
-    cells = json.loads(grid.stdout)
+    cells = robust("--map", "grid", "--x", "disturbance[0].impulse=0:3", "--y",
+                   "com_height=0.12:0.18", "--points", "3")
     assert len(cells["survived"]) == 3 and (out / "grid.png").exists()
     assert math.isclose(cells["x"][-1], 3.0)
 
@@ -273,14 +271,15 @@ def test_a_sample_that_raises_is_kept_and_the_sweep_ends_with_exit_3(
     assert columns["status"][7].startswith("error: ZeroDivisionError")
 
 
-def test_check_resolves_the_robust_tables_keys(tmp_path: Path) -> None:
+def test_check_resolves_the_robust_tables_keys(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from upright.app.cli import main
+
     path = tmp_path / "robot.toml"
     path.write_text(_seed_config(tmp_path) + '\n[robust]\nmass = {dist = "normal", '
                     'rel_sigma = 0.1}\n')
-    done = subprocess.run([sys.executable, "-m", "upright", "check", str(path)],
-                          capture_output=True, text=True)
-    assert done.returncode == 2
-    [line] = done.stderr.strip().splitlines()
+    assert main(["check", str(path)]) == 2
+    [line] = capsys.readouterr().err.strip().splitlines()
     assert line.startswith(f"upright: error: {path}: robust.mass: no such key in the tables "
                            "the file writes (actuator, ")
     assert "robot, " in line and line.endswith("disturbance[0].impulse or x0[2]")
