@@ -22,11 +22,11 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-from upright.control.design import lqr
+from upright.control.design import discretize, lqr
 from upright.errors import ConfigError
 from upright.robust.margins import Loop
 
@@ -52,15 +52,6 @@ def ideal_loop(config: DesignConfig) -> Loop:
     K = _gain(config)
     return Loop(np.asarray(model.A, float), np.asarray(model.B, float), -K, None,
                 "LQR, continuous")
-
-
-def _hold(A: FloatArray, B: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
-    """(e^{At}, ∫₀ᵗ e^{As} ds B) from one matrix exponential."""
-    n, m = A.shape[0], B.shape[1]
-    block = np.zeros((n + m, n + m))
-    block[:n, :n], block[:n, n:] = A * t, B * t
-    E = expm(block)
-    return E[:n, :n], E[:n, n:]
 
 
 def _jacobians(model: Any, dt: float) -> tuple[FloatArray, ...]:
@@ -153,9 +144,8 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
     dt = 1.0 / rate
     K = _gain(config)
     robot = config.robot
-    base = robot.linearize()
-    A_t, B_t = np.asarray(base.A, float), np.asarray(base.B, float)  # torque (force) input
-    n = A_t.shape[0]
+    base = robot.linearize()  # on the torque (force): the plant without motors
+    n = base.n_states
     suite = config.sensors(default=True) if estimator is not None else None
     if config.drive is not None:
         from upright.actuate.pwm import duty_model
@@ -163,7 +153,6 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         d = config.drive
         V = d.battery.open_circuit
         plant = duty_model(robot, d.motor, V, d.motors)
-        A_p, B_p = np.asarray(plant.A, float), np.asarray(plant.B, float)
         m = d.motor
         beta = d.motors * m.efficiency * m.torque_constant / m.resistance
         C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
@@ -171,7 +160,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         emf = -beta * m.torque_constant * C_w  # τ = β V d + emf·x: the torque a duty gives
         told_held, told_x = beta * V, emf  # the torque the estimator is told: at x̂
     else:
-        A_p, B_p = A_t, B_t
+        plant = base
         K_d, told_held, told_x = K, 1.0, np.zeros((1, n))
         emf = np.zeros((1, n))
     if suite is not None:
@@ -191,7 +180,12 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
             F_z, F_y = _tilt_filter(est, true.y0, dt)
             F_b = np.zeros((F_z.shape[0], 1))
     delay = config.delay_ticks
-    Phi, Gamma = _hold(A_p, B_p, dt)
+    def hold(t: float) -> tuple[FloatArray, FloatArray]:
+        """(e^{At}, ∫₀ᵗ e^{As} ds B) of the plant: its zero-order hold over t."""
+        held = discretize(plant, t)
+        return np.asarray(held.A, float), np.asarray(held.B, float)
+
+    Phi, Gamma = hold(dt)
 
     def build(latency: float) -> Loop:
         whole = math.floor(latency / dt + 1e-12)
@@ -199,8 +193,8 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         if frac < 1e-12:
             frac = 0.0
         if frac > 0.0:
-            E_b, G_b = _hold(A_p, B_p, (1.0 - frac) * dt)
-            _, G_a0 = _hold(A_p, B_p, frac * dt)
+            E_b, G_b = hold((1.0 - frac) * dt)
+            _, G_a0 = hold(frac * dt)
             G_late, G_early = G_b, E_b @ G_a0
         else:
             G_late, G_early = Gamma, np.zeros_like(Gamma)
