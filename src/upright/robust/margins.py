@@ -126,12 +126,6 @@ class Margins:
     delay_route: str = "eigenvalues"
     dt: float | None = None
 
-    @property
-    def gain_margin_db(self) -> tuple[float | None, float | None]:
-        """The gain margins in dB (down negative)."""
-        return tuple(None if g is None else 20.0 * math.log10(g)  # type: ignore[return-value]
-                     for g in (self.gain_down, self.gain_up))
-
     def as_dict(self) -> dict[str, Any]:
         """Plain numbers for JSON."""
         return {"stable": self.stable, "gain_down": self.gain_down, "gain_up": self.gain_up,

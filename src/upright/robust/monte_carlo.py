@@ -22,6 +22,7 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -245,18 +246,13 @@ class Study:
         study.nominal()  # the nominal run with this duration is valid
         return study
 
-    @property
+    @cached_property
     def key(self) -> str:
         """A digest of everything a sample depends on (its results' provenance)."""
-        cached = self.__dict__.get("_key")
-        if cached is not None:
-            return str(cached)
         settings = self.settings.model_dump(exclude={"samples", "worst"})
         text = json.dumps({"data": {k: v for k, v in self.data.items() if k != "robust"},
                            "settings": settings}, sort_keys=True, default=str)
-        digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-        object.__setattr__(self, "_key", digest)
-        return digest
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def document(self, index: int | None) -> tuple[dict[str, Any], dict[str, float], int]:
         """Sample ``index``'s config document, its drawn values and its run's seed (None: the
@@ -287,13 +283,14 @@ class Study:
         return data
 
     def _defaults(self) -> dict[str, Any]:
-        cached = self.__dict__.get("_tables")
-        if cached is None:
-            tables = self.nominal().design.tables
-            assert tables is not None
-            cached = tables.model_dump()
-            object.__setattr__(self, "_tables", cached)
-        return dict(cached)
+        """The nominal config's tables, defaults included (a copy: _set copies on write)."""
+        return dict(self._tables)
+
+    @cached_property
+    def _tables(self) -> dict[str, Any]:
+        tables = self.nominal().design.tables
+        assert tables is not None
+        return tables.model_dump()
 
     def nominal(self) -> _Nominal:
         """The design every sample runs (built once a process)."""
