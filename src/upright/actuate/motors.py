@@ -26,6 +26,7 @@ __all__ = [
     "POLOLU_25D_HP_12V_47",
     "POLOLU_MICRO_HPCB_6V_75",
     "Battery",
+    "BatteryMonitor",
     "DCMotor",
     "MotorDrive",
     "from_datasheet",
@@ -136,6 +137,33 @@ class Battery:
         return self.open_circuit - self.internal_resistance * current
 
 
+@dataclass(frozen=True)
+class BatteryMonitor:
+    """What the robot believes its battery's voltage is, the voltage its PWM mapper scales
+    by: ``kind`` "fixed" — no monitor, the configured constant ``voltage`` (V) whatever the
+    charge —, or "ina219" — a TI INA219 reading the bus voltage in 4 mV steps (datasheet,
+    register 02h, bits 15:3; a 12-bit conversion takes 532 µs, so every tick of a 100–500 Hz loop
+    reads a fresh one). It reads the open-circuit voltage at the run's charge: the sag under
+    the motors' current is not in the reading (the mapper's duty is scaled by the voltage
+    before the sag, as the motor model's battery term has it)."""
+
+    kind: str = "ina219"
+    voltage: float = 11.1
+    lsb: float = 0.004
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("fixed", "ina219"):
+            raise ParameterError("battery_monitor", self.kind, '"fixed" or "ina219"')
+        positive("battery_voltage", self.voltage, "V")
+        positive("lsb", self.lsb, "V")
+
+    def read(self, open_circuit: float) -> float:
+        """The reading (V) when the battery's open-circuit voltage is ``open_circuit``."""
+        if self.kind == "fixed":
+            return float(self.voltage)
+        return float(round(open_circuit / self.lsb) * self.lsb)
+
+
 def from_datasheet(*, voltage: float, free_rpm: float, free_current: float, stall_kg_cm: float,
                    stall_current: float) -> DCMotor:
     """A :class:`DCMotor` that reproduces a datasheet's no-load and stall points exactly.
@@ -233,8 +261,8 @@ class MotorDrive:
     own speed ((v ∓ bψ̇)/r + θ̇)."""
 
     def __init__(self, motor: DCMotor, battery: Battery, wheel_radius: float,
-                 motors: int = 2) -> None:
-        self.motor, self.battery = motor, battery
+                 motors: int = 2, *, monitor: BatteryMonitor | None = None) -> None:
+        self.motor, self.battery, self.monitor = motor, battery, monitor
         self.wheel_radius = positive("wheel_radius", wheel_radius, "m")
         if isinstance(motors, bool) or not isinstance(motors, int) or motors < 1:
             raise ParameterError("motors", motors, "an integer >= 1")
@@ -260,9 +288,12 @@ class MotorDrive:
         """No run state."""
 
     def battery_voltage(self) -> float:
-        """What a voltage divider on the battery reads (its open-circuit voltage at this
-        charge; the sag under load is in the drive law)."""
-        return self.battery.open_circuit
+        """What the robot reads of its battery: its :class:`BatteryMonitor`'s reading, or
+        without one the open-circuit voltage at this charge exactly (the sag under load is in
+        the drive law)."""
+        if self.monitor is None:
+            return self.battery.open_circuit
+        return self.monitor.read(self.battery.open_circuit)
 
     def bounds(self, m: int) -> Bounds:
         """Duty in [−1, 1]."""

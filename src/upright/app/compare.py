@@ -24,7 +24,7 @@ import numpy as np
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-from upright.control.design import discretize, lqr
+from upright.control.design import discretize
 from upright.errors import ConfigError
 
 __all__ = ["compare_designs", "gain_margins", "sampled_loop"]
@@ -36,11 +36,11 @@ def sampled_loop(plant: DesignConfig, design: DesignConfig
                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(Φ, Γ, K_c, K_f) of ``design``'s LQR closing the loop around ``plant``'s robot at
     ``plant``'s rate and delay: x⁺ = Φ x + Γ u, u = −(K_c + K_f) x — K_c the commanded
-    torque's part, K_f the mapper's back-EMF feed-forward (−K_e C_w / V; 0 without motors) —
-    augmented with the delayed inputs when the delay is ≥ 1 period."""
+    torque's part, K_f the mapper's back-EMF feed-forward (0: the mapper has none, the design
+    is made with the motors' damping in the plant) — augmented with the delayed inputs when the delay is ≥ 1 period."""
     assert plant.scenario is not None
     dt = 1.0 / plant.scenario.rate
-    K = lqr(design.robot.linearize(), design.Q, design.R).K
+    K = design.lqr().K
     if plant.drive is None:
         model = plant.robot.linearize()
         A, B, K_c, K_f = model.A, model.B, K, np.zeros_like(K)
@@ -56,8 +56,7 @@ def sampled_loop(plant: DesignConfig, design: DesignConfig
         A, B = model.A, model.B
         m = mapper.motor
         beta = mapper.motors * m.efficiency * m.torque_constant / m.resistance
-        speed = np.array([[0.0, 1.0 / mapper.wheel_radius, 0.0, 1.0]])
-        K_c, K_f = K / (beta * V), -m.torque_constant * speed / V
+        K_c, K_f = K / (beta * mapper.battery_voltage()), np.zeros_like(K)
     n, p = A.shape[0], B.shape[1]
     sampled = discretize(model, dt)
     Phi, Gamma = sampled.A, sampled.B
@@ -117,7 +116,7 @@ def _loop(plant: DesignConfig, design: DesignConfig) -> dict[str, Any]:
     down, up = gain_margins(Phi, Gamma, K_c, K_f)
     rate = plant.scenario.rate
     s = np.log(z[np.abs(z) > 0].astype(complex)) * rate
-    return {"gains": lqr(design.robot.linearize(), design.Q, design.R).K[0].tolist(),
+    return {"gains": design.lqr().K[0].tolist(),
             "stable": radius < 1.0, "largest_abs_z": radius,
             "poles_z": [[float(v.real), float(v.imag)] for v in z],
             "poles_s": [[float(v.real), float(v.imag)] for v in s],

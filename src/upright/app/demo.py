@@ -213,6 +213,7 @@ def _tradeoff(config: DesignConfig) -> list[tuple[float, float | None, float]]:
 
     rows = []
     for scale in (0.1, 1.0, 10.0, 100.0):
+        # simulated without motors (no actuator): designed on the same plant, the robot's own
         gain = StateFeedback.from_design(lqr(config.robot.linearize(), config.Q * scale,
                                              config.R))
         run = simulate(config.robot, gain, x0=[0, 0, 0.1, 0], duration=10.0)
@@ -257,7 +258,7 @@ def _estimate_figure(run: SimResult, path: Path) -> Path:
 
 def _pole_figure(config: DesignConfig, path: Path) -> Path:
     plt = _figure()
-    model = config.robot.linearize()
+    model = config.model
     open_loop = np.linalg.eigvals(model.A)
     closed = lqr(model, config.Q, config.R).poles
     poles = (config.tables.place.poles if config.tables else [])

@@ -107,26 +107,22 @@ class DesignReport:
         peak command from x₀ against it; None without a motor."""
         if self.drive is None:
             return None
-        m, n, r = self.drive.motor, self.drive.motors, self.drive.wheel_radius
+        m, n = self.drive.motor, self.drive.motors
         V = self.drive.battery.open_circuit
-        if self.turning:  # one motor a wheel, each wheel at (v ∓ bψ̇)/r + θ̇
-            b = self.robot.half_track
+        believed = self.drive.battery_voltage()  # what the mapper believes and scales by
+        if self.turning:  # one motor a wheel
             n = 1
-            speeds = np.array([[0.0, 1.0 / r, 0.0, 1.0, 0.0, -b / r],
-                               [0.0, 1.0 / r, 0.0, 1.0, 0.0, b / r]])
-        else:
-            speeds = np.array([[0.0, 1.0 / r, 0.0, 1.0]])
-        per_newton_metre = m.resistance / (n * m.efficiency * m.torque_constant * V)
-        back_emf = speeds * m.torque_constant / V
-        # duty = τ R/(nηK V) + K w/V with τ = −K_τ x, w = the wheel's speed: duty = −D x
-        D = self.design.K * per_newton_metre - back_emf
+        per_newton_metre = m.resistance / (n * m.efficiency * m.torque_constant * believed)
+        # duty = u R/(nηK V) with u = −K x (no back-EMF feed-forward): duty = −D x
+        D = self.design.K * per_newton_metre
         stall = n * m.stall_torque(V)
         peak = float(np.max(np.abs(self.design.K @ self.x0)))
         warning = None
         if peak > stall:
             warning = (f"the gains ask {peak:.3g} N·m for x0 = {self.x0.tolist()}, more than "
                        f"the motors' {stall:.3g} N·m at stall on {V:.3g} V: they saturate")
-        return {"battery_voltage": V, "duty_gain": (D[0] if D.shape[0] == 1 else D).tolist(),
+        return {"battery_voltage": V, "believed_voltage": believed,
+                "duty_gain": (D[0] if D.shape[0] == 1 else D).tolist(),
                 "stall_torque": stall,
                 "peak_torque_from_x0": peak, "warning": warning}
 
@@ -222,7 +218,10 @@ class DesignReport:
         if motor is not None:
             parts.append(Text(f"Motors: {motor['stall_torque']:.3g} N·m at stall on "
                               f"{motor['battery_voltage']:.3g} V; the gains ask "
-                              f"{motor['peak_torque_from_x0']:.3g} N·m from x₀"))
+                              f"{motor['peak_torque_from_x0']:.3g} N·m from x₀. Designed on "
+                              "the duty: the motors' back-EMF damping is in the plant, and "
+                              "the mapper scales the command by the battery it believes, "
+                              f"{motor['believed_voltage']:.3g} V"))
             if motor["warning"]:
                 parts.append(Text(f"WARNING: {motor['warning']}", style="bold red"))
         sampling = self.rate_section()
@@ -248,8 +247,14 @@ def design_report(robot: Any, Q: ArrayLike, R: ArrayLike,
                   margins: list[dict[str, Any]] | None = None) -> DesignReport:
     """Linearise ``robot``, analyse it, design the LQR and measure its cost from ``x0``
     (default a tilt of 0.1 rad, at rest); with a MotorDrive, also the gains in duty and the
-    peak command against the stall limit."""
-    model = robot.linearize()
+    peak command against the stall limit, the design made on the plant with the motors'
+    back-EMF damping (:func:`~upright.actuate.pwm.damped_model`)."""
+    if drive is None:
+        model = robot.linearize()
+    else:
+        from upright.actuate.pwm import damped_model
+
+        model = damped_model(robot, drive.motor, drive.motors)
     design = lqr(model, Q, R)
     if x0 is None:
         x0 = np.zeros(model.n_states)

@@ -44,7 +44,7 @@ import math
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from functools import partial
+from functools import cached_property, partial
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -52,16 +52,16 @@ import numpy as np
 from pydantic import ValidationError
 
 from upright._checks import FloatArray, nonnegative, positive
-from upright.actuate.motors import MotorDrive
+from upright.actuate.motors import BatteryMonitor, MotorDrive
 from upright.actuate.saturation import Saturation
 from upright.config.real import (
     DriveTable,
     real_robot,
     wrap,
 )
-from upright.config.runtime import check_hardware, check_runtime
+from upright.config.runtime import HardwareTable, check_hardware, check_runtime
 from upright.control.controllers import PID, CascadePID, StateFeedback
-from upright.control.design import lqr, place, weight_Q, weight_R
+from upright.control.design import LqrDesign, lqr, place, weight_Q, weight_R
 from upright.errors import ConfigError, DesignError, ParameterError
 from upright.estimate.filters import ComplementaryFilter, RawTilt, TiltKalman
 from upright.estimate.kalman import (
@@ -72,7 +72,7 @@ from upright.estimate.kalman import (
     SteadyStateKalman,
     noise_covariances,
 )
-from upright.interfaces import Actuator, Controller
+from upright.interfaces import Actuator, Controller, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import ConstantForce, ConstantTorque, Disturbance, Push
 from upright.plants.robot import Robot
@@ -107,6 +107,23 @@ class DesignConfig:
     delay_ticks: int = 0
     tilt_limit: float = math.pi / 2
     drive: MotorDrive | None = None
+
+    @cached_property
+    def model(self) -> LinearModel:
+        """The linear plant every controller of this config is designed on: the robot
+        linearised upright, and with motors (DESIGN.md: design on what the controller
+        commands) their back-EMF damping in it, the input the wheels' torque at standstill
+        (:func:`~upright.actuate.pwm.damped_model`; the PWM mapper turns it into the duty)."""
+        if self.drive is None:
+            model: LinearModel = self.robot.linearize()
+            return model
+        from upright.actuate.pwm import damped_model
+
+        return damped_model(self.robot, self.drive.motor, self.drive.motors)
+
+    def lqr(self) -> LqrDesign:
+        """The LQR of [lqr]'s weights on :attr:`model`."""
+        return lqr(self.model, self.Q, self.R)
 
     @property
     def turning(self) -> bool:
@@ -175,7 +192,7 @@ class DesignConfig:
         if self.turning:
             return self._drive_law(name)
         if name == "lqr":
-            return StateFeedback.from_design(lqr(self.robot.linearize(), self.Q, self.R))
+            return StateFeedback.from_design(self.lqr())
         if name == "place":
             poles = [complex(p[0], p[1]) if isinstance(p, list) else complex(p)
                      for p in tables.place.poles]
@@ -186,7 +203,7 @@ class DesignConfig:
                     "place.poles", tables.place.poles, f"poles in the left half-plane (real "
                     f"part < 0): a pole at {shown:g} makes the loop unstable")))
             try:
-                return StateFeedback.from_design(place(self.robot.linearize(), poles))
+                return StateFeedback.from_design(place(self.model, poles))
             except ParameterError as error:
                 raise ConfigError(str(ParameterError("place.poles", tables.place.poles,
                                                      error.expected))) from None
@@ -208,7 +225,8 @@ class DesignConfig:
                               "two-wheeler's (no track_width)")
         table = (self.tables or ConfigFile()).drive or DriveTable()
         lqr_ = _section("drive", lambda: DriveController(
-            self.robot, self.Q, self.R, limits=self.drive_limits(), leash=table.leash))
+            self.robot, self.Q, self.R, limits=self.drive_limits(), leash=table.leash,
+            model=self.model))
         return lqr_ if name == "lqr" else DriveCascade.from_lqr(lqr_)
 
     def warnings(self) -> list[str]:
@@ -533,7 +551,10 @@ def _robot(parsed: ConfigFile, data: dict[str, Any]) -> tuple[Any, MotorDrive | 
         if "robot" in data:
             raise ConfigError("robot: give [robot] (the seed's cart-pole) or [wheeled_robot], "
                               "not both")
-        return real_robot(parsed.wheeled_robot, parsed.motor, parsed.battery)
+        hw = parsed.hardware or HardwareTable()
+        monitor = _section("hardware", lambda: BatteryMonitor(
+            kind=hw.battery_monitor, voltage=hw.battery_voltage))
+        return real_robot(parsed.wheeled_robot, parsed.motor, parsed.battery, monitor)
     for table in ("motor", "battery"):
         if table in data:
             raise ConfigError(f"{table}: a [{table}] table drives a [wheeled_robot]; the "

@@ -31,6 +31,7 @@ from upright.actuate.motors import (
     POLOLU_25D_HP_12V_47,
     POLOLU_MICRO_HPCB_6V_75,
     Battery,
+    BatteryMonitor,
     DCMotor,
     MotorDrive,
 )
@@ -118,9 +119,11 @@ PRESETS = {"pololu_25d_hp_12v_47": POLOLU_25D_HP_12V_47,
            "pololu_micro_hpcb_6v_75": POLOLU_MICRO_HPCB_6V_75}
 
 
-def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: BatteryTable | None
+def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: BatteryTable | None,
+               monitor: BatteryMonitor | None = None
                ) -> tuple[WheeledRobot | DiffDriveRobot, MotorDrive]:
-    """The robot and its drive from the tables; errors name the table and the key."""
+    """The robot and its drive from the tables (the battery read by ``monitor``, what
+    ``[hardware]`` wires); errors name the table and the key."""
     fields = robot.model_dump()
     try:
         plant: WheeledRobot | DiffDriveRobot
@@ -168,18 +171,19 @@ def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: Batt
     except ParameterError as error:
         raise error.within("battery") from None
     motors = 2 if isinstance(plant, DiffDriveRobot) else plant.motors
-    return plant, MotorDrive(dc, cell, plant.wheel_radius, motors)
+    return plant, MotorDrive(dc, cell, plant.wheel_radius, motors, monitor=monitor)
 
 
 def wrap(inner: Any, drive: MotorDrive | None, safety: SafetyTable | None, *,
          half_track: float | None = None, excitation: dict[str, Any] | None = None) -> Any:
-    """The controller as it runs on the real robot: through the PWM mapper (a duty a wheel
+    """The controller as it runs on the real robot: through the PWM mapper at the battery
+    voltage the robot believes (its monitor's reading, or the fixed constant; a duty a wheel
     given the turning robot's ``half_track``), with the identification's ``excitation``
     (:class:`~upright.control.excitation.Excited`'s keywords) added to its command if given,
     then the safety."""
     controller = inner
     if drive is not None:
-        controller = PwmMapper(inner, drive.motor, drive.battery.open_circuit,
+        controller = PwmMapper(inner, drive.motor, drive.battery_voltage(),
                                drive.wheel_radius, drive.motors, half_track=half_track)
     if excitation is not None:
         from upright.control.excitation import Excited

@@ -143,9 +143,10 @@ def mix(u: ArrayLike, bounds: Bounds) -> FloatArray:
 class CommandShaper:
     """Commands → a reference the robot can follow (module docstring, stage 1)."""
 
-    def __init__(self, robot: DiffDriveRobot, limits: DriveLimits | None = None) -> None:
+    def __init__(self, robot: DiffDriveRobot, limits: DriveLimits | None = None, *,
+                 model: LinearModel | None = None) -> None:
         self.robot = robot
-        self.model = robot.linearize()
+        self.model = robot.linearize() if model is None else model
         self.terms = feed_forward_terms(self.model)
         self.half_track = robot.half_track
         self._per_speed = float(feed_forward(self.model, 1.0, 0.0, 0.0, 0.0)[1].sum())
@@ -225,20 +226,25 @@ class DriveController:
     use_feed_forward : bool
         Whether the reference carries its lean and torques (default); without, the feedback
         alone follows a reference that is upright (to compare).
+    model : LinearModel, optional
+        The plant to design on and take the feed-forward from (default the robot's
+        linearisation): on DC motors, :func:`~upright.actuate.pwm.damped_model`, whose
+        back-EMF damping the feed-forward then overcomes at the reference's speed.
 
     ``step(x_hat, dt, bounds, r)`` takes r = (v_cmd, ω_cmd); without r it holds still.
     """
 
     def __init__(self, robot: DiffDriveRobot, Q: ArrayLike = (1.0, 1.0, 10.0, 1.0, 1.0, 1.0),
                  R: ArrayLike = (100.0, 100.0), *, limits: DriveLimits | None = None,
-                 leash: float = 0.25, use_feed_forward: bool = True) -> None:
+                 leash: float = 0.25, use_feed_forward: bool = True,
+                 model: LinearModel | None = None) -> None:
         if not isinstance(robot, DiffDriveRobot):
             raise ParameterError("robot", type(robot).__name__, "a DiffDriveRobot")
         self.robot = robot
-        self.design = lqr(robot.linearize(), Q, R)
+        self.design = lqr(robot.linearize() if model is None else model, Q, R)
         self.K: FloatArray = self.design.K
         self._rows = [[float(k) for k in row] for row in self.K]
-        self.shaper = CommandShaper(robot, limits)
+        self.shaper = CommandShaper(robot, limits, model=self.design.model)
         self.leash = positive("leash", leash, "m")
         self.use_feed_forward = bool(use_feed_forward)
         self.reset()
@@ -300,7 +306,7 @@ class DriveCascade:
     """
 
     def __init__(self, balance: CascadePID, steering: PID, robot: DiffDriveRobot, *,
-                 limits: DriveLimits | None = None) -> None:
+                 limits: DriveLimits | None = None, model: LinearModel | None = None) -> None:
         if not isinstance(balance, CascadePID) or not isinstance(steering, PID):
             raise ParameterError("balance/steering", (balance, steering),
                                  "a CascadePID and a PID")
@@ -309,7 +315,7 @@ class DriveCascade:
                                                  steering.state_index),
                                  "the speed (1) for the outer loop, the yaw rate (5) to steer")
         self.balance, self.steering, self.robot = balance, steering, robot
-        self.shaper = CommandShaper(robot, limits)
+        self.shaper = CommandShaper(robot, limits, model=model)
         self.reset()
 
     @classmethod
@@ -327,7 +333,8 @@ class DriveCascade:
         steer = PID(float(2.0 * K[1, 5]), ki_steer, 0.0, state_index=5, anti_windup="none",
                     integral_limits=(-ki_steer * leash, ki_steer * leash))
         return cls(CascadePID(inner, outer, max_tilt=max_tilt, outer_every=outer_every), steer,
-                   controller.robot, limits=controller.shaper.limits)
+                   controller.robot, limits=controller.shaper.limits,
+                   model=controller.shaper.model)
 
     def reset(self) -> None:
         """Both loops and the reference back to rest."""

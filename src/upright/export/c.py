@@ -228,14 +228,14 @@ static up_real mapper_expected(const up_state *s, up_real u) {
     return clip(u, BOUND_LO, BOUND_HI);
 }
 """
-    return ("/* PWM mapper: the inverse of the DC motor model (n motors, battery measured). */\n"
+    return ("/* PWM mapper: the command (N*m at standstill, designed with the motors' back-EMF\n"
+            "   damping in the plant) as a duty at the believed battery (n motors). */\n"
             + motor_c(pwm, float(pwm["motors"])) + """
 static void mapper_reset(up_state *s) { law_reset(s); s->speed = C(0.0); }
 
 static up_real mapper_step(up_state *s, const up_real x[4]) {
-    up_real speed = x[1] / WR + x[3];
-    up_real low = motor_torque(s->voltage, C(-1.0), speed);
-    up_real high = motor_torque(s->voltage, C(1.0), speed);
+    up_real speed = x[1] / WR + x[3], low, high;
+    command_range(s->voltage, speed, &low, &high);
     up_real torque = law_step(s, x, low, high);
     s->speed = speed;
     if (!isfinite(torque)) return UP_NAN;
@@ -262,6 +262,7 @@ static const up_real DB = {c_number(pwm['deadband'])};  /* duty */
 static const up_real RB = C(0.0);  /* the mapper's model: no battery sag */
 static const up_real WR = {c_number(pwm['wheel_radius'])};  /* m */
 static const up_real V_START = {c_number(pwm['battery_voltage'])};  /* V until measured */
+static const up_real FRICTION_SPEED = {c_number(pwm['friction_speed'])};  /* rad/s */
 
 static up_real motor_torque(up_real V, up_real duty, up_real speed) {{
     up_real d = clip(duty, C(-1.0), C(1.0)), i, drive, torque;
@@ -275,15 +276,25 @@ static up_real motor_torque(up_real V, up_real duty, up_real speed) {{
     return NM * torque;
 }}
 
+/* The duty for a command (N*m at standstill): friction to overcome, in the wheels' direction
+   above FRICTION_SPEED and the command's below; no back-EMF feed-forward (upright's pwm_duty). */
 static up_real duty_for(up_real V, up_real torque, up_real speed) {{
-    up_real per = torque / NM, direction, current, volts, d;
-    direction = speed != C(0.0) ? UP_COPYSIGN(C(1.0), speed) : UP_COPYSIGN(C(1.0), per);
-    if (per != C(0.0) || speed != C(0.0)) per += TC * direction;
-    current = per / (ETA * KT);
-    volts = RES * current + KT * speed;
-    d = volts / V;
+    up_real per = torque / NM, d;
+    if (per != C(0.0)) {{
+        if (speed > FRICTION_SPEED) per += TC;
+        else if (speed < -FRICTION_SPEED) per -= TC;
+        else per += UP_COPYSIGN(TC, per);
+    }}
+    d = RES * per / (ETA * KT * V);
     if (C(0.0) < UP_FABS(d) && UP_FABS(d) < DB) d = UP_COPYSIGN(DB, d);
     return clip(d, C(-1.0), C(1.0));
+}}
+
+/* The commands duty_for does not clip at this speed (upright's command_range). */
+static void command_range(up_real V, up_real speed, up_real *low, up_real *high) {{
+    up_real full = ETA * KT * V / RES;
+    *high = NM * (full - TC * (speed < -FRICTION_SPEED ? C(-1.0) : C(1.0)));
+    *low = NM * (-full - TC * (speed > FRICTION_SPEED ? C(1.0) : C(-1.0)));
 }}
 """
 

@@ -313,8 +313,7 @@ static void mapper_step(up_state *s, const up_real x[6], const up_real command[2
     s->speeds[0] = spin - turn;
     s->speeds[1] = spin + turn;
     for (j = 0; j < 2; ++j) {{
-        low[j] = motor_torque(s->voltage, C(-1.0), s->speeds[j]);
-        high[j] = motor_torque(s->voltage, C(1.0), s->speeds[j]);
+        command_range(s->voltage, s->speeds[j], &low[j], &high[j]);
     }}
     limit = high[0] < high[1] ? high[0] : high[1];  /* what every wheel has either way */
     if (-low[0] < limit) limit = -low[0];

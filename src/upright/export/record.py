@@ -59,7 +59,8 @@ def design_record(config: DesignConfig, controller: str = "lqr",
         "torque_constant": mapper.motor.torque_constant, "efficiency": mapper.motor.efficiency,
         "friction_torque": mapper.motor.friction_torque,
         "current_limit": float(mapper.motor.current_limit), "deadband": mapper.motor.deadband,
-        "battery_voltage": mapper.voltage, "wheel_radius": mapper.wheel_radius}
+        "battery_voltage": mapper.voltage, "wheel_radius": mapper.wheel_radius,
+        "friction_speed": mapper.friction_speed}
     record["safety"] = None if safety is None else {
         "tilt_cutoff": safety.tilt_cutoff, "hold_time": safety.hold_time,
         "rearm_tilt": safety.rearm_tilt, "rearm_time": safety.rearm_time,
@@ -149,7 +150,8 @@ def _drive_record(config: DesignConfig, controller: str, kind: str, rate: float
                 "friction_torque": mapper.motor.friction_torque,
                 "current_limit": float(mapper.motor.current_limit),
                 "deadband": mapper.motor.deadband, "battery_voltage": mapper.voltage,
-                "wheel_radius": mapper.wheel_radius, "half_track": mapper.half_track},
+                "wheel_radius": mapper.wheel_radius, "half_track": mapper.half_track,
+                "friction_speed": mapper.friction_speed},
         "safety": None if safety is None else {
             "tilt_cutoff": safety.tilt_cutoff, "hold_time": safety.hold_time,
             "rearm_tilt": safety.rearm_tilt, "rearm_time": safety.rearm_time,

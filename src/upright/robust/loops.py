@@ -26,7 +26,7 @@ from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-from upright.control.design import discretize, lqr
+from upright.control.design import discretize
 from upright.errors import ConfigError
 from upright.robust.margins import Loop
 
@@ -43,12 +43,14 @@ def _gain(config: DesignConfig) -> FloatArray:
     if config.turning:
         raise ConfigError("margins: the robot that turns has two inputs; margins are the "
                           "two-wheeler's and the pendulum's (one input)")
-    return np.asarray(lqr(config.robot.linearize(), config.Q, config.R).K, dtype=np.float64)
+    return np.asarray(config.lqr().K, dtype=np.float64)
 
 
 def ideal_loop(config: DesignConfig) -> Loop:
-    """The continuous LQR state feedback on the robot's torque (force) input."""
-    model = config.robot.linearize()
+    """The continuous LQR state feedback on the plant it is designed on (the robot's force or
+    torque input; with motors, the torque at standstill u = β V d, the back-EMF's damping in
+    the plant: the same loop as on the duty, scaled)."""
+    model = config.model
     K = _gain(config)
     return Loop(np.asarray(model.A, float), np.asarray(model.B, float), -K, None,
                 "LQR, continuous")
@@ -148,20 +150,22 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
     n = base.n_states
     suite = config.sensors(default=True) if estimator is not None else None
     if config.drive is not None:
-        from upright.actuate.pwm import duty_model
+        from upright.actuate.pwm import damping, duty_model
 
         d = config.drive
-        V = d.battery.open_circuit
+        V = d.battery.open_circuit  # what the battery gives the motors
+        believed = d.battery_voltage()  # what the mapper scales by
         plant = duty_model(robot, d.motor, V, d.motors)
         m = d.motor
         beta = d.motors * m.efficiency * m.torque_constant / m.resistance
         C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
-        K_d = K / (beta * V) - m.torque_constant * C_w / V  # duty = −K_d x̂
-        emf = -beta * m.torque_constant * C_w  # τ = β V d + emf·x: the torque a duty gives
-        told_held, told_x = beta * V, emf  # the torque the estimator is told: at x̂
+        K_d = K / (beta * believed)  # duty = −K_d x̂: the mapper scales, no feed-forward
+        emf = -damping(m, d.motors) * C_w  # τ = β V d + emf·x: the torque a duty gives
+        told_held, told_x = beta * believed, emf  # the torque the estimator is told: at x̂
+        applied = beta * V  # the torque a held duty gives the plant (its back-EMF: emf·x)
     else:
         plant = base
-        K_d, told_held, told_x = K, 1.0, np.zeros((1, n))
+        K_d, told_held, told_x, applied = K, 1.0, np.zeros((1, n)), 1.0
         emf = np.zeros((1, n))
     if suite is not None:
         assert estimator is not None
@@ -169,7 +173,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         true = LinearFilterModel.from_robot(robot, suite, dt)
         # the plant's measurements: C x + D τ, τ the torque the held duty gives at the true x
         C_y = true.C[:, :n] + true.D @ emf
-        D_y = true.D * told_held
+        D_y = true.D * applied
         # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
         if estimator in MODEL_ESTIMATORS:
             F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)

@@ -113,9 +113,10 @@ def control_step(ck: int, cp: Any, cs: Any, x: Any, r: Any, dt: float, lo: float
 
 
 NSP, NSS = 5, safety.SAFETY_STATE  # the safety layer's parameters and state
-NMP = 10  # the PWM mapper's parameters (pwm_duty's mp); its state: [speed, saturated]
+NMP = 11  # the PWM mapper's parameters (pwm_duty's mp); its state: [speed, saturated]
 SAFETY_ON, MAPPER_ON = 1, 2  # wrapper flags
 _duty = numba.njit(cache=True)(pwm.pwm_duty)
+_range = numba.njit(cache=True)(pwm.command_range)
 _torque = numba.njit(cache=True)(motors.motor_torque)
 _trip = numba.njit(cache=True)(safety.safety_trip)
 _gate = _jit_with(safety.safety_gate, safety_trip=_trip)
@@ -124,13 +125,13 @@ _gate = _jit_with(safety.safety_gate, safety_trip=_trip)
 @numba.njit(cache=True)
 def _mapped(wk: int, wp: Any, ws: Any, ck: int, cp: Any, cs: Any, x: Any, r: Any,
             dt: float, lo: float, hi: float) -> float:
-    """The law's command, through the PWM mapper when there is one (its torque range at the
-    wheels' speed given to the law as its bounds, the torque turned into a duty)."""
+    """The law's command, through the PWM mapper when there is one (the range of commands it
+    does not clip at the wheels' speed given to the law as its bounds, the command turned into
+    a duty)."""
     if wk & MAPPER_ON:
         mp = wp[NSP:]
         speed = x[1] / mp[9] + x[3]
-        low = _torque(mp, -1.0, speed)
-        high = _torque(mp, 1.0, speed)
+        low, high = _range(mp, speed)
         torque = control_step(ck, cp, cs, x, r, dt, low, high)
         ws[NSS] = speed
         if not math.isfinite(torque):
