@@ -22,7 +22,7 @@ from upright import (
     simulate,
 )
 from upright.actuate.motors import POLOLU_25D_HP_12V_47, MotorDrive, motor_torque
-from upright.actuate.pwm import PwmMapper, duty_model
+from upright.actuate.pwm import PwmMapper, damped_model, duty_model, expected_torque
 from upright.actuate.safety import Safety
 from upright.interfaces import Bounds
 from upright.presets import HOBBY
@@ -42,27 +42,82 @@ class Constant:
         return np.array([[self.value]])
 
 
-@pytest.mark.parametrize("speed", [-15.0, -2.0, 0.0, 3.0, 12.0])
-@pytest.mark.parametrize("torque", [-1.5, -0.4, 0.05, 0.6, 1.2])
-def test_the_mapper_inverts_the_motor_within_its_range(speed: float, torque: float) -> None:
-    mapper = PwmMapper(Constant(torque), POLOLU_25D_HP_12V_47, 11.5, 0.04, motors=2)
+MOTOR = POLOLU_25D_HP_12V_47
+Q_MOTOR = np.array([2, MOTOR.resistance, MOTOR.torque_constant, MOTOR.efficiency,
+                    MOTOR.friction_torque, math.inf, 0.0, 11.5, 0.0])
+C_DAMP = 2 * MOTOR.efficiency * MOTOR.torque_constant ** 2 / MOTOR.resistance
+
+
+@pytest.mark.parametrize("speed", [-15.0, -3.0, 0.0, 3.0, 12.0])
+@pytest.mark.parametrize("command", [-1.5, -0.4, 0.05, 0.6, 1.2])
+def test_the_mapper_gives_the_command_less_the_back_emf_damping(speed: float,
+                                                               command: float) -> None:
+    """Designed on the duty: the duty for u gives the motors' torque u − c ω (friction
+    overcome, back-EMF left as damping, c = n η K²/R): no feed-forward of the speed."""
+    mapper = PwmMapper(Constant(command), MOTOR, 11.5, 0.04, motors=2)
     low, high = mapper.torque_range(speed)
-    d = mapper.duty(torque, speed)
-    q = np.array([2, POLOLU_25D_HP_12V_47.resistance, POLOLU_25D_HP_12V_47.torque_constant,
-                  POLOLU_25D_HP_12V_47.efficiency, POLOLU_25D_HP_12V_47.friction_torque,
-                  math.inf, 0.0, 11.5, 0.0])
-    if low <= torque <= high:
-        assert motor_torque(q, d, speed) == pytest.approx(torque, abs=1e-9)
+    d = mapper.duty(command, speed)
+    if low <= command <= high:
+        expected = command - C_DAMP * speed
+        if expected * command > 0 or speed != 0.0:  # at standstill friction holds a push back
+            assert motor_torque(Q_MOTOR, d, speed) == pytest.approx(expected, abs=1e-9)
+        told = expected_torque(mapper.params(), d, speed)  # what the estimator is told
+        assert told == pytest.approx(expected, abs=1e-9)
     else:
-        assert abs(d) == 1.0  # out of reach: full duty towards it
-        assert math.copysign(1.0, d) == math.copysign(1.0, torque - motor_torque(q, 0, speed))
+        assert abs(d) == 1.0  # out of range: full duty towards it
+        assert math.copysign(1.0, d) == math.copysign(1.0, command)
 
 
-def test_the_available_torque_falls_with_speed() -> None:
-    mapper = PwmMapper(Constant(0.0), POLOLU_25D_HP_12V_47, 12.0, 0.04)
-    highs = [mapper.torque_range(w)[1] for w in (0.0, 5.0, 10.0, 20.0)]
+def test_the_friction_compensation_follows_the_command_near_standstill() -> None:
+    """Below FRICTION_SPEED the compensation takes the command's direction (the estimated
+    speed's sign is noise there); above, the wheels'. Regression: it took the sign of the
+    estimated speed, cancelled the balance command and the wheels stuck."""
+    from upright.actuate.pwm import FRICTION_SPEED
+
+    mapper = PwmMapper(Constant(0.0), MOTOR, 12.0, 0.04, motors=2)
+    plain = 0.2 * MOTOR.resistance / (MOTOR.efficiency * MOTOR.torque_constant * 12.0)
+    lift = MOTOR.friction_torque * MOTOR.resistance / (MOTOR.efficiency
+                                                       * MOTOR.torque_constant * 12.0)
+    for speed in (-0.1, -0.5 * FRICTION_SPEED, 0.0, 0.1):  # the command's direction
+        assert mapper.duty(0.4, speed) == pytest.approx(plain + lift)
+        assert mapper.duty(-0.4, speed) == pytest.approx(-plain - lift)
+    assert mapper.duty(0.4, -1.5 * FRICTION_SPEED) == pytest.approx(plain - lift)  # wheels'
+    assert mapper.duty(-0.4, 1.5 * FRICTION_SPEED) == pytest.approx(-plain + lift)
+
+
+def test_the_command_range_is_the_stall_torque_at_standstill() -> None:
+    mapper = PwmMapper(Constant(0.0), MOTOR, 12.0, 0.04)
+    low, high = mapper.torque_range(0.0)
+    assert high == pytest.approx(2 * 15.0 * 9.80665e-2, rel=0.02) and low == -high
+    assert mapper.duty(high, 0.0) == pytest.approx(1.0)
+    assert mapper.duty(low * (1 - 1e-9), 0.0) == pytest.approx(-1.0)
+    # the torque full duty gives still falls with speed: the back-EMF is in the plant
+    highs = [motor_torque(Q_MOTOR, 1.0, w) for w in (0.0, 5.0, 10.0, 20.0)]
     assert all(a > b for a, b in itertools.pairwise(highs))
-    assert mapper.torque_range(0.0)[1] == pytest.approx(2 * 15.0 * 9.80665e-2, rel=0.02)
+
+
+def test_the_damped_model_is_the_motor_driven_robots_jacobian() -> None:
+    """damped_model against finite differences of the nonlinear robot driven by the motor
+    model at duty u/(β V) (friction off): A and B, to 1e-6."""
+    from upright.actuate.pwm import damped_model
+
+    r = HOBBY.robot
+    motor = dataclasses.replace(MOTOR, friction_torque=0.0)
+    V = 12.0
+    beta = 2 * motor.efficiency * motor.torque_constant / motor.resistance
+    q = [2, motor.resistance, motor.torque_constant, motor.efficiency, 0.0, math.inf, 0.0, V,
+         0.0]
+
+    def f(x: np.ndarray, u: float) -> np.ndarray:
+        tau = motor_torque(q, u / (beta * V), x[1] / r.wheel_radius + x[3])
+        return np.asarray(r.dynamics(x, [tau]), dtype=np.float64)
+
+    model = damped_model(r, motor, 2)
+    eps = 1e-6
+    A = np.column_stack([(f(eps * e, 0.0) - f(-eps * e, 0.0)) / (2 * eps) for e in np.eye(4)])
+    B = (f(np.zeros(4), eps) - f(np.zeros(4), -eps)) / (2 * eps)
+    np.testing.assert_allclose(model.A, A, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(model.B[:, 0], B, rtol=1e-6, atol=1e-9)
 
 
 def test_duty_model_is_the_torque_model_through_the_motor() -> None:
@@ -106,13 +161,13 @@ def test_non_finite_and_low_battery_cut_offs() -> None:
 
 
 def test_the_hobby_robot_recovers_from_a_push_to_10_degrees() -> None:
-    """EKF → LQR on torque → PwmMapper (back-EMF, battery) → two DC motors on an 80 % battery."""
+    """EKF → LQR on the damped plant → PwmMapper (battery) → two DC motors on an 80 % battery."""
     h = HOBBY
     battery = dataclasses.replace(h.battery, charge=0.8)
     suite = SensorSuite(imu=h.imu, encoder=h.encoder)
     Q, R = noise_covariances(suite, h.robot, h.rate, force_sigma=0.02)
     ekf = ExtendedKalmanFilter(RobotFilterModel(h.robot, suite), Q, R, channels=suite.channels)
-    design = lqr(h.robot.linearize(), [1, 1, 10, 1], 100.0)
+    design = lqr(damped_model(h.robot, h.motor, h.motors), [1, 1, 10, 1], 100.0)
     mapper = PwmMapper(StateFeedback.from_design(design), h.motor, battery.open_circuit,
                        h.robot.wheel_radius, h.motors)
     run = simulate(h.robot, Safety(mapper), x0=[0, 0, 0, 0], duration=6.0, rate=h.rate,
@@ -128,7 +183,7 @@ def test_the_hobby_robot_recovers_from_a_push_to_10_degrees() -> None:
 def test_safety_trips_are_recorded_in_the_result() -> None:
     """Pushed over: the cut-off stops the motors and the run records when and why."""
     h = HOBBY
-    design = lqr(h.robot.linearize(), [1, 1, 10, 1], 100.0)
+    design = lqr(damped_model(h.robot, h.motor, h.motors), [1, 1, 10, 1], 100.0)
     mapper = PwmMapper(StateFeedback.from_design(design), h.motor, 12.0, h.robot.wheel_radius)
     run = simulate(h.robot, Safety(mapper, tilt_cutoff=math.radians(30)), x0=[0, 0, 0, 0],
                    duration=3.0, disturbances=[Push(0.5, 2.0)],
@@ -142,8 +197,8 @@ def test_safety_trips_are_recorded_in_the_result() -> None:
 
 def test_ignoring_the_voltage_limit_fails_where_the_voltage_aware_mapper_survives() -> None:
     """The same LQR gains (on torque), two ways to PWM: as if the voltage were unlimited
-    (duty = τ / stall torque: the torque a duty gives is taken not to fall with speed), and
-    through PwmMapper (back-EMF feed-forward, the battery's voltage). A 0.6 N·s push."""
+    (duty = τ / stall torque, designed on a plant without the back-EMF damping), and designed
+    on the damped plant through PwmMapper (the battery's voltage). A 0.6 N·s push."""
     h = HOBBY
     r, m = h.robot, h.motor
     battery = dataclasses.replace(h.battery, charge=0.8)
@@ -163,7 +218,8 @@ def test_ignoring_the_voltage_limit_fails_where_the_voltage_aware_mapper_survive
                         actuator=MotorDrive(m, battery, r.wheel_radius, h.motors))
 
     naive = pushed(UnlimitedVoltage())
-    aware = pushed(PwmMapper(StateFeedback(K), m, V, r.wheel_radius, h.motors))
+    K_damped = lqr(damped_model(r, m, h.motors), [1, 1, 10, 1], 1.0).K
+    aware = pushed(PwmMapper(StateFeedback(K_damped), m, V, r.wheel_radius, h.motors))
     assert naive.fell  # type: ignore[attr-defined]
     assert not aware.fell  # type: ignore[attr-defined]
     assert math.degrees(metrics(aware).peak_tilt) < 15.0  # type: ignore[arg-type]
@@ -172,7 +228,7 @@ def test_ignoring_the_voltage_limit_fails_where_the_voltage_aware_mapper_survive
 def test_a_flat_battery_cuts_the_motors() -> None:
     h = HOBBY
     flat = dataclasses.replace(h.battery, charge=0.05)  # 10.0 V open circuit
-    design = lqr(h.robot.linearize(), [1, 1, 10, 1], 100.0)
+    design = lqr(damped_model(h.robot, h.motor, h.motors), [1, 1, 10, 1], 100.0)
     guarded = Safety(PwmMapper(StateFeedback.from_design(design), h.motor, 12.6,
                                h.robot.wheel_radius), low_battery=10.5)
     run = simulate(h.robot, guarded, x0=[0, 0, 0.05, 0], duration=0.5,

@@ -26,13 +26,13 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
-from upright.actuate.motors import DCMotor, motor_torque
+from upright.actuate.motors import DCMotor
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, Controller, LinearModel
 from upright.plants.diffdrive import wheel_speeds
 
-__all__ = ["FRICTION_SPEED", "PwmMapper", "command_range", "damped_model", "damping",
-           "duty_model", "pwm_duty"]
+__all__ = ["FRICTION_SPEED", "PwmMapper", "believed_command", "command_range", "damped_model",
+           "damping", "duty_model", "pwm_duty"]
 
 FRICTION_SPEED = 2.0
 """rad/s at the motors' output: below it the friction compensation takes the command's
@@ -64,6 +64,34 @@ def pwm_duty(mp: Any, torque: float, speed: float) -> float:
         d = math.copysign(db, d)  # past the deadband
     d = -1.0 if d < -1.0 else d
     return 1.0 if d > 1.0 else d
+
+
+def believed_command(mp: Any, duty: float, speed: float) -> float:
+    """The command (N·m at standstill) the estimator is told the held ``duty`` carried out, at
+    the output speed ω the mapper mapped it at: the torque the motor model gives
+    (:func:`~upright.actuate.motors.motor_torque`, no battery sag), its friction in the
+    direction the mapper compensated it (the wheels' above mp[10] rad/s, the duty's below),
+    plus the back-EMF damping c ω the estimator's own model takes off (the filters are built
+    on the robot with that damping, as the controller is designed on it). Within range it is
+    the command itself, β V d less the friction overcome: it does not hang on the estimated
+    speed. (Told the motor's torque at the estimated speed, a model-based filter would feed
+    its own speed error back into its prediction, and a friction taken from that speed's sign
+    flips by 2 n τ_c whenever the estimate crosses zero: the EKF rocked the robot ±8°.) Plain
+    float code, as :func:`pwm_duty`."""
+    n, R, K, eta, tc, ilim, db, V = mp[0], mp[1], mp[2], mp[3], mp[4], mp[5], mp[6], mp[7]
+    d = -1.0 if duty < -1.0 else (1.0 if duty > 1.0 else duty)
+    if abs(d) < db:
+        d = 0.0
+    i = (d * V - K * speed) / R
+    i = -ilim if i < -ilim else (ilim if i > ilim else i)
+    torque = eta * K * (i + K * speed / R)  # the motor's torque and the damping c ω
+    if speed > mp[10]:
+        torque -= tc
+    elif speed < -mp[10]:
+        torque += tc
+    elif d != 0.0:
+        torque -= math.copysign(tc, d)
+    return float(n * torque)
 
 
 def command_range(mp: Any, speed: float) -> tuple[float, float]:
@@ -192,14 +220,15 @@ class PwmMapper:
         return np.array([[pwm_duty(wheel, torques[j], speeds[j]) for j in range(2)]])
 
     def expected_input(self, duty: Any) -> Any:
-        """The torque (N·m) the mapper expects ``duty`` to give at the estimated wheel speed,
-        back-EMF and friction included (what the estimator is told); for the turning robot,
-        each wheel's for its duty [left, right]."""
+        """The command (N·m at standstill) the estimator is told ``duty`` carried out
+        (:func:`believed_command`); for the turning robot, each wheel's for its duty
+        [left, right]."""
         if self.half_track is not None:
             d = np.asarray(duty, dtype=np.float64).reshape(2)
-            return np.array([motor_torque(self._wheel, float(d[j]), float(self._speeds[j]))
+            return np.array([believed_command(self._wheel, float(d[j]), float(self._speeds[j]))
                              for j in range(2)])
-        return float(motor_torque(self._mp, duty, self._speed))
+        return float(believed_command(self._mp, float(np.asarray(duty).reshape(-1)[0]),
+                                     self._speed))
 
 
 def damping(motor: DCMotor, motors: int = 2) -> float:

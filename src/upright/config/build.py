@@ -121,6 +121,20 @@ class DesignConfig:
 
         return damped_model(self.robot, self.drive.motor, self.drive.motors)
 
+    @cached_property
+    def filter_robot(self) -> Any:
+        """The robot the model-based estimators model: the robot (the turning robot's planar
+        one, for the pitch), with motors its back-EMF damping c = n η K²/R added to the gear
+        friction it already has (the same damping :attr:`model` designs with: the estimator is
+        told the command at standstill, :func:`~upright.actuate.pwm.believed_command`)."""
+        robot = self.robot.planar if self.turning else self.robot
+        if self.drive is None:
+            return robot
+        from upright.actuate.pwm import damping
+
+        c = damping(self.drive.motor, self.drive.motors)
+        return replace(robot, gear_friction=robot.gear_friction + c)
+
     def lqr(self) -> LqrDesign:
         """The LQR of [lqr]'s weights on :attr:`model`."""
         return lqr(self.model, self.Q, self.R)
@@ -322,9 +336,9 @@ class DesignConfig:
 
             planar = suite.planar  # type: ignore[attr-defined]  # TurningSensors
             return Odometry(suite, self.robot, rate,  # type: ignore[arg-type]
-                            pitch=_estimator(kind, planar, self.robot.planar, rate, t.tau,
+                            pitch=_estimator(kind, planar, self.filter_robot, rate, t.tau,
                                              t.force_sigma))
-        return _estimator(kind, suite, self.robot, rate, t.tau, t.force_sigma)
+        return _estimator(kind, suite, self.filter_robot, rate, t.tau, t.force_sigma)
 
 
 def _estimator(kind: str, suite: SensorSuite, robot: Any, rate: float, tau: float,

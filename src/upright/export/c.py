@@ -243,15 +243,16 @@ static up_real mapper_step(up_state *s, const up_real x[4]) {
 }
 
 static up_real mapper_expected(const up_state *s, up_real duty) {
-    return motor_torque(s->voltage, duty, s->speed);
+    return believed_command(s->voltage, duty, s->speed);
 }
 """)
 
 
 def motor_c(pwm: dict[str, Any], motors: float) -> str:
-    """The DC motor model's constants, its torque and its inverse (the duty for a torque) in
-    C, for ``motors`` motors together (:func:`upright.actuate.motors.motor_torque`,
-    :func:`upright.actuate.pwm.pwm_duty`); the turning robot's export has one a wheel."""
+    """The DC motor model's constants, the duty for a command, the torque a duty is expected
+    to give and the commands not clipped, in C, for ``motors`` motors together
+    (:func:`upright.actuate.pwm.pwm_duty`, :func:`~upright.actuate.pwm.believed_command`,
+    :func:`~upright.actuate.pwm.command_range`); the turning robot's export has one a wheel."""
     return f"""static const up_real NM = {c_number(motors)};
 static const up_real RES = {c_number(pwm['resistance'])};  /* ohm */
 static const up_real KT = {c_number(pwm['torque_constant'])};  /* N*m/A at the output */
@@ -259,22 +260,9 @@ static const up_real ETA = {c_number(pwm['efficiency'])};
 static const up_real TC = {c_number(pwm['friction_torque'])};  /* N*m */
 static const up_real ILIM = {c_number(pwm['current_limit'])};  /* A */
 static const up_real DB = {c_number(pwm['deadband'])};  /* duty */
-static const up_real RB = C(0.0);  /* the mapper's model: no battery sag */
 static const up_real WR = {c_number(pwm['wheel_radius'])};  /* m */
 static const up_real V_START = {c_number(pwm['battery_voltage'])};  /* V until measured */
 static const up_real FRICTION_SPEED = {c_number(pwm['friction_speed'])};  /* rad/s */
-
-static up_real motor_torque(up_real V, up_real duty, up_real speed) {{
-    up_real d = clip(duty, C(-1.0), C(1.0)), i, drive, torque;
-    if (UP_FABS(d) < DB) d = C(0.0);
-    i = (d * V - KT * speed) / (RES + NM * RB * d * d);
-    i = clip(i, -ILIM, ILIM);
-    drive = ETA * KT * i;
-    if (speed > C(0.0)) torque = drive - TC;
-    else if (speed < C(0.0)) torque = drive + TC;
-    else torque = UP_COPYSIGN((UP_FABS(drive) - TC) > C(0.0) ? UP_FABS(drive) - TC : C(0.0), drive);
-    return NM * torque;
-}}
 
 /* The duty for a command (N*m at standstill): friction to overcome, in the wheels' direction
    above FRICTION_SPEED and the command's below; no back-EMF feed-forward (upright's pwm_duty). */
@@ -288,6 +276,20 @@ static up_real duty_for(up_real V, up_real torque, up_real speed) {{
     d = RES * per / (ETA * KT * V);
     if (C(0.0) < UP_FABS(d) && UP_FABS(d) < DB) d = UP_COPYSIGN(DB, d);
     return clip(d, C(-1.0), C(1.0));
+}}
+
+/* The command (N*m at standstill) the estimator is told a held duty carried out: the motor's
+   torque plus the back-EMF damping its model has, friction in the direction duty_for
+   compensated it (upright's believed_command). */
+static up_real believed_command(up_real V, up_real duty, up_real speed) {{
+    up_real d = clip(duty, C(-1.0), C(1.0)), i, torque;
+    if (UP_FABS(d) < DB) d = C(0.0);
+    i = clip((d * V - KT * speed) / RES, -ILIM, ILIM);
+    torque = ETA * KT * (i + KT * speed / RES);
+    if (speed > FRICTION_SPEED) torque -= TC;
+    else if (speed < -FRICTION_SPEED) torque += TC;
+    else if (d != C(0.0)) torque -= UP_COPYSIGN(TC, d);
+    return NM * torque;
 }}
 
 /* The commands duty_for does not clip at this speed (upright's command_range). */

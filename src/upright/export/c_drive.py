@@ -326,7 +326,7 @@ static void mapper_step(up_state *s, const up_real x[6], const up_real command[2
 
 static void mapper_expected(const up_state *s, const up_real duty[2], up_real torque[2]) {{
     int j;
-    for (j = 0; j < 2; ++j) torque[j] = motor_torque(s->voltage, duty[j], s->speeds[j]);
+    for (j = 0; j < 2; ++j) torque[j] = believed_command(s->voltage, duty[j], s->speeds[j]);
 }}
 """
 

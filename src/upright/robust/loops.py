@@ -161,7 +161,9 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
         K_d = K / (beta * believed)  # duty = −K_d x̂: the mapper scales, no feed-forward
         emf = -damping(m, d.motors) * C_w  # τ = β V d + emf·x: the torque a duty gives
-        told_held, told_x = beta * believed, emf  # the torque the estimator is told: at x̂
+        # the estimator is told the command at standstill (believed_command): its model has
+        # the damping
+        told_held, told_x = beta * believed, np.zeros((1, n))
         applied = beta * V  # the torque a held duty gives the plant (its back-EMF: emf·x)
     else:
         plant = base

@@ -117,6 +117,7 @@ NMP = 11  # the PWM mapper's parameters (pwm_duty's mp); its state: [speed, satu
 SAFETY_ON, MAPPER_ON = 1, 2  # wrapper flags
 _duty = numba.njit(cache=True)(pwm.pwm_duty)
 _range = numba.njit(cache=True)(pwm.command_range)
+_believed = numba.njit(cache=True)(pwm.believed_command)
 _torque = numba.njit(cache=True)(motors.motor_torque)
 _trip = numba.njit(cache=True)(safety.safety_trip)
 _gate = _jit_with(safety.safety_gate, safety_trip=_trip)
@@ -175,7 +176,7 @@ def believed_input(wk: int, wp: Any, ws: Any, u: float, lo: float, hi: float) ->
     if wk & SAFETY_ON and ws[3] != 0.0:
         return 0.0
     if wk & MAPPER_ON:
-        t: float = _torque(wp[NSP:], u, ws[NSS])
+        t: float = _believed(wp[NSP:], u, ws[NSS])
         return t
     if wk & SAFETY_ON:
         return u
