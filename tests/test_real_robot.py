@@ -22,7 +22,7 @@ from upright import (
     simulate,
 )
 from upright.actuate.motors import POLOLU_25D_HP_12V_47, MotorDrive, motor_torque
-from upright.actuate.pwm import PwmMapper, damped_model, duty_model, expected_torque
+from upright.actuate.pwm import PwmMapper, believed_command, damped_model, duty_model
 from upright.actuate.safety import Safety
 from upright.interfaces import Bounds
 from upright.presets import HOBBY
@@ -61,7 +61,7 @@ def test_the_mapper_gives_the_command_less_the_back_emf_damping(speed: float,
         expected = command - C_DAMP * speed
         if expected * command > 0 or speed != 0.0:  # at standstill friction holds a push back
             assert motor_torque(Q_MOTOR, d, speed) == pytest.approx(expected, abs=1e-9)
-        told = expected_torque(mapper.params(), d, speed)  # what the estimator is told
+        told = believed_command(mapper.params(), d, speed) - C_DAMP * speed  # less damping
         assert told == pytest.approx(expected, abs=1e-9)
     else:
         assert abs(d) == 1.0  # out of range: full duty towards it

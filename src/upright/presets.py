@@ -26,7 +26,8 @@ from upright.actuate.motors import POLOLU_25D_HP_12V_47, Battery, DCMotor
 from upright.plants import DiffDriveRobot, Robot, WheeledRobot
 from upright.sense.sensors import MPU6050, Imu, WheelEncoder
 
-__all__ = ["HOBBY", "HOBBY_TURNING", "SEED", "HobbyRobot"]
+__all__ = ["HOBBY", "HOBBY_Q", "HOBBY_R", "HOBBY_TURNING", "SEED", "TURNING_Q", "TURNING_R",
+           "HobbyRobot"]
 
 SEED = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 """The seed's Step 1: M = m = 0.5 kg, l = 0.15 m, I = m l²/3, g = 9.81."""
@@ -60,3 +61,13 @@ HOBBY_TURNING = DiffDriveRobot(
     body_mass=0.9, com_height=0.10, wheel_radius=0.04, wheel_mass=0.08, track_width=0.16,
     rotor_inertia=2e-7, gear_ratio=46.85, gear_friction=1e-3)
 """The hobby robot with its heading: the module docstring's 16 cm track."""
+
+HOBBY_Q, HOBBY_R = (1000.0, 1.0, 10.0, 1.0), 100.0
+"""The hobby robot's LQR weights, on the plant with its motors' back-EMF damping (the command
+in N·m at standstill): Q_x = 1000 keeps the position's return to about 1 s (the slowest
+closed-loop pole, −1.0 1/s; with Q_x = 1 the damping leaves it at −0.03) and R = 100 a peak
+duty of about 0.3 from a 0.1 rad lean."""
+
+TURNING_Q, TURNING_R = (1000.0, 1.0, 10.0, 1.0, 10.0, 1.0), (100.0, 100.0)
+"""The robot that turns: the hobby weights on (x, v, θ, θ̇) and Q_ψ = 10, whose heading
+returns in about 0.7 s (pole −1.5 1/s) with the motors' damping on the yaw."""

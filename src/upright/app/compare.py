@@ -37,7 +37,8 @@ def sampled_loop(plant: DesignConfig, design: DesignConfig
     """(Φ, Γ, K_c, K_f) of ``design``'s LQR closing the loop around ``plant``'s robot at
     ``plant``'s rate and delay: x⁺ = Φ x + Γ u, u = −(K_c + K_f) x — K_c the commanded
     torque's part, K_f the mapper's back-EMF feed-forward (0: the mapper has none, the design
-    is made with the motors' damping in the plant) — augmented with the delayed inputs when the delay is ≥ 1 period."""
+    is made with the motors' damping in the plant) — augmented with the delayed inputs when
+    the delay is ≥ 1 period."""
     assert plant.scenario is not None
     dt = 1.0 / plant.scenario.rate
     K = design.lqr().K

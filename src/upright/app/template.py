@@ -26,6 +26,7 @@ from upright.config.tables import (
     RobotTable,
     ScenarioTable,
 )
+from upright.presets import HOBBY_Q, TURNING_Q, TURNING_R
 
 __all__ = ["config_template"]
 
@@ -48,7 +49,10 @@ UNITS = {
     "counts_per_rev": "counts per motor revolution", "gear_ratio": "motor turns per wheel turn",
     "wheel_radius": "m", "mount": '"motor" | "rail"',
     "kind": '"ekf" | "kalman" | "steady_kalman" | "complementary" | "tilt_kalman" | '
-            '"raw"', "tau": "s",
+            '"raw"', "tau": "s (complementary)",
+    "q_angle": "tilt_kalman's Q_angle (the TKJ library's degree units)",
+    "q_bias": "tilt_kalman's Q_bias (Q_gyro)", "r_measure": "tilt_kalman's R_measure",
+    "velocity_filter": "s: the tilt filters' low-pass on the encoder's speed",
     "force_sigma": "N (N·m on a two-wheeler): the filters' unmodelled force",
     "wheel_mass": "kg, all wheels", "wheel_inertia": "kg·m², all wheels (default m_w r²/2)",
     "rotor_inertia": "kg·m² a motor", "motors": "how many", "rolling_friction": "N·s/m",
@@ -123,7 +127,9 @@ def config_template(robot: Literal["seed", "hobby", "turning"] = "seed") -> str:
     else:
         plant = (_table("wheeled_robot", WheeledRobotTable()) + _table("motor", MotorTable())
                  + _table("battery", BatteryTable()) + _table("safety", SafetyTable()))
-    lqr = LqrTable() if robot == "seed" else LqrTable(R=100.0)
+    # the hobby robot's weights, designed on the duty: Q_x = 1000 keeps a 1 s position return
+    # (its slowest pole) with the motors' damping in the plant; R = 100 (N·m at standstill)
+    lqr = LqrTable() if robot == "seed" else LqrTable(Q=list(HOBBY_Q), R=100.0)
     body = (plant + _table("lqr", lqr) + _table("scenario", ScenarioTable())
             + _table("pid", PidTable()) + _table("cascade", CascadeTable())
             + _table("place", PlaceTable())
@@ -162,7 +168,7 @@ def _turning() -> list[str]:
     return (_table("wheeled_robot", robot) + _table("motor", MotorTable())
             + _table("battery", BatteryTable()) + _table("safety", SafetyTable())
             + ["# [lqr]: Q weighs (x, ẋ, θ, θ̇, ψ, ψ̇), R the two torques"]
-            + _table("lqr", LqrTable(Q=[1.0, 1.0, 10.0, 1.0, 1.0, 1.0], R=[100.0, 100.0]))
+            + _table("lqr", LqrTable(Q=list(TURNING_Q), R=list(TURNING_R)))
             + _table("drive", DriveTable()) + _table("scenario", scenario)
             + _table("sensors.imu", ImuTable(height=0.12))
             + _table("sensors.encoder", EncoderTable(counts_per_rev=48.0, gear_ratio=46.85,

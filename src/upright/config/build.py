@@ -76,6 +76,7 @@ from upright.interfaces import Actuator, Controller, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import ConstantForce, ConstantTorque, Disturbance, Push
 from upright.plants.robot import Robot
+from upright.presets import TURNING_Q, TURNING_R
 from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder
 from upright.sim.results import SimResult
 from upright.sim.simulate import Engine, Scenario, tick_count
@@ -88,6 +89,7 @@ from upright.config.tables import (
     CascadeTable,
     ConfigFile,
     DisturbanceTable,
+    EstimatorTable,
     PidTable,
     SensorsTable,
 )
@@ -336,14 +338,14 @@ class DesignConfig:
 
             planar = suite.planar  # type: ignore[attr-defined]  # TurningSensors
             return Odometry(suite, self.robot, rate,  # type: ignore[arg-type]
-                            pitch=_estimator(kind, planar, self.filter_robot, rate, t.tau,
-                                             t.force_sigma))
-        return _estimator(kind, suite, self.filter_robot, rate, t.tau, t.force_sigma)
+                            pitch=_estimator(kind, planar, self.filter_robot, rate, t))
+        return _estimator(kind, suite, self.filter_robot, rate, t)
 
 
-def _estimator(kind: str, suite: SensorSuite, robot: Any, rate: float, tau: float,
-               force_sigma: float) -> Any:
+def _estimator(kind: str, suite: SensorSuite, robot: Any, rate: float, t: EstimatorTable
+               ) -> Any:
     """The estimator ``kind`` of the seed's or the two-wheeler's 4 states."""
+    tau, force_sigma = t.tau, t.force_sigma
     if kind in ("ekf", "kalman"):
         Q, R = noise_covariances(suite, robot, rate, force_sigma=force_sigma)
         if kind == "ekf":
@@ -353,20 +355,28 @@ def _estimator(kind: str, suite: SensorSuite, robot: Any, rate: float, tau: floa
     if kind == "steady_kalman":
         Q, R = noise_covariances(suite, robot, rate, force_sigma=force_sigma)
         return SteadyStateKalman(LinearFilterModel.from_robot(robot, suite, 1.0 / rate), Q, R)
+    lag = t.velocity_filter
     if kind == "complementary":
-        return _section("estimator", lambda: ComplementaryFilter(suite, tau=tau))
+        return _section("estimator", lambda: ComplementaryFilter(suite, tau=tau,
+                                                                 velocity_filter=lag))
     if kind == "tilt_kalman":
-        return TiltKalman(suite)
+        degree = (math.pi / 180.0) ** 2  # the TKJ library's angles are in degrees
+        return _section("estimator", lambda: TiltKalman(
+            suite, q_angle=t.q_angle * degree, q_bias=t.q_bias * degree,
+            r_measure=t.r_measure * degree, velocity_filter=lag), {
+                name: (name, getattr(t, name),
+                       f"a number {'> 0' if name == 'r_measure' else '>= 0'} (the TKJ "
+                       "library's units: degrees)")
+                for name in ("q_angle", "q_bias", "r_measure")})
     if kind == "raw":
-        return RawTilt(suite)
+        return _section("estimator", lambda: RawTilt(suite, velocity_filter=lag))
     raise ConfigError(f"estimator = {kind!r}: expected one of {', '.join(ESTIMATORS)}")
 
 
 CONTROLLERS = ("lqr", "pid", "cascade", "place")
 TURNING_CONTROLLERS = ("lqr", "cascade")
-TURNING_Q, TURNING_R = (1.0, 1.0, 10.0, 1.0, 1.0, 1.0), (100.0, 100.0)
-"""The turning robot's default weights: :class:`~upright.control.drive.DriveController`'s."""
-"""The robot that turns: its LQR, and the hobby firmware's loops with the LQR's gains."""
+"""The robot that turns: its LQR, and the hobby firmware's loops with the LQR's gains (its
+default weights: :data:`upright.presets.TURNING_Q` and ``TURNING_R``)."""
 MAX_FORCE_SIGMA = 1e6
 """N: the largest unmodelled force the filters take (its square is their process noise)."""
 

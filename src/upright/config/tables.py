@@ -182,6 +182,16 @@ class EstimatorTable(Table):
     kind: Literal["ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw"] = "ekf"
     tau: float = 1.0
     force_sigma: float = 0.3
+    # tilt_kalman's, in the TKJ library's units (its angles in degrees) as firmware writes them;
+    # the defaults are the Elegoo Tumbller's (Q_angle, Q_gyro, R_angle): the library's own
+    # R_measure = 0.03 trusts the accelerometer's angle within a quarter of a second, which
+    # leaves a design 9° of phase margin (docs/robust.md)
+    q_angle: float = 0.001
+    q_bias: float = 0.005
+    r_measure: float = 0.5
+    # s: the tilt filters' low-pass on the differenced encoder speed. Its lag sets their loops'
+    # delay margin on the hobby robot (20 ms: 1.8 periods at 200 Hz; 5 ms: 3.0, docs/robust.md)
+    velocity_filter: float = 0.005
 
 
 class DistributionTable(Table):
