@@ -135,7 +135,8 @@ def test_a_batch_of_pid_robots_runs_compiled_and_equals_the_reference() -> None:
     assert list(runs["compiled"].fell) == list(runs["python"].fell)
 
 
-HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "lqr": {"R": 100.0},
+HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8},
+    "lqr": {"Q": [1000.0, 1.0, 10.0, 1.0], "R": 100.0},
          "sensors": {"imu": {"height": 0.12},
                      "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
                                  "wheel_radius": 0.04}},

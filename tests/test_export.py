@@ -30,7 +30,8 @@ PUSHED = {"disturbance": [{"kind": "push", "time": 3.0, "impulse": 0.3}],
 SEED_KF = {"sensors": {"imu": {}, "encoder": {}}, "estimator": {"kind": "kalman"}, **PUSHED}
 SEED_TK = {"sensors": {"imu": {}, "encoder": {}}, "estimator": {"kind": "tilt_kalman"},
            "safety": {}, "scenario": {"duration": 2.0}, "disturbance": []}
-HOBBY_KF = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+HOBBY_KF = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {},
+            "lqr": {"Q": [1000.0, 1.0, 10.0, 1.0], "R": 100.0},
             "sensors": {"imu": {"height": 0.12},
                         "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
                                     "wheel_radius": 0.04}},
@@ -124,7 +125,7 @@ def lockstep(config: DesignConfig, lib: Any, precision: str, python: Any) -> Any
     x_hat = loop.vector([0.0] * 4)
     voltage = 0.0
     if config.drive is not None:
-        voltage = config.drive.battery.open_circuit  # the sagging battery's no-load reading
+        voltage = config.drive.battery_voltage()  # what the robot's monitor reads
     return np.array([loop.lib.up_step(loop.state, loop.vector(python.y[k]), voltage, x_hat)
                      for k in range(python.tk.size)])
 
@@ -140,11 +141,10 @@ def test_the_c_loop_closes_around_the_simulated_robot_as_the_python_loop_does(
     assert run.tk.size == python.tk.size and run.reason == python.reason
     np.testing.assert_allclose(run.u_cmd, python.u_cmd, rtol=0, atol=1e-6)
     np.testing.assert_allclose(run.x, python.x, rtol=0, atol=1e-9)
-    if setup is SEED_TK:  # the hobby TiltKalman barely holds this robot (it wobbles past 15°)
-        assert np.abs(python.x[:, 2]).max() > np.radians(10.0)
-    else:
-        assert python.status == "completed" and run.status == "completed"
-        assert np.abs(python.x[:, 2]).max() > 0.05  # the push was felt
+    # every case stays up, the seed's TiltKalman too with the [estimator] default (the
+    # Tumbller's ratio; the TKJ library's R_measure = 0.03 wobbled it past 15°)
+    assert python.status == "completed" and run.status == "completed"
+    assert np.abs(python.x[:, 2]).max() > 0.05  # the push was felt
 
 
 def test_the_c_state_feedback_follows_a_reference_as_the_python_does(tmp_path: Path) -> None:
@@ -175,8 +175,9 @@ def test_the_float_build_is_the_designed_loop_to_float_precision(case: str,
     commands = lockstep(config, lib, "float", python)
     error = np.abs(commands - python.u_cmd[:, 0]).max() / np.abs(python.u_cmd).max()
     # the full Kalman filter propagates P in float: Q's small terms vanish beside P's
-    # (measured 2e-4–3e-4 of the peak command); the fixed-gain filters do not
-    assert error < (1e-3 if setup is SEED_KF else 1e-4), error
+    # (measured 2e-4–3e-4 of the peak command, the seed's and the hobby robot's); the
+    # fixed-gain filters do not
+    assert error < (1e-3 if setup in (SEED_KF, HOBBY_KF) else 1e-4), error
     run = closed_loop(config, controller, lib, "float")  # and closing the loop in float,
     assert run.status == "completed", run.reason  # the robot balances
 
@@ -384,7 +385,7 @@ def test_the_turning_robots_c_closes_its_loop_as_the_python_does(tmp_path: Path)
     lib.up_step.argtypes = [ctypes.c_void_p] * 2 + [ctypes.c_double] + [ctypes.c_void_p] * 3
     lib.up_reset(drive.state, drive.vector(config.scenario.x0))
     x_hat, duty = drive.vector([0.0] * 6), drive.vector([0.0] * 2)
-    voltage = config.drive.battery.open_circuit
+    voltage = config.drive.battery_voltage()  # what the robot's monitor reads
     for k in range(python.tk.size):
         lib.up_step(drive.state, drive.vector(python.y[k]), voltage, drive.vector(python.r[k]),
                     x_hat, duty)

@@ -32,7 +32,9 @@ BASES: list[dict[str, Any]] = [
     SHORT,
     {**SHORT, "sensors": {"imu": {}, "encoder": {}}, "estimator": {"kind": "kalman"}},
     {**SHORT, "wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {},
-     "lqr": {"R": 100.0}, "scenario": {"duration": 1.0, "rate": 200.0, "substeps": 2}},
+
+         "lqr": {"Q": [1000.0, 1.0, 10.0, 1.0], "R": 100.0},
+         "scenario": {"duration": 1.0, "rate": 200.0, "substeps": 2}},
     {**SHORT, "pid": {"kp": 30.0, "kd": 2.0, "output_limit": 5.0},
      "cascade": {"max_tilt_deg": 10.0}, "actuator": {"max_force": 4.0}},
 ]

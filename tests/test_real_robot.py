@@ -22,7 +22,13 @@ from upright import (
     simulate,
 )
 from upright.actuate.motors import POLOLU_25D_HP_12V_47, MotorDrive, motor_torque
-from upright.actuate.pwm import PwmMapper, believed_command, damped_model, duty_model
+from upright.actuate.pwm import (
+    PwmMapper,
+    believed_command,
+    damped_model,
+    damping,
+    duty_model,
+)
 from upright.actuate.safety import Safety
 from upright.interfaces import Bounds
 from upright.presets import HOBBY
@@ -166,8 +172,10 @@ def test_the_hobby_robot_recovers_from_a_push_to_10_degrees() -> None:
     battery = dataclasses.replace(h.battery, charge=0.8)
     suite = SensorSuite(imu=h.imu, encoder=h.encoder)
     Q, R = noise_covariances(suite, h.robot, h.rate, force_sigma=0.02)
-    ekf = ExtendedKalmanFilter(RobotFilterModel(h.robot, suite), Q, R, channels=suite.channels)
-    design = lqr(damped_model(h.robot, h.motor, h.motors), [1, 1, 10, 1], 100.0)
+    # the filter models the motors' damping as the design does (DesignConfig.filter_robot)
+    modelled = dataclasses.replace(h.robot, gear_friction=damping(h.motor, h.motors))
+    ekf = ExtendedKalmanFilter(RobotFilterModel(modelled, suite), Q, R, channels=suite.channels)
+    design = lqr(damped_model(h.robot, h.motor, h.motors), [1000, 1, 10, 1], 100.0)
     mapper = PwmMapper(StateFeedback.from_design(design), h.motor, battery.open_circuit,
                        h.robot.wheel_radius, h.motors)
     run = simulate(h.robot, Safety(mapper), x0=[0, 0, 0, 0], duration=6.0, rate=h.rate,
@@ -183,7 +191,7 @@ def test_the_hobby_robot_recovers_from_a_push_to_10_degrees() -> None:
 def test_safety_trips_are_recorded_in_the_result() -> None:
     """Pushed over: the cut-off stops the motors and the run records when and why."""
     h = HOBBY
-    design = lqr(damped_model(h.robot, h.motor, h.motors), [1, 1, 10, 1], 100.0)
+    design = lqr(damped_model(h.robot, h.motor, h.motors), [1000, 1, 10, 1], 100.0)
     mapper = PwmMapper(StateFeedback.from_design(design), h.motor, 12.0, h.robot.wheel_radius)
     run = simulate(h.robot, Safety(mapper, tilt_cutoff=math.radians(30)), x0=[0, 0, 0, 0],
                    duration=3.0, disturbances=[Push(0.5, 2.0)],
@@ -228,7 +236,7 @@ def test_ignoring_the_voltage_limit_fails_where_the_voltage_aware_mapper_survive
 def test_a_flat_battery_cuts_the_motors() -> None:
     h = HOBBY
     flat = dataclasses.replace(h.battery, charge=0.05)  # 10.0 V open circuit
-    design = lqr(damped_model(h.robot, h.motor, h.motors), [1, 1, 10, 1], 100.0)
+    design = lqr(damped_model(h.robot, h.motor, h.motors), [1000, 1, 10, 1], 100.0)
     guarded = Safety(PwmMapper(StateFeedback.from_design(design), h.motor, 12.6,
                                h.robot.wheel_radius), low_battery=10.5)
     run = simulate(h.robot, guarded, x0=[0, 0, 0.05, 0], duration=0.5,
@@ -283,7 +291,8 @@ def test_the_hobby_ekf_holds_the_robot_with_the_imu_near_its_centre_of_mass(
     from upright.config import parse_config
 
     config = parse_config({
-        "wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+        "wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {},
+        "lqr": {"Q": [1000.0, 1.0, 10.0, 1.0], "R": 100.0},
         "sensors": {"imu": {"height": height},
                     "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
                                 "wheel_radius": 0.04}},
@@ -291,4 +300,5 @@ def test_the_hobby_ekf_holds_the_robot_with_the_imu_near_its_centre_of_mass(
         "disturbance": [{"kind": "push", "time": 3.0, "impulse": 0.3}]})
     run = config.run("lqr")
     assert run.status == "completed", run.reason
-    assert metrics(run).estimation_rms[2] < math.radians(0.5)
+    # measured 0.40–0.54° (the duty design's stiffer tilt loop leans further through the push)
+    assert metrics(run).estimation_rms[2] < math.radians(0.75)

@@ -103,7 +103,8 @@ def test_the_safety_layer_holding_the_motors_off_at_the_end_is_a_cut_off(
         tmp_path: Path) -> None:
     """No floor (the body swings down and hangs): the run lasts its duration, but with the
     motors cut since the trip, which is what its end must say."""
-    hobby = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "lqr": {"R": 100.0},
+    hobby = {"wheeled_robot": {}, "battery": {"charge": 0.8},
+        "lqr": {"Q": [1000.0, 1.0, 10.0, 1.0], "R": 100.0},
              "safety": {"tilt_cutoff_deg": 15.0},
              "disturbance": [{"kind": "push", "time": 0.5, "impulse": 1.5}],
              "scenario": {"duration": 3.0}}

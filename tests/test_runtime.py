@@ -32,7 +32,8 @@ from upright.runtime.loop import _Guard
 from upright.runtime.setup import simulated_runtime
 
 SEED = {"sensors": {"imu": {}, "encoder": {}}}
-HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
+HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {},
+    "lqr": {"Q": [1000.0, 1.0, 10.0, 1.0], "R": 100.0},
          "sensors": {"imu": {"height": 0.12},
                      "encoder": {"counts_per_rev": 48, "gear_ratio": 46.85,
                                  "wheel_radius": 0.04}},
