@@ -218,19 +218,33 @@ def test_through_its_sensors_the_square_closes_and_the_odometry_knows_where_it_i
     # PWM mapper to two 25D gearmotors on the 3S battery (their 0.09 N·m of Coulomb friction
     # makes the last turn overshoot 4° and settle in about 5 s)
     from upright.actuate.motors import MotorDrive
-    from upright.actuate.pwm import PwmMapper
+    from upright.actuate.pwm import PwmMapper, damped_model
     from upright.estimate.odometry import Odometry
-    from upright.presets import HOBBY
+    from upright.presets import HOBBY, TURNING_Q, TURNING_R
     from upright.sense.turning import TurningSensors
 
     sensors = TurningSensors(imu=HOBBY.imu, encoder=HOBBY.encoder, half_track=ROBOT.half_track)
-    odometry = Logged(Odometry(sensors, ROBOT, RATE))
+    pitch = None
+    if motors:  # the pitch filter models the motors' damping, as the design does
+        from dataclasses import replace
+
+        from upright import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
+        from upright.actuate.pwm import damping
+
+        modelled = replace(ROBOT.planar, gear_friction=ROBOT.planar.gear_friction
+                           + damping(HOBBY.motor, 2))
+        Qn, Rn = noise_covariances(sensors.planar, modelled, RATE)
+        pitch = ExtendedKalmanFilter(RobotFilterModel(modelled, sensors.planar), Qn, Rn,
+                                     channels=sensors.planar.channels)
+    odometry = Logged(Odometry(sensors, ROBOT, RATE, pitch=pitch))
     square = ScriptCommands.square(side=1.0, speed=0.3)
     duration = math.ceil((square.duration + (6.0 if motors else 2.0)) * RATE) / RATE
     controller: Any = DriveController(ROBOT)
     actuator: Any = Saturation(0.5)
     if motors:
-        controller = PwmMapper(controller, HOBBY.motor, HOBBY.battery.open_circuit,
+        damped = damped_model(ROBOT, HOBBY.motor, 2)  # designed with the motors' damping
+        controller = PwmMapper(DriveController(ROBOT, TURNING_Q, TURNING_R, model=damped),
+                               HOBBY.motor, HOBBY.battery.open_circuit,
                                ROBOT.wheel_radius, motors=2, half_track=ROBOT.half_track)
         actuator = MotorDrive(HOBBY.motor, HOBBY.battery, ROBOT.wheel_radius, motors=2)
     run = simulate(ROBOT, controller, x0=np.zeros(6), duration=duration, substeps=5,

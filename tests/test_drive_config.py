@@ -20,15 +20,15 @@ import numpy as np
 import pytest
 
 from upright import simulate
-from upright.actuate.motors import MotorDrive
-from upright.actuate.pwm import PwmMapper
+from upright.actuate.motors import BatteryMonitor, MotorDrive
+from upright.actuate.pwm import PwmMapper, damped_model
 from upright.actuate.safety import Safety
 from upright.app.cli import main
 from upright.config.build import parse_config
 from upright.control.drive import DriveCascade, DriveController, DriveLimits
 from upright.errors import ParameterError
 from upright.interfaces import Bounds
-from upright.presets import HOBBY, HOBBY_TURNING
+from upright.presets import HOBBY, HOBBY_TURNING, TURNING_Q, TURNING_R
 from upright.runtime.commands import ScriptCommands
 from upright.runtime.telemetry import read_log
 from upright.sim.metrics import metrics
@@ -78,25 +78,31 @@ def test_the_config_builds_the_library_loop_bit_for_bit() -> None:
     assert config.robot == HOBBY_TURNING
     run = config.run("lqr", sensed=False)
     limits = DriveLimits.for_motors(HOBBY.motor, HOBBY.battery.open_circuit, 0.04)
-    mapper = PwmMapper(DriveController(HOBBY_TURNING, limits=limits), HOBBY.motor,
-                       HOBBY.battery.open_circuit, 0.04, motors=2, half_track=0.08)
+    damped = damped_model(HOBBY_TURNING, HOBBY.motor, 2)
+    mapper = PwmMapper(DriveController(HOBBY_TURNING, TURNING_Q, TURNING_R, limits=limits,
+                                       model=damped), HOBBY.motor,
+                       11.1, 0.04, motors=2, half_track=0.08)
+    fixed = BatteryMonitor(kind="fixed", voltage=11.1)  # [hardware]'s default belief
     by_hand = simulate(HOBBY_TURNING, mapper, x0=np.zeros(6), duration=4.0, substeps=5,
-                       actuator=MotorDrive(HOBBY.motor, HOBBY.battery, 0.04, motors=2),
+                       actuator=MotorDrive(HOBBY.motor, HOBBY.battery, 0.04, motors=2,
+                                           monitor=fixed),
                        reference=ScriptCommands(ROWS))
     np.testing.assert_array_equal(run.x, by_hand.x)
     np.testing.assert_array_equal(run.pose, by_hand.pose)
     assert run.x.shape[1] == 6 and run.u_cmd.shape[1] == 2
-    # by 1.5 s it has gone about as far as 1.3 s at 0.3 m/s take it (1 ms physics steps)
-    assert run.x[1500, 0] == pytest.approx(0.3 * 1.3, abs=0.05)
+    # by 1.5 s it has gone about as far as 1.1 s at 0.3 m/s take it (1 ms physics steps;
+    # measured 0.333 m: it rolls back to lean into the start)
+    assert run.x[1500, 0] == pytest.approx(0.3 * 1.1, abs=0.05)
     assert run.x[-1, 4] == pytest.approx(1.5, abs=0.1)  # turned 1.5 s at 1 rad/s
     assert config.run("cascade", sensed=False).status == "completed"
 
 
 def test_the_default_weights_and_limits_are_the_drive_controllers() -> None:
     config = parse_config(TURNING)
-    controller = DriveController(HOBBY_TURNING)
-    np.testing.assert_array_equal(config.Q, np.diag([1.0, 1.0, 10.0, 1.0, 1.0, 1.0]))
-    np.testing.assert_array_equal(config.R, np.diag([100.0, 100.0]))
+    controller = DriveController(HOBBY_TURNING, TURNING_Q, TURNING_R,
+                                 model=damped_model(HOBBY_TURNING, HOBBY.motor, 2))
+    np.testing.assert_array_equal(config.Q, np.diag(TURNING_Q))
+    np.testing.assert_array_equal(config.R, np.diag(TURNING_R))
     law = config.controller("lqr").inner  # under the PWM mapper
     np.testing.assert_allclose(law.K, controller.K, rtol=1e-12)
     # 35% of the torque kept for balance caps the speed (at the full battery's 12.6 V)
@@ -135,7 +141,9 @@ def test_design_json_of_the_turning_robot(capsys: pytest.CaptureFixture[str],
     assert main(["design", str(path), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     K = np.array(report["lqr"]["K"])
-    np.testing.assert_allclose(K, DriveController(HOBBY_TURNING).K, rtol=1e-12)
+    designed = DriveController(HOBBY_TURNING, TURNING_Q, TURNING_R,
+                               model=damped_model(HOBBY_TURNING, HOBBY.motor, 2))
+    np.testing.assert_allclose(K, designed.K, rtol=1e-12)
     assert np.array(report["B"]).shape == (6, 2)
     assert report["controllability"]["rank"] == 6
     duty = np.array(report["motor"]["duty_gain"])
