@@ -135,6 +135,8 @@ def test_a_gain_inside_the_margin_settles_and_outside_grows_in_the_linear_loop(c
         x = x0.copy()
         for _ in range(40000):  # 200 s: the slowest mode near the margin is slow
             x = Acl @ x
+            if np.max(np.abs(x)) > 1e6:  # grown (far beyond the upper margin it grows fast)
+                break
         return float(np.max(np.abs(x[:4])))
 
     for f in (m.gain_down, m.gain_up):
@@ -177,32 +179,35 @@ def test_design_reports_the_margins_and_warns_below_two_periods(configs, tmp_pat
         assert ("less than two" in done.err) is warned
 
 
-def test_the_nonlinear_hobby_robot_falls_beyond_its_duty_margins(configs, monkeypatch):
-    """The duty reaching the motors f times what the mapper means — the mapper told a battery
-    voltage 1/f of the true one — on the nonlinear robot with its motors' friction and the
-    battery's sag: well inside the sampled loop's gain margins it stays up, beyond them it
-    falls."""
+def test_the_nonlinear_hobby_robot_stays_up_across_its_duty_margins(configs, monkeypatch):
+    """Designed on the duty: the sampled loop's gain margins are classical practice's (≤ 0.5
+    and ≥ 2), and the nonlinear robot with its motors' friction and the battery's sag stays up
+    with the duty reaching the motors anywhere from 0.6 to 2 times what the mapper means (the
+    mapper told a battery voltage 1/f of the true one). Regression: designed on torque with the
+    back-EMF cancelled, the margins were 0.952–1.28 and the robot fell at f = 0.93."""
     from upright.sim import plant
 
     config = configs[HOBBY]
     m = margins(sampled_loop(config))
-    assert 0.9 < m.gain_down < 0.97 and 1.2 < m.gain_up < 1.35
+    assert m.gain_down <= 0.5 and m.gain_up >= 2.0 and m.phase >= 30.0
     scenario = dataclasses.replace(config.scenario, duration=30.0, disturbances=(),
                                    x0=[0.0, 0.0, 0.02, 0.0])
     run_config = dataclasses.replace(config, scenario=scenario)
     reading = plant.SimulatedPlant.battery_voltage
-    for f, up in ((m.gain_down - 0.02, False), (m.gain_down + 0.02, True),
-                  (m.gain_up - 0.1, True), (m.gain_up + 0.12, False)):
+    for f in (0.6, 0.8, 0.93, 1.25, 2.0):
         monkeypatch.setattr(plant.SimulatedPlant, "battery_voltage",
                             lambda self, f=f: reading(self) / f)
         run = run_config.run("lqr", sensed=False)
-        assert (not run.fell) is up, (f, m.gain_down, m.gain_up)
+        assert not run.fell, (f, m.gain_down, m.gain_up)
 
 
-def test_the_hobby_filters_loops_are_unstable_where_the_nonlinear_robot_falls(configs):
+def test_the_seeds_slow_filter_grows_and_the_hobby_filters_hold(configs):
     """The tilt filters are not told the input; linearised, the seed's complementary filter
-    closes a loop that grows e-fold every ~20 s — the 10 s scenario stays up, a long run
-    falls — and on the hobby robot every tilt filter's loop is unstable and the robot falls."""
+    (τ = 1 s; the cart-pole's accelerometer carries no DC tilt) closes a loop that grows
+    e-fold every ~20 s — the 10 s scenario stays up, a long run falls. On the hobby robot,
+    designed on the duty, the complementary filter and the angle/bias Kalman filter close
+    stable loops with ≥ 30° of phase and the robot stays up (regression: designed on torque,
+    both loops grew and the robot fell within 2 s)."""
     seed = configs[SEED]
     loop = sampled_loop(seed, "complementary")
     radius = 1.0 + loop.growth()
@@ -211,10 +216,13 @@ def test_the_hobby_filters_loops_are_unstable_where_the_nonlinear_robot_falls(co
     assert 10.0 < efold < 40.0
     for robot, estimator, duration, falls in ((SEED, "complementary", 10.0, False),
                                               (SEED, "complementary", 150.0, True),
-                                              (HOBBY, "complementary", 20.0, True),
-                                              (HOBBY, "tilt_kalman", 20.0, True)):
+                                              (HOBBY, "complementary", 20.0, False),
+                                              (HOBBY, "tilt_kalman", 20.0, False)):
         config = configs[robot]
-        assert not sampled_loop(config, estimator).stable()
+        if robot == HOBBY:
+            m = margins(sampled_loop(config, estimator))
+            assert m.stable and m.gain_down <= 0.6 and m.gain_up >= 1.6 and m.phase >= 30.0
+            assert m.delay_periods >= 2.0
         scenario = dataclasses.replace(config.scenario, duration=duration, disturbances=(),
                                        x0=[0.0, 0.0, 0.02, 0.0])
         run = dataclasses.replace(config, scenario=scenario).run("lqr", estimator=estimator)
