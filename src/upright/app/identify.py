@@ -199,8 +199,9 @@ def _wheels(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any]
     motor = drive.motor
     beta = motor.efficiency * motor.torque_constant / motor.resistance  # N·m per V, a motor
     n = robot.motors
-    mean = {name: float(np.mean([f[name].value for f in fits.values()
-                                 if f[name].value is not None] or [math.nan]))
+    mean = {name: float(np.mean(np.array([f[name].value for f in fits.values()
+                                          if f[name].value is not None] or [math.nan],
+                                         dtype=np.float64)))
             for name in ("kS", "kV", "kA", "deadband")}
     updates: dict[str, dict[str, Any]] = {"motor": {}, "wheeled_robot": {}}
     if math.isfinite(mean["kV"]):

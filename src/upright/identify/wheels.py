@@ -38,6 +38,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from upright._checks import FloatArray
@@ -45,6 +46,9 @@ from upright.errors import ParameterError
 from upright.identify.fit import Z95, Estimate, covariance, unseen
 
 __all__ = ["WheelFit", "fit_wheels"]
+
+BoolArray = NDArray[np.bool_]
+"""A mask of the samples a fit uses."""
 
 CHI2_95 = 3.841458820694124  # χ²₁'s 95% quantile: the profile's bound
 REST_WEIGHT = 5.0  # the samples a rest counts as
@@ -192,21 +196,21 @@ class _Log:
         return np.asarray(wheel_angles(p[2], p[1], p[0], deadband, self.duty, self.Voc, p[3],
                                        self.dt, p[4]))
 
-    def residual(self, p: FloatArray, deadband: float, use: FloatArray) -> FloatArray:
+    def residual(self, p: FloatArray, deadband: float, use: BoolArray) -> FloatArray:
         r = (self.model(p, deadband) - self.angle)[use]
         segment, motion = self.segment[use], ~self.still[use]
         counts = np.bincount(segment, weights=motion)  # each segment's offset, profiled out
         mean = np.bincount(segment, weights=r * motion) / np.where(counts > 0, counts, 1)
         return np.asarray((r - mean[segment]) * self.weight[use])
 
-    def solve(self, deadband: float, x0: FloatArray, use: FloatArray
+    def solve(self, deadband: float, x0: FloatArray, use: BoolArray
               ) -> tuple[FloatArray, FloatArray, FloatArray]:
         result = least_squares(lambda p: self.residual(p, deadband, use), x0,
                                x_scale=np.abs(x0) + np.array([0, 0, 0, 1e-2, 1e-2]),
                                bounds=(0.0, [np.inf, np.inf, np.inf, np.inf, 1.0]))
         return result.x, result.jac, result.fun
 
-    def fit(self, x0: FloatArray, top: float, use: FloatArray, deadband: float | None = None
+    def fit(self, x0: FloatArray, top: float, use: BoolArray, deadband: float | None = None
             ) -> tuple[FloatArray, float, tuple[float, float], FloatArray, FloatArray]:
         """The parameters, the deadband and its profile interval, the Jacobian and residual.
 
