@@ -62,9 +62,9 @@ def test_the_old_design_on_the_identified_robot(configs: tuple[Path, Path],
     assert result["parameters"]["com_height"] == [0.13, 0.1]
     old, new = result["old"], result["new"]
     assert old["gains"] != new["gains"] and old["stable"] and new["stable"]
-    # the design made for the wrong robot (its estimator's model too) leans over 3× as far
-    # through the push (measured: 19.5° against 5.7°)
-    assert old["run"]["peak_tilt_deg"] > 3 * new["run"]["peak_tilt_deg"]
+    # the design made for the wrong robot (its estimator's model too) leans further through
+    # the push (measured: 18.5° against 12.5°; designed on torque it was 19.5° against 5.7°)
+    assert old["run"]["peak_tilt_deg"] > 1.3 * new["run"]["peak_tilt_deg"]
     assert main(["design", str(right), "--compare", str(wrong)]) == 0
     assert "stayed up" in capsys.readouterr().out
 
