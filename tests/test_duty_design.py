@@ -1,0 +1,155 @@
+"""Designed for the robot it drives (issue 23): the hobby preset designed on the duty, with the
+motors' back-EMF damping in the plant, meets classical margins on the loop it runs with every
+estimator, and its nonlinear robot stays up where the torque design fell.
+
+Each test here failed on the torque design with the mapper's back-EMF feed-forward (0.952–1.28
+in gain and 4.3° of phase; every tilt filter's loop unstable; the friction compensation taken
+from the estimated speed's sign)."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from upright.actuate.motors import POLOLU_25D_HP_12V_47
+from upright.app.template import config_template
+from upright.config import parse_config
+from upright.robust.loops import sampled_loop
+from upright.robust.margins import margins
+
+MODEL_BASED = ("ekf", "kalman")
+TILT_FILTERS = ("complementary", "tilt_kalman")
+
+
+def _preset(robot: str) -> dict[str, Any]:
+    """What `upright init --robot ROBOT` writes, parsed."""
+    return tomllib.loads(config_template(robot))  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def hobby() -> dict[str, Any]:
+    return _preset("hobby")
+
+
+@pytest.mark.parametrize("estimator", MODEL_BASED + TILT_FILTERS)
+def test_the_hobby_presets_margins_on_the_duty(hobby: dict[str, Any], estimator: str) -> None:
+    """The done-when's numbers: gain ≤ 0.5 and ≥ 2, phase ≥ 30°, delay ≥ 2 periods with the EKF
+    and the Kalman filter; ≤ 0.6 and ≥ 1.6 with the complementary filter (τ = 1 s) and the
+    angle/bias Kalman filter (the margins of the loop the robot runs: its estimator, the
+    mapper at the battery it believes, the plant at the battery it has)."""
+    data = copy.deepcopy(hobby)
+    data["estimator"]["kind"] = estimator
+    assert data["estimator"]["tau"] == 1.0
+    m = margins(sampled_loop(parse_config(data), estimator))
+    low, high = (0.5, 2.0) if estimator in MODEL_BASED else (0.6, 1.6)
+    assert m.stable and m.gain_down is not None and m.gain_up is not None
+    assert m.gain_down <= low and m.gain_up >= high, (m.gain_down, m.gain_up)
+    assert m.phase is not None and m.phase >= 30.0
+    assert m.delay_periods is not None and m.delay_periods >= 2.0
+
+
+def test_the_seed_robot_with_the_ekf_meets_the_first_set() -> None:
+    config = parse_config(_preset("seed"))
+    for loop in (sampled_loop(config), sampled_loop(config, "ekf")):
+        m = margins(loop)
+        assert m.gain_down is not None and m.gain_down <= 0.5
+        assert m.gain_up is not None and m.gain_up >= 2.0
+        assert m.phase is not None and m.phase >= 30.0
+        assert m.delay_periods is not None and m.delay_periods >= 2.0
+
+
+def _motor(kt_scale: float) -> dict[str, Any]:
+    m = POLOLU_25D_HP_12V_47
+    return {"preset": "custom", "resistance": m.resistance,
+            "torque_constant": m.torque_constant * kt_scale, "efficiency": m.efficiency,
+            "friction_torque": m.friction_torque, "rated_voltage": m.rated_voltage}
+
+
+@pytest.mark.parametrize("estimator", MODEL_BASED + TILT_FILTERS)
+def test_the_hobby_robot_survives_a_minute_off_its_battery_and_motor_constant(
+        hobby: dict[str, Any], estimator: str) -> None:
+    """The full stack (sensors, estimator, mapper, friction, sag) through the preset's push,
+    60 s, with the battery anywhere from 9.9 to 12.6 V while the mapper believes [hardware]'s
+    fixed 11.1 V, and the motor constant ±20% (measured: the last 10 s within 0.06–2.2° peak
+    to peak)."""
+    for volts in (9.9, 12.6):
+        for kt in (0.8, 1.2):
+            data = copy.deepcopy(hobby)
+            data["estimator"]["kind"] = estimator
+            data["scenario"]["duration"] = 60.0
+            data["battery"].update(voltage=volts, empty_voltage=min(9.9, volts - 0.5))
+            data["motor"] = _motor(kt)
+            assert data["hardware"]["battery_monitor"] == "fixed"
+            run = parse_config(data).run("lqr")
+            assert run.status == "completed", (estimator, volts, kt, run.reason)
+            late = run.x[run.t > 50.0, 2]
+            assert np.ptp(late) < math.radians(5.0), (estimator, volts, kt)
+
+
+def test_the_nominal_robot_settles_instead_of_rocking(hobby: dict[str, Any]) -> None:
+    """Regression: the friction compensation took its direction from the estimated wheel
+    speed; near standstill that sign was wrong, it cancelled the balance command, the wheels
+    stuck and the nominal robot rocked ±6° forever. With ideal sensors (the true state) and
+    through the EKF, the tilt after 10 s now stays within 0.5° peak to peak."""
+    data = copy.deepcopy(hobby)
+    data["scenario"]["duration"] = 20.0
+    data["disturbance"] = []
+    config = parse_config(data)
+    for sensed in (False, True):
+        run = config.run("lqr", sensed=sensed)
+        assert run.status == "completed"
+        late = run.x[run.t > 10.0, 2]
+        assert np.ptp(late) < math.radians(0.5), (sensed, math.degrees(np.ptp(late)))
+
+
+def test_the_mapper_scales_by_the_battery_the_robot_believes(hobby: dict[str, Any]) -> None:
+    """A fixed monitor: the mapper (and the C export's starting voltage) believe [hardware]'s
+    constant whatever the charge, so a flat battery gives less torque than designed; an INA219:
+    the reading follows the charge, in its 4 mV steps."""
+    from upright.export.record import design_record
+
+    fixed = parse_config(hobby)
+    assert fixed.drive is not None
+    assert fixed.drive.battery.open_circuit == 12.6 and fixed.drive.battery_voltage() == 11.1
+    assert fixed.controller("lqr").inner.voltage == 11.1  # type: ignore[attr-defined]
+    assert design_record(fixed, "lqr")["pwm"]["battery_voltage"] == 11.1
+    data = copy.deepcopy(hobby)
+    data["hardware"]["battery_monitor"] = "ina219"
+    data["battery"]["charge"] = 0.5
+    measured = parse_config(data)
+    assert measured.drive is not None
+    truth = measured.drive.battery.open_circuit
+    assert truth == pytest.approx(11.25)
+    reading = measured.drive.battery_voltage()
+    assert abs(reading - truth) <= 0.002 and round(reading / 0.004) * 0.004 == reading
+    # the sampled loop's gain at the plant is the true voltage over the believed one: a
+    # fixed 11.1 V on a full 12.6 V pack puts the loop 12.6/11.1 above its design, which
+    # the margins are measured from
+    full = margins(sampled_loop(fixed))
+    ideal = copy.deepcopy(hobby)
+    ideal["hardware"]["battery_voltage"] = 12.6
+    matched = margins(sampled_loop(parse_config(ideal)))
+    assert full.gain_down == pytest.approx(matched.gain_down * 11.1 / 12.6, rel=1e-5)
+
+
+def test_the_duty_gains_are_the_torque_gains_over_beta_v(hobby: dict[str, Any],
+                                                          tmp_path: Path) -> None:
+    """`upright design`'s duty gains are K/(β V_believed): no back-EMF term."""
+    from upright.app.report import design_report
+
+    config = parse_config(hobby)
+    assert config.drive is not None
+    report = design_report(config.robot, config.Q, config.R, drive=config.drive)
+    section = report.motor_section()
+    assert section is not None
+    m = config.drive.motor
+    beta = config.drive.motors * m.efficiency * m.torque_constant / m.resistance
+    np.testing.assert_allclose(section["duty_gain"], config.lqr().K[0] / (beta * 11.1),
+                               rtol=1e-12)
+    assert section["believed_voltage"] == 11.1 and section["battery_voltage"] == 12.6
