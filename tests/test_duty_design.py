@@ -153,3 +153,53 @@ def test_the_duty_gains_are_the_torque_gains_over_beta_v(hobby: dict[str, Any],
     np.testing.assert_allclose(section["duty_gain"], config.lqr().K[0] / (beta * 11.1),
                                rtol=1e-12)
     assert section["believed_voltage"] == 11.1 and section["battery_voltage"] == 12.6
+
+
+ACCEPTED = ("wheeled_robot.body_mass", "wheeled_robot.com_height", "wheeled_robot.wheel_radius",
+            "wheeled_robot.wheel_mass", "wheeled_robot.rotor_inertia",
+            "wheeled_robot.gear_ratio", "motor.resistance", "motor.torque_constant",
+            "motor.efficiency", "motor.friction_torque", "battery.voltage",
+            "battery.internal_resistance", "battery.charge", "sensors.imu.height",
+            "sensors.imu.bandwidth", "sensors.encoder.counts_per_rev", "scenario.x0[2]",
+            "disturbance[0].impulse", "disturbance[0].time", "hardware.battery_voltage")
+
+
+def _study(hobby: dict[str, Any], key: str) -> Any:
+    from upright.robust.monte_carlo import Study
+
+    data = copy.deepcopy(hobby)
+    data["scenario"]["duration"] = 8.0
+    data["robust"] = {"samples": 2, "duration": 8.0, key: {"dist": "uniform", "rel_range": 0.2}}
+    return Study.from_data(data)
+
+
+@pytest.mark.parametrize("key", ACCEPTED)
+def test_every_key_a_monte_carlo_accepts_reaches_the_robot(hobby: dict[str, Any],
+                                                          key: str) -> None:
+    """Regression: motor keys on a preset motor were silently ignored (six draws, six
+    identical runs). Each accepted key, 15% below its nominal value, changes the run."""
+    from upright.robust.monte_carlo import run_document
+
+    study = _study(hobby, key)
+    (parameter,) = study.parameters
+    runs = []
+    for factor in (1.0, 0.85):
+        data = study.with_values({key: parameter.nominal * factor})
+        _, run = run_document(study, data, 0, {}, record=True, catch=False)
+        assert run is not None
+        runs.append(run)
+    a, b = runs
+    n = min(a.x.shape[0], b.x.shape[0])
+    assert np.max(np.abs(a.x[:n] - b.x[:n])) > 1e-9, key
+
+
+@pytest.mark.parametrize("key", ["lqr.R", "estimator.tau", "pid.kp", "safety.tilt_cutoff_deg",
+                                 "scenario.rate", "hardware.i2c_bus", "motor.rated_voltage",
+                                 "runtime.max_late"])
+def test_a_key_no_sample_would_see_is_refused_by_name(hobby: dict[str, Any], key: str) -> None:
+    from upright.errors import ConfigError
+
+    import re
+
+    with pytest.raises(ConfigError, match="^" + re.escape(f"robust.{key}: not varied")):
+        _study(hobby, key)

@@ -12,8 +12,9 @@
   the tipping limit), ``leash`` (m).
 - ``[motor]``: ``preset`` ("pololu_25d_hp_12v_47" | "pololu_micro_hpcb_6v_75" | "custom"), and
   for "custom" ``resistance`` (Ω), ``torque_constant`` (N·m/A at the output), ``efficiency``,
-  ``friction_torque`` (N·m), ``rated_voltage`` (V); ``current_limit`` (A), ``deadband``
-  (duty fraction) and ``motors`` (how many) for any.
+  ``friction_torque`` (N·m), ``rated_voltage`` (V) — given beside a preset, each overrides
+  the preset's value; ``current_limit`` (A), ``deadband`` (duty fraction) and ``motors``
+  (how many) for any.
 - ``[battery]``: ``voltage`` (V, full), ``internal_resistance`` (Ω), ``empty_voltage`` (V),
   ``charge`` (0–1].
 - ``[safety]``: ``tilt_cutoff_deg``, ``hold_time`` (s), ``rearm_tilt_deg``, ``rearm_time`` (s),
@@ -115,6 +116,10 @@ class SafetyTable(Table):
     low_battery: float = 0.0
 
 
+PRESET_KEYS = ("resistance", "torque_constant", "efficiency", "friction_torque", "rated_voltage")
+"""A custom motor's keys; given beside a preset, each overrides the preset's value (what an
+identification or a Monte Carlo draw writes)."""
+
 PRESETS = {"pololu_25d_hp_12v_47": POLOLU_25D_HP_12V_47,
            "pololu_micro_hpcb_6v_75": POLOLU_MICRO_HPCB_6V_75}
 
@@ -159,6 +164,9 @@ def real_robot(robot: WheeledRobotTable, motor: MotorTable | None, battery: Batt
         else:
             base = PRESETS[m.preset]
         changes: dict[str, Any] = {"deadband": m.deadband}
+        for key in PRESET_KEYS:  # given beside a preset: they override its values
+            if getattr(m, key) is not None:
+                changes[key] = getattr(m, key)
         if m.current_limit is not None:
             changes["current_limit"] = m.current_limit
         dc = dataclasses.replace(base, **changes)

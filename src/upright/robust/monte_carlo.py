@@ -175,6 +175,37 @@ def _resolve(key: str, data: dict[str, Any], tables: dict[str, Any]) -> tuple[st
     raise ConfigError(f"robust.{key}: several keys have that name ({shown}); write it in full")
 
 
+DESIGN_TABLES = ("lqr", "pid", "cascade", "place", "estimator", "safety", "runtime", "drive",
+                 "command", "waypoint")
+"""The tables of the design (and of the runtime): every sample runs the nominal design, so a
+distribution on their keys would change nothing; they are refused."""
+SCENARIO_KEYS = ("x0", "duration", "substeps", "delay_ticks")
+"""The [scenario] keys a sample's run takes from its own document ([robust]'s duration wins
+over duration; the rate is the design's, the seed is [robust]'s, the floor is the design's)."""
+UNUSED = {("motor", "rated_voltage"): "the motor's rated voltage only labels it: the "
+          "simulator runs its resistance, torque constant, efficiency and friction"}
+
+
+def _reaches_the_robot(key: str, path: tuple[str | int, ...]) -> None:
+    """Refuse a [robust] key the sampled robot's run would not see, naming it."""
+    table = path[0]
+    why = None
+    if table in DESIGN_TABLES:
+        why = (f"[{table}] is the design's: every sample runs the nominal design on a drawn "
+               "robot; vary the robot ([wheeled_robot], [motor], [battery], [sensors], "
+               "[[disturbance]], [scenario] x0)")
+    elif table == "scenario" and path[1] not in SCENARIO_KEYS:
+        why = (f"scenario.{path[1]} is the design's or [robust]'s (the varied scenario keys: "
+               f"{', '.join(SCENARIO_KEYS)})")
+    elif table == "hardware" and path[1] not in ("battery_voltage",):
+        why = ("[hardware] wires the robot; of it the simulated run sees only battery_voltage, "
+               "the voltage a fixed monitor believes")
+    elif (table, path[-1]) in UNUSED:
+        why = UNUSED[(table, path[-1])]  # type: ignore[index]  # a (str, str) key
+    if why is not None:
+        raise ConfigError(f"robust.{key}: not varied: {why}")
+
+
 @dataclass(frozen=True, eq=False)
 class Study:
     """A Monte Carlo study: the nominal config's document, its ``[robust]`` settings and the
@@ -234,7 +265,10 @@ class Study:
         parameters = []
         for key, table in given.parameters.items():
             path = _resolve(key, data, tables)
+            _reaches_the_robot(key, path)
             nominal = _get(tables, path)
+            if nominal is None and design.drive is not None and path[0] == "motor":
+                nominal = getattr(design.drive.motor, str(path[-1]), None)  # the preset's
             if nominal is not None and (isinstance(nominal, bool)
                                         or not isinstance(nominal, int | float)):
                 raise ConfigError(f"robust.{key}: {nominal!r} is not a number")
