@@ -203,3 +203,35 @@ def test_a_key_no_sample_would_see_is_refused_by_name(hobby: dict[str, Any], key
 
     with pytest.raises(ConfigError, match="^" + re.escape(f"robust.{key}: not varied")):
         _study(hobby, key)
+
+
+ISSUE_TABLE = """
+[robust]
+samples = 500
+duration = 8.0
+"wheeled_robot.body_mass" = {dist = "uniform", rel_range = 0.1}
+"wheeled_robot.wheel_mass" = {dist = "uniform", rel_range = 0.1}
+"wheeled_robot.com_height" = {dist = "uniform", rel_range = 0.1}
+"motor.torque_constant" = {dist = "uniform", rel_range = 0.1}
+"motor.resistance" = {dist = "uniform", rel_range = 0.1}
+"battery.charge" = {dist = "uniform", low = 0.01, high = 1.0}
+"""
+
+
+def test_the_monte_carlo_of_the_hobby_preset_survives_with_99_percent_confidence(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The done-when's study: ±10% masses, centre-of-mass height, motor constant and
+    resistance (on the preset motor), the battery anywhere over its charge (9.9–12.6 V, the
+    mapper believing [hardware]'s fixed 11.1 V), the IMU's bias and scale drawn by every run,
+    through the full stack and the preset's 0.3 N·s push: the 95% interval's lower end of the
+    survival at least 99% (500 of 500 measured; the torque design fell beyond a 0.952–1.28
+    duty error, i.e. below 10.57 V on this belief)."""
+    import json
+
+    from upright.app.cli import main
+
+    path = tmp_path / "hobby.toml"
+    path.write_text(config_template("hobby") + ISSUE_TABLE)
+    assert main(["robust", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)["summary"]
+    assert summary["valid"] == 500 and summary["survival_ci95"][0] >= 0.99, summary
