@@ -197,9 +197,9 @@ def test_every_key_a_monte_carlo_accepts_reaches_the_robot(hobby: dict[str, Any]
                                  "scenario.rate", "hardware.i2c_bus", "motor.rated_voltage",
                                  "runtime.max_late"])
 def test_a_key_no_sample_would_see_is_refused_by_name(hobby: dict[str, Any], key: str) -> None:
-    from upright.errors import ConfigError
-
     import re
+
+    from upright.errors import ConfigError
 
     with pytest.raises(ConfigError, match="^" + re.escape(f"robust.{key}: not varied")):
         _study(hobby, key)
@@ -235,3 +235,33 @@ def test_the_monte_carlo_of_the_hobby_preset_survives_with_99_percent_confidence
     assert main(["robust", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)["summary"]
     assert summary["valid"] == 500 and summary["survival_ci95"][0] >= 0.99, summary
+
+
+def test_check_warns_where_a_fixed_battery_belief_leaves_thin_margins(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The preset: no warning. The complementary filter with a tick of delay: its upper gain
+    margin (measured 1.22) is within 1.25× of the full pack against the fixed 11.1 V belief,
+    and check says so, naming the key; an INA219 makes the belief follow the pack."""
+    import json
+
+    import tomli_w
+
+    from upright.app.cli import main
+
+    def check(data: dict[str, Any]) -> list[str]:
+        path = tmp_path / "robot.toml"
+        path.write_text(tomli_w.dumps(data))
+        assert main(["check", str(path), "--json"]) == 0
+        result = json.loads(capsys.readouterr().out)
+        assert result["ok"]
+        return list(result["warnings"])
+
+    hobby = _preset("hobby")
+    assert check(hobby) == []
+    late = copy.deepcopy(hobby)
+    late["scenario"]["delay_ticks"] = 1
+    late["estimator"]["kind"] = "complementary"
+    (warning,) = check(late)
+    assert warning.startswith('hardware.battery_monitor = "fixed"') and "1.22×" in warning
+    late["hardware"]["battery_monitor"] = "ina219"
+    assert check(late) == []

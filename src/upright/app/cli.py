@@ -198,6 +198,10 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
     log.detail(f"{type(config.robot).__name__}; every controller, the sensors and the "
                "estimator built")
     warnings = config.warnings()
+    if config.drive is not None and config.drive.monitor is not None:
+        from upright.robust.loops import belief_warnings  # a margin computation: motors only
+
+        warnings += belief_warnings(config)
     for warning in warnings if not args.json else []:
         print(f"upright: warning: {warning}", file=sys.stderr)
     if args.json:

@@ -30,7 +30,12 @@ from upright.control.design import discretize
 from upright.errors import ConfigError
 from upright.robust.margins import Loop
 
-__all__ = ["LOOP_ESTIMATORS", "ideal_loop", "loop_margins", "sampled_loop"]
+__all__ = ["BELIEF_MARGIN", "LOOP_ESTIMATORS", "belief_warnings", "ideal_loop", "loop_margins",
+           "sampled_loop"]
+
+BELIEF_MARGIN = 1.25
+"""How far (a factor, 2 dB) inside its gain margins the loop must stay across the battery's
+range when the robot believes a fixed voltage: less, and ``check`` warns."""
 
 MODEL_ESTIMATORS = ("ekf", "kalman", "steady_kalman")
 """The model-based filters: linearised at upright, at their steady-state gain."""
@@ -266,3 +271,41 @@ def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
         row["growth_per_s"] = None if row["stable"] else rate  # its e-fold rate, unstable
         rows.append(row)
     return rows
+
+
+def belief_warnings(config: DesignConfig) -> list[str]:
+    """With motors and a fixed battery belief ([hardware] ``battery_monitor = "fixed"``): a
+    warning when the battery's range, empty to full, takes the duty reaching the motors to
+    within :data:`BELIEF_MARGIN` of the gain margins of the loop the robot runs (the config's
+    estimator when it has sensors; the mapper scales by the believed voltage, so the duty's gain
+    follows the true one)."""
+    from upright.config.tables import ConfigFile
+    from upright.robust.margins import margins
+
+    d = config.drive
+    if d is None or d.monitor is None or d.monitor.kind != "fixed" or config.turning:
+        return []
+    battery = d.battery
+    V = battery.open_circuit
+    empty = battery.voltage if battery.empty_voltage is None else battery.empty_voltage
+    tables = config.tables or ConfigFile()
+    kind = tables.estimator.kind if tables.sensors is not None else None
+    m = margins(sampled_loop(config, kind))
+    believed = d.monitor.voltage
+    where = (f'hardware.battery_monitor = "fixed" (battery_voltage = {believed:g} V believed)')
+    if not m.stable:
+        return [f"{where}: the sampled loop is unstable at the configured battery ({V:.3g} V): "
+                f'measure the battery (battery_monitor = "ina219") or set battery_voltage '
+                "near the pack's"]
+    down = empty / V / (m.gain_down or 0.0) if m.gain_down else math.inf
+    up = (m.gain_up / (battery.voltage / V)) if m.gain_up is not None else math.inf
+    if min(down, up) >= BELIEF_MARGIN:
+        return []
+    return [f"{where}: over the battery's range ({empty:.3g}–{battery.voltage:.3g} V) the duty "
+            f"reaching the motors comes within {min(down, up):.2f}× of the loop's gain margins "
+            f"({m.gain_down:.3g}–{_shown(m.gain_up)} at {V:.3g} V): a part-charged pack can "
+            'make it fall; measure the battery (battery_monitor = "ina219") or redesign']
+
+
+def _shown(value: float | None) -> str:
+    return "∞" if value is None else f"{value:.3g}"
