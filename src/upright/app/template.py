@@ -57,7 +57,8 @@ UNITS = {
     "wheel_mass": "kg, all wheels", "wheel_inertia": "kg·m², all wheels (default m_w r²/2)",
     "rotor_inertia": "kg·m² a motor", "motors": "how many", "rolling_friction": "N·s/m",
     "gear_friction": "N·m·s/rad", "preset": '"pololu_25d_hp_12v_47" | '
-    '"pololu_micro_hpcb_6v_75" | "custom"', "resistance": "Ω (custom; beside a preset, overrides it)",
+    '"pololu_micro_hpcb_6v_75" | "custom"',
+    "resistance": "Ω (custom; beside a preset, overrides it)",
     "torque_constant": "N·m/A at the output (custom, or overrides)",
     "efficiency": "(0, 1] (custom, or overrides)",
     "friction_torque": "N·m (custom, or overrides)", "rated_voltage": "V (custom, or overrides)",
