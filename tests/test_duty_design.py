@@ -265,3 +265,52 @@ def test_check_warns_where_a_fixed_battery_belief_leaves_thin_margins(
     assert warning.startswith('hardware.battery_monitor = "fixed"') and "1.22×" in warning
     late["hardware"]["battery_monitor"] = "ina219"
     assert check(late) == []
+
+
+@pytest.fixture(scope="module")
+def turning() -> Any:
+    return parse_config(_preset("turning"))
+
+
+def test_the_turning_loop_closes_as_the_state_feedback_it_is(turning: Any) -> None:
+    """Oracle: closed (f = 1), the turning robot's loop broken at both duties, and at either
+    alone, has the eigenvalues of Φ − Γ K_d built independently (the duty model's ZOH by the
+    matrix exponential, K_d = K/(β V_believed), at the config's battery)."""
+    from scipy.linalg import expm
+
+    from upright.actuate.pwm import damped_model
+    from upright.robust.loops import turning_loop
+
+    d = turning.drive
+    m = d.motor
+    beta = (d.motors / 2) * m.efficiency * m.torque_constant / m.resistance
+    model = damped_model(turning.robot, m, d.motors)
+    A, B = np.asarray(model.A), np.asarray(model.B) * beta * d.battery.open_circuit
+    dt = 1.0 / turning.scenario.rate
+    block = np.zeros((8, 8))
+    block[:6, :6], block[:6, 6:] = A * dt, B * dt
+    E = expm(block)
+    K_d = turning.lqr().K / (beta * d.battery_voltage())
+    expected = np.sort_complex(np.linalg.eigvals(E[:6, :6] - E[:6, 6:] @ K_d))
+    for broken in ("both", "left", "right"):
+        loop = turning_loop(turning, None, broken)
+        eig = np.linalg.eigvals(loop.closed(1.0))
+        eig = np.sort_complex(eig[np.abs(eig) > 1e-9])  # less the input history's zeros
+        np.testing.assert_allclose(eig, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("estimator", [None, "ekf", "kalman"])
+def test_the_turning_robots_margins_meet_the_first_set(turning: Any,
+                                                       estimator: str | None) -> None:
+    """Its margins were refused ("two inputs"); now both wheels' duties together (the
+    battery, the motor constant) and each wheel's alone: ≤ 0.5 and ≥ 2, ≥ 30°, ≥ 2 periods."""
+    from upright.robust.loops import turning_loop
+
+    for broken in ("both", "left", "right"):
+        m = margins(turning_loop(turning, estimator, broken))
+        assert m.stable, broken
+        assert m.gain_down is not None and m.gain_down <= 0.5, broken
+        assert m.gain_up is not None and m.gain_up >= 2.0, broken
+        assert m.phase is not None and m.phase >= 30.0, broken
+        assert m.delay_periods is not None and m.delay_periods >= 2.0, broken
+        assert (m.disk is None) is (broken == "both")  # a MIMO disk margin is not claimed

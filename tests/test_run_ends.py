@@ -212,7 +212,10 @@ def test_a_long_run_holds_constant_memory_and_its_timing_covers_every_tick(
     _, short_peak = run(4.0, 1.0)
     long, long_peak = run(40.0, 1.0)
     assert long.ticks == 8000 and long.t.size == 200 and long.t[0] == pytest.approx(39.0)
-    assert long_peak < 1.25 * short_peak  # ten times the ticks (40 windows), the same memory
+    # ten times the ticks (40 windows), the same memory: within what two log blocks waiting
+    # for the disk take (a virtual-clock run outpaces fsync; before the writer's backlog was
+    # bounded it grew 27 bytes a tick here, 194 kB over the extra 7,200 ticks)
+    assert long_peak - short_peak < 100_000, (short_peak, long_peak)
     logged = read_log(tmp_path / "40.0.uplog")
     assert logged.rows == 8000 and logged.complete
     for stage in ("sense", "estimate", "control", "actuate"):  # the log's own: after its row

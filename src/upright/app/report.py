@@ -77,11 +77,18 @@ class DesignReport:
         return found
 
     def rate_section(self) -> dict[str, Any] | None:
-        """The fastest closed-loop pole against the loop period: |λ|·dt beyond about 0.5 and
-        the continuous design no longer describes the sampled loop."""
+        """The fastest closed-loop pole the design places against the loop period: |λ|·dt
+        beyond about 0.5 and the continuous design no longer describes the sampled loop."""
         if self.rate is None:
             return None
-        fastest = float(np.max(np.abs(self.design.poles)))
+        # a closed-loop pole within 10% of a stable pole the plant has on its own (the motors'
+        # damping, about −110 1/s on the hobby robot) is the plant's, which the zero-order
+        # hold samples exactly: the criterion is for the poles the design places
+        own = np.linalg.eigvals(np.asarray(self.model.A, dtype=np.float64))
+        own = own[own.real < 0]
+        placed = [p for p in self.design.poles if abs(p) <= 0.5 * self.rate
+                  or not np.any(np.abs(own - p) <= 0.1 * np.abs(own))]
+        fastest = float(np.max(np.abs(placed))) if placed else 0.0
         ratio = fastest / self.rate
         warning = None
         if ratio > 0.5:

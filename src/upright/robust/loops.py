@@ -251,18 +251,23 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
 def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
                  ) -> list[dict[str, Any]]:
     """The margins of the continuous LQR, the sampled state feedback and the sampled loop
-    through each of ``estimators`` (default: the config's own, when it is model-based), as
-    rows for the design report; the turning robot has none."""
+    through each of ``estimators`` (default: the config's own), as rows for the design report;
+    the turning robot's (:func:`turning_loop`) broken at both wheels' duties at once and at
+    each wheel's alone, with the true state and through the estimator."""
     from upright.config.tables import ConfigFile
     from upright.robust.margins import margins
 
-    if config.turning:
-        return []
+    tables = config.tables or ConfigFile()
     if estimators is None:
-        kind = (config.tables or ConfigFile()).estimator.kind
+        kind = tables.estimator.kind
         estimators = (kind,)
-    loops = [("lqr", ideal_loop(config)), ("sampled", sampled_loop(config))]
-    loops += [(kind, sampled_loop(config, kind)) for kind in estimators]
+    if config.turning:  # broken at both wheels at once, and at each alone
+        sensed = [None, *estimators] if tables.sensors is not None else [None]
+        loops = [(f"{kind or 'sampled'}:{broken}", turning_loop(config, kind, broken))
+                 for kind in sensed for broken in TURNING_LOOPS]
+    else:
+        loops = [("lqr", ideal_loop(config)), ("sampled", sampled_loop(config))]
+        loops += [(kind, sampled_loop(config, kind)) for kind in estimators]
     rows = []
     for key, loop in loops:
         row = {"loop": key, "name": loop.name, **margins(loop).as_dict()}
@@ -309,3 +314,169 @@ def belief_warnings(config: DesignConfig) -> list[str]:
 
 def _shown(value: float | None) -> str:
     return "∞" if value is None else f"{value:.3g}"
+
+
+TURNING_LOOPS = ("both", "left", "right")
+"""The turning robot's loops, broken at its duties: both wheels' together (one factor on both:
+the battery, the motor constant), and each wheel's alone with the other closed
+(loop-at-a-time)."""
+
+
+def turning_loop(config: DesignConfig, estimator: str | None = None,
+                 broken: str = "both") -> Loop:
+    """The turning robot's loop at the config's rate and delay, broken at the duties of
+    ``broken`` ("both": a 2-input loop, closed by w = f u on both; "left" or "right": that
+    wheel's, the other's closed), through ``estimator`` on the pitch and the odometry's heading
+    (None: the true state). Built as :func:`sampled_loop` is: the plant's exact ZOH with its
+    motors' back-EMF damping, the measurements each tick (the accelerometer sees the torque the
+    held duties give), the pitch estimator linearised at its steady-state gain (the model-based
+    ones) or by central differences of its own tick (the tilt filters), the heading's
+    complementary update of the gyro and the wheels, the drive's LQR at rest (u = −K x̂ about a
+    held reference), the mapper's duty at the believed battery and the configured delay."""
+    from upright.actuate.pwm import damped_model, damping
+    from upright.estimate.kalman import LinearFilterModel
+
+    assert config.scenario is not None and config.turning
+    if broken not in TURNING_LOOPS:
+        raise ConfigError(f"margins: broken = {broken!r}: expected one of "
+                          f"{', '.join(TURNING_LOOPS)}")
+    if estimator is not None and estimator not in LOOP_ESTIMATORS:
+        raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
+                          f"{', '.join(LOOP_ESTIMATORS)}")
+    rate = config.scenario.rate
+    dt = 1.0 / rate
+    robot = config.robot
+    r, b = robot.wheel_radius, robot.half_track
+    K = np.asarray(config.lqr().K, dtype=np.float64)  # (2, 6) on the damped model
+    d = config.drive
+    n = 6
+    C_w = np.array([[0.0, 1.0 / r, 0.0, 1.0, 0.0, -b / r],
+                    [0.0, 1.0 / r, 0.0, 1.0, 0.0, b / r]])  # each wheel's speed
+    if d is not None:
+        m = d.motor
+        beta = (d.motors / 2.0) * m.efficiency * m.torque_constant / m.resistance  # a wheel
+        V, believed = d.battery.open_circuit, d.battery_voltage()
+        plant = damped_model(robot, m, d.motors)
+        plant = plant.replace(B=np.asarray(plant.B, float) * beta * V)  # duty in
+        K_d = K / (beta * believed)
+        emf = -damping(m, d.motors) / 2.0 * C_w  # each wheel's back-EMF torque, per state
+        applied, told = beta * V, beta * believed
+    else:
+        plant = robot.linearize()
+        K_d, emf, applied, told = K, np.zeros((2, n)), 1.0, 1.0
+    which = [0, 1] if broken == "both" else [TURNING_LOOPS.index(broken) - 1]
+    mb = len(which)
+    suite = config.sensors(default=True) if estimator is not None else None
+    if suite is not None:
+        assert estimator is not None
+        odometry = config.estimator(estimator, suite, rate)
+        pitch = odometry.tilt
+        planar = suite.planar  # type: ignore[attr-defined]  # TurningSensors
+        true = LinearFilterModel.from_robot(robot.planar, planar, dt)
+        Cp, Dp = true.C[:, :4], true.D  # the pitch channels on the planar state, total torque
+        if estimator in MODEL_ESTIMATORS:
+            F_e, G_e, H_e, D_e, F_cov = _jacobians(pitch.model, dt)
+            L_e = _steady_gain(pitch, F_cov, H_e)
+            IKH = np.eye(F_e.shape[0]) - L_e @ H_e
+            F_z, F_y, F_b = IKH @ F_e, L_e, IKH @ G_e - L_e @ D_e
+        else:
+            F_z, F_y = _tilt_filter(pitch, true.y0, dt)
+            F_b = np.zeros((F_z.shape[0], 1))
+        nz = F_z.shape[0]
+        tau_h, tau_b = odometry.tau_heading, odometry.tau_bias
+    else:
+        nz = 0
+    delay = config.delay_ticks
+
+    def hold(t: float) -> tuple[FloatArray, FloatArray]:
+        held = discretize(plant, t)
+        return np.asarray(held.A, float), np.asarray(held.B, float)
+
+    Phi, Gamma = hold(dt)
+
+    def build(latency: float) -> Loop:
+        whole = math.floor(latency / dt + 1e-12)
+        frac = latency / dt - whole
+        if frac < 1e-12:
+            frac = 0.0
+        if frac > 0.0:
+            E_b, G_b = hold((1.0 - frac) * dt)
+            _, G_a0 = hold(frac * dt)
+            G_late, G_early = G_b, E_b @ G_a0
+        else:
+            G_late, G_early = Gamma, np.zeros_like(Gamma)
+        nh = whole + 1  # the broken inputs' history: w_{k−1} … w_{k−whole−1}
+        nhead = 3 if suite is not None else 0  # ψ̂, ψ̇̂, the gyro's z bias
+        nb = 1 if suite is not None else 0  # the pitch filter's told total torque
+        nl = 2 if suite is not None else 0  # the duties applied over the last period
+        sizes = [n, nh * mb, nz, nhead, nb, 2 * delay, nl]
+        offsets = np.cumsum([0, *sizes])
+        N = int(offsets[-1])
+
+        def parts(s: FloatArray) -> list[FloatArray]:
+            return [s[offsets[i]:offsets[i + 1]] for i in range(len(sizes))]
+
+        def rows(hist: FloatArray, slot: int) -> FloatArray:
+            return hist[slot * mb:(slot + 1) * mb]
+
+        def full(inputs: FloatArray, closed: FloatArray) -> FloatArray:
+            """The two wheels' duties: the broken ones' ``inputs``, the others' ``closed``."""
+            out = closed.copy()
+            for i, j in enumerate(which):
+                out[j] = inputs[i]
+            return out
+
+        def step(s: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+            x, hist, z, head, told_b, queue, last = parts(s)
+            M = s.shape[1]
+            # the duties held now and over the last period (the measurements see the last)
+            held = queue[2 * (delay - 1):2 * delay] if delay >= 1 else None
+            if suite is None:
+                x_hat = x
+                z_next, head_next = z, head
+            else:
+                torque = applied * last + emf @ x  # each wheel's, over the last period
+                total = torque.sum(axis=0, keepdims=True)
+                accel = Cp[:2] @ x[:4] + Dp[:2] @ total
+                gyro_y = x[3:4]
+                gyro_z = x[5:6]
+                enc_l = (x[0:1] - b * x[4:5]) / r + x[2:3]
+                enc_r = (x[0:1] + b * x[4:5]) / r + x[2:3]
+                y_p = np.vstack([accel, gyro_y, 0.5 * (enc_l + enc_r)])
+                z_next = F_z @ z + F_y @ y_p + F_b @ told_b
+                wheels = r * (enc_r - enc_l) / (2.0 * b)
+                psi, _, bias = head[0:1], head[1:2], head[2:3]
+                rate_ = gyro_z - bias
+                prior = psi + rate_ * dt
+                error = wheels - prior
+                head_next = np.vstack([prior + dt / tau_h * error, rate_,
+                                       bias - dt / (tau_h * tau_b) * error])
+                x_hat = np.vstack([z_next[:4], head_next[0:1], head_next[1:2]])
+            command = -(K_d @ x_hat)  # (2, M) duties
+            if held is None:
+                held = command
+            queue_next = (np.vstack([command, queue[:-2]]) if delay >= 1 else queue)
+            told_next = (told * held.sum(axis=0, keepdims=True) if nb else told_b)
+            now = w.reshape(mb, -1) if whole == 0 else rows(hist, whole - 1)
+            if now.shape[1] != M:
+                now = np.broadcast_to(now, (mb, M))
+            applied_now = full(now, held)
+            applied_before = full(rows(hist, whole), held)
+            x_next = Phi @ x + G_late @ applied_now + G_early @ applied_before
+            w_col = np.broadcast_to(w.reshape(mb, -1), (mb, M))
+            hist_next = np.vstack([w_col, hist[:-mb]]) if nh * mb else hist
+            last_next = applied_now if nl else last
+            out = np.vstack([x_next, hist_next, z_next, head_next, told_next, queue_next,
+                             last_next])
+            return out, held[which]
+
+        A, C = step(np.eye(N), np.zeros((mb, N)))
+        B = np.column_stack([step(np.zeros((N, 1)), e.reshape(mb, 1))[0][:, 0]
+                             for e in np.eye(mb)])
+        C = C.reshape(mb, -1)
+        label = "both wheels" if broken == "both" else f"the {broken} wheel"
+        name = (f"LQR at {rate:g} Hz, {label}" if suite is None
+                else f"LQR + {estimator} at {rate:g} Hz, {label}")
+        return Loop(A, B, C, dt, name, latency=build)
+
+    return build(0.0)

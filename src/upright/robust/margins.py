@@ -47,7 +47,9 @@ TOL = 1e-8
 
 @dataclass(frozen=True, eq=False)
 class Loop:
-    """x⁺ = A x + B w (``dt`` the period; None: ẋ = A x + B w), u = C x, closed by w = f u.
+    """x⁺ = A x + B w (``dt`` the period; None: ẋ = A x + B w), u = C x, closed by w = f u
+    (w and u of one input, or several under one factor f: :meth:`L` and the disk margin are
+    the single input's).
 
     ``latency(τ)`` rebuilds the loop with the plant's input arriving τ seconds later (the
     sampled loop's exact discretisation of the delay); None where it is not built."""
@@ -176,7 +178,9 @@ def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
     else:
         lags = [t for t in crossings(loop).lag_delay if math.isfinite(t)]
         delay, route = (min(lags) if lags else None), "crossings"
-    alpha = disk_margin(loop)
+    # a loop broken at several inputs at once (one factor on all: the battery) has its gain,
+    # phase and delay margins from the eigenvalues; its disk margin would be a MIMO one
+    alpha = disk_margin(loop) if loop.B.shape[1] == 1 else None
     disk_gain = disk_phase = None
     if alpha is not None:
         disk_gain = ((2 - alpha) / (2 + alpha), (2 + alpha) / (2 - alpha) if alpha < 2

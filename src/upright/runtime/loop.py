@@ -54,6 +54,12 @@ STAGES = (*TICK_STAGES, "log")
 FLAG_IMU_MISSING, FLAG_SAFETY_OFF = 1, 2  # telemetry "flags": bits
 
 
+VIRTUAL_BACKLOG = 2
+"""Blocks a virtual-clock run may run ahead of its log's writer: such a run is as fast as the
+CPU, faster than the disk's fsync, and waits for the disk past this (a real-time loop never
+waits for the disk)."""
+
+
 @dataclass(frozen=True)
 class Watchdog:
     """When the motors must stop.
@@ -248,7 +254,9 @@ class Runtime:
                          truth=isinstance(backend, SimulatedPlant), n=len(self.names), m=self.m)
         log = (TelemetryLog(self.log_path, record.columns,
                             {"rate": self.rate, "channels": list(record.channels), **self.meta},
-                            block_rows=self.block_rows) if self.log_path is not None else None)
+                            block_rows=self.block_rows,
+                            backlog=None if isinstance(self.clock, RealClock) else VIRTUAL_BACKLOG)
+               if self.log_path is not None else None)
         bounds = backend.bounds()
         self._warm_up(bounds, len(record.channels))
         backend.start()

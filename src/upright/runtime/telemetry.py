@@ -40,10 +40,12 @@ class TelemetryLog:
     handed over whole, so a crash can lose only blocks not yet written, never half of one.
 
     A write that fails (a full disk, a pulled card) stops the writer: :attr:`error` says
-    what failed, once, and nothing more is written (the loop decides what to do about it)."""
+    what failed, once, and nothing more is written (the loop decides what to do about it).
+    ``backlog``: at most that many blocks wait for the writer, the caller waiting past it (for
+    a loop on a virtual clock, which runs faster than any disk); None, no limit."""
 
     def __init__(self, path: str | Path, columns: list[str], meta: dict[str, Any], *,
-                 block_rows: int = 50) -> None:
+                 block_rows: int = 50, backlog: int | None = None) -> None:
         if isinstance(block_rows, bool) or not isinstance(block_rows, int) or block_rows < 1:
             raise ParameterError("block_rows", block_rows, "an integer >= 1")
         self.path = Path(path)
@@ -59,7 +61,9 @@ class TelemetryLog:
             raise ConfigError(f"{self.path}: cannot write: {error.strerror or error}") from None
         self._file.write(MAGIC + struct.pack("<I", len(header)) + header)
         self._sync()
-        self._queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        # unbounded for a real-time loop (it never waits for the disk); ``backlog`` blocks for a
+        # loop faster than real time, which then waits for the writer (constant memory)
+        self._queue: queue.Queue[bytes | None] = queue.Queue(maxsize=backlog or 0)
         self._writer = threading.Thread(target=self._write, daemon=True,
                                         name="upright-telemetry")
         self._writer.start()
@@ -97,11 +101,24 @@ class TelemetryLog:
         self._queue.put(_BLOCK.pack(kind, len(payload), zlib.crc32(payload)) + payload)
 
     def _write(self) -> None:
-        while (block := self._queue.get()) is not None:
-            if self.error is not None:
+        """Write what the loop handed over, each time everything waiting then synced at once:
+        a loop faster than the disk's fsync (a virtual clock, a slow card) leaves a backlog of
+        what one fsync takes, not one that grows with the run (measured before: 27 bytes a
+        tick of a virtual-clock run, 2.5 MB for 80 s)."""
+        done = False
+        while not done:
+            blocks = [self._queue.get()]
+            while True:  # everything already waiting joins this write
+                try:
+                    blocks.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            done = blocks[-1] is None
+            data = b"".join(b for b in blocks if b is not None)
+            if self.error is not None or not data:
                 continue  # a failed log takes nothing more: the queue is drained to the end
             try:
-                self._file.write(block)
+                self._file.write(data)
                 self._sync()
             except OSError as error:
                 self._failed(error)
