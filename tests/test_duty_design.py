@@ -314,3 +314,59 @@ def test_the_turning_robots_margins_meet_the_first_set(turning: Any,
         assert m.phase is not None and m.phase >= 30.0, broken
         assert m.delay_periods is not None and m.delay_periods >= 2.0, broken
         assert (m.disk is None) is (broken == "both")  # a MIMO disk margin is not claimed
+
+
+def test_design_require_finds_weights_that_meet_the_margins(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """R = 0.1 on the hobby robot is unstable at 200 Hz (the review's table); --require finds
+    weights whose loops, the true state's and the EKF's, meet gain ≤ 0.5 and ≥ 2, 30° and two
+    periods — checked here independently on the config it writes, whose comments are kept —
+    without slowing the design below half its pace."""
+    import json
+
+    from upright.app.cli import main
+    from upright.config import load_config
+
+    text = config_template("hobby").replace("\nR = 100.0 ", "\nR = 0.1 ")
+    assert "\nR = 0.1 " in text
+    path, out = tmp_path / "fast.toml", tmp_path / "tuned.toml"
+    path.write_text(text)
+    assert not margins(sampled_loop(load_config(path))).stable
+    assert main(["design", str(path), "--require", "--out", str(out), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["met"] and result["written"] == str(out)
+    tuned = load_config(out)
+    for estimator in (None, "ekf"):
+        m = margins(sampled_loop(tuned, estimator))
+        assert m.gain_down <= 0.5 and m.gain_up >= 2.0 and m.phase >= 30.0, estimator
+        assert m.delay_periods >= 2.0, estimator
+    slowest = float(np.min(np.abs(tuned.lqr().poles.real)))
+    assert slowest >= 0.5 * float(np.min(np.abs(load_config(path).lqr().poles.real)))
+    kept = [line for line in text.splitlines() if not line.startswith(("Q = ", "R = "))]
+    assert [line for line in out.read_text().splitlines()
+            if not line.startswith(("Q = ", "R = "))] == kept  # every other line as it was
+    assert main(["design", str(path), "--require", "--out", str(out)]) == 2  # exists
+
+
+def test_design_require_says_which_requirement_cannot_be_met(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """The complementary filter cannot reach 2× up on this robot at 200 Hz (an independent
+    search found 1.6–1.7×; upright's, 1.9× at best): exit 1, and why, naming the loop and the
+    margin."""
+    import json
+
+    from upright.robust.require import Requirement, meet
+
+    data = _preset("hobby")
+    data["estimator"]["kind"] = "complementary"
+    tuned = meet(parse_config(data), requirement=Requirement(gain=2.0), max_evaluations=40)
+    assert not tuned.met
+    assert tuned.binding.startswith("complementary: gain up") and "gain up" in tuned.why
+    path = tmp_path / "cf.toml"
+    import tomli_w
+
+    path.write_text(tomli_w.dumps(data))
+    from upright.app.cli import main
+
+    assert main(["design", str(path), "--require", "--min-gain", "1.6", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["met"]  # 1.6× it meets as it is

@@ -61,6 +61,12 @@ def _design(args: argparse.Namespace, log: _Log) -> int:
     assert config.scenario is not None
     if args.compare is not None:
         return _compare_designs(args, config, log)
+    if args.require:
+        from upright.app.require import require_command
+
+        return require_command(args, config, log)
+    if args.out is not None:
+        raise ConfigError("--out: writes the weights --require finds; give --require")
     from upright.robust.loops import loop_margins
 
     report = design_report(config.robot, config.Q, config.R, drive=config.drive,

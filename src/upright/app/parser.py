@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Linearise the robot about upright, read its eigenvalues and "
                     "controllability, design the LQR and print the report.",
         epilog="examples:\n  upright design\n  upright design robot.toml --json\n"
-               "  upright design identified.toml --compare robot.toml",
+               "  upright design identified.toml --compare robot.toml\n"
+               "  upright design robot.toml --require --out tuned.toml",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     design.add_argument("config", nargs="?", help="TOML file with [robot] and [lqr] tables "
                         "(default: the seed's worked example)")
@@ -64,6 +65,20 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the config before identification: both designs (gains, poles, "
                              "gain margins, the scenario's run) on the robot this config "
                              "describes")
+    design.add_argument("--require", action="store_true",
+                        help="find LQR weights whose loops (the true state's and the "
+                             "config's estimator's) meet minimum margins, or say which cannot "
+                             "be met and why; exit 1 when none is found")
+    design.add_argument("--min-gain", type=float, default=2.0, metavar="G",
+                        help="--require: gain margin both ways (default 2, i.e. 6 dB)")
+    design.add_argument("--min-phase", type=float, default=30.0, metavar="DEG",
+                        help="--require: phase margin (default 30)")
+    design.add_argument("--min-delay", type=float, default=2.0, metavar="PERIODS",
+                        help="--require: delay margin in loop periods (default 2)")
+    design.add_argument("--out", default=None, metavar="FILE",
+                        help="--require: write the config with the weights found (its "
+                             "comments kept)")
+    design.add_argument("--force", action="store_true", help="--out: overwrite FILE")
 
     simulate = sub(
         "simulate", help="run the scenario with one controller; write the plot, CSV, metrics",

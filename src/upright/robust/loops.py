@@ -138,6 +138,34 @@ def _tilt_filter(est: Any, y0: FloatArray, dt: float) -> tuple[FloatArray, Float
     return F_z, F_y
 
 
+_FILTERS: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+"""The estimators' linearisations, by what they depend on (not the LQR's weights: a search over
+those rebuilds the loop, not its filter, whose tilt filters settle for a simulated minute)."""
+
+
+def _linear_filter(config: DesignConfig, estimator: str, est: Any, y0: FloatArray, dt: float
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(F_z, F_y, F_b) of the estimator as z⁺ = F_z z + F_y y + F_b b: the model-based ones at
+    their steady-state gain, the tilt filters by central differences of their tick."""
+    # the parts it depends on, held in the entry so that their ids stay theirs
+    parts = (config.robot, config.drive, config.tables)
+    key = (estimator, dt, *(id(p) for p in parts))
+    if key in _FILTERS:
+        return _FILTERS[key][1]  # type: ignore[no-any-return]  # the cached triple
+    if estimator in MODEL_ESTIMATORS:
+        F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)
+        L_e = _steady_gain(est, F_cov, H_e)
+        IKH = np.eye(F_e.shape[0]) - L_e @ H_e
+        found = (IKH @ F_e, L_e, IKH @ G_e - L_e @ D_e)
+    else:
+        F_z, F_y = _tilt_filter(est, y0, dt)
+        found = (F_z, F_y, np.zeros((F_z.shape[0], 1)))
+    if len(_FILTERS) >= 64:
+        _FILTERS.clear()
+    _FILTERS[key] = (parts, found)
+    return found
+
+
 def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
     """The loop at the config's rate and delay, through ``estimator`` (None: the controller
     reads the true state each tick)."""
@@ -182,14 +210,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         C_y = true.C[:, :n] + true.D @ emf
         D_y = true.D * applied
         # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
-        if estimator in MODEL_ESTIMATORS:
-            F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)
-            L_e = _steady_gain(est, F_cov, H_e)
-            IKH = np.eye(F_e.shape[0]) - L_e @ H_e
-            F_z, F_y, F_b = IKH @ F_e, L_e, IKH @ G_e - L_e @ D_e
-        else:
-            F_z, F_y = _tilt_filter(est, true.y0, dt)
-            F_b = np.zeros((F_z.shape[0], 1))
+        F_z, F_y, F_b = _linear_filter(config, estimator, est, true.y0, dt)
     delay = config.delay_ticks
     def hold(t: float) -> tuple[FloatArray, FloatArray]:
         """(e^{At}, ∫₀ᵗ e^{As} ds B) of the plant: its zero-order hold over t."""
@@ -374,14 +395,7 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
         planar = suite.planar  # type: ignore[attr-defined]  # TurningSensors
         true = LinearFilterModel.from_robot(robot.planar, planar, dt)
         Cp, Dp = true.C[:, :4], true.D  # the pitch channels on the planar state, total torque
-        if estimator in MODEL_ESTIMATORS:
-            F_e, G_e, H_e, D_e, F_cov = _jacobians(pitch.model, dt)
-            L_e = _steady_gain(pitch, F_cov, H_e)
-            IKH = np.eye(F_e.shape[0]) - L_e @ H_e
-            F_z, F_y, F_b = IKH @ F_e, L_e, IKH @ G_e - L_e @ D_e
-        else:
-            F_z, F_y = _tilt_filter(pitch, true.y0, dt)
-            F_b = np.zeros((F_z.shape[0], 1))
+        F_z, F_y, F_b = _linear_filter(config, estimator, pitch, true.y0, dt)
         nz = F_z.shape[0]
         tau_h, tau_b = odometry.tau_heading, odometry.tau_bias
     else:

@@ -158,8 +158,9 @@ def _first_unstable(stable: Callable[[float], bool], points: FloatArray, tol: fl
 
 
 def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
-            max_delay_periods: float = 200.0) -> Margins:
-    """The loop's margins (see the module's docstring); an unstable loop has none."""
+            max_delay_periods: float = 200.0, disk: bool = True) -> Margins:
+    """The loop's margins (see the module's docstring); an unstable loop has none; ``disk``
+    False leaves the disk margin out (a third of the time: a search over designs)."""
     if not loop.stable():
         return Margins(False, None, None, None, None, None, None, None, None, dt=loop.dt)
     up = _first_unstable(lambda f: loop.stable(f), np.geomspace(1.0, gain_range, 241), tol,
@@ -180,7 +181,7 @@ def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
         delay, route = (min(lags) if lags else None), "crossings"
     # a loop broken at several inputs at once (one factor on all: the battery) has its gain,
     # phase and delay margins from the eigenvalues; its disk margin would be a MIMO one
-    alpha = disk_margin(loop) if loop.B.shape[1] == 1 else None
+    alpha = disk_margin(loop) if disk and loop.B.shape[1] == 1 else None
     disk_gain = disk_phase = None
     if alpha is not None:
         disk_gain = ((2 - alpha) / (2 + alpha), (2 + alpha) / (2 - alpha) if alpha < 2
