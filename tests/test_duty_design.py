@@ -370,3 +370,10 @@ def test_design_require_says_which_requirement_cannot_be_met(
 
     assert main(["design", str(path), "--require", "--min-gain", "1.6", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["met"]  # 1.6× it meets as it is
+
+
+def test_the_robust_pages_margins_table_is_what_the_code_computes() -> None:
+    from .doc_tables import margins_table
+
+    page = (Path(__file__).parent.parent / "docs" / "robust.md").read_text()
+    assert margins_table() in page
