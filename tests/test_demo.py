@@ -86,8 +86,12 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
             assert "did not stay up — the body reached the floor" in said
             if values["saturated_fraction"] > 0.05:
                 assert "at the actuator's limit" in said
-        else:
+        elif values["verdict"] == "up":
             assert "stayed up" in said
+        else:  # up, but not well: the seed's PID on the tilt alone rolls 9.8 m away
+            assert "stayed up" not in said and "did not fall but" in said
+            assert {"drifted": "drifted", "chatter": "chattered",
+                    "limit cycle": "rocking"}[values["verdict"]] in said
     from upright.app.demo import FIGURES
 
     captions = {caption for _, caption in FIGURES}
@@ -99,7 +103,12 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
     fell = [name for name, values in metrics.items() if values["fell"] and "ideal" in name]
     for name in fell:
         assert f"{name}: did not stay up" in alternatives
-    assert f"{len(metrics) - 1 - len(fell)} of {len(metrics) - 1} runs stayed up" in alternatives
+    poorly = [name for name, values in metrics.items()  # up, but drifted, rocked, chattered
+              if "ideal" in name and not values["fell"] and values["verdict"] != "up"]
+    for name in poorly:
+        assert f"{name}: did not fall but" in alternatives
+    well = len(metrics) - 1 - len(fell) - len(poorly)
+    assert f"{well} of {len(metrics) - 1} runs stayed up and settled" in alternatives
     assert "pushed at 5 s" in lines[figures[0] + 2]
 
 

@@ -377,3 +377,56 @@ def test_the_robust_pages_margins_table_is_what_the_code_computes() -> None:
 
     page = (Path(__file__).parent.parent / "docs" / "robust.md").read_text()
     assert margins_table() in page
+
+
+def _small_robot() -> dict[str, Any]:
+    """The issue's hobbyist robot: 0.6 kg, its centre of mass at 8 cm, no controller tables."""
+    data = _preset("hobby")
+    data["wheeled_robot"].update(body_mass=0.6, com_height=0.08)
+    for table in ("pid", "cascade", "place"):
+        del data[table]
+    return data
+
+
+def test_the_controllers_defaults_come_from_the_robot() -> None:
+    """Regression: [pid], [cascade] and [place] defaulted to the seed's constants whatever the
+    robot (on this one the PID fell at 0.30 s and the cascade chattered at full duty, 4 m
+    away, both called "stayed up"). Now the cascade is the LQR's own (its inner PD k₃, k₄ and
+    outer PD −k₁/k₃, −k₂/k₃), [place] the LQR's poles, and each run's verdict is up."""
+    from upright import metrics
+    from upright.control.controllers import CascadePID
+
+    config = parse_config(_small_robot())
+    K = config.lqr().K
+    tables = config.tables
+    assert tables is not None
+    expected = CascadePID.from_state_feedback(K)
+    assert tables.cascade.inner_kp == pytest.approx(expected.inner.kp)
+    assert tables.cascade.inner_kd == pytest.approx(expected.inner.kd)
+    assert tables.cascade.outer_kp == pytest.approx(expected.outer.kp)
+    assert tables.cascade.outer_kd == pytest.approx(expected.outer.kd)
+    placed = np.sort_complex([complex(p[0], p[1]) if isinstance(p, list) else complex(p)
+                              for p in tables.place.poles])
+    np.testing.assert_allclose(placed, np.sort_complex(config.lqr().poles), rtol=1e-9)
+    for name in ("lqr", "cascade", "place"):
+        m = metrics(config.run(name))
+        assert m.verdict == "up", (name, m.verdict)
+    # a PID on the tilt alone holds no position: its verdict says so, whatever it did
+    assert metrics(config.run("pid")).verdict != "up"
+
+
+def test_a_runaway_is_not_stayed_up() -> None:
+    """The seed's PID on the tilt rolls 9.8 m away: "drifted", not up; a bang-bang gain on the
+    seed's 5 N limit: "chatter"; the seed's LQR through its push: up."""
+    from upright import StateFeedback, metrics, simulate
+    from upright.actuate.saturation import Saturation
+    from upright.presets import SEED
+
+    seed = parse_config(_preset("seed"))
+    assert metrics(seed.run("pid")).verdict == "drifted"
+    assert metrics(seed.run("lqr")).verdict == "up"
+    bang = simulate(SEED, StateFeedback([[0.0, 0.0, 5000.0, 0.0]]), x0=[0, 0, 0.05, 0],
+                    duration=4.0, actuator=Saturation(5.0), delay_ticks=1)
+    m = metrics(bang)
+    if not m.fell:
+        assert m.verdict == "chatter", m

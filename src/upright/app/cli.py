@@ -117,7 +117,8 @@ def _compare_designs(args: argparse.Namespace, config: DesignConfig, log: _Log) 
         table.add_row(f"{name} ({args.compare if name == 'old' else args.config})",
                       " ".join(f"{k:.3g}" for k in row["gains"]), f"{row['largest_abs_z']:.5f}",
                       margin, ("fell: " + run["reason"]) if run["fell"] else
-                      f"stayed up, peak tilt {run['peak_tilt_deg']:.2f}°")
+                      f"{'stayed up' if run['verdict'] == 'up' else run['verdict']}, peak tilt "
+                      f"{run['peak_tilt_deg']:.2f}°")
     console.print(table)
     return EXIT_OK
 

@@ -26,6 +26,7 @@ from upright._checks import FloatArray
 from upright.config.build import DesignConfig
 from upright.control.design import discretize
 from upright.errors import ConfigError
+from upright.sim.metrics import metrics
 
 __all__ = ["compare_designs", "gain_margins", "sampled_loop"]
 
@@ -144,6 +145,7 @@ def compare_designs(identified: DesignConfig, old: DesignConfig) -> dict[str, An
             seed=identified.seed, delay_ticks=identified.delay_ticks,
             tilt_limit=identified.tilt_limit, label=f"{name} design")
         loop["run"] = {"fell": run.status != "completed", "reason": run.reason,
+                       "verdict": metrics(run).verdict,
                        "peak_tilt_deg": float(np.degrees(np.max(np.abs(run.x[:, 2]))))}
         result[name] = loop
     return result

@@ -314,13 +314,13 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
         f"- Full stack run: {full.reason}; peak tilt {math.degrees(m['peak_tilt']):.2f}°, "
         f"tilt estimation RMS {math.degrees(m['estimation_rms'][2]):.3f}°.",
         "",
-        f"| run | fell | peak tilt (deg) | peak \\|x\\| (m) | peak command "
+        f"| run | verdict | peak tilt (deg) | peak \\|x\\| (m) | peak command "
         f"({'PWM duty' if full.meta['input'] == 'duty' else 'N'}) | settles in (s) |",
         "|---|---|---|---|---|---|",
     ]
     for name, row in rows.items():
         settle = "—" if row["settling_time"] is None else f"{row['settling_time']:.2f}"
-        lines.append(f"| {name} | {'yes' if row['fell'] else 'no'} | "
+        lines.append(f"| {name} | {row['verdict']} | "
                      f"{math.degrees(row['peak_tilt']):.2f} | {row['peak_position']:.3f} | "
                      f"{row['peak_force']:.3f} | {settle} |")
     lines.append("")
@@ -393,9 +393,9 @@ def figure_sentences(full: SimResult, rows: dict[str, dict[str, Any]],
     estimate = (f"The EKF's tilt followed the true tilt within {rms:.3f}° RMS ({peak:.3f}° at "
                 "worst); the accelerometer's own angle is the noisy trace.")
     shown = {name: run for name, run in runs.items() if run is not full}  # the figure's
-    stayed = [name for name, run in shown.items() if run.status == "completed"]
-    failed = [s for s in run_sentences(shown, rows) if "did not stay up" in s]
-    alternatives = (f"{len(stayed)} of {len(shown)} runs stayed up"
+    stayed = [name for name in shown if rows[name]["verdict"] == "up"]
+    failed = [s for s in run_sentences(shown, rows) if ": stayed up" not in s]
+    alternatives = (f"{len(stayed)} of {len(shown)} runs stayed up and settled"
                     + (f"; {' '.join(failed)}" if failed else "."))
     opened = report.analysis.eigenvalues
     closed = report.design.poles
@@ -418,8 +418,15 @@ def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -
     sentences = []
     for name, run in runs.items():
         row = rows[name]
-        if run.status == "completed":
+        verdict = row.get("verdict", "up")
+        if run.status == "completed" and verdict == "up":
             sentences.append(f"{name}: stayed up ({run.reason}).")
+            continue
+        if run.status == "completed":  # up, but not well: say how
+            what = {"drifted": f"drifted {row['peak_position']:.2f} m away",
+                    "chatter": "chattered between the actuator's limits",
+                    "limit cycle": "kept rocking (a limit cycle)"}.get(verdict, verdict)
+            sentences.append(f"{name}: did not fall but {what} ({run.reason}).")
             continue
         at_limit = row.get("saturated_fraction") or 0.0
         why = (f"; its command was at the actuator's limit {100 * at_limit:.0f}% of the time"

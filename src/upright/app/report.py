@@ -398,7 +398,8 @@ def _sensitivity_table(sensitivity: PoleSensitivity) -> Table:
 
 # -- runs -------------------------------------------------------------------------------------
 METRIC_ROWS = (
-    ("fell", "fell", ""), ("fell_at", "fell at", "s"), ("settling_time", "tilt settles in", "s"),
+    ("verdict", "verdict", ""), ("fell", "fell", ""), ("fell_at", "fell at", "s"),
+    ("settling_time", "tilt settles in", "s"),
     ("position_settling_time", "base settles in", "s"), ("peak_tilt", "peak |θ|", "deg"),
     ("overshoot", "overshoot", "deg"), ("rms_tilt", "RMS θ", "deg"),
     ("peak_position", "peak |x|", "m"), ("final_position", "final x", "m"),
@@ -430,6 +431,8 @@ def metrics_table(rows: dict[str, dict[str, Any]], title: str = "Metrics", *,
                 value = math.degrees(value[2])
             if value is None:
                 cells.append("—")
+            elif isinstance(value, str):
+                cells.append(value)
             elif isinstance(value, bool):
                 cells.append("yes" if value else "no")
             elif key in DEGREES:

@@ -132,9 +132,9 @@ def config_template(robot: Literal["seed", "hobby", "turning"] = "seed") -> str:
     # the hobby robot's weights, designed on the duty: Q_x = 1000 keeps a 1 s position return
     # (its slowest pole) with the motors' damping in the plant; R = 100 (N·m at standstill)
     lqr = LqrTable() if robot == "seed" else LqrTable(Q=list(HOBBY_Q), R=100.0)
+    pid, cascade, place = _controllers(plant + _table("lqr", lqr))
     body = (plant + _table("lqr", lqr) + _table("scenario", ScenarioTable())
-            + _table("pid", PidTable()) + _table("cascade", CascadeTable())
-            + _table("place", PlaceTable())
+            + _table("pid", pid) + _table("cascade", cascade) + _table("place", place)
             + _table("sensors.imu", ImuTable() if robot == "seed" else ImuTable(height=0.12))
             + _table("sensors.encoder", EncoderTable() if robot == "seed" else EncoderTable(
                 counts_per_rev=48.0, gear_ratio=46.85, wheel_radius=0.04))
@@ -147,6 +147,19 @@ def config_template(robot: Literal["seed", "hobby", "turning"] = "seed") -> str:
             + ["# [hardware]: `upright run` on the robot (not --sim) reads it"]
             + _table("hardware", HardwareTable()))
     return "\n".join(head + body)
+
+
+def _controllers(lines: list[str]) -> tuple[PidTable, CascadeTable, PlaceTable]:
+    """The [pid], [cascade] and [place] tables a config of this robot gets when it writes none:
+    derived from the robot's LQR (:func:`upright.config.build.derived_tables`), the seed's
+    hand-tuned ones on the seed's robot."""
+    import tomllib
+
+    from upright.config.build import parse_config
+
+    tables = parse_config(tomllib.loads("\n".join(lines)), source="template").tables
+    assert tables is not None
+    return tables.pid, tables.cascade, tables.place
 
 
 def _turning() -> list[str]:

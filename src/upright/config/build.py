@@ -381,6 +381,56 @@ MAX_FORCE_SIGMA = 1e6
 """N: the largest unmodelled force the filters take (its square is their process noise)."""
 
 
+def derived_tables(robot: Any, drive: MotorDrive | None, Q: FloatArray, R: FloatArray
+                   ) -> dict[str, dict[str, Any]]:
+    """The [pid], [cascade] and [place] defaults of this robot, from its LQR (these weights, on
+    the plant its controllers drive: with motors, :func:`~upright.actuate.pwm.damped_model`):
+
+    - [cascade]: the cascade that equals the LQR while nothing saturates
+      (:meth:`~upright.control.controllers.CascadePID.from_state_feedback`: inner PD on the
+      tilt k₃, k₄; outer PD on the position −k₁/k₃, −k₂/k₃), so it has the LQR's margins;
+    - [pid]: its inner loop, the PD on the tilt (k_p = k₃, k_d = k₄, no integral) — a PID on
+      the tilt alone holds no position, which the runs' verdict says ("drifted");
+    - [place]: the LQR's closed-loop poles, to move from.
+
+    On the seed's own robot [pid] and [cascade] keep the tutorial's hand-tuned gains (its
+    lessons are about them); its [place] is derived too (the hand-picked −10, −8, −2 ± 1j fell
+    through the seed's scenario, sensors and 5 N limit)."""
+    from upright.presets import SEED
+
+    seed = robot == SEED and drive is None
+    if drive is None:
+        model = robot.linearize()
+    else:
+        from upright.actuate.pwm import damped_model
+
+        model = damped_model(robot, drive.motor, drive.motors)
+    design = lqr(model, Q, R)
+    k = [float(v) for v in design.K[0]]
+    poles: list[Any] = []
+    for p in sorted(design.poles, key=lambda z: (z.real, z.imag)):
+        poles.append(float(p.real) if abs(p.imag) < 1e-9 * max(abs(p), 1.0)
+                     else [float(p.real), float(p.imag)])
+    if seed:
+        return {"place": {"poles": poles}}
+    return {"pid": {"kp": k[2], "ki": 0.0, "kd": k[3]},
+            "cascade": {"inner_kp": k[2], "inner_ki": 0.0, "inner_kd": k[3],
+                        "outer_kp": -k[0] / k[2], "outer_ki": 0.0, "outer_kd": -k[1] / k[2]},
+            "place": {"poles": poles}}
+
+
+def _with_derived(parsed: ConfigFile, data: dict[str, Any],
+                  derived: dict[str, dict[str, Any]]) -> ConfigFile:
+    """``parsed`` with the derived defaults for the keys its file did not write."""
+    update = {}
+    for table, values in derived.items():
+        written = data.get(table, {}) if isinstance(data.get(table), dict) else {}
+        given = {key: value for key, value in values.items() if key not in written}
+        if given:
+            update[table] = getattr(parsed, table).model_copy(update=given)
+    return parsed.model_copy(update=update) if update else parsed
+
+
 def _pid(t: PidTable) -> PID:
     limit = math.inf if t.output_limit is None else t.output_limit
     return _section("pid", lambda: PID(
@@ -490,6 +540,10 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
         attempt(lambda: _cascade(parsed.cascade))
         raise _failed(source, found)
     robot, drive = built
+    if not turning:  # the controllers' tables: what the file leaves out, from the robot
+        derived = attempt(lambda: derived_tables(robot, drive, Q, R))
+        if derived is not None:
+            parsed = _with_derived(parsed, data, derived)
     actuator: Actuator | None = Saturation(force) if force > 0 else None
     if drive is not None:
         actuator = drive

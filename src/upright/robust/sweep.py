@@ -124,8 +124,10 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         finally:
             client.close()
         return
+    # its HTTP server on a free port: with none given it takes 8787, and a second cluster on the
+    # machine (a user's Dask, another sweep) makes it warn and move
     cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=50)
+                                       dashboard_address=":0", silence_logs=50)
     client = distributed.Client(cluster)
     try:
         yield client

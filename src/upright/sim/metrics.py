@@ -17,6 +17,15 @@ Definitions (all on the physics grid of a single run):
   being the state the sensors sampled.
 - **saturated fraction**: the share of control ticks where the applied force is at the
   actuator's limit or differs from the command (a PID clips itself to the limit it is told).
+- **verdict**: what the run did, judged by more than not reaching the floor — "fell"; else
+  "drifted" when the base ended further than ``drift_limit`` from its start (default 1 m; not
+  for the robot that turns, which drives); else "chatter" when over the run's last quarter the
+  command sat at the actuator's limit more than 20% of the ticks and flipped side at least
+  once a second;
+  else "limit cycle" when over the run's last eighth the tilt still swings more than
+  ``cycle_band`` peak to peak (default 2°) and no less than 0.7 of the eighth before (a swing
+  that decays is settling) or more than twice the band, the disturbances all in the run's
+  first half; else "up".
 """
 
 from __future__ import annotations
@@ -32,7 +41,10 @@ from upright.control.design import weight_Q, weight_R
 from upright.errors import ParameterError
 from upright.sim.results import SimResult
 
-__all__ = ["Metrics", "metrics"]
+__all__ = ["VERDICTS", "Metrics", "metrics"]
+
+VERDICTS = ("up", "fell", "drifted", "chatter", "limit cycle")
+"""What a run did (:func:`metrics`'s ``verdict``): only "up" is a run that stayed up well."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +68,7 @@ class Metrics:
     cost: float | None
     estimation_rms: list[float] | None = None
     estimation_peak: list[float] | None = None
+    verdict: str = "up"
 
     def as_dict(self) -> dict[str, Any]:
         """The metrics as a JSON-friendly dict."""
@@ -63,7 +76,8 @@ class Metrics:
 
 
 def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None = None, *,
-            tilt_band: float = math.radians(1.0), position_band: float = 0.02) -> Metrics:
+            tilt_band: float = math.radians(1.0), position_band: float = 0.02,
+            drift_limit: float = 1.0, cycle_band: float = math.radians(2.0)) -> Metrics:
     """Measure a single run (see this module's docstring for the definitions)."""
     if result.is_batch:
         raise ParameterError("result", "a batch", "a single run (use result.robot(i))")
@@ -104,7 +118,39 @@ def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None =
         saturated_fraction=saturated,
         cost=cost,
         **_estimation(result),
+        verdict=_verdict(result, at_limit, drift_limit, cycle_band),
     )
+
+
+def _verdict(result: SimResult, at_limit: np.ndarray, drift_limit: float,
+             cycle_band: float) -> str:
+    """The module docstring's verdict."""
+    if result.fell:
+        return "fell"
+    x, t = result.x, result.t
+    if x.shape[1] == 4 and abs(float(x[-1, 0] - x[0, 0])) > drift_limit:
+        return "drifted"  # it ended that far away (an excursion it comes back from is not)
+    if t.size < 2 or t[-1] <= t[0]:
+        return "up"
+    late = t >= t[0] + 0.75 * (t[-1] - t[0])
+    ticks = result.tk >= t[0] + 0.75 * (t[-1] - t[0])
+    if np.any(ticks) and at_limit.shape[0] == result.tk.size:
+        held = result.u_held[ticks, 0]
+        flips = int(np.sum(np.diff(np.sign(held[held != 0.0])) != 0))
+        span = max(float(result.tk[ticks][-1] - result.tk[ticks][0]), 1e-9)
+        if float(np.mean(np.any(at_limit[ticks], axis=1))) > 0.2 and flips >= span:
+            return "chatter"
+    events = [d.get("time", d.get("start", 0.0)) for d in result.meta.get("disturbances", [])]
+    last = max([t[0], *[e for e in events if e is not None]])
+    if last <= t[0] + 0.5 * (t[-1] - t[0]):
+        early = late & (t < t[0] + 0.875 * (t[-1] - t[0]))
+        final = late & ~early
+        swing = float(np.ptp(x[final, 2])) if np.any(final) else 0.0
+        before = float(np.ptp(x[early, 2])) if np.any(early) else 0.0
+        # not decaying (it keeps rocking), or still rocking twice the band at the end
+        if swing > cycle_band and (swing > 0.7 * before or swing > 2.0 * cycle_band):
+            return "limit cycle"
+    return "up"
 
 
 def _rms(signal: np.ndarray, t: np.ndarray) -> float:
