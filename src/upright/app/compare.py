@@ -5,12 +5,12 @@ Each design (its LQR gains, and on a robot with motors the PWM mapper built from
 numbers) closes the **sampled** loop around the identified robot: the plant's linear model at
 the loop rate (zero-order hold, exact: the matrix exponential), with the identified motors'
 back-EMF in the plant and the battery's voltage the mapper reads, and the config's delay in
-loop periods. Linearised, the mapper asks d = (τ/β + K_e w)/V of the motors (β = n η K/R and
-K_e its own, w the wheels' speed relative to the body), so a design whose motor numbers are
-wrong commands another torque than it means: the loop is u = −K_d x with K_d = (K/β −
-K_e C_w)/V in duty. Reported for each: the closed-loop poles (z, and s = ln z / dt), whether
-the loop is stable, and its gain margins — the factors on the commanded torque (K/(βV), the
-feed-forward left as it is) at which the loop's largest |z| reaches 1, found by bisection —
+loop periods. Linearised, the mapper asks d = u/(β V) of the motors (β = n η K/R its own, V
+the battery it believes), so a design whose motor numbers are wrong commands another duty
+than it means: the loop is u = −K_d x with K_d = K/(β V) in duty, the identified robot's
+duty model (its back-EMF damping) the plant. Reported for each: the closed-loop poles (z, and
+s = ln z / dt), whether the loop is stable, and its gain margins — the factors on the
+commanded duty at which the loop's largest |z| reaches 1, found by bisection —
 and the nonlinear run of the identified robot's scenario (its
 push) under each design's controller and estimator.
 """

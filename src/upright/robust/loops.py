@@ -5,10 +5,14 @@
 - :func:`sampled_loop`: the loop the robot runs, at the loop rate: the plant's linear model
   held over each period (zero-order hold, exact), the measurements it gives each tick (the
   accelerometer sees the input held over the last period), the estimator as designed — its
-  linearisation at upright with its steady-state gain —, the LQR's gains, the PWM mapper's
-  torque-to-duty map and back-EMF feed-forward (motors), the configured delay (the estimator
+  linearisation at upright with its steady-state gain —, the LQR's gains (designed on the
+  plant with the motors' back-EMF damping), the PWM mapper's duty at the battery voltage the
+  robot believes (motors; no feed-forward of the speed), the configured delay (the estimator
   is told the command the motors hold), and the input the estimator is told. With motors the
-  plant's input is the duty: a gain there is the battery's voltage off by that factor.
+  plant's input is the duty, at the battery the robot has: a gain there is the battery's
+  voltage (or the motor constant) off by that factor.
+- :func:`turning_loop`: the robot that turns, broken at both wheels' duties at once or at
+  each alone.
 
 The perturbation f multiplies what reaches the plant, not what the estimator is told — that
 is Doyle's LQG loop, whose margins no theorem guarantees. ``latency(τ)`` rebuilds the loop
