@@ -170,6 +170,32 @@ def _linear_filter(config: DesignConfig, estimator: str, est: Any, y0: FloatArra
     return found
 
 
+def _held(plant: Any, dt: float) -> tuple[FloatArray, FloatArray, Any]:
+    """(Φ, Γ) of the plant's zero-order hold over dt, and what a latency τ makes of it:
+    (whole periods, Γ_late, Γ_early) — within a period the plant sees the previous command for
+    the fraction of τ beyond whole periods (Γ_early), then the new one (Γ_late)."""
+
+    def hold(t: float) -> tuple[FloatArray, FloatArray]:
+        """(e^{At}, ∫₀ᵗ e^{As} ds B) of the plant: its zero-order hold over t."""
+        held = discretize(plant, t)
+        return np.asarray(held.A, float), np.asarray(held.B, float)
+
+    Phi, Gamma = hold(dt)
+
+    def late(latency: float) -> tuple[int, FloatArray, FloatArray]:
+        whole = math.floor(latency / dt + 1e-12)
+        frac = latency / dt - whole
+        if frac < 1e-12:
+            frac = 0.0
+        if frac > 0.0:
+            E_b, G_b = hold((1.0 - frac) * dt)
+            _, G_a0 = hold(frac * dt)
+            return whole, G_b, E_b @ G_a0
+        return whole, Gamma, np.zeros_like(Gamma)
+
+    return Phi, Gamma, late
+
+
 def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
     """The loop at the config's rate and delay, through ``estimator`` (None: the controller
     reads the true state each tick)."""
@@ -216,24 +242,10 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
         F_z, F_y, F_b = _linear_filter(config, estimator, est, true.y0, dt)
     delay = config.delay_ticks
-    def hold(t: float) -> tuple[FloatArray, FloatArray]:
-        """(e^{At}, ∫₀ᵗ e^{As} ds B) of the plant: its zero-order hold over t."""
-        held = discretize(plant, t)
-        return np.asarray(held.A, float), np.asarray(held.B, float)
-
-    Phi, Gamma = hold(dt)
+    Phi, _, late = _held(plant, dt)
 
     def build(latency: float) -> Loop:
-        whole = math.floor(latency / dt + 1e-12)
-        frac = latency / dt - whole
-        if frac < 1e-12:
-            frac = 0.0
-        if frac > 0.0:
-            E_b, G_b = hold((1.0 - frac) * dt)
-            _, G_a0 = hold(frac * dt)
-            G_late, G_early = G_b, E_b @ G_a0
-        else:
-            G_late, G_early = Gamma, np.zeros_like(Gamma)
+        whole, G_late, G_early = late(latency)
         nh = whole + 1  # w_{k−1} … w_{k−whole−1}
         nz = 0 if suite is None else F_z.shape[0]
         nb = 0 if suite is None else 1
@@ -405,24 +417,10 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
     else:
         nz = 0
     delay = config.delay_ticks
-
-    def hold(t: float) -> tuple[FloatArray, FloatArray]:
-        held = discretize(plant, t)
-        return np.asarray(held.A, float), np.asarray(held.B, float)
-
-    Phi, Gamma = hold(dt)
+    Phi, _, late = _held(plant, dt)
 
     def build(latency: float) -> Loop:
-        whole = math.floor(latency / dt + 1e-12)
-        frac = latency / dt - whole
-        if frac < 1e-12:
-            frac = 0.0
-        if frac > 0.0:
-            E_b, G_b = hold((1.0 - frac) * dt)
-            _, G_a0 = hold(frac * dt)
-            G_late, G_early = G_b, E_b @ G_a0
-        else:
-            G_late, G_early = Gamma, np.zeros_like(Gamma)
+        whole, G_late, G_early = late(latency)
         nh = whole + 1  # the broken inputs' history: w_{k−1} … w_{k−whole−1}
         nhead = 3 if suite is not None else 0  # ψ̂, ψ̇̂, the gyro's z bias
         nb = 1 if suite is not None else 0  # the pitch filter's told total torque
