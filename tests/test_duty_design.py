@@ -408,11 +408,15 @@ def test_the_controllers_defaults_come_from_the_robot() -> None:
     placed = np.sort_complex([complex(p[0], p[1]) if isinstance(p, list) else complex(p)
                               for p in tables.place.poles])
     np.testing.assert_allclose(placed, np.sort_complex(config.lqr().poles), rtol=1e-9)
-    for name in ("lqr", "cascade", "place"):
+    for name in ("lqr", "cascade", "place", "pid"):
         m = metrics(config.run(name))
         assert m.verdict == "up", (name, m.verdict)
-    # a PID on the tilt alone holds no position: its verdict says so, whatever it did
-    assert metrics(config.run("pid")).verdict != "up"
+    # the PID's integral of the tilt stands in for half the LQR's speed feedback
+    model = config.model
+    A, B = np.asarray(model.A), np.asarray(model.B)[:, 0]
+    lean = 1.0 / (A[1, 2] - B[1] * A[3, 2] / B[3])
+    assert tables.pid.ki == pytest.approx(0.5 * abs(K[0, 1] / lean))
+    assert (tables.pid.kp, tables.pid.kd) == pytest.approx((K[0, 2], K[0, 3]))
 
 
 def test_a_runaway_is_not_stayed_up() -> None:

@@ -389,8 +389,12 @@ def derived_tables(robot: Any, drive: MotorDrive | None, Q: FloatArray, R: Float
     - [cascade]: the cascade that equals the LQR while nothing saturates
       (:meth:`~upright.control.controllers.CascadePID.from_state_feedback`: inner PD on the
       tilt k₃, k₄; outer PD on the position −k₁/k₃, −k₂/k₃), so it has the LQR's margins;
-    - [pid]: its inner loop, the PD on the tilt (k_p = k₃, k_d = k₄, no integral) — a PID on
-      the tilt alone holds no position, which the runs' verdict says ("drifted");
+    - [pid]: the PD on the tilt (k_p = k₃, k_d = k₄) with an integral that stands in for half
+      the LQR's speed feedback: accelerating steadily, the robot leans κ = θ/ẍ (from the
+      model: 1/(A₁₂ − B₁A₃₂/B₃)), so ∫θ dt ≈ κ ẋ and k_i = |k₂/κ|/2 (measured: the hobby robot
+      and a 0.6 kg one with its centre of mass at 8 cm stay up through the push, within
+      0.55 m; with the whole k₂/κ both rock). A PID on the tilt alone holds no position,
+      which the runs' verdict says when it drifts;
     - [place]: the LQR's closed-loop poles, to move from.
 
     On the seed's own robot [pid] and [cascade] keep the tutorial's hand-tuned gains (its
@@ -413,7 +417,9 @@ def derived_tables(robot: Any, drive: MotorDrive | None, Q: FloatArray, R: Float
                      else [float(p.real), float(p.imag)])
     if seed:
         return {"place": {"poles": poles}}
-    return {"pid": {"kp": k[2], "ki": 0.0, "kd": k[3]},
+    A, B = np.asarray(model.A, dtype=np.float64), np.asarray(model.B, dtype=np.float64)[:, 0]
+    lean = 1.0 / (A[1, 2] - B[1] * A[3, 2] / B[3])  # θ per ẍ, accelerating steadily
+    return {"pid": {"kp": k[2], "ki": 0.5 * abs(k[1] / lean), "kd": k[3]},
             "cascade": {"inner_kp": k[2], "inner_ki": 0.0, "inner_kd": k[3],
                         "outer_kp": -k[0] / k[2], "outer_ki": 0.0, "outer_kd": -k[1] / k[2]},
             "place": {"poles": poles}}
