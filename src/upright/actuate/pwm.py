@@ -12,7 +12,8 @@ adds the Coulomb friction to overcome and steps over the PWM deadband, then clip
 It does *not* cancel the back-EMF: a feed-forward built from an estimated wheel speed would
 remove the one speed feedback that needs no sensor and has no lag, and leave a loop whose
 margins hang on knowing the battery and the motor constant exactly (measured on the hobby
-preset: 0.952–1.28 in gain and 4.3° of phase, against 0.47–25× and 59° designed on the duty).
+preset: 0.952–1.28 in gain and 4.3° of phase, against 0.41–21.6× and 63° designed on the duty,
+docs/robust.md).
 The friction's direction is the wheels' when they turn faster than :data:`FRICTION_SPEED`, and
 the command's below it: near standstill the estimated speed's sign is noise and lag, and a
 compensation taken from it cancels the balance command while the wheels stick.
