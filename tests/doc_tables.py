@@ -59,3 +59,42 @@ def margins_table() -> str:
 
 if __name__ == "__main__":
     print(margins_table())
+
+
+def bench_rows(result: dict[str, Any]) -> tuple[str, str]:
+    """docs/robust.md's cost table and the README's Monte Carlo row, from
+    benchmarks/results/robust.json (what bench_robust.py measured)."""
+    one = result["single_sample_s"]
+    big, equal = result["big"], result["equal"]
+    per_core = big["samples_per_second_per_core"]
+    keeps = per_core * one
+    million = 1e6 / big["samples_per_second"] / 3600
+    low, high = big["survival_ci95"]
+    table = "\n".join([
+        "| what | measured |",
+        "|---|---|",
+        f"| one sample, in a warm process | {1e3 * one:.1f} ms: {1 / one:.1f} samples a second |",
+        f"| `upright robust --samples {big['samples']:,} --workers 2`, the whole command in a "
+        f"fresh process | {big['seconds']:,.0f} s: {big['samples_per_second']:.1f} samples a "
+        f"second, {per_core:.1f} per core ({100 * keeps:.0f}% of the single run's rate) |",
+        f"| a million samples at that rate | {million:.1f} h on these 2 cores; a cluster's "
+        "cores divide it |",
+        f"| the study's {equal['samples']:,} samples serially, and on a 2-worker `LocalCluster` "
+        f"killed (SIGKILL, the command and its workers) at {equal['parts_found']} of "
+        f"{equal['parts']} parts, then resumed | {equal['serial_s']:.0f} s serially; "
+        f"{equal['killed_after_s']:.0f} s to the kill and {equal['resumed_s']:.0f} s to finish; "
+        "the two `samples.parquet` files have "
+        + ("the same SHA-256" if equal["identical"] else "DIFFERENT SHA-256s") + " |",
+        f"| the {big['samples']:,} samples' survival | {100 * big['survival']:.1f}% (95% "
+        f"interval {100 * low:.1f}–{100 * high:.1f}%) |"])
+    readme = (
+        f"{big['samples']:,} samples in {big['seconds']:,.0f} s: "
+        f"{big['samples_per_second']:.1f} samples/s, {per_core:.1f} a second per core | one "
+        f"sample in a warm process: {1e3 * one:.1f} ms, {1 / one:.1f} a second — the sweep keeps "
+        f"{100 * keeps:.0f}% of it per core; a million samples at this rate take {million:.1f} h "
+        f"on these 2 cores. The same study's {equal['samples']:,} samples serially "
+        f"({equal['serial_s']:.0f} s) and on a 2-worker `LocalCluster` killed (SIGKILL) at "
+        f"{equal['parts_found']} of {equal['parts']} parts and resumed: the same "
+        "`samples.parquet`, SHA-256 for SHA-256; "
+        f"{100 * big['survival']:.1f}% of the robots survive")
+    return table, readme

@@ -434,3 +434,17 @@ def test_a_runaway_is_not_stayed_up() -> None:
     m = metrics(bang)
     if not m.fell:
         assert m.verdict == "chatter", m
+
+
+def test_the_benchmark_numbers_in_the_docs_are_its_results() -> None:
+    """docs/robust.md's cost table and the README's Monte Carlo row are what
+    benchmarks/bench_robust.py wrote to benchmarks/results/robust.json."""
+    import json
+
+    from .doc_tables import bench_rows
+
+    root = Path(__file__).parent.parent
+    table, readme = bench_rows(json.loads((root / "benchmarks" / "results" /
+                                           "robust.json").read_text()))
+    assert table in (root / "docs" / "robust.md").read_text()
+    assert readme in (root / "README.md").read_text()
