@@ -173,6 +173,12 @@ def test_keystrokes_through_a_pseudo_terminal_drive_it_and_stop_it() -> None:
     (b'{"speed": 0.3}', None), (b'{"speed": NaN, "yaw_rate": 0}', None),
     (b'{"speed": "fast", "yaw_rate": 0}', None), (b"\xff\xfe", None), (b"[1, 2]", None),
     (b'{"speed": 1e999, "yaw_rate": 0}', None),
+    # regressions: what escaped into the tick and ended the run, or passed as a command
+    (b"[" * 4000, None),  # RecursionError
+    (b'{"speed": 1' + b"0" * 400 + b', "yaw_rate": 0}', None),  # OverflowError as a float
+    (b'{"speed": true, "yaw_rate": 0}', None), (b'{"speed": "0.3", "yaw_rate": 0}', None),
+    (b'{"speed": 0.3, "yaw_rate": false}', None), (b'{"speed": null, "yaw_rate": 0}', None),
+    (b'{"speed": 1, "yaw_rate": 0}', (1.0, 0.0)),
 ])
 def test_a_datagram_is_a_command_or_nothing(data: bytes, parsed: Any) -> None:
     assert parse_command(data) == parsed
@@ -318,3 +324,29 @@ def test_a_fault_on_a_channel_the_turning_sensors_lack_is_refused() -> None:
     with pytest.raises(ParameterError, match="fault channel = 'encoder'"):
         TurningSensors(imu=HOBBY.imu, encoder=HOBBY.encoder, half_track=0.08,
                        dropouts={"encoder": [(1.0, 2.0)]})
+
+
+def test_every_valid_datagram_is_counted_and_none_stops_the_source() -> None:
+    """Three valid datagrams and two hostile ones before one tick: received counts the three
+    (it counted ticks), rejected the two, the newest is the command."""
+    import socket as sockets
+
+    source = UdpCommands(0)
+    try:
+        sender = sockets.socket(sockets.AF_INET, sockets.SOCK_DGRAM)
+        for data in (b'{"speed": 0.1, "yaw_rate": 0}', b"[" * 4000,
+                     b'{"speed": 0.2, "yaw_rate": 0}', b'{"speed": 1' + b"0" * 400 + b"}",
+                     b'{"speed": 0.3, "yaw_rate": 0.5}'):
+            sender.sendto(data, ("127.0.0.1", source.port))
+        sender.close()
+        import time
+
+        deadline = time.monotonic() + 2.0
+        command = source(0.0)
+        while source.received + source.rejected < 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+            command = source(0.01)
+        assert command == (0.3, 0.5)
+        assert (source.received, source.rejected) == (3, 2)
+    finally:
+        source.close()

@@ -164,10 +164,13 @@ class _Live:
         self.rejected = 0
         self.timed_out = False
 
-    def _fresh(self, t: float, command: tuple[float, float] | None) -> tuple[float, float]:
+    def _fresh(self, t: float, command: tuple[float, float] | None, count: int = 1
+               ) -> tuple[float, float]:
+        """The command now: ``command`` (the newest of ``count`` that came since the last
+        tick), else the last one until it times out."""
         if command is not None:
             self.command, self.at = command, t
-            self.received += 1
+            self.received += count
         self.timed_out = t - self.at > self.timeout
         return STOP if self.timed_out else self.command
 
@@ -193,7 +196,7 @@ class UdpCommands(_Live):
         self.port: int = self.socket.getsockname()[1]
 
     def __call__(self, t: float) -> tuple[float, float]:
-        newest = None
+        newest, valid = None, 0
         while True:
             try:
                 data = self.socket.recv(4096)
@@ -203,8 +206,8 @@ class UdpCommands(_Live):
             if parsed is None:
                 self.rejected += 1
             else:
-                newest = parsed
-        return self._fresh(t, newest)
+                newest, valid = parsed, valid + 1
+        return self._fresh(t, newest, valid)  # every valid datagram counted, not each tick
 
     def close(self) -> None:
         """Stop listening."""
@@ -212,11 +215,20 @@ class UdpCommands(_Live):
 
 
 def parse_command(data: bytes) -> tuple[float, float] | None:
-    """(speed, yaw_rate) of a JSON datagram, or None if it is not one."""
+    """(speed, yaw_rate) of a JSON datagram — an object whose ``speed`` and ``yaw_rate`` are
+    JSON numbers, finite as floats — or None if it is not one. Whatever a sender puts in a
+    datagram ends here as None, never as an exception in the loop's tick: JSON nested thousands
+    deep (RecursionError), an integer of 400 digits (OverflowError as a float), booleans
+    (``true`` is no speed) and numbers written as strings are refused too."""
     try:
         message = json.loads(data.decode("utf-8"))
-        speed, yaw_rate = float(message["speed"]), float(message["yaw_rate"])
-    except (UnicodeDecodeError, ValueError, TypeError, KeyError, AttributeError):
+        if not isinstance(message, dict):
+            return None
+        values = (message.get("speed"), message.get("yaw_rate"))
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+            return None
+        speed, yaw_rate = float(values[0]), float(values[1])  # type: ignore[arg-type]
+    except Exception:
         return None
     if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
         return None
