@@ -341,3 +341,26 @@ def test_record_ticks_with_sensors_keeps_the_true_states(seed_robot: Robot, desi
     full, ticks = run("substeps"), run("ticks")
     assert np.array_equal(ticks.x, full.x[::10]) and np.array_equal(ticks.x_hat, full.x_hat)
     assert np.array_equal(ticks.y, full.y)
+
+
+@pytest.mark.parametrize("kind", ["ekf", "kalman", "complementary"])
+def test_record_none_through_sensors_and_an_estimator_is_the_ticks_runs_end(kind: str) -> None:
+    """Regression: with sensors and an estimator on the compiled engine, record="none" wrote
+    every tick's x̂ and commands into arrays sized for none (a heap error or a segfault; CI runs
+    this file with numba's bounds checks). Now it ends where record="ticks" ends."""
+    from upright.config import parse_config
+
+    config = parse_config({"sensors": {"imu": {}, "encoder": {}},
+                           "estimator": {"kind": kind}, "scenario": {"duration": 3.0}})
+    runs = {}
+    for record in ("substeps", "ticks", "none"):  # every mode, under the bounds checks in CI
+        scenario = config.scenario
+        assert scenario is not None
+        suite = config.sensors()
+        runs[record] = scenario.simulate(
+            config.robot, config.controller("lqr"), actuator=config.actuator, sensors=suite,
+            estimator=config.estimator(kind, suite, scenario.rate), seed=3, record=record,
+            engine="compiled")
+    assert runs["none"].x_hat.shape[0] == 0 and runs["none"].x.shape[0] == 1
+    np.testing.assert_array_equal(runs["none"].x[-1], runs["ticks"].x[-1])
+    np.testing.assert_array_equal(runs["substeps"].x[-1], runs["ticks"].x[-1])

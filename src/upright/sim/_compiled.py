@@ -38,6 +38,7 @@ from upright.actuate.motors import MotorDrive
 from upright.actuate.saturation import Ideal, Saturation
 from upright.control import controllers
 from upright.control.controllers import PID, CascadePID, StateFeedback
+from upright.errors import ParameterError
 from upright.estimate import filters
 from upright.estimate._ekf import ekf_step
 from upright.estimate._kf import kf_step, steady_step
@@ -325,10 +326,11 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
         held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0
         F = min(max(held, lo), hi)
         believed = believed_input(wk, wp, ws, held, lo, hi)
-        for n in range(4):
-            xhat_rec[0, k, n] = x_hat[n]
-        ucmd_rec[0, k, 0] = u
-        uheld_rec[0, k, 0] = F
+        if xhat_rec.shape[1] > 0:  # the tick record (record="none" keeps none: (1, 0, 4))
+            for n in range(4):
+                xhat_rec[0, k, n] = x_hat[n]
+            ucmd_rec[0, k, 0] = u
+            uheld_rec[0, k, 0] = F
         if u_rec.shape[1] > 1:  # the substep record
             for j in range(k * S, (k + 1) * S):
                 u_rec[0, j, 0] = F
@@ -400,6 +402,16 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     diag = {"innovation": np.full((N, ny), np.nan), "nis": np.full(N, np.nan),
             "z": np.full((N, nz), np.nan), "P": np.full((N, nz, nz), np.nan)}
     flags = np.zeros(1, dtype=np.int64)
+    # every array the kernel writes, sized from the numbers it loops over (checked, not trusted)
+    for name, array, rows in (("xhat_rec", xhat_rec, (0, N)), ("ucmd_rec", ucmd_rec, (0, N)),
+                              ("uheld_rec", uheld_rec, (0, N)), ("u_rec", u_rec, (1, N * S + 1)),
+                              ("sensed.y", sensed.y, (N,)), ("sensed.x_true", sensed.x_true, (N,)),
+                              ("normals", normals, (N,))):
+        if array.shape[1 if array.ndim == 3 else 0] not in rows:
+            raise ParameterError(name, array.shape, f"{rows} rows for {N} ticks")
+    if xhat_rec.shape[1] != ucmd_rec.shape[1] or xhat_rec.shape[1] != uheld_rec.shape[1]:
+        raise ParameterError("records", (xhat_rec.shape, ucmd_rec.shape, uheld_rec.shape),
+                             "the tick records kept alike")
     wk, wp, ws, ev, nev, law = wrapper_arrays(controller, plant.battery_voltage(), N)
     ck, cp, cs = controller_arrays(law, 1)
     ctl = (ck, cp, cs[0], cs[0].copy(), wk, wp, ws, ev, nev)
