@@ -364,3 +364,15 @@ def test_record_none_through_sensors_and_an_estimator_is_the_ticks_runs_end(kind
     assert runs["none"].x_hat.shape[0] == 0 and runs["none"].x.shape[0] == 1
     np.testing.assert_array_equal(runs["none"].x[-1], runs["ticks"].x[-1])
     np.testing.assert_array_equal(runs["substeps"].x[-1], runs["ticks"].x[-1])
+
+
+def test_a_diverged_run_did_not_stay_up() -> None:
+    """Regression: a run whose state stopped being finite reported "fell": false."""
+    from upright import StateFeedback, metrics, simulate
+    from upright.presets import SEED
+
+    run = simulate(SEED, StateFeedback([[0.0, 0.0, -1e300, 0.0]]), x0=[0, 0, 0.05, 0],
+                   duration=1.0)
+    assert run.status == "diverged", run.status
+    m = metrics(run)
+    assert m.fell and m.verdict == "fell"

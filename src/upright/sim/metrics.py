@@ -17,6 +17,8 @@ Definitions (all on the physics grid of a single run):
   being the state the sensors sampled.
 - **saturated fraction**: the share of control ticks where the applied force is at the
   actuator's limit or differs from the command (a PID clips itself to the limit it is told).
+- **fell** is true for a run that reached the floor or whose state stopped being finite
+  (``status == "diverged"``: a diverged run is not a balanced one).
 - **verdict**: what the run did, judged by more than not reaching the floor — "fell"; else
   "drifted" when the base ended further than ``drift_limit`` from its start (default 1 m; not
   for the robot that turns, which drives); else "chatter" when over the run's last quarter the
@@ -101,8 +103,9 @@ def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None =
     if limit is not None:
         at_limit |= np.abs(held) >= limit * (1.0 - 1e-12)
     saturated = float(np.mean(np.any(at_limit, axis=1))) if held.size else 0.0
+    diverged = result.status == "diverged"  # a state that is not finite is not balanced
     return Metrics(
-        fell=bool(result.fell),
+        fell=bool(result.fell) or diverged,
         fell_at=result.fell_at,
         settling_time=_settling(result, np.abs(theta) > tilt_band),
         position_settling_time=_settling(result, np.abs(x[:, 0] - x[-1, 0]) > position_band),
@@ -125,7 +128,7 @@ def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None =
 def _verdict(result: SimResult, at_limit: np.ndarray, drift_limit: float,
              cycle_band: float) -> str:
     """The module docstring's verdict."""
-    if result.fell:
+    if result.fell or result.status == "diverged":
         return "fell"
     x, t = result.x, result.t
     if x.shape[1] == 4 and abs(float(x[-1, 0] - x[0, 0])) > drift_limit:
