@@ -136,3 +136,27 @@ def test_the_wheels_script_runs_on_the_robot_through_the_runtime(
     assert rate == pytest.approx(200.0)
     np.testing.assert_allclose(columns["duty"], expected, atol=1e-12)
     assert np.all(columns["battery"] == 12.3) and "gyro" in columns and "encoder" in columns
+
+
+def test_identify_out_refuses_what_it_did_not_create(bench: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression: --out overwrote any file without --force, the log it read included (the
+    only copy of a measurement replaced by TOML); a log's name went unescaped into the TOML."""
+    log = bench / "wheels.csv"
+    before = log.read_bytes()
+    assert main(["identify", "wheels", str(log), "--out", str(log), "--force"]) == 2
+    assert "is one of the files this reads" in capsys.readouterr().err
+    assert log.read_bytes() == before
+    taken = bench / "taken.toml"
+    taken.write_text("# mine\n")
+    assert main(["identify", "wheels", str(log), "--config", str(bench / "hobby.toml"),
+                 "--out", str(taken)]) == 2
+    assert "exists; give --force" in capsys.readouterr().err
+    assert taken.read_text() == "# mine\n"
+    odd = bench / "a\nb = 1.csv"
+    odd.write_bytes(before)
+    assert main(["identify", "wheels", str(odd), "--config", str(bench / "hobby.toml"),
+                 "--out", str(taken), "--force"]) == 0
+    capsys.readouterr()
+    text = taken.read_text()
+    assert tomllib.loads(text) and "\nb = 1.csv" not in text and "a\\nb = 1.csv" in text

@@ -42,6 +42,14 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
     if args.experiment not in EXPERIMENTS:
         raise ConfigError(f"experiment {args.experiment!r}: expected one of "
                           f"{', '.join(EXPERIMENTS)}")
+    if args.out is not None:  # refused before the fit, as init and run --log refuse
+        out = Path(args.out)
+        inputs = [Path(p) for p in (*args.logs, args.config) if p is not None]
+        if any(out.exists() and p.exists() and out.samefile(p) for p in inputs):
+            raise ConfigError(f"--out {args.out}: is one of the files this reads; write the "
+                              "identified config to another file")
+        if out.exists() and not args.force:
+            raise ConfigError(f"--out {args.out}: exists; give --force to overwrite it")
     data: dict[str, Any] = {}
     config = load_config(args.config)  # validated first: --out must stay a good config
     if args.config is not None:
@@ -75,13 +83,19 @@ def _write(args: argparse.Namespace, data: dict[str, Any],
                           inner: {**dict(out.get(outer, {}).get(inner, {})), **values}}
         else:
             out[table] = {**dict(out.get(table, {})), **values}
-    text = (f"# upright identify {args.experiment} " + " ".join(args.logs) + ": "
+    shown = " ".join(_printable(name) for name in args.logs)  # a name is no TOML line
+    text = (f"# upright identify {args.experiment} " + shown + ": "
             + ", ".join(f"{t}.{k}" for t, v in updates.items() for k in v) + " identified\n"
             + tomli_w.dumps(out))
     parse_config(tomllib.loads(text), source=args.out)  # a config upright takes as it is
     with staged_file(Path(args.out)) as temporary:
         temporary.write_text(text)
     return str(args.out)
+
+
+def _printable(name: str) -> str:
+    """A file name as one line of a TOML comment: its control characters escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in name)
 
 
 def _columns(path: str, needed: tuple[str, ...]) -> tuple[dict[str, Any], float]:

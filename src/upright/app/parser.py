@@ -239,7 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="the robot's config: what the fit takes as known, and the base "
                                "of --out")
     identify.add_argument("--out", default=None,
-                          help="write the config with the identified values (TOML)")
+                          help="write the config with the identified values (TOML; refused "
+                               "when it exists, without --force, and when it is an input)")
+    identify.add_argument("--force", action="store_true", help="--out: overwrite it")
     identify.add_argument("--plot", default=None, metavar="PNG",
                           help="the data against the model, and the residual (imu: the Allan "
                                "deviation against its fit)")
