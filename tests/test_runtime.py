@@ -327,3 +327,22 @@ def test_the_hardware_packages_are_imported_only_when_a_driver_is_used() -> None
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("robot", ["seed", "hobby", "turning"])
+def test_the_first_tick_costs_what_the_others_do(robot: str) -> None:
+    """Regression: the turning robot's first real-time tick spent 250 ms compiling its sensing
+    kernels, so the watchdog stopped `upright run turning.toml --sim` at t = 0.005 s. Every
+    kernel a run calls is warmed before the first deadline: tick 0 costs no more than ten of the
+    later ticks' median (measured 1.7× on the turning robot, against 900× before)."""
+    import tomllib
+
+    from upright.app.template import config_template
+    from upright.config import parse_config
+    from upright.runtime.setup import simulated_runtime
+
+    config = parse_config(tomllib.loads(config_template(robot)))  # type: ignore[arg-type]
+    result = simulated_runtime(config, virtual=True).run(1.0)
+    assert result.status == "completed"
+    total = sum(np.asarray(v, dtype=float) for v in result.stage_times.values())
+    assert total[0] <= 10.0 * float(np.median(total[1:])), (total[0], np.median(total[1:]))

@@ -145,6 +145,24 @@ class SimulatedPlant:
                                        self._turning_state)
         return y
 
+    def _warm_turning(self) -> None:
+        """The turning robot's sense path once, on copies: the drive law's torques, the
+        disturbances' forces (a compiled kernel), the dynamics and the sensors' sampling, with
+        a generator and a sensor state of its own, so the run's draws are untouched."""
+        from upright.actuate.motors import motor_torques
+
+        x = self.X0[0].copy()
+        robot = cast(DiffDriveRobot, self.plants[0])
+        torques = np.zeros(2)
+        if self.dk == MOTOR:
+            left, right = wheel_speeds(x, robot.wheel_radius, robot.half_track)
+            torques = np.array(motor_torques(self.q, 0.0, 0.0, left, right))
+        qx, tau, qh = self._kernels.generalised_forces(self.dist, 0, 0.0)
+        xdot = robot.dynamics(x, torques, [qx, tau - qh * math.cos(x[2]), 0.0])
+        sensors = cast(TurningSensors, self.sensors)
+        rng = np.random.default_rng(0)
+        sensors.sample(0.0, x, xdot, robot.gravity, self.dt, rng, sensors.reset(rng))
+
     def bounds(self) -> Bounds:
         """The actuator's bounds."""
         bounds: Bounds = self.actuator.bounds(2 if self.turning else 1)
@@ -204,6 +222,8 @@ class SimulatedPlant:
         else:
             self._advance(self.pk, self.dk, self.P, X, np.zeros(self.B), 0, self.S, self.h,
                           *flags, self.q)
+        if isinstance(self.sensors, TurningSensors):  # the turning robot's sensing path, on
+            self._warm_turning()  # scratch state and a generator of its own
         if isinstance(self.sensors, SensorSuite):  # a sampler of its own: the run's untouched
             scratch = SensorSampler(self.plants[0], self.sensors, self.disturbances,
                                     np.random.default_rng(0), self.actuator)
