@@ -350,3 +350,25 @@ def test_every_valid_datagram_is_counted_and_none_stops_the_source() -> None:
         assert (source.received, source.rejected) == (3, 2)
     finally:
         source.close()
+
+
+def test_teleop_gives_the_terminal_back_blocking_as_it_was() -> None:
+    """Regression: --teleop left the terminal's file non-blocking after it exited (a shell then
+    reads EAGAIN). On a pseudo-terminal: cbreak and non-blocking while it runs, both undone by
+    close."""
+    import os
+    import pty
+    import termios
+
+    leader, follower = pty.openpty()
+    try:
+        before = termios.tcgetattr(follower)
+        assert os.get_blocking(follower)
+        keys = KeyboardCommands(follower)
+        assert not os.get_blocking(follower)
+        keys.close()
+        assert os.get_blocking(follower)
+        assert termios.tcgetattr(follower) == before
+    finally:
+        os.close(leader)
+        os.close(follower)

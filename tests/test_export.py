@@ -175,9 +175,10 @@ def test_the_float_build_is_the_designed_loop_to_float_precision(case: str,
     commands = lockstep(config, lib, "float", python)
     error = np.abs(commands - python.u_cmd[:, 0]).max() / np.abs(python.u_cmd).max()
     # the full Kalman filter propagates P in float: Q's small terms vanish beside P's
-    # (measured 2e-4–3e-4 of the peak command, the seed's and the hobby robot's); the
-    # fixed-gain filters do not
-    assert error < (1e-3 if setup in (SEED_KF, HOBBY_KF) else 1e-4), error
+    # (measured 2e-4–3e-4 of the peak command, 1.4e-4 on another machine); the fixed-gain
+    # filters do not. The bound follows the filter, not the case
+    full_kalman = config.tables is not None and config.tables.estimator.kind == "kalman"
+    assert error < (1e-3 if full_kalman else 1e-4), error
     run = closed_loop(config, controller, lib, "float")  # and closing the loop in float,
     assert run.status == "completed", run.reason  # the robot balances
 

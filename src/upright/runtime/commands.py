@@ -18,6 +18,7 @@ a person or a phone sends can never stop the loop.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -256,12 +257,14 @@ class KeyboardCommands(_Live):
         self.max_yaw_rate = positive("max_yaw_rate", max_yaw_rate, "rad/s")
         self._pending = b""
         self._saved: Any = None
+        self._blocking: bool | None = None
         if os.isatty(fd):
             import termios
             import tty
 
             self._saved = termios.tcgetattr(fd)
             tty.setcbreak(fd)
+        self._blocking = os.get_blocking(fd)  # restored by close: the shell gets it back as it was
         os.set_blocking(fd, False)
 
     def __call__(self, t: float) -> tuple[float, float]:
@@ -305,6 +308,10 @@ class KeyboardCommands(_Live):
 
     def close(self) -> None:
         """Give the terminal back as it was."""
+        if self._blocking is not None:
+            with contextlib.suppress(OSError):  # the terminal went away: nothing to restore
+                os.set_blocking(self.fd, self._blocking)
+            self._blocking = None
         if self._saved is not None:
             import termios
 
