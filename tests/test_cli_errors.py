@@ -393,3 +393,14 @@ def test_compare_says_why_a_run_fell_and_why_tilt_kalman_does(
     assert code == 0 and "ekf: stayed up (ran the full 10 s)." in text
     assert "tilt_kalman: did not stay up — the body reached the floor" in text
     assert "TiltKalman trusts the accelerometer's angle" in text
+
+
+def test_run_duration_is_bounded_as_check_bounds_the_scenario(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression: `run --duration` bypassed the 10-million-tick bound `check` enforces (a
+    1e9 s run planned its arrays and ran)."""
+    from upright.app.cli import main
+
+    assert main(["run", "--sim", "--virtual", "--duration", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--duration 1e+09: at most 10,000,000 ticks" in err

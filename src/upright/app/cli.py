@@ -319,6 +319,12 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
     duration = config.scenario.duration if args.duration is None else args.duration
     if not (math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration {duration}: expected a number of seconds > 0")
+    from upright.config.build import MAX_TICKS
+
+    if duration * config.scenario.rate > MAX_TICKS:  # the bound check enforces, kept here too
+        raise ConfigError(f"--duration {duration:g}: at most {MAX_TICKS:,} ticks at "
+                          f"{config.scenario.rate:g} Hz ({MAX_TICKS / config.scenario.rate:g} "
+                          "s); a longer run is several runs")
     if args.virtual and not args.sim:
         raise ConfigError("--virtual: a virtual clock runs the simulated robot; add --sim")
     if Path(args.log).exists() and not args.force:
