@@ -404,3 +404,23 @@ def test_run_duration_is_bounded_as_check_bounds_the_scenario(
     assert main(["run", "--sim", "--virtual", "--duration", "1e9"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--duration 1e+09: at most 10,000,000 ticks" in err
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["--samples", "1000000000000"], "robust.samples = 1000000000000: expected an integer "
+                                     "from 1 to 100,000,000"),
+    (["--workers", "100000"], "--workers 100000: expected an integer from 1 to 1024"),
+])
+def test_robust_work_is_bounded_before_it_starts(argv: list[str], says: str, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression: 1e12 samples spent 4 GB planning before running one; --workers was
+    unbounded (100 workers on 2 cores took 5 GB and wrote nothing)."""
+    from upright.app.cli import main
+
+    path = tmp_path / "r.toml"
+    path.write_text('[scenario]\nduration = 6.0\n[robust]\nduration = 6.0\n'
+                    '"robot.com_height" = {dist = "uniform", rel_range = 0.1}\n')
+    assert main(["robust", str(path), "--out", str(tmp_path / "out"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert says in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()

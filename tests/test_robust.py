@@ -202,7 +202,7 @@ duration = 2.0
     ('com_height = {dist = "uniform", low = 2, high = 1}', "expected low <= high"),
     ('com_height = {dist = "gamma", rel_sigma = 0.1}', "robust.com_height.dist"),
     ('"robot.nothing" = {dist = "normal", sigma = 1}', r"\[robot\] has no such key"),
-    ("samples = 0", "robust.samples = 0: expected an integer >= 1"),
+    ("samples = 0", "robust.samples = 0: expected an integer from 1 to 100,000,000"),
 ])
 def test_a_bad_robust_table_is_one_line_naming_the_key(
         tmp_path: Path, table: str, expected: str, capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -25,8 +26,16 @@ __all__ = ["grid_figure", "robust", "survival_figure"]
 
 def robust(args: argparse.Namespace, detail: Any) -> int:
     """Run the command; returns the exit code."""
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers {args.workers}: expected an integer >= 1")
+    from upright.robust.monte_carlo import MAX_WORKERS
+
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise ConfigError(f"--workers {args.workers}: expected an integer from 1 to "
+                          f"{MAX_WORKERS}")
+    cores = os.cpu_count() or 1
+    if args.workers is not None and args.workers > cores:
+        print(f"upright: warning: --workers {args.workers} on {cores} cores: each worker is a "
+              "process with its own memory and compiled kernels; more than the cores is "
+              "slower, not faster", file=sys.stderr)
     if args.workers is not None and args.scheduler is not None:
         raise ConfigError("--workers starts a cluster here and --scheduler uses one: give one")
     study = Study.from_file(args.config, samples=args.samples, seed=args.seed, chunk=args.chunk)

@@ -175,6 +175,12 @@ def _resolve(key: str, data: dict[str, Any], tables: dict[str, Any]) -> tuple[st
     raise ConfigError(f"robust.{key}: several keys have that name ({shown}); write it in full")
 
 
+MAX_SAMPLES = 100_000_000
+"""The most samples a study takes: a hundred million, about 15 days of this 2-core machine and
+2.4 GB of Parquet; a study of 1e12 spent 4 GB planning before it ran one."""
+MAX_WORKERS = 1024
+"""The most workers a local cluster starts."""
+
 DESIGN_TABLES = ("lqr", "pid", "cascade", "place", "estimator", "safety", "runtime", "drive",
                  "command", "waypoint")
 """The tables of the design (and of the runtime): every sample runs the nominal design, so a
@@ -244,11 +250,12 @@ class Study:
         given = design.tables.robust or RobustTable()
         settings = given.model_copy(update={k: v for k, v in overrides.items()
                                             if v is not None})
-        for key, least in (("samples", 1), ("chunk", 1), ("worst", 0)):
+        for key, least, most in (("samples", 1, MAX_SAMPLES), ("chunk", 1, MAX_SAMPLES),
+                                 ("worst", 0, 1000)):
             value = getattr(settings, key)
-            if value < least:
+            if not least <= value <= most:
                 raise ConfigError(str(ParameterError(f"robust.{key}", value,
-                                                     f"an integer >= {least}")))
+                                                     f"an integer from {least} to {most:,}")))
         if not 0 <= settings.seed < 2**63:
             raise ConfigError(str(ParameterError("robust.seed", settings.seed,
                                                  "an integer from 0 to 2**63 - 1")))
