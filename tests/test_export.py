@@ -437,3 +437,24 @@ def test_the_turning_robots_sketch_compiles_and_parses_its_serial_commands(
         ok = parse(line, out)
         assert bool(ok) == (expected is not None), line
         assert tuple(out) == (expected if expected is not None else (7.0, 7.0)), line
+
+
+def test_an_export_never_deletes_through_a_link(tmp_path: Path) -> None:
+    """Regression: a manifest entry `sub/upright_loop.c` with `sub -> ../victim` made the next
+    export delete a file outside its folder. Only regular files inside the folder, reached
+    through no link, are removed."""
+    import json as jsonlib
+
+    from upright.export import MANIFEST, export
+
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "upright_loop.c").write_text("mine")
+    folder = tmp_path / "out"
+    export(parse_config({}), "json", folder)
+    (folder / "sub").symlink_to(victim, target_is_directory=True)
+    (folder / MANIFEST).write_text(jsonlib.dumps(["design.json", "sub/upright_loop.c",
+                                                  "gone.c"]))
+    export(parse_config({}), "json", folder)
+    assert (victim / "upright_loop.c").read_text() == "mine"
+    assert (folder / "design.json").exists()

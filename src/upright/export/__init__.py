@@ -68,9 +68,28 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
             path.write_text(text)
         (stage.path / MANIFEST).write_text(strict_json(sorted(files), indent=1) + "\n")
     for name in sorted(set(earlier) - set(files)):  # another export's files, not these
-        (folder / name).unlink(missing_ok=True)
-        _prune(folder, (folder / name).parent)
+        path = _inside(folder, name)
+        if path is not None:
+            path.unlink(missing_ok=True)
+            _prune(folder, path.parent)
     return [folder / name for name in files]
+
+
+def _inside(folder: Path, name: str) -> Path | None:
+    """``folder/name`` if it is a regular file inside ``folder`` reached through no link (a
+    manifest entry ``sub/x.c`` with ``sub -> ../elsewhere`` would otherwise delete a file
+    outside it): None for anything else, which is left where it is."""
+    path = folder / name
+    here = folder
+    for part in Path(name).parts:
+        here = here / part
+        if here.is_symlink():
+            return None
+    try:
+        inside = path.resolve(strict=True).is_relative_to(folder.resolve(strict=True))
+    except OSError:
+        return None
+    return path if inside and path.is_file() else None
 
 
 MANIFEST = ".upright-export.json"
