@@ -68,10 +68,10 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
             path.write_text(text)
         (stage.path / MANIFEST).write_text(strict_json(sorted(files), indent=1) + "\n")
     for name in sorted(set(earlier) - set(files)):  # another export's files, not these
-        path = _inside(folder, name)
-        if path is not None:
-            path.unlink(missing_ok=True)
-            _prune(folder, path.parent)
+        old = _inside(folder, name)
+        if old is not None:
+            old.unlink(missing_ok=True)
+            _prune(folder, old.parent)
     return [folder / name for name in files]
 
 
