@@ -113,6 +113,21 @@ def test_a_killed_sweep_resumes_and_ends_with_the_same_file(cheap: Path, tmp_pat
     assert _digest(whole / "samples.parquet") == _digest(killed / "samples.parquet")
 
 
+def test_damaged_parts_are_run_again_on_resume(cheap: Path, tmp_path: Path) -> None:
+    """Regression: one damaged part (truncated, empty) made every resume an internal error.
+    Parts are checked on resume (footer, rows, study) and the bad ones run again: the same
+    file as a sweep never damaged."""
+    study = Study.from_file(cheap, samples=40, chunk=10)
+    whole = sweep(study, tmp_path / "whole")
+    out = tmp_path / "damaged"
+    sweep(study, out)
+    parts = sorted((out / "parts").glob("*.parquet"))
+    parts[0].write_bytes(parts[0].read_bytes()[:100])  # truncated
+    parts[1].write_bytes(b"")  # empty
+    (out / "samples.parquet").unlink()
+    assert _digest(sweep(study, out)) == _digest(whole)
+
+
 def test_a_sweep_of_another_study_is_not_resumed(cheap: Path, tmp_path: Path) -> None:
     study = Study.from_file(cheap, samples=20, chunk=10)
     sweep(study, tmp_path / "out")

@@ -66,10 +66,19 @@ def _parquet() -> Any:
 
 
 def _write(table: Any, path: Path) -> None:
+    """Write ``table`` whole or not at all: to a temporary name, synced to the disk, renamed,
+    and the folder's entry synced (a crash leaves the old part, or the new one, never half)."""
     pq = _parquet()
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     pq.write_table(table, temporary)
+    with open(temporary, "rb") as handle:
+        os.fsync(handle.fileno())
     os.replace(temporary, path)
+    folder = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(folder)
+    finally:
+        os.close(folder)
 
 
 def _manifest(study: Study, out: Path) -> None:
@@ -94,13 +103,31 @@ def _manifest(study: Study, out: Path) -> None:
     os.replace(temporary, manifest)
 
 
-def _done(out: Path) -> set[tuple[int, int]]:
+def _done(out: Path, study: Study | None = None) -> set[tuple[int, int]]:
+    """The chunks whose parts are in ``out``; with ``study``, only those whose part reads back
+    whole — its footer, its row count, this study's key — the others (truncated, empty, of a
+    sweep killed mid-write before parts were synced) are removed and run again."""
     found = set()
     for path in (out / "parts").glob("*.parquet"):
         start, _, stop = path.stem.partition("-")
-        if start.isdigit() and stop.isdigit():
-            found.add((int(start), int(stop)))
+        if not (start.isdigit() and stop.isdigit()):
+            continue
+        if study is not None and not _whole(path, study, int(stop) - int(start)):
+            path.unlink(missing_ok=True)
+            continue
+        found.add((int(start), int(stop)))
     return found
+
+
+def _whole(path: Path, study: Study, rows: int) -> bool:
+    """Whether the part at ``path`` reads back as ``rows`` rows of ``study``."""
+    pq = _parquet()
+    try:
+        meta = pq.read_metadata(path)
+        key = (pq.read_schema(path).metadata or {}).get(b"upright.study")
+    except Exception:  # a damaged file: whatever pyarrow raises for it, it is not whole
+        return False
+    return bool(meta.num_rows == rows and key == study.key.encode())
 
 
 def _part(out: Path, start: int, stop: int) -> Path:
@@ -142,7 +169,8 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
     ``progress(n)`` is called with the samples each chunk adds (those found done included)."""
     out = Path(out)
     _manifest(study, out)
-    todo = [c for c in chunks(study) if c not in _done(out)]
+    done = _done(out, study)
+    todo = [c for c in chunks(study) if c not in done]
     if progress is not None:
         progress(study.settings.samples - sum(stop - start for start, stop in todo))
     if todo and workers is None and scheduler is None:
