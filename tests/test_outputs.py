@@ -141,7 +141,11 @@ def test_an_export_replaces_its_own_earlier_export_whole(tmp_path: Path,
     assert (out / "notes.txt").read_text() == "mine"
 
 
-def test_a_real_ctrl_c_to_a_real_demo_leaves_the_folder_as_it_was(tmp_path: Path) -> None:
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_real_ctrl_c_to_a_real_demo_leaves_the_folder_as_it_was(tmp_path: Path,
+                                                                  number: int) -> None:
+    """Ctrl-C, and (regression) SIGTERM and SIGHUP, which killed the process and left a hidden
+    .partial folder with half the outputs."""
     out = tmp_path / "upright-demo"
     out.mkdir()
     (out / "report.html").write_text("the last report")
@@ -155,12 +159,15 @@ def test_a_real_ctrl_c_to_a_real_demo_leaves_the_folder_as_it_was(tmp_path: Path
             time.sleep(0.01)  # the stage exists: the demo is writing its files
         time.sleep(0.5)
         assert process.poll() is None
-        process.send_signal(signal.SIGINT)
+        process.send_signal(number)
         _, err = process.communicate(timeout=60)
     finally:
         process.kill()
-    assert process.returncode == 130, err.decode()
-    assert err.decode().strip().splitlines()[-1] == "upright: interrupted"
+    assert process.returncode == 128 + number, err.decode()
+    last = err.decode().strip().splitlines()[-1]
+    assert last == ("upright: interrupted" if number == signal.SIGINT else
+                    f"upright: stopped by {signal.Signals(number).name}; nothing half-written "
+                    "was left")
     assert "Traceback" not in err.decode()
     assert snapshot(out) == before
     assert leftovers(tmp_path) == []

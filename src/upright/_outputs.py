@@ -24,27 +24,36 @@ from typing import Any
 
 from upright.errors import ConfigError
 
-__all__ = ["Stage", "catching_interrupts", "interrupted", "staged", "staged_file"]
+__all__ = ["Stage", "catching_interrupts", "interrupted", "received_signal", "staged",
+           "staged_file"]
 
 _received = threading.Event()
 _deferred = threading.Event()  # set while files are moved: a Ctrl-C then waits for the end
 
 
+_signal = [int(signal.SIGINT)]  # the last signal that ended a command
+
+
 def _on_interrupt(number: int, frame: Any) -> None:
     _received.set()
+    _signal[0] = int(number)
     if not _deferred.is_set():
         raise KeyboardInterrupt
 
 
 @contextmanager
 def catching_interrupts() -> Iterator[None]:
-    """Within the block (main thread only), SIGINT raises ``KeyboardInterrupt`` as always and
-    is remembered (:func:`interrupted`); the previous handler is put back after."""
+    """Within the block (main thread only), SIGINT — and SIGTERM and SIGHUP, which would
+    otherwise kill the process before its staged outputs are cleaned up — raise
+    ``KeyboardInterrupt`` and are remembered (:func:`interrupted`, :func:`received_signal`);
+    the previous handlers are put back after."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     _received.clear()
-    previous = signal.signal(signal.SIGINT, _on_interrupt)
+    _signal[0] = int(signal.SIGINT)
+    numbers = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    previous = {number: signal.signal(number, _on_interrupt) for number in numbers}
     hook = sys.unraisablehook
 
     def quiet(unraisable: Any) -> None:
@@ -58,13 +67,19 @@ def catching_interrupts() -> Iterator[None]:
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
         sys.unraisablehook = hook
 
 
 def interrupted() -> bool:
-    """Whether a Ctrl-C came within :func:`catching_interrupts`."""
+    """Whether a Ctrl-C (or SIGTERM, SIGHUP) came within :func:`catching_interrupts`."""
     return _received.is_set()
+
+
+def received_signal() -> int:
+    """The signal that interrupted the command (SIGINT when none did)."""
+    return _signal[0]
 
 
 @contextmanager

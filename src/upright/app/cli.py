@@ -23,7 +23,13 @@ import numpy as np
 from rich.console import Console
 
 from upright._json import dumps as strict_json
-from upright._outputs import catching_interrupts, interrupted, staged, staged_file
+from upright._outputs import (
+    catching_interrupts,
+    interrupted,
+    received_signal,
+    staged,
+    staged_file,
+)
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.app.report import design_report, metrics_table
 from upright.config.build import ESTIMATORS, DesignConfig, load_config
@@ -634,8 +640,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.close()
         return EXIT_OK
     except KeyboardInterrupt:
-        print("upright: interrupted", file=sys.stderr)
-        return 128 + signal.SIGINT
+        number = received_signal()
+        name = signal.Signals(number).name
+        print("upright: interrupted" if number == signal.SIGINT else f"upright: stopped by "
+              f"{name}; nothing half-written was left", file=sys.stderr)
+        return 128 + number
     except Exception as error:  # a bug: one line, the traceback with -v
         if args.verbose:
             traceback.print_exc()
