@@ -4,6 +4,7 @@ interval that holds the truth; maps whose edges behave as they say."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -298,3 +299,35 @@ def test_check_resolves_the_robust_tables_keys(tmp_path: Path,
     assert line.startswith(f"upright: error: {path}: robust.mass: no such key in the tables "
                            "the file writes (actuator, ")
     assert "robot, " in line and line.endswith("disturbance[0].impulse or x0[2]")
+
+
+def test_a_signalled_cluster_sweep_leaves_no_process_behind(cheap: Path, tmp_path: Path) -> None:
+    """Regression: SIGTERM to `upright robust --workers 2` killed the command and left its
+    cluster's workers in its process group. Now it ends as Ctrl-C does: the cluster closed, the
+    parts kept for a resume, exit 143, nothing of its group left running."""
+    out = tmp_path / "out"
+    job = subprocess.Popen([sys.executable, "-m", "upright", "robust", str(cheap), "--samples",
+                            "4000", "--chunk", "20", "--workers", "2", "--out", str(out)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not (out / "parts").is_dir() or not any((out / "parts").glob("*.parquet")):
+        assert time.monotonic() < deadline and job.poll() is None
+        time.sleep(0.05)
+    job.send_signal(signal.SIGTERM)
+    _, err = job.communicate(timeout=120)
+    assert job.returncode == 128 + signal.SIGTERM, err.decode()
+    deadline = time.monotonic() + 20
+    while True:  # a child that exits is reaped by init within moments
+        ps = subprocess.run(["ps", "-eo", "pgid,stat"], capture_output=True, text=True).stdout
+        left = [line for line in ps.splitlines()[1:]
+                if line.split()[0] == str(job.pid) and not line.split()[1].startswith("Z")]
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    try:
+        assert left == []
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(job.pid, signal.SIGKILL)
+    assert any((out / "parts").glob("*.parquet"))
