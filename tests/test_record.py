@@ -8,11 +8,14 @@ it."""
 from __future__ import annotations
 
 import ctypes
+import json
 import os
 import re
 import select
 import shutil
+import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -240,3 +243,68 @@ def conversation(data: bytes, tmp_path: Path, experiment: str) -> list[tuple[flo
         os.close(slave)
         os.close(master)
     return received
+
+
+def test_a_pulled_cable_keeps_what_was_read(robot: tuple[Path, bytes, list[str]],
+                                            tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression: the port going away mid-recording (a USB cable pulled) lost every row. Now
+    the rows read are written, and the command says so and exits 1."""
+    _, data, names = robot
+    lines = data.split(b"\r\n", 2)[2].splitlines()
+    half = data[:data.index(lines[200])]  # the boot line, the header and 200 rows
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+
+    def write_then_pull() -> None:
+        time.sleep(0.3)
+        os.write(master, half)
+        time.sleep(0.5)
+        os.close(slave)  # the device is gone: the reader's next read fails
+        os.close(master)
+
+    thread = threading.Thread(target=write_then_pull, daemon=True)
+    thread.start()
+    out = tmp_path / "half.csv"
+    try:
+        code = main(["record", "--port", name, "--out", str(out), "--json"])
+    finally:
+        thread.join()
+    captured = capsys.readouterr()
+    assert code == 1, captured.err
+    result = json.loads(captured.out)
+    assert result["rows"] == 200 and result["ended"].startswith("the port went away")
+    assert "the recording ended early" in captured.err
+    columns, _ = read_samples(out)
+    assert list(columns) == names and len(columns["t"]) == 200
+
+
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_keeps_what_was_read(robot: tuple[Path, bytes, list[str]], tmp_path: Path,
+                                      number: int) -> None:
+    """Regression: Ctrl-C (the documented way to stop) and SIGTERM lost every row: the staged
+    file was refused its move once an interrupt had come. A real process, a real signal: the
+    rows read are written; Ctrl-C exits 0, SIGTERM 143."""
+    _, data, _ = robot
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+    out = tmp_path / "stopped.csv"
+    job = subprocess.Popen([sys.executable, "-m", "upright", "record", "--port", name,
+                            "--out", str(out), "--json"], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE)
+    try:
+        time.sleep(2.0)  # it starts and opens the port
+        os.write(master, data[:data.index(data.split(b"\r\n", 2)[2].splitlines()[100])])
+        time.sleep(1.0)
+        job.send_signal(number)
+        stdout, stderr = job.communicate(timeout=60)
+    finally:
+        job.kill()
+        os.close(master)
+        os.close(slave)
+    assert job.returncode == (0 if number == signal.SIGINT else 128 + number), stderr.decode()
+    result = json.loads(stdout)
+    assert result["rows"] == 100 and result["ended"] in ("interrupted (Ctrl-C)",
+                                                        "stopped by SIGTERM")
+    columns, _ = read_samples(out)
+    assert len(columns["t"]) == 100

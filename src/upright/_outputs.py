@@ -24,8 +24,8 @@ from typing import Any
 
 from upright.errors import ConfigError
 
-__all__ = ["Stage", "catching_interrupts", "interrupted", "received_signal", "staged",
-           "staged_file"]
+__all__ = ["Stage", "acknowledge_interrupt", "catching_interrupts", "interrupted",
+           "received_signal", "staged", "staged_file"]
 
 _received = threading.Event()
 _deferred = threading.Event()  # set while files are moved: a Ctrl-C then waits for the end
@@ -75,6 +75,13 @@ def catching_interrupts() -> Iterator[None]:
 def interrupted() -> bool:
     """Whether a Ctrl-C (or SIGTERM, SIGHUP) came within :func:`catching_interrupts`."""
     return _received.is_set()
+
+
+def acknowledge_interrupt() -> int:
+    """A command that handled the interrupt itself (``record`` writes what it read): files
+    move again, and the command's exit code is its own. Returns the signal's number."""
+    _received.clear()
+    return _signal[0]
 
 
 def received_signal() -> int:

@@ -21,11 +21,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
+import sys
 import time
 from typing import Any
 
 from upright._json import dumps as strict_json
-from upright.app.parser import EXIT_OK
+from upright._outputs import acknowledge_interrupt
+from upright.app.parser import EXIT_FAILED, EXIT_OK
 from upright.errors import ConfigError
 
 __all__ = ["record"]
@@ -65,6 +68,8 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     except (serial.SerialException, OSError, ValueError) as error:
         raise ConfigError(f"--port {args.port}: cannot open it: {error}") from None
     names: list[str] | None = None
+    ended = "done"  # how the recording ended: done, interrupted, stopped, the port gone
+    number = int(signal.SIGINT)
     rows: list[list[float]] = []
     malformed = 0
     pending = b""
@@ -76,10 +81,12 @@ def record(args: argparse.Namespace, detail: Any) -> int:
             while True:
                 now = time.monotonic() - start
                 if args.duration is not None and now >= args.duration:
+                    ended = f"--duration {args.duration:g} s"
                     break
                 if script is not None and began is not None:
                     t = now - began
                     if t > script[0][-1] + 0.5:  # the script is done, and its rest
+                        ended = "the experiment's script ended"
                         break
                     if now - sent >= SEND_EVERY:
                         port.write(_line(script, t).encode())
@@ -91,8 +98,11 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                                       "baud rate its?)")
                 try:
                     chunk = port.read(4096)
-                except serial.SerialException as error:
-                    raise ConfigError(f"--port {args.port}: {error}") from None
+                except (serial.SerialException, OSError) as error:  # a cable pulled
+                    if names is None or not rows:
+                        raise ConfigError(f"--port {args.port}: {error}") from None
+                    ended = f"the port went away ({error})"
+                    break
                 pending += chunk
                 *lines, pending = pending.split(b"\n")
                 for raw in lines:
@@ -109,9 +119,13 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                         rows.append(values)
                 if args.lines is not None and len(rows) >= args.lines:
                     rows = rows[:args.lines]
+                    ended = f"--lines {args.lines}"
                     break
-    except KeyboardInterrupt:
-        detail("interrupted: writing what was read")
+    except KeyboardInterrupt:  # Ctrl-C (the documented stop), SIGTERM or SIGHUP
+        number = acknowledge_interrupt()  # handled here: what was read is written
+        ended = ("interrupted (Ctrl-C)" if number == signal.SIGINT
+                 else f"stopped by {signal.Signals(number).name}")
+        detail(f"{ended}: writing what was read")
     if names is None or not rows:
         raise ConfigError(f"--port {args.port}: " + ("no telemetry header" if names is None
                                                      else "a header but no rows") +
@@ -121,12 +135,18 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     write_samples(args.out, columns, comment=f"upright record --port {args.port}: "
                                              f"{len(rows)} rows, {malformed} malformed left out")
     result = {"port": args.port, "out": args.out, "rows": len(rows), "malformed": malformed,
-              "columns": names}
+              "columns": names, "ended": ended}
     if args.json:
         print(strict_json(result))
     else:
         print(f"  wrote {args.out}: {len(rows)} rows of {', '.join(names)}"
-              + (f" ({malformed} malformed lines left out)" if malformed else ""))
+              + (f" ({malformed} malformed lines left out)" if malformed else "")
+              + f"; {ended}")
+    if ended.startswith("the port went away"):
+        print(f"upright: the recording ended early: {ended}", file=sys.stderr)
+        return EXIT_FAILED
+    if ended.startswith("stopped by"):
+        return 128 + number
     return EXIT_OK
 
 
