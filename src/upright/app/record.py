@@ -7,7 +7,9 @@ few ticks, each ending in NMEA's check ``*HH`` (the XOR of the bytes before the 
 Whatever comes before the header (a boot message, half a line) is skipped; a row whose check
 fails or that does not have one number a column is counted and left out (a byte lost on the
 wire); the rows are kept as their text says, each number as printed. It stops after
-``--lines`` rows or ``--duration`` seconds, or at Ctrl-C, and writes the file in one move.
+``--lines`` rows or ``--duration`` seconds, or at Ctrl-C, and writes the file in one move; a
+port that goes away (a cable pulled), SIGTERM and SIGHUP also end it with what was read
+written, the result saying how it ended (exit 1 for the port, 128 + the signal for a signal).
 
 With ``--experiment wheels`` it also drives the experiment: from the header on, every 20 ms it
 sends the sketch a line ``duty D`` of SysId's ramps and steps
