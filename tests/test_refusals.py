@@ -179,3 +179,34 @@ def test_a_kalman_filter_refuses_a_measurement_of_another_length(n: int) -> None
                        r"per channel \('accel_fwd', 'accel_up', 'gyro', 'encoder'\)"):
         f.step(np.zeros(n), 0.0, 0.005)
     assert np.all(np.isfinite(f.P))  # nothing was read or written past the end
+
+
+@pytest.mark.parametrize(("call", "says"), [
+    ("seed", r"^seed = -1: expected an integer >= 0, or None$"),
+    ("seed_float", r"^seed = 1\.5: expected an integer >= 0, or None$"),
+    ("robot", r"^com_height = 1e\+300: expected a real robot's SI value, at most 1e\+100$"),
+    ("script", r"^rows = 'abc': expected rows of \(time, speed, yaw_rate\)$"),
+    ("wilson", r"^successes = -1: expected an integer >= 0$"),
+    ("wilson_n", r"^successes = 3: expected at most n = 0$"),
+])
+def test_the_newer_apis_name_the_argument(call: str, says: str) -> None:
+    """Regression: these raised numpy's or Python's own errors (a TypeError from SeedSequence,
+    an OverflowError from the default inertia, a float conversion, a math domain error)."""
+    from upright import Robot, StateFeedback, simulate
+    from upright.errors import ParameterError
+    from upright.presets import SEED
+    from upright.robust.monte_carlo import wilson
+    from upright.runtime.commands import ScriptCommands
+
+    calls = {
+        "seed": lambda: simulate(SEED, StateFeedback([[0, 0, 30, 3]]), x0=[0, 0, 0.1, 0],
+                                 duration=0.1, seed=-1),
+        "seed_float": lambda: simulate(SEED, StateFeedback([[0, 0, 30, 3]]),
+                                       x0=[0, 0, 0.1, 0], duration=0.1, seed=1.5),
+        "robot": lambda: Robot(base_mass=0.5, body_mass=0.5, com_height=1e300),
+        "script": lambda: ScriptCommands("abc"),  # type: ignore[arg-type]
+        "wilson": lambda: wilson(-1, 5),
+        "wilson_n": lambda: wilson(3, 0),
+    }
+    with pytest.raises(ParameterError, match=says):
+        calls[call]()

@@ -10,9 +10,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
+from upright.errors import ParameterError
 from upright.interfaces import SEED_STATE_NAMES, LinearModel
 
 __all__ = ["Robot", "cartpole_accel", "cartpole_jacobian"]
+
+LARGEST = 1e100
+"""The largest parameter a robot takes (SI): beyond it the model's products overflow double
+precision (a centre of mass 1e300 m high raised OverflowError in the default inertia)."""
 
 
 def cartpole_accel(p: Any, v: Any, theta: Any, omega: Any, F: Any, Qx: Any, Qth: Any
@@ -155,10 +160,17 @@ class Robot:
             "base_friction": nonnegative("base_friction", self.base_friction, "N*s/m"),
             "pivot_friction": nonnegative("pivot_friction", self.pivot_friction, "N*m*s/rad"),
         }
+        for name, value in list(values.items()):
+            if value > LARGEST:  # its squares and products must stay finite
+                raise ParameterError(name, value, f"a real robot's SI value, at most "
+                                     f"{LARGEST:g}")
         if self.body_inertia is None:
             values["body_inertia"] = values["body_mass"] * values["com_height"] ** 2 / 3.0
         else:
             values["body_inertia"] = positive("body_inertia", self.body_inertia, "kg*m^2")
+            if values["body_inertia"] > LARGEST:
+                raise ParameterError("body_inertia", values["body_inertia"],
+                                     f"a real robot's SI value, at most {LARGEST:g}")
         for name, value in values.items():
             object.__setattr__(self, name, value)
 

@@ -430,7 +430,15 @@ def ran(status: Any) -> Any:
 
 
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion (95% by default)."""
+    """The Wilson score interval of a binomial proportion (95% by default): ``successes`` of
+    ``n`` trials (0 ≤ successes ≤ n; n = 0 gives the whole [0, 1])."""
+    for name, value in (("successes", successes), ("n", n)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+            raise ParameterError(name, value, "an integer >= 0")
+    if successes > n:
+        raise ParameterError("successes", successes, f"at most n = {n}")
+    if not (isinstance(z, int | float) and math.isfinite(z) and z > 0):
+        raise ParameterError("z", z, "a number of standard deviations > 0")
     if n == 0:
         return (0.0, 1.0)
     p = successes / n

@@ -43,7 +43,10 @@ class ScriptCommands:
     the first, (0, 0)."""
 
     def __init__(self, rows: Sequence[Sequence[float]]) -> None:
-        table = np.array(rows, dtype=np.float64)
+        try:
+            table = np.array(rows, dtype=np.float64)
+        except (TypeError, ValueError):  # not numbers, or ragged
+            raise ParameterError("rows", rows, "rows of (time, speed, yaw_rate)") from None
         if table.ndim != 2 or table.shape[1] != 3 or table.shape[0] < 1:
             raise ParameterError("rows", rows, "rows of (time, speed, yaw_rate)")
         if not np.all(np.isfinite(table)):

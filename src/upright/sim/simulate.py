@@ -213,6 +213,9 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         raise ParameterError("substeps", substeps, "an integer >= 1")
     if isinstance(delay_ticks, bool) or not isinstance(delay_ticks, int) or delay_ticks < 0:
         raise ParameterError("delay_ticks", delay_ticks, "an integer >= 0")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)
+                             or seed < 0):
+        raise ParameterError("seed", seed, "an integer >= 0, or None")
     if record not in ("substeps", "ticks", "none"):
         raise ParameterError("record", record, "'substeps', 'ticks' or 'none'")
     if engine not in ("auto", "python", "compiled"):
