@@ -323,8 +323,11 @@ def test_a_log_without_ticks_is_one_line(tmp_path: Path,
 
 
 @pytest.mark.parametrize(("text", "expected"), [
-    ("[robot]\ncom_height = 1e200\n", "robot: the values give a model that cannot be computed"),
-    ("[robot]\npivot_friction = 1e300\n", "robot: the linearised model has entries up to 1.07e"),
+    ("[robot]\ncom_height = 1e200\n", "robot.com_height = 1e+200: expected a real robot's SI "
+                                      "value, at most 1e+100"),
+    ("[robot]\npivot_friction = 1e300\n", "robot.pivot_friction = 1e+300: expected a real "
+                                          "robot's SI value, at most 1e+100"),
+    ("[robot]\npivot_friction = 1e99\n", "robot: the linearised model has entries up to 1.07e+101"),
     ("a = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
     ("[cascade]\nmax_tilt_deg = -3\n", "cascade.max_tilt_deg = -3.0: expected a finite number "
                                        "of degrees > 0"),

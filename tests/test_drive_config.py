@@ -404,3 +404,15 @@ def test_a_command_that_would_tip_it_over_is_said_and_limited(
     assert run.status == "completed"
     lateral = np.abs(run.x[:, 1] * run.x[:, 5])
     assert lateral.max() < 0.6 * tip and run.x[:, 1].max() < 0.9
+
+
+def test_check_warns_of_a_turn_whose_outer_wheel_exceeds_the_top_speed() -> None:
+    """Regression: 0.55 m/s at 2.5 rad/s was scaled down without a word (its outer wheel at
+    0.55 + 0.08 × 2.5 = 0.75 m/s against a 0.631 m/s top speed)."""
+    data = {**TURNING, "command": [{"time": 0.0, "speed": 0.55, "yaw_rate": 2.5}]}
+    config = parse_config(data)
+    (warning,) = [w for w in config.warnings() if "outer wheel" in w]
+    assert warning.startswith("command[0]: its outer wheel would run at 0.75 m/s")
+    assert "scaled down by 0.84" in warning
+    calm = parse_config({**TURNING, "command": [{"time": 0.0, "speed": 0.3, "yaw_rate": 1.0}]})
+    assert not [w for w in calm.warnings() if "outer wheel" in w]

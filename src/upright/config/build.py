@@ -263,11 +263,21 @@ class DesignConfig:
             elif turn > lateral:
                 found.append(f"command[{i}]: speed × yaw_rate = {turn:.3g} m/s² is beyond the "
                              f"drive's lateral limit, {lateral:.3g} m/s²: the turn is limited")
+            beyond = False
             for key, value, top in (("speed", c.speed, limits.max_speed),
                                     ("yaw_rate", c.yaw_rate, limits.max_yaw_rate)):
                 if abs(value) > top:
+                    beyond = True
                     found.append(f"command[{i}].{key} = {value:g}: beyond the drive's "
                                  f"max_{key} ({top:.3g}); it is limited to that")
+            speed = min(abs(c.speed), limits.max_speed)
+            rate = min(abs(c.yaw_rate), limits.max_yaw_rate)
+            rim = speed + self.robot.half_track * rate  # what the command shaper limits
+            if not beyond and rim > limits.max_speed * (1.0 + 1e-9):
+                found.append(f"command[{i}]: its outer wheel would run at {rim:.3g} m/s "
+                             f"(speed + b × yaw_rate), beyond the drive's max_speed "
+                             f"({limits.max_speed:.3g}): both are scaled down by "
+                             f"{limits.max_speed / rim:.2f}, the arc kept")
         return found
 
     def drive_limits(self) -> Any:
