@@ -173,14 +173,14 @@ def test_the_mixer_gives_balance_first(seed: int) -> None:
 def test_a_command_beyond_the_motors_is_followed_as_fast_as_they_allow_not_into_a_fall(
         ) -> None:
     # ±0.02 N·m a wheel cannot give 1 m/s² (it takes 0.063 N·m in all): the reference's
-    # acceleration is held to what half the torque gives, the rest kept for balance
+    # acceleration is held to what 65% of the torque gives, the rest (RESERVE) kept for balance
     weak = Bounds(lower=np.full(2, -0.02), upper=np.full(2, 0.02))
     c = DriveController(ROBOT, leash=0.25)
     run = drive(c, lambda t: (1.0, 0.0), 4.0, bounds=weak)
     x, ref = run["x"], run["ref"]
     assert np.abs(x[:, 2]).max() < 0.1  # still up
     accel = np.diff(ref[:, 1]) * RATE
-    assert 0.2 < accel.max() < 0.4  # 0.5 × 0.04 N·m / 0.063 N·m per m/s²
+    assert 0.35 < accel.max() < 0.45  # 0.65 × 0.04 N·m / 0.063 N·m per m/s²: 0.41
     assert abs(x[-1, 1] - ref[-1, 1]) < 0.05  # and it keeps up with that
     assert (ref[:, 0] - x[:, 0]).max() < 0.25
 
@@ -313,10 +313,10 @@ def test_through_the_motors_a_speed_they_cannot_give_is_limited_and_it_stays_up(
     assert run.status == "completed" and np.abs(run.x[:, 2]).max() < 0.3
     # it overshoots on the way (to 0.90 m/s measured: it lags while the lean builds, then
     # catches up with the reference's position), still short of the free speed
-    # Designed on the duty, the shaper's feed-forward counts the back-EMF: it keeps half the
-    # torque at standstill for balance, which caps the speed at 0.48 m/s (measured), below
-    # the limits' 0.63 m/s (issue 23's note: the two reserves are to be made one)
-    assert 0.45 < v[-1] < limits.max_speed and v.max() < 0.92
+    # designed on the duty, the shaper's feed-forward counts the back-EMF at speed; it keeps
+    # the limits' own 35% for balance, so the reference reaches their top speed (with half
+    # kept, as before, it stopped at 0.48 m/s)
+    assert abs(v[-1] - limits.max_speed) < 0.01 and v.max() < 0.92
     assert not any(mapper.saturated)
 
 

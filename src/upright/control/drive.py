@@ -42,8 +42,15 @@ from upright.errors import ParameterError
 from upright.interfaces import Bounds, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 
-__all__ = ["CommandShaper", "DriveCascade", "DriveController", "DriveLimits", "feed_forward",
-           "feed_forward_terms", "mix", "wheel_limit"]
+__all__ = ["RESERVE", "CommandShaper", "DriveCascade", "DriveController", "DriveLimits",
+           "feed_forward", "feed_forward_terms", "mix", "wheel_limit"]
+
+
+RESERVE = 0.35
+"""The share of the motors' torque at standstill kept for balance, by the drive limits' top
+speed (:meth:`DriveLimits.for_motors`) and by the command shaper's feed-forward
+(:meth:`CommandShaper.accel_within`) alike: a robot at its top speed still has this much to
+catch a lean."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +68,7 @@ class DriveLimits:
 
     @classmethod
     def for_motors(cls, motor: DCMotor, battery_voltage: float, wheel_radius: float, *,
-                   motors_per_wheel: int = 1, reserve: float = 0.35, **limits: float
+                   motors_per_wheel: int = 1, reserve: float = RESERVE, **limits: float
                    ) -> DriveLimits:
         """Limits whose top speed the motors can hold with a ``reserve`` share of their
         torque at rest left to balance: a DC motor's torque falls with speed (the back-EMF),
@@ -161,10 +168,12 @@ class CommandShaper:
         x = np.zeros(6) if x0 is None else np.asarray(x0, dtype=np.float64)
         self.x, self.v, self.psi, self.w = float(x[0]), 0.0, float(x[4]), 0.0
 
-    def accel_within(self, torque: float, share: float = 0.5) -> float:
+    def accel_within(self, torque: float, share: float = 1.0 - RESERVE) -> float:
         """The acceleration (m/s²) whose feed-forward takes at most ``share`` of ``torque``
-        (N·m, both motors together) at the reference's speed: the rest is left to balance
-        (the feed-forward's torque is linear in the speed and the acceleration)."""
+        (N·m, both motors together) at the reference's speed: the rest, :data:`RESERVE`, is
+        left to balance (the feed-forward's torque is linear in the speed and the
+        acceleration; designed on the duty it includes the back-EMF at the speed, so the same
+        reserve as :meth:`DriveLimits.for_motors` lets the reference reach that top speed)."""
         spare = share * torque - abs(self._per_speed * self.v)
         return max(spare, 0.0) / abs(self._per_accel)
 

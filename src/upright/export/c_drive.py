@@ -224,6 +224,7 @@ static const up_real MAX_LATERAL = {c_number(drive['max_lateral'])};  /* m/s^2 *
 static const up_real SHAPER_B = {c_number(drive['half_track'])};  /* m, half the track */
 static const up_real PER_SPEED = {c_number(drive['per_speed'])};  /* N*m per m/s, held */
 static const up_real PER_ACCEL = {c_number(drive['per_accel'])};  /* N*m per m/s^2 */
+static const up_real SHARE = {c_number(drive['share'])};  /* of the torque, for the reference */
 /* the feed-forward: [theta, tau] = M^-1 [a - A11 v, -A31 v]; tau_R - tau_L from the yaw row */
 static const up_real MI00 = {c_number(Minv[0][0])}, MI01 = {c_number(Minv[0][1])};
 static const up_real MI10 = {c_number(Minv[1][0])}, MI11 = {c_number(Minv[1][1])};
@@ -266,7 +267,7 @@ static void law_step(up_state *s, const up_real x[6], const up_real command[2],
         w_goal = w_goal * scale;
     }}
     speeding_up = UP_FABS(v_goal) > UP_FABS(s->rv) && v_goal * s->rv >= C(0.0);
-    spare = C(0.5) * (C(2.0) * limit) - UP_FABS(PER_SPEED * s->rv);
+    spare = SHARE * (C(2.0) * limit) - UP_FABS(PER_SPEED * s->rv);
     spare = (spare > C(0.0) ? spare : C(0.0)) / UP_FABS(PER_ACCEL);
     top = speeding_up ? (MAX_ACCEL < spare ? MAX_ACCEL : spare) : MAX_ACCEL;
     fastest = UP_FABS(v_goal) > UP_FABS(s->rv) ? UP_FABS(v_goal) : UP_FABS(s->rv);

@@ -106,7 +106,7 @@ def _estimator(kind: str, filt: Any) -> dict[str, Any]:
 def _drive_record(config: DesignConfig, controller: str, kind: str, rate: float
                   ) -> dict[str, Any]:
     """The robot that turns: the 6-state loop (:mod:`upright.export.c_drive`)."""
-    from upright.control.drive import DriveController
+    from upright.control.drive import RESERVE, DriveController
     from upright.estimate.odometry import MAX_REJECTIONS, Odometry
 
     if controller != "lqr":
@@ -142,7 +142,8 @@ def _drive_record(config: DesignConfig, controller: str, kind: str, rate: float
                   "max_yaw_rate": limits.max_yaw_rate, "max_yaw_accel": limits.max_yaw_accel,
                   "max_lateral": shaper.max_lateral, "half_track": shaper.half_track,
                   "per_speed": shaper._per_speed,
-                  "per_accel": shaper._per_accel, "M_inv": [[m00, m01], [m10, m11]],
+                  "per_accel": shaper._per_accel, "share": 1.0 - RESERVE,
+                  "M_inv": [[m00, m01], [m10, m11]],
                   "A11": A11, "A31": A31, "A55": A55, "B51": B51},
         "pwm": {"motors": mapper.motors, "resistance": mapper.motor.resistance,
                 "torque_constant": mapper.motor.torque_constant,
