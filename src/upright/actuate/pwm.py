@@ -33,7 +33,7 @@ from upright.interfaces import Bounds, Controller, LinearModel
 from upright.plants.diffdrive import wheel_speeds
 
 __all__ = ["FRICTION_SPEED", "PwmMapper", "believed_command", "command_range", "damped_model",
-           "damping", "duty_model", "pwm_duty"]
+           "damping", "design_model", "duty_model", "pwm_duty"]
 
 FRICTION_SPEED = 2.0
 """rad/s at the motors' output: below it the friction compensation takes the command's
@@ -259,6 +259,16 @@ def damped_model(robot: Any, motor: DCMotor, motors: int = 2) -> LinearModel:
         A = A - damping(motor, motors) * B @ C_w
     model: LinearModel = base.replace(A=A)
     return model
+
+
+def design_model(robot: Any, drive: Any = None) -> LinearModel:
+    """The plant a controller of ``robot`` is designed on: its linearisation upright, and
+    driven by a :class:`~upright.actuate.motors.MotorDrive` ``drive`` the motors' back-EMF
+    damping in it (:func:`damped_model`)."""
+    if drive is None:
+        model: LinearModel = robot.linearize()
+        return model
+    return damped_model(robot, drive.motor, drive.motors)
 
 
 def duty_model(robot: Any, motor: DCMotor, battery_voltage: float, motors: int = 2

@@ -256,12 +256,9 @@ def design_report(robot: Any, Q: ArrayLike, R: ArrayLike,
     (default a tilt of 0.1 rad, at rest); with a MotorDrive, also the gains in duty and the
     peak command against the stall limit, the design made on the plant with the motors'
     back-EMF damping (:func:`~upright.actuate.pwm.damped_model`)."""
-    if drive is None:
-        model = robot.linearize()
-    else:
-        from upright.actuate.pwm import damped_model
+    from upright.actuate.pwm import design_model
 
-        model = damped_model(robot, drive.motor, drive.motors)
+    model = design_model(robot, drive)
     design = lqr(model, Q, R)
     if x0 is None:
         x0 = np.zeros(model.n_states)

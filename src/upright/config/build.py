@@ -116,12 +116,9 @@ class DesignConfig:
         linearised upright, and with motors (DESIGN.md: design on what the controller
         commands) their back-EMF damping in it, the input the wheels' torque at standstill
         (:func:`~upright.actuate.pwm.damped_model`; the PWM mapper turns it into the duty)."""
-        if self.drive is None:
-            model: LinearModel = self.robot.linearize()
-            return model
-        from upright.actuate.pwm import damped_model
+        from upright.actuate.pwm import design_model
 
-        return damped_model(self.robot, self.drive.motor, self.drive.motors)
+        return design_model(self.robot, self.drive)
 
     @cached_property
     def filter_robot(self) -> Any:
@@ -138,7 +135,11 @@ class DesignConfig:
         return replace(robot, gear_friction=robot.gear_friction + c)
 
     def lqr(self) -> LqrDesign:
-        """The LQR of [lqr]'s weights on :attr:`model`."""
+        """The LQR of [lqr]'s weights on :attr:`model` (solved once: the design is frozen)."""
+        return self._lqr
+
+    @cached_property
+    def _lqr(self) -> LqrDesign:
         return lqr(self.model, self.Q, self.R)
 
     @property
@@ -410,15 +411,11 @@ def derived_tables(robot: Any, drive: MotorDrive | None, Q: FloatArray, R: Float
     On the seed's own robot [pid] and [cascade] keep the tutorial's hand-tuned gains (its
     lessons are about them); its [place] is derived too (the hand-picked −10, −8, −2 ± 1j fell
     through the seed's scenario, sensors and 5 N limit)."""
+    from upright.actuate.pwm import design_model
     from upright.presets import SEED
 
     seed = robot == SEED and drive is None
-    if drive is None:
-        model = robot.linearize()
-    else:
-        from upright.actuate.pwm import damped_model
-
-        model = damped_model(robot, drive.motor, drive.motors)
+    model = design_model(robot, drive)
     design = lqr(model, Q, R)
     k = [float(v) for v in design.K[0]]
     poles: list[Any] = []
