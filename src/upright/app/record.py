@@ -71,7 +71,7 @@ def record(args: argparse.Namespace, detail: Any) -> int:
         raise ConfigError(f"--port {args.port}: cannot open it: {error}") from None
     names: list[str] | None = None
     ended = "done"  # how the recording ended: done, interrupted, stopped, the port gone
-    number = int(signal.SIGINT)
+    code = EXIT_OK  # and what that makes the exit code
     rows: list[list[float]] = []
     malformed = 0
     pending = b""
@@ -103,7 +103,7 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                 except (serial.SerialException, OSError) as error:  # a cable pulled
                     if names is None or not rows:
                         raise ConfigError(f"--port {args.port}: {error}") from None
-                    ended = f"the port went away ({error})"
+                    ended, code = f"the port went away ({error})", EXIT_FAILED
                     break
                 pending += chunk
                 *lines, pending = pending.split(b"\n")
@@ -125,8 +125,10 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                     break
     except KeyboardInterrupt:  # Ctrl-C (the documented stop), SIGTERM or SIGHUP
         number = acknowledge_interrupt()  # handled here: what was read is written
-        ended = ("interrupted (Ctrl-C)" if number == signal.SIGINT
-                 else f"stopped by {signal.Signals(number).name}")
+        if number == signal.SIGINT:  # the documented stop
+            ended = "interrupted (Ctrl-C)"
+        else:
+            ended, code = f"stopped by {signal.Signals(number).name}", 128 + number
         detail(f"{ended}: writing what was read")
     if names is None or not rows:
         raise ConfigError(f"--port {args.port}: " + ("no telemetry header" if names is None
@@ -144,12 +146,9 @@ def record(args: argparse.Namespace, detail: Any) -> int:
         print(f"  wrote {args.out}: {len(rows)} rows of {', '.join(names)}"
               + (f" ({malformed} malformed lines left out)" if malformed else "")
               + f"; {ended}")
-    if ended.startswith("the port went away"):
+    if code == EXIT_FAILED:
         print(f"upright: the recording ended early: {ended}", file=sys.stderr)
-        return EXIT_FAILED
-    if ended.startswith("stopped by"):
-        return 128 + number
-    return EXIT_OK
+    return code
 
 
 def _line(script: tuple[Any, Any], t: float) -> str:

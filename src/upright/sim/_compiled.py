@@ -33,7 +33,7 @@ from upright._codes import (
     STATE_FEEDBACK,
     WHEELED,
 )
-from upright.actuate import motors, pwm, safety
+from upright.actuate import pwm, safety
 from upright.actuate.motors import MotorDrive
 from upright.actuate.saturation import Ideal, Saturation
 from upright.control import controllers
@@ -119,7 +119,6 @@ SAFETY_ON, MAPPER_ON = 1, 2  # wrapper flags
 _duty = numba.njit(cache=True)(pwm.pwm_duty)
 _range = numba.njit(cache=True)(pwm.command_range)
 _believed = numba.njit(cache=True)(pwm.believed_command)
-_torque = numba.njit(cache=True)(motors.motor_torque)
 _trip = numba.njit(cache=True)(safety.safety_trip)
 _gate = _jit_with(safety.safety_gate, safety_trip=_trip)
 

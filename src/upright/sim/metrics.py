@@ -103,9 +103,9 @@ def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None =
     if limit is not None:
         at_limit |= np.abs(held) >= limit * (1.0 - 1e-12)
     saturated = float(np.mean(np.any(at_limit, axis=1))) if held.size else 0.0
-    diverged = result.status == "diverged"  # a state that is not finite is not balanced
+    fell = bool(result.fell) or result.status == "diverged"  # a diverged run is not balanced
     return Metrics(
-        fell=bool(result.fell) or diverged,
+        fell=fell,
         fell_at=result.fell_at,
         settling_time=_settling(result, np.abs(theta) > tilt_band),
         position_settling_time=_settling(result, np.abs(x[:, 0] - x[-1, 0]) > position_band),
@@ -121,14 +121,14 @@ def metrics(result: SimResult, Q: ArrayLike | None = None, R: ArrayLike | None =
         saturated_fraction=saturated,
         cost=cost,
         **_estimation(result),
-        verdict=_verdict(result, at_limit, drift_limit, cycle_band),
+        verdict=_verdict(result, fell, at_limit, drift_limit, cycle_band),
     )
 
 
-def _verdict(result: SimResult, at_limit: np.ndarray, drift_limit: float,
+def _verdict(result: SimResult, fell: bool, at_limit: np.ndarray, drift_limit: float,
              cycle_band: float) -> str:
-    """The module docstring's verdict."""
-    if result.fell or result.status == "diverged":
+    """The module docstring's verdict (``fell``: as :func:`metrics` judged it)."""
+    if fell:
         return "fell"
     x, t = result.x, result.t
     if x.shape[1] == 4 and abs(float(x[-1, 0] - x[0, 0])) > drift_limit:
