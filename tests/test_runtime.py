@@ -346,3 +346,94 @@ def test_the_first_tick_costs_what_the_others_do(robot: str) -> None:
     assert result.status == "completed"
     total = sum(np.asarray(v, dtype=float) for v in result.stage_times.values())
     assert total[0] <= 10.0 * float(np.median(total[1:])), (total[0], np.median(total[1:]))
+
+
+def _block(kind: bytes, payload: bytes) -> bytes:
+    import struct
+    import zlib
+    return struct.pack("<cII", kind, len(payload), zlib.crc32(payload)) + payload
+
+
+@pytest.mark.parametrize(("block", "says"), [
+    (_block(b"D", b"\x00" * 12), "not whole rows of 2 numbers"),
+    (_block(b"E", b"[1, 2]"), "not a JSON object"),
+    (_block(b"E", b"{not json"), "not JSON"),
+    (_block(b"E", b"[" * 5000), "not JSON"),
+    (_block(b"Z", b"x"), "unknown kind"),
+], ids=["short-rows", "event-list", "event-garbage", "event-deep", "kind"])
+def test_a_block_whose_crc_matches_but_is_malformed_ends_the_read_not_the_command(
+        tmp_path: Path, block: bytes, says: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 24: a CRC-valid block that is not whole rows or a JSON object was an exit 3
+    (numpy's reshape, json's error, dict's .get on a list); the rows before it are read and
+    the log says where it is damaged."""
+    path = tmp_path / "odd.uplog"
+    with TelemetryLog(path, ["t", "u"], {"rate": 100.0}, block_rows=10) as log:
+        for k in range(20):
+            log.row(np.array([k * 0.01, float(k)]))
+    path.write_bytes(path.read_bytes() + block + _block(b"D", np.ones(2).tobytes()))
+    read = read_log(path)
+    assert read.rows == 20 and says in read.meta["damaged"]
+    np.testing.assert_array_equal(read.data["u"], np.arange(20.0))
+    # the CLI reading it: one line, exit 2 (not a runtime's log: no x_hat), never exit 3
+    assert main(["plot", str(path), "--out", str(tmp_path / "p.png")]) == 2
+    err = capsys.readouterr().err
+    assert "internal error" not in err and err.count("\n") == 1
+
+
+def test_a_run_logs_the_command_it_ran_on_each_tick_and_where_it_came_from(
+        tmp_path: Path) -> None:
+    """Issue 24: the commands a UDP or teleop run received were not in its log; now each
+    tick's r[speed], r[yaw_rate], the source in the header and a flag when it timed out."""
+    import socket
+
+    from upright import Saturation
+    from upright.control.drive import DriveController
+    from upright.runtime.commands import UdpCommands
+    from upright.runtime.loop import FLAG_COMMAND_TIMEOUT
+
+    from .conftest import TURNING
+
+    udp = UdpCommands(0, timeout=0.2)
+    rate = 200.0
+    sent = {0: b'{"speed": 0.2, "yaw_rate": 0.5}', 40: b'{"speed": -0.1, "yaw_rate": 0}'}
+
+    class Phone:  # sends at the run's own (virtual) time, through a real socket
+        @property
+        def timed_out(self) -> bool:
+            return udp.timed_out
+
+        def __call__(self, t: float) -> Any:
+            k = round(t * rate)
+            if k in sent:
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:
+                    out.sendto(sent[k], ("127.0.0.1", udp.port))
+                time.sleep(0.01)  # the datagram reaches the socket before it is read
+            return udp(t)
+
+    backend = SimulatedBackend(TURNING, None, x0=np.zeros(6), rate=rate, duration=1.0,
+                               substeps=5, actuator=Saturation(0.5))
+    try:
+        Runtime(backend, None, DriveController(TURNING), rate=rate, clock=VirtualClock(),
+                reference=udp, watchdog=Watchdog(max_late=1e4), log=tmp_path / "u.uplog").run(
+                    0.0)  # an empty run: the header alone
+        read_empty = read_log(tmp_path / "u.uplog")
+        assert read_empty.meta["command_source"] == "udp"
+        backend = SimulatedBackend(TURNING, None, x0=np.zeros(6), rate=rate, duration=1.0,
+                                   substeps=5, actuator=Saturation(0.5))
+        run = Runtime(backend, None, DriveController(TURNING), rate=rate, clock=VirtualClock(),
+                      reference=Phone(), watchdog=Watchdog(max_late=1e4),
+                      log=tmp_path / "p.uplog").run(1.0)
+    finally:
+        udp.close()
+    assert run.status == "completed"
+    log = read_log(tmp_path / "p.uplog")
+    assert log.meta["command_source"] == "function"
+    r = log.columns("r")
+    assert [c for c in log.meta["columns"] if c.startswith("r[")] == ["r[speed]",
+                                                                      "r[yaw_rate]"]
+    np.testing.assert_array_equal(r[:40], np.tile([0.2, 0.5], (40, 1)))
+    np.testing.assert_array_equal(r[40:81], np.tile([-0.1, 0.0], (41, 1)))  # 0.2 s held
+    np.testing.assert_array_equal(r[81:], 0.0)  # timed out: stopped, balancing
+    timed_out = (log.data["flags"].astype(int) & FLAG_COMMAND_TIMEOUT) != 0
+    assert not timed_out[:81].any() and timed_out[81:].all()
+    assert udp.timed_out and udp.received == 2

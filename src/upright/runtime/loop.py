@@ -33,6 +33,7 @@ from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
 from upright.interfaces import SEED_STATE_NAMES, Guarded, design_dt
 from upright.runtime.clock import Clock, RealClock
+from upright.runtime.commands import KeyboardCommands, ScriptCommands, UdpCommands
 from upright.runtime.hal import Backend
 from upright.runtime.telemetry import TelemetryLog
 from upright.sim.plant import SimulatedPlant
@@ -51,7 +52,7 @@ from upright.sim.tick import (
 __all__ = ["Runtime", "RuntimeRun", "Watchdog"]
 
 STAGES = (*TICK_STAGES, "log")
-FLAG_IMU_MISSING, FLAG_SAFETY_OFF = 1, 2  # telemetry "flags": bits
+FLAG_IMU_MISSING, FLAG_SAFETY_OFF, FLAG_COMMAND_TIMEOUT = 1, 2, 4  # telemetry "flags": bits
 
 
 VIRTUAL_BACKLOG = 2
@@ -251,9 +252,11 @@ class Runtime:
                    else reference_ticks(ref, N, self.dt, self.reference_names))
         backend = self.backend
         record = _Record(N, round(self.window * self.rate), tuple(backend.channels),
-                         truth=isinstance(backend, SimulatedPlant), n=len(self.names), m=self.m)
+                         truth=isinstance(backend, SimulatedPlant), n=len(self.names), m=self.m,
+                         reference=self.reference_names if ref is not None else ())
         log = (TelemetryLog(self.log_path, record.columns,
-                            {"rate": self.rate, "channels": list(record.channels), **self.meta},
+                            {"rate": self.rate, "channels": list(record.channels),
+                             "command_source": command_source(ref), **self.meta},
                             block_rows=self.block_rows,
                             backlog=None if isinstance(self.clock, RealClock) else VIRTUAL_BACKLOG)
                if self.log_path is not None else None)
@@ -350,6 +353,10 @@ class Runtime:
              else reference_at(self.reference, k, dt, self.reference_names))
         decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
                            stages=rec.stages, r=r, at=i)
+        if rec.r is not None and r is not None:  # the command this tick ran on, logged
+            rec.r[i] = r
+            if getattr(self.reference, "timed_out", False):
+                rec.flags[i] = int(rec.flags[i]) | FLAG_COMMAND_TIMEOUT
         rec.y[i] = decided.y
         if decided.stop is not None:
             if decided.stopped_in == "sense":  # the sensor timeout: nothing was estimated
@@ -388,6 +395,18 @@ class Runtime:
         self.controller.step(self.x0[np.newaxis], self.dt, bounds)
 
 
+def command_source(reference: Reference) -> str | None:
+    """What a run's commands came from, for its log: ``"udp"``, ``"keyboard"``, ``"script"``,
+    ``"function"`` or ``"array"`` (a reference given otherwise); None without one."""
+    if reference is None:
+        return None
+    for kind, name in ((UdpCommands, "udp"), (KeyboardCommands, "keyboard"),
+                       (ScriptCommands, "script")):
+        if isinstance(reference, kind):
+            return name
+    return "function" if callable(reference) else "array"
+
+
 class _Record:
     """The arrays of a run, over its last W ticks (a ring, index k mod W), the whole run's
     timing statistics, and the telemetry row of a tick: a run of any length holds constant
@@ -396,7 +415,7 @@ class _Record:
     FOLD = 64  # ticks folded into the timing statistics at a time (a few µs, never a pause)
 
     def __init__(self, N: int, window: int, channels: tuple[str, ...], *, truth: bool,
-                 n: int = 4, m: int = 1) -> None:
+                 n: int = 4, m: int = 1, reference: tuple[str, ...] = ()) -> None:
         self.W = max(1, min(N, max(window, self.FOLD)))
         W = self.W
         self.channels = channels
@@ -409,13 +428,15 @@ class _Record:
         self.late, self.period, self.flags = np.zeros(W), np.zeros(W), np.zeros(W)
         self.stages = {name: np.zeros(W) for name in STAGES}
         self.x_true = np.full((W, n), np.nan) if truth else None
+        self.r = np.full((W, len(reference)), np.nan) if reference else None
         self.series = {name: _Series() for name in ("lateness", "period", *STAGES)}
         self.folded = 0
         self.columns = (["t", "lateness", "period", *[f"stage_{s}" for s in STAGES], "flags"]
                         + [f"y[{c}]" for c in channels] + [f"x_hat[{i}]" for i in range(n)]
                         + [f"u_cmd[{j}]" for j in range(m)]
                         + [f"u_applied[{j}]" for j in range(m)] + ["battery"]
-                        + ([f"x_true[{i}]" for i in range(n)] if truth else []))
+                        + ([f"x_true[{i}]" for i in range(n)] if truth else [])
+                        + [f"r[{name}]" for name in reference])
 
     def start(self, k: int) -> int:
         """Tick k's slot: its values cleared; the statistics brought up to date every FOLD."""
@@ -426,6 +447,8 @@ class _Record:
         self.x_hat[i] = np.nan
         self.u_cmd[i] = np.nan
         self.u_applied[i] = np.nan
+        if self.r is not None:
+            self.r[i] = np.nan
         self.late[i] = self.period[i] = self.flags[i] = 0.0
         for values in self.stages.values():
             values[i] = 0.0
@@ -447,7 +470,8 @@ class _Record:
             [k * dt, self.late[i], self.period[i]], [self.stages[n][i] for n in STAGES],
             [self.flags[i]], self.y[i], self.x_hat[i], self.u_cmd[i], self.u_applied[i],
             [math.nan if voltage is None else voltage],
-            self.x_true[i] if self.x_true is not None else []])
+            self.x_true[i] if self.x_true is not None else [],
+            self.r[i] if self.r is not None else []])
 
     def result(self, rate: float, n: int, events: list[dict[str, Any]], reason: str,
                status: str, signal_number: int | None, log_error: str | None) -> RuntimeRun:
