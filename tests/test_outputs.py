@@ -171,3 +171,29 @@ def test_a_real_ctrl_c_to_a_real_demo_leaves_the_folder_as_it_was(tmp_path: Path
     assert "Traceback" not in err.decode()
     assert snapshot(out) == before
     assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("library", ["_multiarray_umath", "scipy", "numba"])
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_upright_is_still_importing_is_one_line_not_a_traceback(
+        library: str, number: int, tmp_path: Path) -> None:
+    """Issue 24: a Ctrl-C in the first second (numpy, scipy, numba being imported, before
+    main() installs its handler) printed Python's traceback, or numpy's "bad install" page
+    when it landed in numpy's C import. The entry point (upright_cli) handles it from its first
+    line: one line, exit 128 + the signal. The signal is sent the moment the library's shared
+    object is mapped into the process, so it lands inside the imports on any machine."""
+    process = subprocess.Popen([sys.executable, "-m", "upright_cli", "design"], cwd=tmp_path,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    maps = Path(f"/proc/{process.pid}/maps")
+    deadline = time.monotonic() + 60
+    while process.poll() is None and time.monotonic() < deadline:
+        with contextlib.suppress(OSError):
+            if library in maps.read_text():
+                break
+        time.sleep(0.001)
+    assert process.poll() is None, "the command ended before the library was imported"
+    process.send_signal(number)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 128 + number, err
+    assert "Traceback" not in err and err.count("\n") == 1 and err.startswith("upright: ")
+    assert list(tmp_path.iterdir()) == []

@@ -621,13 +621,14 @@ def _json(path: Path, data: object) -> Path:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
                 "plot": _plot, "export": _export, "identify": _identify,
                 "record": _record, "robust": _robust}
+    verbose = 0
     try:
+        args = build_parser().parse_args(argv)  # a Ctrl-C here too is one line
+        verbose = args.verbose
         with catching_interrupts():
             code = commands[args.command](args, _Log(args.verbose))
         if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends
@@ -639,14 +640,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader (e.g. `head`) closed the pipe: not our failure
         sys.stderr.close()
         return EXIT_OK
-    except KeyboardInterrupt:
-        number = received_signal()
+    except KeyboardInterrupt as stop:
+        number = (stop.args[0] if stop.args and isinstance(stop.args[0], int)
+                  else received_signal())
         name = signal.Signals(number).name
         print("upright: interrupted" if number == signal.SIGINT else f"upright: stopped by "
               f"{name}; nothing half-written was left", file=sys.stderr)
         return 128 + number
     except Exception as error:  # a bug: one line, the traceback with -v
-        if args.verbose:
+        if verbose:
             traceback.print_exc()
         text = " ".join(str(error).split())[:300]
         print(f"upright: internal error: {type(error).__name__}: {text} (this is a bug in "
