@@ -33,11 +33,11 @@ def main() -> int:
                 print(f"upright: cannot start: {type(error).__name__}: {text}", file=sys.stderr)
                 return 3
             raise
-        number = _received[0]
+        came = int(_received[0])
         print("upright: interrupted while starting; nothing was written"
-              if number == signal.SIGINT else
-              f"upright: stopped by {signal.Signals(number).name} while starting; "
+              if came == signal.SIGINT else
+              f"upright: stopped by {signal.Signals(came).name} while starting; "
               "nothing was written", file=sys.stderr)
-        return 128 + number
+        return 128 + came
     signal.signal(signal.SIGINT, signal.default_int_handler)
     return run()
