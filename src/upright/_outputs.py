@@ -180,3 +180,18 @@ def staged_file(path: str | Path, option: str = "--out") -> Iterator[Path]:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+
+
+def figure_file(option: str, path: str | Path) -> Path:
+    """``path`` as a figure file matplotlib can write (its suffix one of its formats), else a
+    :class:`~upright.errors.ConfigError` naming ``option``: checked before the work."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from upright.errors import ConfigError
+
+    path = Path(path)
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lower().lstrip(".") not in kinds:
+        raise ConfigError(f"{option} {path}: expected a figure file ending in "
+                          f"{', '.join('.' + k for k in sorted(kinds))}")
+    return path

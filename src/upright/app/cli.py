@@ -25,6 +25,7 @@ from rich.console import Console
 from upright._json import dumps as strict_json
 from upright._outputs import (
     catching_interrupts,
+    figure_file,
     interrupted,
     received_signal,
     staged,
@@ -277,13 +278,7 @@ def _plot(args: argparse.Namespace, log: _Log) -> int:
     runs = [load_run(name) for name in args.run]
     if any(run.is_batch for run in runs):
         raise ConfigError("plot takes single runs, not a batch")
-    out = Path(args.out) if args.out else Path(args.run[0]).with_suffix(".png")
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    kinds = FigureCanvasBase.get_supported_filetypes()
-    if out.suffix.lower().lstrip(".") not in kinds:
-        raise ConfigError(f"--out {out}: expected a figure file ending in "
-                          f"{', '.join('.' + k for k in sorted(kinds))}")
+    out = figure_file("--out", args.out if args.out else Path(args.run[0]).with_suffix(".png"))
     with staged_file(out) as temporary:
         plot(runs, temporary)
     path = out

@@ -27,7 +27,7 @@ import numpy as np
 from rich.console import Console
 
 from upright._json import dumps as strict_json
-from upright._outputs import staged_file
+from upright._outputs import figure_file, staged_file
 from upright.app.parser import EXIT_OK
 from upright.config.build import DesignConfig, load_config, parse_config
 from upright.errors import ConfigError
@@ -50,6 +50,8 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
                               "identified config to another file")
         if out.exists() and not args.force:
             raise ConfigError(f"--out {args.out}: exists; give --force to overwrite it")
+    if args.plot is not None:
+        figure_file("--plot", args.plot)
     data: dict[str, Any] = {}
     config = load_config(args.config)  # validated first: --out must stay a good config
     if args.config is not None:

@@ -62,7 +62,7 @@ from upright.config.real import (
 from upright.config.runtime import HardwareTable, check_hardware, check_runtime
 from upright.control.controllers import PID, CascadePID, StateFeedback
 from upright.control.design import LqrDesign, lqr, place, weight_Q, weight_R
-from upright.errors import ConfigError, DesignError, ParameterError
+from upright.errors import ConfigError, DesignError, ParameterError, UprightError
 from upright.estimate.filters import ComplementaryFilter, RawTilt, TiltKalman
 from upright.estimate.kalman import (
     ExtendedKalmanFilter,
@@ -563,6 +563,15 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     config = DesignConfig(robot=robot, Q=Q, R=R, scenario=scenario, actuator=actuator,
                           tables=parsed, seed=sc.seed, delay_ticks=sc.delay_ticks,
                           tilt_limit=tilt, drive=drive)
+    fastest = _fastest_fall(config)
+    if fastest > scenario.rate:  # it falls e-fold within one period: nothing sampled catches it
+        table = "wheeled_robot" if "wheeled_robot" in data else "robot"
+        found.append(str(ParameterError(
+            f"{table}.com_height", robot.com_height,
+            f"a robot a loop at scenario.rate = {scenario.rate:g} Hz can catch: this one falls "
+            f"e-fold every {1e3 / fastest:.3g} ms, within one period ({1e3 / scenario.rate:.3g} "
+            f"ms); a higher centre of mass, or a rate of at least {fastest:.0f} Hz")))
+        raise _failed(source, found)
     for name in config.controllers:  # every table is checked, not only the one a command uses
         attempt(partial(config.controller, name))
     if turning and parsed.command:
@@ -599,6 +608,17 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     if found:
         raise _failed(source, found)
     return config
+
+
+def _fastest_fall(config: DesignConfig) -> float:
+    """The open loop's fastest unstable rate (1/s) about upright, on the model the design is
+    made on; 0 when none is unstable (or the model cannot be linearised: reported elsewhere)."""
+    try:
+        poles = np.linalg.eigvals(np.asarray(config.model.A, dtype=np.float64))
+    except (UprightError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return 0.0
+    real = poles.real[np.isfinite(poles.real)]
+    return float(max(real.max(initial=0.0), 0.0))
 
 
 def plant_config(data: dict[str, Any], design: DesignConfig, *, source: str = "sample"

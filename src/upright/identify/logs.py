@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from upright._checks import FloatArray
+from upright._lines import numbered_lines
 from upright.errors import ConfigError
 
 __all__ = ["IMU_CHANNELS", "read_samples", "write_samples"]
@@ -55,6 +56,7 @@ def read_samples(path: str | Path) -> tuple[dict[str, FloatArray], float]:
     if "t" not in columns:
         raise ConfigError(f"{path}: no 't' column (s): expected a header naming t and the "
                           "channels (accel_fwd, accel_up, gyro, ...)")
+    _physical(path, columns)
     t = columns["t"]
     if t.size < 2 or not np.all(np.isfinite(t)):
         raise ConfigError(f"{path}: the t column needs two or more finite times")
@@ -68,27 +70,74 @@ def read_samples(path: str | Path) -> tuple[dict[str, FloatArray], float]:
     return columns, 1.0 / period
 
 
+MAX_ROWS = 20_000_000
+"""Rows a log may hold (28 hours at 200 Hz; 800 MB of numbers at five channels)."""
+
+CHUNK = 65_536
+
+
+LARGEST = {"accel_fwd": (2000.0, "m/s²", "200 g, beyond any MEMS accelerometer's range"),
+           "accel_up": (2000.0, "m/s²", "200 g, beyond any MEMS accelerometer's range"),
+           "gyro": (100.0, "rad/s", "5,700 °/s, beyond any MEMS gyro's range: °/s?"),
+           "gyro_z": (100.0, "rad/s", "5,700 °/s, beyond any MEMS gyro's range: °/s?"),
+           "battery": (1000.0, "V", "no battery a robot carries")}
+"""The largest magnitude a reading can have, by channel, and why: a log beyond it is in other
+units or damaged (a reading of 1e300 overflowed the fits into an internal error)."""
+ANY_LARGEST = 1e9
+
+
+def _physical(path: Path, columns: dict[str, FloatArray]) -> None:
+    """Refuse a reading no real sensor gives, naming the column, the row and the value."""
+    for name, values in columns.items():
+        largest, unit, why = LARGEST.get(name, (ANY_LARGEST, "", "a number too large to be "
+                                                "a measurement"))
+        finite = np.where(np.isfinite(values), np.abs(values), 0.0)
+        if finite.size and float(finite.max()) > largest:
+            row = int(np.argmax(finite))
+            raise ConfigError(f"{path}: {name} = {values[row]:.6g} at sample {row + 1}: "
+                              f"expected at most {largest:g} {unit} in magnitude "
+                              f"({why})".replace("  ", " "))
+
+
 def _csv(path: Path) -> dict[str, FloatArray]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read: {error}") from None
-    lines = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
-    if len(lines) < 2:
-        raise ConfigError(f"{path}: expected a header line and rows of samples")
-    names = [name.strip() for name in lines[0].split(",")]
-    rows = []
-    for number, line in enumerate(lines[1:], start=2):
+    """The CSV's columns, read as it streams (memory: the numbers, 8 bytes each, and one chunk
+    of Python floats; it held every line as text and every row as a list, 11x the file)."""
+    names: list[str] | None = None
+    chunks: list[FloatArray] = []
+    chunk: FloatArray | None = None
+    filled = 0
+    for number, line in numbered_lines(path, max_lines=MAX_ROWS + 1000):
+        if not line.strip() or line.startswith("#"):
+            continue
+        if names is None:
+            names = [name.strip() for name in line.split(",")]
+            chunk = np.empty((CHUNK, len(names)))
+            continue
+        assert chunk is not None
         cells = line.split(",")
         if len(cells) != len(names):
             raise ConfigError(f"{path}: line {number} has {len(cells)} values: expected "
                               f"{len(names)}, one for each of {', '.join(names)}")
         try:
-            rows.append([float(cell) for cell in cells])
+            chunk[filled] = [float(cell) for cell in cells]
         except ValueError:
             raise ConfigError(f"{path}: line {number} = {line!r}: expected numbers") from None
-    table = np.array(rows, dtype=np.float64)
-    return {name: table[:, i].copy() for i, name in enumerate(names)}
+        filled += 1
+        if filled == CHUNK:
+            chunks.append(chunk)
+            if len(chunks) * CHUNK > MAX_ROWS:
+                raise ConfigError(f"{path}: more than {MAX_ROWS:,} rows: expected at most "
+                                  "that many (split the log)")
+            chunk, filled = np.empty((CHUNK, len(names))), 0
+    if names is None or (not chunks and filled == 0):
+        raise ConfigError(f"{path}: expected a header line and rows of samples")
+    assert chunk is not None
+    chunks.append(chunk[:filled])
+    table = np.concatenate(chunks)
+    del chunks, chunk
+    by_column = np.ascontiguousarray(table.T)  # each column contiguous, one copy in all
+    del table
+    return {name: by_column[i] for i, name in enumerate(names)}
 
 
 def write_samples(path: str | Path, columns: dict[str, FloatArray], *, comment: str = ""

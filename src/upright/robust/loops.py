@@ -31,7 +31,7 @@ from scipy.linalg import solve_discrete_are
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
 from upright.control.design import discretize
-from upright.errors import ConfigError
+from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
 
 __all__ = ["BELIEF_MARGIN", "LOOP_ESTIMATORS", "belief_warnings", "ideal_loop", "loop_margins",
@@ -95,7 +95,12 @@ def _steady_gain(estimator: Any, F_cov: FloatArray, H: FloatArray) -> FloatArray
         P = np.eye(F_cov.shape[0])
         for _ in range(100000):
             S = H @ P @ H.T + R
-            Pf = P - P @ H.T @ np.linalg.solve(S, H @ P)
+            try:
+                Pf = P - P @ H.T @ np.linalg.solve(S, H @ P)
+            except np.linalg.LinAlgError:
+                raise DesignError("the estimator's steady-state gain cannot be computed (its "
+                                  "innovation covariance is singular): check the estimator's "
+                                  "noise settings") from None
             nxt = F_cov @ Pf @ F_cov.T + Q
             if np.max(np.abs(nxt - P)) <= 1e-15 * max(1.0, float(np.max(np.abs(P)))):
                 P = nxt

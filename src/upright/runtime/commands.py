@@ -30,11 +30,14 @@ from typing import Any
 import numpy as np
 
 from upright._checks import positive
+from upright._lines import numbered_lines
 from upright.errors import ParameterError
 
 __all__ = ["KeyboardCommands", "ScriptCommands", "UdpCommands"]
 
 STOP = (0.0, 0.0)
+MAX_ROWS = 1_000_000
+"""Rows a command script may hold (a row a tick at 200 Hz for 83 minutes)."""
 
 
 class ScriptCommands:
@@ -58,14 +61,11 @@ class ScriptCommands:
     @classmethod
     def from_csv(cls, path: str | Path) -> ScriptCommands:
         """Rows from a CSV file of ``time,speed,yaw_rate`` (s, m/s, rad/s); a first line that
-        is not numbers is a header; errors name the file and the line."""
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as error:
-            raise ParameterError("commands", str(path), f"a readable CSV file ({error})"
-                                 ) from None
+        is not numbers is a header; errors name the file and the line. At most
+        :data:`MAX_ROWS` rows, lines of at most 4,096 characters (read as the file streams:
+        ``/dev/zero`` is refused at its first line)."""
         rows: list[list[float]] = []
-        for number, line in enumerate(text.splitlines(), start=1):
+        for number, line in numbered_lines(path, max_lines=MAX_ROWS + 1):
             if not line.strip() or line.lstrip().startswith("#"):
                 continue
             cells = [cell.strip() for cell in line.split(",")]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,19 +159,25 @@ class SimResult:
         """Read a run written by :meth:`save`."""
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                header = json.loads(bytes(data["header"]).decode())
-                arrays = {name: data[name] for name in _ARRAYS}
-                y = data["y"] if "y" in data.files else np.zeros((0, 0))
-                r = data["r"] if "r" in data.files else np.zeros((0, 4))
-                pose = data["pose"] if "pose" in data.files else np.zeros((0, 2))
-                diagnostics = {name[5:]: data[name] for name in data.files
-                               if name.startswith("diag_")}
+            return cls._load(path)
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such file") from None
-        except (OSError, ValueError, KeyError, EOFError):
-            raise ConfigError(f"{path}: not an upright run file (a .npz written by simulate "
-                              "or compare, or a telemetry log written by run)") from None
+        except (OSError, ValueError, KeyError, EOFError, TypeError, IndexError,
+                zipfile.BadZipFile, zlib.error):  # cut short, damaged, or not one of ours
+            raise ConfigError(f"{path}: not an upright run file, or a damaged one (a .npz "
+                              "written by simulate or compare, or a telemetry log written by "
+                              "run)") from None
+
+    @classmethod
+    def _load(cls, path: Path) -> SimResult:
+        with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:
+            header = json.loads(bytes(data["header"]).decode())
+            arrays = {name: data[name] for name in _ARRAYS}
+            y = data["y"] if "y" in data.files else np.zeros((0, 0))
+            r = data["r"] if "r" in data.files else np.zeros((0, 4))
+            pose = data["pose"] if "pose" in data.files else np.zeros((0, 2))
+            diagnostics = {name[5:]: data[name] for name in data.files
+                           if name.startswith("diag_")}
         batch = arrays["x"].ndim == 3
         fell_at: Any = arrays["fell_at"]
         if not batch:
