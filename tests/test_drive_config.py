@@ -26,7 +26,7 @@ from upright.actuate.safety import Safety
 from upright.app.cli import main
 from upright.config.build import parse_config
 from upright.control.drive import DriveCascade, DriveController, DriveLimits
-from upright.errors import ParameterError
+from upright.errors import ConfigError, ParameterError
 from upright.interfaces import Bounds
 from upright.presets import HOBBY, HOBBY_TURNING, TURNING_Q, TURNING_R
 from upright.runtime.commands import ScriptCommands
@@ -384,6 +384,31 @@ def test_waypoints_are_driven_to_in_turn() -> None:
         ScriptCommands.waypoints(points, speed=[0.3, 0.0, 0.3])
 
 
+def test_waypoints_beyond_the_drive_limits_are_planned_within_them(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 24: the plan was timed at the waypoint's yaw rate (5 rad/s) while the drive held
+    the robot to its max_yaw_rate (3): a 90° turn came out 54° and the later legs went the
+    wrong way (it missed (1, 1) by 0.47 m and (0, 1) by 1.0 m). Each leg's own yaw_rate is
+    used (only the first one was) and check says which are beyond the limits."""
+    points = [(1.0, 0.0, 0.3, 5.0), (1.0, 1.0, 0.3, 5.0), (0.0, 1.0, 0.3, 1.0)]
+    rows = [{"x": x, "y": y, "speed": v, "yaw_rate": w} for x, y, v, w in points]
+    config = parse_config({**TURNING, "command": [], "waypoint": rows,
+                           "drive": {**TURNING.get("drive", {}), "max_yaw_rate": 3.0},
+                           "scenario": {**TURNING["scenario"], "duration": 20.0}})
+    plan = config.commands
+    spins = np.flatnonzero(plan.table[:, 2] != 0)
+    np.testing.assert_allclose(plan.table[spins, 2], [3.0, 1.0])  # capped, then its own
+    np.testing.assert_allclose((plan.table[spins + 1, 0] - plan.table[spins, 0])
+                               * plan.table[spins, 2], [math.pi / 2, math.pi / 2], rtol=1e-12)
+    run = config.run("lqr", sensed=False)
+    for x, y, _, _ in points:
+        assert np.hypot(*(run.pose - np.array([x, y])).T).min() < 0.05, (x, y)
+    warned = config.warnings()
+    assert [w.split(":")[0] for w in warned] == ["waypoint[0].yaw_rate = 5",
+                                                 "waypoint[1].yaw_rate = 5"]
+    assert "beyond what the drive lets the robot reach (3)" in warned[0]
+
+
 def test_a_command_that_would_tip_it_over_is_said_and_limited(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # 0.6 m/s at 12 rad/s asks 7.2 m/s² sideways: beyond g b / h = 5.95 m/s², the inner wheel
@@ -416,3 +441,15 @@ def test_check_warns_of_a_turn_whose_outer_wheel_exceeds_the_top_speed() -> None
     assert "scaled down by 0.84" in warning
     calm = parse_config({**TURNING, "command": [{"time": 0.0, "speed": 0.3, "yaw_rate": 1.0}]})
     assert not [w for w in calm.warnings() if "outer wheel" in w]
+
+
+@pytest.mark.parametrize("key", ["command", "waypoint"])
+def test_a_config_of_more_rows_than_a_config_holds_is_refused_before_they_are_checked(
+        key: str) -> None:
+    """Issue 24: 1e6 [[command]] rows took 202 s and 1.1 GB to check; the count is refused
+    before any row is validated (a longer script goes in a --commands CSV)."""
+    from upright.config.build import MAX_ROWS
+
+    row = {"time": 1.0} if key == "command" else {"x": 1.0, "y": 0.0}
+    with pytest.raises(ConfigError, match=rf"{key}: 10,001 rows: expected at most 10,000"):
+        parse_config({**TURNING, "command": [], key: [row] * (MAX_ROWS + 1)})

@@ -163,7 +163,9 @@ class DesignConfig:
             legs = tables.waypoint
             return ScriptCommands.waypoints([[w.x, w.y] for w in legs],
                                             speed=[w.speed for w in legs],
-                                            yaw_rate=legs[0].yaw_rate)
+                                            yaw_rate=[w.yaw_rate for w in legs],
+                                            limits=self.drive_limits(),
+                                            half_track=self.robot.half_track)
         if not tables.command:
             return None
         return ScriptCommands([[c.time, c.speed, c.yaw_rate] for c in tables.command])
@@ -279,6 +281,13 @@ class DesignConfig:
                              f"(speed + b × yaw_rate), beyond the drive's max_speed "
                              f"({limits.max_speed:.3g}): both are scaled down by "
                              f"{limits.max_speed / rim:.2f}, the arc kept")
+        spin = limits.max_speed / self.robot.half_track
+        for i, w in enumerate((self.tables or ConfigFile()).waypoint):
+            for key, value, top in (("speed", w.speed, limits.max_speed),
+                                    ("yaw_rate", w.yaw_rate, min(limits.max_yaw_rate, spin))):
+                if value > top:
+                    found.append(f"waypoint[{i}].{key} = {value:g}: beyond what the drive "
+                                 f"lets the robot reach ({top:.3g}); the plan is timed at that")
         return found
 
     def drive_limits(self) -> Any:
@@ -494,6 +503,12 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
 
     Every problem is looked for, not only the first: the :class:`ConfigError` raised lists
     them all in ``problems`` (its message is the first, and how many more there are)."""
+    for key in ("command", "waypoint"):  # bounded before the rows are validated one by one
+        rows = data.get(key) if isinstance(data, dict) else None
+        if isinstance(rows, list) and len(rows) > MAX_ROWS:
+            raise ConfigError(f"{source}: {key}: {len(rows):,} rows: expected at most "
+                              f"{MAX_ROWS:,} in a config (a longer script goes in a CSV: run "
+                              "--commands)")
     try:
         parsed = ConfigFile.model_validate(data)
     except ValidationError as error:
@@ -610,6 +625,10 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     return config
 
 
+MAX_ROWS = 10_000
+"""``[[command]]`` rows or ``[[waypoint]]`` points a config may hold."""
+
+
 def _fastest_fall(config: DesignConfig) -> float:
     """The open loop's fastest unstable rate (1/s) about upright, on the model the design is
     made on; 0 when none is unstable (or the model cannot be linearised: reported elsewhere)."""
@@ -690,9 +709,6 @@ def _driving_problems(parsed: ConfigFile, turning: bool) -> list[str]:
             if not getattr(w, key) > 0:
                 found.append(str(ParameterError(f"waypoint[{i}].{key}", getattr(w, key),
                                                 "a number > 0")))
-    if len({w.yaw_rate for w in parsed.waypoint}) > 1:
-        found.append(str(ParameterError("waypoint[1].yaw_rate", parsed.waypoint[1].yaw_rate,
-                                        "the same turn rate for every waypoint")))
     times = [c.time for c in parsed.command]
     for i, t in enumerate(times):
         if t < 0 or (i and t <= times[i - 1]):

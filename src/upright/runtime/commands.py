@@ -90,24 +90,46 @@ class ScriptCommands:
 
     @classmethod
     def waypoints(cls, points: Sequence[Sequence[float]], speed: float | Sequence[float] = 0.3,
-                  yaw_rate: float = math.pi / 4, start: float = 0.5, pause: float = 0.5
-                  ) -> ScriptCommands:
+                  yaw_rate: float | Sequence[float] = math.pi / 4, start: float = 0.5, pause: float = 0.5,
+                  *, limits: Any = None, half_track: float | None = None) -> ScriptCommands:
         """From the origin, facing +X, to each (X, Y) in turn (m): a turn on the spot at
-        ``yaw_rate`` to face it (the shorter way), then straight at ``speed`` (m/s; one a
-        leg, or one for all), with ``pause`` s still after each; it starts at ``start``.
-        The plan is the commands alone: the robot's own position loop keeps it on them."""
+        ``yaw_rate`` to face it (the shorter way; rad/s, one a leg or one for all), then
+        straight at ``speed`` (m/s; one a leg, or one for all), with ``pause`` s still after each; it starts at ``start``.
+        The plan is the commands alone: the robot's own position loop keeps it on them.
+
+        ``limits`` (the drive's :class:`~upright.control.drive.DriveLimits`) and the robot's
+        ``half_track`` (m): the plan is timed at the speed and yaw rate the drive will let the
+        robot reach — at most ``max_speed`` and ``max_yaw_rate``, and a turn on the spot at
+        most ``max_speed / half_track`` (its wheels' rim speed) — so each turn and each leg
+        is the angle and the distance asked (a 90° turn at yaw_rate 5 timed at 5 rad/s but
+        driven at the limit's 3 came out 54°, and every later leg went the wrong way)."""
         table = np.array(points, dtype=np.float64)
         if table.ndim != 2 or table.shape[1] != 2 or table.shape[0] < 1:
             raise ParameterError("points", points, "one or more (X, Y) points (m)")
         if not np.all(np.isfinite(table)):
             raise ParameterError("points", points, "finite coordinates (m)")
-        speeds = np.broadcast_to(np.asarray(speed, dtype=np.float64), (table.shape[0],))
+        try:
+            speeds = np.broadcast_to(np.asarray(speed, dtype=np.float64), (table.shape[0],))
+        except ValueError:
+            raise ParameterError("speed", speed, "one speed (m/s), or one a leg") from None
         for leg, v in enumerate(speeds):
             positive(f"speed[{leg}]" if np.ndim(speed) else "speed", float(v), "m/s")
-        yaw_rate = positive("yaw_rate", yaw_rate, "rad/s")
+        try:
+            rates = np.broadcast_to(np.asarray(yaw_rate, dtype=np.float64), (table.shape[0],))
+        except ValueError:
+            raise ParameterError("yaw_rate", yaw_rate, "one yaw rate (rad/s), or one a leg"
+                                 ) from None
+        for leg, w in enumerate(rates):
+            positive(f"yaw_rate[{leg}]" if np.ndim(yaw_rate) else "yaw_rate", float(w), "rad/s")
+        if limits is not None:
+            top = float(limits.max_speed)
+            speeds = np.minimum(speeds, top)
+            spin = top / positive("half_track", half_track, "m") if half_track else math.inf
+            rates = np.minimum(rates, min(float(limits.max_yaw_rate), spin))
         rows, t = [[0.0, 0.0, 0.0]], positive("start", start, "s")
         here, heading = np.zeros(2), 0.0
-        for point, v in zip(table, speeds, strict=True):
+        for point, v, rate in zip(table, speeds, rates, strict=True):
+            yaw_rate = float(rate)
             step = point - here
             distance = float(np.hypot(*step))
             if distance < 1e-9:
