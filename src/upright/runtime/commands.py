@@ -90,12 +90,14 @@ class ScriptCommands:
 
     @classmethod
     def waypoints(cls, points: Sequence[Sequence[float]], speed: float | Sequence[float] = 0.3,
-                  yaw_rate: float | Sequence[float] = math.pi / 4, start: float = 0.5, pause: float = 0.5,
-                  *, limits: Any = None, half_track: float | None = None) -> ScriptCommands:
+                  yaw_rate: float | Sequence[float] = math.pi / 4, start: float = 0.5,
+                  pause: float = 0.5, *, limits: Any = None, half_track: float | None = None
+                  ) -> ScriptCommands:
         """From the origin, facing +X, to each (X, Y) in turn (m): a turn on the spot at
         ``yaw_rate`` to face it (the shorter way; rad/s, one a leg or one for all), then
-        straight at ``speed`` (m/s; one a leg, or one for all), with ``pause`` s still after each; it starts at ``start``.
-        The plan is the commands alone: the robot's own position loop keeps it on them.
+        straight at ``speed`` (m/s; one a leg, or one for all), with ``pause`` s still after
+        each; it starts at ``start``. The plan is the commands alone: the robot's own position
+        loop keeps it on them.
 
         ``limits`` (the drive's :class:`~upright.control.drive.DriveLimits`) and the robot's
         ``half_track`` (m): the plan is timed at the speed and yaw rate the drive will let the
