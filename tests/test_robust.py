@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from upright.errors import ConfigError
+from upright.errors import ConfigError, ParameterError
 from upright.robust import maps
 from upright.robust.monte_carlo import Study, run_sample, summarize, wilson
 from upright.robust.sweep import read_samples, sweep
@@ -331,3 +331,51 @@ def test_a_signalled_cluster_sweep_leaves_no_process_behind(cheap: Path, tmp_pat
         with contextlib.suppress(ProcessLookupError):
             os.killpg(job.pid, signal.SIGKILL)
     assert any((out / "parts").glob("*.parquet"))
+
+
+@pytest.mark.parametrize(("extra", "says"), [
+    (["--map", "roa", "--points", "0"], r"--points 0: expected an integer from 2 to 101"),
+    (["--map", "roa", "--points", "-2"], r"--points -2: expected an integer from 2 to 101"),
+    (["--map", "grid", "--x", "com_height=0.1:0.2", "--y", "com_height=0.1:0.2",
+      "--points", "100000"], r"--points 100000: expected"),
+    (["--out", "AFILE"], r"--out .*afile: is a file; expected a folder"),
+    (["--scheduler", "bogus::addr"], r"--scheduler bogus::addr: not a scheduler's address"),
+], ids=["points-0", "points-negative", "points-huge", "out-a-file", "scheduler-malformed"])
+def test_robust_options_a_user_gets_wrong_are_one_line_exit_2(
+        cheap: Path, tmp_path: Path, extra: list[str], says: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 24: each was an exit 3 (matplotlib's shape error for 0 points, numpy's for -2,
+    a 74.5 GiB MemoryError for 100,000; FileExistsError; distributed's ValueError)."""
+    import re
+
+    from upright.app.cli import main
+
+    (tmp_path / "afile").write_text("mine")
+    extra = [str(tmp_path / "afile") if e == "AFILE" else e for e in extra]
+    code = main(["robust", str(cheap), "--samples", "4", "--out", str(tmp_path / "o"), *extra])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and re.search(says, err), err
+    assert (tmp_path / "afile").read_text() == "mine"
+    with pytest.raises(ParameterError, match="points"):
+        maps.region_of_attraction(Study.from_file(cheap), points=1)
+
+
+def test_a_write_the_disk_refuses_is_exit_2_naming_the_file(cheap: Path, tmp_path: Path) -> None:
+    """A file-size limit (EFBIG, as a full disk or a FAT card's 4 GB gives): one line, exit 2,
+    the file named (a write failure was an internal error)."""
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails instead of the process
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    done = subprocess.run([sys.executable, "-m", "upright_cli", "robust", str(cheap),
+                           "--samples", "10", "--out", str(tmp_path / "o")],
+                          preexec_fn=limited, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "cannot write" in done.stderr
+    assert "File too large" in done.stderr and "internal error" not in done.stderr

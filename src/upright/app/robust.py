@@ -38,15 +38,28 @@ def robust(args: argparse.Namespace, detail: Any) -> int:
               "slower, not faster", file=sys.stderr)
     if args.workers is not None and args.scheduler is not None:
         raise ConfigError("--workers starts a cluster here and --scheduler uses one: give one")
-    study = Study.from_file(args.config, samples=args.samples, seed=args.seed, chunk=args.chunk)
+    if args.points is not None:
+        from upright.robust.maps import MAX_POINTS
+
+        if not 2 <= args.points <= MAX_POINTS:
+            raise ConfigError(f"--points {args.points}: expected an integer from 2 to "
+                              f"{MAX_POINTS} (points an axis: a map runs points² robots)")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {args.out}: is a file; expected a folder (made if missing)")
+    study = Study.from_file(args.config, samples=args.samples, seed=args.seed, chunk=args.chunk)
     detail(f"study {study.key}: {study.settings.samples} samples of "
            f"{study.settings.duration:g} s, {len(study.parameters)} uncertain parameters")
-    if args.replay is not None:
-        return _replay(args, study, out)
-    if args.map is not None:
-        return _map(args, study, out)
-    return _monte_carlo(args, study, out, detail)
+    try:
+        if args.replay is not None:
+            return _replay(args, study, out)
+        if args.map is not None:
+            return _map(args, study, out)
+        return _monte_carlo(args, study, out, detail)
+    except OSError as error:  # a full disk, a read-only folder, a file too large: the user's
+        where = f" {error.filename}" if error.filename else ""
+        text = " ".join(str(error.strerror or error).split())
+        raise ConfigError(f"--out {args.out}: cannot write{where}: {text}") from None
 
 
 def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any) -> int:

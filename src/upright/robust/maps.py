@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray
-from upright.errors import ConfigError
+from upright.errors import ConfigError, ParameterError
 from upright.robust.monte_carlo import Study, run_document
 
 __all__ = ["Grid", "largest_push", "parameter_map", "push_key", "region_of_attraction"]
@@ -108,6 +108,18 @@ def _grid(study: Study, x_key: str, xs: FloatArray, y_key: str, ys: FloatArray,
     return Grid(x_key, y_key, xs, ys, up, tilt)
 
 
+MAX_POINTS = 101
+"""Points an axis of a map may have (101 × 101: 10,201 runs)."""
+
+
+def _points(points: Any) -> int:
+    if isinstance(points, bool) or not isinstance(points, int | np.integer) or not (
+            2 <= points <= MAX_POINTS):
+        raise ParameterError("points", points, f"an integer from 2 to {MAX_POINTS} (points "
+                             "an axis)")
+    return int(points)
+
+
 def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: float = 200.0,
                          points: int = 21) -> Grid:
     """Which initial tilts and tilt rates (degrees, from rest elsewhere) the design recovers
@@ -117,6 +129,7 @@ def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: flo
              for field in (("impulse",) if d.kind == "push" else
                            ("force",) if d.kind == "force" else ("torque",))}
     fixed.update({"scenario.x0[0]": 0.0, "scenario.x0[1]": 0.0})
+    points = _points(points)
     thetas = np.radians(np.linspace(-theta_deg, theta_deg, points))
     rates = np.radians(np.linspace(-rate_deg, rate_deg, points))
     grid = _grid(study, "scenario.x0[2]", thetas, "scenario.x0[3]", rates, fixed, 2**32)
@@ -127,6 +140,7 @@ def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: flo
 def parameter_map(study: Study, x_key: str, x_range: tuple[float, float], y_key: str,
                   y_range: tuple[float, float], *, points: int = 11) -> Grid:
     """Survival over a grid of two config keys (their ranges inclusive), the rest nominal."""
+    points = _points(points)
     xs = np.linspace(*x_range, points)
     ys = np.linspace(*y_range, points)
     return _grid(study, x_key, xs, y_key, ys, {}, 2**33)

@@ -146,6 +146,9 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
             client = distributed.Client(scheduler, timeout="20s")
         except (OSError, TimeoutError) as error:
             raise ConfigError(f"--scheduler {scheduler}: cannot connect: {error}") from None
+        except (ValueError, TypeError) as error:  # distributed's parse of the address
+            raise ConfigError(f"--scheduler {scheduler}: not a scheduler's address (expected "
+                              f"tcp://host:port; {' '.join(str(error).split())})") from None
         try:
             yield client
         finally:
