@@ -1,7 +1,7 @@
 """``upright design NEW --compare OLD``: both designs on the robot NEW describes. The sampled
 loop's gain margins are checked by a second route: the loop transfer function evaluated at the
-phase crossovers python-control finds (its own gains there are only approximate for the
-lightly damped crossing), and at the Nyquist frequency; and the loop just inside a margin is
+phase crossings found by brentq on a fine grid of the unit circle (python-control's
+frequency response the oracle of the loop gain there), and at the Nyquist frequency; and the loop just inside a margin is
 stable, just outside not."""
 
 from __future__ import annotations
@@ -37,13 +37,26 @@ def test_the_gain_margins_are_where_the_loop_gain_crosses_minus_one(
     def L(z: complex) -> complex:
         return complex((K_c @ np.linalg.solve(z * np.eye(A.shape[0]) - A, Gamma))[0, 0])
 
-    _, _, _, w_pc, _, _ = control.stability_margins(
-        control.ss(A, Gamma, K_c, np.zeros((1, 1)), dt), returnall=True)
-    crossing = [w for w in w_pc if w > 0]
-    assert crossing, w_pc
-    loop = L(np.exp(1j * crossing[0] * dt))
-    assert abs(loop.imag) < 1e-3 * abs(loop) and loop.real < 0
-    assert down == pytest.approx(1.0 / abs(loop), rel=1e-5)
+    # the phase crossings found here, not python-control's: its crossover finder returned a
+    # frequency where L = 9.38 + 7.47j on another CPU (an approximate root of a polynomial);
+    # here every sign change of Im L on a fine grid of the unit circle, refined by brentq to
+    # the arithmetic's precision, and python-control's frequency response as the oracle of L
+    from scipy.optimize import brentq
+
+    w = np.linspace(1e-3, np.pi / dt, 20001)[:-1]
+    im = np.array([L(np.exp(1j * wk * dt)).imag for wk in w])
+    crossings = [brentq(lambda v: L(np.exp(1j * v * dt)).imag, w[i], w[i + 1], xtol=1e-12)
+                 for i in np.flatnonzero(np.sign(im[:-1]) != np.sign(im[1:]))]
+    negative = [wc for wc in crossings if L(np.exp(1j * wc * dt)).real < 0]
+    assert negative, crossings
+    loops = [L(np.exp(1j * wc * dt)) for wc in negative]
+    response = control.frequency_response(
+        control.ss(A, Gamma, K_c, np.zeros((1, 1)), dt), negative)
+    np.testing.assert_allclose(np.ravel(response.complex), loops, rtol=1e-9)
+    # the lower margin: the crossing with the smallest |L| above 1 (the first gain reduction
+    # at which the Nyquist plot passes through −1)
+    above = [abs(v) for v in loops if abs(v) > 1.0]
+    assert above and down == pytest.approx(1.0 / min(above), rel=1e-5)
     at_nyquist = L(-1.0)
     assert up == pytest.approx(1.0 / abs(at_nyquist), rel=1e-5) and at_nyquist.real < 0
     for margin in (down, up):
