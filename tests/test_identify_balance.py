@@ -48,26 +48,33 @@ def test_a_wrong_design_is_identified_from_its_own_balancing_log_and_redesigned(
     (status_right, tilt_right), (status_wrong, tilt_wrong) = (pushed(right, right),
                                                               pushed(wrong, right))
     assert status_right == status_wrong == "completed" and tilt_wrong > 1.1 * tilt_right
-    log = balance_log(wrong, robot=right.robot, seed=1)
     suite = right.sensors(default=True)
     assert suite is not None and suite.imu is not None and suite.encoder is not None
     imu = suite.imu
     sigma = (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
              suite.encoder.radians_per_count / math.sqrt(12.0))
     assert wrong.drive is not None
-    fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],
-                      log["encoder"], rate=200.0, robot=wrong.robot, motor=wrong.drive.motor,
-                      imu_height=imu.height, sigma=sigma)
-    l, I = fit["com_height"], fit["body_inertia"]
-    assert l.value is not None and I.value is not None
     truth = right.robot
-    # from 30% and 69% wrong to within 3% and 10% (seeds 0-5: 0.2-1.8% and 0.3-7%). The
-    # intervals are too narrow: they hold the truth on 4 of those 6 seeds, not on this one
-    # (issue 26 makes them honest)
-    assert l.value == pytest.approx(truth.com_height, rel=0.03)
-    assert I.value == pytest.approx(truth.I, rel=0.10)
-    redesigned = replace(wrong, robot=replace(wrong.robot, com_height=l.value,
-                                              body_inertia=I.value))
+    fits, errors = [], []
+    for seed in range(6):  # six logs: the claim is about the fit's spread, not one draw's
+        log = balance_log(wrong, robot=truth, seed=seed)
+        fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],
+                          log["encoder"], rate=200.0, robot=wrong.robot,
+                          motor=wrong.drive.motor, imu_height=imu.height, sigma=sigma)
+        l, I = fit["com_height"], fit["body_inertia"]
+        assert l.value is not None and I.value is not None
+        fits.append((l.value, I.value))
+        errors.append((abs(l.value / truth.com_height - 1), abs(I.value / truth.I - 1)))
+    # from 30% and 69% wrong to medians of 1.0% and 4.3% (measured on seeds 0-5; 0.2-1.8%
+    # and 0.5-7% each, and 5.3% and 19% on seed 8 of 12): the bounds, 2.5% and 9% on the
+    # medians, sit 2x beyond what was measured, so a CPU's rounding (which moves each fit by
+    # far less than a seed does) cannot cross them. The intervals are too narrow (they hold the
+    # truth on 8 of 12 seeds): issue 26 makes them honest
+    median_l, median_I = np.median(np.array(errors), axis=0)
+    assert median_l < 0.025 and median_I < 0.09, errors
+    l_value, I_value = fits[int(np.argsort([e[0] for e in errors])[2])]  # a middling fit
+    redesigned = replace(wrong, robot=replace(wrong.robot, com_height=l_value,
+                                              body_inertia=I_value))
     status, tilt = pushed(redesigned, right)
     assert status == "completed" and tilt < 1.05 * tilt_right < tilt_wrong
 
