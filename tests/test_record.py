@@ -7,17 +7,22 @@ it."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import fcntl
 import json
 import os
 import re
 import select
 import shutil
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import threading
 import time
+import tty
 from pathlib import Path
 from typing import Any
 
@@ -85,40 +90,127 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes, list[s
     return config, b"MPU-6050 ok\r\n" + header.group(1).encode() + b"\r\n" + lines, names
 
 
-def serve(data: bytes) -> tuple[str, threading.Thread, int]:
-    """A pseudo-terminal: its name, and a thread writing ``data`` into it in chunks."""
-    master, slave = os.openpty()
-    name = os.ttyname(slave)
+def unread(slave: int) -> int:
+    """Bytes in the pseudo-terminal's queue that its reader has not read yet."""
+    return int(struct.unpack("i", fcntl.ioctl(slave, termios.FIONREAD, b"\0" * 4))[0])
+
+
+class Port:
+    """A pseudo-terminal standing in for the sketch's serial port (raw: a USB serial port does
+    not echo), written in step with its reader — no clock anywhere, so a loaded machine only
+    makes it slower. ``reads`` counts the bytes the reader has read from the port: this
+    process's pyserial reads (:func:`counting_reads`), or the reader's process's ``rchar``
+    (``/proc/PID/io``) once it has the port open."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.name = os.ttyname(self.slave)
+        self.reads: Any = None
+        self.stop = threading.Event()
+
+    def _wait(self, until: Any) -> bool:
+        deadline = time.monotonic() + 300
+        while not until():
+            if self.stop.is_set() or time.monotonic() > deadline:
+                return False
+            time.sleep(0.0002)
+        return True
+
+    def start(self, reads: Any, opened: Any = None) -> None:
+        """Until the reader reads the port: pyserial's open flushes what came before it, so
+        the sketch's boot line goes again until one is read (record skips boot lines)."""
+        self.reads = reads
+        if opened is not None:
+            assert self._wait(opened), "the reader never opened the port"
+        base = reads()
+        while reads() == base and not self.stop.is_set():
+            before = reads()
+            write_all(self.master, b"MPU-6050 ok\r\n")
+            # in the queue (a moment after the write) or read; else flushed by the open: again
+            for _ in range(500):
+                if unread(self.slave) or reads() != before:
+                    break
+                time.sleep(0.0002)
+            self._wait(lambda: unread(self.slave) == 0)
+        self.taken = reads()
+
+    def send(self, data: bytes) -> bool:
+        """``data`` into the port, and until the reader has read all of it; False if the
+        reader stopped first."""
+        target = self.taken + len(data)
+        write_all(self.master, data)
+        done = self._wait(lambda: self.reads() >= target)
+        self.taken = target
+        return done
+
+    def close(self, thread: threading.Thread | None = None) -> None:
+        """Stop the writer (it may be waiting for a reader that has gone), then close."""
+        self.stop.set()
+        if thread is not None:
+            thread.join()
+        for fd in (self.slave, self.master):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+def write_all(master: int, data: bytes) -> None:
+    """Every byte of ``data`` (a write into a terminal may take only part of it)."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(master, view):]
+
+
+@pytest.fixture
+def counting_reads(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """The bytes this process's pyserial has read, as a function (record runs in-process)."""
+    import serial
+
+    count = [0]
+    real = serial.Serial.read
+
+    def read(self: Any, size: int = 1) -> bytes:
+        data = real(self, size)
+        count[0] += len(data)
+        return bytes(data)
+
+    monkeypatch.setattr(serial.Serial, "read", read)
+    return lambda: count[0]
+
+
+def serve(data: bytes, reads: Any) -> tuple[Port, threading.Thread]:
+    """A port, and a thread writing ``data`` into it in chunks once the reader reads, each
+    chunk once the one before was read."""
+    port = Port()
 
     def write() -> None:
-        time.sleep(0.3)  # while the reader opens and configures the port
+        port.start(reads)
         for i in range(0, len(data), 997):
-            os.write(master, data[i:i + 997])
-            time.sleep(0.001)
+            if not port.send(data[i:i + 997]):
+                return
 
     thread = threading.Thread(target=write, daemon=True)
     thread.start()
-    return name, thread, slave
+    return port, thread
 
 
 def test_record_reads_the_sketchs_stream_into_the_csv(robot: tuple[Path, bytes, list[str]],
                                                       tmp_path: Path,
-                                                      capsys: pytest.CaptureFixture[str]
-                                                      ) -> None:
+                                                      capsys: pytest.CaptureFixture[str],
+                                                      counting_reads: Any) -> None:
     config, data, names = robot
     lines = data.split(b"\r\n", 2)[2].splitlines()
     # the first row damaged on the wire: a byte lost (a row lost later would leave a gap,
     # which `identify` refuses: it needs one row a tick)
     broken = lines[0][:10] + lines[0][11:]
     data = data.replace(lines[0] + b"\n", broken + b"\n", 1)
-    name, thread, slave = serve(data)
+    port, thread = serve(data, counting_reads)
     out = tmp_path / "wheels.csv"
     try:
-        assert main(["record", "--port", name, "--out", str(out), "--lines",
+        assert main(["record", "--port", port.name, "--out", str(out), "--lines",
                      str(len(lines) - 1)]) == 0
     finally:
-        thread.join()
-        os.close(slave)
+        port.close(thread)
     assert "1 malformed" in capsys.readouterr().out
     columns, rate = read_samples(out)
     assert list(columns) == names and rate == pytest.approx(200.0)
@@ -134,16 +226,16 @@ def test_record_reads_the_sketchs_stream_into_the_csv(robot: tuple[Path, bytes, 
 
 def test_record_without_a_header_or_a_port_is_one_line(tmp_path: Path,
                                                        capsys: pytest.CaptureFixture[str],
-                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+                                                       monkeypatch: pytest.MonkeyPatch,
+                                                       counting_reads: Any) -> None:
     import upright.app.record as record
 
     monkeypatch.setattr(record, "HEADER_WAIT", 0.5)
-    name, thread, slave = serve(b"boot noise\r\nmore noise\r\n")
+    port, thread = serve(b"boot noise\r\nmore noise\r\n", counting_reads)
     try:
-        assert main(["record", "--port", name, "--out", str(tmp_path / "x.csv")]) == 2
+        assert main(["record", "--port", port.name, "--out", str(tmp_path / "x.csv")]) == 2
     finally:
-        thread.join()
-        os.close(slave)
+        port.close(thread)
     assert main(["record", "--port", str(tmp_path / "nothing"), "--out", "x.csv"]) == 2
     assert main(["export", "--target", "arduino", "--out", str(tmp_path / "s"), "--baud",
                  "123456"]) == 2
@@ -155,9 +247,9 @@ def test_record_without_a_header_or_a_port_is_one_line(tmp_path: Path,
 
 def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
         robot: tuple[Path, bytes, list[str]], tmp_path: Path,
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, counting_reads: Any) -> None:
     """``--experiment wheels``: from the header on, ``duty D`` lines of the script every
-    20 ms, which the sketch's own parser (compiled for the host) takes, following the script;
+    20 ms of the robot's clock, which the sketch's own parser (compiled for the host) takes, following the script;
     it stops half a second after the script's end."""
     import upright.app.record as record
 
@@ -166,7 +258,7 @@ def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
     config, data, _ = robot
     parse = parser(config.parent, "up_parse_duty", 1)
     duties = []
-    for at, line in conversation(data, tmp_path, "wheels"):
+    for at, line in conversation(data, tmp_path, "wheels", counting_reads):
         value = ctypes.c_double(7.0)
         assert parse(line, ctypes.byref(value)) == 1, line  # every line the sketch takes
         duties.append((at, value.value))
@@ -181,7 +273,8 @@ def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
 
 def test_record_drives_the_balancing_experiment(robot: tuple[Path, bytes, list[str]],
                                                 tmp_path: Path,
-                                                monkeypatch: pytest.MonkeyPatch) -> None:
+                                                monkeypatch: pytest.MonkeyPatch,
+                                                counting_reads: Any) -> None:
     """``--experiment balance``: ``balance 0.15 0.01`` lines (which the sketch's parser
     takes) for the experiment's time, then ``balance 0 0``: it stops where it is."""
     from upright.identify import balance
@@ -190,7 +283,7 @@ def test_record_drives_the_balancing_experiment(robot: tuple[Path, bytes, list[s
     config, data, _ = robot
     parse = parser(config.parent, "up_parse_balance", 2)
     pairs = []
-    for _, line in conversation(data, tmp_path, "balance"):
+    for _, line in conversation(data, tmp_path, "balance", counting_reads):
         speed, amplitude = ctypes.c_double(7.0), ctypes.c_double(7.0)
         assert parse(line, ctypes.byref(speed), ctypes.byref(amplitude)) == 1, line
         pairs.append((speed.value, amplitude.value))
@@ -210,64 +303,63 @@ def parser(folder: Path, name: str, outputs: int) -> Any:
     return function
 
 
-def conversation(data: bytes, tmp_path: Path, experiment: str) -> list[tuple[float, bytes]]:
+def conversation(data: bytes, tmp_path: Path, experiment: str, reads: Any
+                 ) -> list[tuple[float, bytes]]:
     """``upright record --experiment`` against a fake sketch on a pseudo-terminal that prints
-    ``data``'s header and then a row every 5 ms: the lines record sent it, with their times
-    (s after the header)."""
-    master, slave = os.openpty()
+    ``data``'s header and then its rows, each once the reader has read the one before (the
+    robot's clock, its rows' t, is what record paces the experiment by): the lines record
+    sent, each with the t of the last row written before it came (s after the first row)."""
+    port = Port()
     received: list[tuple[float, bytes]] = []
     head, rest = data.split(b"\r\n", 2)[1], data.split(b"\r\n", 2)[2].splitlines(True)
-    done = threading.Event()
 
-    def robot_side() -> None:  # the sketch: its header, a row every 5 ms, reading the port
-        time.sleep(0.3)
-        os.write(master, head + b"\r\n")
-        start, pending = time.monotonic(), b""
+    def robot_side() -> None:  # the sketch: its header, its rows, reading the port
+        port.start(reads)
+        pending, first = b"", None
+        port.send(head + b"\r\n")
         for line in rest[:600]:
-            if done.is_set():  # the reader has gone: nothing drains the port any more
+            t = float(line.split(b",")[0])
+            first = t if first is None else first
+            if not port.send(line):  # the reader has gone
                 break
-            os.write(master, line)
-            while select.select([master], [], [], 0.005)[0]:
-                pending += os.read(master, 4096)
-                *lines, pending = pending.split(b"\n")
-                received.extend((time.monotonic() - start, x) for x in lines)
+            while select.select([port.master], [], [], 0.002)[0]:
+                pending += os.read(port.master, 4096)
+            *lines, pending = pending.split(b"\n")
+            received.extend((t - first, x) for x in lines)
 
     thread = threading.Thread(target=robot_side, daemon=True)
     thread.start()
     try:
-        assert main(["record", "--port", os.ttyname(slave), "--out",
+        assert main(["record", "--port", port.name, "--out",
                      str(tmp_path / f"{experiment}.csv"), "--experiment", experiment]) == 0
     finally:
-        done.set()
-        thread.join()
-        os.close(slave)
-        os.close(master)
+        port.close(thread)
     return received
 
 
 def test_a_pulled_cable_keeps_what_was_read(robot: tuple[Path, bytes, list[str]],
                                             tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
+                                            capsys: pytest.CaptureFixture[str],
+                                            counting_reads: Any) -> None:
     """Regression: the port going away mid-recording (a USB cable pulled) lost every row. Now
     the rows read are written, and the command says so and exits 1."""
     _, data, names = robot
     lines = data.split(b"\r\n", 2)[2].splitlines()
     half = data[:data.index(lines[200])]  # the boot line, the header and 200 rows
-    master, slave = os.openpty()
-    name = os.ttyname(slave)
+    port = Port()
 
     def write_then_pull() -> None:
-        time.sleep(0.3)
-        os.write(master, half)
-        time.sleep(0.5)
-        os.close(slave)  # the device is gone: the reader's next read fails
-        os.close(master)
+        port.start(counting_reads)
+        port.send(half)
+        port.send(b"\n")  # read too: the read before it, the rows, was handled
+        os.close(port.slave)  # the device is gone: the reader's next read fails
+        os.close(port.master)
 
     thread = threading.Thread(target=write_then_pull, daemon=True)
     thread.start()
     out = tmp_path / "half.csv"
     try:
-        code = main(["record", "--port", name, "--out", str(out), "--json"])
+        code = main(["record", "--port", port.name, "--out", str(out), "--json"])
     finally:
         thread.join()
     captured = capsys.readouterr()
@@ -286,22 +378,31 @@ def test_a_signal_keeps_what_was_read(robot: tuple[Path, bytes, list[str]], tmp_
     file was refused its move once an interrupt had come. A real process, a real signal: the
     rows read are written; Ctrl-C exits 0, SIGTERM 143."""
     _, data, _ = robot
-    master, slave = os.openpty()
-    name = os.ttyname(slave)
+    port = Port()
     out = tmp_path / "stopped.csv"
-    job = subprocess.Popen([sys.executable, "-m", "upright", "record", "--port", name,
+    job = subprocess.Popen([sys.executable, "-m", "upright", "record", "--port", port.name,
                             "--out", str(out), "--json"], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE)
+    fds = Path(f"/proc/{job.pid}/fd")
+
+    def opened() -> bool:  # the reader's process has the port open
+        with contextlib.suppress(OSError):
+            return any(os.path.realpath(fds / fd) == port.name for fd in os.listdir(fds))
+        return False
+
+    def reads() -> int:  # the bytes it has read (nothing else, once the port is open)
+        return int(re.search(rb"rchar: (\d+)", Path(f"/proc/{job.pid}/io").read_bytes())
+                   .group(1))  # type: ignore[union-attr]
+
     try:
-        time.sleep(2.0)  # it starts and opens the port
-        os.write(master, data[:data.index(data.split(b"\r\n", 2)[2].splitlines()[100])])
-        time.sleep(1.0)
+        port.start(reads, opened)  # however long a loaded machine takes to start it
+        assert port.send(data[:data.index(data.split(b"\r\n", 2)[2].splitlines()[100])])
+        assert port.send(b"\n")  # taken too: the rows before it were handled
         job.send_signal(number)
         stdout, stderr = job.communicate(timeout=60)
     finally:
         job.kill()
-        os.close(master)
-        os.close(slave)
+        port.close()
     assert job.returncode == (0 if number == signal.SIGINT else 128 + number), stderr.decode()
     result = json.loads(stdout)
     assert result["rows"] == 100 and result["ended"] in ("interrupted (Ctrl-C)",

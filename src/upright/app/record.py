@@ -17,6 +17,11 @@ sends the sketch a line ``duty D`` of SysId's ramps and steps
 it stops half a second after the script's end (the sketch's motors stop 0.5 s after the last
 line). With ``--experiment balance`` it sends ``balance 0.15 0.01`` for the experiment's 15 s
 (the sketch drives at 0.15 m/s and adds its ±0.01 duty excitation), then ``balance 0 0``.
+
+The experiment's time is the robot's: the ``t`` of the rows it sends, from its first row, not
+the host's clock — so a host slowed by other work (a laptop compiling, a Raspberry Pi's
+SD card) sends the script as the robot lives it, and a recording is the same whatever the
+host did meanwhile. Rows that stop coming for :data:`ROW_WAIT` seconds end it (exit 1).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ __all__ = ["record"]
 
 HEADER_WAIT = 10.0  # s to wait for the header before saying there is none
 SEND_EVERY = 0.02  # s between the experiment's duty lines (the sketch stops after 0.5 s of none)
+ROW_WAIT = 2.0  # s of the host's clock without a row that end an experiment: the robot is gone
 
 
 def _script() -> Any:
@@ -76,8 +82,10 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     malformed = 0
     pending = b""
     start = time.monotonic()
-    began: float | None = None  # when the header came: the script's t = 0
-    sent = -math.inf
+    first: float | None = None  # the robot's t of its first row: the script's t = 0
+    latest = 0.0  # the robot's time, from its first row (s)
+    last_row = start  # the host's time a row last came
+    sent = -math.inf  # the robot's time the last line was sent at
     try:
         with port:
             while True:
@@ -85,21 +93,26 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                 if args.duration is not None and now >= args.duration:
                     ended = f"--duration {args.duration:g} s"
                     break
-                if script is not None and began is not None:
-                    t = now - began
-                    if t > script[0][-1] + 0.5:  # the script is done, and its rest
+                if script is not None and names is not None:
+                    if latest > script[0][-1] + 0.5:  # the script is done, and its rest
                         ended = "the experiment's script ended"
                         break
-                    if now - sent >= SEND_EVERY:
-                        port.write(_line(script, t).encode())
-                        sent = now
+                    if time.monotonic() - last_row > ROW_WAIT:
+                        ended, code = (f"no row from the robot for {ROW_WAIT:g} s during the "
+                                       "experiment"), EXIT_FAILED
+                        break
+                    if latest - sent >= SEND_EVERY:  # on the robot's clock
+                        port.write(_line(script, latest).encode())
+                        sent = latest
                 if names is None and now >= HEADER_WAIT:
                     raise ConfigError(f"--port {args.port}: no telemetry header in "
                                       f"{HEADER_WAIT:g} s: expected a line 't,...' (is the "
                                       "sketch exported with --telemetry-rate > 0, and the "
                                       "baud rate its?)")
                 try:
-                    chunk = port.read(4096)
+                    # what has come, at once (or one byte, waiting up to the timeout):
+                    # pyserial's read(n) would wait for n, holding rows back a tenth of a second
+                    chunk = port.read(max(1, min(port.in_waiting, 65536)))
                 except (serial.SerialException, OSError) as error:  # a cable pulled
                     if names is None or not rows:
                         raise ConfigError(f"--port {args.port}: {error}") from None
@@ -112,13 +125,17 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                     if names is None:
                         if text.startswith("t,"):
                             names = [name.strip() for name in text.split(",")]
-                            began = time.monotonic() - start
+                            last_row = time.monotonic()
                         continue
                     values = _row(text, len(names))
                     if values is None:
                         malformed += 1
                     else:
                         rows.append(values)
+                        last_row = time.monotonic()
+                        if first is None:
+                            first = values[0]
+                        latest = max(latest, values[0] - first)
                 if args.lines is not None and len(rows) >= args.lines:
                     rows = rows[:args.lines]
                     ended = f"--lines {args.lines}"
