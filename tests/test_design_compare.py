@@ -1,8 +1,8 @@
 """``upright design NEW --compare OLD``: both designs on the robot NEW describes. The sampled
 loop's gain margins are checked by a second route: the loop transfer function evaluated at the
 phase crossings found by brentq on a fine grid of the unit circle (python-control's
-frequency response the oracle of the loop gain there), and at the Nyquist frequency; and the loop just inside a margin is
-stable, just outside not."""
+frequency response the oracle of the loop gain there), and at the Nyquist frequency; and the
+loop just inside a margin is stable, just outside not."""
 
 from __future__ import annotations
 

@@ -249,8 +249,8 @@ def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
         robot: tuple[Path, bytes, list[str]], tmp_path: Path,
         monkeypatch: pytest.MonkeyPatch, counting_reads: Any) -> None:
     """``--experiment wheels``: from the header on, ``duty D`` lines of the script every
-    20 ms of the robot's clock, which the sketch's own parser (compiled for the host) takes, following the script;
-    it stops half a second after the script's end."""
+    20 ms of the robot's clock, which the sketch's own parser (compiled for the host) takes,
+    following the script; it stops half a second after the script's end."""
     import upright.app.record as record
 
     corners = [(0.0, 0.0), (0.2, 0.3), (0.4, 0.3), (0.6, -0.3), (0.8, 0.0)]
