@@ -453,3 +453,38 @@ def test_a_config_of_more_rows_than_a_config_holds_is_refused_before_they_are_ch
     row = {"time": 1.0} if key == "command" else {"x": 1.0, "y": 0.0}
     with pytest.raises(ConfigError, match=rf"{key}: 10,001 rows: expected at most 10,000"):
         parse_config({**TURNING, "command": [], key: [row] * (MAX_ROWS + 1)})
+
+
+def test_a_teleop_terminal_that_goes_away_ends_the_run_as_its_hang_up(tmp_path: Path) -> None:
+    """Issue 24: the terminal of a --teleop run closing (an SSH session dropped, the window
+    closed) sends SIGHUP; the run stopped the motors, then restoring the terminal's settings
+    (termios.error EIO) and printing the timing table to it (OSError EIO) were an internal
+    error, exit 3. Now: exit 128 + 1, the log whole and ending with the hang-up."""
+    path = write(tmp_path, {**TURNING, "command": [], "runtime": LATE_OK})
+    log = tmp_path / "keys.uplog"
+    err = tmp_path / "err.txt"
+    leader, follower = pty.openpty()
+    name = os.ttyname(follower)
+
+    def controlling_terminal() -> None:  # the pseudo-terminal is the run's own, as a shell's
+        os.setsid()
+        fd = os.open(name, os.O_RDWR)
+        os.dup2(fd, 0)
+        os.dup2(fd, 1)
+        os.dup2(os.open(err, os.O_WRONLY | os.O_CREAT), 2)
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "upright", "run", str(path), "--sim", "--teleop", "--duration",
+         "60", "--log", str(log)], preexec_fn=controlling_terminal,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    os.close(follower)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (log.exists() and read_log(log).rows > 50):
+        time.sleep(0.05)  # it runs: more than 50 ticks logged
+    os.write(leader, b"\x1b[A")
+    os.close(leader)  # the terminal goes away: the kernel hangs its session up
+    assert process.wait(timeout=60) == 128 + 1, err.read_text()
+    assert "internal error" not in err.read_text()
+    assert "stopped by SIGHUP" in err.read_text()
+    ended = read_log(log)
+    assert ended.status == "signal" and ended.end["signal"] == 1

@@ -9,12 +9,14 @@ events and the estimator's counters.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import signal
 import sys
 import time
 import traceback
 from collections.abc import Sequence
+from contextlib import nullcontext
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -356,6 +358,22 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
     for event in result.events:
         log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
     timing = result.timing()
+    # SIGHUP: the terminal went away (an SSH session dropped, a teleop window closed): what
+    # would be printed has nowhere to go, and the log holds it all
+    with contextlib.suppress(OSError) if result.signal == signal.SIGHUP else nullcontext():
+        _report_run(args, result, timing, timing_table)
+    with contextlib.suppress(OSError) if result.signal == signal.SIGHUP else nullcontext():
+        if result.log_error is not None:
+            print(f"upright: error: {result.log_error}", file=sys.stderr)
+        if result.signal is not None:
+            print(f"upright: {result.reason}", file=sys.stderr)
+    if result.signal is not None:
+        return 128 + result.signal
+    return EXIT_FAILED if result.stopped else EXIT_OK
+
+
+def _report_run(args: argparse.Namespace, result: Any, timing: dict[str, Any],
+                timing_table: Any) -> None:
     if args.json:
         print(strict_json({"timing": timing, "status": result.status, "reason": result.reason,
                            "stopped": result.stopped, "signal": result.signal,
@@ -366,12 +384,6 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         console.print(timing_table(timing, virtual=args.virtual))
         console.print(f"  {result.reason}")
         console.print(f"  wrote {args.log}" + (" (incomplete)" if result.log_error else ""))
-    if result.log_error is not None:
-        print(f"upright: error: {result.log_error}", file=sys.stderr)
-    if result.signal is not None:
-        print(f"upright: {result.reason}", file=sys.stderr)
-        return 128 + result.signal
-    return EXIT_FAILED if result.stopped else EXIT_OK
 
 
 def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> int:
@@ -639,8 +651,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         number = (stop.args[0] if stop.args and isinstance(stop.args[0], int)
                   else received_signal())
         name = signal.Signals(number).name
-        print("upright: interrupted" if number == signal.SIGINT else f"upright: stopped by "
-              f"{name}; nothing half-written was left", file=sys.stderr)
+        with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
+            print("upright: interrupted" if number == signal.SIGINT else f"upright: stopped "
+                  f"by {name}; nothing half-written was left", file=sys.stderr)
         return 128 + number
     except Exception as error:  # a bug: one line, the traceback with -v
         if verbose:

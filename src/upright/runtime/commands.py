@@ -342,5 +342,7 @@ class KeyboardCommands(_Live):
         if self._saved is not None:
             import termios
 
-            termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            with contextlib.suppress(termios.error, OSError):  # the terminal went away
+                termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            self._saved = None
             self._saved = None
