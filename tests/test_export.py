@@ -177,8 +177,9 @@ def test_the_float_build_is_the_designed_loop_to_float_precision(case: str,
     # the full Kalman filter propagates P in float: Q's small terms vanish beside P's
     # (measured 2e-4–3e-4 of the peak command, 1.4e-4 on another machine); the fixed-gain
     # filters do not. The bound follows the filter, not the case
+    # (the fixed-gain filters: measured at most 8.6e-6; docs/cli.md states these bounds)
     full_kalman = config.tables is not None and config.tables.estimator.kind == "kalman"
-    assert error < (1e-3 if full_kalman else 1e-4), error
+    assert error < (1e-3 if full_kalman else 2e-5), error
     run = closed_loop(config, controller, lib, "float")  # and closing the loop in float,
     assert run.status == "completed", run.reason  # the robot balances
 
@@ -395,6 +396,55 @@ def test_the_turning_robots_c_closes_its_loop_as_the_python_does(tmp_path: Path)
     pose = drive.vector([0.0, 0.0])
     lib.up_pose(drive.state, pose)  # the C's dead reckoning is the Python odometry's
     np.testing.assert_allclose(pose[:], python.diagnostics["pose_hat"][-1], atol=1e-11)
+
+
+def turning_lockstep(config: DesignConfig, python: Any, folder: Path) -> Any:
+    """The turning robot's float C fed the Python run's measurements, battery and commands:
+    its duties, tick by tick, relative to the run's peak duty."""
+    export(config, "c", folder, precision="float")
+    library = folder / "libturning_float.so"
+    subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
+                    str(folder / "upright_loop.c"), "-lm"], check=True, capture_output=True)
+    lib = ctypes.CDLL(str(library))
+    real = ctypes.c_float
+    lib.up_step.argtypes = [ctypes.c_void_p] * 2 + [real] + [ctypes.c_void_p] * 3
+
+    def vector(values: Any) -> Any:
+        return (real * len(values))(*[float(v) for v in values])
+
+    state = ctypes.create_string_buffer(lib.up_state_size())
+    lib.up_reset(state, vector(config.scenario.x0))
+    x_hat, duty = vector([0.0] * 6), vector([0.0] * 2)
+    voltage = config.drive.battery_voltage()
+    error = np.zeros(python.tk.size)
+    for k in range(python.tk.size):
+        lib.up_step(state, vector(python.y[k]), voltage, vector(python.r[k]), x_hat, duty)
+        error[k] = np.abs(np.array(duty[:]) - python.u_cmd[k]).max()
+    return error / np.abs(python.u_cmd).max()
+
+
+@pytest.mark.parametrize(("kind", "seconds", "bound"), [
+    ("kalman", None, 1e-4), ("steady_kalman", 60.0, 2e-4)], ids=["course", "circle-60s"])
+def test_the_turning_robots_float_build_is_its_design_far_from_where_it_started(
+        kind: str, seconds: float | None, bound: float, tmp_path: Path) -> None:
+    """Issue 24: in float the turning robot's C drifted from its design with the distance it
+    drove (5.1e-3 of the peak duty after a 60 s, 24 m circle; the documented 1e-5 held only
+    near the start): the command shaper's reference and the pitch filter's position were
+    integrated far from the origin, where a float's step is 2e-6 m. Now the reference is kept
+    relative to the estimate and the filter's position within a metre of a moving origin:
+    measured 2.7e-5 on the test course and 6.1e-5 after the 60 s circle (the bounds ~3x)."""
+    setup: dict[str, Any] = {**TURNING_KF, "estimator": {"force_sigma": 0.02, "kind": kind}}
+    if seconds is not None:  # 0.4 m/s on a 0.4 m radius: 24 m
+        setup = {**setup, "disturbance": [], "scenario": {**setup["scenario"],
+                                                          "duration": seconds},
+                 "command": [{"time": 0.3, "speed": 0.4, "yaw_rate": 1.0}]}
+    config = parse_config(setup)
+    python = config.run("lqr")
+    assert python.status == "completed"
+    error = turning_lockstep(config, python, tmp_path)
+    assert error.max() < bound, (error.max(), int(np.argmax(error)))
+    if seconds is not None:  # and it does not grow with the distance
+        assert error[-2000:].max() < 2 * error[:2000].max() + 2e-5
 
 
 def test_the_turning_robots_export_refuses_what_it_does_not_have(tmp_path: Path) -> None:

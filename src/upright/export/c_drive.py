@@ -71,9 +71,11 @@ typedef struct {{
     up_real P[36];       /* its covariance, row-major */
     int rejections[UP_NP];  /* its gate */
     up_real xe[6], gyro_z_bias, pose[2];       /* odometry: the estimate, X and Y (m) */
+    up_real origin, enc_origin;                /* float: where x and the encoders count from */
     up_real wheels;                            /* the heading the wheels gave last */
     int heading_rejections;
     up_real rx, rv, rpsi, rw;                  /* the command shaper's reference */
+    up_real last_x, last_psi;                  /* float: the estimate rx, rpsi are kept from */
     int law_started;
     up_real voltage, speeds[2];                /* PWM mapper: battery (V), wheel speeds */
     up_real t, over, calm, battery;            /* safety layer (s, s, s, V) */
@@ -173,13 +175,19 @@ static void estimator_reset(up_state *s, const up_real x0[6]) {{
     s->pose[0] = C(0.0); s->pose[1] = C(0.0);
     s->wheels = x0[4];
     s->heading_rejections = 0;
+    s->origin = C(0.0); s->enc_origin = C(0.0);
 }}
+
+#define ORIGIN_STEP C(1.0)  /* m: float moves the origin along once the robot is this far */
 
 void up_estimator_step(up_state *s, const up_real y[UP_NY], const up_real u[2],
                        up_real x_hat[6]) {{
     up_real py[4], planar[4], wheels, c, rate, prior, error, psi, travelled, mid;
     int i, wild;
     py[0] = y[0]; py[1] = y[1]; py[2] = y[2]; py[3] = C(0.5) * (y[4] + y[5]);
+#ifdef UP_USE_FLOAT
+    py[3] -= s->enc_origin;  /* the wheels' angle from the moving origin: exact, as close */
+#endif
     pitch_step(s, py, u[0] + u[1], planar);
     wheels = ENC_R * (y[5] - y[4]) / (C(2.0) * HALF_TRACK);
     c = UP_COS(planar[2]);
@@ -205,7 +213,24 @@ void up_estimator_step(up_state *s, const up_real y[UP_NY], const up_real u[2],
     for (i = 0; i < 4; ++i) s->xe[i] = planar[i];
     s->xe[4] = psi;
     s->xe[5] = rate;
+#ifdef UP_USE_FLOAT
+    /* In float the pitch filter's position is kept within a metre of a moving origin: a
+       float's step at 24 m is 2e-6 m, and the filter's predictions and innovations there
+       (the wheels' angle 600 rad) drifted its estimate by 0.012 m/s and 0.1 rad/s in the tilt
+       rate over a 60 s circle. The origin moves by a whole number of the filter's own steps:
+       the wheels' angle there and the distance it makes. */
+    if (UP_FABS(s->z[0]) > ORIGIN_STEP) {{
+        up_real turn = s->z[0] / ENC_R, step = turn * ENC_R;
+        s->enc_origin += turn;
+        s->origin += step;
+        s->z[0] -= step;
+        s->xe[0] -= step;
+    }}
+#endif
     for (i = 0; i < 6; ++i) x_hat[i] = s->xe[i];
+#ifdef UP_USE_FLOAT
+    x_hat[0] = s->origin + s->xe[0];
+#endif
 }}
 """
 
@@ -253,11 +278,28 @@ static void law_step(up_state *s, const up_real x[6], const up_real command[2],
     int speeding_up, i, j;
     if (!s->law_started) {{  /* the reference starts at rest where the first estimate is */
         s->rx = x[0]; s->rv = C(0.0); s->rpsi = x[4]; s->rw = C(0.0);
+#ifdef UP_USE_FLOAT
+        s->rx = C(0.0); s->rpsi = C(0.0); s->last_x = x[0]; s->last_psi = x[4];
+#endif
         s->law_started = 1;
     }}
+#ifdef UP_USE_FLOAT
+    /* In float the reference's position and heading are kept as how far they are ahead of
+       the estimate (rx - x, rpsi - psi: never beyond the leash), not from where the robot
+       started: a float's step at 24 m is 2e-6 m, and the reference integrated there drifted
+       from the double design's by 5e-3 of the duty over a 60 s circle. The estimate's own
+       change since the last tick is exact (two floats this close subtract exactly). */
+    s->rx -= x[0] - s->last_x;
+    s->rpsi -= x[4] - s->last_psi;
+    s->last_x = x[0]; s->last_psi = x[4];
+    s->rx = clip(s->rx, -LEASH, LEASH);  /* the leash */
+    ahead = wrap(s->rpsi);
+    if (UP_FABS(ahead) > LEASH) s->rpsi = UP_COPYSIGN(LEASH, ahead);
+#else
     s->rx = clip(s->rx, x[0] - LEASH, x[0] + LEASH);  /* the leash */
     ahead = wrap(s->rpsi - x[4]);
     if (UP_FABS(ahead) > LEASH) s->rpsi = x[4] + UP_COPYSIGN(LEASH, ahead);
+#endif
     v_goal = clip(command[0], -MAX_SPEED, MAX_SPEED);  /* the command shaper */
     w_goal = clip(command[1], -MAX_YAW_RATE, MAX_YAW_RATE);
     rim = UP_FABS(v_goal) + SHAPER_B * UP_FABS(w_goal);  /* the outer wheel's speed */
@@ -288,6 +330,10 @@ static void law_step(up_state *s, const up_real x[6], const up_real command[2],
     ref[0] = s->rx; ref[1] = s->rv; ref[2] = theta; ref[3] = C(0.0);
     ref[4] = s->rpsi; ref[5] = s->rw;
     for (i = 0; i < 6; ++i) e[i] = x[i] - ref[i];
+#ifdef UP_USE_FLOAT
+    e[0] = -s->rx;  /* the reference is kept relative to the estimate */
+    e[4] = -s->rpsi;
+#endif
     e[4] = wrap(e[4]);
     for (j = 0; j < 2; ++j)
         v[j] = uff[j] - (K[j * 6] * e[0] + K[j * 6 + 1] * e[1] + K[j * 6 + 2] * e[2]
