@@ -271,3 +271,44 @@ def test_a_singular_innovation_covariance_gives_nan_as_ieee_not_an_exception() -
     b = np.array([[1.0], [2.0]])
     solve_in_place(np.array([[2.0, 0.0], [0.0, 4.0]]), b)
     assert b[:, 0].tolist() == [0.5, 0.5]
+
+
+@pytest.mark.parametrize("monitor", ["fixed", "ina219"])
+def test_the_init_turning_robots_ekf_while_it_drives_and_what_check_says(
+        monitor: str, capsys: pytest.CaptureFixture[str], tmp_path: Any) -> None:
+    """Found in issue 24: on the robot `upright init --robot turning` writes — its pack full
+    (12.6 V), the mapper believing the nominal 11.1 V, so the motors give 13.5% more torque
+    than the estimator is told — the EKF's tilt estimate sits 4.8° wrong driving at 0.4 m/s
+    (0.076 m/s in the speed; the linear filters 0.03°). Measured against the hidden truth (the
+    simulator's state): with the battery measured the EKF is right (within 0.01°), with the
+    belief it is not; and check says so, naming the key and what to do."""
+    import tomllib
+
+    from upright.app.cli import main
+    from upright.app.template import config_template
+    from upright.config import parse_config
+
+    data = tomllib.loads(config_template("turning"))
+    data.update(disturbance=[], command=[{"time": 0.3, "speed": 0.4}],
+                scenario={**data["scenario"], "duration": 10.0})
+    data["hardware"] = {"battery_monitor": monitor}
+    config = parse_config(data)
+    run = config.run("lqr")
+    assert run.status == "completed"
+    error = run.x_hat[1000:] - run.diagnostics["x_true"][1000:]  # after 5 s: driving steadily
+    tilt, speed = abs(error[:, 2].mean()), abs(error[:, 1].mean())
+    if monitor == "ina219":
+        assert tilt < math.radians(0.2) and speed < 0.005, (math.degrees(tilt), speed)
+    else:  # measured 4.8° and 0.076 m/s: the shortfall the warning names
+        assert tilt > math.radians(2.0) and speed > 0.03, (math.degrees(tilt), speed)
+    import tomli_w
+
+    path = tmp_path / "turning.toml"
+    path.write_text(tomli_w.dumps(data))
+    capsys.readouterr()
+    assert main(["check", str(path)]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "EKF is told" in line]
+    assert len(warned) == (1 if monitor == "fixed" else 0), warned
+    if warned:
+        assert 'hardware.battery_monitor = "fixed" (battery_voltage = 11.1 V believed)' in (
+            warned[0]) and "13.5% more torque" in warned[0] and '"ina219"' in warned[0]

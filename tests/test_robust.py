@@ -379,3 +379,30 @@ def test_a_write_the_disk_refuses_is_exit_2_naming_the_file(cheap: Path, tmp_pat
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "cannot write" in done.stderr
     assert "File too large" in done.stderr and "internal error" not in done.stderr
+
+
+def test_a_kalman_filter_builds_after_a_monte_carlo_in_the_same_process(tmp_path: Path
+                                                                        ) -> None:
+    """Found by the issue-24 fuzzer: after `upright robust` ran in a process, building a
+    Kalman filter there raised numba's "NRT_adapt_ndarray_to_python: 'descr' is NULL" (an exit
+    3 for a later command, a RuntimeError in a notebook): the model's functions, loaded from
+    the cache first as a compiled engine's callees, could not return arrays to Python. A fresh
+    process, as a notebook is: the Monte Carlo first, then the filter."""
+    import subprocess
+    import sys
+
+    sensed = tmp_path / "sensed.toml"  # the full stack: the EKF runs inside the engine
+    sensed.write_text('[scenario]\nduration = 1.0\n\n[[disturbance]]\nkind = "push"\n'
+                      "time = 0.5\nimpulse = 0.2\n\n[robust]\n")
+    script = (
+        "from upright.config import load_config\n"
+        "config = load_config(None)\n"
+        "suite = config.sensors(default=True)\n"
+        "from upright.app.cli import main\n"
+        f"assert main(['robust', {str(sensed)!r}, '--samples', '3', '--replay', '1', "
+        f"'--out', {str(tmp_path / 'replayed')!r}, '--json']) == 0\n"
+        "config.estimator('kalman', suite, 200.0)\n"
+        "print('built')\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0 and done.stdout.strip().endswith("built"), done.stderr[-600:]

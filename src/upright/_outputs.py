@@ -116,9 +116,21 @@ class Stage:
     def commit(self) -> list[Path]:
         """Move every staged file into place (sub-folders kept); the files, as moved."""
         moved = []
+        sources = sorted(p for p in self.path.rglob("*") if p.is_file())
+        for source in sources:  # every place checked before any file moves: all or nothing
+            destination = self.final(source)
+            for place in (destination, *destination.parents):
+                if place == self.target:  # the folder itself (a link to one is fine)
+                    break
+                if place.is_symlink() or (place.exists() and (
+                        place.is_dir() if place == destination else not place.is_dir())):
+                    what = ("a folder" if place.is_dir() and not place.is_symlink() else
+                            "a link" if place.is_symlink() else "a file")
+                    raise ConfigError(f"{destination}: {place} is {what}, in the way of the "
+                                      "file this writes; move it away")
         with _moving():
             self.target.mkdir(parents=True, exist_ok=True)
-            for source in sorted(p for p in self.path.rglob("*") if p.is_file()):
+            for source in sources:
                 destination = self.final(source)
                 destination.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(source, destination)

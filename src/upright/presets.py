@@ -62,6 +62,16 @@ HOBBY_TURNING = DiffDriveRobot(
     rotor_inertia=2e-7, gear_ratio=46.85, gear_friction=1e-3)
 """The hobby robot with its heading: the module docstring's 16 cm track."""
 
+HOBBY_FORCE_SIGMA = 0.02
+"""The model-based filters' unmodelled torque (N·m, σ of the force state's step) on a robot with
+motors. A trade-off, measured in issue 24 on the init robots: a fixed battery belief (11.1 V
+believed, 12.6 V full: 13.5% more torque than the filter is told) wants it large — at 0.02
+the turning robot's EKF tilt estimate sits 4.8° wrong driving at 0.4 m/s, 6.3° at 0.6 m/s, at
+0.08 within 0.01° — while a wrong centre of mass wants it small: at 0.02 the hobby design for a
+centre of mass 30% high balances the true robot through the identification experiment, at
+0.04 and above it falls (at 0.1, 20% high falls). Kept at 0.02: the measured battery
+(``battery_monitor = "ina219"``) removes the first, and ``check`` warns of it."""
+
 HOBBY_Q, HOBBY_R = (1000.0, 1.0, 10.0, 1.0), 100.0
 """The hobby robot's LQR weights, on the plant with its motors' back-EMF damping (the command
 in N·m at standstill): Q_x = 1000 keeps the position's return to about 1 s (the slowest

@@ -26,7 +26,7 @@ from upright.config.tables import (
     RobotTable,
     ScenarioTable,
 )
-from upright.presets import HOBBY_Q, TURNING_Q, TURNING_R
+from upright.presets import HOBBY_FORCE_SIGMA, HOBBY_Q, TURNING_Q, TURNING_R
 
 __all__ = ["config_template"]
 
@@ -139,7 +139,7 @@ def config_template(robot: Literal["seed", "hobby", "turning"] = "seed") -> str:
             + _table("sensors.encoder", EncoderTable() if robot == "seed" else EncoderTable(
                 counts_per_rev=48.0, gear_ratio=46.85, wheel_radius=0.04))
             + _table("estimator", EstimatorTable() if robot == "seed"
-                     else EstimatorTable(force_sigma=0.02))
+                     else EstimatorTable(force_sigma=HOBBY_FORCE_SIGMA))
             + ["[[disturbance]]", 'kind = "push"   # "push" | "force" | "torque"',
                "time = 5.0   # s", f"impulse = {0.5 if robot == 'seed' else 0.3}   # N·s",
                "# height =   # m above the axle (default the centre of mass)", ""]
@@ -188,5 +188,5 @@ def _turning() -> list[str]:
             + _table("sensors.imu", ImuTable(height=0.12))
             + _table("sensors.encoder", EncoderTable(counts_per_rev=48.0, gear_ratio=46.85,
                                                      wheel_radius=0.04))
-            + _table("estimator", EstimatorTable(force_sigma=0.02))
+            + _table("estimator", EstimatorTable(force_sigma=HOBBY_FORCE_SIGMA))
             + commands + _table("runtime", RuntimeTable()))

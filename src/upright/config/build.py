@@ -413,8 +413,10 @@ def derived_tables(robot: Any, drive: MotorDrive | None, Q: FloatArray, R: Float
       the LQR's speed feedback: accelerating steadily, the robot leans κ = θ/ẍ (from the
       model: 1/(A₁₂ − B₁A₃₂/B₃)), so ∫θ dt ≈ κ ẋ and k_i = |k₂/κ|/2 (measured: the hobby robot
       and a 0.6 kg one with its centre of mass at 8 cm stay up through the push, within
-      0.55 m; with the whole k₂/κ both rock). A PID on the tilt alone holds no position,
-      which the runs' verdict says when it drifts;
+      0.55 m; with the whole k₂/κ both rock). Only on the estimate, though: on the true state,
+      or with a measured battery, both fall through the push (the EKF's error under the
+      fixed battery belief grows with the speed and feeds the speed back; issue 24's note).
+      A PID on the tilt alone holds no position, which the runs' verdict says when it drifts;
     - [place]: the LQR's closed-loop poles, to move from.
 
     On the seed's own robot [pid] and [cascade] keep the tutorial's hand-tuned gains (its

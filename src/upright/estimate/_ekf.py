@@ -430,3 +430,22 @@ def ekf_step(prm: Any, z: Any, P: Any, y: Any, u: float, dt: float, Q: Any, Rd: 
                 P[i, i] += bump
             bump *= 10.0
     return nis
+
+
+def _load_for_python() -> None:
+    """Dispatch the model's functions once from Python, at import: numba (0.68) keeps the
+    environment a function needs to return an array to Python only when that function is
+    first loaded from its cache by a Python call; loaded first as the callee of a compiled
+    engine (a Monte Carlo, a run), a later Python call fails ("NRT_adapt_ndarray_to_python:
+    'descr' is NULL": building a Kalman filter after ``upright robust`` in the same process).
+    One call each on a zero linear model: a few milliseconds from the cache."""
+    z = np.zeros(6)
+    prm = linear_prm(np.eye(6), np.zeros((6, 1)), np.zeros((1, 6)), np.zeros((1, 1)), np.zeros(1))
+    model_f(z, 0.0, 0.005, prm)
+    model_F(z, 0.0, 0.005, prm)
+    model_h(z, 0.0, prm)
+    model_H(z, 0.0, prm)
+    model_impulse(z, prm)
+
+
+_load_for_python()

@@ -81,13 +81,13 @@ def _inside(folder: Path, name: str) -> Path | None:
     outside it): None for anything else, which is left where it is."""
     path = folder / name
     here = folder
-    for part in Path(name).parts:
-        here = here / part
-        if here.is_symlink():
-            return None
     try:
+        for part in Path(name).parts:
+            here = here / part
+            if here.is_symlink():
+                return None
         inside = path.resolve(strict=True).is_relative_to(folder.resolve(strict=True))
-    except OSError:
+    except (OSError, ValueError):  # a name too long for the system, a NUL in it: not ours
         return None
     return path if inside and path.is_file() else None
 

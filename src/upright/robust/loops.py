@@ -325,13 +325,53 @@ def belief_warnings(config: DesignConfig) -> list[str]:
     warning when the battery's range, empty to full, takes the duty reaching the motors to
     within :data:`BELIEF_MARGIN` of the gain margins of the loop the robot runs (the config's
     estimator when it has sensors; the mapper scales by the believed voltage, so the duty's gain
-    follows the true one)."""
+    follows the true one); and, for the EKF, when the belief is far from the pack
+    (:func:`_estimate_belief`), the turning robot too."""
+    d = config.drive
+    if d is None or d.monitor is None or d.monitor.kind != "fixed":
+        return []
+    found = _estimate_belief(config)
+    if config.turning:
+        return found
+    return found + _margin_belief(config)
+
+
+BELIEF_TORQUE = 0.05
+"""How far (a fraction of the torque) the fixed battery belief may be from the pack's full
+voltage before ``check`` says what it does to the EKF."""
+
+
+def _estimate_belief(config: DesignConfig) -> list[str]:
+    """The EKF told the torques a believed battery gives, the motors giving what the pack
+    gives: its tilt and speed estimates drift while the robot drives (measured on the init
+    turning robot, 13.5% off: 4.8° and 0.076 m/s at 0.4 m/s; the linear filters 0.03° and
+    0.01°; with a measured battery all within 0.01°)."""
+    from upright.config.tables import ConfigFile
+
+    d = config.drive
+    assert d is not None and d.monitor is not None
+    tables = config.tables or ConfigFile()
+    if tables.sensors is None or tables.estimator.kind != "ekf":
+        return []
+    full, believed = d.battery.open_circuit, d.monitor.voltage
+    off = full / believed - 1.0
+    if abs(off) <= BELIEF_TORQUE:
+        return []
+    return [f'hardware.battery_monitor = "fixed" (battery_voltage = {believed:g} V believed): '
+            f"the configured pack gives {full:.3g} V, so the motors give {abs(100 * off):.1f}% "
+            f"{'more' if off > 0 else 'less'} torque than the EKF is told, and its tilt and "
+            "speed estimates drift from the "
+            'truth as the robot drives, more the faster: measure the battery (battery_monitor '
+            '= "ina219"), set battery_voltage to the pack\'s, or use estimator.kind = '
+            '"steady_kalman"']
+
+
+def _margin_belief(config: DesignConfig) -> list[str]:
     from upright.config.tables import ConfigFile
     from upright.robust.margins import margins
 
     d = config.drive
-    if d is None or d.monitor is None or d.monitor.kind != "fixed" or config.turning:
-        return []
+    assert d is not None and d.monitor is not None
     battery = d.battery
     V = battery.open_circuit
     empty = battery.voltage if battery.empty_voltage is None else battery.empty_voltage
