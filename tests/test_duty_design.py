@@ -257,7 +257,10 @@ def test_check_warns_where_a_fixed_battery_belief_leaves_thin_margins(
         return list(result["warnings"])
 
     hobby = _preset("hobby")
-    assert check(hobby) == []
+    # its margins hold over the pack's range; what the belief does to its EKF is said (the
+    # issue-24 warning: tests/test_estimation.py measures it)
+    (ekf,) = check(hobby)
+    assert "torque than the EKF is told" in ekf and "gain margins" not in ekf
     late = copy.deepcopy(hobby)
     late["scenario"]["delay_ticks"] = 1
     late["estimator"]["kind"] = "complementary"
