@@ -437,3 +437,64 @@ def test_a_run_logs_the_command_it_ran_on_each_tick_and_where_it_came_from(
     timed_out = (log.data["flags"].astype(int) & FLAG_COMMAND_TIMEOUT) != 0
     assert not timed_out[:81].any() and timed_out[81:].all()
     assert udp.timed_out and udp.received == 2
+
+
+def test_a_real_time_run_runs_under_sched_fifo_where_allowed_and_gives_it_back(
+        tmp_path: Path) -> None:
+    """Issue 24: under the ordinary scheduler, with both cores busy, the turning robot's
+    `run --sim` tripped its watchdog 3 times in 10 (a tick 11-17 ms late: the scheduler's
+    slices, or its log's writer preempted while holding the GIL). Now the loop, its watchdog
+    and its log's writer run under SCHED_FIFO where the system allows it (measured 10 of 10,
+    lateness max 0.56 ms, with the same load), the timing table says which, and the
+    process's scheduling is given back after. The loop's own thread is asked, each tick."""
+    import os
+
+    from upright.runtime import RealClock
+    from upright.runtime.loop import REALTIME_PRIORITY
+
+    seen: list[int] = []
+
+    class Asking:  # the LQR, asking the scheduler each tick what it runs under
+        def __init__(self, inner: Any) -> None:
+            self.inner = inner
+            self.K, self.dt = inner.K, getattr(inner, "dt", None)
+
+        def reset(self) -> None:
+            self.inner.reset()
+
+        def step(self, *args: Any) -> Any:
+            seen.append(os.sched_getscheduler(0))
+            return self.inner.step(*args)
+
+    config = parse_config({})
+    runtime = simulated_runtime(config, "lqr", virtual=False, log=tmp_path / "rt.uplog")
+    runtime.controller = Asking(runtime.controller)
+    runtime.watchdog = Watchdog(max_late=1e5)
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    assert isinstance(runtime.clock, RealClock)
+    run = runtime.run(0.2)
+    scheduling = run.timing()["scheduling"]
+    after = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    assert after == before  # given back
+    if scheduling == f"SCHED_FIFO {REALTIME_PRIORITY}":
+        assert set(seen[1:]) == {os.SCHED_FIFO}  # every tick (the warm-up is before)
+    else:  # a container without CAP_SYS_NICE: said, and the loop runs anyway
+        assert scheduling.startswith("ordinary (real-time not permitted") and set(seen) == {
+            before[0]}
+    assert run.status == "completed" and len(seen) > 30
+
+
+def test_where_real_time_is_not_permitted_the_run_says_so_and_runs(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    from upright.runtime.loop import _realtime
+
+    def refuse(*args: Any) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with _realtime(50) as scheduling:
+        assert os.sched_getscheduler(0) != os.SCHED_FIFO
+    assert scheduling == ("ordinary (real-time not permitted: Operation not permitted; run as "
+                          "root, or give the user CAP_SYS_NICE or an rtprio limit)")

@@ -463,6 +463,8 @@ def timing_table(timing: dict[str, Any], *, virtual: bool = False) -> Table:
         rows.append((f"{name}: mean / p99 / max", "µs",
                      f"{stage['mean'] * us:.0f} / {stage['p99'] * us:.0f} / "
                      f"{stage['max'] * us:.0f}"))
+    if "scheduling" in timing:
+        rows.append(("scheduling", "", str(timing["scheduling"])))
     for what, unit, value in rows:
         table.add_row(what, unit, value if isinstance(value, str) else f"{value:.4g}")
     return table

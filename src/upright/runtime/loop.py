@@ -17,11 +17,14 @@ with its time and reason.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
+import os
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -245,7 +248,18 @@ class Runtime:
 
     def run(self, duration: float) -> RuntimeRun:
         """Run for ``duration`` seconds (duration·rate ticks), or until the watchdog, a
-        signal, an error or the log stops it; the result and the log's end say which."""
+        signal, an error or the log stops it; the result and the log's end say which. On the
+        real clock the loop, its watchdog and its log's writer run under SCHED_FIFO where the
+        system allows it (:func:`_realtime`; the timing table's "scheduling" says which)."""
+        nonnegative("duration", duration, "s")
+        realtime = (_realtime(REALTIME_PRIORITY) if isinstance(self.clock, RealClock)
+                    else contextlib.nullcontext("virtual clock"))
+        with realtime as scheduling:  # the log's writer too: one holding the GIL is waited on
+            result = self._run(duration)
+        result.summary["scheduling"] = scheduling
+        return result
+
+    def _run(self, duration: float) -> RuntimeRun:
         N = round(nonnegative("duration", duration, "s") * self.rate)
         ref = self.reference
         self._r = (None if ref is None or callable(ref)
@@ -393,6 +407,38 @@ class Runtime:
             nominal[1] = 9.81  # at rest upright: a_up = g
             self.estimator.step(nominal, 0.0, self.dt)
         self.controller.step(self.x0[np.newaxis], self.dt, bounds)
+
+
+REALTIME_PRIORITY = 50
+"""The real-time loop's SCHED_FIFO priority (1–99): above every ordinary process, below the
+kernel's own threaded interrupts (50 by default on PREEMPT_RT), as ROS 2's and LinuxCNC's
+control loops run."""
+
+
+@contextlib.contextmanager
+def _realtime(priority: int) -> Iterator[str]:
+    """The calling thread (and the threads it starts: the watchdog) under SCHED_FIFO at
+    ``priority`` while inside, where the system allows it (root, CAP_SYS_NICE or an rtprio
+    limit); what it got, for the timing table. Under the ordinary scheduler a busy machine
+    delays a tick by its time slices (measured: 11–17 ms with both cores busy, tripping the
+    watchdog of a 200 Hz loop 2 times in 10); a FIFO thread runs as soon as it wakes, and it
+    sleeps each period, so it never holds a core. The kernel's real-time throttling (95% by
+    default) bounds it even so."""
+    if not hasattr(os, "sched_setscheduler"):
+        yield "ordinary (no real-time scheduling on this system)"
+        return
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:  # not permitted: the loop runs, said in its timing table
+        yield (f"ordinary (real-time not permitted: {error.strerror or error}; run as root, "
+               "or give the user CAP_SYS_NICE or an rtprio limit)")
+        return
+    try:
+        yield f"SCHED_FIFO {priority}"
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)
 
 
 def command_source(reference: Reference) -> str | None:
