@@ -231,7 +231,8 @@ def test_the_monte_carlo_of_the_hobby_preset_survives_with_99_percent_confidence
     from upright.app.cli import main
 
     path = tmp_path / "hobby.toml"
-    path.write_text(config_template("hobby") + ISSUE_TABLE)
+    text = config_template("hobby")  # without its own [robust]: the issue's table instead
+    path.write_text(text[:text.index("\n# [robust]")] + "\n" + ISSUE_TABLE)
     assert main(["robust", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)["summary"]
     assert summary["valid"] == 500 and summary["survival_ci95"][0] >= 0.99, summary

@@ -43,7 +43,8 @@ def _seed_config(tmp: Path, robot: str = "seed") -> str:
     if robot not in _TEXTS:
         from upright.app.template import config_template
 
-        _TEXTS[robot] = config_template(robot)  # type: ignore[arg-type]
+        text = config_template(robot)  # type: ignore[arg-type]
+        _TEXTS[robot] = text[:text.index("\n# [robust]")] + "\n"  # the tests write their own
     return _TEXTS[robot].replace("time = 5.0 ", "time = 0.5 ")
 
 
@@ -392,8 +393,9 @@ def test_a_kalman_filter_builds_after_a_monte_carlo_in_the_same_process(tmp_path
     import sys
 
     sensed = tmp_path / "sensed.toml"  # the full stack: the EKF runs inside the engine
-    sensed.write_text('[scenario]\nduration = 1.0\n\n[[disturbance]]\nkind = "push"\n'
-                      "time = 0.5\nimpulse = 0.2\n\n[robust]\n")
+    sensed.write_text('[robot]\n\n[scenario]\nduration = 1.0\n\n[[disturbance]]\nkind = "push"\n'
+                      "time = 0.5\nimpulse = 0.2\n\n[robust]\n"
+                      'com_height = {dist = "normal", rel_sigma = 0.05}\n')
     script = (
         "from upright.config import load_config\n"
         "config = load_config(None)\n"
@@ -406,3 +408,54 @@ def test_a_kalman_filter_builds_after_a_monte_carlo_in_the_same_process(tmp_path
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0 and done.stdout.strip().endswith("built"), done.stderr[-600:]
+
+
+@pytest.mark.parametrize("robot", ["seed", "hobby"])
+def test_the_configs_init_writes_run_robust_as_written(robot: str, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """Issue 25: `upright robust` refused both init configs (its default 5 s ended at their
+    5 s push) while check said ok. Now [robust]'s duration is the scenario's, and the init
+    configs carry a [robust] table of what a builder measures by hand (the centre of mass
+    ±10%, the masses ±3%, the motors' constant ±10%, the pack's charge)."""
+    from upright.app.cli import main
+
+    path = tmp_path / f"{robot}.toml"
+    assert main(["init", "--robot", robot, str(path)]) == 0
+    assert main(["check", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["robust", str(path), "--samples", "6", "--out", str(tmp_path / "mc"),
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["summary"]
+    study = Study.from_file(path)
+    assert result["samples"] == 6 and result["invalid"] == 0 and result["errors"] == []
+    assert study.settings.duration == 10.0 and len(study.parameters) >= 3
+
+
+def test_an_empty_study_and_a_missing_extra_are_refused_before_anything_is_made(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 25: a [robust] table with no keys varied nothing and reported "200 of 200:
+    100.0%"; without pyarrow (the README's plain install) robust was an exit 3 ("No module
+    named 'pyarrow'") and left a half-made folder."""
+    import subprocess
+    import sys
+
+    from upright.app.cli import main
+
+    empty = tmp_path / "empty.toml"
+    empty.write_text(_seed_config(tmp_path) + "\n[robust]\nsamples = 5\n")
+    for argv in (["check", str(empty)], ["robust", str(empty), "--out", str(tmp_path / "a")]):
+        assert main(argv) == 2
+        assert "no uncertain parameter" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+    study = tmp_path / "study.toml"
+    study.write_text(_seed_config(tmp_path) + ROBUST.format(samples=4, chunk=2))
+    out = tmp_path / "b"
+    done = subprocess.run(
+        [sys.executable, "-c", "import sys; sys.modules['pyarrow'] = None\n"
+         "from upright.app.cli import main\n"
+         f"sys.exit(main(['robust', {str(study)!r}, '--out', {str(out)!r}]))"],
+        capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "pip install 'upright[cluster]'" in done.stderr
+    assert not out.exists()

@@ -145,8 +145,28 @@ def config_template(robot: Literal["seed", "hobby", "turning"] = "seed") -> str:
                "# height =   # m above the axle (default the centre of mass)", ""]
             + _table("runtime", RuntimeTable())
             + ["# [hardware]: `upright run` on the robot (not --sim) reads it"]
-            + _table("hardware", HardwareTable()))
+            + _table("hardware", HardwareTable())
+            + _robust(robot))
     return "\n".join(head + body)
+
+
+def _robust(robot: str) -> list[str]:
+    """The [robust] table ``upright robust`` runs as written: what a builder does not know
+    exactly, as the parts and the measurements give it."""
+    common = ["", "# [robust]: `upright robust` draws robots from these and runs the scenario",
+              "# on each (docs/robust.md); the spreads are what measuring by hand gives",
+              "[robust]", "samples = 200",
+              'com_height = {dist = "normal", rel_sigma = 0.1}   # found by balancing it on '
+              "an edge: ±10%"]
+    if robot == "seed":
+        return [*common,
+                'body_mass = {dist = "normal", rel_sigma = 0.03}   # a kitchen scale',
+                'base_mass = {dist = "normal", rel_sigma = 0.03}', ""]
+    return [*common,
+            'body_mass = {dist = "normal", rel_sigma = 0.03}   # a kitchen scale',
+            '"motor.torque_constant" = {dist = "normal", rel_sigma = 0.1}   # motor to motor',
+            '"battery.charge" = {dist = "uniform", low = 0.3, high = 1.0}   # the pack as it '
+            "runs down", ""]
 
 
 def _controllers(lines: list[str]) -> tuple[PidTable, CascadeTable, PlaceTable]:

@@ -224,7 +224,7 @@ class RobustTable(Table):
 
     samples: int = 1000
     seed: int = 0
-    duration: float = 5.0
+    duration: float | None = None  # None: the scenario's own (its pushes inside it)
     controller: str = "lqr"
     estimator: str | None = None
     sensed: bool = True

@@ -250,6 +250,9 @@ class Study:
         given = design.tables.robust or RobustTable()
         settings = given.model_copy(update={k: v for k, v in overrides.items()
                                             if v is not None})
+        if settings.duration is None:  # the scenario's: the init configs push at 5 s of 10
+            assert design.scenario is not None
+            settings = settings.model_copy(update={"duration": design.scenario.duration})
         for key, least, most in (("samples", 1, MAX_SAMPLES), ("chunk", 1, MAX_SAMPLES),
                                  ("worst", 0, 1000)):
             value = getattr(settings, key)
@@ -259,7 +262,7 @@ class Study:
         if not 0 <= settings.seed < 2**63:
             raise ConfigError(str(ParameterError("robust.seed", settings.seed,
                                                  "an integer from 0 to 2**63 - 1")))
-        if not settings.duration > 0:
+        if settings.duration is None or not settings.duration > 0:
             raise ConfigError(str(ParameterError("robust.duration", settings.duration,
                                                  "a duration > 0 (s)")))
         if settings.controller not in design.controllers:
@@ -283,6 +286,10 @@ class Study:
             parameters.append(Parameter(key, path, math.nan if nominal is None
                                         else float(nominal), table,
                                         integer=isinstance(nominal, int)))
+        if not parameters:
+            raise ConfigError("robust: no uncertain parameter, so every sample would be the "
+                              "same robot: add one, such as com_height = {dist = \"normal\", "
+                              "rel_sigma = 0.1} (docs/robust.md)")
         study = cls(data, source, settings, tuple(parameters))
         study.nominal()  # the nominal run with this duration is valid
         return study

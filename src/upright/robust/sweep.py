@@ -171,6 +171,13 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
     """Run every chunk not yet in ``out`` and write ``out/samples.parquet``; returns its path.
     ``progress(n)`` is called with the samples each chunk adds (those found done included)."""
     out = Path(out)
+    _parquet()  # a missing extra is named before anything is made (it left a half-made folder)
+    if workers is not None or scheduler is not None:
+        try:
+            importlib.import_module("distributed")
+        except ImportError:
+            raise ConfigError("--workers and --scheduler run on Dask: pip install "
+                              "'upright[cluster]' (or dask[distributed])") from None
     _manifest(study, out)
     done = _done(out, study)
     todo = [c for c in chunks(study) if c not in done]
