@@ -155,13 +155,13 @@ def _robust(robot: str) -> list[str]:
     exactly, as the parts and the measurements give it."""
     common = ["", "# [robust]: `upright robust` draws robots from these and runs the scenario",
               "# on each (docs/robust.md); the spreads are what measuring by hand gives",
-              "[robust]", "samples = 200",
+              "[robust]", "samples = 200   # robots drawn",
               'com_height = {dist = "normal", rel_sigma = 0.1}   # found by balancing it on '
               "an edge: ±10%"]
     if robot == "seed":
         return [*common,
                 'body_mass = {dist = "normal", rel_sigma = 0.03}   # a kitchen scale',
-                'base_mass = {dist = "normal", rel_sigma = 0.03}', ""]
+                'base_mass = {dist = "normal", rel_sigma = 0.03}   # the scale again', ""]
     return [*common,
             'body_mass = {dist = "normal", rel_sigma = 0.03}   # a kitchen scale',
             '"motor.torque_constant" = {dist = "normal", rel_sigma = 0.1}   # motor to motor',
