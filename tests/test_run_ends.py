@@ -252,3 +252,27 @@ def test_a_crash_is_not_a_fall_one_line_and_its_own_exit_code(
         assert main([*argv, "-v"]) == 3
         err = capsys.readouterr().err
         assert "Traceback (most recent call last):" in err and err.endswith(line + "\n")
+
+
+def test_a_run_the_watchdog_stops_for_a_late_tick_says_what_to_try(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 25: stopped at tick 0 on a busy machine, `run` printed a timing table of nan and
+    the reason alone. Here the clock is made late (a sleep that oversleeps 30 ms, as a loaded
+    machine's does) and the run stops at its first tick: no table, the reason, and what to
+    try."""
+    import time as _time
+
+    from upright.app.cli import main
+    from upright.runtime.clock import RealClock
+
+    def late(self: RealClock, deadline: float) -> None:
+        while _time.perf_counter() < deadline + 0.03:
+            pass
+
+    monkeypatch.setattr(RealClock, "sleep_until", late)
+    code = main(["run", "--sim", "--duration", "1", "--log", str(tmp_path / "late.uplog")])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "cycle overrun" in out and "nan" not in out  # the tick's check or the guard's
+    assert "[runtime] max_late" in out and "--virtual" in out

@@ -381,9 +381,27 @@ def _report_run(args: argparse.Namespace, result: Any, timing: dict[str, Any],
                            "log": args.log}))
     else:
         console = Console()
-        console.print(timing_table(timing, virtual=args.virtual))
-        console.print(f"  {result.reason}")
-        console.print(f"  wrote {args.log}" + (" (incomplete)" if result.log_error else ""))
+        if timing["ticks"] > 1:  # a run stopped before its second tick has no timing to show
+            console.print(timing_table(timing, virtual=args.virtual))
+        console.print(f"  {result.reason}", markup=False)
+        console.print(f"  wrote {args.log}" + (" (incomplete)" if result.log_error else ""),
+                      markup=False)
+        hint = overrun_hint(result.reason, str(timing.get("scheduling", "")))
+        if hint:
+            console.print(f"  {hint}", markup=False)
+
+
+def overrun_hint(reason: str, scheduling: str) -> str | None:
+    """What to try when the watchdog stopped a real-time run for a late tick (issue 25: the
+    reason alone, beside a table of nan, left a user with nothing to do)."""
+    if "cycle overrun" not in reason:
+        return None
+    ordinary = scheduling.startswith("ordinary")
+    return ("the machine was too busy to keep the loop's deadlines: "
+            + ("run it as root or give it CAP_SYS_NICE, for real-time scheduling; " if ordinary
+               else "")
+            + "close what else runs, allow later ticks with [runtime] max_late (periods; a "
+            "real robot needs it small), or rehearse on the virtual clock (--virtual)")
 
 
 def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> int:
