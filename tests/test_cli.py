@@ -267,3 +267,22 @@ def test_init_check_simulate_round_trip(robot: str, tmp_path: Path,
     assert code == 0 and json.loads(out)["metrics"]["fell"] is False
     code, _, err = run(capsys, "init", str(path))
     assert code == 2 and "exists already" in err
+
+
+def test_the_help_says_what_the_commands_do_not_the_projects_history(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 25: `upright --help` showed "(issue 14)" tags; `design --help` said "[robot] and
+    [lqr]" for a wheeled robot too; `export --help` left out steady_kalman, the estimator the
+    docs recommend for float."""
+    import re
+
+    from upright.app.cli import main
+
+    texts = []
+    for argv in (["--help"], ["design", "--help"], ["export", "--help"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        texts.append(" ".join(capsys.readouterr().out.split()))
+    assert not re.search(r"\(issue \d+\)", texts[0])
+    assert "[wheeled_robot]" in texts[1]
+    assert "steady_kalman" in texts[2]

@@ -58,8 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
                "  upright design identified.toml --compare robot.toml\n"
                "  upright design robot.toml --require --out tuned.toml",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    design.add_argument("config", nargs="?", help="TOML file with [robot] and [lqr] tables "
-                        "(default: the seed's worked example)")
+    design.add_argument("config", nargs="?", help="TOML file with the robot ([robot] or "
+                        "[wheeled_robot]) and its [lqr] weights (default: the seed's worked "
+                        "example)")
     design.add_argument("--json", action="store_true", help="print one JSON object instead")
     design.add_argument("--compare", default=None, metavar="OLD",
                         help="the config before identification: both designs (gains, poles, "
@@ -205,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --teleop or --udp: seconds without a command before the robot "
                           "stops, balancing (default 5 for keys, 0.5 for UDP)")
     identify = sub(
-        "identify", help="a robot's parameters from its own logs (issue 14)",
+        "identify", help="a robot's parameters from its own logs",
         description="Identify parameters from logs the robot made, each with its 95% interval, "
                     "and say what a log is too short or too flat to show.\n"
                     "  imu     one log of the robot standing still: each IMU axis's noise "
@@ -247,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
                                "deviation against its fit)")
     identify.add_argument("--json", action="store_true", help="print one JSON object")
     robust = sub(
-        "robust", help="how close to falling: Monte Carlo, survival maps (issue 15)",
+        "robust", help="how close to falling: Monte Carlo, survival maps",
         description="Run the design as written against the robots the config's [robust] table "
                     "describes: each sample draws the uncertain parameters (any config key: "
                     "com_height = {dist = \"normal\", rel_sigma = 0.1}, battery.voltage, "
@@ -330,8 +331,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="what to write")
     export.add_argument("--out", default="upright-export", help="output folder")
     export.add_argument("--controller", default="lqr", choices=CONTROLLERS)
-    export.add_argument("--estimator", default=None, metavar="{kalman,tilt_kalman}",
-                        help="the estimator to export (default: the config's)")
+    export.add_argument("--estimator", default=None,
+                        metavar="{kalman,steady_kalman,tilt_kalman}",
+                        help="the estimator to export (default: the config's; steady_kalman "
+                             "for float, where the full filter's covariance loses precision)")
     export.add_argument("--precision", default=None, metavar="{double,float}",
                         help="the C type (default double; float for arduino)")
     export.add_argument("--telemetry-rate", type=float, default=50.0, metavar="HZ",
