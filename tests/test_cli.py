@@ -286,3 +286,43 @@ def test_the_help_says_what_the_commands_do_not_the_projects_history(
     assert not re.search(r"\(issue \d+\)", texts[0])
     assert "[wheeled_robot]" in texts[1]
     assert "steady_kalman" in texts[2]
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    (("com_height = 0.1 ", "com_height = 8 "),
+     "wheeled_robot.com_height = 8 m: beyond any balancing robot's (0.01–2 m) — centimetres? "
+     "8 centimetres is 0.08 m"),
+    (("body_mass = 0.9 ", "body_mass = 900 "),
+     "wheeled_robot.body_mass = 900 kg: beyond any balancing robot's (0.05–200 kg) — grams? "
+     "900 grams is 0.9 kg"),
+    (("counts_per_rev = 48.0 ", "counts_per_rev = 48.0 \nwheel_radius = 0.035"),
+     None),
+], ids=["com-in-cm", "mass-in-g", "two-wheel-radii"])
+def test_check_warns_of_a_unit_slip_and_of_one_quantity_with_two_values(
+        change: tuple[str, str], says: str | None, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 25: `com_height = 8` (centimetres typed as metres) passed and simulated; the wheel
+    radius written in [wheeled_robot] and again in [sensors.encoder] could differ, and on the
+    robot x was then off by their ratio, which the simulator (reading the encoder's) cannot
+    show. check says so; the init configs get neither warning."""
+    from upright.app.template import config_template
+
+    text = config_template("hobby")
+    assert change[0] in text
+    path = tmp_path / "robot.toml"
+    if change[1].endswith("0.035"):  # the encoder's own wheel_radius line, changed
+        start = text.index("[sensors.encoder]")
+        part = text[start:].replace("wheel_radius = 0.04 ", "wheel_radius = 0.035 ", 1)
+        text, says = text[:start] + part, ("sensors.encoder.wheel_radius = 0.035 and "
+                                           "wheeled_robot.wheel_radius = 0.04: one robot, two "
+                                           "values; on the robot its distance is off by 0.875×")
+    else:
+        text = text.replace(change[0], change[1], 1)
+    path.write_text(text)
+    code, _, err = run(capsys, "check", str(path))
+    err = " ".join(err.split())
+    assert code == 0 and says is not None and says in err, err
+    clean = tmp_path / "clean.toml"
+    clean.write_text(config_template("hobby"))
+    _, _, err = run(capsys, "check", str(clean))
+    assert "beyond any" not in err and "two values" not in err

@@ -249,12 +249,16 @@ class DesignConfig:
         return lqr_ if name == "lqr" else DriveCascade.from_lqr(lqr_)
 
     def warnings(self) -> list[str]:
-        """What the config asks that the robot will not do as written: a ``[[command]]`` row
-        whose turn (|speed × yaw_rate|) would tip the robot that turns over sideways, or
-        beyond the ``[drive]`` limits (it is limited, not obeyed)."""
+        """What the config asks that the robot will not do as written: a value no balancing
+        robot has (a unit slipped: :func:`_implausible`), one quantity written twice with two
+        values (:func:`_disagreeing`), and on the robot that turns a ``[[command]]`` row whose
+        turn (|speed × yaw_rate|) would tip it over sideways, or beyond the ``[drive]`` limits
+        (it is limited, not obeyed)."""
+        found = _implausible(self.tables or ConfigFile()) + _disagreeing(self.tables
+                                                                         or ConfigFile())
         if not self.turning:
-            return []
-        limits, found = self.drive_limits(), []
+            return found
+        limits = self.drive_limits()
         tip = self.robot.lateral_limit()
         lateral = limits.max_lateral if limits.max_lateral is not None else 0.5 * tip
         for i, c in enumerate((self.tables or ConfigFile()).command):
@@ -629,6 +633,55 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
 
 MAX_ROWS = 10_000
 """``[[command]]`` rows or ``[[waypoint]]`` points a config may hold."""
+
+PLAUSIBLE = {"com_height": (0.01, 2.0, "m"), "body_mass": (0.05, 200.0, "kg"),
+             "base_mass": (0.01, 500.0, "kg"), "wheel_radius": (0.005, 0.5, "m"),
+             "wheel_mass": (0.001, 20.0, "kg"), "track_width": (0.02, 2.0, "m")}
+"""What any balancing robot or cart-pole has (from a 5 cm toy to a Segway): beyond it, a unit
+has slipped far more often than someone built such a robot."""
+
+
+def _implausible(tables: ConfigFile) -> list[str]:
+    """A warning for each robot value beyond :data:`PLAUSIBLE`, naming the likely slip
+    (centimetres or millimetres typed as metres, grams as kilograms): ``com_height = 8``
+    passed and simulated a robot 8 m tall."""
+    found = []
+    for name, table in (("robot", tables.robot), ("wheeled_robot", tables.wheeled_robot)):
+        if table is None:
+            continue
+        for key, (low, high, unit) in PLAUSIBLE.items():
+            value = getattr(table, key, None)
+            if not isinstance(value, int | float) or low <= value <= high:
+                continue
+            slip = ""
+            slips = (((100.0, "centimetres"), (1000.0, "millimetres")) if unit == "m"
+                     else ((1000.0, "grams"),))
+            for factor, what in slips:
+                if value > high and low <= value / factor <= high:
+                    slip = f" — {what}? {value:g} {what} is {value / factor:g} {unit}"
+                    break
+            found.append(f"{name}.{key} = {value:g} {unit}: beyond any balancing robot's "
+                         f"({low:g}–{high:g} {unit}){slip}")
+    return found
+
+
+def _disagreeing(tables: ConfigFile) -> list[str]:
+    """The wheel's radius and the gear ratio written in [wheeled_robot] and again in
+    [sensors.encoder] with two values: on hardware the odometry is off by their ratio, and
+    the simulator, which reads the encoder's, cannot show it."""
+    robot = tables.wheeled_robot
+    encoder = tables.sensors.encoder if tables.sensors is not None else None
+    if robot is None or encoder is None or encoder.mount != "motor":
+        return []
+    found = []
+    for key in ("wheel_radius", "gear_ratio"):
+        mine, theirs = getattr(robot, key), getattr(encoder, key)
+        if not math.isclose(mine, theirs, rel_tol=1e-9):
+            found.append(f"sensors.encoder.{key} = {theirs:g} and wheeled_robot.{key} = "
+                         f"{mine:g}: one robot, two values; on the robot its distance is off "
+                         f"by {theirs / mine:.4g}× (the simulator reads the encoder's): make "
+                         "them equal")
+    return found
 
 
 def _fastest_fall(config: DesignConfig) -> float:
