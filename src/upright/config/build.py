@@ -666,15 +666,16 @@ def _implausible(tables: ConfigFile) -> list[str]:
 
 
 def _disagreeing(tables: ConfigFile) -> list[str]:
-    """The wheel's radius and the gear ratio written in [wheeled_robot] and again in
-    [sensors.encoder] with two values: on hardware the odometry is off by their ratio, and
-    the simulator, which reads the encoder's, cannot show it."""
+    """The wheel's radius written in [wheeled_robot] and again in [sensors.encoder] with two
+    values: on hardware the odometry is off by their ratio, and the simulator, which reads the
+    encoder's, cannot show it. (The gear ratios may differ rightly: an encoder on the wheel's
+    axle counts through none of the motor's gearbox.)"""
     robot = tables.wheeled_robot
     encoder = tables.sensors.encoder if tables.sensors is not None else None
     if robot is None or encoder is None or encoder.mount != "motor":
         return []
     found = []
-    for key in ("wheel_radius", "gear_ratio"):
+    for key in ("wheel_radius",):
         mine, theirs = getattr(robot, key), getattr(encoder, key)
         if not math.isclose(mine, theirs, rel_tol=1e-9):
             found.append(f"sensors.encoder.{key} = {theirs:g} and wheeled_robot.{key} = "
