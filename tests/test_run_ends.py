@@ -276,3 +276,25 @@ def test_a_run_the_watchdog_stops_for_a_late_tick_says_what_to_try(
     assert code == 1
     assert "cycle overrun" in out and "nan" not in out  # the tick's check or the guard's
     assert "[runtime] max_late" in out and "--virtual" in out
+
+
+def test_runs_without_log_get_a_log_each_not_a_refusal(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 25: a second `run` tripped over the first's default log (upright-run.uplog: exit 2
+    until --force). Each run now writes CONFIG-YYYYMMDD-HHMMSS.uplog, numbered within a
+    second; nothing is overwritten."""
+    import time as _time
+
+    from upright.app.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(_time, "strftime", lambda fmt, *a: "20261221-061500")
+    config = tmp_path / "robot.toml"
+    assert main(["init", str(config)]) == 0
+    for _ in range(3):
+        assert main(["run", str(config), "--sim", "--virtual", "--duration", "0.2"]) == 0
+    logs = sorted(p.name for p in tmp_path.glob("*.uplog"))
+    assert logs == ["robot-20261221-061500-2.uplog", "robot-20261221-061500-3.uplog",
+                    "robot-20261221-061500.uplog"]
+    assert "wrote robot-20261221-061500-3.uplog" in capsys.readouterr().out

@@ -330,6 +330,8 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
                           "s); a longer run is several runs")
     if args.virtual and not args.sim:
         raise ConfigError("--virtual: a virtual clock runs the simulated robot; add --sim")
+    if args.log is None:  # a new log each run: a second run does not trip over the first's
+        args.log = default_log(args.config)
     if Path(args.log).exists() and not args.force:
         raise ConfigError(f"--log {args.log}: exists already (it may be the only record of a "
                           "crash); use --force to overwrite it, or another --log")
@@ -370,6 +372,18 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
     if result.signal is not None:
         return 128 + result.signal
     return EXIT_FAILED if result.stopped else EXIT_OK
+
+
+def default_log(config: str | None) -> str:
+    """``CONFIG-YYYYMMDD-HHMMSS.uplog`` beside where the command runs (``upright`` for the
+    seed's defaults), numbered ``-2``, ``-3`` … when a log of that second exists."""
+    stem = Path(config).stem if config else "upright"
+    base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    name, n = f"{base}.uplog", 1
+    while Path(name).exists():
+        n += 1
+        name = f"{base}-{n}.uplog"
+    return name
 
 
 def _report_run(args: argparse.Namespace, result: Any, timing: dict[str, Any],
@@ -413,8 +427,7 @@ def _experiment(args: argparse.Namespace, config: DesignConfig, log: _Log) -> in
         raise ConfigError(f"--experiment {args.experiment}: expected a config with a "
                           "[wheeled_robot] table (the two-wheeled robot)")
     suffix = ".csv" if args.sim else ".uplog"
-    path = Path("upright-" + args.experiment + suffix if args.log == "upright-run.uplog"
-                else args.log)
+    path = Path("upright-" + args.experiment + suffix if args.log is None else args.log)
     if path.exists() and not args.force:
         raise ConfigError(f"--log {path}: exists already; use --force to overwrite it")
     if not args.sim:

@@ -175,7 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, default=None,
                      help="seconds (default: the scenario's duration)")
     run.add_argument("--controller", default="lqr", choices=CONTROLLERS)
-    run.add_argument("--log", default="upright-run.uplog", help="the telemetry log to write")
+    run.add_argument("--log", default=None,
+                     help="the telemetry log to write (default: CONFIG-YYYYMMDD-HHMMSS.uplog, "
+                          "a new one each run)")
     run.add_argument("--force", action="store_true",
                      help="overwrite an existing log (it may be the only record of a crash)")
     run.add_argument("--json", action="store_true", help="print the timing and result as JSON")
@@ -348,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         "plot", help="plot saved runs or telemetry logs",
         description="Tilt, position and command over time of runs saved by simulate, "
                     "compare or demo (.npz) or logged by run (.uplog).",
-        epilog="examples:\n  upright plot upright-run.uplog\n"
+        epilog="examples:\n  upright plot robot-20261221-061500.uplog\n"
                "  upright plot cmp/lqr.npz cmp/pid.npz --out both.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     plot_cmd.add_argument("run", nargs="+", help=".npz runs or .uplog logs")
