@@ -459,3 +459,23 @@ def test_an_empty_study_and_a_missing_extra_are_refused_before_anything_is_made(
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "pip install 'upright[cluster]'" in done.stderr
     assert not out.exists()
+
+
+def test_a_study_of_only_invalid_robots_fails_saying_so_and_the_push_map_names_its_table(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 25: a study whose every draw was an invalid robot printed "survived 0 of 0:
+    nan%" and exited 0; `--map push` printed "over 200 robots of : …" (rich took [robust] for
+    markup)."""
+    from upright.app.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(_seed_config(tmp_path) + '\n[robust]\nsensed = false\nduration = 1.0\n'
+                   'body_mass = {dist = "uniform", low = -2.0, high = -1.0}\n')
+    assert main(["robust", str(bad), "--samples", "8", "--seed", "1",
+                 "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr().err
+    assert "samples drew a robot that is not valid" in err
+    study = tmp_path / "push.toml"
+    study.write_text(_seed_config(tmp_path) + ROBUST.format(samples=2, chunk=2))
+    assert main(["robust", str(study), "--map", "push", "--out", str(tmp_path / "p")]) == 0
+    assert "2 robots of [robust]:" in " ".join(capsys.readouterr().out.split())

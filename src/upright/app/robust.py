@@ -17,7 +17,7 @@ from rich.markup import escape
 
 from upright._json import dumps as strict_json
 from upright._outputs import staged_file
-from upright.app.parser import EXIT_INTERNAL, EXIT_OK
+from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK
 from upright.errors import ConfigError
 from upright.robust.monte_carlo import Study, ran, run_sample, summarize
 
@@ -104,6 +104,11 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
         print(strict_json({"summary": summary, "files": files}))
     else:
         _print_summary(summary, study, files)
+    if not summary["valid"]:  # nothing to say of a robot: every draw was not one
+        print(f"upright: every one of the {summary['samples']} samples drew a robot that is not "
+              f"valid ({summary['first_invalid']}): narrow the [robust] distributions",
+              file=sys.stderr)
+        return EXIT_FAILED
     if summary["errors"]:  # a bug in upright: the sweep's results are written, and it says so
         print(f"upright: internal error: {len(summary['errors'])} samples raised (the first, "
               f"sample {summary['errors'][0]}: {summary['first_error']}; replay it with "
@@ -233,7 +238,7 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
     console = Console()
     if args.map == "push":
         console.print(f"the largest {result['key']} survived: nominal {nominal:.3g} N·s; over "
-                      f"{values.size} robots of [robust]: min {result['min']:.3g}, 5% "
+                      f"{values.size} robots of \\[robust]: min {result['min']:.3g}, 5% "
                       f"{result['p5']:.3g}, median {result['p50']:.3g} N·s")
     else:
         console.print(f"{args.map}: {100 * result['fraction_survived']:.1f}% of "
