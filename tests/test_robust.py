@@ -479,3 +479,14 @@ def test_a_study_of_only_invalid_robots_fails_saying_so_and_the_push_map_names_i
     study.write_text(_seed_config(tmp_path) + ROBUST.format(samples=2, chunk=2))
     assert main(["robust", str(study), "--map", "push", "--out", str(tmp_path / "p")]) == 0
     assert "2 robots of [robust]:" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_map_reports_its_progress_cell_by_cell(cheap: Path) -> None:
+    """Issue 25: `robust --map push` ran 61 s on a blank screen; the maps now call back after
+    each cell (the command draws a bar on a terminal), and the map is the same with it."""
+    study = Study.from_file(cheap)
+    calls: list[int] = []
+    with_bar = maps.region_of_attraction(study, points=3, progress=calls.append)
+    assert calls == [1] * 9
+    np.testing.assert_array_equal(with_bar.survived,
+                                  maps.region_of_attraction(study, points=3).survived)

@@ -204,9 +204,19 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
 
     out.mkdir(parents=True, exist_ok=True)
     files: list[str] = []
+    from upright.robust.sweep import rich_progress
+
+    cells = (study.settings.samples + 1 if args.map == "push" else args.points ** 2)
+    bar, advance = rich_progress(cells, enabled=False if args.json else None,
+                                 label="robots" if args.map == "push" else "cells")
     if args.map == "push":
-        pushes = [maps.largest_push(study, _drawn(study, i)) for i in range(study.settings.samples)]
-        nominal = maps.largest_push(study)
+        with bar:  # each robot a bisection: a minute for 50 on two cores, so a bar
+            pushes = []
+            for i in range(study.settings.samples):
+                pushes.append(maps.largest_push(study, _drawn(study, i)))
+                advance(1)
+            nominal = maps.largest_push(study)
+            advance(1)
         values = np.asarray(pushes)
         result: dict[str, Any] = {
             "map": "push", "key": maps.push_key(study), "nominal": nominal,
@@ -216,12 +226,15 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
         figure = _push_figure(values, nominal, result["key"])
     else:
         if args.map == "roa":
-            grid = maps.region_of_attraction(study, points=args.points)
+            with bar:
+                grid = maps.region_of_attraction(study, points=args.points, progress=advance)
         else:
             if args.x is None or args.y is None:
                 raise ConfigError("--map grid takes --x KEY=LOW:HIGH and --y KEY=LOW:HIGH")
             (xk, xr), (yk, yr) = _axis("--x", args.x), _axis("--y", args.y)
-            grid = maps.parameter_map(study, xk, xr, yk, yr, points=args.points)
+            with bar:
+                grid = maps.parameter_map(study, xk, xr, yk, yr, points=args.points,
+                                          progress=advance)
         result = {"map": args.map, **grid.as_dict()}
         figure = grid_figure(grid, args.map)
     path = out / f"{args.map}.png"

@@ -96,7 +96,7 @@ class Grid:
 
 
 def _grid(study: Study, x_key: str, xs: FloatArray, y_key: str, ys: FloatArray,
-          fixed: dict[str, float], tag: int) -> Grid:
+          fixed: dict[str, float], tag: int, progress: Any = None) -> Grid:
     up = np.zeros((ys.size, xs.size))
     tilt = np.zeros((ys.size, xs.size))
     for j, y in enumerate(ys):
@@ -105,6 +105,8 @@ def _grid(study: Study, x_key: str, xs: FloatArray, y_key: str, ys: FloatArray,
                             _seed(study, tag, j * xs.size + i))
             up[j, i] = float(row["survived"])
             tilt[j, i] = row["peak_tilt_deg"]
+            if progress is not None:
+                progress(1)
     return Grid(x_key, y_key, xs, ys, up, tilt)
 
 
@@ -121,9 +123,9 @@ def _points(points: Any) -> int:
 
 
 def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: float = 200.0,
-                         points: int = 21) -> Grid:
+                         points: int = 21, progress: Any = None) -> Grid:
     """Which initial tilts and tilt rates (degrees, from rest elsewhere) the design recovers
-    from, without the config's pushes."""
+    from, without the config's pushes; ``progress(1)`` after each cell."""
     n = study.nominal().design.tables.disturbance  # type: ignore[union-attr]
     fixed = {f"disturbance[{i}].{field}": 0.0 for i, d in enumerate(n)
              for field in (("impulse",) if d.kind == "push" else
@@ -132,15 +134,18 @@ def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: flo
     points = _points(points)
     thetas = np.radians(np.linspace(-theta_deg, theta_deg, points))
     rates = np.radians(np.linspace(-rate_deg, rate_deg, points))
-    grid = _grid(study, "scenario.x0[2]", thetas, "scenario.x0[3]", rates, fixed, 2**32)
+    grid = _grid(study, "scenario.x0[2]", thetas, "scenario.x0[3]", rates, fixed, 2**32,
+                 progress)
     return Grid("theta0_deg", "theta_dot0_deg_s", np.degrees(thetas), np.degrees(rates),
                 grid.survived, grid.peak_tilt_deg)
 
 
 def parameter_map(study: Study, x_key: str, x_range: tuple[float, float], y_key: str,
-                  y_range: tuple[float, float], *, points: int = 11) -> Grid:
-    """Survival over a grid of two config keys (their ranges inclusive), the rest nominal."""
+                  y_range: tuple[float, float], *, points: int = 11,
+                  progress: Any = None) -> Grid:
+    """Survival over a grid of two config keys (their ranges inclusive), the rest nominal;
+    ``progress(1)`` after each cell."""
     points = _points(points)
     xs = np.linspace(*x_range, points)
     ys = np.linspace(*y_range, points)
-    return _grid(study, x_key, xs, y_key, ys, {}, 2**33)
+    return _grid(study, x_key, xs, y_key, ys, {}, 2**33, progress)

@@ -232,7 +232,8 @@ def read_samples(path: str | Path) -> dict[str, Any]:
             for name in table.column_names}
 
 
-def rich_progress(total: int, *, enabled: bool | None = None) -> tuple[Any, Progress]:
+def rich_progress(total: int, *, enabled: bool | None = None, label: str = "samples"
+                  ) -> tuple[Any, Progress]:
     """A rich progress bar on stderr (shown on a terminal unless ``enabled`` says), and the
     callback that advances it."""
     from rich.console import Console
@@ -247,7 +248,7 @@ def rich_progress(total: int, *, enabled: bool | None = None) -> tuple[Any, Prog
 
     console = Console(file=sys.stderr)
     show = console.is_terminal if enabled is None else enabled
-    bar = Progress(TextColumn("samples"), BarColumn(), MofNCompleteColumn(),
+    bar = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(),
                    TimeElapsedColumn(), TimeRemainingColumn(), console=console,
                    disable=not show, transient=False)
     task = bar.add_task("samples", total=total)
