@@ -74,6 +74,12 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
         advance(n)
 
     start = time.perf_counter()
+    import importlib.util
+
+    if args.workers and not args.json and importlib.util.find_spec("distributed"):
+        print(f"upright: starting a Dask cluster of {args.workers} worker processes; each "
+              "imports upright and loads its compiled kernels before its first sample (the "
+              "bar waits for them)", file=sys.stderr)
     with bar:
         path = sweep(study, out, workers=args.workers, scheduler=args.scheduler,
                      progress=counted)
