@@ -238,3 +238,17 @@ def test_the_html_report_opens_in_headless_chromium_and_every_image_loads(
     assert len(images) == 8
     for alt, complete, width, height in images:
         assert complete and width > 100 and height > 100, alt
+
+
+def test_the_docs_name_the_figures_the_demo_writes(demo: tuple[Path, str]) -> None:
+    """Issue 25: the README and docs/cli.md said "five figures" where the demo writes seven.
+    They now name them, and the names are the demo's own files."""
+    import re
+
+    folder, _ = demo
+    written = {p.name for p in folder.glob("*.png")}
+    root = Path(__file__).parents[1]
+    for doc, start in (("README.md", "## Quick start"), ("docs/cli.md", "Designs the LQR")):
+        text = (root / doc).read_text()
+        paragraph = text[text.index(start):].split("\n\n")[1 if doc == "README.md" else 0]
+        assert set(re.findall(r"`([a-z_]+\.png)`", paragraph)) == written, doc

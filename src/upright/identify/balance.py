@@ -145,7 +145,7 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     estimates = (
         Estimate.normal("com_height", p[0], sd[0], "m", positive=True,
                         config="wheeled_robot.com_height"),
-        Estimate.normal("body_inertia", p[1], sd[1], "kg*m^2", positive=True,
+        Estimate.normal("body_inertia", p[1], sd[1], "kg·m²", positive=True,
                         config="wheeled_robot.body_inertia"),
         Estimate.normal("torque_scale", p[2], sd[2], "", positive=True),
         Estimate.normal("gyro_bias", p[3], sd[3], "rad/s"),

@@ -194,8 +194,8 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
     Tc = p[2] * J
     sigma_Tc = math.sqrt(cov[2, 2] * J * J + p[2] ** 2 * sigma_J**2)
     estimates = [
-        Estimate.normal("axle_inertia", J, sigma_J, "kg*m^2", positive=True),
-        Estimate.normal("body_inertia", I, sigma_I, "kg*m^2", positive=True,
+        Estimate.normal("axle_inertia", J, sigma_J, "kg·m²", positive=True),
+        Estimate.normal("body_inertia", I, sigma_I, "kg·m²", positive=True,
                         config="wheeled_robot.body_inertia"),
         Estimate.normal("hang_viscous", c, sigma_c, "N*m*s/rad", positive=True),
         Estimate.normal("hang_coulomb", Tc, sigma_Tc, "N*m", positive=True),

@@ -161,8 +161,8 @@ class DiffDriveRobot:
                     "wheel_diameter_inertia": planar.wheel_mass * planar.wheel_radius**2 / 4.0}
         for name, default in defaults.items():
             given = getattr(self, name)
-            set_(self, name, default if given is None else positive(name, given, "kg*m^2"))
-        nonnegative("rotor_inertia", self.rotor_inertia, "kg*m^2")
+            set_(self, name, default if given is None else positive(name, given, "kg·m²"))
+        nonnegative("rotor_inertia", self.rotor_inertia, "kg·m²")
         if not math.isfinite(self.yaw_inertia(math.pi / 2)) or self.yaw_inertia(0.0) <= 0.0:
             raise ParameterError("body_yaw_inertia", self.body_yaw_inertia,
                                  "inertias whose yaw inertia is positive and finite")

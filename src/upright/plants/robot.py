@@ -167,7 +167,7 @@ class Robot:
         if self.body_inertia is None:
             values["body_inertia"] = values["body_mass"] * values["com_height"] ** 2 / 3.0
         else:
-            values["body_inertia"] = positive("body_inertia", self.body_inertia, "kg*m^2")
+            values["body_inertia"] = positive("body_inertia", self.body_inertia, "kg·m²")
             if values["body_inertia"] > LARGEST:
                 raise ParameterError("body_inertia", values["body_inertia"],
                                      f"a real robot's SI value, at most {LARGEST:g}")

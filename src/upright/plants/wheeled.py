@@ -138,7 +138,7 @@ class WheeledRobot:
             "com_height": positive("com_height", self.com_height, "m"),
             "wheel_radius": positive("wheel_radius", self.wheel_radius, "m"),
             "wheel_mass": positive("wheel_mass", self.wheel_mass, "kg"),
-            "rotor_inertia": nonnegative("rotor_inertia", self.rotor_inertia, "kg*m^2"),
+            "rotor_inertia": nonnegative("rotor_inertia", self.rotor_inertia, "kg·m²"),
             "gravity": positive("gravity", self.gravity, "m/s^2"),
             "rolling_friction": nonnegative("rolling_friction", self.rolling_friction, "N*s/m"),
             "gear_friction": nonnegative("gear_friction", self.gear_friction, "N*m*s/rad"),
@@ -151,10 +151,10 @@ class WheeledRobot:
             raise ParameterError("motors", self.motors, "an integer >= 1")
         m, l = values["body_mass"], values["com_height"]
         values["body_inertia"] = (m * l * l / 3.0 if self.body_inertia is None
-                                  else positive("body_inertia", self.body_inertia, "kg*m^2"))
+                                  else positive("body_inertia", self.body_inertia, "kg·m²"))
         r, mw = values["wheel_radius"], values["wheel_mass"]
         values["wheel_inertia"] = (mw * r * r / 2.0 if self.wheel_inertia is None
-                                   else positive("wheel_inertia", self.wheel_inertia, "kg*m^2"))
+                                   else positive("wheel_inertia", self.wheel_inertia, "kg·m²"))
         for name, value in values.items():
             object.__setattr__(self, name, value)
 
