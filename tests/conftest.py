@@ -78,3 +78,15 @@ def robots(draw: st.DrawFn, friction: bool = True) -> Robot:
         base_friction=draw(st.floats(0.0, 2.0)) * (M + m) * rate if friction else 0.0,
         pivot_friction=draw(st.floats(0.0, 2.0)) * (I + m * l**2) * rate if friction else 0.0,
     )
+
+
+def without(module: str, argv: list[str]) -> Any:
+    """``upright ARGV`` in a fresh process where ``module`` cannot be imported (an extra
+    that is not installed): the finished process, for its exit code and stderr."""
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-c", f"import sys; sys.modules[{module!r}] = None\n"
+         "from upright.app.cli import main\n"
+         f"sys.exit(main({argv!r}))"], capture_output=True, text=True, timeout=300)

@@ -169,9 +169,9 @@ def test_the_allan_deviation_is_an_extra_and_its_absence_is_named(tmp_path: Path
     """Issue 25: allantools was in the base install, and with it numpydoc, pytest, sphinx and
     docutils (pip resolved 52 packages for `pip install .`; 27 without it). It is the
     `identify` extra now: without it `identify imu` says so in one line, exit 2."""
-    import subprocess
-    import sys
     import tomllib
+
+    from .conftest import without
 
     project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
     base = " ".join(project["project"]["dependencies"]).lower()
@@ -181,10 +181,6 @@ def test_the_allan_deviation_is_an_extra_and_its_absence_is_named(tmp_path: Path
     rows = "\n".join(f"{k / 200},{0.01 * (-1) ** k},9.81,{0.001 * (-1) ** k}"
                      for k in range(2000))
     log.write_text("t,accel_fwd,accel_up,gyro\n" + rows + "\n")
-    done = subprocess.run(
-        [sys.executable, "-c", "import sys; sys.modules['allantools'] = None\n"
-         "from upright.app.cli import main\n"
-         f"sys.exit(main(['identify', 'imu', {str(log)!r}]))"],
-        capture_output=True, text=True, timeout=300)
+    done = without("allantools", ["identify", "imu", str(log)])
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "pip install 'upright[identify]'" in done.stderr

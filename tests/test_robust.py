@@ -437,10 +437,9 @@ def test_an_empty_study_and_a_missing_extra_are_refused_before_anything_is_made(
     """Issue 25: a [robust] table with no keys varied nothing and reported "200 of 200:
     100.0%"; without pyarrow (the README's plain install) robust was an exit 3 ("No module
     named 'pyarrow'") and left a half-made folder."""
-    import subprocess
-    import sys
-
     from upright.app.cli import main
+
+    from .conftest import without
 
     empty = tmp_path / "empty.toml"
     empty.write_text(_seed_config(tmp_path) + "\n[robust]\nsamples = 5\n")
@@ -451,11 +450,7 @@ def test_an_empty_study_and_a_missing_extra_are_refused_before_anything_is_made(
     study = tmp_path / "study.toml"
     study.write_text(_seed_config(tmp_path) + ROBUST.format(samples=4, chunk=2))
     out = tmp_path / "b"
-    done = subprocess.run(
-        [sys.executable, "-c", "import sys; sys.modules['pyarrow'] = None\n"
-         "from upright.app.cli import main\n"
-         f"sys.exit(main(['robust', {str(study)!r}, '--out', {str(out)!r}]))"],
-        capture_output=True, text=True, timeout=300)
+    done = without("pyarrow", ["robust", str(study), "--out", str(out)])
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "pip install 'upright[cluster]'" in done.stderr
     assert not out.exists()
