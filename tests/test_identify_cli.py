@@ -160,3 +160,33 @@ def test_identify_out_refuses_what_it_did_not_create(bench: Path,
     capsys.readouterr()
     text = taken.read_text()
     assert tomllib.loads(text) and "\nb = 1.csv" not in text and "a\\nb = 1.csv" in text
+
+
+def test_identify_out_edits_the_users_config_in_place(bench: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    """Issue 25: `identify --out` rewrote the whole config (comments and units gone, lists
+    exploded, 17-digit floats, tables moved). Now the user's file is edited in place: every
+    line it had is kept but the identified keys', which carry a comment saying where the
+    value came from and its 95% interval."""
+    import json
+    import tomllib
+
+    config = bench / "hobby.toml"
+    out = tmp_path / "identified.toml"
+    assert main(["identify", "swing", str(bench / "bare.csv"), str(bench / "loaded.csv"),
+                 "--added-mass", "0.2", "--added-distance", "0.25", "--config", str(config),
+                 "--out", str(out), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    before, after = config.read_text().splitlines(), out.read_text().splitlines()
+    changed = [line for line in after if "identify swing" in line and not line.startswith("#")]
+    keys = {line.split("=")[0].strip() for line in changed}
+    assert keys == {"com_height", "body_inertia"}, changed
+    assert [line for line in before if line.split("=")[0].strip() not in keys] == [
+        line for line in after[1:] if line.split("=")[0].strip() not in keys]  # all else kept
+    height = result["parameters"]["com_height"]
+    line = next(line for line in changed if line.startswith("com_height"))
+    low, high = height["ci"]
+    assert f"{height['value']:.4g} [{low:.4g}, {high:.4g}] m (95%)" in line
+    value = tomllib.loads(out.read_text())["wheeled_robot"]["com_height"]
+    assert value == pytest.approx(height["value"], rel=1e-5) and len(repr(value)) <= 10

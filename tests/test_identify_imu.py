@@ -121,10 +121,12 @@ def test_upright_identify_imu_reads_a_csv_and_writes_a_config_design_takes(
     config = load_config(out)  # the hobby config with the identified densities in it
     suite = config.sensors()
     assert suite is not None and suite.imu is not None
-    assert suite.imu.gyro.noise_density == gyro["density"]
+    # written to 6 significant digits (the 95% interval is ±1%: a 17-digit float said more
+    # than the fit knows)
+    assert suite.imu.gyro.noise_density == pytest.approx(gyro["density"], rel=1e-5)
     assert suite.imu.accel.noise_density == pytest.approx(
         0.5 * (result["channels"]["accel_fwd"]["density"]
-               + result["channels"]["accel_up"]["density"]))
+               + result["channels"]["accel_up"]["density"]), rel=1e-5)
     assert config.robot.gravity == 9.81 and type(config.robot).__name__ == "WheeledRobot"
     assert main(["design", str(out)]) == 0
 

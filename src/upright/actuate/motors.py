@@ -71,9 +71,9 @@ class DCMotor:
 
     def __post_init__(self) -> None:
         positive("resistance", self.resistance, "ohm")
-        positive("torque_constant", self.torque_constant, "N*m/A")
+        positive("torque_constant", self.torque_constant, "N·m/A")
         positive("rated_voltage", self.rated_voltage, "V")
-        nonnegative("friction_torque", self.friction_torque, "N*m")
+        nonnegative("friction_torque", self.friction_torque, "N·m")
         if not (isinstance(self.efficiency, int | float) and 0.0 < self.efficiency <= 1.0):
             raise ParameterError("efficiency", self.efficiency, "a number in (0, 1]")
         if not (isinstance(self.current_limit, int | float) and self.current_limit > 0):

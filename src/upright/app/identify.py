@@ -60,7 +60,7 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
            "balance": _balance}[args.experiment]
     result, updates, figure = run(args, config, data, detail)
     result["warnings"] = [*result.get("warnings", [])]
-    result["out"] = _write(args, data, updates) if args.out is not None else None
+    result["out"] = _write(args, data, updates, result) if args.out is not None else None
     if figure is not None and args.plot is not None:
         with staged_file(Path(args.plot), "--plot") as temporary:
             figure.savefig(temporary, dpi=110)
@@ -73,26 +73,54 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
 
 
 def _write(args: argparse.Namespace, data: dict[str, Any],
-           updates: dict[str, dict[str, Any]]) -> str:
-    """The config with ``updates`` ({table: {key: value}}), validated, written in one move."""
-    import tomli_w
+           updates: dict[str, dict[str, Any]], result: dict[str, Any]) -> str:
+    """The user's config with ``updates`` ({table: {key: value}}) edited in place (tomlkit:
+    its comments, order and layout kept), each changed key commented with where its value came
+    from and its interval; validated, written in one move. (It was rewritten whole by
+    tomli-w: comments and units gone, lists exploded, 17-digit floats, tables moved.)"""
+    import tomlkit
 
-    out = dict(data)
-    for table, values in updates.items():
-        if "." in table:  # sensors.imu
-            outer, inner = table.split(".")
-            out[outer] = {**dict(out.get(outer, {})),
-                          inner: {**dict(out.get(outer, {}).get(inner, {})), **values}}
-        else:
-            out[table] = {**dict(out.get(table, {})), **values}
+    text = Path(args.config).read_text(encoding="utf-8") if args.config is not None else ""
+    document = tomlkit.parse(text)
     shown = " ".join(_printable(name) for name in args.logs)  # a name is no TOML line
-    text = (f"# upright identify {args.experiment} " + shown + ": "
-            + ", ".join(f"{t}.{k}" for t, v in updates.items() for k in v) + " identified\n"
-            + tomli_w.dumps(out))
+    notes = _notes(result)
+    for table, values in updates.items():
+        node: Any = document
+        for part in table.split("."):
+            if part not in node:
+                node[part] = tomlkit.table(is_super_table="." in table and part != table
+                                           .split(".")[-1])
+            node = node[part]
+        for key, value in values.items():
+            item = tomlkit.item(float(f"{value:.6g}") if isinstance(value, float) else value)
+            item.comment(f"identify {args.experiment} {shown}"
+                         + (f": {notes[f'{table}.{key}']}" if f"{table}.{key}" in notes
+                            else ""))
+            node[key] = item
+    head = (f"# upright identify {args.experiment} " + shown + ": "
+            + ", ".join(f"{t}.{k}" for t, v in updates.items() for k in v) + " identified\n")
+    text = head + tomlkit.dumps(document)
     parse_config(tomllib.loads(text), source=args.out)  # a config upright takes as it is
     with staged_file(Path(args.out)) as temporary:
-        temporary.write_text(text)
+        temporary.write_text(text, encoding="utf-8")
     return str(args.out)
+
+
+def _notes(result: Any) -> dict[str, str]:
+    """Each identified config key's value and 95% interval, from the result (wherever its
+    estimates sit: parameters, a wheel's, a channel's)."""
+    found: dict[str, str] = {}
+    if isinstance(result, dict):
+        if result.get("config") and result.get("value") is not None and result.get("ci"):
+            low, high = result["ci"]
+            found[str(result["config"])] = (f"{result['value']:.4g} [{low:.4g}, {high:.4g}] "
+                                            f"{result.get('unit') or ''}".rstrip() + " (95%)")
+        for value in result.values():
+            found.update(_notes(value))
+    elif isinstance(result, list):
+        for value in result:
+            found.update(_notes(value))
+    return found
 
 
 def _printable(name: str) -> str:

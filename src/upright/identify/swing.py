@@ -197,8 +197,8 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
         Estimate.normal("axle_inertia", J, sigma_J, "kg·m²", positive=True),
         Estimate.normal("body_inertia", I, sigma_I, "kg·m²", positive=True,
                         config="wheeled_robot.body_inertia"),
-        Estimate.normal("hang_viscous", c, sigma_c, "N*m*s/rad", positive=True),
-        Estimate.normal("hang_coulomb", Tc, sigma_Tc, "N*m", positive=True),
+        Estimate.normal("hang_viscous", c, sigma_c, "N·m·s/rad", positive=True),
+        Estimate.normal("hang_coulomb", Tc, sigma_Tc, "N·m", positive=True),
     ]
     if loaded is not None:
         estimates.insert(0, Estimate.normal("com_height", l, sigma_l, "m", positive=True,

@@ -91,7 +91,7 @@ class ConstantTorque:
 
     def __post_init__(self) -> None:
         _interval(self)
-        object.__setattr__(self, "torque", _magnitude("torque", self.torque, "N*m"))
+        object.__setattr__(self, "torque", _magnitude("torque", self.torque, "N·m"))
 
 
 Disturbance = Push | ConstantForce | ConstantTorque

@@ -158,7 +158,7 @@ class Robot:
             "com_height": positive("com_height", self.com_height, "m"),
             "gravity": positive("gravity", self.gravity, "m/s^2"),
             "base_friction": nonnegative("base_friction", self.base_friction, "N*s/m"),
-            "pivot_friction": nonnegative("pivot_friction", self.pivot_friction, "N*m*s/rad"),
+            "pivot_friction": nonnegative("pivot_friction", self.pivot_friction, "N·m·s/rad"),
         }
         for name, value in list(values.items()):
             if value > LARGEST:  # its squares and products must stay finite

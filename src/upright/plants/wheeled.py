@@ -141,7 +141,7 @@ class WheeledRobot:
             "rotor_inertia": nonnegative("rotor_inertia", self.rotor_inertia, "kg·m²"),
             "gravity": positive("gravity", self.gravity, "m/s^2"),
             "rolling_friction": nonnegative("rolling_friction", self.rolling_friction, "N*s/m"),
-            "gear_friction": nonnegative("gear_friction", self.gear_friction, "N*m*s/rad"),
+            "gear_friction": nonnegative("gear_friction", self.gear_friction, "N·m·s/rad"),
         }
         ratio = positive("gear_ratio", self.gear_ratio)
         if ratio < 1.0:
