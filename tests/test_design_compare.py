@@ -89,3 +89,23 @@ def test_comparing_different_robots_is_one_line(configs: tuple[Path, Path],
     assert main(["design", "--compare", str(configs[0])]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "no such file" in err[0] and "same two-wheeled" in err[1]
+
+
+def test_compares_margins_are_designs_sampled_state_feedback_row(
+        configs: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 25: `design` and `design --compare` gave two different "gain margins" for one
+    design, with nothing saying where each loop was broken. Both break it at the duty, and a
+    design compared with itself has the margins of design's "LQR at N Hz" row (two routes:
+    bisection on the closed loop's radius, and the eigenvalue crossings); the table names the
+    break point."""
+    from upright.app.compare import compare_designs
+    from upright.robust.loops import loop_margins
+
+    config = load_config(configs[0])
+    compared = compare_designs(config, config)["new"]
+    (sampled,) = [row for row in loop_margins(config) if row["loop"] == "sampled"]
+    assert compared["gain_margin_down"] == pytest.approx(sampled["gain_down"], rel=1e-5)
+    assert compared["gain_margin_up"] == pytest.approx(sampled["gain_up"], rel=1e-5)
+    assert main(["design", str(configs[0]), "--compare", str(configs[1])]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "the loop broken at the duty" in out and 'design\'s "LQR at N Hz" row' in out

@@ -114,8 +114,13 @@ def _compare_designs(args: argparse.Namespace, config: DesignConfig, log: _Log) 
         changed.add_row(name, f"{was:.5g}", f"{now:.5g}")
     console.print(changed)
     table = Table(title=f"Both designs on the robot {args.config} describes (the sampled loop "
-                        "and the scenario's run)", title_justify="left")
-    for column in ("design", "gains K", "largest |z|", "gain margin (down, up)", "run"):
+                        "and the scenario's run)", title_justify="left",
+                  caption="largest |z|: the sampled closed loop's slowest pole (below 1: stable). "
+                          "Gain margins: the loop broken at the duty, the state fed back at the "
+                          "loop's rate — design's \"LQR at N Hz\" row; its EKF row adds the "
+                          "estimator", caption_justify="left")
+    for column in ("design", "gains K", "largest |z| (< 1 stable)",
+                   "gain margin at the duty (down, up)", "run"):
         table.add_column(column)
     for name in ("old", "new"):
         row = result[name]
