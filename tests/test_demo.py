@@ -252,3 +252,17 @@ def test_the_docs_name_the_figures_the_demo_writes(demo: tuple[Path, str]) -> No
         text = (root / doc).read_text()
         paragraph = text[text.index(start):].split("\n\n")[1 if doc == "README.md" else 0]
         assert set(re.findall(r"`([a-z_]+\.png)`", paragraph)) == written, doc
+
+
+def test_the_tradeoff_sentence_gives_the_robots_own_command_unit() -> None:
+    """Issue 25: the hobby robot's trade-off sentence gave its wheel torque in newtons. The
+    rows are the demo's own measurement of each robot."""
+    from upright.app.demo import _tradeoff, tradeoff_sentence
+    from upright.config import parse_config
+
+    for data, what, unit in (({}, "force", " N from"), ({"wheeled_robot": {}}, "torque",
+                                                        " N·m from")):
+        config = parse_config(data)
+        rows = _tradeoff(config)
+        sentence = tradeoff_sentence(config.robot, rows)
+        assert f"peak {what} from {rows[0][2]:.3g} to {rows[-1][2]:.3g}{unit}" in sentence

@@ -402,13 +402,20 @@ def figure_sentences(full: SimResult, rows: dict[str, dict[str, Any]],
     poles = (f"Upright is unstable (an open-loop pole at +{float(max(opened.real)):.3g} 1/s); "
              f"the LQR moves every pole to the left half-plane, the slowest to "
              f"{float(max(closed.real)):.3g} 1/s.")
+    return {"response.png": response, "estimate.png": estimate,
+            "alternatives.png": alternatives, "poles.png": poles,
+            "tradeoff.png": tradeoff_sentence(report.robot, tradeoff)}
+
+
+def tradeoff_sentence(robot: Any, tradeoff: list[tuple[float, float | None, float]]) -> str:
+    """The Q/R trade-off figure's sentence. It is designed and run on the robot's own model:
+    the command is a cart's force (N) or a wheeled robot's wheel torque (N·m; it said N)."""
     scales = [row[0] for row in tradeoff]
     forces = [row[2] for row in tradeoff]
-    trade = (f"Weighting the state {scales[0]:g}× to {scales[-1]:g}× more against the force "
-             f"takes the peak force from {forces[0]:.3g} to {forces[-1]:.3g} N from a 0.1 rad "
-             "tilt: a faster return costs force.")
-    return {"response.png": response, "estimate.png": estimate,
-            "alternatives.png": alternatives, "poles.png": poles, "tradeoff.png": trade}
+    what, unit = ("torque", "N·m") if hasattr(robot, "wheel_radius") else ("force", "N")
+    return (f"Weighting the state {scales[0]:g}× to {scales[-1]:g}× more against the {what} "
+            f"takes the peak {what} from {forces[0]:.3g} to {forces[-1]:.3g} {unit} from a "
+            f"0.1 rad tilt: a faster return costs {what}.")
 
 
 def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -> list[str]:
