@@ -485,3 +485,25 @@ def test_a_map_reports_its_progress_cell_by_cell(cheap: Path) -> None:
     assert calls == [1] * 9
     np.testing.assert_array_equal(with_bar.survived,
                                   maps.region_of_attraction(study, points=3).survived)
+
+
+def test_commands_close_the_figures_they_make(cheap: Path, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """Found in issue 24's last full run: robust's and identify's figures were never closed, so
+    a process that ran 20 commands (a notebook, a test worker) got matplotlib's "more than 20
+    figures" warning, an exit 3 under warnings-as-errors. After each command none is open."""
+    import matplotlib.pyplot as plt
+
+    from upright.app.cli import main
+
+    from .test_hostile_files import imu_log
+
+    plt.close("all")
+    log = imu_log(tmp_path / "still.csv")
+    for argv in (["robust", str(cheap), "--samples", "4", "--out", str(tmp_path / "mc")],
+                 ["robust", str(cheap), "--map", "roa", "--points", "2",
+                  "--out", str(tmp_path / "roa")],
+                 ["identify", "imu", str(log)],
+                 ["identify", "imu", str(log), "--plot", str(tmp_path / "allan.png")]):
+        assert main(argv) == 0, capsys.readouterr().err
+        assert plt.get_fignums() == [], argv

@@ -61,10 +61,16 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
     result, updates, figure = run(args, config, data, detail)
     result["warnings"] = [*result.get("warnings", [])]
     result["out"] = _write(args, data, updates, result) if args.out is not None else None
-    if figure is not None and args.plot is not None:
-        with staged_file(Path(args.plot), "--plot") as temporary:
-            figure.savefig(temporary, dpi=110)
-        result["plot"] = args.plot
+    if figure is not None:
+        import matplotlib.pyplot as plt
+
+        try:
+            if args.plot is not None:
+                with staged_file(Path(args.plot), "--plot") as temporary:
+                    figure.savefig(temporary, dpi=110)
+                result["plot"] = args.plot
+        finally:  # made whether or not it is drawn: closed, or a long process collects them
+            plt.close(figure)
     if args.json:
         print(strict_json(result))
         return EXIT_OK

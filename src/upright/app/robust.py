@@ -99,7 +99,7 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
             files.append(str(result.save(worst_dir / f"sample-{index}.npz")))
     figure = out / "robust.png"
     with staged_file(figure) as staged:
-        survival_figure(columns, summary, study).savefig(staged, dpi=110)
+        _saved(survival_figure(columns, summary, study), staged)
     files.append(str(figure))
     summary_path = out / "summary.json"
     with staged_file(summary_path) as staged:
@@ -245,7 +245,7 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
         figure = grid_figure(grid, args.map)
     path = out / f"{args.map}.png"
     with staged_file(path) as staged:
-        figure.savefig(staged, dpi=110)
+        _saved(figure, staged)
     files.append(str(path))
     data = out / f"{args.map}.json"
     with staged_file(data) as staged:
@@ -265,6 +265,17 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
     for f in files:
         console.print(f"  wrote {f}")
     return EXIT_OK
+
+
+def _saved(figure: Any, path: Path, dpi: int = 110) -> None:
+    """Save ``figure`` and close it (pyplot keeps every open figure: a notebook or a test
+    process that ran 20 commands warned, and under warnings-as-errors failed)."""
+    import matplotlib.pyplot as plt
+
+    try:
+        figure.savefig(path, dpi=dpi)
+    finally:
+        plt.close(figure)
 
 
 def _drawn(study: Study, index: int) -> dict[str, float]:
