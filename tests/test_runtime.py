@@ -333,8 +333,8 @@ def test_the_hardware_packages_are_imported_only_when_a_driver_is_used() -> None
 def test_the_first_tick_costs_what_the_others_do(robot: str) -> None:
     """Regression: the turning robot's first real-time tick spent 250 ms compiling its sensing
     kernels, so the watchdog stopped `upright run turning.toml --sim` at t = 0.005 s. Every
-    kernel a run calls is warmed before the first deadline: tick 0 costs no more than ten of the
-    later ticks' median (measured 1.7× on the turning robot, against 900× before)."""
+    kernel a run calls is warmed before the first deadline: tick 0 is no outlier among the
+    run's ticks (measured 1.2-3× the later ticks' median, against 900× before)."""
     import tomllib
 
     from upright.app.template import config_template
@@ -345,7 +345,12 @@ def test_the_first_tick_costs_what_the_others_do(robot: str) -> None:
     result = simulated_runtime(config, virtual=True).run(1.0)
     assert result.status == "completed"
     total = sum(np.asarray(v, dtype=float) for v in result.stage_times.values())
-    assert total[0] <= 10.0 * float(np.median(total[1:])), (total[0], np.median(total[1:]))
+    # no outlier among the run's own ticks: within ten medians, or no slower than the slowest
+    # later tick (a loaded machine's preemption costs any tick a millisecond now and then —
+    # one did, 1.05 ms against a 0.09 ms median, under the full suite — a compile 13-250 ms)
+    later = total[1:]
+    bound = max(10.0 * float(np.median(later)), float(np.max(later)))
+    assert total[0] <= bound, (total[0], np.median(later), np.max(later))
 
 
 def _block(kind: bytes, payload: bytes) -> bytes:
