@@ -199,8 +199,6 @@ def figure_file(option: str, path: str | Path) -> Path:
     :class:`~upright.errors.ConfigError` naming ``option``: checked before the work."""
     from matplotlib.backend_bases import FigureCanvasBase
 
-    from upright.errors import ConfigError
-
     path = Path(path)
     kinds = FigureCanvasBase.get_supported_filetypes()
     if path.suffix.lower().lstrip(".") not in kinds:

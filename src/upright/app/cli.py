@@ -16,7 +16,6 @@ import sys
 import time
 import traceback
 from collections.abc import Sequence
-from contextlib import nullcontext
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -366,10 +365,15 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         log.detail(f"t = {event['time']:.3f} s: {event['kind']}: {event['reason']}")
     timing = result.timing()
     # SIGHUP: the terminal went away (an SSH session dropped, a teleop window closed): what
-    # would be printed has nowhere to go, and the log holds it all
-    with contextlib.suppress(OSError) if result.signal == signal.SIGHUP else nullcontext():
+    # would be printed has nowhere to go, and the log holds it all; stdout and stderr apart,
+    # so that one gone does not silence the other
+    def gone() -> Any:
+        hung_up = result.signal == signal.SIGHUP
+        return contextlib.suppress(OSError) if hung_up else contextlib.nullcontext()
+
+    with gone():
         _report_run(args, result, timing, timing_table)
-    with contextlib.suppress(OSError) if result.signal == signal.SIGHUP else nullcontext():
+    with gone():
         if result.log_error is not None:
             print(f"upright: error: {result.log_error}", file=sys.stderr)
         if result.signal is not None:

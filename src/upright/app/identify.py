@@ -92,10 +92,10 @@ def _write(args: argparse.Namespace, data: dict[str, Any],
     notes = _notes(result)
     for table, values in updates.items():
         node: Any = document
-        for part in table.split("."):
+        parts = table.split(".")  # sensors.imu: [sensors] holds only [sensors.imu]
+        for part in parts:
             if part not in node:
-                node[part] = tomlkit.table(is_super_table="." in table and part != table
-                                           .split(".")[-1])
+                node[part] = tomlkit.table(is_super_table=part != parts[-1])
             node = node[part]
         for key, value in values.items():
             item = tomlkit.item(float(f"{value:.6g}") if isinstance(value, float) else value)

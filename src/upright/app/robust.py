@@ -18,7 +18,7 @@ from rich.markup import escape
 from upright._json import dumps as strict_json
 from upright._outputs import staged_file
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK
-from upright.errors import ConfigError
+from upright.errors import ConfigError, ParameterError
 from upright.robust.monte_carlo import Study, ran, run_sample, summarize
 
 __all__ = ["grid_figure", "robust", "survival_figure"]
@@ -39,11 +39,12 @@ def robust(args: argparse.Namespace, detail: Any) -> int:
     if args.workers is not None and args.scheduler is not None:
         raise ConfigError("--workers starts a cluster here and --scheduler uses one: give one")
     if args.points is not None:
-        from upright.robust.maps import MAX_POINTS
+        from upright.robust.maps import check_points
 
-        if not 2 <= args.points <= MAX_POINTS:
-            raise ConfigError(f"--points {args.points}: expected an integer from 2 to "
-                              f"{MAX_POINTS} (points an axis: a map runs points² robots)")
+        try:
+            check_points(args.points)
+        except ParameterError as error:  # the maps' own bound, named as the user wrote it
+            raise ConfigError(f"--points {args.points}: expected {error.expected}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {args.out}: is a file; expected a folder (made if missing)")

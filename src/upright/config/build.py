@@ -254,14 +254,14 @@ class DesignConfig:
         values (:func:`_disagreeing`), and on the robot that turns a ``[[command]]`` row whose
         turn (|speed × yaw_rate|) would tip it over sideways, or beyond the ``[drive]`` limits
         (it is limited, not obeyed)."""
-        found = _implausible(self.tables or ConfigFile()) + _disagreeing(self.tables
-                                                                         or ConfigFile())
+        tables = self.tables or ConfigFile()
+        found = _implausible(tables) + _disagreeing(tables)
         if not self.turning:
             return found
         limits = self.drive_limits()
         tip = self.robot.lateral_limit()
         lateral = limits.max_lateral if limits.max_lateral is not None else 0.5 * tip
-        for i, c in enumerate((self.tables or ConfigFile()).command):
+        for i, c in enumerate(tables.command):
             turn = abs(c.speed * c.yaw_rate)
             if self.robot.tips_over(c.speed, c.yaw_rate):
                 found.append(f"command[{i}]: speed × yaw_rate = {turn:.3g} m/s² would tip the "
@@ -286,7 +286,7 @@ class DesignConfig:
                              f"({limits.max_speed:.3g}): both are scaled down by "
                              f"{limits.max_speed / rim:.2f}, the arc kept")
         spin = limits.max_speed / self.robot.half_track
-        for i, w in enumerate((self.tables or ConfigFile()).waypoint):
+        for i, w in enumerate(tables.waypoint):
             for key, value, top in (("speed", w.speed, limits.max_speed),
                                     ("yaw_rate", w.yaw_rate, min(limits.max_yaw_rate, spin))):
                 if value > top:
@@ -674,15 +674,12 @@ def _disagreeing(tables: ConfigFile) -> list[str]:
     encoder = tables.sensors.encoder if tables.sensors is not None else None
     if robot is None or encoder is None or encoder.mount != "motor":
         return []
-    found = []
-    for key in ("wheel_radius",):
-        mine, theirs = getattr(robot, key), getattr(encoder, key)
-        if not math.isclose(mine, theirs, rel_tol=1e-9):
-            found.append(f"sensors.encoder.{key} = {theirs:g} and wheeled_robot.{key} = "
-                         f"{mine:g}: one robot, two values; on the robot its distance is off "
-                         f"by {theirs / mine:.4g}× (the simulator reads the encoder's): make "
-                         "them equal")
-    return found
+    mine, theirs = robot.wheel_radius, encoder.wheel_radius
+    if math.isclose(mine, theirs, rel_tol=1e-9):
+        return []
+    return [f"sensors.encoder.wheel_radius = {theirs:g} and wheeled_robot.wheel_radius = "
+            f"{mine:g}: one robot, two values; on the robot its distance is off by "
+            f"{theirs / mine:.4g}× (the simulator reads the encoder's): make them equal"]
 
 
 def _fastest_fall(config: DesignConfig) -> float:

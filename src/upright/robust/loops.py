@@ -175,8 +175,8 @@ def _linear_filter(config: DesignConfig, estimator: str, est: Any, y0: FloatArra
     return found
 
 
-def _held(plant: Any, dt: float) -> tuple[FloatArray, FloatArray, Any]:
-    """(Φ, Γ) of the plant's zero-order hold over dt, and what a latency τ makes of it:
+def _held(plant: Any, dt: float) -> tuple[FloatArray, Any]:
+    """Φ of the plant's zero-order hold over dt, and what a latency τ makes of its input:
     (whole periods, Γ_late, Γ_early) — within a period the plant sees the previous command for
     the fraction of τ beyond whole periods (Γ_early), then the new one (Γ_late)."""
 
@@ -198,7 +198,7 @@ def _held(plant: Any, dt: float) -> tuple[FloatArray, FloatArray, Any]:
             return whole, G_b, E_b @ G_a0
         return whole, Gamma, np.zeros_like(Gamma)
 
-    return Phi, Gamma, late
+    return Phi, late
 
 
 def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
@@ -247,7 +247,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
         F_z, F_y, F_b = _linear_filter(config, estimator, est, true.y0, dt)
     delay = config.delay_ticks
-    Phi, _, late = _held(plant, dt)
+    Phi, late = _held(plant, dt)
 
     def build(latency: float) -> Loop:
         whole, G_late, G_early = late(latency)
@@ -462,7 +462,7 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
     else:
         nz = 0
     delay = config.delay_ticks
-    Phi, _, late = _held(plant, dt)
+    Phi, late = _held(plant, dt)
 
     def build(latency: float) -> Loop:
         whole, G_late, G_early = late(latency)

@@ -114,11 +114,12 @@ MAX_POINTS = 101
 """Points an axis of a map may have (101 × 101: 10,201 runs)."""
 
 
-def _points(points: Any) -> int:
+def check_points(points: Any) -> int:
+    """``points`` as the number of points an axis of a map has, else a ParameterError."""
     if isinstance(points, bool) or not isinstance(points, int | np.integer) or not (
             2 <= points <= MAX_POINTS):
         raise ParameterError("points", points, f"an integer from 2 to {MAX_POINTS} (points "
-                             "an axis)")
+                             "an axis: a map runs points² robots)")
     return int(points)
 
 
@@ -131,7 +132,7 @@ def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: flo
              for field in (("impulse",) if d.kind == "push" else
                            ("force",) if d.kind == "force" else ("torque",))}
     fixed.update({"scenario.x0[0]": 0.0, "scenario.x0[1]": 0.0})
-    points = _points(points)
+    points = check_points(points)
     thetas = np.radians(np.linspace(-theta_deg, theta_deg, points))
     rates = np.radians(np.linspace(-rate_deg, rate_deg, points))
     grid = _grid(study, "scenario.x0[2]", thetas, "scenario.x0[3]", rates, fixed, 2**32,
@@ -145,7 +146,7 @@ def parameter_map(study: Study, x_key: str, x_range: tuple[float, float], y_key:
                   progress: Any = None) -> Grid:
     """Survival over a grid of two config keys (their ranges inclusive), the rest nominal;
     ``progress(1)`` after each cell."""
-    points = _points(points)
+    points = check_points(points)
     xs = np.linspace(*x_range, points)
     ys = np.linspace(*y_range, points)
     return _grid(study, x_key, xs, y_key, ys, {}, 2**33, progress)

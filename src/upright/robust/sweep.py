@@ -134,13 +134,18 @@ def _part(out: Path, start: int, stop: int) -> Path:
     return out / "parts" / f"{start:010d}-{stop:010d}.parquet"
 
 
-@contextmanager
-def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+def _distributed() -> Any:
+    """Dask's distributed (untyped: Any), or a one-line error naming the extra."""
     try:
-        distributed: Any = importlib.import_module("distributed")  # untyped: Any
+        return importlib.import_module("distributed")
     except ImportError:
         raise ConfigError("--workers and --scheduler run on Dask: pip install "
                           "'upright[cluster]' (or dask[distributed])") from None
+
+
+@contextmanager
+def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    distributed = _distributed()
     if scheduler is not None:
         try:
             client = distributed.Client(scheduler, timeout="20s")
@@ -173,11 +178,7 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     _parquet()  # a missing extra is named before anything is made (it left a half-made folder)
     if workers is not None or scheduler is not None:
-        try:
-            importlib.import_module("distributed")
-        except ImportError:
-            raise ConfigError("--workers and --scheduler run on Dask: pip install "
-                              "'upright[cluster]' (or dask[distributed])") from None
+        _distributed()
     _manifest(study, out)
     done = _done(out, study)
     todo = [c for c in chunks(study) if c not in done]
@@ -189,7 +190,7 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
             if progress is not None:
                 progress(stop - start)
     elif todo:
-        as_completed = importlib.import_module("distributed").as_completed
+        as_completed = _distributed().as_completed
 
         with _client(workers, scheduler) as client:
             [shared] = client.scatter([study], broadcast=True)

@@ -110,19 +110,8 @@ class ScriptCommands:
             raise ParameterError("points", points, "one or more (X, Y) points (m)")
         if not np.all(np.isfinite(table)):
             raise ParameterError("points", points, "finite coordinates (m)")
-        try:
-            speeds = np.broadcast_to(np.asarray(speed, dtype=np.float64), (table.shape[0],))
-        except ValueError:
-            raise ParameterError("speed", speed, "one speed (m/s), or one a leg") from None
-        for leg, v in enumerate(speeds):
-            positive(f"speed[{leg}]" if np.ndim(speed) else "speed", float(v), "m/s")
-        try:
-            rates = np.broadcast_to(np.asarray(yaw_rate, dtype=np.float64), (table.shape[0],))
-        except ValueError:
-            raise ParameterError("yaw_rate", yaw_rate, "one yaw rate (rad/s), or one a leg"
-                                 ) from None
-        for leg, w in enumerate(rates):
-            positive(f"yaw_rate[{leg}]" if np.ndim(yaw_rate) else "yaw_rate", float(w), "rad/s")
+        speeds = _per_leg("speed", speed, table.shape[0], "one speed (m/s)", "m/s")
+        rates = _per_leg("yaw_rate", yaw_rate, table.shape[0], "one yaw rate (rad/s)", "rad/s")
         if limits is not None:
             top = float(limits.max_speed)
             speeds = np.minimum(speeds, top)
@@ -179,6 +168,19 @@ class ScriptCommands:
         if i < 0:
             return STOP
         return float(self.table[i, 1]), float(self.table[i, 2])
+
+
+def _per_leg(name: str, value: float | Sequence[float], legs: int, one: str, unit: str
+             ) -> Any:
+    """``value`` (one for all, or one a leg) as one positive number a leg, errors naming
+    ``name`` or ``name[leg]``."""
+    try:
+        each = np.broadcast_to(np.asarray(value, dtype=np.float64), (legs,))
+    except ValueError:
+        raise ParameterError(name, value, f"{one}, or one a leg") from None
+    for leg, v in enumerate(each):
+        positive(f"{name}[{leg}]" if np.ndim(value) else name, float(v), unit)
+    return each
 
 
 class _Live:

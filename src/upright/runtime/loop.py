@@ -251,7 +251,7 @@ class Runtime:
         signal, an error or the log stops it; the result and the log's end say which. On the
         real clock the loop, its watchdog and its log's writer run under SCHED_FIFO where the
         system allows it (:func:`_realtime`; the timing table's "scheduling" says which)."""
-        nonnegative("duration", duration, "s")
+        duration = nonnegative("duration", duration, "s")
         realtime = (_realtime(REALTIME_PRIORITY) if isinstance(self.clock, RealClock)
                     else contextlib.nullcontext("virtual clock"))
         with realtime as scheduling:  # the log's writer too: one holding the GIL is waited on
@@ -260,7 +260,7 @@ class Runtime:
         return result
 
     def _run(self, duration: float) -> RuntimeRun:
-        N = round(nonnegative("duration", duration, "s") * self.rate)
+        N = round(duration * self.rate)  # validated by run
         ref = self.reference
         self._r = (None if ref is None or callable(ref)
                    else reference_ticks(ref, N, self.dt, self.reference_names))

@@ -219,20 +219,22 @@ def _dead_reckoned(x: FloatArray, t: FloatArray) -> FloatArray:
     return pose
 
 
-def _damage(kind: bytes, payload: bytes, columns: int) -> str | None:
-    """What is wrong with a block whose CRC matches, or None: a data block is whole rows of
-    ``columns`` float64, an event one JSON object."""
+def _block_content(kind: bytes, payload: bytes, columns: int) -> tuple[Any, str | None]:
+    """A block whose CRC matches, read: its rows (a data block: whole rows of ``columns``
+    float64) or its event (one JSON object), and None; or None and what is wrong with it."""
     if kind == b"D":
         if len(payload) % (8 * columns):
-            return f"holds {len(payload)} bytes, not whole rows of {columns} numbers"
-        return None
+            return None, f"holds {len(payload)} bytes, not whole rows of {columns} numbers"
+        return np.frombuffer(payload, "<f8").reshape(-1, columns), None
     if kind != b"E":
-        return f"is of an unknown kind {kind!r}"
+        return None, f"is of an unknown kind {kind!r}"
     try:
         event = json.loads(payload.decode())
     except (UnicodeDecodeError, ValueError, RecursionError):
-        return "is an event that is not JSON"
-    return None if isinstance(event, dict) else "is an event that is not a JSON object"
+        return None, "is an event that is not JSON"
+    if not isinstance(event, dict):
+        return None, "is an event that is not a JSON object"
+    return event, None
 
 
 def read_log(path: str | Path) -> Telemetry:
@@ -268,15 +270,12 @@ def read_log(path: str | Path) -> Telemetry:
         payload = raw[at + _BLOCK.size:at + _BLOCK.size + length]
         if len(payload) < length or zlib.crc32(payload) != crc:
             break  # cut mid-write: everything before it is whole
-        damage = _damage(kind, payload, len(columns))
+        content, damage = _block_content(kind, payload, len(columns))
         if damage is not None:  # whole and signed, but not what a writer writes: stop there
             meta["damaged"] = f"the block at byte {at} {damage}; the rows before it were read"
             break
         at += _BLOCK.size + length
-        if kind == b"D":
-            chunks.append(np.frombuffer(payload, "<f8").reshape(-1, len(columns)))
-        else:
-            events.append(json.loads(payload.decode()))
+        (chunks if kind == b"D" else events).append(content)
     table = np.vstack(chunks) if chunks else np.zeros((0, len(columns)))
     data = {name: table[:, i].copy() for i, name in enumerate(columns)}
     meta["path"] = str(path)

@@ -135,8 +135,9 @@ def _verdict(result: SimResult, fell: bool, at_limit: np.ndarray, drift_limit: f
         return "drifted"  # it ended that far away (an excursion it comes back from is not)
     if t.size < 2 or t[-1] <= t[0]:
         return "up"
-    late = t >= t[0] + 0.75 * (t[-1] - t[0])
-    ticks = result.tk >= t[0] + 0.75 * (t[-1] - t[0])
+    quarter = t[0] + 0.75 * (t[-1] - t[0])  # the run's last quarter starts here
+    late = t >= quarter
+    ticks = result.tk >= quarter
     if np.any(ticks) and at_limit.shape[0] == result.tk.size:
         held = result.u_held[ticks, 0]
         flips = int(np.sum(np.diff(np.sign(held[held != 0.0])) != 0))
