@@ -4,6 +4,7 @@ are cached on disk, so a second process compiles nothing (the times are benchmar
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -48,7 +49,7 @@ for name in ("lqr", "pid"):
 config.run("cascade", engine="python")  # the reference tick's compiled pieces
 stats = {{}}
 for module in (_ekf, _compiled, integrate, _kf, _kernels):
-    for key, value in vars(module).items():
+    for key, value in {{**vars(module), **getattr(module, "MADE", {{}})}}.items():
         if isinstance(value, CPUDispatcher) and value.signatures:
             stats[module.__name__ + "." + key] = [sum(value.stats.cache_hits.values()),
                                                   sum(value.stats.cache_misses.values())]
@@ -66,7 +67,7 @@ def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no
     _fresh(code)  # the first process may compile (a cold cache), and writes the cache
     stats = json.loads(_fresh(code))
     used = {name for name, (hits, misses) in stats.items() if hits or misses}
-    assert {"upright.sim._compiled.stack_run", "upright.estimate._ekf.ekf_step",
+    assert {"upright.sim._compiled.stack_run_cartpole_pass", "upright.estimate._ekf.ekf_step",
             "upright.plants.integrate.advance", "upright.sense._kernels.sample_imu_encoder"
             } <= used
     compiled = {name: misses for name, (hits, misses) in stats.items() if misses}
@@ -76,3 +77,41 @@ def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no
 @pytest.mark.parametrize("p", [0.5, 0.9, 0.95, 0.99, 0.9999])
 def test_chi2_quantile_of_one_degree_of_freedom_is_scipys(p: float) -> None:
     assert chi2_1_quantile(p) == pytest.approx(chi2.ppf(p, 1), rel=1e-13)
+
+
+def test_a_cold_cache_is_told_and_a_warm_one_is_not(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # a fresh numba cache: nothing compiled yet; compiling the two plants' physics fills it
+    code = ("from upright.app.cli import kernels_compiled\n"
+            "before = kernels_compiled()\n"
+            "import numpy as np\n"
+            "from upright.plants import integrate as i\n"
+            "z = np.zeros((0, 2)); dist = (z, np.zeros((0, 1)), np.zeros((0, 1)), z, "
+            "np.zeros((0, 1)), np.zeros(0, dtype=np.int64), np.zeros((0, 1)), np.zeros((0, 1)))\n"
+            "from upright import Robot\n"
+            "from upright.presets import HOBBY\n"
+            "for f, robot in ((i._cartpole_pass, Robot(0.5, 0.5, 0.15)), (i._wheeled_pass, HOBBY.robot)):\n"
+            "    s = np.array([0.0, 0.0, 0.1, 0.0])\n"
+            "    f(robot.kernel_params, s, 0.0, np.int64(0), np.int64(1), 0.001, 1.0, "
+            "np.int64(0), dist, np.zeros((1, 1, 4)), np.ones(12))\n"
+            "    assert s[3] > 0.0  # it tipped further: the kernel ran\n"
+            "print(before, kernels_compiled())\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, env=env)
+    assert done.stdout.split() == ["False", "True"]
+
+
+def test_the_cold_cache_note_goes_to_stderr_before_a_command_that_compiles(
+        tmp_path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
+    from upright.app import cli
+
+    config = tmp_path / "robot.toml"
+    assert cli.main(["init", str(config)]) == 0
+    monkeypatch.setattr(cli, "kernels_compiled", lambda: False)
+    capsys.readouterr()
+    assert cli.main(["check", str(config)]) == 0
+    assert "compiling" not in capsys.readouterr().err  # check compiles nothing: no note
+    assert cli.main(["design", str(config), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.startswith("upright: compiling its kernels for this machine, once")
+    json.loads(captured.out)  # --json's stdout stays one JSON document

@@ -17,9 +17,9 @@ from typing import Any
 import numba
 import numpy as np
 
-from upright._codes import ENC_MOTOR, ENC_NONE, ENC_RAIL, LINEAR_MODEL, PASS, ROBOT_MODEL
+from upright._codes import CARTPOLE, ENC_MOTOR, ENC_NONE, ENC_RAIL, LINEAR_MODEL, ROBOT_MODEL
 from upright.estimate._kf import solve_in_place
-from upright.plants.integrate import plant_accel, plant_jacobian, substeps
+from upright.plants.integrate import _cartpole_pass, _wheeled_pass, plant_accel, plant_jacobian
 
 __all__ = ["ekf_step", "linear_prm", "model_F", "model_H",
            "model_f", "model_h", "model_impulse", "robot_prm"]
@@ -156,7 +156,11 @@ def model_f(z: Any, u: float, dt: float, prm: Any) -> Any:
         return out
     pk, p, n = prm[1], prm[2], prm[4]
     s = z[:4].copy()
-    substeps(pk, PASS, p, s, u, 0, n, dt / n, math.inf, 0, prm[10], prm[11], prm[12])
+    zero = np.int64(0)  # typed as every kernel passes it (a literal compiles anew)
+    if pk == CARTPOLE:  # the plant's own compiled physics, under the force itself
+        _cartpole_pass(p, s, u, zero, n, dt / n, math.inf, zero, prm[10], prm[11], prm[12])
+    else:
+        _wheeled_pass(p, s, u, zero, n, dt / n, math.inf, zero, prm[10], prm[11], prm[12])
     out = np.empty(NZ)
     out[0], out[1], out[2], out[3], out[4], out[5] = s[0], s[1], s[2], s[3], z[4], 0.0
     return out

@@ -96,20 +96,41 @@ def kf_step(zs: Any, Ps: Any, y: Any, u: float, Ad: Any, Bd: Any, C: Any, D: Any
     """One predict + Joseph-form update of z (in place) and P (in place), through the gate
     (:func:`gate`: a wild or missing channel takes no part in the update)."""
     z = _predict(zs, u, Ad, Bd)
-    P = _mul(_mul(Ad, Ps, False), Ad, True) + Q  # Ad P Adᵀ + Q
+    P = _mul(_mul(Ad, Ps, False), Ad, True)
+    _add_into(P, Q)  # Ad P Adᵀ + Q
     _symmetrise(P)
     nu = _innovation(z, y, u, C, D, y0)
     PCt = _mul(P, C, True)
-    S = _mul(C, PCt, False) + R
+    S = _mul(C, PCt, False)
+    _add_into(S, R)
     gate(nu, S, PCt, threshold, max_rejections, rejections)
     Kt = PCt.T.copy()
     solve_in_place(S, Kt)  # Kᵀ = S⁻¹ (P Cᵀ)ᵀ
     K = Kt.T.copy()
-    IKH = np.eye(zs.shape[0]) - _mul(K, C, False)
-    Ps[:, :] = (_mul(_mul(IKH, P, False), IKH, True)
-                + _mul(_mul(K, R, False), K, True))  # (I − KC) P (I − KC)ᵀ + K R Kᵀ
+    IKH = _mul(K, C, False)
+    n = zs.shape[0]
+    for i in range(n):  # I − KC
+        for j in range(n):
+            IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+    joseph = _mul(_mul(IKH, P, False), IKH, True)
+    _add_into(joseph, _mul(_mul(K, R, False), K, True))  # (I − KC) P (I − KC)ᵀ + K R Kᵀ
+    for i in range(n):
+        for j in range(n):
+            Ps[i, j] = joseph[i, j]
     _symmetrise(Ps)
-    zs[:] = z + _mul(K, nu.reshape(-1, 1), False)[:, 0]
+    for i in range(n):
+        v = 0.0
+        for j in range(nu.shape[0]):
+            v += K[i, j] * nu[j]
+        zs[i] = z[i] + v
+
+
+@numba.njit(cache=True)
+def _add_into(A: Any, B: Any) -> None:
+    """A += B, element by element (numba's array expressions cost seconds of compile each)."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            A[i, j] += B[i, j]
 
 
 @numba.njit(cache=True)

@@ -111,19 +111,24 @@ def _rates(pk: int, dk: int, p: Any, q: Any, held: float, v: float, th: float, o
     return plant_accel(pk, p, v, th, om, f, qx, tau - qh * math.cos(th))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int, h: float,
              floor: float, i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
     """Advance robot i's state s (4,) in place over physics steps g0 … g1−1 under the held
     command (:func:`_substeps`), with the plant's and the drive law's kinds made constants
-    (the innermost loop then has no branch on them: 1.7× faster)."""
+    (the innermost loop then has no branch on them: 1.7× faster).
+
+    Each of the four is its own compiled function, called (not inlined): every kernel that
+    advances the plant shares them, so a process compiles the physics once per signature
+    rather than once in every kernel (inlined, the physics was most of a cold start). This
+    branch itself is inlined: one call a tick, not two."""
     if pk == CARTPOLE:
         if dk == PASS:
-            return _substeps(CARTPOLE, PASS, p, s, held, g0, g1, h, floor, i, dist, rec, q)
-        return _substeps(CARTPOLE, MOTOR, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+            return _cartpole_pass(p, s, held, g0, g1, h, floor, i, dist, rec, q)
+        return _cartpole_motor(p, s, held, g0, g1, h, floor, i, dist, rec, q)
     if dk == PASS:
-        return _substeps(WHEELED, PASS, p, s, held, g0, g1, h, floor, i, dist, rec, q)
-    return _substeps(WHEELED, MOTOR, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+        return _wheeled_pass(p, s, held, g0, g1, h, floor, i, dist, rec, q)
+    return _wheeled_motor(p, s, held, g0, g1, h, floor, i, dist, rec, q)
 
 
 @numba.njit(cache=True, inline="always")
@@ -174,6 +179,30 @@ def _substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int, h
         if abs(th) >= floor:
             return FELL, g
     return OK, g1
+
+
+@numba.njit(cache=True)
+def _cartpole_pass(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
+                   i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
+    return _substeps(CARTPOLE, PASS, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+
+
+@numba.njit(cache=True)
+def _cartpole_motor(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
+                    i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
+    return _substeps(CARTPOLE, MOTOR, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+
+
+@numba.njit(cache=True)
+def _wheeled_pass(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
+                  i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
+    return _substeps(WHEELED, PASS, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+
+
+@numba.njit(cache=True)
+def _wheeled_motor(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
+                   i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
+    return _substeps(WHEELED, MOTOR, p, s, held, g0, g1, h, floor, i, dist, rec, q)
 
 
 @numba.njit(cache=True)

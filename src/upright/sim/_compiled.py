@@ -1,8 +1,9 @@
 """The compiled engine: the tick of :mod:`upright.sim.tick` as compiled loops, for the blocks
 it covers (:func:`compiled_why_not` says which it does not).
 
-- :func:`feedback`: B robots on the true state under a controller (state feedback, PID,
-  cascade) through a static limit;
+- :func:`run_feedback`: B robots on the true state under a controller (state feedback, PID,
+  cascade) through a static limit, in the kernel for their plant's and drive law's kinds
+  (:func:`_by_kinds`);
 - :func:`stack_run`: one robot, IMU + encoder → EKF → controller → limit → RK4.
 
 The same steps in the same order with the same pieces as the reference tick: the sampler of
@@ -15,6 +16,7 @@ to the reference tick bit for bit.
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 from typing import Any
@@ -44,11 +46,14 @@ from upright.estimate._ekf import ekf_step
 from upright.estimate._kf import kf_step, steady_step
 from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
 from upright.plants.integrate import (
+    _cartpole_motor,
+    _cartpole_pass,
     _substeps,
+    _wheeled_motor,
+    _wheeled_pass,
     drive_input,
     generalised_forces,
     plant_accel,
-    substeps,
 )
 from upright.sense._kernels import sample_imu_encoder
 from upright.sim.plant import PARALLEL_FROM
@@ -57,8 +62,6 @@ __all__ = [
     "compiled_why_not",
     "control_step",
     "controller_arrays",
-    "feedback",
-    "feedback_parallel",
     "run_feedback",
     "run_fused_stack",
     "stack_run",
@@ -238,8 +241,14 @@ def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
                                             [float(controller.u_eq[0])]]), np.zeros((B, 1)))
 
 
-@numba.njit(cache=True, nogil=True)
-def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
+# Each compiled copy of the full-stack and the batch kernels has its own plant kind, drive law
+# and physics (_stack_kernel, _by_kinds); these are the names the templates use.
+PK, DK = CARTPOLE, PASS
+physics: Any = None
+one: Any = None
+
+
+def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
               hi: float, N: int, S: int, dt: float, floor: float, delay: int, dist: Any,
               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
               imu_state: Any, normals: Any, encoder: Any, y_rec: Any, xtrue_rec: Any,
@@ -247,9 +256,10 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
               rejections: Any, repeats: Any, previous: Any, stuck_mask: Any, innovation: Any,
               counts: Any, nis_rec: Any, z_rec: Any, P_rec: Any, innov_rec: Any, status: Any,
               event: Any, flags: Any, ref: Any) -> int:
-    """A compiled full-stack run of one robot. Returns the number of ticks run; status/event
-    as in the physics kernels; flags[0] = 1 when the estimator's output was non-finite; ref
-    the reference r_k per tick, (0, 4) for none."""
+    """A full-stack run of one robot, for the plant kind PK and the drive law DK of its
+    compiled copy (:func:`_stack_kernel`), whose physics is ``physics``. Returns the number
+    of ticks run; status/event as in the physics kernels; flags[0] = 1 when the estimator's
+    output was non-finite; ref the reference r_k per tick, (0, 4) for none."""
     ck, cp, cs, cs0, wk, wp, ws, ev, nev = ctl
     ek, lin, fp, fs = est
     height, g, root_dt = imu[0], imu[1], imu[2]
@@ -264,12 +274,13 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
     x_hat = np.zeros(4)
     y = np.empty(y_rec.shape[1])
     no_r = np.zeros(0)
+    robot = np.int64(0)  # robot 0, typed as every kernel passes it (a literal 0 compiles anew)
     for k in range(N):
         # sense: the state and its derivative under the force of the last period
         t = k * dt
         qx, tau, qh = generalised_forces(dist, 0, t)
-        u_in = drive_input(dk, q, F, X[1], X[2], X[3])
-        xdd, thdd = plant_accel(pk, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
+        u_in = drive_input(DK, q, F, X[1], X[2], X[3])
+        xdd, thdd = plant_accel(PK, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
         sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, sigma, full_scale, lsb,
                            normals[k], root_dt, encoder, y)
         for n in range(y.shape[0]):
@@ -334,7 +345,7 @@ def stack_run(pk: int, dk: int, q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: 
             for j in range(k * S, (k + 1) * S):
                 u_rec[0, j, 0] = F
         # the plant
-        code, gstop = substeps(pk, dk, P, X, F, k * S, (k + 1) * S, h, floor, 0, dist, rec, q)
+        code, gstop = physics(P, X, F, k * S, (k + 1) * S, h, floor, robot, dist, rec, q)
         if code != OK:
             status[0] = code
             event[0] = gstop
@@ -414,7 +425,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     wk, wp, ws, ev, nev, law = wrapper_arrays(controller, plant.battery_voltage(), N)
     ck, cp, cs = controller_arrays(law, 1)
     ctl = (ck, cp, cs[0], cs[0].copy(), wk, wp, ws, ev, nev)
-    k_done = stack_run(plant.pk, plant.dk, plant.q, plant.P[0], plant.X[0], ctl, est,
+    k_done = _stack_kernel(plant.pk, plant.dk)(plant.q, plant.P[0], plant.X[0], ctl, est,
                        float(bounds.lower[0]), float(bounds.upper[0]), N, S, plant.dt,
                        plant.floor, delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec,
                        uheld_rec, imu, imu_state, normals, encoder, sensed.y, sensed.x_true,
@@ -434,35 +445,12 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     return int(k_done), reason
 
 
-@numba.njit(cache=True)
-def _feedback_one(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
-                  hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
-                  status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-                  ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any, i: int) -> None:
-    """Robot i's whole run, with the plant's and the drive law's kinds made constants (as in
-    :func:`~upright.plants.integrate.substeps`: a batch's hot loop has no branch on them)."""
-    if pk == CARTPOLE:
-        if dk == PASS:
-            _feedback_body(CARTPOLE, PASS, P, X, ctl, lo, hi, N, S, dt, floor, delay,
-                           alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
-                           uheld_rec, q, ref, i)
-        else:
-            _feedback_body(CARTPOLE, MOTOR, P, X, ctl, lo, hi, N, S, dt, floor, delay,
-                           alive, status, event, dist, rec, u_rec, xhat_rec, ucmd_rec,
-                           uheld_rec, q, ref, i)
-    elif dk == PASS:
-        _feedback_body(WHEELED, PASS, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive,
-                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
-    else:
-        _feedback_body(WHEELED, MOTOR, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive,
-                       status, event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
-
-
-@numba.njit(cache=True, inline="always")
-def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
-                   hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
-                   status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-                   ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any, i: int) -> None:
+def _feedback_one(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int, dt: float,
+                  floor: float, delay: int, alive: Any, status: Any, event: Any, dist: Any,
+                  rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any,
+                  ref: Any, i: int) -> None:
+    """Robot i's whole run, for the plant kind PK and the drive law DK of its kernel
+    (:func:`_by_kinds`: constants, so its hot loop has no branch on them)."""
     h = dt / S
     ck, cp, CS, CS0, wk, wp, ws, ev, nev = ctl
     cs = CS[i]
@@ -497,7 +485,7 @@ def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
         if record:
             for g in range(k * S, (k + 1) * S):
                 u_rec[i, g, 0] = applied
-        code, g = _substeps(pk, dk, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
+        code, g = _substeps(PK, DK, P[i], s, applied, k * S, (k + 1) * S, h, floor, i, dist,
                             rec, q)
         if k % 1000 == 999:  # subnormal floats slow everything (DESIGN.md)
             for n in range(4):
@@ -510,40 +498,86 @@ def _feedback_body(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
             break
 
 
-@numba.njit(cache=True, nogil=True)
-def feedback(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
-             hi: float, N: int, S: int, dt: float, floor: float, delay: int, alive: Any,
-             status: Any, event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
-             ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any) -> None:
+def _feedback(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int, dt: float,
+              floor: float, delay: int, alive: Any, status: Any, event: Any, dist: Any,
+              rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any,
+              ref: Any) -> None:
     """A whole run of each robot under the controller (:func:`control_step`) on the true
     state, its command clipped to [lo, hi] and delayed by ``delay`` ticks: the steps of the
     reference tick without sensors, compiled."""
     for i in range(X.shape[0]):
-        _feedback_one(pk, dk, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status,
-                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
+        one(P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status, event, dist, rec, u_rec,
+            xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def feedback_parallel(pk: int, dk: int, P: Any, X: Any, ctl: Any, lo: float,
-                      hi: float, N: int, S: int, dt: float, floor: float, delay: int,
-                      alive: Any, status: Any, event: Any, dist: Any, rec: Any, u_rec: Any,
-                      xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any) -> None:
-    """:func:`feedback` with the robots spread over the cores."""
+def _feedback_parallel(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int,
+                       dt: float, floor: float, delay: int, alive: Any, status: Any,
+                       event: Any, dist: Any, rec: Any, u_rec: Any, xhat_rec: Any,
+                       ucmd_rec: Any, uheld_rec: Any, q: Any, ref: Any) -> None:
+    """:func:`_feedback` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
-        _feedback_one(pk, dk, P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status,
-                      event, dist, rec, u_rec, xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
+        one(P, X, ctl, lo, hi, N, S, dt, floor, delay, alive, status, event, dist, rec, u_rec,
+            xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
 
 
+_KIND_NAMES = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
+_DRIVE_NAMES = {PASS: "pass", MOTOR: "motor"}
+
+
+def _copy(function: Any, name: str, **globals_: Any) -> Any:
+    """``function`` with these globals, under its own name: numba's on-disk cache tells
+    compiled functions apart by name and line, so each copy needs one."""
+    copy = types.FunctionType(function.__code__, {**function.__globals__, **globals_}, name,
+                              function.__defaults__, function.__closure__)
+    copy.__qualname__ = name
+    copy.__module__ = function.__module__
+    return copy
+
+
+MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
+
+
+def _made(kernel: Any) -> Any:
+    MADE[kernel.py_func.__name__] = kernel
+    return kernel
+
+
+_PHYSICS = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
+            (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}
+
+
+@functools.cache
+def _stack_kernel(pk: int, dk: int) -> Any:
+    """:func:`stack_run` compiled for plant kind pk and drive law dk, on first use: its
+    physics the plant's own compiled substeps for those kinds, which the EKF's model shares
+    (the four kinds in one kernel were 10 s of a cold ``upright demo``)."""
+    name = f"stack_run_{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}"
+    copy = _copy(stack_run, name, PK=pk, DK=dk, physics=_PHYSICS[pk, dk])
+    return _made(numba.njit(cache=True, nogil=True)(copy))
+
+
+@functools.cache
+def _by_kinds(pk: int, dk: int, parallel: bool) -> Any:
+    """The batch kernel for plant kind pk and drive law dk, compiled on first use: the kinds
+    are constants in its copy of the physics, and a process compiles only the copy it runs
+    (compiling all four in one kernel was 23 s of a cold ``upright demo``)."""
+    suffix = f"{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}"
+    one = _made(numba.njit(cache=True)(_copy(_feedback_one, f"_feedback_one_{suffix}", PK=pk,
+                                             DK=dk)))
+    body = _feedback_parallel if parallel else _feedback
+    name = f"{body.__name__}_{suffix}"
+    return _made(numba.njit(cache=True, nogil=True, parallel=parallel)(_copy(body, name,
+                                                                             one=one)))
 
 
 def run_feedback(plant: Any, controller: Any, bounds: Any, N: int, delay: int, u_rec: Any,
                  xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, ref: Any) -> None:
     """The compiled loop of B robots on the true state (:func:`feedback`), through the
     controller's wrappers; their end state handed back to the Python objects."""
-    run = feedback_parallel if plant.B >= PARALLEL_FROM else feedback
+    run = _by_kinds(plant.pk, plant.dk, plant.B >= PARALLEL_FROM)
     wk, wp, ws, ev, nev, inner = wrapper_arrays(controller, plant.battery_voltage(), N)
     ck, cp, CS = controller_arrays(inner, plant.B)
-    run(plant.pk, plant.dk, plant.P, plant.X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
+    run(plant.P, plant.X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
         float(bounds.lower[0]), float(bounds.upper[0]), N, plant.S, plant.dt, plant.floor,
         delay, plant.alive, plant.status, plant.event, plant.dist, plant.rec, u_rec, xhat_rec,
         ucmd_rec, uheld_rec, plant.q, ref)
