@@ -372,3 +372,24 @@ def test_teleop_gives_the_terminal_back_blocking_as_it_was() -> None:
     finally:
         os.close(leader)
         os.close(follower)
+
+
+def test_the_status_line_counts_the_dead_mans_handle_down() -> None:
+    from upright.app.live import status_line
+
+    keys = UdpCommands(0, timeout=2.0)
+    try:
+        x_hat = np.array([0.0, 0.25, math.radians(-1.5), 0.0, 0.0, 0.0])
+        first = status_line(0.5, x_hat, 11.9, keys, "datagram")
+        assert "waiting for the first datagram" in first and "command +0.00 m/s" in first
+        keys._fresh(1.0, (0.3, -0.5))
+        line = status_line(1.5, x_hat, 11.9, keys, "datagram")
+        assert "command +0.30 m/s -0.50 rad/s" in line
+        assert "speed +0.25 m/s" in line and "tilt -1.5°" in line and "battery 11.9 V" in line
+        assert "stops in 1.5 s without a datagram" in line
+        keys._fresh(3.5, None)  # 2.5 s after the last one: past the 2 s timeout
+        late = status_line(3.5, x_hat, None, keys, "datagram")
+        assert "no datagram for 2 s: stopped" in late and "command 0 (stopped)" in late
+        assert "battery" not in late  # no reading, no number
+    finally:
+        keys.close()

@@ -295,6 +295,14 @@ def test_upright_run_teleop_through_a_pseudo_terminal(tmp_path: Path) -> None:
     out, err = (text.decode() for text in process.communicate(timeout=30))
     os.close(leader)
     assert process.returncode == 0, out + err
+    # the live status line (a line a second on a pipe): the command as the keys set it, the
+    # dead man's handle counting down, then saying it stopped the robot
+    status = [line for line in err.splitlines() if line.startswith("t ")]
+    assert len(status) >= 3, err
+    assert any("command +0.30 m/s +1.00 rad/s" in line and "stops in" in line
+               for line in status), err
+    assert "no key for 1 s: stopped" in status[-1] and "command 0 (stopped)" in status[-1]
+    assert all("tilt " in line and "speed " in line and "battery " in line for line in status)
     run = read_log(log).to_result()
     v = run.x_hat[:, 1]
     assert v.max() > 0.2 and run.x_hat[:, 5].max() > 0.5  # drove and turned

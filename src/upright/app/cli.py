@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import signal
 import sys
 import time
@@ -355,7 +356,14 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         elif isinstance(source, KeyboardCommands):
             print("upright: arrow keys drive (↑/↓ speed, ←/→ turn), space stops, Ctrl-C "
                   "ends", file=sys.stderr)
-        result = runtime.run(duration)
+        if isinstance(source, UdpCommands | KeyboardCommands):
+            from upright.app.live import StatusLine
+
+            key = "key" if isinstance(source, KeyboardCommands) else "datagram"
+            with StatusLine(runtime, source, key):
+                result = runtime.run(duration)
+        else:
+            result = runtime.run(duration)
     finally:
         if isinstance(source, UdpCommands | KeyboardCommands):
             source.close()
@@ -666,6 +674,23 @@ def _json(path: Path, data: object) -> Path:
     return path
 
 
+QUICK_COMMANDS = ("init", "check", "plot", "animate", "export")
+"""Commands that run no compiled kernel."""
+
+
+def kernels_compiled() -> bool:
+    """Whether this machine has compiled upright's physics already (numba's cache holds the
+    two-wheeler's and the cart-pole's, which every simulation and every EKF uses); True
+    when that cannot be told."""
+    try:
+        from upright.plants import integrate
+
+        return all(os.path.exists(kernel._cache._cache_file._index_path)
+                   for kernel in (integrate._cartpole_pass, integrate._wheeled_pass))
+    except Exception:  # numba's cache layout is its own: no note rather than a wrong one
+        return True
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
@@ -677,6 +702,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)  # a Ctrl-C here too is one line
         verbose = args.verbose
         with catching_interrupts():
+            if args.command not in QUICK_COMMANDS and not kernels_compiled():
+                print("upright: compiling its kernels for this machine, once (numba keeps "
+                      "them on disk: later runs load them)", file=sys.stderr)
             code = commands[args.command](args, _Log(args.verbose))
         if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends
             raise KeyboardInterrupt

@@ -243,6 +243,9 @@ class Runtime:
             raise ParameterError("on_log_failure", on_log_failure, "'stop' or 'continue'")
         self.on_log_failure = on_log_failure
         self._signals = _Signals(backend)
+        self.latest: tuple[float, Any, float | None] | None = None
+        """(t, x̂, battery volts or None) of the newest tick, for a live display (one
+        assignment a tick; x̂ is the tick's own array, a reader copies what it shows)."""
         if reference is not None:
             check_takes_reference(controller)
 
@@ -380,6 +383,7 @@ class Runtime:
             return f"{decided.stop}; motors stopped"
         rec.x_hat[i], rec.u_cmd[i], rec.u_applied[i] = (decided.x_hat[0], decided.u_cmd[0],
                                                         decided.applied[0])
+        self.latest = (k * dt, decided.x_hat[0], decided.voltage)
         if guard is not None:
             guard.kick(self.clock.now())
         loop.safety(k)
