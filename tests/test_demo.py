@@ -71,11 +71,13 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
     assert all(len(table_cells(row)) == 6 for row in table)
     assert len(margins) == 4 and all(len(table_cells(row)) == 7 for row in margins)
     page = (folder / "report.html").read_text()
-    rows = re.findall(r"<tr>(.*?)</tr>", page)
+    rows = re.findall(r"<tr[^>]*>(.*?)</tr>", page)
     assert len(rows) == len(table) + len(margins)
-    assert all(row.count("<td>") == 6 for row in rows[:len(table)])
-    assert all(row.count("<td>") == 7 for row in rows[len(table):])
-    assert "<td>peak |x| (m)</td>" in page
+    assert all(len(re.findall("<t[dh][ >]", row)) == 6 for row in rows[:len(table)])
+    assert all(len(re.findall("<t[dh][ >]", row)) == 7 for row in rows[len(table):])
+    assert "<th>peak |x| (m)</th>" in page  # the header row's cells are headers
+    failed = [n for n, row in metrics_rows(folder).items() if row["verdict"] != "up"]
+    assert page.count("<tr class='failed'>") == len(failed)  # and a run that failed is marked
     metrics = json.loads((folder / "metrics.json").read_text())
     sentences = [line[2:] for line in lines if line.startswith("- ") and ": " in line
                  and line[2:].split(": ")[0] in metrics]
@@ -228,16 +230,56 @@ def test_the_html_report_opens_in_headless_chromium_and_every_image_loads(
         page.on("pageerror", lambda error: errors.append(str(error)))
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.on("requestfailed", lambda request: errors.append(request.url))
+        page.set_viewport_size({"width": 1280, "height": 800})  # a laptop's window
         page.goto((folder / "report.html").resolve().as_uri(), wait_until="load")
         images = page.eval_on_selector_all(
-            "img", "els => els.map(e => [e.alt, e.complete, e.naturalWidth, e.naturalHeight])")
+            "img", "els => els.map(e => [e.alt, e.complete, e.naturalWidth, e.naturalHeight, "
+                   "e.clientWidth, e.closest('figure') ? (e.closest('figure')"
+                   ".querySelector('figcaption') || {}).textContent || '' : null])")
         title = page.title()
+        headers = page.eval_on_selector_all("table tr:first-child th", "els => els.length")
+        summary = page.eval_on_selector_all("p.summary", "els => els.map(e => e.textContent)")
+        h1_border = page.eval_on_selector("h1", "e => getComputedStyle(e).borderBottomStyle")
         browser.close()
     assert errors == []
     assert title == "upright demo"
+    assert h1_border == "solid"  # the stylesheet applies
+    assert headers >= 6  # the tables' first rows are headers
+    assert len(summary) == 1 and "stayed up" in summary[0] and "LQR" in summary[0]
     assert len(images) == 8
-    for alt, complete, width, height in images:
+    from PIL import Image
+
+    from upright.app.figures import MIN_FONT_PT
+
+    for alt, complete, width, height, shown, caption in images:
         assert complete and width > 100 and height > 100, alt
+        assert caption is not None and len(caption) > 20, alt  # every figure has a caption
+        if alt == "the robot":
+            continue  # the GIF: its frames are checked where they are made
+        png = next(f for f in folder.glob("*.png") if _alt_of(folder, f) == alt)
+        with Image.open(png) as image:
+            assert image.size == (width, height), png.name
+            info = dict(image.info)
+        dpi = info["dpi"][0]
+        smallest = float(info["upright:min-font-pt"]) * dpi / 72 * shown / width  # pixels
+        assert float(info["upright:min-font-pt"]) >= MIN_FONT_PT, png.name
+        assert smallest >= 9.0, (png.name, smallest)  # text of 9 px or more, as the page shows it
+        assert info["upright:overlaps"] == "none", (png.name, info["upright:overlaps"])
+
+
+def metrics_rows(folder: Path) -> dict[str, dict[str, object]]:
+    import json
+
+    rows: dict[str, dict[str, object]] = json.loads((folder / "metrics.json").read_text())
+    return rows
+
+
+def _alt_of(folder: Path, png: Path) -> str:
+    """The alt text report.md gives the figure ``png``."""
+    for line in (folder / "report.md").read_text().splitlines():
+        if line.endswith(f"]({png.name})"):
+            return line[2:line.index("](")]
+    return ""
 
 
 def test_the_docs_name_the_figures_the_demo_writes(demo: tuple[Path, str]) -> None:

@@ -65,6 +65,8 @@ def animate(run: SimResult | Sequence[SimResult], path: str | Path | Sequence[st
                                                         3.4), dpi=dpi, squeeze=False)
         panels = [_Panel(r, times, ax, title=len(runs) > 1) for r, ax in zip(runs, axes[0],
                                                                               strict=True)]
+    for panel in panels:  # the first frame's titles and limits, for the layout to fit
+        panel.draw(0, float(times[0]))
     fig.tight_layout()
     frames = []
     canvas: Any = fig.canvas  # the Agg canvas, which has buffer_rgba

@@ -24,7 +24,7 @@ from upright.app.report import design_report
 from upright.config.build import CONTROLLERS, DesignConfig, load_config, parse_config
 from upright.control.design import lqr, place
 from upright.errors import ConfigError
-from upright.sim.metrics import metrics
+from upright.sim.metrics import VERDICTS, metrics
 from upright.sim.results import SimResult
 
 __all__ = ["DemoResult", "run_demo"]
@@ -238,9 +238,9 @@ def _finish(fig: Any, ax: Any, title: str, path: Path) -> Path:
         ax.legend()
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    _figure().close(fig)
-    return path
+    from upright.app.figures import save_figure
+
+    return save_figure(fig, path, dpi=100)
 
 
 def _estimate_figure(run: SimResult, path: Path) -> Path:
@@ -305,8 +305,23 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
                       for re, im in data["lqr"]["closed_loop_eigenvalues"])
     open_poles = ", ".join(f"{re:.3g}" for re, _ in data["open_loop"]["eigenvalues"])
     m = rows["full stack (LQR + EKF)"]
+    alternatives = [name for name in rows if name.endswith("(ideal sensing)")]
+    up = [name for name in alternatives if rows[name]["verdict"] == "up"]
+    others = len(alternatives)
+    pushes = [d for d in full.meta.get("disturbances", []) if d["kind"] == "push"]
+    through = (" through a push of " + ", ".join(f"{d['impulse']:g} N·s at {d['time']:g} s"
+                                                 for d in pushes) if pushes else "")
+    verdict = ("stayed up" if m["verdict"] == "up" else
+               "fell" if m["fell"] else f"stayed up but {m['verdict']}")
     lines = [
         f"# upright demo — the {robot} robot",
+        "",
+        f"> upright designed an LQR for the {robot} robot and ran the whole loop a robot runs "
+        f"— its sensors' models, the EKF, the controller, the {_limit_words(full)}, the "
+        f"nonlinear plant — for {full.t[-1]:g} s{through}: it {verdict} ({full.reason}), "
+        f"tilting at most {math.degrees(m['peak_tilt']):.1f}°. {len(up)} of {others} "
+        "controllers stayed up with ideal sensing. Below: the design, each figure with what "
+        "it shows, then how close to falling the robot is.",
         "",
         f"- Open-loop eigenvalues: {open_poles} (1/s): upright is unstable.",
         f"- Controllability rank: {data['controllability']['rank']} of 4.",
@@ -329,7 +344,8 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
     said = figure_sentences(full, rows, runs, report, tradeoff)
     for name, caption in FIGURES:
         lines += [f"## {caption}", "", f"- {said[name]}", "", f"![{caption}]({name})", ""]
-    lines += ["## The robot", "", "![the robot](robot.gif)", ""]
+    lines += ["## The robot", "", "- The full-stack run as the robot moved (the estimated pose "
+              "faint behind the true one).", "", "![the robot](robot.gif)", ""]
     if course is not None:
         lines += ["## Driving: a 1 m square", "", f"- {course.sentence()}", "",
                   "![The course from above](course.png)", "",
@@ -337,37 +353,104 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
     return _pages(folder, lines + (extra or []))
 
 
+STYLE = """
+body{font:16px/1.5 system-ui,-apple-system,"Segoe UI",sans-serif;color:#1d2430;
+  max-width:64em;margin:0 auto;padding:1.5em 1.25em 4em;background:#fff}
+h1{font-size:1.9em;margin:.2em 0 .4em;border-bottom:3px solid #2b6cb0;padding-bottom:.2em}
+h2{font-size:1.3em;margin:1.8em 0 .5em;color:#2b4a73;border-bottom:1px solid #d5dde8}
+p{margin:.45em 0}
+p.summary{font-size:1.08em;background:#f2f6fb;border-left:4px solid #2b6cb0;
+  padding:.7em 1em;margin:1em 0 1.4em}
+table{border-collapse:collapse;margin:.8em 0 1em;font-size:.95em}
+th{background:#e8eef6;text-align:left;font-weight:600}
+td,th{border:1px solid #c9d3df;padding:3px 8px}
+td.num{text-align:right;font-variant-numeric:tabular-nums}
+tr.failed td{background:#fdecec}
+figure{margin:1em 0 1.6em}
+figure img{display:block;max-width:100%;height:auto;border:1px solid #e3e8ef}
+figcaption{font-size:.95em;color:#3c4858;margin-top:.4em}
+figcaption b{color:#1d2430}
+"""
+"""The report's stylesheet (self-contained: no font or file to fetch)."""
+
+
+FULL_STACK = "full stack (LQR + EKF)"
+
+
+def _limit_words(run: SimResult) -> str:
+    """What stands between the command and the plant, as the run's metadata says."""
+    if run.meta.get("input") == "duty":
+        return "PWM duty into DC motors on a battery"
+    return "force limit"
+
+
 def _pages(folder: Path, lines: list[str]) -> list[Path]:
-    """report.md from ``lines``, and report.html with every figure embedded."""
+    """report.md from ``lines``, and report.html with every figure embedded: a heading's
+    first sentence and the figures under it become those figures' caption; a line starting
+    "> " is the opening summary; a table's first row is its header; rows whose verdict is
+    not "up" are marked."""
     markdown = folder / "report.md"
     markdown.write_text("\n".join(lines))
-    body = []
+    body: list[str] = []
+    heading = sentence = None  # the sentence just before a figure is its caption
+    header_next = True
     for line in lines:
         if line.startswith("![") and "](" in line:
             caption, name = line[2:].split("](")
             name = name.rstrip(")")
             kind = "gif" if name.endswith(".gif") else "png"
             encoded = base64.b64encode((folder / name).read_bytes()).decode()
-            body.append(f'<img alt="{html.escape(caption)}" '
-                        f'src="data:image/{kind};base64,{encoded}">')
+            said = ""
+            if sentence is not None and body and body[-1] == f"<p>{sentence}</p>":
+                body.pop()  # the sentence is the caption now
+                said = sentence
+            title = html.escape(caption) if caption != heading else ""
+            text = f"<b>{title}.</b> {said}".strip() if title else said
+            body.append(f'<figure><img alt="{html.escape(caption)}" '
+                        f'src="data:image/{kind};base64,{encoded}">'
+                        + (f"<figcaption>{text}</figcaption>" if text else "") + "</figure>")
+            sentence = None
         elif line.startswith("## "):
-            body.append(f"<h2>{html.escape(line[3:])}</h2>")
+            heading, sentence = line[3:], None
+            body.append(f"<h2>{html.escape(heading)}</h2>")
         elif line.startswith("# "):
             body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.startswith("> "):
+            body.append(f'<p class="summary">{html.escape(line[2:])}</p>')
         elif line.startswith("|"):
             if set(line) <= set("|-"):
                 continue
             cells = [html.escape(c) for c in table_cells(line)]
-            body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+            if header_next:
+                body.append("<tr>" + "".join(f"<th>{c}</th>" for c in cells) + "</tr>")
+            else:
+                failed = len(cells) > 1 and cells[1] in set(VERDICTS) - {"up"}
+                body.append(("<tr class='failed'>" if failed else "<tr>") + "".join(
+                    f"<td class='num'>{c}</td>" if _numeric(c) else f"<td>{c}</td>"
+                    for c in cells) + "</tr>")
+            header_next = False
+            continue
         elif line.startswith("- "):
-            body.append(f"<p>{html.escape(line[2:])}</p>")
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>upright demo</title>"
-            "<style>body{font-family:sans-serif;max-width:60em;margin:auto}"
-            "img{max-width:100%}td{border:1px solid #ccc;padding:2px 6px}</style></head>"
+            sentence = html.escape(line[2:])
+            body.append(f"<p>{sentence}</p>")
+        elif line.strip():
+            sentence = None
+        header_next = True
+    page = ("<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+            "<meta name='viewport' content='width=device-width,initial-scale=1'>"
+            f"<title>upright demo</title><style>{STYLE}</style></head>"
             "<body>" + "\n".join(_tables(body)) + "</body></html>")
     page_path = folder / "report.html"
     page_path.write_text(page)
     return [markdown, page_path]
+
+
+def _numeric(cell: str) -> bool:
+    try:
+        float(cell.replace("∞", "inf").replace("—", "nan"))
+    except ValueError:
+        return False
+    return True
 
 
 def table_cells(line: str) -> list[str]:
@@ -446,9 +529,9 @@ def _tables(body: list[str]) -> list[str]:
     """Wrap runs of <tr> rows in a <table>."""
     out: list[str] = []
     for item in body:
-        if item.startswith("<tr>") and (not out or not out[-1].endswith("</tr>")):
+        if item.startswith("<tr") and (not out or not out[-1].endswith("</tr>")):
             out.append("<table>")
-        if not item.startswith("<tr>") and out and out[-1].endswith("</tr>"):
+        if not item.startswith("<tr") and out and out[-1].endswith("</tr>"):
             out.append("</table>")
         out.append(item)
     if out and out[-1].endswith("</tr>"):

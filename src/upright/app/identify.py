@@ -67,7 +67,9 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
         try:
             if args.plot is not None:
                 with staged_file(Path(args.plot), "--plot") as temporary:
-                    figure.savefig(temporary, dpi=110)
+                    from upright.app.figures import save_figure
+
+                    save_figure(figure, temporary, dpi=110)
                 result["plot"] = args.plot
         finally:  # made whether or not it is drawn: closed, or a long process collects them
             plt.close(figure)

@@ -178,7 +178,7 @@ def survival_figure(columns: dict[str, Any], summary: dict[str, Any], study: Stu
 
     valid = ran(columns["status"])
     up = np.asarray(columns["survived"], dtype=bool)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(11, 4))  # a page's width at 100 dpi: text ≥ 9 px
     for ax, name, label in ((axes[0], "peak_tilt_deg", "peak tilt (°)"),
                             (axes[1], "drift_m", "largest drift (m)")):
         values = np.asarray(columns[name], dtype=float)
@@ -271,12 +271,9 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
 def _saved(figure: Any, path: Path, dpi: int = 110) -> None:
     """Save ``figure`` and close it (pyplot keeps every open figure: a notebook or a test
     process that ran 20 commands warned, and under warnings-as-errors failed)."""
-    import matplotlib.pyplot as plt
+    from upright.app.figures import save_figure
 
-    try:
-        figure.savefig(path, dpi=dpi)
-    finally:
-        plt.close(figure)
+    save_figure(figure, path, dpi=dpi)
 
 
 def _drawn(study: Study, index: int) -> dict[str, float]:
@@ -330,8 +327,8 @@ def grid_figure(grid: Any, kind: str) -> Any:
     ax.set_xlabel(labels.get(grid.x_key, grid.x_key))
     ax.set_ylabel(labels.get(grid.y_key, grid.y_key))
     ax.set_title("region of attraction" if kind == "roa" else "survival map")
-    if fell.any():
-        ax.legend(loc="upper right")
+    if fell.any():  # above the map, not over its cells
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), frameon=False, borderaxespad=0.2)
     fig.tight_layout()
     return fig
 

@@ -86,6 +86,7 @@ def robustness_section(data: dict[str, Any], config: DesignConfig, folder: Path,
                  f"{summary['valid']} robots stayed up ({100 * summary['survival']:.1f}%, 95% "
                  f"interval {100 * low:.1f}–{100 * high:.1f}%); the parameter that matters "
                  f"most is {summary['sensitivity'][0]['parameter']}.")
+    lines += ["", "![Survival under ±10% parameters](survival.png)", ""]
     if push is not None:
         configured = config.scenario.disturbances[0]
         lines.append(f"- The nominal robot survives a push of up to {push:.3g} N·s at "
@@ -93,8 +94,7 @@ def robustness_section(data: dict[str, Any], config: DesignConfig, folder: Path,
                      f"{getattr(configured, 'impulse', math.nan):g} N·s).")
     lines.append(f"- From rest, it recovers from {100 * float(np.mean(grid.survived)):.0f}% of "
                  f"the initial tilts and tilt rates on the grid of ±40° × ±200°/s.")
-    lines += ["", "![Survival under ±10% parameters](survival.png)", "",
-              "![The region of attraction](attraction.png)", ""]
+    lines += ["", "![The region of attraction](attraction.png)", ""]
     numbers = {"margins": rows, "monte_carlo": summary, "largest_push": push,
                "region_of_attraction": grid.as_dict()}
     return lines, files, numbers

@@ -54,10 +54,17 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
     if any(run.pose.size for run in runs):
         return _drive_plot(runs, Path(path), title)
     fig, (ax_t, ax_x, ax_u) = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    chattered = False
     for run in runs:
         line, = ax_t.plot(run.t, [math.degrees(v) for v in run.x[:, 2]], label=run.label)
         ax_x.plot(run.t, run.x[:, 0], color=line.get_color())
-        ax_u.plot(run.t, run.u[:, 0], color=line.get_color())
+        mean = _chatter_mean(run.t, run.u[:, 0])
+        if mean is None:
+            ax_u.plot(run.t, run.u[:, 0], color=line.get_color())
+        else:  # a command that flips sign tick after tick draws a solid band: its mean too
+            chattered = True
+            ax_u.plot(run.t, run.u[:, 0], color=line.get_color(), alpha=0.25, linewidth=0.6)
+            ax_u.plot(run.t, mean, color=line.get_color(), linewidth=1.6)
         if run.fell and run.fell_at is not None:
             ax_t.plot([run.fell_at], [math.degrees(run.x[-1, 2])], "x", color=line.get_color(),
                       markersize=10)
@@ -76,6 +83,10 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
     duty = all(run.meta.get("input") == "duty" for run in runs)
     ax_u.set_ylabel("PWM duty (−1…1)" if duty else "force F (N)")
     ax_u.set_xlabel("time (s)")
+    if chattered:
+        ax_u.text(0.01, 0.9, "faint: every tick (it flips sign at rest); bold: its "
+                  f"{CHATTER_MEAN_S * 1e3:g} ms mean", transform=ax_u.transAxes, fontsize=9,
+                  va="top", bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.85})
     for ax in (ax_t, ax_x, ax_u):
         ax.grid(True, alpha=0.3)
     ax_t.legend(loc="upper right")
@@ -84,6 +95,30 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
     # a fifth of a command's plotting time)
     fig.subplots_adjust(left=0.085, right=0.985, bottom=0.07, top=0.94, hspace=0.1)
     return _save(fig, Path(path))
+
+
+CHATTER_MEAN_S = 0.05
+"""The window (s) of the mean drawn over a command that chatters."""
+CHATTER_FLIPS_HZ = 20.0
+"""Sign flips a second above which a command chatters (a 200 Hz loop's at rest: ~100)."""
+
+
+def _chatter_mean(t: Any, u: Any) -> Any:
+    """The command's running mean over :data:`CHATTER_MEAN_S` when it flips sign more than
+    :data:`CHATTER_FLIPS_HZ` times a second (a friction or deadband compensation at rest),
+    else None."""
+    u = np.asarray(u, dtype=float)
+    finite = np.isfinite(u)
+    if u.size < 20 or not finite.all():
+        return None
+    flips = np.count_nonzero(np.sign(u[1:]) * np.sign(u[:-1]) < 0)
+    span = float(t[-1] - t[0])
+    if not span > 0 or flips / span <= CHATTER_FLIPS_HZ:
+        return None
+    step = float(t[1] - t[0])
+    window = max(1, round(CHATTER_MEAN_S / step)) if step > 0 else 1
+    kernel = np.ones(window) / window
+    return np.convolve(u, kernel, mode="same")
 
 
 def _drive_plot(runs: list[SimResult], path: Path, title: str | None) -> Path:
@@ -120,7 +155,7 @@ def _drive_plot(runs: list[SimResult], path: Path, title: str | None) -> Path:
     ax_p.set_xlabel("X (m)")
     ax_p.set_ylabel("Y (m)")
     ax_p.set_title("seen from above (o start, ■ end)")
-    ax_p.legend(loc="best", fontsize=8)
+    ax_p.legend(loc="best", fontsize=9)
     ax_v.set_ylabel("speed (m/s)")
     ax_w.set_ylabel("yaw rate (rad/s)")
     ax_t.set_ylabel("tilt θ (deg)")
@@ -132,10 +167,6 @@ def _drive_plot(runs: list[SimResult], path: Path, title: str | None) -> Path:
 
 
 def _save(fig: Any, path: Path) -> Path:
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as error:
-        raise ConfigError(f"{path}: cannot write: {error.strerror or error}") from None
-    finally:
-        plt.close(fig)
-    return path
+    from upright.app.figures import save_figure
+
+    return save_figure(fig, path, dpi=110)
