@@ -9,11 +9,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from PIL import Image  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from PIL import Image
 
-from upright.app.figures import legibility, save_figure  # noqa: E402
+from upright.app.figures import legibility, save_figure
 
 
 def _map(legend_inside: bool) -> object:
@@ -59,13 +59,12 @@ def test_the_turning_robots_animation_keeps_its_titles_inside_the_frame(tmp_path
     from upright import Saturation, simulate
     from upright.app.animation import animate
     from upright.control.drive import DriveController
-    from upright.presets import HOBBY_TURNING as robot
+    from upright.presets import HOBBY_TURNING
     from upright.runtime.commands import ScriptCommands
 
-    run = simulate(robot, DriveController(robot), x0=[0] * 6, duration=16.0, substeps=5,
-                   actuator=Saturation(0.5), reference=ScriptCommands.square(side=1.0,
-                                                                           speed=0.3),
-                   record="ticks")
+    square = ScriptCommands.square(side=1.0, speed=0.3)
+    run = simulate(HOBBY_TURNING, DriveController(HOBBY_TURNING), x0=[0] * 6, duration=16.0,
+                   substeps=5, actuator=Saturation(0.5), reference=square, record="ticks")
     gif = animate([run], tmp_path / "course.gif", fps=4.0)
     with Image.open(gif) as image:
         image.seek(image.n_frames - 1)

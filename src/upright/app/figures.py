@@ -59,11 +59,11 @@ def _unshown_tick_labels(fig: Any, renderer: Any) -> set[int]:
     hidden: set[int] = set()
     for ax in fig.axes:
         box = ax.get_window_extent(renderer)
-        for axis, low, high, centre in (
-                (ax.xaxis, box.x0, box.x1, lambda b: (b.x0 + b.x1) / 2),
-                (ax.yaxis, box.y0, box.y1, lambda b: (b.y0 + b.y1) / 2)):
+        for axis, low, high, across in ((ax.xaxis, box.x0, box.x1, False),
+                                        (ax.yaxis, box.y0, box.y1, True)):
             for label in axis.get_ticklabels(which="both"):
-                at = centre(label.get_window_extent(renderer))
+                extent = label.get_window_extent(renderer)
+                at = (extent.y0 + extent.y1) / 2 if across else (extent.x0 + extent.x1) / 2
                 if not low - 1.0 <= at <= high + 1.0:
                     hidden.add(id(label))
     return hidden

@@ -156,7 +156,7 @@ def model_f(z: Any, u: float, dt: float, prm: Any) -> Any:
         return out
     pk, p, n = prm[1], prm[2], prm[4]
     s = z[:4].copy()
-    zero = np.int64(0)  # typed as every kernel passes it (a literal compiles anew)
+    zero: Any = np.int64(0)  # typed as every kernel passes it (a literal compiles anew)
     if pk == CARTPOLE:  # the plant's own compiled physics, under the force itself
         _cartpole_pass(p, s, u, zero, n, dt / n, math.inf, zero, prm[10], prm[11], prm[12])
     else:
