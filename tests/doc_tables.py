@@ -98,3 +98,16 @@ def bench_rows(result: dict[str, Any]) -> tuple[str, str]:
         "`samples.parquet`, SHA-256 for SHA-256; "
         f"{100 * big['survival']:.1f}% of the robots survive")
     return table, readme
+
+
+def first_run_sentence(result: dict[str, Any]) -> str:
+    """The README's quick-start timing, from benchmarks/results/first_run.json (what
+    benchmarks/bench_first_run.py measured: a fresh venv's first demo and warm ones)."""
+    warm = sorted(result["warm_s"])
+    median = warm[len(warm) // 2]
+    return (f"in about {median:.0f} s on a {result['cpus']}-core machine (warm runs measured "
+            f"{', '.join(f'{w:.1f}' for w in warm[:-1])} and {warm[-1]:.1f} s). The very "
+            "first run in a fresh environment also compiles upright's kernels and "
+            f"byte-compiles its packages: {result['first_s']:.0f} s here in all, "
+            f"{result['ratio']:.1f}× a warm run ({result['kernels_cold_s']:.0f} s with only "
+            "the kernels to compile); numba keeps them on disk, so this happens once")

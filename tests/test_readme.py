@@ -43,3 +43,16 @@ def test_the_quick_start_commands_run(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.chdir(tmp_path)
     run_sh(block, capsys)
     assert (tmp_path / "upright-compare" / "compare.gif").is_file()
+
+
+def test_the_quick_starts_timing_is_the_benchmarks_result() -> None:
+    """The README's first-run and warm demo times are what benchmarks/bench_first_run.py
+    measured (benchmarks/results/first_run.json), not typed."""
+    import json
+
+    from .doc_tables import first_run_sentence
+
+    root = Path(__file__).parent.parent
+    result = json.loads((root / "benchmarks" / "results" / "first_run.json").read_text())
+    assert " ".join(first_run_sentence(result).split()) in " ".join(
+        (root / "README.md").read_text().split())
