@@ -496,3 +496,31 @@ def test_a_teleop_terminal_that_goes_away_ends_the_run_as_its_hang_up(tmp_path: 
     assert "stopped by SIGHUP" in err.read_text()
     ended = read_log(log)
     assert ended.status == "signal" and ended.end["signal"] == 1
+
+
+def test_a_two_wheeler_given_its_track_keeps_its_tuning_and_check_says_so(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 25: a hobbyist who adds track_width to the hobby config (to drive it with
+    --teleop) met "lqr.Q ... expected 6 numbers", then a refusal from [robust]. Its 4 weights
+    now get the turning robot's yaw weights, R one per wheel, and check says both."""
+    from upright.config import parse_config
+    from upright.presets import TURNING_Q
+
+    path = tmp_path / "hobby.toml"
+    assert main(["init", "--robot", "hobby", str(path)]) == 0
+    text = path.read_text().replace("wheel_radius = 0.04   # m\n",
+                                    "wheel_radius = 0.04   # m\ntrack_width = 0.16   # m\n", 1)
+    path.write_text(text)
+    capsys.readouterr()
+    assert main(["check", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert "its yaw weights [10.0, 1.0] were added" in err
+    assert "`upright robust` refuses this config" in err
+    import tomllib
+
+    config = parse_config(tomllib.loads(text))
+    assert config.turning
+    written = tomllib.loads(text)["lqr"]
+    np.testing.assert_array_equal(np.diag(config.Q), [*written["Q"], *TURNING_Q[4:]])
+    np.testing.assert_array_equal(np.diag(config.R), [written["R"]] * 2)
+    assert main(["robust", str(path), "--out", str(tmp_path / "robust")]) == 2  # robust's own

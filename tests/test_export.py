@@ -173,13 +173,24 @@ def test_the_float_build_is_the_designed_loop_to_float_precision(case: str,
     python = config.run(controller)
     lib = build(config, controller, tmp_path, "float")
     commands = lockstep(config, lib, "float", python)
-    error = np.abs(commands - python.u_cmd[:, 0]).max() / np.abs(python.u_cmd).max()
+    errors = np.abs(commands - python.u_cmd[:, 0]) / np.abs(python.u_cmd).max()
     # the full Kalman filter propagates P in float: Q's small terms vanish beside P's
     # (measured 2e-4–3e-4 of the peak command, 1.4e-4 on another machine); the fixed-gain
     # filters do not. The bound follows the filter, not the case
     # (the fixed-gain filters: measured at most 8.6e-6; docs/cli.md states these bounds)
     full_kalman = config.tables is not None and config.tables.estimator.kind == "kalman"
-    assert error < (1e-3 if full_kalman else 2e-5), error
+    bound = 1e-3 if full_kalman else 2e-5
+    # One exception: at rest the PWM mapper's friction compensation takes the torque's sign,
+    # a step of 2 τ_c at zero torque, so a float and a double torque that straddle zero give
+    # duties 2 τ_c apart for that tick (measured once in 2,000 ticks, at 4 s of the hobby
+    # robot's run, three times in 2,000 ticks). Such a tick is the two duties on either side
+    # of zero, it stays single (the next one agrees again), and they are rare.
+    off = np.flatnonzero(errors >= bound)
+    double = python.u_cmd[:, 0]
+    assert off.size <= 0.005 * errors.size, (off, errors.max())
+    for k in off:
+        assert commands[k] * double[k] < 0, (k, commands[k], double[k])  # straddling zero
+        assert k + 1 == errors.size or errors[k + 1] < bound, k
     run = closed_loop(config, controller, lib, "float")  # and closing the loop in float,
     assert run.status == "completed", run.reason  # the robot balances
 
@@ -508,3 +519,23 @@ def test_an_export_never_deletes_through_a_link(tmp_path: Path) -> None:
     export(parse_config({}), "json", folder)
     assert (victim / "upright_loop.c").read_text() == "mine"
     assert (folder / "design.json").exists()
+
+
+def test_the_sketch_sets_up_the_mpu6050_the_design_simulated(tmp_path: Path) -> None:
+    """[sensors.imu]'s ranges and DLPF bandwidth are the registers the sketch writes and the
+    scales it reads with (the sketch wrote ±500 °/s and ±4 g whatever the simulated part was);
+    the register values are the Register Map's (rev 4.2: FS_SEL, AFS_SEL at bits 4:3,
+    DLPF_CFG), and the sketch compiles."""
+    sensors = {**HOBBY_KF.get("sensors", {})}
+    sensors["imu"] = {**sensors.get("imu", {}), "gyro_range": 1000, "accel_range": 8,
+                      "bandwidth": 44.0}
+    config = parse_config({**HOBBY_KF, "sensors": sensors})
+    export(config, "arduino", tmp_path / "a")
+    sketch = tmp_path / "a" / "upright_robot"
+    text = (sketch / "upright_robot.ino").read_text()
+    assert "write_register(0x1B, 2 << 3);" in text  # FS_SEL 2: ±1000 °/s
+    assert "write_register(0x1C, 2 << 3);" in text  # AFS_SEL 2: ±8 g
+    assert "write_register(0x1A, 3);" in text  # DLPF_CFG 3: 44 Hz
+    assert "/ 32.8f;" in text and "9.80665f / 4096.0f;" in text  # LSB per °/s and per g
+    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c",
+                                      "upright_experiment.c"))

@@ -142,12 +142,22 @@ def test_the_hobbyists_first_hour_end_to_end(tmp_path: Path) -> None:
     assert "identified" in identified or "from" in identified
     new = tomllib.loads(identified)
     assert new["wheeled_robot"]["com_height"] == pytest.approx(0.08, rel=0.15)  # the swing's
-    assert (tmp_path / "sketch").is_dir() and any((tmp_path / "sketch").glob("*.ino"))
-    # and the hobbyist drives it: arrow keys through the terminal, the status line live
+    assert any((tmp_path / "sketch").glob("*/*.ino"))  # the sketch folder Arduino opens
+    # and the hobbyist drives it. The two-wheeler balances in place; driving it by hand needs
+    # its track, which the refusal names (one line, exit 2), so the hobbyist adds it
+    teleop = ["run", "robot.toml", "--sim", "--teleop", "--duration", "12",
+              "--command-timeout", "2", "--log", "teleop.uplog"]
+    code, out, _ = _terminal(teleop, tmp_path)
+    refusal = _plain(out).strip()
+    assert code == 2 and "track_width" in refusal and "\n" not in refusal, refusal
+    config = tmp_path / "robot.toml"
+    text = config.read_text().replace(
+        "wheel_radius = 0.04   # m\n", "wheel_radius = 0.04   # m\ntrack_width = 0.16   # m\n", 1)
+    # a shared test machine is not a robot: its ticks may start late without the watchdog
+    # stopping the run (what is checked here is the driving, not the timing)
+    config.write_text(text.replace("max_late = 2.0 ", "max_late = 100000.0 ", 1))
     keys = [(6.0 + 0.1 * n, b"\x1b[A") for n in range(3)] + [(7.0, b"\x1b[D")]
-    code, out, gaps = _terminal(["run", "robot.toml", "--sim", "--teleop", "--duration", "12",
-                                 "--command-timeout", "2", "--log", "teleop.uplog"], tmp_path,
-                                keys=keys)
+    code, out, gaps = _terminal(teleop, tmp_path, keys=keys)
     shown = _plain(out)
     assert code == 0, shown[-2000:]
     assert "command +0.30 m/s" in shown and "stops in" in shown, shown[-2000:]

@@ -148,3 +148,54 @@ def test_a_suite_is_a_description_valid_from_construction_and_a_run_is_its_state
     before = b.bias.copy()
     suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, np.random.default_rng(0), a)
     assert np.array_equal(b.bias, before)  # sampling run a leaves run b as it was
+
+
+def test_the_mpu6050s_ranges_are_the_datasheets() -> None:
+    """Issue 25: the simulated part was fixed at ±250 °/s and ±2 g while the exported sketch
+    and the Pi's driver set ±500 °/s and ±4 g. Each range now has the Product Specification's
+    sensitivity (rev 3.4, tables 6.1 and 6.2); the default is the part's reset value, and the
+    firmware sets the part to the config's (test_export)."""
+    from upright.sense.sensors import MPU6050
+
+    deg, g = math.pi / 180.0, 9.80665
+    for rng, lsb in ((250, 131.0), (500, 65.5), (1000, 32.8), (2000, 16.4)):
+        part = MPU6050(gyro_range=rng)
+        assert part.gyro.full_scale == pytest.approx(rng * deg)
+        assert part.gyro.lsb == pytest.approx(deg / lsb)
+    for rng, lsb in ((2, 16384.0), (4, 8192.0), (8, 4096.0), (16, 2048.0)):
+        part = MPU6050(accel_range=rng)
+        assert part.accel.full_scale == pytest.approx(rng * g, rel=1e-4)
+        assert part.accel.lsb == pytest.approx(g / lsb, rel=1e-4)
+    default = MPU6050()
+    assert default.gyro.full_scale == pytest.approx(250 * deg)
+    assert default.accel.full_scale == pytest.approx(2 * g, rel=1e-4)
+    with pytest.raises(ParameterError, match="gyro_range"):
+        MPU6050(gyro_range=300)
+
+
+def test_a_run_whose_gyro_clipped_says_so(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The hobbyist's lighter, lower robot (0.6 kg, 8 cm) knocked by the hobby push turns
+    faster than ±250 °/s: at that range (the default) the run says the gyro clipped and for
+    how long; at ±500 °/s it does not clip."""
+    import tomllib
+
+    from upright.app.template import config_template
+    from upright.config import parse_config
+    from upright.sim.metrics import clipping_sentence, sensor_clipping
+
+    data = tomllib.loads(config_template("hobby"))
+    data["wheeled_robot"].update(body_mass=0.6, com_height=0.08)
+    narrow = {**data, "sensors": {**data["sensors"],
+                                  "imu": {**data["sensors"]["imu"], "gyro_range": 250}}}
+    data = {**data, "sensors": {**data["sensors"],
+                                "imu": {**data["sensors"]["imu"], "gyro_range": 500}}}
+    run = parse_config(narrow).run("lqr")
+    clipped = sensor_clipping(run)
+    assert clipped["gyro"] > 0.0  # seconds at ±250 °/s
+    fastest = math.degrees(float(np.abs(run.x[:, 3]).max()))
+    assert fastest > 250.0  # the body did turn faster than the part reads
+    sentence = clipping_sentence(run)
+    assert sentence is not None and "gyro at its ±250 °/s full scale" in sentence
+    assert f"{1e3 * clipped['gyro']:.0f} ms" in sentence
+    wide = parse_config(data).run("lqr")
+    assert "gyro" not in sensor_clipping(wide) and np.abs(wide.x[:, 3]).max() < math.radians(500)

@@ -6,7 +6,7 @@ frame k shows simulated time k/fps."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,11 +32,13 @@ FORMATS = (".gif", ".mp4")
 
 
 def animate(run: SimResult | Sequence[SimResult], path: str | Path | Sequence[str | Path], *,
-            fps: float = 25.0, dpi: int = 80) -> Path:
+            fps: float = 25.0, dpi: int = 80,
+            progress: Callable[[str], None] | None = None) -> Path:
     """Write ``run`` (or several runs, side by side) as an animated GIF or, for a ``.mp4``
     path, an H.264 video (the encoder that ``imageio-ffmpeg`` ships). Frame k shows
     simulated time k/fps. Several paths (a GIF and an MP4) get the same frames, drawn once;
-    the first path is returned."""
+    the first path is returned. ``progress`` is told how far it is (a sentence, every 25
+    frames and at each file)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -79,6 +81,8 @@ def animate(run: SimResult | Sequence[SimResult], path: str | Path | Sequence[st
     canvas.draw()
     background = canvas.copy_from_bbox(fig.bbox)
     for k, t in enumerate(times):
+        if progress is not None and k % 25 == 0:
+            progress(f"drawing frame {k + 1} of {len(times)}")
         canvas.restore_region(background)
         for panel in panels:
             panel.draw(k, t)
@@ -87,6 +91,8 @@ def animate(run: SimResult | Sequence[SimResult], path: str | Path | Sequence[st
         frames.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
     plt.close(fig)
     for target in paths:
+        if progress is not None:
+            progress(f"writing {target.name}")
         try:
             if target.suffix.lower() == ".mp4":
                 _write_mp4(frames, target, fps)

@@ -16,7 +16,7 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -175,6 +175,11 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
                                     f"upright simulate — {args.controller}",
                                     command=run.meta["input"]))
         console.print(f"  {args.controller}: {run.reason}")
+        from upright.sim.metrics import clipping_sentence
+
+        clipped = clipping_sentence(run)
+        if clipped is not None:
+            console.print(f"  {args.controller}: {clipped}")
         for f in files:
             console.print(f"  wrote {f}")
     if args.require_balance and run.status != "completed":
@@ -205,7 +210,8 @@ def _init(args: argparse.Namespace, log: _Log) -> int:
 def _check(args: argparse.Namespace, log: _Log) -> int:
     try:
         config = load_config(args.file)
-        if config.tables is not None and config.tables.robust is not None:
+        studied = config.tables is not None and config.tables.robust is not None
+        if studied and not config.turning:
             from upright.robust.monte_carlo import Study  # its keys, its distributions
 
             Study.from_file(args.file)
@@ -219,6 +225,10 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
     log.detail(f"{type(config.robot).__name__}; every controller, the sensors and the "
                "estimator built")
     warnings = config.warnings()
+    if studied and config.turning:  # the table is robust's alone: the rest runs without it
+        warnings.append("robust: the Monte Carlo covers the two-wheeler and the pendulum, not "
+                        "the robot that turns: `upright robust` refuses this config; every "
+                        "other command leaves its [robust] table alone")
     if config.drive is not None and config.drive.monitor is not None:
         from upright.robust.loops import belief_warnings  # a margin computation: motors only
 
@@ -571,35 +581,29 @@ def _command_source(args: argparse.Namespace, config: DesignConfig) -> Any:
     return None
 
 
+@contextlib.contextmanager
+def steps(args: argparse.Namespace, log: _Log, first: str) -> Iterator[Callable[[str], None]]:
+    """A spinner on stderr saying which step a long command is at (a terminal only; the
+    steps go to -v's detail either way): ``step(message)`` moves it on."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn
+
+    console = Console(stderr=True)
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=console,
+                  transient=True, disable=bool(getattr(args, "json", False))) as bar:
+        task = bar.add_task(first, total=None)
+        log.detail(first)
+
+        def step(message: str) -> None:
+            bar.update(task, description=message)
+            log.detail(message)
+
+        yield step
+
+
 def _compare(args: argparse.Namespace, log: _Log) -> int:
-    from upright.app.viz import plot
-
     config = _config(args, log)
-    if args.estimators is not None:
-        kinds = [kind.strip() for kind in args.estimators.split(",") if kind.strip()]
-        for kind in kinds:
-            if kind not in ESTIMATORS:
-                raise ConfigError(f"--estimators {kind!r}: expected names from "
-                                  f"{', '.join(ESTIMATORS)}")
-        runs = {kind: config.run(args.controller, estimator=kind, engine=args.engine,
-                                 label=f"{args.controller} + {kind}") for kind in kinds}
-    else:
-        runs = {name: config.run(name, engine=args.engine) for name in config.controllers}
-    for run in runs.values():
-        _tell(run, log)
-    rows = {name: metrics(run, config.Q, config.R).as_dict() for name, run in runs.items()}
-    with staged(args.out) as stage:
-        folder = stage.path
-        written = [run.to_csv(folder / f"{name}.csv") for name, run in runs.items()]
-        written += [run.save(folder / f"{name}.npz") for name, run in runs.items()]
-        written += [plot(list(runs.values()), folder / "compare.png"),
-                    _json(folder / "metrics.json", rows)]
-        if args.animate:
-            from upright.app.animation import animate
-
-            written.append(animate(list(runs.values()), folder / "compare.gif"))
-    files = [stage.final(f) for f in written]
-    log.detail("wrote the files")
+    with steps(args, log, "starting") as step:
+        runs, rows, files = _compared(args, config, log, step)
     if args.json:
         print(strict_json({"metrics": rows, "files": [str(f) for f in files]}))
     else:
@@ -617,6 +621,48 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
         for f in files:
             console.print(f"  wrote {f}")
     return EXIT_OK
+
+
+def _compared(args: argparse.Namespace, config: DesignConfig, log: _Log,
+              step: Callable[[str], None]) -> tuple[dict[str, SimResult],
+                                                    dict[str, dict[str, Any]], list[Path]]:
+    """compare's runs, their metrics and the files written."""
+    from upright.app.viz import plot
+
+    runs: dict[str, SimResult] = {}
+    if args.estimators is not None:
+        kinds = [kind.strip() for kind in args.estimators.split(",") if kind.strip()]
+        for kind in kinds:
+            if kind not in ESTIMATORS:
+                raise ConfigError(f"--estimators {kind!r}: expected names from "
+                                  f"{', '.join(ESTIMATORS)}")
+        for kind in kinds:
+            step(f"running {args.controller} + {kind}")
+            runs[kind] = config.run(args.controller, estimator=kind, engine=args.engine,
+                                    label=f"{args.controller} + {kind}")
+    else:
+        for name in config.controllers:
+            step(f"running {name}")
+            runs[name] = config.run(name, engine=args.engine)
+    for run in runs.values():
+        _tell(run, log)
+    rows = {name: metrics(run, config.Q, config.R).as_dict() for name, run in runs.items()}
+    with staged(args.out) as stage:
+        folder = stage.path
+        step("writing the runs")
+        written = [run.to_csv(folder / f"{name}.csv") for name, run in runs.items()]
+        written += [run.save(folder / f"{name}.npz") for name, run in runs.items()]
+        step("drawing compare.png")
+        written += [plot(list(runs.values()), folder / "compare.png"),
+                    _json(folder / "metrics.json", rows)]
+        if args.animate:
+            from upright.app.animation import animate
+
+            written.append(animate(list(runs.values()), folder / "compare.gif",
+                                   progress=lambda said: step(f"compare.gif: {said}")))
+    files = [stage.final(f) for f in written]
+    log.detail("wrote the files")
+    return runs, rows, files
 
 
 def _demo(args: argparse.Namespace, log: _Log) -> int:
@@ -685,8 +731,8 @@ def kernels_compiled() -> bool:
     try:
         from upright.plants import integrate
 
-        return all(os.path.exists(kernel._cache._cache_file._index_path)
-                   for kernel in (integrate._cartpole_pass, integrate._wheeled_pass))
+        kernels: tuple[Any, ...] = (integrate._cartpole_pass, integrate._wheeled_pass)
+        return all(os.path.exists(kernel._cache._cache_file._index_path) for kernel in kernels)
     except Exception:  # numba's cache layout is its own: no note rather than a wrong one
         return True
 

@@ -505,23 +505,27 @@ def run_sentences(runs: dict[str, SimResult], rows: dict[str, dict[str, Any]]) -
     """What the table's runs did, in words computed from each run: who stayed up, and for
     a run that did not, when and how it fell and how much of the time its command was at the
     actuator's limit."""
+    from upright.sim.metrics import clipping_sentence
+
     sentences = []
     for name, run in runs.items():
         row = rows[name]
         verdict = row.get("verdict", "up")
+        clipped = clipping_sentence(run)
+        also = "" if clipped is None else f"; {clipped}"  # one sentence a run, all it did
         if run.status == "completed" and verdict == "up":
-            sentences.append(f"{name}: stayed up ({run.reason}).")
+            sentences.append(f"{name}: stayed up ({run.reason}){also}.")
             continue
         if run.status == "completed":  # up, but not well: say how
             what = {"drifted": f"drifted {row['peak_position']:.2f} m away",
                     "chatter": "chattered between the actuator's limits",
                     "limit cycle": "kept rocking (a limit cycle)"}.get(verdict, verdict)
-            sentences.append(f"{name}: did not fall but {what} ({run.reason}).")
+            sentences.append(f"{name}: did not fall but {what} ({run.reason}){also}.")
             continue
         at_limit = row.get("saturated_fraction") or 0.0
         why = (f"; its command was at the actuator's limit {100 * at_limit:.0f}% of the time"
                if at_limit > 0.05 else "")
-        sentences.append(f"{name}: did not stay up — {run.reason}{why}.")
+        sentences.append(f"{name}: did not stay up — {run.reason}{why}{also}.")
     return sentences
 
 

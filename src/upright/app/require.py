@@ -29,10 +29,17 @@ def with_weights(text: str, Q: Any, R: Any) -> str:
     if "lqr" not in document:
         document["lqr"] = tomlkit.table()
     table: Any = document["lqr"]
-    table["Q"] = [float(f"{v:.6g}") for v in np.diag(Q)]  # six digits: the margins' own
-    R_diag = [float(f"{v:.6g}") for v in np.diag(R)]
+    table["Q"] = [_digits(v) for v in np.diag(Q)]
+    R_diag = [_digits(v) for v in np.diag(R)]
     table["R"] = R_diag[0] if len(R_diag) == 1 else R_diag
     return tomlkit.dumps(document)
+
+
+def _digits(value: float) -> float:
+    """Six significant digits when that is the value (what ``meet`` judged), else all of
+    them: the weights written are the weights whose margins were reported."""
+    short = float(f"{value:.6g}")
+    return short if short == float(value) else float(value)
 
 
 def _row(m: dict[str, Any]) -> list[str]:

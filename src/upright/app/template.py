@@ -44,6 +44,8 @@ UNITS = {
     "outer_every": "control periods", "poles": "1/s; [re, im] for a complex pair",
     "part": '"mpu6050"', "height": "m above the axle", "bandwidth": "Hz (the DLPF)",
     "calibrated": "gyro bias after start-up calibration",
+    "gyro_range": "°/s full scale: 250 | 500 | 1000 | 2000 (FS_SEL; the sketch writes it)",
+    "accel_range": "g full scale: 2 | 4 | 8 | 16 (AFS_SEL)",
     "gyro_noise_density": "rad/s/√Hz (default: the datasheet's)",
     "accel_noise_density": "m/s²/√Hz (default: the datasheet's)",
     "counts_per_rev": "counts per motor revolution", "gear_ratio": "motor turns per wheel turn",

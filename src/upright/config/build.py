@@ -258,6 +258,10 @@ class DesignConfig:
         found = _implausible(tables) + _disagreeing(tables)
         if not self.turning:
             return found
+        if "Q" in tables.lqr.model_fields_set and _is_flat(tables.lqr.Q, 4):
+            found.append(f"lqr.Q = {tables.lqr.Q}: the two-wheeler's 4 weights; the robot that "
+                         f"turns weighs 6 states [x, v, θ, θ̇, ψ, ψ̇]: its yaw weights "
+                         f"{list(TURNING_Q[4:])} were added (write all 6 to choose them)")
         limits = self.drive_limits()
         tip = self.robot.lateral_limit()
         lateral = limits.max_lateral if limits.max_lateral is not None else 0.5 * tip
@@ -324,7 +328,8 @@ class DesignConfig:
         def build() -> SensorSuite:
             try:
                 part = MPU6050(height=imu.height, bandwidth=imu.bandwidth,
-                               calibrated=imu.calibrated)
+                               calibrated=imu.calibrated, gyro_range=imu.gyro_range,
+                               accel_range=imu.accel_range)
             except ParameterError as error:  # the part's fields are the table's keys
                 raise ParameterError(f"imu.{error.field}", error.value, error.expected) from None
             if imu.gyro_noise_density is not None:
@@ -545,6 +550,8 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     written = data.get("lqr", {}) if isinstance(data.get("lqr"), dict) else {}
     Q_value = parsed.lqr.Q if "Q" in written or not turning else list(TURNING_Q)
     R_value = parsed.lqr.R if "R" in written or not turning else list(TURNING_R)
+    if turning:  # a two-wheeler's weights, its track since given: the turning robot's yaw too
+        Q_value, R_value = turning_weights(Q_value, R_value)
     Q = attempt(lambda: _weight("Q", Q_value, lambda value: weight_Q(value, n), n))
     R = attempt(lambda: _weight("R", R_value, lambda value: weight_R(value, m), m))
     found.extend(_driving_problems(parsed, turning))
@@ -827,6 +834,24 @@ MAX_STEPS = 100_000_000
 """Physics steps a scenario may ask for (ticks × substeps)."""
 MAX_RATE, MAX_SUBSTEPS, MAX_DELAY = 100_000.0, 10_000, 10_000
 """The loop's rate (Hz), RK4 steps per period, and ticks of delay a scenario may ask for."""
+
+
+def turning_weights(Q: Any, R: Any) -> tuple[Any, Any]:
+    """The two-wheeler's weights — a diagonal of 4, one R — for the robot that turns: the yaw's
+    weights of :data:`~upright.presets.TURNING_Q` appended, R for each wheel (a hobbyist who
+    adds ``track_width`` to the two-wheeler's config keeps its tuning; ``check`` says so)."""
+    if _is_flat(Q, 4):
+        Q = [*Q, *TURNING_Q[4:]]
+    if isinstance(R, int | float) and not isinstance(R, bool):
+        R = [float(R), float(R)]
+    elif _is_flat(R, 1):
+        R = [float(R[0]), float(R[0])]
+    return Q, R
+
+
+def _is_flat(value: Any, n: int) -> bool:
+    return (isinstance(value, list) and len(value) == n
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value))
 
 
 def work_problems(ticks: int, rate: float, substeps: int, delay: int, *,

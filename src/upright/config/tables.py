@@ -153,6 +153,8 @@ class ImuTable(Table):
     height: float = 0.1
     bandwidth: float = 94.0
     calibrated: bool = True
+    gyro_range: int = 250
+    accel_range: int = 2
     gyro_noise_density: float | None = None
     accel_noise_density: float | None = None
 

@@ -4,25 +4,38 @@ H-bridge on GPIO, an INA219 battery monitor. Each needs the ``hardware`` extra
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from upright.config.runtime import HardwareTable
 from upright.runtime.hal import HardwareBackend
+
+if TYPE_CHECKING:
+    from upright.config.tables import ImuTable
 
 __all__ = ["build_backend"]
 
 
-def build_backend(table: HardwareTable, *, turning: bool = False) -> HardwareBackend:
+def build_backend(table: HardwareTable, *, turning: bool = False,
+                  imu: ImuTable | None = None) -> HardwareBackend:
     """The robot as ``[hardware]`` wires it (``turning``: a duty a wheel, each encoder and the
-    yaw gyro read)."""
+    yaw gyro read); the MPU-6050 at ``[sensors.imu]``'s ranges and the DLPF bandwidth nearest
+    its ``bandwidth``: the part the design simulated."""
+    from upright.config.tables import ImuTable
     from upright.drivers.battery import INA219, FixedBattery
     from upright.drivers.gpio import HBridge, QuadratureEncoder
     from upright.drivers.mpu6050 import MPU6050Driver, open_bus
+    from upright.sense.sensors import DLPF_HZ
 
+    part = imu or ImuTable()
     bus = open_bus(table.i2c_bus)
-    imu = MPU6050Driver(bus, table.imu_address, forward=table.forward_axis, up=table.up_axis,
-                        pitch=table.pitch_axis, calibration_samples=table.calibration_samples)
+    imu_driver = MPU6050Driver(bus, table.imu_address, forward=table.forward_axis,
+                               up=table.up_axis, pitch=table.pitch_axis,
+                               calibration_samples=table.calibration_samples,
+                               gyro_range=part.gyro_range, accel_range=part.accel_range,
+                               bandwidth=min(DLPF_HZ, key=lambda hz: abs(hz - part.bandwidth)))
     encoders = [QuadratureEncoder(table.left_encoder, table.wheel_counts_per_rev),
                 QuadratureEncoder(table.right_encoder, table.wheel_counts_per_rev, sign=-1.0)]
     motors = HBridge([table.left_motor, table.right_motor], table.pwm_frequency)
     battery = (FixedBattery(table.battery_voltage) if table.battery_monitor == "fixed"
                else INA219(bus, table.battery_address))
-    return HardwareBackend(imu, encoders, motors, battery, turning=turning)
+    return HardwareBackend(imu_driver, encoders, motors, battery, turning=turning)

@@ -24,15 +24,14 @@ import numpy as np
 
 from upright.errors import ParameterError, UprightError
 from upright.runtime.hal import SensorTimeoutError
+from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, GYRO_RANGES  # the part's: one source
 
 __all__ = ["MPU6050Driver", "open_bus"]
 
 WHO_AM_I, PWR_MGMT_1, SMPLRT_DIV, CONFIG = 0x75, 0x6B, 0x19, 0x1A
 GYRO_CONFIG, ACCEL_CONFIG, ACCEL_XOUT_H = 0x1B, 0x1C, 0x3B
 DEVICE_ID = 0x68
-GYRO_RANGES = {250: (0, 131.0), 500: (1, 65.5), 1000: (2, 32.8), 2000: (3, 16.4)}  # °/s: LSB
-ACCEL_RANGES = {2: (0, 16384.0), 4: (1, 8192.0), 8: (2, 4096.0), 16: (3, 2048.0)}  # g: LSB/g
-DLPF = {260: 0, 184: 1, 94: 2, 44: 3, 21: 4, 10: 5, 5: 6}  # accelerometer bandwidth Hz: CFG
+DLPF = DLPF_HZ  # accelerometer bandwidth Hz: CFG
 STANDARD_GRAVITY = 9.80665
 AXIS = {"x": 0, "y": 1, "z": 2}
 
@@ -56,8 +55,8 @@ class MPU6050Driver:
     """An MPU-6050 on ``bus`` at ``address``: (a_fwd, a_up, θ̇) in m/s², m/s², rad/s."""
 
     def __init__(self, bus: I2CBus, address: int = 0x68, *, forward: str = "+x",
-                 up: str = "+z", pitch: str = "+y", bandwidth: int = 94, gyro_range: int = 500,
-                 accel_range: int = 4, sample_divider: int = 0,
+                 up: str = "+z", pitch: str = "+y", bandwidth: int = 94, gyro_range: int = 250,
+                 accel_range: int = 2, sample_divider: int = 0,
                  calibration_samples: int = 200, calibration_period: float = 0.005,
                  max_calibration_spread: float = math.radians(2.0),
                  sleep: Callable[[float], None] = time.sleep) -> None:

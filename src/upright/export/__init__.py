@@ -56,8 +56,10 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
                    "upright_telemetry.c": TELEMETRY_C,  # and the experiments' duty lines
                    "upright_experiment.h": EXPERIMENT_H, "upright_experiment.c": EXPERIMENT_C}
         files = {f"upright_robot/{name}": text for name, text in sources.items()}
+        sensors = config.tables.sensors
         files["upright_robot/upright_robot.ino"] = arduino_sketch(
-            record, config.tables.hardware, telemetry_rate=telemetry_rate, baud=baud)
+            record, config.tables.hardware, telemetry_rate=telemetry_rate, baud=baud,
+            imu=None if sensors is None else sensors.imu)
     folder = Path(out)
     manifest = folder / MANIFEST
     earlier = _manifest(manifest)

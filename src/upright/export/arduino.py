@@ -22,7 +22,9 @@ from typing import Any
 
 from upright._version import __version__
 from upright.config.runtime import HardwareTable
+from upright.config.tables import ImuTable
 from upright.errors import ConfigError
+from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, GYRO_RANGES
 
 __all__ = ["BAUD", "BAUDS", "COMMAND_C", "COMMAND_H", "COMMAND_TIMEOUT", "EXPERIMENT_C",
            "EXPERIMENT_H", "TELEMETRY_C", "TELEMETRY_H", "TELEMETRY_RATE", "arduino_sketch",
@@ -244,9 +246,15 @@ BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 250000, 460800, 500000, 1000
 
 
 def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
-                   telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD) -> str:
-    """The text of ``upright_robot.ino``."""
+                   telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD,
+                   imu: ImuTable | None = None) -> str:
+    """The text of ``upright_robot.ino``; the MPU-6050 set up as ``[sensors.imu]`` says (its
+    ranges, the nearest DLPF bandwidth), the part the design simulated."""
     hw = hardware or HardwareTable()
+    part = imu or ImuTable()
+    fs_sel, gyro_lsb = GYRO_RANGES[part.gyro_range]
+    afs_sel, accel_lsb = ACCEL_RANGES[part.accel_range]
+    dlpf_hz = min(DLPF_HZ, key=lambda hz: abs(hz - part.bandwidth))
     turning = record["robot"] == "DiffDriveRobot"
     (fwd, s_fwd), (up, s_up), (pitch, s_pitch) = (_axis(hw.forward_axis), _axis(hw.up_axis),
                                                   _axis(hw.pitch_axis))
@@ -371,8 +379,9 @@ static void read_serial(void) {{
 static const uint8_t IMU_ADDRESS = 0x{hw.imu_address:02X};
 static const int FWD_AXIS = {fwd}, UP_AXIS = {up}, PITCH_AXIS = {pitch};
 static const float FWD_SIGN = {s_fwd}, UP_SIGN = {s_up}, PITCH_SIGN = {s_pitch};
-static const float ACCEL_SCALE = 9.80665f / 8192.0f;  /* +-4 g: m/s^2 per LSB */
-static const float GYRO_SCALE = (float)(M_PI / 180.0) / 65.5f;  /* +-500 deg/s: rad/s per LSB */
+/* +-{part.accel_range} g and +-{part.gyro_range} deg/s ([sensors.imu]): m/s^2 and rad/s per LSB */
+static const float ACCEL_SCALE = 9.80665f / {accel_lsb:.1f}f;
+static const float GYRO_SCALE = (float)(M_PI / 180.0) / {gyro_lsb:.1f}f;
 static const int CALIBRATION_SAMPLES = {hw.calibration_samples};
 static const uint8_t ENC_L_A = {hw.left_encoder[0]}, ENC_L_B = {hw.left_encoder[1]};
 static const uint8_t ENC_R_A = {hw.right_encoder[0]}, ENC_R_B = {hw.right_encoder[1]};
@@ -448,10 +457,10 @@ void setup() {{
     write_register(0x6B, 0x80);  /* PWR_MGMT_1: reset */
     delay(100);
     write_register(0x6B, 0x01);  /* awake, PLL with the X gyro */
-    write_register(0x1A, 2);     /* CONFIG: DLPF 94 Hz */
+    write_register(0x1A, {DLPF_HZ[dlpf_hz]});     /* CONFIG: DLPF {dlpf_hz} Hz */
     write_register(0x19, 0);     /* SMPLRT_DIV */
-    write_register(0x1B, 1 << 3);  /* GYRO_CONFIG: +-500 deg/s */
-    write_register(0x1C, 1 << 3);  /* ACCEL_CONFIG: +-4 g */
+    write_register(0x1B, {fs_sel} << 3);  /* GYRO_CONFIG: +-{part.gyro_range} deg/s */
+    write_register(0x1C, {afs_sel} << 3);  /* ACCEL_CONFIG: +-{part.accel_range} g */
     for (k = 0; k < CALIBRATION_SAMPLES; ++k) {{
         if (read_imu(accel, gyro))
             for (i = 0; i < 3; ++i) sum[i] += gyro[i];

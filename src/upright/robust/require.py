@@ -107,6 +107,12 @@ class Tuned:
                 "poles": [[p.real, p.imag] for p in self.poles]}
 
 
+def _six_digits(M: FloatArray) -> FloatArray:
+    """A diagonal weight matrix with each weight to six significant digits (what a config
+    shows: the design written is the design judged)."""
+    return np.diag([float(f"{v:.6g}") for v in np.diag(M)])
+
+
 def _worst(found: dict[str, dict[str, Any]]) -> tuple[float, str]:
     worst, where = math.inf, ""
     for name, row in found.items():
@@ -205,8 +211,14 @@ def meet(config: DesignConfig, estimators: tuple[str | None, ...] | None = None,
             if _worst(cache[tuple(np.round(best, 6))][1])[0] >= ENOUGH:
                 break
     Q, R = weights(best) if best is not start else (config.Q, config.R)
-    after = before if best is start else _evaluate(config, Q, R, estimators, requirement,
-                                                   disk=True, pace=pace)
+    after = before
+    if best is not start:  # judged as --out writes them: six digits, unless that loses it
+        exact = Q, R
+        Q, R = _six_digits(Q), _six_digits(R)
+        after = _evaluate(config, Q, R, estimators, requirement, disk=True, pace=pace)
+        if _worst(after)[0] < 0.0:
+            Q, R = exact
+            after = _evaluate(config, Q, R, estimators, requirement, disk=True, pace=pace)
     worst, where = _worst(after)
     met = worst >= 0.0
     why = "" if met else _why(where, after, requirement)

@@ -91,7 +91,8 @@ def _robot(config: DesignConfig, why: str) -> tuple[HardwareBackend, Any, float]
                           "or use --sim")
     suite = config.sensors(default=True)
     assert suite is not None
-    return (build_backend(tables.hardware, turning=config.turning), suite,
+    imu = tables.sensors.imu if tables.sensors is not None else None
+    return (build_backend(tables.hardware, turning=config.turning, imu=imu), suite,
             runtime_rate(config))
 
 

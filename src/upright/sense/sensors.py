@@ -90,24 +90,42 @@ class Imu:
         object.__setattr__(self, "bandwidth", positive("bandwidth", self.bandwidth, "Hz"))
 
 
-def MPU6050(*, height: float = 0.1, bandwidth: float = 94.0, calibrated: bool = True) -> Imu:
-    """The InvenSense MPU-6050 at ±2 g and ±250 °/s (Product Specification rev 3.4).
+GYRO_RANGES = {250: (0, 131.0), 500: (1, 65.5), 1000: (2, 32.8), 2000: (3, 16.4)}
+"""The MPU-6050's gyro full-scale ranges (°/s): (FS_SEL, sensitivity in LSB/(°/s)), from the
+Product Specification rev 3.4, section 6.1; the firmware and the drivers write FS_SEL from it."""
+ACCEL_RANGES = {2: (0, 16384.0), 4: (1, 8192.0), 8: (2, 4096.0), 16: (3, 2048.0)}
+"""The accelerometer's (g): (AFS_SEL, sensitivity in LSB/g), section 6.2."""
+DLPF_HZ = {260: 0, 184: 1, 94: 2, 44: 3, 21: 4, 10: 5, 5: 6}
+"""The digital low-pass filter's accelerometer bandwidths (Hz): DLPF_CFG (Register Map rev 4.2,
+register 26)."""
 
-    Gyro: rate noise 0.005 °/s/√Hz, sensitivity 131 LSB/(°/s), scale tolerance ±3 % (σ = 1 %),
-    zero-rate output ±20 °/s. Accelerometer: noise 400 µg/√Hz, 16384 LSB/g, scale ±3 %,
+
+def MPU6050(*, height: float = 0.1, bandwidth: float = 94.0, calibrated: bool = True,
+            gyro_range: int = 250, accel_range: int = 2) -> Imu:
+    """The InvenSense MPU-6050 (Product Specification rev 3.4) at ±``gyro_range`` °/s and
+    ±``accel_range`` g (default ±250 °/s and ±2 g, the part's reset values; the exported
+    sketch and the Pi's driver set the part to the config's, so they run what was simulated).
+
+    Gyro: rate noise 0.005 °/s/√Hz, sensitivity 131 LSB/(°/s) at ±250 °/s (:data:`GYRO_RANGES`
+    at the others), scale tolerance ±3 % (σ = 1 %), zero-rate output ±20 °/s. Accelerometer:
+    noise 400 µg/√Hz, 16384 LSB/g at ±2 g (:data:`ACCEL_RANGES`), scale ±3 %,
     zero-g offset ±50 mg. ``calibrated=True`` (the default, and normal practice) models the
     residual after start-up calibration: gyro bias σ = 1 °/s, accelerometer bias σ = 1 mg;
     ``False`` uses the raw tolerances as 2σ (10 °/s, 25 mg). Bias random walks: gyro
     0.01 °/s/√s, accelerometer 0.05 mg/√s (typical for this class of part; not in the
     datasheet). DLPF default 94 Hz (DLPF_CFG = 2).
     """
+    if isinstance(gyro_range, bool) or gyro_range not in GYRO_RANGES:
+        raise ParameterError("gyro_range", gyro_range, f"one of {sorted(GYRO_RANGES)} (°/s)")
+    if isinstance(accel_range, bool) or accel_range not in ACCEL_RANGES:
+        raise ParameterError("accel_range", accel_range, f"one of {sorted(ACCEL_RANGES)} (g)")
     deg = math.pi / 180.0
     gyro = Axis(noise_density=0.005 * deg, bias_sigma=(1.0 if calibrated else 10.0) * deg,
-                bias_walk=0.01 * deg, scale_sigma=0.01, full_scale=250.0 * deg,
-                lsb=deg / 131.0)
+                bias_walk=0.01 * deg, scale_sigma=0.01, full_scale=gyro_range * deg,
+                lsb=deg / GYRO_RANGES[gyro_range][1])
     accel = Axis(noise_density=400e-6 * G0, bias_sigma=(1e-3 if calibrated else 25e-3) * G0,
-                 bias_walk=0.05e-3 * G0, scale_sigma=0.01, full_scale=2.0 * G0,
-                 lsb=G0 / 16384.0)
+                 bias_walk=0.05e-3 * G0, scale_sigma=0.01, full_scale=accel_range * G0,
+                 lsb=G0 / ACCEL_RANGES[accel_range][1])
     return Imu(accel=accel, gyro=gyro, height=height, bandwidth=bandwidth)
 
 

@@ -190,3 +190,46 @@ def _settling(result: SimResult, outside: np.ndarray) -> float | None:
     if last_out == t.size - 1:
         return None
     return float(max(0.0, float(t[last_out + 1]) - start))
+
+
+UNITS = {"gyro": (math.degrees(1.0), "°/s"), "accel_fwd": (1 / 9.80665, "g"),
+         "accel_up": (1 / 9.80665, "g")}
+
+
+def sensor_clipping(run: SimResult) -> dict[str, float]:
+    """Seconds each IMU channel spent at its full scale (the reading clipped: what the part
+    reports there is its limit, not the motion), for the channels that did."""
+    full = run.meta.get("full_scale") or {}
+    channels = run.meta.get("channels") or []
+    if run.y is None or not full:
+        return {}
+    y = np.asarray(run.y)[0] if np.ndim(run.y) == 3 else np.asarray(run.y)
+    dt = 1.0 / float(run.meta["rate"])
+    found = {}
+    for i, name in enumerate(channels):
+        fs = full.get(name)
+        if fs is None or not math.isfinite(fs) or i >= y.shape[1]:
+            continue
+        at = np.abs(y[:, i]) >= 0.999 * fs
+        if at.any():
+            found[name] = float(np.count_nonzero(at)) * dt
+    return found
+
+
+def clipping_sentence(run: SimResult) -> str | None:
+    """The IMU channels that clipped, in words (None when none did)."""
+    found = sensor_clipping(run)
+    if not found:
+        return None
+    full = run.meta["full_scale"]
+    parts = []
+    for name, seconds in found.items():
+        scale, unit = UNITS.get(name, (1.0, ""))
+        parts.append(f"{name} at its ±{full[name] * scale:.3g} {unit} full scale for "
+                     f"{1e3 * seconds:.0f} ms")
+    worst = ""
+    if "gyro" in found:
+        worst = (f" (the body turned at up to {math.degrees(float(np.abs(run.x[:, 3]).max())):.0f}"
+                 " °/s)")
+    return ("the IMU clipped — " + "; ".join(parts) + worst + ": there it reports its limit, "
+            "not the motion, and the estimate loses track")

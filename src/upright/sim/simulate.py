@@ -360,6 +360,10 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     y, diagnostics = sensed.records(int(stop_tick[0]), estimator)
     reason = (stop_reason,) if stop_reason is not None else result.reason
     result.meta["channels"] = list(sensed.channels)
+    if isinstance(sensors, SensorSuite) and sensors.imu is not None:  # where each IMU axis clips
+        full = sensors.imu_params[2]
+        result.meta["full_scale"] = {name: float(fs) for name, fs in
+                                     zip(("accel_fwd", "accel_up", "gyro"), full, strict=True)}
     return replace(result, y=y[np.newaxis], diagnostics=diagnostics, reason=reason)
 
 
