@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 from scipy.stats import chi2
@@ -116,3 +117,32 @@ def test_the_cold_cache_note_goes_to_stderr_before_a_command_that_compiles(
     captured = capsys.readouterr()
     assert captured.err.startswith("upright: compiling its kernels for this machine, once")
     json.loads(captured.out)  # --json's stdout stays one JSON document
+
+
+def test_a_compile_in_progress_is_said_every_so_often() -> None:
+    """A cold cache's compiles are not a silent wait: while one lasts, a line names what is
+    compiling and for how long (a fresh function, which no cache holds)."""
+    import io
+
+    import numba
+    import numpy as np
+
+    from upright.app.compiling import CompileNotes, kernel_words
+
+    @numba.njit
+    def _solve_it(a):  # type: ignore[no-untyped-def]
+        total = 0.0
+        for v in a:
+            total += v * v
+        return total
+
+    out = io.StringIO()
+    with CompileNotes(stream=out, every=0.01) as notes:
+        _solve_it(np.ones(3))
+        lines_during = notes.lines
+        time.sleep(0.3)  # after the compile: nothing more is said
+    said = out.getvalue().splitlines()
+    assert lines_during >= 2 and len(said) == lines_during
+    assert all(line.startswith("upright: compiling solve it, once (") for line in said)
+    assert kernel_words("stack_run_cartpole_pass") == "the full-stack loop"
+    assert kernel_words("model_f") == "the EKF's model"

@@ -724,6 +724,18 @@ QUICK_COMMANDS = ("init", "check", "plot", "animate", "export")
 """Commands that run no compiled kernel."""
 
 
+@contextlib.contextmanager
+def _compile_notes(cold: bool) -> Iterator[None]:
+    """On a cold cache, a line every second or two while numba compiles (no silent wait)."""
+    if not cold:
+        yield
+        return
+    from upright.app.compiling import CompileNotes
+
+    with CompileNotes():
+        yield
+
+
 def kernels_compiled() -> bool:
     """Whether this machine has compiled upright's physics already (numba's cache holds the
     two-wheeler's and the cart-pole's, which every simulation and every EKF uses); True
@@ -748,10 +760,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)  # a Ctrl-C here too is one line
         verbose = args.verbose
         with catching_interrupts():
-            if args.command not in QUICK_COMMANDS and not kernels_compiled():
+            cold = args.command not in QUICK_COMMANDS and not kernels_compiled()
+            if cold:
                 print("upright: compiling its kernels for this machine, once (numba keeps "
                       "them on disk: later runs load them)", file=sys.stderr)
-            code = commands[args.command](args, _Log(args.verbose))
+            with _compile_notes(cold):
+                code = commands[args.command](args, _Log(args.verbose))
         if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends
             raise KeyboardInterrupt
         return code

@@ -10,7 +10,17 @@ import sys
 import threading
 from typing import Any, TextIO
 
-__all__ = ["StatusLine", "status_line"]
+__all__ = ["StatusLine", "status_line", "write_quietly"]
+
+
+def write_quietly(stream: TextIO, text: str) -> bool:
+    """Write and flush ``text``; False when the stream went away (a closed terminal)."""
+    try:
+        stream.write(text)
+        stream.flush()
+    except (OSError, ValueError):
+        return False
+    return True
 
 
 def status_line(t: float, x_hat: Any, voltage: float | None, source: Any,
@@ -64,10 +74,7 @@ class StatusLine:
             self._write("\n")
 
     def _write(self, text: str) -> None:
-        try:
-            self.stream.write(text)
-            self.stream.flush()
-        except (OSError, ValueError):  # the terminal went away: the run goes on without it
+        if not write_quietly(self.stream, text):  # the terminal went away: the run goes on
             self._stop.set()
 
     def _draw(self) -> None:
