@@ -725,9 +725,10 @@ QUICK_COMMANDS = ("init", "check", "plot", "animate", "export")
 
 
 @contextlib.contextmanager
-def _compile_notes(cold: bool) -> Iterator[None]:
-    """On a cold cache, a line every second or two while numba compiles (no silent wait)."""
-    if not cold:
+def _compile_notes(on: bool) -> Iterator[None]:
+    """A line every second or so while numba compiles (no silent wait): on a machine's first
+    run, and whenever a command first runs a kind of robot or controller."""
+    if not on:
         yield
         return
     from upright.app.compiling import CompileNotes
@@ -760,11 +761,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)  # a Ctrl-C here too is one line
         verbose = args.verbose
         with catching_interrupts():
-            cold = args.command not in QUICK_COMMANDS and not kernels_compiled()
-            if cold:
+            compiles = args.command not in QUICK_COMMANDS
+            if compiles and not kernels_compiled():
                 print("upright: compiling its kernels for this machine, once (numba keeps "
                       "them on disk: later runs load them)", file=sys.stderr)
-            with _compile_notes(cold):
+            with _compile_notes(compiles):  # any compile said, first run or a new kind
                 code = commands[args.command](args, _Log(args.verbose))
         if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends
             raise KeyboardInterrupt
