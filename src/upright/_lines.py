@@ -15,13 +15,14 @@ MAX_LINE = 4096
 
 
 def numbered_lines(path: str | Path, *, max_lines: int) -> Iterator[tuple[int, str]]:
-    """The lines of ``path`` (UTF-8), numbered from 1, without their line ending.
+    """The lines of ``path`` (UTF-8, a byte-order mark at its start dropped: Excel's "CSV
+    UTF-8" writes one), numbered from 1, without their line ending.
 
     Raises :class:`ConfigError` naming the file: it cannot be read or decoded, a line is longer
     than :data:`MAX_LINE` characters, or it has more than ``max_lines`` lines."""
     path = Path(path)
     try:
-        with open(path, encoding="utf-8", newline=None) as f:
+        with open(path, encoding="utf-8-sig", newline=None) as f:
             number = 0
             while True:
                 line = f.readline(MAX_LINE + 1)

@@ -247,7 +247,7 @@ def _wheels(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any]
         raise ConfigError("wheels: expected a [sensors.encoder] on the motors (the fit reads "
                           "the wheels' angle)")
     fits = {e: fit_wheels(columns["t"], columns[d], columns["battery"], columns[e], step=step,
-                          name=e) for d, e in pairs}
+                          name=e, duty_name=d) for d, e in pairs}
     motor = drive.motor
     beta = motor.efficiency * motor.torque_constant / motor.resistance  # N·m per V, a motor
     n = robot.motors

@@ -57,10 +57,16 @@ def read_samples(path: str | Path) -> tuple[dict[str, FloatArray], float]:
         raise ConfigError(f"{path}: no 't' column (s): expected a header naming t and the "
                           "channels (accel_fwd, accel_up, gyro, ...)")
     _physical(path, columns)
+    _finite(path, columns, csv=head != MAGIC)
     t = columns["t"]
-    if t.size < 2 or not np.all(np.isfinite(t)):
+    if t.size < 2:
         raise ConfigError(f"{path}: the t column needs two or more finite times")
     steps = np.diff(t)
+    if not np.all(steps > 0):
+        k = int(np.argmax(~(steps > 0)))
+        where = _where(path, k + 1, head != MAGIC)
+        raise ConfigError(f"{path}: t goes from {t[k]:.6g} s to {t[k + 1]:.6g} s at {where}: "
+                          "expected increasing times (one row a loop period, oldest first)")
     period = float(np.median(steps))
     if not period > 0 or np.max(np.abs(steps - period)) > 0.1 * period:
         worst = float(steps[np.argmax(np.abs(steps - period))])
@@ -97,6 +103,43 @@ def _physical(path: Path, columns: dict[str, FloatArray]) -> None:
             raise ConfigError(f"{path}: {name} = {values[row]:.6g} at sample {row + 1}: "
                               f"expected at most {largest:g} {unit} in magnitude "
                               f"({why})".replace("  ", " "))
+
+
+SAMPLE_COLUMNS = ("t", *IMU_CHANNELS, "encoder", "encoder_left", "encoder_right", "duty",
+                  "duty_left", "duty_right", "battery")
+"""The columns an experiment reads: each must hold a number in every row."""
+
+
+def _finite(path: Path, columns: dict[str, FloatArray], *, csv: bool) -> None:
+    """Refuse a missing or non-finite reading in a column the fits read, naming the column
+    and where it is (the CSV's line, the log's sample); a column with no reading at all is
+    dropped, as if the log did not have it."""
+    for name in SAMPLE_COLUMNS:
+        values = columns.get(name)
+        if values is None or np.all(np.isfinite(values)):
+            continue
+        if name != "t" and not np.any(np.isfinite(values)):  # never read (the runtime's log
+            del columns[name]  # of a robot without a battery monitor): as if absent
+            continue
+        k = int(np.argmax(~np.isfinite(values)))
+        count = int(np.count_nonzero(~np.isfinite(values)))
+        raise ConfigError(f"{path}: {name} = {float(values[k])!r} at {_where(path, k, csv)} "
+                          f"({count:,} such in all): expected a finite reading in every row "
+                          "(drop the rows with missing ones, or take another log)")
+
+
+def _where(path: Path, row: int, csv: bool) -> str:
+    """``line N`` of the CSV for data row ``row`` (from 0), or ``sample N`` of a log."""
+    if not csv:
+        return f"sample {row + 1}"
+    seen = -1  # the header is not a row
+    for number, line in numbered_lines(path, max_lines=MAX_ROWS + 1000):
+        if not line.strip() or line.startswith("#"):
+            continue
+        if seen == row:
+            return f"line {number}"
+        seen += 1
+    return f"row {row + 1}"
 
 
 def _csv(path: Path) -> dict[str, FloatArray]:

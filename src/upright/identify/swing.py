@@ -170,6 +170,11 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
         dm = positive("added_mass", added_mass, "kg")
         d = positive("added_distance", added_distance, "m")
         L2 = g / loaded.p[0]
+        if not abs(L1 - L2) > 1e-9 * L1:  # the same swing twice: nothing to divide by (a
+            # mass near L₁ differs a little, and its interval says how little it teaches)
+            raise ParameterError("loaded", f"a swing of length {L2:.6g} m, the bare one's",
+                                 "a loaded swing whose length differs from the bare one's: "
+                                 "not the same log twice")
         M = dm * d * (L2 - d) / (L1 - L2)
         # M's and J's gradients in (Ω₁², Ω₂²), through L = g/Ω²: dL/dΩ² = −L/Ω²
         dL = np.array([-L1 / p[0], -L2 / loaded.p[0]])

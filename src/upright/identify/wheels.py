@@ -73,7 +73,7 @@ class WheelFit:
 
 
 def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: FloatArray, *,
-               step: float, name: str = "wheels") -> WheelFit:
+               step: float, name: str = "wheels", duty_name: str = "duty") -> WheelFit:
     """Fit one motor's log: ``duty`` commanded, ``battery`` (V, at its terminals), the wheel's
     encoder ``angle`` (rad, relative to the body; one count ``step``), at times ``t``."""
     t, duty, battery, angle = (np.asarray(a, dtype=np.float64) for a in (t, duty, battery, angle))
@@ -83,6 +83,15 @@ def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: Floa
                                  "a finite value every sample")
     dt = float(np.median(np.diff(t)))
     warnings: list[str] = []
+    if not np.any(duty != 0.0):
+        raise ParameterError(duty_name, "0 throughout", "the wheels experiment's ramps "
+                             "and steps (upright run --experiment wheels, or upright record "
+                             "--experiment wheels on an Arduino)")
+    if np.any(battery <= 0.0):
+        k = int(np.argmax(battery <= 0.0))
+        raise ParameterError("battery", f"{battery[k]:g} V at sample {k + 1}",
+                             "the pack's terminal voltage, > 0 V (a monitor that reads 0 is "
+                             "not wired, or the column is another's)")
     if np.max(np.abs(duty)) >= 1.0:
         warnings.append("the duty reached full scale: the steps saturate, the fit uses them "
                         "as they are (keep the script's peaks below 1)")
