@@ -102,3 +102,53 @@ def test_a_log_without_a_swing_is_refused_by_name() -> None:
     quiet = np.zeros(400)
     with pytest.raises(ParameterError, match="swing.gyro"):
         fit_swing(np.arange(400) / RATE, quiet)
+
+
+def _register_log(robot: WheeledRobot, seed: int, angle_deg: float) -> tuple[dict, dict]:
+    """Issue 26, item 1: a swing as a real MPU-6050 logs it, from its register map rather than
+    upright's sensor model: the true rate (upright's pendulum, an ideal gyro) into an int16
+    register at ±250 °/s (131 LSB per °/s), which saturates at +32767 and −32768, white noise
+    of the datasheet's 0.005 °/s/√Hz over the 94 Hz filter, then the start-up calibration's
+    bias (0.6 °/s) taken off — so the two rails are neither equal nor symmetric about 0."""
+    from dataclasses import replace as swapped
+
+    rng = np.random.default_rng(seed)
+    ideal = MPU6050(height=0.1, gyro_range=2000)
+    ideal = swapped(ideal, gyro=swapped(ideal.gyro, noise_density=0.0, bias_sigma=0.0,
+                                        bias_walk=0.0, scale_sigma=0.0, lsb=0.0))
+    sensors = SensorSuite(imu=ideal)
+    J = robot.I + robot.body_mass * robot.com_height**2 + turning_with(robot)
+    L1 = J / (robot.body_mass * robot.com_height)
+    added = {"added_mass": 0.2, "added_distance": 2.0 * L1}
+    logs = []
+    for extra in ({}, added):
+        log = simulate_swing(robot, sensors, rate=RATE, seconds=7.0,
+                             angle=math.radians(angle_deg), rng=rng, **extra)
+        rate_deg = np.degrees(log["gyro"]) + rng.normal(0.0, 0.005 * math.sqrt(94 * 1.57),
+                                                        log["gyro"].size) + 0.6
+        raw = np.clip(np.round(rate_deg * 131.0), -32768, 32767)
+        logs.append({"t": log["t"], "gyro": np.radians(raw / 131.0 - 0.6)})
+    return {"logs": logs, "added": added}, {"clipped": int(np.sum(np.abs(raw) >= 32767))}
+
+
+def test_a_swing_clipped_at_both_rails_of_the_register_is_fitted_without_them() -> None:
+    worst = {"com_height": 0.0, "body_inertia": 0.0}
+    clipped_any = 0
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        m, l = rng.uniform(0.4, 1.5), rng.uniform(0.05, 0.09)  # short robots swing fast
+        robot = WheeledRobot(body_mass=m, com_height=l, body_inertia=m * l * l * 0.5,
+                             wheel_radius=0.04, wheel_mass=0.1, rotor_inertia=3e-7,
+                             gear_ratio=40.0)
+        made, info = _register_log(robot, seed, angle_deg=38.0)
+        clipped_any += info["clipped"] > 0
+        bare, loaded = (fit_swing(log["t"], log["gyro"]) for log in made["logs"])
+        assert any("full scale" in w for w in bare.warnings), bare.warnings
+        found = {e.name: e for e in identify_swing(bare, body_mass=m,
+                                                   turning_with=turning_with(robot),
+                                                   loaded=loaded, **made["added"])}
+        for name, truth in (("com_height", l), ("body_inertia", robot.I)):
+            assert found[name].value is not None, (seed, found[name])
+            worst[name] = max(worst[name], abs(found[name].value / truth - 1))
+    assert clipped_any == 8  # every swing did clip
+    assert worst["com_height"] < 0.01 and worst["body_inertia"] < 0.01, worst

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -70,6 +71,26 @@ class SwingFit:
         return 2.0 * math.pi / math.sqrt(self.p[0])
 
 
+def saturated(values: FloatArray, *, least: int = 3) -> tuple[Any, str]:
+    """The samples at a saturated register's rails, each side on its own, and the rails in
+    words. A rail is a side's extreme value held by ``least`` samples or more (to half the
+    reading's step): a 16-bit register saturates at +32767 and −32768 counts, one count apart,
+    and a bias taken off moves both, so the two sides' limits differ (comparing |values| to
+    the largest |value| missed the smaller side's clipped samples, which then bent the fit)."""
+    values = np.asarray(values, dtype=np.float64)
+    distinct = np.unique(values)
+    steps = np.diff(distinct)
+    tol = 0.5 * float(np.min(steps)) if steps.size else 0.0
+    clipped = np.zeros(values.size, dtype=bool)
+    said = []
+    for extreme in (float(values.max()), float(values.min())):
+        at = np.abs(values - extreme) <= tol
+        if np.count_nonzero(at) >= least:
+            clipped |= at
+            said.append(f"{extreme:+.4g} rad/s")
+    return clipped, " and ".join(said) or "none"
+
+
 def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = None,
               step: float = 0.0, scale_sigma: float = 0.01, name: str = "swing") -> SwingFit:
     """Fit one swing's ``gyro`` (rad/s) at times ``t``; ``encoder`` (rad, one count ``step``)
@@ -95,12 +116,10 @@ def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = N
             warnings.append(f"the wheels turned against the body ({turned:.0f} counts): hang "
                             "it so they swing with it, or the inertia comes out low")
     dt = float(np.median(np.diff(t)))
-    top = float(np.max(np.abs(gyro)))
-    clipped = np.abs(gyro) >= top - 1e-9 if np.count_nonzero(np.abs(gyro) >= top - 1e-9) > 2 \
-        else np.zeros(gyro.size, dtype=bool)
+    clipped, rails = saturated(gyro)
     if np.any(clipped):
         warnings.append(f"{np.count_nonzero(clipped)} samples at the gyro's full scale "
-                        f"({top:.3g} rad/s) are left out: let it go from a smaller angle")
+                        f"({rails}) are left out: let it go from a smaller angle")
     bias = float(np.median(gyro))
     for _ in range(2):  # the bias as the mean over whole swings, then its zero crossings again
         rate = gyro - bias
