@@ -25,8 +25,11 @@ import pytest
 
 SILENCE = 2.0
 """The longest a command may leave the terminal without a new character (s)."""
-SLACK = 1.5
-"""What a shared test machine adds to it (s): the suite runs two workers on two cores."""
+SLACK = 2.5
+"""What a shared test machine adds to it (s): the suite runs two workers on two cores. A
+command's first word comes after Python's start and its imports: 1.0–1.3 s on an idle
+machine, up to 3.6 s measured under the full suite. A wait the issue means (compare --animate
+was 21 s without a word) is far beyond either."""
 
 
 def _terminal(argv: list[str], cwd: Path, keys: list[tuple[float, bytes]] | None = None,

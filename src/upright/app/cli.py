@@ -581,28 +581,11 @@ def _command_source(args: argparse.Namespace, config: DesignConfig) -> Any:
     return None
 
 
-@contextlib.contextmanager
-def steps(args: argparse.Namespace, log: _Log, first: str) -> Iterator[Callable[[str], None]]:
-    """A spinner on stderr saying which step a long command is at (a terminal only; the
-    steps go to -v's detail either way): ``step(message)`` moves it on."""
-    from rich.progress import Progress, SpinnerColumn, TextColumn
-
-    console = Console(stderr=True)
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=console,
-                  transient=True, disable=bool(getattr(args, "json", False))) as bar:
-        task = bar.add_task(first, total=None)
-        log.detail(first)
-
-        def step(message: str) -> None:
-            bar.update(task, description=message)
-            log.detail(message)
-
-        yield step
-
-
 def _compare(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.progress import steps
+
     config = _config(args, log)
-    with steps(args, log, "starting") as step:
+    with steps("starting", quiet=args.json, detail=log.detail) as step:
         runs, rows, files = _compared(args, config, log, step)
     if args.json:
         print(strict_json({"metrics": rows, "files": [str(f) for f in files]}))

@@ -52,6 +52,19 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
             raise ConfigError(f"--out {args.out}: exists; give --force to overwrite it")
     if args.plot is not None:
         figure_file("--plot", args.plot)
+    from upright.app.progress import steps
+
+    with steps(f"identifying: {args.experiment}", quiet=args.json, detail=detail):
+        result = _identified(args, detail)
+    if args.json:
+        print(strict_json(result))
+        return EXIT_OK
+    _print(result)
+    return EXIT_OK
+
+
+def _identified(args: argparse.Namespace, detail: Any) -> dict[str, Any]:
+    """The fit's result, its --out and --plot written."""
     data: dict[str, Any] = {}
     config = load_config(args.config)  # validated first: --out must stay a good config
     if args.config is not None:
@@ -73,11 +86,7 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
                 result["plot"] = args.plot
         finally:  # made whether or not it is drawn: closed, or a long process collects them
             plt.close(figure)
-    if args.json:
-        print(strict_json(result))
-        return EXIT_OK
-    _print(result)
-    return EXIT_OK
+    return result
 
 
 def _write(args: argparse.Namespace, data: dict[str, Any],

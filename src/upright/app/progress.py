@@ -1,0 +1,28 @@
+"""The spinner a long command shows on stderr while it works, saying which step it is at (on
+a terminal; the steps go to ``-v``'s detail either way)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+
+__all__ = ["steps"]
+
+
+@contextlib.contextmanager
+def steps(first: str, *, quiet: bool, detail: Callable[[str], None]
+          ) -> Iterator[Callable[[str], None]]:
+    """``step(message)`` moves the spinner on; ``quiet`` (``--json``) shows none."""
+    from rich.console import Console
+    from rich.progress import Progress, SpinnerColumn, TextColumn
+
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"),
+                  console=Console(stderr=True), transient=True, disable=quiet) as bar:
+        task = bar.add_task(first, total=None)
+        detail(first)
+
+        def step(message: str) -> None:
+            bar.update(task, description=message)
+            detail(message)
+
+        yield step
