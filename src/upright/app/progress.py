@@ -12,12 +12,14 @@ __all__ = ["steps"]
 @contextlib.contextmanager
 def steps(first: str, *, quiet: bool, detail: Callable[[str], None]
           ) -> Iterator[Callable[[str], None]]:
-    """``step(message)`` moves the spinner on; ``quiet`` (``--json``) shows none."""
+    """``step(message)`` moves the spinner on; ``quiet`` (``--json``) shows none, nor does a
+    stderr that is not a terminal (a pipe or a log gets the command's lines alone)."""
     from rich.console import Console
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"),
-                  console=Console(stderr=True), transient=True, disable=quiet) as bar:
+    console = Console(stderr=True)
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=console,
+                  transient=True, disable=quiet or not console.is_terminal) as bar:
         task = bar.add_task(first, total=None)
         detail(first)
 
