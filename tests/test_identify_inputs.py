@@ -115,3 +115,27 @@ def test_the_same_swing_as_bare_and_loaded_is_refused(
     err = _error(capsys, ["identify", "swing", str(swing), str(swing), "--added-mass", "0.2",
                           "--added-distance", "0.25", "--config", str(config)])
     assert "a loaded swing whose length differs from the bare one's" in err
+
+
+def test_the_documented_arduino_flow_records_at_a_rate_identify_takes(tmp_path: Path) -> None:
+    """Issue 26, item 4: docs/identify.md recorded the IMU at the sketch's default 50 Hz, then
+    ran ``identify imu --bandwidth 94``, which needs 188 Hz or more. Every command line the
+    page gives parses, and the rate it exports and records at takes the bandwidth it fits."""
+    import re
+    import shlex
+
+    from upright.app.parser import build_parser
+
+    page = (Path(__file__).parents[1] / "docs" / "identify.md").read_text()
+    lines = [line.strip() for line in page.splitlines()
+             if line.startswith("    upright ") or line.startswith("upright ")]
+    parser = build_parser()
+    exported = [parser.parse_args(shlex.split(line)[1:]) for line in lines
+                if line.startswith("upright export") and "arduino" in line]
+    recorded = [parser.parse_args(shlex.split(line)[1:]) for line in lines
+                if line.startswith("upright record")]
+    assert exported and recorded
+    rate = min(args.telemetry_rate for args in exported)
+    assert all(args.baud == exported[0].baud for args in recorded)  # the sketch's port speed
+    bandwidths = [float(b) for b in re.findall(r"identify imu \S+ --bandwidth (\S+)", page)]
+    assert bandwidths and all(b <= rate / 2 for b in bandwidths), (rate, bandwidths)
