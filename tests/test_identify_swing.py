@@ -85,17 +85,30 @@ def test_one_swing_with_a_measured_com_height_gives_the_inertia() -> None:
 
 
 def test_a_mass_at_the_equivalent_length_teaches_nothing_and_says_so() -> None:
+    """A mass at the bare swing's length L₁ leaves the period as it was, so the height cannot
+    be read. At L₁ itself the interval said "at most −0.005 m"; at 0.9987 L₁ there was no word
+    and l came out 47% low, outside its interval (issue 26, item 6): near L₁ neither l nor I is
+    given, and the reason says where to put the mass. At 0.98 L₁ the interval holds again."""
     rng = np.random.default_rng(3)
     robot = random_robot(rng)
     J = robot.I + robot.body_mass * robot.com_height**2 + turning_with(robot)
     L1 = J / (robot.body_mass * robot.com_height)
-    logs = [simulate_swing(robot, suite(robot), rate=RATE, seconds=8.0, angle=0.3, rng=rng,
-                           added_mass=0.2, added_distance=d) for d in (0.0, L1)]
-    bare, loaded = (fit_swing(log["t"], log["gyro"]) for log in logs)
-    found = {e.name: e for e in identify_swing(bare, body_mass=robot.body_mass,
-                                               turning_with=turning_with(robot), loaded=loaded,
-                                               added_mass=0.2, added_distance=L1)}
-    assert found["com_height"].value is None and "95% interval" in found["com_height"].why
+    for share, given in ((1.0, False), (0.9987, False), (0.995, False), (0.98, True)):
+        logs = [simulate_swing(robot, suite(robot), rate=RATE, seconds=8.0, angle=0.3,
+                               rng=np.random.default_rng(seed), added_mass=0.2,
+                               added_distance=d)
+                for seed, d in ((5, 0.0), (6, share * L1))]
+        bare, loaded = (fit_swing(log["t"], log["gyro"]) for log in logs)
+        found = {e.name: e for e in identify_swing(bare, body_mass=robot.body_mass,
+                                                   turning_with=turning_with(robot),
+                                                   loaded=loaded, added_mass=0.2,
+                                                   added_distance=share * L1)}
+        l, inertia = found["com_height"], found["body_inertia"]
+        if given:
+            assert l.value is not None and l.covers(robot.com_height), (share, l)
+        else:
+            assert l.value is None and inertia.value is None, (share, l)
+            assert "too near the bare swing's length" in l.why and "1.5–2.5 L₁" in l.why
 
 
 def test_a_log_without_a_swing_is_refused_by_name() -> None:

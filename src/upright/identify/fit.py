@@ -39,6 +39,10 @@ class Estimate:
         if not (math.isfinite(value) and math.isfinite(sigma)):
             return cls(name, None, None, unit, "the fit did not determine it", config)
         lo, hi = value - Z95 * sigma, value + Z95 * sigma
+        if positive and hi <= 0.0:  # all of it below 0: no bound to give, only the sign
+            return cls(name, None, None, unit, f"the fit gives {value:.3g} {unit}, ± "
+                       f"{Z95 * sigma:.2g}: below 0, which it cannot be (the log cannot give "
+                       "it)", config)
         if positive and lo <= 0.0:
             return cls(name, None, (max(lo, 0.0), hi), unit,
                        f"its 95% interval reaches 0 (at most {hi:.3g} {unit})", config)

@@ -71,6 +71,12 @@ class SwingFit:
         return 2.0 * math.pi / math.sqrt(self.p[0])
 
 
+NEAR_L1 = 20.0
+"""How many times its uncertainty the loaded swing's length must differ from the bare one's
+for the height's interval to hold (M ∝ 1/(L₁ − L₂); measured: at 0.9987 L₁, 3σ apart, l came
+out 47% low outside its interval)."""
+
+
 def saturated(values: FloatArray, *, least: int = 3) -> tuple[Any, str]:
     """The samples at a saturated register's rails, each side on its own, and the rails in
     words. A rail is a side's extreme value held by ``least`` samples or more (to half the
@@ -195,6 +201,9 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
                                  "a loaded swing whose length differs from the bare one's: "
                                  "not the same log twice")
         M = dm * d * (L2 - d) / (L1 - L2)
+        spread = math.hypot(L1 * math.sqrt(cov[0, 0]) / p[0],
+                            L2 * math.sqrt(loaded.cov[0, 0]) / loaded.p[0])
+        near = not abs(L1 - L2) > NEAR_L1 * spread  # M ∝ 1/(L₁ − L₂): its interval fails
         # M's and J's gradients in (Ω₁², Ω₂²), through L = g/Ω²: dL/dΩ² = −L/Ω²
         dL = np.array([-L1 / p[0], -L2 / loaded.p[0]])
         gM = np.array([-M / (L1 - L2), (dm * d + M) / (L1 - L2)]) * dL
@@ -225,6 +234,16 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
         Estimate.normal("hang_coulomb", Tc, sigma_Tc, "N·m", positive=True),
     ]
     if loaded is not None:
-        estimates.insert(0, Estimate.normal("com_height", l, sigma_l, "m", positive=True,
-                                            config="wheeled_robot.com_height"))
+        found = Estimate.normal("com_height", l, sigma_l, "m", positive=True,
+                                config="wheeled_robot.com_height")
+        if near:  # the first-order interval does not hold there: neither value is given
+            why = (f"the added mass at {d:.3g} m is too near the bare swing's length L₁ = "
+                   f"{L1:.3g} m: the loaded swing's length differs by {abs(L1 - L2):.2g} m, "
+                   f"under {NEAR_L1:g}× its uncertainty ({spread:.2g} m), which no height "
+                   f"can be read from; put it at 1.5–2.5 L₁ ({1.5 * L1:.3g}–{2.5 * L1:.3g} m)")
+            found = Estimate("com_height", None, None, "m", why, "wheeled_robot.com_height")
+            estimates = [e if e.name != "body_inertia" else
+                         Estimate("body_inertia", None, None, e.unit, why, e.config)
+                         for e in estimates]
+        estimates.insert(0, found)
     return estimates
