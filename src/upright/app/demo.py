@@ -29,6 +29,9 @@ from upright.sim.results import SimResult
 
 __all__ = ["DemoResult", "run_demo"]
 
+FULL_STACK = "full stack (LQR + EKF)"
+"""The report's name for the run through the sensors and the EKF."""
+
 SEED_DEMO: dict[str, Any] = {"sensors": {"imu": {}, "encoder": {}}}
 HOBBY_DEMO: dict[str, Any] = {
     "wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {}, "lqr": {"R": 100.0},
@@ -169,7 +172,7 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any,
     videos = [folder / "robot.gif"] + ([folder / "robot.mp4"] if mp4_available() else [])
     animate(full, videos)
     files += videos
-    rows = {"full stack (LQR + EKF)": metrics(full, config.Q, config.R).as_dict()}
+    rows = {FULL_STACK: metrics(full, config.Q, config.R).as_dict()}
     for run in alternatives:
         rows[f"{run.label} (ideal sensing)"] = metrics(run, config.Q, config.R).as_dict()
     metrics_path = folder / "metrics.json"
@@ -304,7 +307,7 @@ def _reports(folder: Path, robot: str, report: Any, full: SimResult,
     poles = ", ".join(f"{re:.3g}{im:+.3g}i" if im else f"{re:.3g}"
                       for re, im in data["lqr"]["closed_loop_eigenvalues"])
     open_poles = ", ".join(f"{re:.3g}" for re, _ in data["open_loop"]["eigenvalues"])
-    m = rows["full stack (LQR + EKF)"]
+    m = rows[FULL_STACK]
     alternatives = [name for name in rows if name.endswith("(ideal sensing)")]
     up = [name for name in alternatives if rows[name]["verdict"] == "up"]
     others = len(alternatives)
@@ -373,8 +376,6 @@ figcaption b{color:#1d2430}
 """
 """The report's stylesheet (self-contained: no font or file to fetch)."""
 
-
-FULL_STACK = "full stack (LQR + EKF)"
 
 
 def _limit_words(run: SimResult) -> str:
@@ -464,7 +465,7 @@ def figure_sentences(full: SimResult, rows: dict[str, dict[str, Any]],
                      runs: dict[str, SimResult], report: Any,
                      tradeoff: list[tuple[float, float | None, float]]) -> dict[str, str]:
     """A sentence a figure, computed from the runs and the design it shows."""
-    m = rows["full stack (LQR + EKF)"]
+    m = rows[FULL_STACK]
     tilt = np.degrees(np.abs(full.x[:, 2]))
     peak_at = float(full.t[int(np.argmax(tilt))])
     pushes = [d["time"] for d in full.meta.get("disturbances", []) if d["kind"] == "push"]

@@ -17,6 +17,7 @@ from rich.markup import escape
 
 from upright._json import dumps as strict_json
 from upright._outputs import staged_file
+from upright.app.figures import save_figure
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK
 from upright.errors import ConfigError, ParameterError
 from upright.robust.monte_carlo import Study, ran, run_sample, summarize
@@ -100,7 +101,7 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
             files.append(str(result.save(worst_dir / f"sample-{index}.npz")))
     figure = out / "robust.png"
     with staged_file(figure) as staged:
-        _saved(survival_figure(columns, summary, study), staged)
+        save_figure(survival_figure(columns, summary, study), staged, dpi=110)
     files.append(str(figure))
     summary_path = out / "summary.json"
     with staged_file(summary_path) as staged:
@@ -246,7 +247,7 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
         figure = grid_figure(grid, args.map)
     path = out / f"{args.map}.png"
     with staged_file(path) as staged:
-        _saved(figure, staged)
+        save_figure(figure, staged, dpi=110)
     files.append(str(path))
     data = out / f"{args.map}.json"
     with staged_file(data) as staged:
@@ -266,14 +267,6 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
     for f in files:
         console.print(f"  wrote {f}")
     return EXIT_OK
-
-
-def _saved(figure: Any, path: Path, dpi: int = 110) -> None:
-    """Save ``figure`` and close it (pyplot keeps every open figure: a notebook or a test
-    process that ran 20 commands warned, and under warnings-as-errors failed)."""
-    from upright.app.figures import save_figure
-
-    save_figure(figure, path, dpi=dpi)
 
 
 def _drawn(study: Study, index: int) -> dict[str, float]:

@@ -31,7 +31,8 @@ def _uncertain(data: dict[str, Any]) -> list[str]:
 def robustness_section(data: dict[str, Any], config: DesignConfig, folder: Path,
                        say: Any) -> tuple[list[str], list[Path], dict[str, Any]]:
     """The report's lines, the figures written and the numbers (for metrics.json)."""
-    from upright.app.robust import _saved, grid_figure, survival_figure
+    from upright.app.figures import save_figure
+    from upright.app.robust import grid_figure, survival_figure
     from upright.robust import maps
     from upright.robust.loops import loop_margins
     from upright.robust.monte_carlo import Study, run_sample, summarize
@@ -51,13 +52,13 @@ def robustness_section(data: dict[str, Any], config: DesignConfig, folder: Path,
     columns = {name: np.asarray([row[name] for row in samples]) for name in samples[0]}
     summary = summarize(columns, study)
     figure = folder / "survival.png"
-    _saved(survival_figure(columns, summary, study), figure, dpi=100)
+    save_figure(survival_figure(columns, summary, study), figure, dpi=100)
     files = [figure]
     say("the largest push and the region of attraction")
     push = maps.largest_push(study) if pushes else None
     grid = maps.region_of_attraction(study, points=9)
     roa = folder / "attraction.png"
-    _saved(grid_figure(grid, "roa"), roa, dpi=100)
+    save_figure(grid_figure(grid, "roa"), roa, dpi=100)
     files.append(roa)
     lines = ["## How close to falling", ""]
     lines += [

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from upright._checks import FloatArray
+from upright.app.figures import save_figure
 from upright.errors import ConfigError
 from upright.sim.results import SimResult
 
@@ -94,7 +95,7 @@ def plot(results: SimResult | Sequence[SimResult], path: str | Path, *,
     # fixed margins that fit the labels of this layout (tight_layout drew the figure twice:
     # a fifth of a command's plotting time)
     fig.subplots_adjust(left=0.085, right=0.985, bottom=0.07, top=0.94, hspace=0.1)
-    return _save(fig, Path(path))
+    return save_figure(fig, Path(path), dpi=110)
 
 
 CHATTER_MEAN_S = 0.05
@@ -163,10 +164,5 @@ def _drive_plot(runs: list[SimResult], path: Path, title: str | None) -> Path:
     for ax in (ax_p, ax_v, ax_w, ax_t):
         ax.grid(True, alpha=0.3)
     fig.suptitle(title or "upright: " + ", ".join(run.label for run in runs))
-    return _save(fig, path)
-
-
-def _save(fig: Any, path: Path) -> Path:
-    from upright.app.figures import save_figure
-
     return save_figure(fig, path, dpi=110)
+

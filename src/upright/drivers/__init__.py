@@ -24,7 +24,7 @@ def build_backend(table: HardwareTable, *, turning: bool = False,
     from upright.drivers.battery import INA219, FixedBattery
     from upright.drivers.gpio import HBridge, QuadratureEncoder
     from upright.drivers.mpu6050 import MPU6050Driver, open_bus
-    from upright.sense.sensors import DLPF_HZ
+    from upright.sense.sensors import nearest_dlpf
 
     part = imu or ImuTable()
     bus = open_bus(table.i2c_bus)
@@ -32,7 +32,7 @@ def build_backend(table: HardwareTable, *, turning: bool = False,
                                up=table.up_axis, pitch=table.pitch_axis,
                                calibration_samples=table.calibration_samples,
                                gyro_range=part.gyro_range, accel_range=part.accel_range,
-                               bandwidth=min(DLPF_HZ, key=lambda hz: abs(hz - part.bandwidth)))
+                               bandwidth=nearest_dlpf(part.bandwidth))
     encoders = [QuadratureEncoder(table.left_encoder, table.wheel_counts_per_rev),
                 QuadratureEncoder(table.right_encoder, table.wheel_counts_per_rev, sign=-1.0)]
     motors = HBridge([table.left_motor, table.right_motor], table.pwm_frequency)

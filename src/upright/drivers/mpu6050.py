@@ -31,7 +31,6 @@ __all__ = ["MPU6050Driver", "open_bus"]
 WHO_AM_I, PWR_MGMT_1, SMPLRT_DIV, CONFIG = 0x75, 0x6B, 0x19, 0x1A
 GYRO_CONFIG, ACCEL_CONFIG, ACCEL_XOUT_H = 0x1B, 0x1C, 0x3B
 DEVICE_ID = 0x68
-DLPF = DLPF_HZ  # accelerometer bandwidth Hz: CFG
 STANDARD_GRAVITY = 9.80665
 AXIS = {"x": 0, "y": 1, "z": 2}
 
@@ -65,8 +64,8 @@ class MPU6050Driver:
                       (("forward", forward), ("up", up), ("pitch", pitch))]
         if len({axis for axis, _ in self._axes}) != 3:
             raise ParameterError("pitch", pitch, "three different axes for forward, up, pitch")
-        if bandwidth not in DLPF:
-            raise ParameterError("bandwidth", bandwidth, f"one of {sorted(DLPF)} Hz")
+        if bandwidth not in DLPF_HZ:
+            raise ParameterError("bandwidth", bandwidth, f"one of {sorted(DLPF_HZ)} Hz")
         if gyro_range not in GYRO_RANGES:
             raise ParameterError("gyro_range", gyro_range, f"one of {sorted(GYRO_RANGES)} °/s")
         if accel_range not in ACCEL_RANGES:
@@ -96,7 +95,7 @@ class MPU6050Driver:
         self.sleep(0.1)
         write(self.address, PWR_MGMT_1, 0x01)  # awake, clock: PLL with the X gyro
         self.sleep(0.01)
-        write(self.address, CONFIG, DLPF[self.bandwidth])
+        write(self.address, CONFIG, DLPF_HZ[self.bandwidth])
         write(self.address, SMPLRT_DIV, self.sample_divider)
         write(self.address, GYRO_CONFIG, GYRO_RANGES[self.gyro_range][0] << 3)
         write(self.address, ACCEL_CONFIG, ACCEL_RANGES[self.accel_range][0] << 3)

@@ -24,7 +24,7 @@ from upright._version import __version__
 from upright.config.runtime import HardwareTable
 from upright.config.tables import ImuTable
 from upright.errors import ConfigError
-from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, GYRO_RANGES
+from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, GYRO_RANGES, nearest_dlpf
 
 __all__ = ["BAUD", "BAUDS", "COMMAND_C", "COMMAND_H", "COMMAND_TIMEOUT", "EXPERIMENT_C",
            "EXPERIMENT_H", "TELEMETRY_C", "TELEMETRY_H", "TELEMETRY_RATE", "arduino_sketch",
@@ -254,7 +254,7 @@ def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
     part = imu or ImuTable()
     fs_sel, gyro_lsb = GYRO_RANGES[part.gyro_range]
     afs_sel, accel_lsb = ACCEL_RANGES[part.accel_range]
-    dlpf_hz = min(DLPF_HZ, key=lambda hz: abs(hz - part.bandwidth))
+    dlpf_hz = nearest_dlpf(part.bandwidth)
     turning = record["robot"] == "DiffDriveRobot"
     (fwd, s_fwd), (up, s_up), (pitch, s_pitch) = (_axis(hw.forward_axis), _axis(hw.up_axis),
                                                   _axis(hw.pitch_axis))

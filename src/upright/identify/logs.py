@@ -44,7 +44,8 @@ def read_samples(path: str | Path) -> tuple[dict[str, FloatArray], float]:
             head = f.read(len(MAGIC))
     except OSError as error:
         raise ConfigError(f"{path}: cannot read: {error.strerror or error}") from None
-    if head == MAGIC:
+    csv = head != MAGIC
+    if not csv:
         log = read_log(path)
         columns = {name[2:-1] if name.startswith("y[") else name: values
                    for name, values in log.data.items()}
@@ -57,14 +58,14 @@ def read_samples(path: str | Path) -> tuple[dict[str, FloatArray], float]:
         raise ConfigError(f"{path}: no 't' column (s): expected a header naming t and the "
                           "channels (accel_fwd, accel_up, gyro, ...)")
     _physical(path, columns)
-    _finite(path, columns, csv=head != MAGIC)
+    _finite(path, columns, csv=csv)
     t = columns["t"]
     if t.size < 2:
         raise ConfigError(f"{path}: the t column needs two or more finite times")
     steps = np.diff(t)
     if not np.all(steps > 0):
         k = int(np.argmax(~(steps > 0)))
-        where = _where(path, k + 1, head != MAGIC)
+        where = _where(path, k + 1, csv)
         raise ConfigError(f"{path}: t goes from {t[k]:.6g} s to {t[k + 1]:.6g} s at {where}: "
                           "expected increasing times (one row a loop period, oldest first)")
     period = float(np.median(steps))

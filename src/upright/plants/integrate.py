@@ -22,12 +22,14 @@ Disturbances are passed as small tables (DESIGN.md's generalised forces):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numba
 import numpy as np
 
 from upright._codes import CARTPOLE, DIFFDRIVE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
+from upright._specialise import specialised
 from upright.actuate.motors import motor_torque, motor_torques
 from upright.plants.diffdrive import turn_forces, yaw_accel
 from upright.plants.robot import cartpole_accel, cartpole_jacobian
@@ -181,28 +183,26 @@ def _substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int, h
     return OK, g1
 
 
-@numba.njit(cache=True)
-def _cartpole_pass(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
-                   i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
-    return _substeps(CARTPOLE, PASS, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+PK, DK = CARTPOLE, PASS  # each copy of _kinded has its own (specialised below)
 
 
-@numba.njit(cache=True)
-def _cartpole_motor(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
-                    i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
-    return _substeps(CARTPOLE, MOTOR, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+def _kinded(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float, i: int,
+            dist: Any, rec: Any, q: Any) -> tuple[int, int]:
+    """:func:`_substeps` for the plant kind PK and the drive law DK of its copy."""
+    return _substeps(PK, DK, p, s, held, g0, g1, h, floor, i, dist, rec, q)
 
 
-@numba.njit(cache=True)
-def _wheeled_pass(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
-                  i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
-    return _substeps(WHEELED, PASS, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+def _physics(pk: int, dk: int, name: str) -> Callable[..., tuple[int, int]]:
+    """:func:`_kinded` compiled for one plant kind and drive law, under its own name."""
+    kernel: Callable[..., tuple[int, int]] = numba.njit(cache=True)(
+        specialised(_kinded, name, PK=pk, DK=dk))
+    return kernel
 
 
-@numba.njit(cache=True)
-def _wheeled_motor(p: Any, s: Any, held: float, g0: int, g1: int, h: float, floor: float,
-                   i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
-    return _substeps(WHEELED, MOTOR, p, s, held, g0, g1, h, floor, i, dist, rec, q)
+_cartpole_pass = _physics(CARTPOLE, PASS, "_cartpole_pass")
+_cartpole_motor = _physics(CARTPOLE, MOTOR, "_cartpole_motor")
+_wheeled_pass = _physics(WHEELED, PASS, "_wheeled_pass")
+_wheeled_motor = _physics(WHEELED, MOTOR, "_wheeled_motor")
 
 
 @numba.njit(cache=True)

@@ -100,6 +100,12 @@ DLPF_HZ = {260: 0, 184: 1, 94: 2, 44: 3, 21: 4, 10: 5, 5: 6}
 register 26)."""
 
 
+def nearest_dlpf(bandwidth: float) -> int:
+    """The DLPF bandwidth (Hz, a key of :data:`DLPF_HZ`) nearest ``bandwidth``: what the
+    firmware and the drivers set for a config's ``[sensors.imu] bandwidth``."""
+    return min(DLPF_HZ, key=lambda hz: abs(hz - bandwidth))
+
+
 def MPU6050(*, height: float = 0.1, bandwidth: float = 94.0, calibrated: bool = True,
             gyro_range: int = 250, accel_range: int = 2) -> Imu:
     """The InvenSense MPU-6050 (Product Specification rev 3.4) at ±``gyro_range`` °/s and

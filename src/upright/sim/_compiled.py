@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import functools
 import math
-import types
 from typing import Any
 
 import numba
@@ -35,6 +34,7 @@ from upright._codes import (
     STATE_FEEDBACK,
     WHEELED,
 )
+from upright._specialise import specialised
 from upright.actuate import pwm, safety
 from upright.actuate.motors import MotorDrive
 from upright.actuate.saturation import Ideal, Saturation
@@ -71,11 +71,7 @@ __all__ = [
 def _jit_with(function: Any, **calls: Any) -> Any:
     """``function`` compiled (cached on disk) with the plain functions it calls by these names
     replaced by their compiled versions: the same source serves Python and the engine."""
-    copy = types.FunctionType(function.__code__, {**function.__globals__, **calls},
-                              function.__name__, function.__defaults__, function.__closure__)
-    copy.__qualname__ = function.__qualname__
-    copy.__module__ = function.__module__
-    return numba.njit(cache=True)(copy)
+    return numba.njit(cache=True)(specialised(function, function.__qualname__, **calls))
 
 
 _pid = numba.njit(cache=True)(controllers.pid_update)
@@ -524,16 +520,6 @@ _KIND_NAMES = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
 _DRIVE_NAMES = {PASS: "pass", MOTOR: "motor"}
 
 
-def _copy(function: Any, name: str, **globals_: Any) -> Any:
-    """``function`` with these globals, under its own name: numba's on-disk cache tells
-    compiled functions apart by name and line, so each copy needs one."""
-    copy = types.FunctionType(function.__code__, {**function.__globals__, **globals_}, name,
-                              function.__defaults__, function.__closure__)
-    copy.__qualname__ = name
-    copy.__module__ = function.__module__
-    return copy
-
-
 MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
 
 
@@ -552,7 +538,7 @@ def _stack_kernel(pk: int, dk: int) -> Any:
     physics the plant's own compiled substeps for those kinds, which the EKF's model shares
     (the four kinds in one kernel were 10 s of a cold ``upright demo``)."""
     name = f"stack_run_{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}"
-    copy = _copy(stack_run, name, PK=pk, DK=dk, physics=_PHYSICS[pk, dk])
+    copy = specialised(stack_run, name, PK=pk, DK=dk, physics=_PHYSICS[pk, dk])
     return _made(numba.njit(cache=True, nogil=True)(copy))
 
 
@@ -562,17 +548,16 @@ def _by_kinds(pk: int, dk: int, parallel: bool) -> Any:
     are constants in its copy of the physics, and a process compiles only the copy it runs
     (compiling all four in one kernel was 23 s of a cold ``upright demo``)."""
     suffix = f"{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}"
-    one = _made(numba.njit(cache=True)(_copy(_feedback_one, f"_feedback_one_{suffix}", PK=pk,
-                                             DK=dk)))
+    one = _made(numba.njit(cache=True)(
+        specialised(_feedback_one, f"_feedback_one_{suffix}", PK=pk, DK=dk)))
     body = _feedback_parallel if parallel else _feedback
-    name = f"{body.__name__}_{suffix}"
-    return _made(numba.njit(cache=True, nogil=True, parallel=parallel)(_copy(body, name,
-                                                                             one=one)))
+    kernel = specialised(body, f"{body.__name__}_{suffix}", one=one)
+    return _made(numba.njit(cache=True, nogil=True, parallel=parallel)(kernel))
 
 
 def run_feedback(plant: Any, controller: Any, bounds: Any, N: int, delay: int, u_rec: Any,
                  xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, ref: Any) -> None:
-    """The compiled loop of B robots on the true state (:func:`feedback`), through the
+    """The compiled loop of B robots on the true state (:func:`_feedback`), through the
     controller's wrappers; their end state handed back to the Python objects."""
     run = _by_kinds(plant.pk, plant.dk, plant.B >= PARALLEL_FROM)
     wk, wp, ws, ev, nev, inner = wrapper_arrays(controller, plant.battery_voltage(), N)

@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike
 
 from upright.control.design import weight_Q, weight_R
 from upright.errors import ParameterError
+from upright.sense.sensors import G0
 from upright.sim.results import SimResult
 
 __all__ = ["VERDICTS", "Metrics", "metrics"]
@@ -192,8 +193,8 @@ def _settling(result: SimResult, outside: np.ndarray) -> float | None:
     return float(max(0.0, float(t[last_out + 1]) - start))
 
 
-UNITS = {"gyro": (math.degrees(1.0), "°/s"), "accel_fwd": (1 / 9.80665, "g"),
-         "accel_up": (1 / 9.80665, "g")}
+UNITS = {"gyro": (math.degrees(1.0), "°/s"), "accel_fwd": (1 / G0, "g"),
+         "accel_up": (1 / G0, "g")}
 
 
 def sensor_clipping(run: SimResult) -> dict[str, float]:
