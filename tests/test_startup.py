@@ -103,20 +103,37 @@ def test_a_cold_cache_is_told_and_a_warm_one_is_not(tmp_path) -> None:  # type: 
     assert done.stdout.split() == ["False", "True"]
 
 
-def test_the_cold_cache_note_goes_to_stderr_before_a_command_that_compiles(
+def test_the_cold_cache_note_comes_with_the_first_compile_not_before_a_refusal(
         tmp_path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
-    from upright.app import cli
+    """On a cold cache the note is said once, with the first compile's line; a command that
+    is refused before it compiles anything stays one line (the note printed at start made a
+    refusal two lines whenever the cache was cold, as on CI's clean machine)."""
+    import io
 
-    config = tmp_path / "robot.toml"
-    assert cli.main(["init", str(config)]) == 0
+    import numba
+    import numpy as np
+
+    from upright.app import cli
+    from upright.app.compiling import COLD, CompileNotes
+
     monkeypatch.setattr(cli, "kernels_compiled", lambda: False)
-    capsys.readouterr()
-    assert cli.main(["check", str(config)]) == 0
-    assert "compiling" not in capsys.readouterr().err  # check compiles nothing: no note
-    assert cli.main(["design", str(config), "--json"]) == 0
-    captured = capsys.readouterr()
-    assert captured.err.startswith("upright: compiling its kernels for this machine, once")
-    json.loads(captured.out)  # --json's stdout stays one JSON document
+    assert cli.main(["simulate", str(tmp_path / "missing.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("upright: error: ") and "\n" not in err, err
+
+    @numba.njit
+    def _fresh(a):  # type: ignore[no-untyped-def]
+        total = 0.0
+        for v in a:
+            total += v
+        return total
+
+    out = io.StringIO()
+    with CompileNotes(stream=out, every=0.01, cold=True):
+        _fresh(np.ones(3))
+    said = out.getvalue().splitlines()
+    assert said[0] == COLD and said[1].startswith("upright: compiling ")
+    assert said.count(COLD) == 1
 
 
 def test_a_compile_in_progress_is_said_every_so_often() -> None:

@@ -716,7 +716,7 @@ def _compile_notes(on: bool) -> Iterator[None]:
         return
     from upright.app.compiling import CompileNotes
 
-    with CompileNotes():
+    with CompileNotes(cold=not kernels_compiled()):
         yield
 
 
@@ -745,9 +745,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         verbose = args.verbose
         with catching_interrupts():
             compiles = args.command not in QUICK_COMMANDS
-            if compiles and not kernels_compiled():
-                print("upright: compiling its kernels for this machine, once (numba keeps "
-                      "them on disk: later runs load them)", file=sys.stderr)
             with _compile_notes(compiles):  # any compile said, first run or a new kind
                 code = commands[args.command](args, _Log(args.verbose))
         if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends

@@ -5,17 +5,22 @@ a thread of this module prints while one lasts."""
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from typing import Any, TextIO
 
-__all__ = ["EVERY", "EVERY_PIPE", "CompileNotes", "kernel_words"]
+from upright.app.live import RedrawnLine
+
+__all__ = ["COLD", "EVERY", "EVERY_PIPE", "CompileNotes", "kernel_words"]
 
 EVERY = 1.0
 """Seconds between two redraws of the line on a terminal while a compile lasts."""
 EVERY_PIPE = 5.0
 """Seconds between two lines elsewhere (a pipe, a log)."""
+
+COLD = ("upright: compiling its kernels for this machine, once (numba keeps them on disk: "
+        "later runs load them)")
+"""The first line of a cold cache's first compile."""
 
 WORDS = {"stack_run": "the full-stack loop", "_feedback": "the batch loop",
          "_feedback_parallel": "the parallel batch loop", "model_f": "the EKF's model",
@@ -33,24 +38,23 @@ def kernel_words(name: str) -> str:
     return name.strip("_").replace("_", " ")
 
 
-class CompileNotes:
-    """While inside: a line on ``stream`` every :data:`EVERY` s of a compile in progress."""
+class CompileNotes(RedrawnLine):
+    """While inside: a line on ``stream`` every :data:`EVERY` s (:data:`EVERY_PIPE` on a
+    pipe) of a compile in progress."""
 
-    def __init__(self, stream: TextIO | None = None, every: float | None = None) -> None:
+    done = "\r\x1b[K"  # the note is gone once the compile is
+
+    def __init__(self, stream: TextIO | None = None, every: float | None = None, *,
+                 cold: bool = False) -> None:
         from numba.core import event
 
-        self.stream = stream if stream is not None else sys.stderr
-        self.tty = self.stream.isatty()
-        self.every = every if every is not None else (EVERY if self.tty else EVERY_PIPE)
+        super().__init__(stream, EVERY if every is None else every,
+                         EVERY_PIPE if every is None else every, "upright-compiling")
+        self.announce = cold  # a machine's first compile says what it is, once, with its line
         self.depth = 0
         self.started = 0.0
         self.name = ""
-        self.lines = 0
-        self._drawn = False
-        self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, name="upright-compiling",
-                                        daemon=True)
         notes = self
 
         class _Listener(event.Listener):
@@ -72,31 +76,21 @@ class CompileNotes:
 
     def __enter__(self) -> CompileNotes:
         self._event.register("numba:compile", self._listener)
-        self._thread.start()
+        super().__enter__()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        super().__exit__(*exc)
         self._event.unregister("numba:compile", self._listener)
-        if self.tty and self._drawn:
-            self._write("\r\x1b[K")
 
-    def _write(self, text: str) -> bool:
-        from upright.app.live import write_quietly
-
-        return write_quietly(self.stream, text)
-
-    def _run(self) -> None:
-        self._drawn = False
-        while not self._stop.wait(self.every):
-            with self._lock:
-                busy, name, since = self.depth > 0, self.name, self.started
-            if not busy:
-                continue
-            line = (f"upright: compiling {kernel_words(name)}, once "
-                    f"({time.monotonic() - since:.0f} s so far)")
-            if not self._write(f"\r\x1b[K{line}" if self.tty else f"{line}\n"):
-                return
-            self._drawn = True
-            self.lines += 1
+    def line(self) -> str | None:
+        with self._lock:
+            busy, name, since = self.depth > 0, self.name, self.started
+        if not busy:
+            return None
+        text = (f"upright: compiling {kernel_words(name)}, once "
+                f"({time.monotonic() - since:.0f} s so far)")
+        if self.announce:  # said only when a compile happens (a refused command says one line)
+            self.announce = False
+            text = f"{COLD}\n{text}"
+        return text

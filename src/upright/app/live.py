@@ -10,7 +10,7 @@ import sys
 import threading
 from typing import Any, TextIO
 
-__all__ = ["StatusLine", "status_line", "write_quietly"]
+__all__ = ["RedrawnLine", "StatusLine", "status_line", "write_quietly"]
 
 
 def write_quietly(stream: TextIO, text: str) -> bool:
@@ -49,40 +49,59 @@ def status_line(t: float, x_hat: Any, voltage: float | None, source: Any,
     return " │ ".join(parts)
 
 
-class StatusLine:
-    """Redraw :func:`status_line` while inside: in place on a terminal (``every`` seconds),
-    else one line a second (a pipe or a log file keeps a readable record)."""
+class RedrawnLine:
+    """A line that a thread of its own redraws while inside: in place on a terminal every
+    ``every`` s, else as a new line every ``every_pipe`` s (a pipe or a log keeps a readable
+    record). :meth:`line` gives the text, or None when there is nothing to say now; ``done``
+    ends a terminal's line when something was drawn; a stream gone stops the drawing, never
+    what runs beside it."""
 
-    def __init__(self, runtime: Any, source: Any, key: str, stream: TextIO | None = None,
-                 every: float = 0.25) -> None:
-        self.runtime, self.source, self.key = runtime, source, key
+    done = "\n"
+
+    def __init__(self, stream: TextIO | None, every: float, every_pipe: float,
+                 name: str) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty()
-        self.every = every if self.tty else 1.0
+        self.every = every if self.tty else every_pipe
+        self.lines = 0  # drawn so far
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._draw, name="upright-status", daemon=True)
-        self.drawn = 0
+        self._thread = threading.Thread(target=self._draw, name=name, daemon=True)
 
-    def __enter__(self) -> StatusLine:
+    def line(self) -> str | None:
+        raise NotImplementedError
+
+    def __enter__(self) -> RedrawnLine:
         self._thread.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
-        if self.tty and self.drawn:
-            self._write("\n")
-
-    def _write(self, text: str) -> None:
-        if not write_quietly(self.stream, text):  # the terminal went away: the run goes on
-            self._stop.set()
+        if self.tty and self.lines:
+            write_quietly(self.stream, self.done)
 
     def _draw(self) -> None:
         while not self._stop.wait(self.every):
-            latest = self.runtime.latest
-            if latest is None:
+            text = self.line()
+            if text is None:
                 continue
-            t, x_hat, voltage = latest
-            line = status_line(t, x_hat, voltage, self.source, self.key)
-            self._write(f"\r\x1b[K{line}" if self.tty else f"{line}\n")
-            self.drawn += 1
+            if not write_quietly(self.stream, f"\r\x1b[K{text}" if self.tty else f"{text}\n"):
+                return  # the terminal went away: what runs goes on without it
+            self.lines += 1
+
+
+class StatusLine(RedrawnLine):
+    """Redraw :func:`status_line` while inside: in place on a terminal (``every`` seconds),
+    else one line a second."""
+
+    def __init__(self, runtime: Any, source: Any, key: str, stream: TextIO | None = None,
+                 every: float = 0.25) -> None:
+        super().__init__(stream, every, 1.0, "upright-status")
+        self.runtime, self.source, self.key = runtime, source, key
+
+    def line(self) -> str | None:
+        latest = self.runtime.latest
+        if latest is None:
+            return None
+        t, x_hat, voltage = latest
+        return status_line(t, x_hat, voltage, self.source, self.key)
