@@ -200,10 +200,20 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
             raise ParameterError("loaded", f"a swing of length {L2:.6g} m, the bare one's",
                                  "a loaded swing whose length differs from the bare one's: "
                                  "not the same log twice")
-        M = dm * d * (L2 - d) / (L1 - L2)
         spread = math.hypot(L1 * math.sqrt(cov[0, 0]) / p[0],
                             L2 * math.sqrt(loaded.cov[0, 0]) / loaded.p[0])
-        near = not abs(L1 - L2) > NEAR_L1 * spread  # M ∝ 1/(L₁ − L₂): its interval fails
+        if not abs(L1 - L2) > NEAR_L1 * spread:  # M ∝ 1/(L₁ − L₂): its interval fails, and
+            # every estimate comes from M (J = M L₁): none is given
+            why = (f"the added mass at {d:.3g} m is too near the bare swing's length L₁ = "
+                   f"{L1:.3g} m: the loaded swing's length differs by {abs(L1 - L2):.2g} m, "
+                   f"under {NEAR_L1:g}× its uncertainty ({spread:.2g} m), which no height "
+                   f"can be read from; put it at 1.5–2.5 L₁ ({1.5 * L1:.3g}–{2.5 * L1:.3g} m)")
+            return [Estimate(name, None, None, unit, why, config) for name, unit, config in (
+                ("com_height", "m", "wheeled_robot.com_height"),
+                ("axle_inertia", "kg·m²", ""),
+                ("body_inertia", "kg·m²", "wheeled_robot.body_inertia"),
+                ("hang_viscous", "N·m·s/rad", ""), ("hang_coulomb", "N·m", ""))]
+        M = dm * d * (L2 - d) / (L1 - L2)
         # M's and J's gradients in (Ω₁², Ω₂²), through L = g/Ω²: dL/dΩ² = −L/Ω²
         dL = np.array([-L1 / p[0], -L2 / loaded.p[0]])
         gM = np.array([-M / (L1 - L2), (dm * d + M) / (L1 - L2)]) * dL
@@ -234,16 +244,6 @@ def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
         Estimate.normal("hang_coulomb", Tc, sigma_Tc, "N·m", positive=True),
     ]
     if loaded is not None:
-        found = Estimate.normal("com_height", l, sigma_l, "m", positive=True,
-                                config="wheeled_robot.com_height")
-        if near:  # the first-order interval does not hold there: neither value is given
-            why = (f"the added mass at {d:.3g} m is too near the bare swing's length L₁ = "
-                   f"{L1:.3g} m: the loaded swing's length differs by {abs(L1 - L2):.2g} m, "
-                   f"under {NEAR_L1:g}× its uncertainty ({spread:.2g} m), which no height "
-                   f"can be read from; put it at 1.5–2.5 L₁ ({1.5 * L1:.3g}–{2.5 * L1:.3g} m)")
-            found = Estimate("com_height", None, None, "m", why, "wheeled_robot.com_height")
-            estimates = [e if e.name != "body_inertia" else
-                         Estimate("body_inertia", None, None, e.unit, why, e.config)
-                         for e in estimates]
-        estimates.insert(0, found)
+        estimates.insert(0, Estimate.normal("com_height", l, sigma_l, "m", positive=True,
+                                            config="wheeled_robot.com_height"))
     return estimates
