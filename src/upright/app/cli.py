@@ -745,7 +745,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         verbose = args.verbose
         with catching_interrupts():
             compiles = args.command not in QUICK_COMMANDS
-            with _compile_notes(compiles):  # any compile said, first run or a new kind
+            quiet = bool(getattr(args, "json", False))  # --json: stderr as quiet as the spinners
+            with _compile_notes(compiles and not quiet):  # any compile said
                 code = commands[args.command](args, _Log(args.verbose))
         if interrupted():  # a library swallowed the KeyboardInterrupt: the command still ends
             raise KeyboardInterrupt

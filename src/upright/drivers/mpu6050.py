@@ -24,14 +24,14 @@ import numpy as np
 
 from upright.errors import ParameterError, UprightError
 from upright.runtime.hal import SensorTimeoutError
-from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, GYRO_RANGES  # the part's: one source
+from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, G0, GYRO_RANGES  # the part's
 
 __all__ = ["MPU6050Driver", "open_bus"]
 
 WHO_AM_I, PWR_MGMT_1, SMPLRT_DIV, CONFIG = 0x75, 0x6B, 0x19, 0x1A
 GYRO_CONFIG, ACCEL_CONFIG, ACCEL_XOUT_H = 0x1B, 0x1C, 0x3B
 DEVICE_ID = 0x68
-STANDARD_GRAVITY = 9.80665
+STANDARD_GRAVITY = G0
 AXIS = {"x": 0, "y": 1, "z": 2}
 
 
