@@ -409,9 +409,11 @@ def test_the_turning_robots_c_closes_its_loop_as_the_python_does(tmp_path: Path)
     np.testing.assert_allclose(pose[:], python.diagnostics["pose_hat"][-1], atol=1e-11)
 
 
-def turning_lockstep(config: DesignConfig, python: Any, folder: Path) -> Any:
+def turning_lockstep(config: DesignConfig, python: Any, folder: Path,
+                     commands: list[Any] | None = None) -> Any:
     """The turning robot's float C fed the Python run's measurements, battery and commands:
-    its duties, tick by tick, relative to the run's peak duty."""
+    its duties, tick by tick, relative to the run's peak duty (and each tick's duties appended
+    to ``commands`` when given)."""
     export(config, "c", folder, precision="float")
     library = folder / "libturning_float.so"
     subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
@@ -431,6 +433,8 @@ def turning_lockstep(config: DesignConfig, python: Any, folder: Path) -> Any:
     for k in range(python.tk.size):
         lib.up_step(state, vector(python.y[k]), voltage, vector(python.r[k]), x_hat, duty)
         error[k] = np.abs(np.array(duty[:]) - python.u_cmd[k]).max()
+        if commands is not None:
+            commands.append(np.array(duty[:]))
     return error / np.abs(python.u_cmd).max()
 
 
@@ -452,8 +456,16 @@ def test_the_turning_robots_float_build_is_its_design_far_from_where_it_started(
     config = parse_config(setup)
     python = config.run("lqr")
     assert python.status == "completed"
-    error = turning_lockstep(config, python, tmp_path)
-    assert error.max() < bound, (error.max(), int(np.argmax(error)))
+    duties: list[Any] = []
+    error = turning_lockstep(config, python, tmp_path, duties)
+    # as the two-wheeler's (test_the_float_build_is_its_design): a tick where a wheel's float
+    # and double torque straddle zero gives duties the friction compensation's step apart;
+    # such ticks are single and rare (measured: one in 1,200 on the course, at tick 407)
+    off = np.flatnonzero(error >= bound)
+    assert off.size <= 0.005 * error.size, (off, error.max())
+    for k in off:
+        assert np.any(duties[k] * python.u_cmd[k] < 0), (k, duties[k], python.u_cmd[k])
+        assert k + 1 == error.size or error[k + 1] < bound, k
     if seconds is not None:  # and it does not grow with the distance
         assert error[-2000:].max() < 2 * error[:2000].max() + 2e-5
 

@@ -65,18 +65,66 @@ def test_a_wrong_design_is_identified_from_its_own_balancing_log_and_redesigned(
         assert l.value is not None and I.value is not None
         fits.append((l.value, I.value))
         errors.append((abs(l.value / truth.com_height - 1), abs(I.value / truth.I - 1)))
-    # from 30% and 69% wrong to medians of 1.0% and 4.3% (measured on seeds 0-5; 0.2-1.8%
-    # and 0.5-7% each, and 5.3% and 19% on seed 8 of 12): the bounds, 2.5% and 9% on the
-    # medians, sit 2x beyond what was measured, so a CPU's rounding (which moves each fit by
-    # far less than a seed does) cannot cross them. The intervals are too narrow (they hold the
-    # truth on 8 of 12 seeds): issue 26 makes them honest
-    median_l, median_I = np.median(np.array(errors), axis=0)
-    assert median_l < 0.025 and median_I < 0.09, errors
+    # from 30% and 69% wrong to within 1.2% and 4.1% on seeds 0–11 (medians 0.2% and 0.6%;
+    # it was 1.0% and 4.3%, 5.3% and 19% on seed 8, and 24% once the IMU's noise was the
+    # DLPF's: the wrong design sways ±5° at 3 Hz, its wheels reversing every sway, and the
+    # fit now leaves out the ticks whose friction it cannot know and fits its noise level).
+    # The bounds sit 2× beyond the worst measured, so a CPU's rounding cannot cross them.
+    worst_l, worst_I = np.max(np.array(errors), axis=0)
+    assert worst_l < 0.025 and worst_I < 0.09, errors
     l_value, I_value = fits[int(np.argsort([e[0] for e in errors])[2])]  # a middling fit
     redesigned = replace(wrong, robot=replace(wrong.robot, com_height=l_value,
                                               body_inertia=I_value))
     status, tilt = pushed(redesigned, right)
     assert status == "completed" and tilt < 1.05 * tilt_right < tilt_wrong
+
+
+@pytest.mark.parametrize("gyro_scale", [0.03, -0.03, None])
+def test_the_gyro_scale_is_identified_and_l_and_i_hold_their_intervals(
+        configs: tuple[DesignConfig, DesignConfig], gyro_scale: float | None,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 26, item 2: the balance fit found +2.4% of gyro scale error on a log with none, l
+    absorbing 3× the error and I 10×, l from −15% to +7% with the datasheet's ±3% drawn, and
+    its intervals missed l 1 time in 4. With its noise level fitted (maximum likelihood) the
+    log pins the scale: on four logs each of the design driving the robot with a +3%, a −3%
+    and the part's own drawn scale error, l within 3% (measured: 0.5% at worst) and I within
+    3% (1.3%), and the 95% intervals hold l and the scale at least 3 times in 4 (measured:
+    l 21 of 24 over 8 seeds each)."""
+    from upright.sense.sensors import SensorSuite
+
+    right, _ = configs
+    if gyro_scale is not None:
+        drawn = SensorSuite.reset
+
+        def reset(self: SensorSuite, rng: np.random.Generator) -> object:
+            state = drawn(self, rng)
+            state.scale[2] = 1.0 + gyro_scale
+            return state
+
+        monkeypatch.setattr(SensorSuite, "reset", reset)
+    suite = right.sensors(default=True)
+    assert suite is not None and suite.imu is not None and suite.encoder is not None
+    imu = suite.imu
+    sigma = (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
+             suite.encoder.radians_per_count / math.sqrt(12.0))
+    assert right.drive is not None
+    truth = right.robot
+    held = {"l": 0, "scale": 0}
+    for seed in range(4):
+        log = balance_log(right, seed=seed)
+        rng = np.random.default_rng(seed)  # the run's own draws, in the simulator's order
+        right.actuator.reset(rng)
+        true_scale = SensorSuite.reset(suite, rng).scale[2] - 1.0
+        fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],
+                          log["encoder"], rate=200.0, robot=right.robot,
+                          motor=right.drive.motor, imu_height=imu.height, sigma=sigma)
+        l, I, scale = fit["com_height"], fit["body_inertia"], fit["gyro_scale_error"]
+        assert l.value == pytest.approx(truth.com_height, rel=0.03)
+        assert I.value == pytest.approx(truth.I, rel=0.03)
+        assert scale.value == pytest.approx(true_scale, abs=0.01)
+        held["l"] += l.ci[0] <= truth.com_height <= l.ci[1]
+        held["scale"] += scale.ci[0] <= true_scale <= scale.ci[1]
+    assert min(held.values()) >= 3, held
 
 
 def test_the_fit_says_when_the_wheels_hover_about_standstill(
@@ -104,10 +152,12 @@ def test_the_balancing_experiment_from_the_command_line(tmp_path: Path,
                  "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     robot = tomllib.loads(out.read_text())["wheeled_robot"]
-    # measured 3.8% low and 11% high, the truth inside both intervals: the fit's bias depends
-    # on the loop that runs the experiment (issue 23's note; issue 26's work)
-    assert robot["com_height"] == pytest.approx(0.1, rel=0.05)
-    assert robot["body_inertia"] == pytest.approx(0.003, rel=0.15)
+    # measured 0.09% high and 1.0% low, the truth in both intervals (it was 3.8% low and 11%
+    # high, and 4.9% and 17% once the IMU's noise was the DLPF's: the filter's process noise,
+    # fixed five times too high, biased the closed-loop fit; its level is fitted now)
+    assert robot["com_height"] == pytest.approx(0.1, rel=0.02)
+    assert robot["body_inertia"] == pytest.approx(0.003, rel=0.05)
+    assert result["whitened_rms"] == pytest.approx(1.0, abs=0.1)  # the noise as modelled
     low, high = result["parameters"]["com_height"]["ci"]
     assert low <= 0.1 <= high
 
@@ -152,3 +202,44 @@ def test_the_balancing_experiment_on_the_robot_adds_the_excitation(tmp_path: Pat
     assert 5 < np.count_nonzero(np.diff(sequence)) < 60  # ~0.1 a tick of 200
     first = duties[1][0] - duties[0][0]
     assert first == pytest.approx(sequence[-run.ticks], abs=1e-12)
+
+
+def test_the_simulated_logs_battery_is_its_terminals_with_the_sag(
+        configs: tuple[DesignConfig, DesignConfig], tmp_path: Path) -> None:
+    """Issue 26, item 7: upright's simulated balancing log wrote the open-circuit voltage in
+    its battery column, where the docs (and a real robot's divider or INA219) give the
+    terminal voltage, sagging with the motors' current. Checked against the current the drive
+    law's own torque implies (τ = n(ηK i − τ_c) driving forward): V = V_oc − n R_b d i."""
+    from upright.actuate.motors import motor_torque
+    from upright.identify.balance import terminal_column
+    from upright.identify.logs import read_samples
+
+    right, _ = configs
+    drive = right.actuator
+    suite = right.sensors(default=True)
+    run = Scenario(x0=np.zeros(4), duration=2.0).simulate(
+        right.robot, right.controller("lqr"), actuator=drive, sensors=suite,
+        estimator=right.estimator("ekf", suite, 200.0), seed=3,
+        reference=lambda t: [0.15 * t, 0.15, 0.0, 0.0])
+    column = terminal_column(drive, run)
+    q = drive.drive_params()
+    n, K, eta, tc, Voc, Rb = q[0], q[2], q[3], q[4], q[7], q[8]
+    S = int(run.meta["substeps"])
+    x = run.x[: run.tk.size * S]
+    speeds = (x[:, 1] / drive.wheel_radius + x[:, 3]).reshape(-1, S).mean(axis=1)
+    duty = run.u_held[:, 0]
+    forward = (speeds > 0.5) & (np.abs(duty) > 0.05)
+    assert forward.sum() > 100
+    current = np.array([(motor_torque(q, d, w) / n + tc) / (eta * K)
+                        for d, w in zip(duty[forward], speeds[forward], strict=True)])
+    expected = Voc - n * Rb * duty[forward] * current
+    lsb = 0.004 if drive.monitor is not None and drive.monitor.kind == "ina219" else 1e-9
+    np.testing.assert_allclose(column[forward], expected, atol=lsb)
+    assert np.ptp(column) > 0.1 and column.min() < Voc - 0.1  # it sags, by tenths of a volt
+    # and the runtime's log, what `identify balance` reads, holds the same kind of reading
+    log = tmp_path / "balance.csv"
+    hobby, _ = hobby_and_wrong(tmp_path)
+    assert main(["run", str(hobby), "--sim", "--experiment", "balance", "--log",
+                 str(log)]) == 0
+    columns, _ = read_samples(log)
+    assert np.ptp(columns["battery"]) > 0.1 and columns["battery"].min() < Voc - 0.1

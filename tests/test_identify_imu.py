@@ -67,18 +67,76 @@ def test_a_log_too_short_for_the_bias_walk_says_so() -> None:
     assert short.instability is None  # still falling at its longest cluster
 
 
-def test_the_white_noise_is_the_allan_deviations_minus_half_slope() -> None:
-    # pure white noise of σ per sample: σ_A(τ)² = σ² τ₀ / τ, so N = σ/√f_s exactly in
-    # expectation; the density the datasheet means is σ/√bandwidth
-    rng = np.random.default_rng(0)
-    sigma = 0.01
-    fit = fit_allan(rng.normal(0.3, sigma, 20000), RATE, BANDWIDTH, truth=0.3)
-    assert fit.N == pytest.approx(sigma / math.sqrt(RATE), rel=0.03)
-    assert fit.density == pytest.approx(sigma / math.sqrt(BANDWIDTH), rel=0.03)
-    assert fit.density_ci[0] < sigma / math.sqrt(BANDWIDTH) < fit.density_ci[1]
-    assert fit.K is None and abs(fit.bias) < 3 * sigma / math.sqrt(20000)
-    slopes = np.diff(np.log(fit.adev)) / np.diff(np.log(fit.taus))
-    assert np.all(np.abs(slopes[:5] + 0.5) < 0.05)  # the short clusters: many, and tight
+PART_CASES = [(200, 94), (200, 44), (500, 94), (50, 94), (100, 21), (1000, 184)]
+"""(log rate, DLPF bandwidth) in Hz: a 200 Hz loop behind the default and a narrower filter,
+a 500 Hz loop whose samples share most of their noise, the Arduino's 50 Hz telemetry behind
+a 94 Hz filter (folded), a slow narrow pair, and the part read at its own 1 kHz."""
+
+
+def test_densities_hold_on_an_mpu6050_modelled_from_its_datasheet() -> None:
+    """Issue 26, item 3 (and 4): the part samples at 1 kHz, filters, and the log reads it at its
+    own rate (tests/mpu6050_part.py, none of upright's code). Fitted as independent samples
+    (N² / τ), the densities came out 4–6% high (9–12% at 200 Hz behind 44 Hz) with ±1.5%
+    intervals that held the truth on 0 of 8 axes, and a 50 Hz log behind 94 Hz was refused
+    (at 25 Hz: 2× too high). Over a minute's log, every axis in every case is within 5% and
+    the 95% intervals hold the truth at least 90% of the time (measured over 20 seeds a case:
+    3.3% at worst, the 50 Hz log's; 342 of 360 held), the gyro's bias too."""
+    from .mpu6050_part import still_log
+
+    errors, held, bias_held, count = [], 0, 0, 0
+    for rate, bandwidth in PART_CASES:
+        for seed in range(5):
+            y, truth = still_log(np.random.default_rng(100 + seed), 60.0, rate, bandwidth)
+            fits = identify_imu(y, rate, bandwidth)
+            for axis in ("accel_fwd", "accel_up", "gyro"):
+                fit = fits[axis]
+                errors.append((rate, bandwidth, axis, fit.density / truth[axis] - 1.0))
+                held += fit.density_ci[0] <= truth[axis] <= fit.density_ci[1]
+                count += 1
+            gyro = fits["gyro"]  # the part's own offset, behind the filter
+            bias_held += gyro.bias_ci[0] <= truth["gyro_bias"] <= gyro.bias_ci[1]
+    worst = max(errors, key=lambda e: abs(e[3]))
+    assert abs(worst[3]) < 0.05, worst
+    assert held >= 0.9 * count, (held, count)
+    assert bias_held >= 0.9 * len(PART_CASES) * 5
+
+
+def test_the_white_terms_are_the_allan_variance_of_the_filtered_reads() -> None:
+    """The model's Allan variance of a unit density against allantools' on a long draw of the
+    same part (tests/mpu6050_part.py), and its 1 / (2τ) asymptote (N = ρ / √2)."""
+    import allantools
+
+    from upright.identify.imu import _white_terms
+
+    from .mpu6050_part import filtered_noise
+
+    for rate, bandwidth in ((500, 94), (50, 94), (200, 21)):
+        n = filtered_noise(np.random.default_rng(1), 2000.0, rate, bandwidth, 1.0)
+        m = np.array([1, 2, 4, 16, 64])
+        _, adev, _, _ = allantools.oadev(n, rate=rate, data_type="freq", taus=m / rate)
+        g, edf = _white_terms(bandwidth, rate, m, n.size)
+        spread = np.sqrt(2.0 / edf)
+        assert np.all(np.abs(adev**2 / g - 1.0) < 4 * spread), (rate, adev**2 / g)
+    # at long clusters 1 / (2τ) of the density's square, where the log is fast against the
+    # filter; a slower log also holds what folded down (200 Hz behind 94 Hz: 6% more)
+    g, _ = _white_terms(21, 1000, np.array([8192]), 10**6)
+    assert g[0] * 2 * 8192 / 1000 == pytest.approx(1.0, rel=3e-3)
+    from upright.sense.dlpf import autocovariance
+
+    r = autocovariance(94, 1 / 200, 64)
+    g, _ = _white_terms(94, 200, np.array([8192]), 10**6)
+    assert g[0] * 8192 == pytest.approx(r[0] + 2 * r[1:].sum(), rel=1e-3)
+    assert g[0] * 2 * 8192 / 200 == pytest.approx(1.06, abs=0.01)
+
+
+def test_a_quantised_readings_step_is_found() -> None:
+    from upright.identify.imu import quantum
+
+    lsb = math.radians(1.0) / 131.0
+    rng = np.random.default_rng(2)
+    counts = np.round(rng.normal(40.0, 3.0, 5000))
+    assert quantum(counts * lsb - 0.013) == pytest.approx(lsb, rel=1e-9)  # a bias taken off
+    assert quantum(rng.normal(0.0, 1.0, 5000)) == 0.0  # not on a grid
 
 
 @pytest.mark.parametrize(("samples", "message"), [
@@ -151,7 +209,7 @@ def test_the_runtimes_telemetry_is_a_log_it_reads(tmp_path: Any) -> None:
     (["identify", "imu", "LOG", "LOG"], "2 logs: expected one"),
     (["identify", "imu", "GAPPY"], "t is not evenly spaced"),
     (["identify", "imu", "NOGYRO"], "no gyro column: expected accel_fwd, accel_up, gyro"),
-    (["identify", "imu", "LOG", "--bandwidth", "150"], "at most half the log's rate"),
+    (["identify", "imu", "LOG", "--bandwidth", "0"], "expected a number of Hz > 0"),
 ])
 def test_bad_identify_requests_are_one_line(tmp_path: Any, capsys: pytest.CaptureFixture[str],
                                             argv: list[str], message: str) -> None:

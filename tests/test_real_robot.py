@@ -300,5 +300,8 @@ def test_the_hobby_ekf_holds_the_robot_with_the_imu_near_its_centre_of_mass(
         "disturbance": [{"kind": "push", "time": 3.0, "impulse": 0.3}]})
     run = config.run("lqr")
     assert run.status == "completed", run.reason
-    # measured 0.40–0.54° (the duty design's stiffer tilt loop leans further through the push)
-    assert metrics(run).estimation_rms[2] < math.radians(0.75)
+    # measured 0.44°, 0.59°, 0.78° at the three heights (0.44–0.54° before the IMU's noise was
+    # the DLPF's, with 11% more variance; at 0.15 m 0.54–0.84° over seeds 0–7, against
+    # 0.48–0.74° then): the push's transient is most of it (0.02–0.09° RMS before it), where
+    # the EKF loses some of the tilt while the push's acceleration reaches the accelerometer
+    assert metrics(run).estimation_rms[2] < math.radians(1.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from upright import Push, Robot, StateFeedback, lqr, simulate
 from upright.errors import ParameterError
 from upright.estimate.filters import PassThrough
 from upright.estimate.kalman import ExtendedKalmanFilter, RobotFilterModel, noise_covariances
+from upright.sense.dlpf import ENBW
 from upright.sense.sensors import MPU6050, Axis, FullState, Imu, SensorSuite, WheelEncoder
 
 DEG = math.pi / 180
@@ -90,13 +92,16 @@ def test_quantisation_clipping_bias_and_scale_come_from_the_generator() -> None:
     state = suite.reset(rng)
     x = np.array([0.0, 0.0, 0.0, 10.0])  # 573 °/s: beyond ±250 °/s
     y = suite.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng, state)
-    assert y[2] == pytest.approx(imu.gyro.full_scale, abs=imu.gyro.lsb)
+    # the int16 register's rails, one count apart (issue 26: +32767 and −32768 counts)
+    assert round(y[2] / imu.gyro.lsb) == 32767
     assert abs(y[0] / imu.accel.lsb - round(y[0] / imu.accel.lsb)) < 1e-6  # whole LSBs
     again = SensorSuite(imu=imu, encoder=WheelEncoder())
     rng2 = np.random.default_rng(11)
     other = again.reset(rng2)
     assert np.array_equal(again.sample(0.0, x, np.zeros(4), 9.81, 0.005, rng2, other), y)
     assert other.gyro_bias == state.gyro_bias != 0.0
+    down = suite.sample(0.005, -x, np.zeros(4), 9.81, 0.005, rng, state)
+    assert round(down[2] / imu.gyro.lsb) == -32768
 
 
 def test_faults_are_injected_per_channel() -> None:
@@ -160,14 +165,15 @@ def test_the_mpu6050s_ranges_are_the_datasheets() -> None:
     deg, g = math.pi / 180.0, 9.80665
     for rng, lsb in ((250, 131.0), (500, 65.5), (1000, 32.8), (2000, 16.4)):
         part = MPU6050(gyro_range=rng)
-        assert part.gyro.full_scale == pytest.approx(rng * deg)
+        assert part.gyro.full_scale == pytest.approx(rng * deg, rel=1.5e-3)  # the range,
+        assert part.gyro.full_scale == pytest.approx(32768 * deg / lsb)  # as the register has it
         assert part.gyro.lsb == pytest.approx(deg / lsb)
     for rng, lsb in ((2, 16384.0), (4, 8192.0), (8, 4096.0), (16, 2048.0)):
         part = MPU6050(accel_range=rng)
         assert part.accel.full_scale == pytest.approx(rng * g, rel=1e-4)
         assert part.accel.lsb == pytest.approx(g / lsb, rel=1e-4)
     default = MPU6050()
-    assert default.gyro.full_scale == pytest.approx(250 * deg)
+    assert default.gyro.full_scale == pytest.approx(250 * deg, rel=1e-3)
     assert default.accel.full_scale == pytest.approx(2 * g, rel=1e-4)
     with pytest.raises(ParameterError, match="gyro_range"):
         MPU6050(gyro_range=300)
@@ -199,3 +205,41 @@ def test_a_run_whose_gyro_clipped_says_so(tmp_path) -> None:  # type: ignore[no-
     assert f"{1e3 * clipped['gyro']:.0f} ms" in sentence
     wide = parse_config(data).run("lqr")
     assert "gyro" not in sensor_clipping(wide) and np.abs(wide.x[:, 3]).max() < math.radians(500)
+
+
+@pytest.mark.parametrize(("rate", "bandwidth"), [(500, 94), (200, 44), (1000, 184), (400, 94)])
+def test_the_imu_noise_is_the_parts_filtered_and_read_at_the_loops_rate(rate: int,
+                                                                         bandwidth: int) -> None:
+    """Issue 26: the simulated IMU drew independent samples of σ = density·√bandwidth, so a
+    500 Hz loop behind a 94 Hz DLPF saw white noise where the part's readings share most of
+    theirs (lag-one correlation 0.65) and 2.7× less power at low frequency. Its noise is the
+    DLPF's read-out now: the autocovariance of the part modelled from its datasheet
+    (tests/mpu6050_part.py: 1 kHz sampling, scipy's Butterworth, decimation) at lags 0–3.
+    (400 Hz does not divide the part's 1 kHz: the continuous filter read at 2.5 ms.)"""
+    from .mpu6050_part import GYRO_DENSITY, filtered_noise
+
+    imu = MPU6050(bandwidth=bandwidth)
+    quiet = Imu(accel=imu.accel, gyro=replace(imu.gyro, lsb=0.0, bias_walk=0.0),
+                height=imu.height, bandwidth=bandwidth)
+    suite = SensorSuite(imu=quiet)
+    rng = np.random.default_rng(5)
+    state = suite.reset(rng)
+    x = np.zeros(4)
+    n = 60000
+    gyro = np.array([suite.sample(k / rate, x, x, 9.81, 1.0 / rate, rng, state)[2]
+                     for k in range(n)])[50:]
+    gyro -= gyro.mean()
+
+    def acf(v: np.ndarray) -> np.ndarray:
+        return np.array([np.mean(v[: v.size - j] * v[j:]) for j in range(4)])
+
+    ours = acf(gyro)
+    if 1000 % rate == 0:
+        part = filtered_noise(np.random.default_rng(6), n / rate, rate, bandwidth,
+                              GYRO_DENSITY)
+        theirs = acf(part)
+        assert ours[0] == pytest.approx(theirs[0], rel=0.05)
+        np.testing.assert_allclose(ours[1:] / ours[0], theirs[1:] / theirs[0], atol=0.03)
+    else:
+        assert ours[0] == pytest.approx(GYRO_DENSITY**2 * ENBW * bandwidth, rel=0.05)
+        assert 0.3 < ours[1] / ours[0] < 0.65  # correlated, between 500 Hz's 0.65 and 0

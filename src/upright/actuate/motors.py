@@ -295,6 +295,27 @@ class MotorDrive:
             return self.battery.open_circuit
         return self.monitor.read(self.battery.open_circuit)
 
+    def terminal_voltage(self, duties: Any, speeds: Any) -> float:
+        """What the robot's monitor reads at the battery's terminals while the motors run at
+        ``duties`` (one, or [left, right]) and output ``speeds`` (rad/s): the open-circuit
+        voltage less the sag of the current the PWM draws (:func:`motor_torque`'s and
+        :func:`motor_torques`' battery), through an INA219 monitor's 4 mV steps; exactly
+        without one, or with a fixed one (whose constant is what the mapper believes, not a
+        reading: a log's column is the divider's or monitor's reading of the terminals)."""
+        q = self.drive_params()
+        n, R, K, ilim, db, Voc, Rb = q[0], q[1], q[2], q[5], q[6], q[7], q[8]
+        d = [0.0 if abs(v) < db else min(max(float(v), -1.0), 1.0)
+             for v in np.atleast_1d(duties)]
+        w = [float(v) for v in np.atleast_1d(speeds)]
+        if len(d) == 1:
+            i = min(max((d[0] * Voc - K * w[0]) / (R + n * Rb * d[0] ** 2), -ilim), ilim)
+            V = Voc - n * Rb * d[0] * i
+        else:
+            half = 0.5 * n
+            V = ((Voc + half * Rb * K * (d[0] * w[0] + d[1] * w[1]) / R)
+                 / (1.0 + half * Rb * (d[0] ** 2 + d[1] ** 2) / R))
+        return V if self.monitor is None or self.monitor.kind == "fixed" else self.monitor.read(V)
+
     def bounds(self, m: int) -> Bounds:
         """Duty in [−1, 1]."""
         return Bounds(lower=np.full(m, -1.0), upper=np.full(m, 1.0))

@@ -171,12 +171,6 @@ def _imu(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any],
         raise ConfigError(f"--bandwidth {bandwidth}: expected a number of Hz > 0")
     columns, rate = _columns(args.logs[0], ("accel_fwd", "accel_up", "gyro"))
     channels = tuple(c for c in IMU_CHANNELS if c in columns)
-    if bandwidth > rate / 2:
-        raise ConfigError(f"--bandwidth {bandwidth:g}: expected at most half the log's rate "
-                          f"({rate / 2:g} Hz): the IMU's filter passes noise the log's samples "
-                          f"fold back, which no density can be read from; log at "
-                          f"{2 * bandwidth:g} Hz or more (an Arduino: export --telemetry-rate "
-                          "200 --baud 500000, record --baud 500000)")
     y = np.column_stack([columns[c] for c in channels])
     fits = identify_imu(y, rate, bandwidth, gravity=float(config.robot.gravity),
                         channels=channels)

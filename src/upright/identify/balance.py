@@ -30,11 +30,13 @@ constant. The fit warns when the wheels reversed in more than a few ticks.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import least_squares
 
@@ -50,14 +52,22 @@ EXPERIMENT = {"seconds": 15.0, "speed": 0.15, "amplitude": 0.01, "switch": 0.1}
 """The balancing experiment: 15 s driving at 0.15 m/s, ±0.01 duty switching sign with
 probability 0.1 a tick."""
 
-PROCESS = (0.05, 1.0)
-"""The filter's process noise: white accelerations (m/s², rad/s² per √Hz) on ẍ and θ̈ — what
-the linear model leaves out (the sag, the lean's nonlinearity)."""
+PROCESS = (0.01, 0.2)
+"""The filter's process noise at unit scale: white accelerations (m/s², rad/s² per √Hz) on ẍ and
+θ̈ — what the linear model leaves out. Its scale is fitted with the rest, by maximum likelihood
+(a log's own level of it): in closed loop the prediction-error fit is consistent only with the
+right noise model, and a fixed level five times too high biased l by −3.3% on the smooth drive
+(−2 to −5% over 12 seeds) and by up to 24% on a swaying one."""
 BURN_IN = 1.0  # s of innovations left out while the filter settles from its guess
 LAG_SECONDS = 1.0  # the innovations' correlation the intervals allow for
-SCALE_SIGMA = 0.01  # the gyro's scale factor's prior (the MPU-6050's ±3% as 3σ)
+SCALE_SIGMA = 0.03
+"""The gyro scale factor's prior: the MPU-6050's ±3% tolerance as one σ. The log pins the scale
+(the accelerometer's gravity and the encoder see the same tilt) once the noise model is right;
+a tighter prior pulled a 3% error towards 0 and l with it, outside its interval."""
 SMOOTH = 0.05  # rad/s: the friction's sign, smoothed over the measured speed's resolution
 SPAN = 2  # ticks each side of the centred difference that measures the wheels' speed
+TRUST = 1.0  # rad/s: the wheels this near reversing, their friction is not known (below)
+HOLD = 0.05  # s after it that the filter still carries the torque error
 REVERSALS = 0.02  # the fraction of ticks with the wheels reversing beyond which it warns
 
 
@@ -122,25 +132,38 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     friction = robot.motors * motor.friction_torque
 
     def innovations(q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        Phi, Gamma, C, D, L, W, beta = _model(q[:3], robot, motor, imu_height, sigma, dt)
+        Phi, Gamma, C, D, L, W, beta = _model(q[:3], robot, motor, imu_height, sigma, dt,
+                                              float(np.exp(q[6])))
         measured = (y - np.array([q[3], q[4], 0.0])) / np.array([1.0 + q[5], 1.0, 1.0])
         e = _innovations(Phi, Gamma, C, D, L, measured, volts * beta - friction * sign,
                          robot.wheel_radius)
         return measured, e, W
 
+    keep = _trusted(w, burn, round(HOLD * rate))
+
+    floor = float(np.sum(np.log(np.square(sigma))))  # log det R: log det S never below it
+
     def residual(q: FloatArray) -> FloatArray:
         _, e, W = innovations(q)
-        white = (e[burn:] @ W.T).reshape(-1)
-        return np.concatenate([white, (q[:3] - start) / (prior * start),
-                               [q[5] / SCALE_SIGMA]])
+        white = (e[keep] @ W.T).reshape(-1)
+        # the likelihood's log det S (W = S^-½): Σ e'S⁻¹e + n log det S is the Gaussian
+        # negative log-likelihood, so the process noise's scale is fitted by it
+        logdet = -2.0 * float(np.sum(np.log(np.diag(W))))
+        return np.concatenate([white, [math.sqrt(max(keep.size * (logdet - floor), 0.0))],
+                               (q[:3] - start) / (prior * start), [q[5] / SCALE_SIGMA]])
 
-    x0 = np.array([*start, float(np.mean(gyro)), 0.0, 0.0])
-    result = least_squares(residual, x0, x_scale=np.array([*start * 0.1, 0.01, 0.01, 0.01]),
-                           bounds=([1e-3, 1e-6, 0.1, -1.0, -5.0, -0.2],
-                                   [2.0, 1.0, 10.0, 1.0, 5.0, 0.2]))
+    x0 = np.array([*start, float(np.mean(gyro)), 0.0, 0.0, 0.0])
+    result = least_squares(residual, x0,
+                           x_scale=np.array([*start * 0.1, 0.01, 0.01, 0.01, 1.0]),
+                           bounds=([1e-3, 1e-6, 0.1, -1.0, -5.0, -0.2, -7.0],
+                                   [2.0, 1.0, 10.0, 1.0, 5.0, 0.2, 7.0]))
     p = result.x
-    white = result.fun[:-4]
-    cov = covariance(result.jac, result.fun, lags=3 * round(LAG_SECONDS * rate))
+    white = result.fun[:-5]
+    # the intervals at the fitted noise level (a nuisance: its row and column left out), the
+    # priors as priors
+    rows = np.r_[np.arange(white.size), np.arange(white.size + 1, result.fun.size)]
+    cov = covariance(result.jac[rows][:, :6], result.fun[rows],
+                     lags=3 * round(LAG_SECONDS * rate), priors=4)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     estimates = (
         Estimate.normal("com_height", p[0], sd[0], "m", positive=True,
@@ -186,15 +209,44 @@ def balance_log(config: Any, *, robot: Any = None, seed: int = 0,
     columns = {"t": np.asarray(run.tk)}
     columns.update({name: run.y[:, i] for i, name in enumerate(run.meta["channels"])})
     columns["duty"] = run.u_held[:, 0]
-    columns["battery"] = np.full(run.tk.size, config.drive.battery.open_circuit)
+    columns["battery"] = terminal_column(config.actuator, run)
     if run.status != "completed":
         raise ParameterError("balance", run.reason, "a run that stays up: a smaller "
                              "excitation, or a slower drive")
     return columns
 
 
+def terminal_column(drive: Any, run: Any) -> FloatArray:
+    """The battery column of a simulated log: what the monitor reads at the terminals over each
+    period, the sag of the duty's current at the wheels' mean speed in it (issue 26: it was
+    the open-circuit voltage, where the docs and a real robot's divider give the terminal
+    voltage)."""
+    N, S = run.tk.size, int(run.meta["substeps"])
+    x = np.asarray(run.x)[: N * S]
+    r = float(drive.wheel_radius)
+    speeds = (x[:, 1] / r + x[:, 3]).reshape(N, S).mean(axis=1)
+    duty = np.asarray(run.u_held)[:, 0]
+    return np.array([drive.terminal_voltage(d, w) for d, w in zip(duty, speeds, strict=True)])
+
+
+def _trusted(w: FloatArray, burn: int, hold: int) -> NDArray[np.intp]:
+    """The ticks whose innovations the fit weighs: after the burn-in, and not within ``hold``
+    ticks after the wheels' speed came within :data:`TRUST` of zero (the Coulomb friction's
+    sign, and whether the gearbox stuck, is not known there: a torque error of the friction's
+    size the filter carries on for a few ticks)."""
+    near = np.abs(w) < TRUST
+    if hold > 0 and near.any():
+        spread = np.convolve(near.astype(np.float64), np.ones(hold + 1))[: w.size] > 0
+    else:
+        spread = near
+    keep = ~spread
+    keep[:burn] = False
+    return np.flatnonzero(keep)
+
+
 def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float,
-           sigma: tuple[float, float, float], dt: float) -> tuple[Any, ...]:
+           sigma: tuple[float, float, float], dt: float, noise: float = 1.0
+           ) -> tuple[Any, ...]:
     """Φ, Γ, C, D, the steady-state gain L, the innovations' whitening W and the torque per
     volt β of θ = (l, I, torque scale)."""
     from upright.actuate.pwm import duty_model
@@ -213,7 +265,7 @@ def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float
                   A[1] - h * A[3] + g * np.array([0.0, 0.0, 1.0, 0.0]),
                   [1.0 / plant.wheel_radius, 0.0, 1.0, 0.0]])
     D = np.array([0.0, B[1, 0] - h * B[3, 0], 0.0])
-    Q = np.diag([0.0, PROCESS[0] ** 2, 0.0, PROCESS[1] ** 2]) * dt + 1e-14 * np.eye(4)
+    Q = noise * np.diag([0.0, PROCESS[0] ** 2, 0.0, PROCESS[1] ** 2]) * dt + 1e-14 * np.eye(4)
     R = np.diag(np.square(sigma))
     P = solve_discrete_are(Phi.T, C.T, Q, R)
     S = C @ P @ C.T + R

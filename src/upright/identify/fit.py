@@ -63,14 +63,20 @@ class Estimate:
                 "unit": self.unit, "why": self.why or None, "config": self.config or None}
 
 
-def covariance(jacobian: FloatArray, residuals: FloatArray, lags: int = 0) -> FloatArray:
+def covariance(jacobian: FloatArray, residuals: FloatArray, lags: int = 0, *,
+               priors: int = 0) -> FloatArray:
     """The parameters' covariance of a least-squares fit. ``lags`` = 0: white residuals,
     s² (JᵀJ)⁻¹ with s² = |r|² / (n − p). ``lags`` > 0: Newey and West's (1987) estimate, robust
     to residuals correlated over up to that many samples (what a model's small error leaves):
     (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S = Σ_l w_l Σ_t g_t g_{t−l}ᵀ, g_t = J_t r_t, Bartlett weights
     w_l = 1 − |l| / (lags + 1). Directions the data cannot see are left out (the
     pseudo-inverse): a combination it determines keeps its variance, :func:`unseen` says which
-    parameters are not determined one by one."""
+    parameters are not determined one by one.
+
+    The last ``priors`` rows are priors (residuals (θ − θ₀) / σ₀), not data: their part of S
+    is their expected one, JₚᵀJₚ, not their residuals' (a fit that lands near its prior has
+    a residual near 0 there, which counted as data said the prior was known exactly: the
+    balance fit's gyro scale then left the centre of mass's interval, which it moves 3×)."""
     n, p = jacobian.shape
     _, singular, Vt = np.linalg.svd(jacobian, full_matrices=False)
     tiny = singular < 1e-10 * singular[0]
@@ -79,12 +85,16 @@ def covariance(jacobian: FloatArray, residuals: FloatArray, lags: int = 0) -> Fl
     if lags <= 0:
         cov = bread * float(residuals @ residuals) / max(n - p, 1)
     else:
-        g = jacobian * residuals[:, None]
+        data = n - priors
+        g = jacobian[:data] * residuals[:data, None]
         S = g.T @ g
-        for lag in range(1, min(lags, n - 1) + 1):
+        for lag in range(1, min(lags, data - 1) + 1):
             G = g[lag:].T @ g[:-lag]
             S += (1.0 - lag / (lags + 1.0)) * (G + G.T)
-        cov = bread @ S @ bread * n / max(n - p, 1)
+        S = S * data / max(data - p, 1)
+        if priors:
+            S += jacobian[data:].T @ jacobian[data:]
+        cov = bread @ S @ bread
     return np.asarray(cov)
 
 

@@ -16,9 +16,19 @@ larger than the weights predict, and never narrower than the best single point's
 are correlated: overlapping clusters share samples).
 
 What the datasheet calls the noise density, and what upright's sensor model draws, is the
-white noise's per-sample σ over the part's low-pass bandwidth: σ = density · √bandwidth,
-independent samples. Their Allan variance at the sample period is σ², so N = σ / √f_s and
-density = N · √(f_s / bandwidth) (the bandwidth is the DLPF setting the log was taken with).
+one-sided density ρ of the white noise in front of the part's low-pass filter (the DLPF: a
+second-order low-pass of the bandwidth the log was taken with, :mod:`upright.sense.dlpf`). The
+log's samples are that filtered noise read every 1/f_s: correlated when f_s is high against the
+filter, folded down when it is low (an Arduino's 50 Hz log behind a 94 Hz DLPF). So the white
+term is not N² / τ of independent samples but ρ² g(τ), g the exact Allan variance of the
+sampled filter for a unit density (from its autocovariance), which tends to S / (f_s τ) at
+long clusters, S the read-out's autocovariance summed over all lags (1/2 f_s when the log is
+fast against the filter, more when noise folded into it: N = ρ √(S / f_s) is the log's angle
+random walk); and each point's equivalent degrees of
+freedom, for the white part, are those of the correlated differences it averages
+(M c(0)² / Σ_k c(k)², Bartlett's), which Greenhall's white-noise formula overstates behind a
+filter. (Fitting N² / τ to a 200 Hz log behind a 44 Hz DLPF gave densities 9–12% high with
+±1.5% intervals: issue 26.)
 
 A term the log cannot see is said, not guessed: the bias walk needs clusters long enough for
 K² τ / 3 to stand out of N² / τ (τ well past √3 N / K), and the fit reports K as not
@@ -35,7 +45,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from upright._checks import FloatArray, positive
 from upright.errors import ConfigError, ParameterError
@@ -107,25 +117,27 @@ def fit_allan(samples: ArrayLike, rate: float, bandwidth: float, *, truth: float
     keep = (clusters >= MIN_CLUSTERS) & (adev > 0)
     taus, adev, clusters = taus[keep], adev[keep], clusters[keep]
     m = np.round(taus * fs).astype(int)
-    # each σ²'s relative variance: 2 / edf (χ² with edf degrees of freedom), Greenhall's edf
-    # for white rate noise (α = 0) where it dominates and for a random walk (α = −2) where
-    # that does
-    avar = adev**2
-
-    white = np.array([_edf(0, int(k), y.size) for k in m])
+    # the white term of each point for a unit density, and its equivalent degrees of freedom
+    # behind the DLPF; Greenhall's edf for a random walk (α = −2) where that dominates
+    # the register's rounding is white noise of its own, step² / 12 a sample (1 / m of it
+    # left in a cluster's mean): behind a narrow DLPF it is most of the short clusters'
+    # variance (gyro at ±250 °/s behind 5 Hz: a count is 65% of the noise's σ)
+    step = quantum(y)
+    avar = adev**2 - step * step / 12.0 / m
+    unit, white = _white_terms(bw, fs, m, y.size)
     walk = np.array([_edf(-2, int(k), y.size) for k in m])
     dominant = np.zeros(len(taus), dtype=bool)  # where the walk dominates: its own edf
     expected = avar  # the σ² each point's spread is taken from: the fit's, after the first
     for _ in range(4):  # iteratively reweighted: weights from the measured σ² would favour
         # the points that came out low (a long cluster's few samples scatter by ±100%)
         weight_sd = expected * np.sqrt(2.0 / np.where(dominant, walk, white))
-        # σ² = a / τ + b τ,  a = N², b = K² / 3: weighted least squares
-        X = np.column_stack([1.0 / taus, taus]) / weight_sd[:, None]
+        # σ² = a g(τ) + b τ,  a = ρ², b = K² / 3: weighted least squares
+        X = np.column_stack([unit, taus]) / weight_sd[:, None]
         target = avar / weight_sd
         coef, *_ = np.linalg.lstsq(X, target, rcond=None)
-        model = coef[0] / taus + coef[1] * taus
+        model = coef[0] * unit + coef[1] * taus
         expected = np.where(model > 0, model, avar)
-        dominant = coef[1] * taus > coef[0] / taus
+        dominant = coef[1] * taus > coef[0] * unit
     cov = np.linalg.inv(X.T @ X)
     dof = max(len(taus) - 2, 1)
     chi2 = float(np.sum((X @ coef - target) ** 2)) / dof
@@ -133,18 +145,19 @@ def fit_allan(samples: ArrayLike, rate: float, bandwidth: float, *, truth: float
     a, b = float(coef[0]), float(coef[1])
     sa, sb = (float(math.sqrt(cov[i, i])) for i in range(2))
     # the points are not independent (overlapping clusters share samples), so the fit is no
-    # surer of a term than its best single point is: the shortest τ for the white noise, the
-    # best-measured τ where the walk dominates for the walk
+    # surer of a term than its best single point is: the best-measured white-dominated τ for
+    # the white noise, the best-measured τ where the walk dominates for the walk
     spread = expected * np.sqrt(2.0 / np.where(dominant, walk, white))
-    sa = max(sa, float(spread[0] * taus[0]))
+    if (~dominant).any():
+        sa = max(sa, float(np.min(spread[~dominant] / unit[~dominant])))
     if dominant.any():
         sb = max(sb, float(np.min(spread[dominant] / taus[dominant])))
     why: list[str] = []
     if not a > 0:
         raise ParameterError(name, "no white noise in the Allan curve", "a log whose short "
                              "clusters show the noise (a quantised, near-constant reading?)")
-    N = math.sqrt(a)
-    N_ci = (math.sqrt(max(a - Z95 * sa, 0.0)), math.sqrt(a + Z95 * sa))
+    density = math.sqrt(a)
+    density_ci = (math.sqrt(max(a - Z95 * sa, 0.0)), math.sqrt(a + Z95 * sa))
     K: float | None = None
     K_ci: tuple[float, float] | None = None
     if b - Z95 * sb > 0:
@@ -154,12 +167,19 @@ def fit_allan(samples: ArrayLike, rate: float, bandwidth: float, *, truth: float
         why.append(f"{name}: the bias random walk is not identifiable: the log's longest "
                    f"cluster ({taus[-1]:.3g} s) does not show σ rising with τ beyond the "
                    "white noise; a longer log would")
-    scale = math.sqrt(fs / bw)
+    # the log's angle (velocity) random walk: its white term's 1 / τ asymptote, ρ² S / f_s
+    # for S the unit density's read-out summed over every lag (1/2 f_s when the log is fast
+    # against the filter; more when noise folded down into it)
+    from upright.sense.dlpf import autocovariance
+
+    r = autocovariance(bw, 1.0 / fs, 4096)
+    arw = math.sqrt((r[0] + 2.0 * float(np.sum(r[1:]))) / fs)
+    N, N_ci = density * arw, (density_ci[0] * arw, density_ci[1] * arw)
     # the mean's interval: the white noise over the log, and the walk's drift over its length
     # (as large as the walk can be: its upper bound, identified or not)
     length = y.size / fs
     walk_hi = 3.0 * max(b + Z95 * sb, 0.0)  # K² at its upper bound (all the log allows)
-    drift = math.sqrt(a / length + walk_hi * length / 3.0)
+    drift = math.sqrt(N * N / length + walk_hi * length / 3.0)
     mean = float(np.mean(y))
     bias = mean - truth
     lowest = int(np.argmin(adev))
@@ -168,8 +188,7 @@ def fit_allan(samples: ArrayLike, rate: float, bandwidth: float, *, truth: float
         why.append(f"{name}: the bias instability is not identifiable: the Allan deviation "
                    f"is still falling at the log's longest cluster ({taus[-1]:.3g} s)")
     return AllanFit(
-        N=N, N_ci=N_ci, K=K, K_ci=K_ci, density=N * scale,
-        density_ci=(N_ci[0] * scale, N_ci[1] * scale), bias=bias,
+        N=N, N_ci=N_ci, K=K, K_ci=K_ci, density=density, density_ci=density_ci, bias=bias,
         bias_ci=(bias - Z95 * drift, bias + Z95 * drift),
         instability=float(adev[lowest] / 0.664) if turned else None,
         instability_tau=float(taus[lowest]) if turned else None,
@@ -187,6 +206,53 @@ def _allantools() -> Any:
         raise ConfigError("identify imu computes the Allan deviation with allantools, which is "
                           "not installed: pip install 'upright[identify]'") from None
     return allantools
+
+
+def quantum(y: FloatArray) -> float:
+    """The step of a quantised reading (a register's count, in the log's units), or 0 when
+    the readings are not on a grid (a filtered or averaged log)."""
+    distinct = np.unique(y)
+    if distinct.size < 3 or distinct.size > y.size // 4:
+        return 0.0
+    step = float(np.median(np.diff(distinct)))
+    if not step > 0:
+        return 0.0
+    off = (distinct - distinct[0]) / step
+    return step if float(np.max(np.abs(off - np.round(off)))) < 0.02 else 0.0
+
+
+def _white_terms(bandwidth: float, rate: float, m: NDArray[np.int_], size: int
+                 ) -> tuple[FloatArray, FloatArray]:
+    """For clusters of m samples of the DLPF's noise at a unit density: the Allan variance
+    g(m) (:mod:`upright.sense.dlpf`'s autocovariance r, exactly), and the equivalent degrees of
+    freedom of the overlapping estimate from ``size`` samples, M c(0)² / Σ_k c(k)² for the
+    autocovariance c of the differences of cluster means it averages (Bartlett's)."""
+    from scipy.signal import fftconvolve
+
+    from upright.sense.dlpf import autocovariance
+
+    r = autocovariance(bandwidth, 1.0 / rate, 4096)
+    last = int(np.flatnonzero(r)[-1]) if np.any(r) else 0
+    r = r[: last + 1]
+    both = np.concatenate([r[:0:-1], r])  # lags −last .. last
+    g = np.empty(m.size)
+    edf = np.empty(m.size)
+    for i, k in enumerate(int(v) for v in m):
+        j = np.arange(-(k - 1), k)
+        tri = (k - np.abs(j)).astype(np.float64)
+        at = np.abs(j)
+        var = float(np.sum(tri[at <= last] * r[at[at <= last]]))
+        shifted = np.abs(k + j)
+        cov = float(np.sum(tri[shifted <= last] * r[shifted[shifted <= last]]))
+        g[i] = (var - cov) / (k * k)
+        kernel = np.zeros(4 * k - 1)  # 2 tri(l) − tri(l − k) − tri(l + k), l = −(2k−1)..2k−1
+        kernel[k:3 * k - 1] += 2.0 * tri
+        kernel[2 * k:] -= tri
+        kernel[: 2 * k - 1] -= tri
+        c = fftconvolve(both, kernel) if kernel.size > 64 else np.convolve(both, kernel)
+        c0 = float(c[last + 2 * k - 1])
+        edf[i] = (size - 2 * k + 1) * c0 * c0 / float(np.sum(c * c))
+    return g, edf
 
 
 def _edf(alpha: int, m: int, N: int) -> float:

@@ -389,7 +389,8 @@ class Runtime:
         loop.safety(k)
         if loop.log is not None:
             s4 = time.perf_counter()
-            loop.log.row(rec.row(k, dt, decided.voltage))
+            terminal = getattr(self.backend, "battery_terminal", None)  # with the sag
+            loop.log.row(rec.row(k, dt, decided.voltage if terminal is None else terminal()))
             rec.stages["log"][i] = time.perf_counter() - s4
             if loop.log.error is not None and loop.log_lost is None:
                 loop.log_lost = loop.log.error

@@ -13,9 +13,11 @@ so that at rest atan2(a_fwd, a_up) = θ, and the gyroscope reads θ̇ (+ bias + 
 encoder on the motor reads the wheel's rotation relative to the body, x/r + θ; on a rail it reads
 x itself.
 
-Noise: a white-noise density N (unit/√Hz) sampled through a low-pass of bandwidth B gives a
-standard deviation N·√B per sample (MPU-6050: 0.005 °/s/√Hz × √100 Hz = 0.05 °/s RMS, as its
-datasheet states for DLPF_CFG = 2).
+Noise: a white-noise density N (unit/√Hz) through the DLPF, a second-order low-pass of
+bandwidth B, read at the loop's period (:mod:`upright.sense.dlpf`): a standard deviation
+N·√(1.11 B) per sample (the MPU-6050's datasheet quotes N·√B, 0.005 °/s/√Hz × √100 Hz =
+0.05 °/s RMS for DLPF_CFG = 2, a brick wall's), neighbouring samples correlated as the filter
+makes them, and the noise above a slow loop's Nyquist frequency folded down.
 """
 
 from __future__ import annotations
@@ -49,7 +51,8 @@ class Axis:
     scale_sigma : float
         Standard deviation of the scale-factor error drawn per run (fraction, ≥ 0).
     full_scale : float
-        The reading clips at ±full_scale (unit, > 0).
+        The reading clips at −full_scale and full_scale − lsb (unit, > 0): a two's-complement
+        register's −32768 and +32767 counts when full_scale = 32768 lsb.
     lsb : float
         Quantisation step (unit, ≥ 0; 0 = none).
     """
@@ -68,16 +71,22 @@ class Axis:
             raise ParameterError("full_scale", self.full_scale, "a number > 0 (inf: no clip)")
 
     def sigma(self, bandwidth: float) -> float:
-        """Per-sample white-noise standard deviation at this bandwidth (Hz)."""
-        return self.noise_density * math.sqrt(bandwidth)
+        """Per-sample white-noise standard deviation behind a DLPF of this bandwidth (Hz): the
+        density times the root of the filter's equivalent noise bandwidth
+        (:data:`upright.sense.dlpf.ENBW` times the bandwidth)."""
+        from upright.sense.dlpf import ENBW
+
+        return self.noise_density * math.sqrt(ENBW * bandwidth)
 
 
 @dataclass(frozen=True)
 class Imu:
     """A two-axis accelerometer and a gyroscope on the body at ``height`` above the axle.
 
-    ``bandwidth`` is the low-pass bandwidth in Hz (the MPU-6050's DLPF setting); the noise per
-    sample is noise_density·√bandwidth. It must not exceed half the sample rate of the loop.
+    ``bandwidth`` is the low-pass bandwidth in Hz (the MPU-6050's DLPF setting): the noise is
+    white noise of each axis's density through that filter, read at the loop's period
+    (:mod:`upright.sense.dlpf`: correlated from tick to tick, σ = density·√(1.11·bandwidth)
+    per sample). It must not exceed half the sample rate of the loop.
     """
 
     accel: Axis
@@ -126,12 +135,13 @@ def MPU6050(*, height: float = 0.1, bandwidth: float = 94.0, calibrated: bool = 
     if isinstance(accel_range, bool) or accel_range not in ACCEL_RANGES:
         raise ParameterError("accel_range", accel_range, f"one of {sorted(ACCEL_RANGES)} (g)")
     deg = math.pi / 180.0
+    gyro_lsb, accel_lsb = deg / GYRO_RANGES[gyro_range][1], G0 / ACCEL_RANGES[accel_range][1]
     gyro = Axis(noise_density=0.005 * deg, bias_sigma=(1.0 if calibrated else 10.0) * deg,
-                bias_walk=0.01 * deg, scale_sigma=0.01, full_scale=gyro_range * deg,
-                lsb=deg / GYRO_RANGES[gyro_range][1])
+                bias_walk=0.01 * deg, scale_sigma=0.01, full_scale=32768 * gyro_lsb,
+                lsb=gyro_lsb)  # the int16 register: −32768 to +32767 counts
     accel = Axis(noise_density=400e-6 * G0, bias_sigma=(1e-3 if calibrated else 25e-3) * G0,
-                 bias_walk=0.05e-3 * G0, scale_sigma=0.01, full_scale=accel_range * G0,
-                 lsb=G0 / ACCEL_RANGES[accel_range][1])
+                 bias_walk=0.05e-3 * G0, scale_sigma=0.01, full_scale=32768 * accel_lsb,
+                 lsb=accel_lsb)
     return Imu(accel=accel, gyro=gyro, height=height, bandwidth=bandwidth)
 
 
@@ -186,6 +196,14 @@ class SensorState:
     bias: FloatArray
     scale: FloatArray
     last: FloatArray | None = None
+    noise: FloatArray = field(default_factory=lambda: np.zeros((2, 0)))
+    """The DLPF noise's predicted state per axis (two rows, :func:`upright.sense.dlpf.
+    innovations`): a run starts it at rest, as the part does at power-up (its transient
+    lasts a few ticks)."""
+
+    def __post_init__(self) -> None:
+        if self.noise.shape != (2, self.bias.size):
+            self.noise = np.zeros((2, self.bias.size))
 
     @property
     def gyro_bias(self) -> float:
@@ -246,6 +264,10 @@ class SensorSuite:
         return np.array([[a.bias_walk for a in axes], [a.sigma(bandwidth) for a in axes],
                          [a.full_scale for a in axes], [a.lsb for a in axes]])
 
+    def noise_rows(self, dt: float) -> FloatArray:
+        """:func:`dlpf_rows` × (a_fwd, a_up, gyro): the DLPF noise read every ``dt`` s."""
+        return dlpf_rows(self._axes() if self.imu is not None else (), self.imu, dt)
+
     @property
     def encoder_params(self) -> FloatArray:
         """[kind, wheel radius, step] of :func:`upright.sense._kernels.sample_imu_encoder`
@@ -279,11 +301,12 @@ class SensorSuite:
             from upright.sense._kernels import sample_imu_encoder  # numba: imported when first used
 
             assert self.imu is not None
-            walk, sigma, full_scale, lsb = self._constants()
+            walk, _, full_scale, lsb = self._constants()
             y = np.empty(3 if self.encoder is None else 4)
             sample_imu_encoder(x, float(xdot[1]), float(xdot[3]), g, self.imu.height,
-                               state.scale, state.bias, walk, sigma, full_scale, lsb,
-                               rng.standard_normal(6), math.sqrt(dt), self._encoder(), y)
+                               state.scale, state.bias, walk, self._dlpf(dt), full_scale, lsb,
+                               rng.standard_normal(6), math.sqrt(dt), self._encoder(), y,
+                               state.noise)
         if self.dropouts or self.stuck or self.outliers:
             y = self._faults(t, y, state.last)
             state.last = y.copy()
@@ -296,6 +319,13 @@ class SensorSuite:
             object.__setattr__(self, "_imu_params", cached)  # derived once, never changed
         return cached
 
+    def _dlpf(self, dt: float) -> FloatArray:
+        cached = self.__dict__.get("_dlpf_rows")
+        if cached is None or cached[0] != dt:
+            cached = (dt, self.noise_rows(dt))
+            object.__setattr__(self, "_dlpf_rows", cached)
+        return cached[1]
+
     def _encoder(self) -> FloatArray:
         cached = self.__dict__.get("_encoder_params")
         if cached is None:
@@ -305,6 +335,19 @@ class SensorSuite:
 
     def _faults(self, t: float, y: FloatArray, last: FloatArray | None) -> FloatArray:
         return inject_faults(self, t, y, last)
+
+
+def dlpf_rows(axes: tuple[Axis, ...], imu: Imu | None, dt: float) -> FloatArray:
+    """Rows Φ₀₀, Φ₀₁, Φ₁₀, Φ₁₁, K₀, K₁, C₀, C₁, σ_e of each axis's DLPF noise read every ``dt``
+    s, in innovations form (:func:`upright.sense.dlpf.innovations`, σ_e scaled by the axis's
+    density; one column an axis, none without an IMU)."""
+    if imu is None or not axes:
+        return np.zeros((9, 0))
+    from upright.sense.dlpf import innovations
+
+    Phi, K, C, unit = innovations(imu.bandwidth, dt)
+    shared = np.concatenate([Phi.reshape(-1), K, C])
+    return np.array([[*shared, unit * a.noise_density] for a in axes]).T
 
 
 def check_fault_channels(suite: Any) -> None:

@@ -33,6 +33,7 @@ from upright.sense.sensors import (
     SensorSuite,
     WheelEncoder,
     check_fault_channels,
+    dlpf_rows,
     inject_faults,
 )
 
@@ -95,6 +96,13 @@ class TurningSensors:
         scale = np.array([1.0 + rng.normal(0.0, a.scale_sigma) for a in axes])
         return SensorState(bias=bias, scale=scale)
 
+    def _dlpf(self, dt: float) -> FloatArray:
+        cached = self.__dict__.get("_dlpf_rows")
+        if cached is None or cached[0] != dt:
+            cached = (dt, dlpf_rows(self._axes(), self.imu, dt))
+            object.__setattr__(self, "_dlpf_rows", cached)
+        return cached[1]
+
     def _axes(self) -> tuple:  # type: ignore[type-arg]
         imu = self.imu
         return (imu.accel, imu.accel, imu.gyro, imu.gyro)
@@ -107,11 +115,16 @@ class TurningSensors:
         walks, noise = rng.standard_normal(4), rng.standard_normal(4)
         y = np.empty(6)
         root = math.sqrt(dt)
+        rows, past = self._dlpf(dt), state.noise
         for i, axis in enumerate(self._axes()):
             state.bias[i] += axis.bias_walk * root * walks[i]
-            value = (state.scale[i] * ideal[i] + state.bias[i]
-                     + axis.sigma(self.imu.bandwidth) * noise[i])
-            value = min(max(value, -axis.full_scale), axis.full_scale)
+            e = rows[8, i] * noise[i]  # the DLPF's noise (upright.sense.dlpf.innovations)
+            x0, x1 = past[0, i], past[1, i]
+            n = rows[6, i] * x0 + rows[7, i] * x1 + e
+            past[0, i] = rows[0, i] * x0 + rows[1, i] * x1 + rows[4, i] * e
+            past[1, i] = rows[2, i] * x0 + rows[3, i] * x1 + rows[5, i] * e
+            value = state.scale[i] * ideal[i] + state.bias[i] + n
+            value = min(max(value, -axis.full_scale), axis.full_scale - axis.lsb)
             if axis.lsb > 0:
                 value = math.floor(value / axis.lsb + 0.5) * axis.lsb
             y[i] = value

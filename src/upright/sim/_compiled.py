@@ -260,7 +260,8 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
     ek, lin, fp, fs = est
     height, g, root_dt = imu[0], imu[1], imu[2]
     scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
-    sigma, full_scale, lsb = imu_state[3], imu_state[4], imu_state[5]
+    dlpf, full_scale, lsb = imu_state[3:12], imu_state[12], imu_state[13]
+    noise = imu_state[14:16]
     threshold, push_var = gate[0], gate[1]
     max_rejections, stuck_samples = int(gate[2]), int(gate[3])
     h = dt / S
@@ -277,8 +278,8 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
         qx, tau, qh = generalised_forces(dist, 0, t)
         u_in = drive_input(DK, q, F, X[1], X[2], X[3])
         xdd, thdd = plant_accel(PK, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
-        sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, sigma, full_scale, lsb,
-                           normals[k], root_dt, encoder, y)
+        sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, dlpf, full_scale, lsb,
+                           normals[k], root_dt, encoder, y, noise)
         for n in range(y.shape[0]):
             y_rec[k, n] = y[n]
         for n in range(4):
@@ -398,8 +399,10 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     normals = plant.rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
     imu = np.array([suite.imu.height, plant.sampler.gravity, math.sqrt(h * S)])
     state = plant.sampler.state
-    walk, sigma, full_scale, lsb = suite.imu_params
-    imu_state = np.stack([state.scale, state.bias, walk, sigma, full_scale, lsb])
+    walk, _, full_scale, lsb = suite.imu_params
+    imu_state = np.concatenate([np.stack([state.scale, state.bias, walk]),
+                                suite.noise_rows(h * S), np.stack([full_scale, lsb]),
+                                state.noise])  # rows as the kernel reads them
     encoder = suite.encoder_params
     ny = len(sensed.channels)
     (est, prm, z, Pz, Q, Rd, gate, rejections, repeats, previous, stuck_mask, innovation,
@@ -429,6 +432,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
                        previous, stuck_mask, innovation, counts, diag["nis"], diag["z"],
                        diag["P"], diag["innovation"], plant.status, plant.event, flags, ref)
     state.bias[:] = imu_state[1]  # the biases walked over the run
+    state.noise[:] = imu_state[14:16]  # and the filter's noise moved on
     keep_wrapper_state(controller, plant.battery_voltage(), ws, ev, nev)
     if isinstance(ekf, ExtendedKalmanFilter):
         sensed.diagnostics.update(diag)

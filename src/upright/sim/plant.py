@@ -172,6 +172,21 @@ class SimulatedPlant:
         """The simulated battery's reading, if the actuator has a battery."""
         return None if self._battery is None else float(self._battery())
 
+    def battery_terminal(self) -> float | None:
+        """The battery's reading at its terminals now, under the duty of the last period (the
+        sag of the motors' current in it: what a log's ``battery`` column holds); None without
+        a battery."""
+        terminal = getattr(self.actuator, "terminal_voltage", None)
+        if terminal is None:
+            return self.battery_voltage()
+        from upright.plants.diffdrive import wheel_speeds
+
+        r = float(self.actuator.wheel_radius)  # type: ignore[attr-defined]
+        X, F = self.X[0], np.atleast_1d(self.F[0])
+        speeds = (wheel_speeds(X, r, float(self.plants[0].half_track))  # type: ignore[attr-defined]
+                  if self.turning else [X[1] / r + X[3]])
+        return float(terminal(F, speeds))
+
     def actuate(self, k: int, command: FloatArray) -> FloatArray:
         """Hold the command over [t_k, t_k+1): the actuator acts on it and the plant advances
         one period (S physics steps)."""
