@@ -240,7 +240,7 @@ def _wheels(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any]
                           "(the wheels driven by PWM)")
     if len(args.logs) != 1:
         raise ConfigError(f"wheels: {len(args.logs)} logs: expected one wheels-off log")
-    columns, _ = _columns(args.logs[0], ("t", "battery"))
+    columns, rate = _columns(args.logs[0], ("t", "battery"))
     pairs = [(d, e) for d, e in (("duty", "encoder"), ("duty_left", "encoder_left"),
                                  ("duty_right", "encoder_right"))
              if d in columns and e in columns]
@@ -252,8 +252,12 @@ def _wheels(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any]
     if step == 0.0:
         raise ConfigError("wheels: expected a [sensors.encoder] on the motors (the fit reads "
                           "the wheels' angle)")
+    latency = float(args.latency)
+    if not (math.isfinite(latency) and 0.0 <= latency < 1.0 / rate):
+        raise ConfigError(f"--latency {args.latency}: expected seconds, at least 0 and below "
+                          f"the log's period ({1.0 / rate:g} s)")
     fits = {e: fit_wheels(columns["t"], columns[d], columns["battery"], columns[e], step=step,
-                          name=e, duty_name=d) for d, e in pairs}
+                          name=e, duty_name=d, latency=latency) for d, e in pairs}
     motor = drive.motor
     beta = motor.efficiency * motor.torque_constant / motor.resistance  # N·m per V, a motor
     n = robot.motors

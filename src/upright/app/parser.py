@@ -238,6 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
                           help="swing: the mass clamped to the body for the second log")
     identify.add_argument("--added-distance", type=float, default=None, metavar="M",
                           help="swing: how far below the axle its centre is")
+    identify.add_argument("--latency", type=float, default=0.0, metavar="S",
+                          help="wheels: seconds from the encoder's read to the PWM taking the "
+                               "duty (the loop's time between them; default 0). The fit cannot "
+                               "tell it from the wheels' inertia: 0.5 ms left out reads as "
+                               "several %% more k_A")
     identify.add_argument("--config", default=None,
                           help="the robot's config: what the fit takes as known, and the base "
                                "of --out")

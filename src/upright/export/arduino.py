@@ -428,20 +428,24 @@ static void write_register(uint8_t reg, uint8_t value) {{
 static void on_left(void) {{ counts_left += digitalRead(ENC_L_B) ? -1 : 1; }}
 static void on_right(void) {{ counts_right += digitalRead(ENC_R_B) ? 1 : -1; }}
 
-static void motors(const float duty[2]) {{  /* left, right */
-    int m;
+/* the duties to the H-bridges (left, right), and in duty what the PWM applies: analogWrite's
+   8 bits, 1/255 steps (what the telemetry logs, so that a fit sees the duty that drove) */
+static void motors(float duty[2]) {{
+    int m, level;
     for (m = 0; m < 2; ++m) {{
         float d = MOTOR_SIGN[m] * duty[m];
         if (d > 1.0f) d = 1.0f;
         if (d < -1.0f) d = -1.0f;
+        level = (int)(fabs(d) * 255.0f + 0.5f);
         digitalWrite(MOTOR_PINS[m][0], d > 0.0f ? HIGH : LOW);
         digitalWrite(MOTOR_PINS[m][1], d < 0.0f ? HIGH : LOW);
-        analogWrite(MOTOR_PINS[m][2], (int)(fabs(d) * 255.0f + 0.5f));
+        analogWrite(MOTOR_PINS[m][2], level);
+        duty[m] = MOTOR_SIGN[m] * (d < 0.0f ? -1.0f : 1.0f) * (float)level / 255.0f;
     }}
 }}
 
 static void stop_motors(void) {{
-    const float off[2] = {{0.0f, 0.0f}};
+    float off[2] = {{0.0f, 0.0f}};
     motors(off);
     stopped = true;
 }}
@@ -517,7 +521,9 @@ def _loop_tail(turning: bool) -> str:
     else up_step(&loop_state, y, battery, cmd, x_hat, duty);
     out[0] = (float)duty[0];
     out[1] = (float)duty[1];
-    motors(out);
+    motors(out);  /* out: what the PWM applied, logged */
+    duty[0] = (up_real)out[0];
+    duty[1] = (up_real)out[1];
     telemetry(y, duty, battery);"""
     return """    read_serial();
     if (balance_experiment) {  /* it drives at the experiment's speed */
@@ -534,5 +540,6 @@ def _loop_tail(turning: bool) -> str:
         loop_state.believed = up_expected_input(&loop_state, duty);
     }
     out[0] = out[1] = (float)duty;
-    motors(out);
+    motors(out);  /* out: what the PWM applied, logged */
+    duty = (up_real)out[0];
     telemetry(y, &duty, battery);"""

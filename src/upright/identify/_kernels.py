@@ -54,43 +54,59 @@ def swing_rates(W2: float, gamma: float, kappa: float, phi0: float, rate0: float
 
 
 @njit(cache=True)
+def _wheel_span(psi: float, w: float, d: float, span: float, kA: float, kV: float, kS: float,
+                deadband: float, Voc: float, rho: float, viscous: float) -> tuple[float, float]:
+    """ψ and ψ̇ after ``span`` s at duty d (no voltage inside the deadband), exactly."""
+    if abs(d) < deadband:
+        d = 0.0
+    a = d * Voc / (1.0 + rho * d * d)
+    damping = kV * ((1.0 - viscous) / (1.0 + rho * d * d) + viscous)
+    T = kA / damping
+    left = span
+    while left > 0.0:
+        if w == 0.0:
+            if abs(a) <= kS:
+                break
+            s = math.copysign(1.0, a)
+        else:
+            s = math.copysign(1.0, w)
+        w_inf = (a - kS * s) / damping
+        # does the speed reach 0 within what is left of the span?
+        t_zero = math.inf
+        if w != 0.0 and w_inf * s < 0.0:
+            t_zero = T * math.log((w - w_inf) / (0.0 - w_inf))
+        h = left if t_zero >= left else t_zero
+        decay = math.exp(-h / T)
+        psi += w_inf * h + (w - w_inf) * T * (1.0 - decay)
+        w = w_inf + (w - w_inf) * decay
+        left -= h
+        if t_zero < math.inf and h == t_zero:
+            w = 0.0
+    return psi, w
+
+
+@njit(cache=True)
 def wheel_angles(kA: float, kV: float, kS: float, deadband: float, duty: FloatArray,
-                 Voc: float, rho: float, dt: float, viscous: float = 0.0) -> FloatArray:
+                 Voc: float, rho: float, dt: float, viscous: float = 0.0,
+                 latency: float = 0.0) -> FloatArray:
     """ψ at each sample of d V_oc − kV ψ̇ = (1 + ρ d²)(kA ψ̈ + kS sgn ψ̇) from rest — the motor's
     circuit through the battery's share ρ = n R_b / R of the resistance, at duty d held over
     each sample (no voltage inside the deadband), the viscous friction taken with the
     back-EMF (what the gear train's adds is ρ d² of it at most) — kA ψ̈ = a − kV ψ̇ / (1 + ρ d²)
     − kS sgn ψ̇ with a = d V_oc / (1 + ρ d²): linear, solved exactly (exponentials) piece by
-    piece; a speed that reaches 0 where |a| ≤ kS sticks there."""
+    piece; a speed that reaches 0 where |a| ≤ kS sticks there. A sample's duty reaches the
+    PWM ``latency`` s after the sample (the loop's time between reading the encoder and
+    writing the duty): the one before holds until then."""
     n = duty.size
     out = np.empty(n)
     psi, w = 0.0, 0.0
+    before = 0.0
     for k in range(n):
         out[k] = psi
-        d = duty[k]
-        if abs(d) < deadband:
-            d = 0.0
-        a = d * Voc / (1.0 + rho * d * d)
-        damping = kV * ((1.0 - viscous) / (1.0 + rho * d * d) + viscous)
-        T = kA / damping
-        left = dt
-        while left > 0.0:
-            if w == 0.0:
-                if abs(a) <= kS:
-                    break
-                s = math.copysign(1.0, a)
-            else:
-                s = math.copysign(1.0, w)
-            w_inf = (a - kS * s) / damping
-            # does the speed reach 0 within what is left of the sample?
-            t_zero = math.inf
-            if w != 0.0 and w_inf * s < 0.0:
-                t_zero = T * math.log((w - w_inf) / (0.0 - w_inf))
-            h = left if t_zero >= left else t_zero
-            decay = math.exp(-h / T)
-            psi += w_inf * h + (w - w_inf) * T * (1.0 - decay)
-            w = w_inf + (w - w_inf) * decay
-            left -= h
-            if t_zero < math.inf and h == t_zero:
-                w = 0.0
+        if latency > 0.0:
+            psi, w = _wheel_span(psi, w, before, latency, kA, kV, kS, deadband, Voc, rho,
+                                 viscous)
+        psi, w = _wheel_span(psi, w, duty[k], dt - latency, kA, kV, kS, deadband, Voc, rho,
+                             viscous)
+        before = duty[k]
     return out

@@ -27,7 +27,11 @@ at the breakaway (where a deadband that shows is), its cost is scanned over thos
 the others held, and it is refitted at the best. Its interval is where the cost stays within
 the χ² bound, widened by the ramp's duty while the encoder resolves the change; the others'
 intervals are never narrower than a segment jackknife's and reach their refits at the
-deadband interval's ends. When the static friction's voltage k_S exceeds the deadband's, the
+deadband interval's ends. The loop's latency — the time from reading the encoder to the PWM
+taking the duty, during which the last duty still drives — is in the model as given (the log
+cannot tell it from k_A: both lag the wheel, and fitted together k_A's interval reached 0 on
+one log in ten); unmodelled, half a millisecond of it read as 3% more k_A (issue 26). When the
+static friction's voltage k_S exceeds the deadband's, the
 wheel does not start until k_S anyway and the deadband cannot be seen: it is reported as at
 most the breakaway duty.
 """
@@ -73,9 +77,12 @@ class WheelFit:
 
 
 def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: FloatArray, *,
-               step: float, name: str = "wheels", duty_name: str = "duty") -> WheelFit:
-    """Fit one motor's log: ``duty`` commanded, ``battery`` (V, at its terminals), the wheel's
-    encoder ``angle`` (rad, relative to the body; one count ``step``), at times ``t``."""
+               step: float, name: str = "wheels", duty_name: str = "duty",
+               latency: float = 0.0) -> WheelFit:
+    """Fit one motor's log: ``duty`` applied (the PWM's, quantised: what the exported sketch
+    logs), ``battery`` (V, at its terminals), the wheel's encoder ``angle`` (rad, relative to
+    the body; one count ``step``), at times ``t``; ``latency`` (s) from each encoder read to
+    the PWM taking that sample's duty."""
     t, duty, battery, angle = (np.asarray(a, dtype=np.float64) for a in (t, duty, battery, angle))
     for label, values in (("duty", duty), ("battery", battery), ("encoder", angle)):
         if values.size != t.size or not np.all(np.isfinite(values)):
@@ -99,7 +106,10 @@ def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: Floa
     if np.count_nonzero(moving) < 20:
         raise ParameterError(f"{name}.encoder", "no motion", "a log of the wheels turning "
                              "under the ramps and steps (did the motors get power?)")
-    log = _Log(duty, angle, battery, dt)
+    if not (math.isfinite(latency) and 0.0 <= latency < dt):
+        raise ParameterError("latency", latency, f"seconds from the encoder's read to the PWM's "
+                             f"update, at least 0 and below the log's period ({dt:g} s)")
+    log = _Log(duty, angle, battery, dt, latency)
     top = _breakaway(duty, angle, rest=max(round(0.25 / dt), 5))
     top = top if top is not None else float(np.max(np.abs(duty)))
     everything = np.ones(t.size, dtype=bool)
@@ -157,8 +167,9 @@ class _Log:
     the deadband, is wrong), and the model's residual on it."""
 
     def __init__(self, duty: FloatArray, angle: FloatArray, battery: FloatArray,
-                 dt: float) -> None:
+                 dt: float, latency: float = 0.0) -> None:
         self.duty, self.angle, self.battery, self.dt = duty, angle, battery, dt
+        self.latency = latency
         moving = np.abs(np.gradient(angle)) > 0.0
         self.still = np.convolve(~moving, np.ones(5), mode="same") >= 5
         self.segment = np.cumsum(np.diff(np.concatenate([[False], self.still]).astype(int))
@@ -203,7 +214,7 @@ class _Log:
         from upright.identify._kernels import wheel_angles
 
         return np.asarray(wheel_angles(p[2], p[1], p[0], deadband, self.duty, self.Voc, p[3],
-                                       self.dt, p[4]))
+                                       self.dt, p[4], self.latency))
 
     def residual(self, p: FloatArray, deadband: float, use: BoolArray) -> FloatArray:
         r = (self.model(p, deadband) - self.angle)[use]

@@ -100,10 +100,13 @@ def quasistatic_and_dynamic(peak: float = 0.6, ramp: float = 0.05, step: float =
 
 def simulate_wheels_off(robot: WheeledRobot, motor: DCMotor, battery: Battery,
                         sensors: SensorSuite, *, rate: float,
-                        script: list[tuple[float, float]], rng: np.random.Generator
-                        ) -> dict[str, FloatArray]:
+                        script: list[tuple[float, float]], rng: np.random.Generator,
+                        latency: float = 0.0, pwm_levels: int = 0) -> dict[str, FloatArray]:
     """The log of the wheels driven in the air by ``script`` (time, duty) corners: the duty is
-    held each sample (the PWM's zero-order hold), the wheels integrate under it."""
+    held each sample (the PWM's zero-order hold), the wheels integrate under it. A sample's
+    duty reaches the PWM ``latency`` s after the encoder is read (the last one drives until
+    then), quantised to ``pwm_levels`` steps (an Arduino's analogWrite: 255; 0: exact); the
+    log holds the duty the PWM applied, as the exported sketch logs it."""
     p = robot.kernel_params
     c = p[8]
     n = robot.motors
@@ -119,9 +122,14 @@ def simulate_wheels_off(robot: WheeledRobot, motor: DCMotor, battery: Battery,
     state = sensors.reset(rng)
     columns: dict[str, list[float]] = {name: [] for name in ("t", "duty", "battery",
                                                              *sensors.channels)}
+    if not 0.0 <= latency < dt:
+        raise ValueError(f"latency = {latency}: expected at least 0 and below the period {dt}")
+    before = 0.0
     for k in range(samples):
         t = k * dt
         duty = float(np.interp(t, times, duties))
+        if pwm_levels:
+            duty = math.copysign(round(abs(duty) * pwm_levels) / pwm_levels, duty)
 
         # the encoder reads x/r + θ: the wheels' angle ψ with the body still at θ = 0
         wheels = np.array([psi * robot.wheel_radius, speed * robot.wheel_radius, 0.0, 0.0])
@@ -131,8 +139,11 @@ def simulate_wheels_off(robot: WheeledRobot, motor: DCMotor, battery: Battery,
         columns["battery"].append(_terminal(q, duty, speed))
         for name, value in zip(sensors.channels, y, strict=True):
             columns[name].append(float(value))
+        if latency > 0.0 and (speed != 0.0 or motor_torque(q, before, 0.0) != 0.0):
+            psi, speed = _wheels_advance(q, c, J, before, psi, speed, latency, 2)
         if speed != 0.0 or motor_torque(q, duty, 0.0) != 0.0:
-            psi, speed = _wheels_advance(q, c, J, duty, psi, speed, dt, SUBSTEPS)
+            psi, speed = _wheels_advance(q, c, J, duty, psi, speed, dt - latency, SUBSTEPS)
+        before = duty
     return {name: np.array(values) for name, values in columns.items()}
 
 
