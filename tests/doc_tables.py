@@ -111,3 +111,28 @@ def first_run_sentence(result: dict[str, Any]) -> str:
             f"byte-compiles its packages: {result['first_s']:.0f} s here in all, "
             f"{result['ratio']:.1f}× a warm run ({result['kernels_cold_s']:.0f} s with only "
             "the kernels to compile); numba keeps them on disk, so this happens once")
+
+
+STUDY_TARGETS = {"imu density": 0.05, "swing l": 0.01, "swing I": 0.01, "balance l": 0.03,
+                 "balance I": None, "balance gyro scale (absolute)": None, "wheels kA": 0.02}
+"""Issue 26's targets for the study's worst errors (None: no target named)."""
+
+
+def study_table(result: dict[str, Any]) -> str:
+    """docs/identify.md's table of benchmarks/results/identify_study.json (what
+    benchmarks/study_identify.py measured): each quantity's worst and median error, and how
+    often its 95% interval held the truth, against the issue's targets."""
+    rows = ["| quantity | estimates | worst error | median error | 95% interval held | target |",
+            "|---|---|---|---|---|---|"]
+    for name, row in result["quantities"].items():
+        target = STUDY_TARGETS.get(name)
+        unit = " (points of scale)" if "absolute" in name else ""
+        rows.append(
+            f"| {name.replace(' (absolute)', '')}{unit} | {row['estimates']} | "
+            f"{100 * row['worst_error']:.2f}% | {100 * row['median_error']:.2f}% | "
+            f"{row['held']} of {row['estimates']} ({100 * row['held_fraction']:.0f}%) | "
+            + (f"within {100 * target:.0f}%, held ≥ 90%" if target else "held ≥ 90%") + " |")
+    rows.append("")
+    rows.append(f"{result['robots']} robots; the swing clipped the gyro's register on "
+                f"{result['swings_that_clipped']} of them.")
+    return "\n".join(rows)

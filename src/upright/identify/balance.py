@@ -60,6 +60,8 @@ right noise model, and a fixed level five times too high biased l by −3.3% on 
 (−2 to −5% over 12 seeds) and by up to 24% on a swaying one."""
 BURN_IN = 1.0  # s of innovations left out while the filter settles from its guess
 LAG_SECONDS = 1.0  # the innovations' correlation the intervals allow for
+ACCEL_SCALE_SIGMA = 0.01  # the accelerometer's scale: the MPU-6050's ±3% as 3σ
+JACKKNIFE = 1.0  # s: the pieces of the log the jackknife leaves out in turn
 SCALE_SIGMA = 0.03
 """The gyro scale factor's prior: the MPU-6050's ±3% tolerance as one σ. The log pins the scale
 (the accelerometer's gravity and the encoder see the same tilt) once the noise model is right;
@@ -131,10 +133,12 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     burn = round(BURN_IN * rate)
     friction = robot.motors * motor.friction_torque
 
-    def innovations(q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def innovations(q: FloatArray, accel_scale: float = 0.0
+                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         Phi, Gamma, C, D, L, W, beta = _model(q[:3], robot, motor, imu_height, sigma, dt,
                                               float(np.exp(q[6])))
-        measured = (y - np.array([q[3], q[4], 0.0])) / np.array([1.0 + q[5], 1.0, 1.0])
+        measured = ((y - np.array([q[3], q[4], 0.0]))
+                    / np.array([1.0 + q[5], 1.0 + accel_scale, 1.0]))
         e = _innovations(Phi, Gamma, C, D, L, measured, volts * beta - friction * sign,
                          robot.wheel_radius)
         return measured, e, W
@@ -143,8 +147,8 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
 
     floor = float(np.sum(np.log(np.square(sigma))))  # log det R: log det S never below it
 
-    def residual(q: FloatArray) -> FloatArray:
-        _, e, W = innovations(q)
+    def residual(q: FloatArray, accel_scale: float = 0.0) -> FloatArray:
+        _, e, W = innovations(q, accel_scale)
         white = (e[keep] @ W.T).reshape(-1)
         # the likelihood's log det S (W = S^-½): Σ e'S⁻¹e + n log det S is the Gaussian
         # negative log-likelihood, so the process noise's scale is fitted by it
@@ -165,6 +169,27 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     cov = covariance(result.jac[rows][:, :6], result.fun[rows],
                      lags=3 * round(LAG_SECONDS * rate), priors=4)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    # what the model leaves out (the accelerometer's scale, the gearbox's stiction, the DLPF)
+    # varies along the log: the intervals are never narrower than a jackknife's over its
+    # seconds (each left out in turn, one Gauss-Newton step from the whole fit)
+    J, f = result.jac[rows][:, :6], result.fun[rows]
+    tick = np.concatenate([np.repeat(keep, 3), np.full(rows.size - white.size, -1)])
+    chunk = np.where(tick >= 0, tick // round(JACKKNIFE * rate), -1)
+    pieces = [c for c in np.unique(chunk) if c >= 0]
+    if len(pieces) >= 5:
+        steps = np.array([np.linalg.lstsq(J[chunk != c], f[chunk != c], rcond=None)[0]
+                          for c in pieces])
+        n = len(pieces)
+        spread = np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0))
+        sd = np.maximum(sd, spread)
+    # the accelerometer's scale error is the gravity reference's: the log cannot tell it from
+    # the gyro's (the tilt both see), and fitted it took up what else the model misses. It is
+    # considered instead (Schmidt): each estimate's shift per unit of it, by one Gauss-Newton
+    # step, times the part's uncertainty, added to the variances
+    eps = 1e-4
+    moved = (residual(p, eps)[rows] - result.fun[rows]) / eps
+    shift = -np.linalg.lstsq(J, moved, rcond=None)[0]
+    sd = np.sqrt(sd**2 + (ACCEL_SCALE_SIGMA * shift) ** 2)
     estimates = (
         Estimate.normal("com_height", p[0], sd[0], "m", positive=True,
                         config="wheeled_robot.com_height"),

@@ -48,6 +48,7 @@ __all__ = ["SwingFit", "fit_swing", "identify_swing"]
 
 SUBSTEPS = 4
 MIN_SWINGS = 3
+LAG_SECONDS = 0.5  # the residuals' correlation the intervals allow for (Newey-West)
 
 
 @dataclass(frozen=True)
@@ -160,7 +161,7 @@ def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = N
     # scale error s too, with its prior 0 ± scale_sigma, the residuals in units of that noise:
     # s matters through the amplitude, as the period grows with it (T ≈ T₀(1 + φ₀²/16)).
     scale = np.array([W * W, 0.01 * W, 0.01 * W * W, 0.1, 0.1, 0.01, 0.01])
-    lower = np.array([1e-6, -np.inf, 0.0, -math.pi, -np.inf, -np.inf, -0.5])
+    lower = np.array([1e-6, 0.0, 0.0, -math.pi, -np.inf, -np.inf, -0.5])  # a hang damps
     upper = np.array([np.inf, np.inf, np.inf, math.pi, np.inf, np.inf, 0.5])
     first = least_squares(lambda p: (model(p) - gyro)[keep], x0, x_scale=scale[:6],
                           bounds=(lower[:6], upper[:6]))
@@ -172,7 +173,21 @@ def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = N
     result = least_squares(residual, np.append(first.x, 0.0), x_scale=scale,
                            bounds=(lower, upper))
     residuals = result.fun[:-1] * noise
-    cov = covariance(result.jac, result.fun)  # residuals in units of the noise
+    # residuals in units of the noise, correlated over a while (the bias walks, the DLPF), the
+    # scale's prior a prior
+    cov = covariance(result.jac, result.fun, lags=round(LAG_SECONDS / dt), priors=1)
+    # and never narrower than a jackknife's over its seconds (what the model leaves out, the
+    # bias's walk, varies along the swing): each left out in turn, one Gauss-Newton step
+    second = np.append(np.flatnonzero(keep) // max(round(1.0 / dt), 1), -1)
+    pieces = np.unique(second[second >= 0])
+    if pieces.size >= 5:
+        steps = np.array([np.linalg.lstsq(result.jac[second != c], result.fun[second != c],
+                                          rcond=None)[0] for c in pieces])
+        n = pieces.size
+        spread = np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0))
+        sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        widen = np.maximum(1.0, spread / sd)
+        cov = cov * np.outer(widen, widen)
     total = float(np.sum((gyro[keep] - gyro[keep].mean()) ** 2))
     return SwingFit(p=result.x, cov=cov, t=t, gyro=gyro, model=model(result.x),
                     r2=1.0 - float(residuals @ residuals) / total,
