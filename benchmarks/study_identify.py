@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.mpu6050_part import still_log  # noqa: E402
+
 from upright.app.template import config_template  # noqa: E402
 from upright.config import parse_config  # noqa: E402
 from upright.identify.balance import balance_log, fit_balance  # noqa: E402
