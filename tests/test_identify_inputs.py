@@ -139,3 +139,21 @@ def test_the_documented_arduino_flow_records_at_a_rate_identify_takes(tmp_path: 
     assert all(args.baud == exported[0].baud for args in recorded)  # the sketch's port speed
     bandwidths = [float(b) for b in re.findall(r"identify imu \S+ --bandwidth (\S+)", page)]
     assert bandwidths and all(b <= rate / 2 for b in bandwidths), (rate, bandwidths)
+
+
+def test_the_identify_page_holds_the_study_as_measured() -> None:
+    """docs/identify.md's table is benchmarks/results/identify_study.json as
+    benchmarks/study_identify.py wrote it (numbers in the docs are made by code), and the
+    study covered what issue 26 asks: 50 robots, half of whose swings clipped."""
+    import json
+    from pathlib import Path
+
+    from .doc_tables import study_table
+
+    root = Path(__file__).parents[1]
+    result = json.loads((root / "benchmarks" / "results" / "identify_study.json").read_text())
+    page = (root / "docs" / "identify.md").read_text()
+    assert study_table(result) in page
+    assert result["robots"] == 50 and result["swings_that_clipped"] >= 10
+    assert set(result["quantities"]) >= {"imu density", "swing l", "swing I", "balance l",
+                                         "wheels kA"}
