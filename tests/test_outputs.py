@@ -197,3 +197,78 @@ def test_a_signal_while_upright_is_still_importing_is_one_line_not_a_traceback(
     assert process.returncode == 128 + number, err
     assert "Traceback" not in err and err.count("\n") == 1 and err.startswith("upright: ")
     assert list(tmp_path.iterdir()) == []
+
+
+SPIN_C = """
+#include <time.h>
+void spin(double seconds) {  /* a C call that does not return to Python for `seconds` */
+    struct timespec a, b;
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    do clock_gettime(CLOCK_MONOTONIC, &b);
+    while ((b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec) < seconds);
+}
+"""
+
+IN_COMPILER = """
+import ctypes, sys
+from pathlib import Path
+
+from upright._outputs import catching_interrupts, staged
+
+def compile_for_a_while(library):  # this file sits in numba/core/: numba's compiler, to the
+    ctypes.CDLL(library).spin(ctypes.c_double(30.0))  # watcher; 30 s in one C call (LLVM's)
+
+try:
+    with catching_interrupts():
+        with staged(Path(sys.argv[1])) as stage:
+            (stage.path / "half.txt").write_text("half of an output")
+            print("compiling", flush=True)
+            compile_for_a_while(sys.argv[2])
+except KeyboardInterrupt:
+    print("upright: stopped by SIGTERM; nothing half-written was left", file=sys.stderr)
+    sys.exit(143)
+"""
+
+
+def test_a_signal_inside_numbas_compiler_ends_the_command_within_seconds(tmp_path: Path
+                                                                         ) -> None:
+    """A SIGTERM or SIGHUP to a cold `upright demo` could take over a minute to act: numba's
+    compiler spends up to half a minute in one call into LLVM, where no Python handler runs
+    (and its typing code can swallow the KeyboardInterrupt raised in it): test_outputs' real
+    demo timed out one time in three on a cold cache, py-spy showing it in LLVM's pass
+    manager. A watcher thread reads the signal from the wakeup descriptor and, when the main
+    thread is still in the compiler after a second, ends the command itself: the stage
+    removed, the one line, 128 + the signal. Here the compiler's 30 s call is a C loop run
+    from a frame in numba/core/, signalled 1 s in; without the watcher it ends in 29 s."""
+    import shutil
+
+    gcc = shutil.which("gcc") or shutil.which("cc")
+    assert gcc is not None, "a C compiler (the export tests need one too)"
+    (tmp_path / "spin.c").write_text(SPIN_C)
+    library = tmp_path / "libspin.so"
+    subprocess.run([gcc, "-O1", "-shared", "-fPIC", "-o", str(library), str(tmp_path / "spin.c")],
+                   check=True, capture_output=True)
+    script = tmp_path / "numba" / "core" / "compile_for_a_while.py"
+    script.parent.mkdir(parents=True)
+    script.write_text(IN_COMPILER)
+    work = tmp_path / "work"
+    work.mkdir()
+    out = work / "out"
+    process = subprocess.Popen([sys.executable, str(script), str(out), str(library)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert process.stdout is not None
+        assert process.stdout.readline().strip() == b"compiling"
+        time.sleep(1.0)
+        sent = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+        took = time.monotonic() - sent
+    finally:
+        process.kill()
+    assert process.returncode == 143, err.decode()
+    assert err.decode().strip().splitlines()[-1] == ("upright: stopped by SIGTERM; nothing "
+                                                     "half-written was left")
+    assert "Traceback" not in err.decode()
+    assert not out.exists() and leftovers(work) == []
+    assert took < 5.0, took  # a second's grace, not the 29 s the call had left

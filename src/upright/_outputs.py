@@ -11,6 +11,7 @@ waits until all of them are.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -32,13 +33,84 @@ _deferred = threading.Event()  # set while files are moved: a Ctrl-C then waits 
 
 
 _signal = [int(signal.SIGINT)]  # the last signal that ended a command
+_handled = threading.Event()  # the signal's Python handler ran (the main thread has it)
+SWALLOWED = 5.0  # s after a signal whose handler ran that the command may still take to end
+_open: set[Path] = set()  # the stages and staged files in use: what an interrupt removes
+
+GRACE = 1.0
+"""Seconds a signal waits for the main thread before the watcher ends the command itself: a
+signal's Python handler runs only between Python steps, and numba's compiler spends up to half
+a minute in one call into LLVM (a SIGHUP to a cold `upright demo` ran on for over 60 s)."""
 
 
 def _on_interrupt(number: int, frame: Any) -> None:
     _received.set()
+    _handled.set()
     _signal[0] = int(number)
     if not _deferred.is_set():
         raise KeyboardInterrupt
+
+
+def _compiling() -> bool:
+    """Whether the main thread is inside numba's compiler (its Python or LLVM)."""
+    frame = sys._current_frames().get(threading.main_thread().ident or -1)
+    inside = (f"{os.sep}llvmlite{os.sep}", f"{os.sep}numba{os.sep}core{os.sep}")
+    while frame is not None:
+        if any(part in frame.f_code.co_filename for part in inside):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _watch(reader: Any, stop: threading.Event) -> None:
+    """The signals as they come (the wakeup descriptor: written by the C handler at once,
+    whatever the main thread is doing). One whose handler has not run in :data:`GRACE`, or
+    whose KeyboardInterrupt was swallowed (the command still going :data:`SWALLOWED` s on),
+    while the main thread is inside numba's compiler ends the command here: the open stages
+    removed, the command's one line, exit 128 + the signal — what the main thread would have
+    done. (The compiler spends up to half a minute in one call into LLVM, where no Python
+    handler runs, and its typing code swallows a KeyboardInterrupt raised in it.)"""
+    import time
+
+    while not stop.is_set():
+        try:
+            data = reader.recv(64)
+        except OSError:
+            return
+        if not data or stop.is_set():
+            return
+        for number in data:
+            if number not in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+                continue
+            if signal.getsignal(number) is not _on_interrupt:
+                continue  # a handler of the command's own (the runtime's): it decides
+            _handled.clear()
+            start = time.monotonic()
+            while time.monotonic() < start + GRACE and not _handled.is_set():
+                if stop.wait(0.02):
+                    return
+            if _handled.is_set():
+                # the handler ran; if its KeyboardInterrupt was swallowed in a callback from
+                # C (numba's), the command goes on: give it a few seconds to end
+                while time.monotonic() < start + SWALLOWED:
+                    if stop.wait(0.05):
+                        return
+            if not _compiling():
+                continue
+            while _deferred.is_set():  # files moving: they finish first (a few ms)
+                time.sleep(0.01)
+            for path in list(_open):
+                if path.is_dir():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
+            name = signal.Signals(number).name
+            with contextlib.suppress(OSError, ValueError):
+                sys.stderr.write("upright: interrupted\n" if number == signal.SIGINT else
+                                 f"upright: stopped by {name}; nothing half-written was "
+                                 "left\n")
+                sys.stderr.flush()
+            os._exit(128 + number)
 
 
 @contextmanager
@@ -55,18 +127,41 @@ def catching_interrupts() -> Iterator[None]:
     numbers = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
     previous = {number: signal.signal(number, _on_interrupt) for number in numbers}
     hook = sys.unraisablehook
+    stop = threading.Event()  # set when the block ends: the watcher and re-deliveries stand down
 
     def quiet(unraisable: Any) -> None:
         # a Ctrl-C that lands in a callback from C (numba's compiler caching its code) cannot
         # be raised there: Python prints it as "Exception ignored" with a traceback. It is
-        # remembered above and ends the command; the user sees one line, not that.
+        # remembered above and ends the command (the watcher ends it if the compiler goes
+        # on in LLVM; main() if the compiler fails for it); the user sees one line.
         if not isinstance(unraisable.exc_value, KeyboardInterrupt):
             hook(unraisable)
 
+
     sys.unraisablehook = quiet
+    import socket
+
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    try:
+        old_fd = signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    except ValueError:  # not the main thread of the main interpreter after all
+        old_fd = None
+    watcher = threading.Thread(target=_watch, args=(reader, stop), name="upright-signals",
+                               daemon=True)
+    if old_fd is not None:
+        watcher.start()
     try:
         yield
     finally:
+        stop.set()
+        if old_fd is not None:
+            signal.set_wakeup_fd(old_fd)
+            with contextlib.suppress(OSError):
+                writer.send(b"\0")  # wakes the watcher, which sees stop
+            watcher.join(timeout=1.0)
+        reader.close()
+        writer.close()
         for number, handler in previous.items():
             signal.signal(number, handler)
         sys.unraisablehook = hook
@@ -151,6 +246,7 @@ def staged(out: str | Path, option: str = "--out") -> Iterator[Stage]:
             raise ConfigError(f"{option} {out}: is a file, not a folder")
         stage = Stage(Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial",
                                             dir=parent)), target)
+        _open.add(stage.path)
     except OSError as error:
         blocker = next((p for p in target.resolve().parents if p.exists()), None)
         why = (f"{blocker} is a file" if blocker is not None and not blocker.is_dir()
@@ -165,6 +261,8 @@ def staged(out: str | Path, option: str = "--out") -> Iterator[Stage]:
     except BaseException:
         shutil.rmtree(stage.path, ignore_errors=True)
         raise
+    finally:
+        _open.discard(stage.path)
 
 
 @contextmanager
@@ -179,6 +277,7 @@ def staged_file(path: str | Path, option: str = "--out") -> Iterator[Path]:
     except OSError as error:
         raise ConfigError(f"{option} {path}: cannot write: {error.strerror or error}") from None
     temporary = Path(name)
+    _open.add(temporary)
     mask = os.umask(0)
     os.umask(mask)
     temporary.chmod(0o666 & ~mask)  # mkstemp's 0600 would be the output's mode
@@ -192,6 +291,8 @@ def staged_file(path: str | Path, option: str = "--out") -> Iterator[Path]:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+    finally:
+        _open.discard(temporary)
 
 
 def figure_file(option: str, path: str | Path) -> Path:

@@ -766,6 +766,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"by {name}; nothing half-written was left", file=sys.stderr)
         return 128 + number
     except Exception as error:  # a bug: one line, the traceback with -v
+        if interrupted():  # a library broken by the interrupt it swallowed (numba's compiler
+            # mid-compile: "no compiled object yet"): the interrupt is what ended the command
+            number = received_signal()
+            with contextlib.suppress(OSError):
+                print("upright: interrupted" if number == signal.SIGINT else
+                      f"upright: stopped by {signal.Signals(number).name}; nothing "
+                      "half-written was left", file=sys.stderr)
+            return 128 + number
         if verbose:
             traceback.print_exc()
         text = " ".join(str(error).split())[:300]
