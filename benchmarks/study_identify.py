@@ -9,7 +9,8 @@ hidden truth of each. Per robot:
 - **balance**: the robot's own design driving it for 15 s, its gyro's scale 3% off (either way,
   at random) — l and I, and the scale;
 - **wheels**: a random gearmotor (mechanical time constant 5–15 ms) through a loop with a
-  random latency (0–1 ms, given to the fit) and an 8-bit PWM (logged as applied) — k_A.
+  random latency (0–1 ms, given to the fit) and an 8-bit PWM (logged as applied) — k_A
+  (tests/test_identify_wheels.py's ``quick_wheels``).
 
 Writes benchmarks/results/identify_study.json: each quantity's worst relative error and how
 often its 95% interval held the truth. Run: python benchmarks/study_identify.py [robots]
@@ -34,7 +35,7 @@ from tests.mpu6050_part import still_log  # noqa: E402
 
 from upright.app.template import config_template  # noqa: E402
 from upright.config import parse_config  # noqa: E402
-from upright.identify.balance import balance_log, fit_balance  # noqa: E402
+from upright.identify.balance import balance_log, channel_sigmas, fit_balance  # noqa: E402
 from upright.identify.imu import identify_imu  # noqa: E402
 from upright.identify.swing import fit_swing, identify_swing  # noqa: E402
 from upright.identify.wheels import fit_wheels  # noqa: E402
@@ -43,7 +44,6 @@ from upright.sense.sensors import MPU6050, SensorSuite, WheelEncoder  # noqa: E4
 from upright.sim.experiments import (  # noqa: E402
     quasistatic_and_dynamic,
     simulate_swing,
-    simulate_wheels_off,
 )
 
 IMU_CASES = [(200, 94), (200, 44), (500, 94), (100, 21), (50, 94)]
@@ -125,13 +125,10 @@ def balance(seed: int, rows: dict[str, list[tuple[float, bool]]]) -> str:
     suite = config.sensors(default=True)
     assert suite is not None and suite.imu is not None and suite.encoder is not None
     assert config.drive is not None
-    imu_ = suite.imu
-    sigma = (imu_.gyro.sigma(imu_.bandwidth), imu_.accel.sigma(imu_.bandwidth),
-             suite.encoder.radians_per_count / math.sqrt(12.0))
     fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],
                       log["encoder"], rate=config.scenario.rate if config.scenario else 200.0,
-                      robot=config.robot, motor=config.drive.motor, imu_height=imu_.height,
-                      sigma=sigma)
+                      robot=config.robot, motor=config.drive.motor,
+                      imu_height=suite.imu.height, sigma=channel_sigmas(suite))
     record(rows, "balance l", fit["com_height"].value, l, fit["com_height"].ci)
     record(rows, "balance I", fit["body_inertia"].value, config.robot.I, fit["body_inertia"].ci)
     s = fit["gyro_scale_error"]
@@ -141,35 +138,14 @@ def balance(seed: int, rows: dict[str, list[tuple[float, bool]]]) -> str:
 
 
 def wheels(seed: int, rows: dict[str, list[tuple[float, bool]]]) -> None:
-    from upright.actuate.motors import Battery, DCMotor
+    from tests.test_identify_wheels import quick_wheels
 
     rng = np.random.default_rng(40_000 + seed)
-    N = rng.uniform(20.0, 80.0)
-    K = rng.uniform(0.005, 0.02) * N
-    motor = DCMotor(resistance=rng.uniform(1.5, 8.0), torque_constant=K,
-                    efficiency=rng.uniform(0.5, 0.8), friction_torque=rng.uniform(0.01, 0.1) * K,
-                    rated_voltage=12.0, deadband=rng.uniform(0.05, 0.15))
-    battery = Battery(voltage=rng.uniform(7.4, 12.6), internal_resistance=rng.uniform(0.05, 0.3))
-    radius, mass, friction = rng.uniform(0.03, 0.06), rng.uniform(0.05, 0.2), rng.uniform(0, 2e-3)
-    bare = WheeledRobot(body_mass=1.0, com_height=0.1, wheel_radius=radius, wheel_mass=mass,
-                        rotor_inertia=0.0, gear_ratio=N, gear_friction=friction)
-    assert bare.wheel_inertia is not None
-    tau = rng.uniform(0.005, 0.015)
-    J = tau * bare.motors * motor.efficiency * K * K / motor.resistance
-    rotor = max((J - bare.wheel_inertia) / (bare.motors * N * N), 1e-10)
-    robot = WheeledRobot(body_mass=1.0, com_height=0.1, wheel_radius=radius, wheel_mass=mass,
-                         rotor_inertia=rotor, gear_ratio=N, gear_friction=friction)
-    encoder = WheelEncoder(rng.choice([12.0, 48.0]), N, radius)
-    latency = rng.uniform(0.0, 0.001)
-    log = simulate_wheels_off(robot, motor, battery, SensorSuite(imu=MPU6050(), encoder=encoder),
-                              rate=200.0, script=SCRIPT, rng=rng, latency=latency,
-                              pwm_levels=255)
-    assert robot.wheel_inertia is not None
-    kA = (motor.resistance * (robot.wheel_inertia + robot.reflected_inertia)
-          / (robot.motors * motor.efficiency * K))
-    fit = fit_wheels(log["t"], log["duty"], log["battery"], log["encoder"],
-                     step=encoder.radians_per_count, latency=latency)
-    record(rows, "wheels kA", fit["kA"].value, kA, fit["kA"].ci)
+    tau, latency = rng.uniform(0.005, 0.015), rng.uniform(0.0, 0.001)
+    log, truth, step = quick_wheels(50_000 + seed, latency, 255, tau)
+    fit = fit_wheels(log["t"], log["duty"], log["battery"], log["encoder"], step=step,
+                     latency=latency)
+    record(rows, "wheels kA", fit["kA"].value, truth["kA"], fit["kA"].ci)
 
 
 def main() -> None:
@@ -188,7 +164,9 @@ def main() -> None:
         wheels(seed, rows)
         print(f"robot {seed + 1}/{robots} ({time.perf_counter() - start:.0f} s)", flush=True)
     summary = {name: {"estimates": len(values),
-                      "worst_error": max(abs(e) for e, _ in values),
+                      "not_identified": sum(1 for e, _ in values if not math.isfinite(e)),
+                      "worst_error": max([abs(e) for e, _ in values if math.isfinite(e)],
+                                         default=math.inf),
                       "median_error": float(np.median([abs(e) for e, _ in values])),
                       "held": sum(h for _, h in values),
                       "held_fraction": sum(h for _, h in values) / len(values)}
@@ -200,7 +178,8 @@ def main() -> None:
     OUT.write_text(json.dumps(result, indent=2) + "\n")
     for name, row in summary.items():
         print(f"{name:32s} worst {100 * row['worst_error']:6.2f}%  median "
-              f"{100 * row['median_error']:5.2f}%  held {row['held']}/{row['estimates']}")
+              f"{100 * row['median_error']:5.2f}%  held {row['held']}/{row['estimates']}  "
+              f"not identified {row['not_identified']}")
     print(f"swings that clipped: {clipped} of {robots}; {notes}")
 
 

@@ -127,9 +127,12 @@ def study_table(result: dict[str, Any]) -> str:
     for name, row in result["quantities"].items():
         target = STUDY_TARGETS.get(name)
         unit = " (points of scale)" if "absolute" in name else ""
+        missing = row.get("not_identified", 0)
+        worst = f"{100 * row['worst_error']:.2f}%" + (f" ({missing} not identified: the "
+                                                      "interval reached 0)" if missing else "")
         rows.append(
             f"| {name.replace(' (absolute)', '')}{unit} | {row['estimates']} | "
-            f"{100 * row['worst_error']:.2f}% | {100 * row['median_error']:.2f}% | "
+            f"{worst} | {100 * row['median_error']:.2f}% | "
             f"{row['held']} of {row['estimates']} ({100 * row['held_fraction']:.0f}%) | "
             + (f"within {100 * target:.0f}%, held ≥ 90%" if target else "held ≥ 90%") + " |")
     rows.append("")

@@ -6,7 +6,6 @@ which the identifier does not see."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import pytest
 
 from upright.app.cli import main
 from upright.config.build import DesignConfig, load_config
-from upright.identify.balance import balance_log, fit_balance
+from upright.identify.balance import balance_log, channel_sigmas, fit_balance
 from upright.plants.disturbances import Push
 from upright.sim.simulate import Scenario
 
@@ -50,9 +49,7 @@ def test_a_wrong_design_is_identified_from_its_own_balancing_log_and_redesigned(
     assert status_right == status_wrong == "completed" and tilt_wrong > 1.1 * tilt_right
     suite = right.sensors(default=True)
     assert suite is not None and suite.imu is not None and suite.encoder is not None
-    imu = suite.imu
-    sigma = (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
-             suite.encoder.radians_per_count / math.sqrt(12.0))
+    imu, sigma = suite.imu, channel_sigmas(suite)
     assert wrong.drive is not None
     truth = right.robot
     fits, errors = [], []
@@ -104,9 +101,7 @@ def test_the_gyro_scale_is_identified_and_l_and_i_hold_their_intervals(
         monkeypatch.setattr(SensorSuite, "reset", reset)
     suite = right.sensors(default=True)
     assert suite is not None and suite.imu is not None and suite.encoder is not None
-    imu = suite.imu
-    sigma = (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
-             suite.encoder.radians_per_count / math.sqrt(12.0))
+    imu, sigma = suite.imu, channel_sigmas(suite)
     assert right.drive is not None
     truth = right.robot
     held = {"l": 0, "scale": 0}

@@ -96,11 +96,13 @@ def test_a_log_where_the_wheels_never_turn_is_refused_by_name() -> None:
         fit_wheels(t, np.full(400, 0.3), np.full(400, math.nan), np.zeros(400), step=0.01)
 
 
-def quick_wheels(seed: int, latency: float, pwm_levels: int) -> tuple[dict, dict, float]:
-    """A random gearmotor whose mechanical time constant k_A / k_V is 7.5 ms (a rotor's inertia
-    chosen for it), its wheels-off log through a loop that updates the PWM ``latency`` s
-    after reading the encoder, at ``pwm_levels`` steps (the log holds the applied duty, as the
-    exported sketch logs it)."""
+def quick_wheels(seed: int, latency: float, pwm_levels: int, tau: float = 0.0075
+                 ) -> tuple[dict, dict, float]:
+    """A random gearmotor whose mechanical time constant k_A / k_V is ``tau`` (a rotor's
+    inertia chosen for it), its wheels-off log through a loop that updates the PWM ``latency``
+    s after reading the encoder, at ``pwm_levels`` steps (the log holds the applied duty, as
+    the exported sketch logs it); the truth, and one count (rad). (benchmarks/study_identify.py
+    draws its robots' wheels from it too.)"""
     rng = np.random.default_rng(seed)
     N = rng.uniform(20.0, 80.0)
     K = rng.uniform(0.005, 0.02) * N
@@ -114,7 +116,7 @@ def quick_wheels(seed: int, latency: float, pwm_levels: int) -> tuple[dict, dict
     bare = WheeledRobot(body_mass=1.0, com_height=0.1, wheel_radius=radius, wheel_mass=mass,
                         rotor_inertia=0.0, gear_ratio=N, gear_friction=friction)
     assert bare.wheel_inertia is not None
-    J = 0.0075 * bare.motors * eta * K * K / R  # k_A / k_V = R J / (n η K²) = 7.5 ms
+    J = tau * bare.motors * eta * K * K / R  # k_A / k_V = R J / (n η K²) = tau
     rotor = max((J - bare.wheel_inertia) / (bare.motors * N * N), 1e-10)
     robot = WheeledRobot(body_mass=1.0, com_height=0.1, wheel_radius=radius, wheel_mass=mass,
                          rotor_inertia=rotor, gear_ratio=N, gear_friction=friction)

@@ -46,7 +46,7 @@ from upright.errors import ParameterError
 from upright.identify.fit import Estimate, covariance
 from upright.plants.wheeled import WheeledRobot
 
-__all__ = ["EXPERIMENT", "BalanceFit", "balance_log", "fit_balance"]
+__all__ = ["EXPERIMENT", "BalanceFit", "balance_log", "channel_sigmas", "fit_balance"]
 
 EXPERIMENT = {"seconds": 15.0, "speed": 0.15, "amplitude": 0.01, "switch": 0.1}
 """The balancing experiment: 15 s driving at 0.15 m/s, ±0.01 duty switching sign with
@@ -208,6 +208,15 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     return BalanceFit(estimates=estimates, whitened_rms=float(np.sqrt(np.mean(white**2))),
                       samples=n, warnings=tuple(warnings), measured=measured,
                       predicted=measured - errors)
+
+
+def channel_sigmas(suite: Any) -> tuple[float, float, float]:
+    """The three channels' noise per sample that :func:`fit_balance` takes (gyro, accel_fwd,
+    encoder: the IMU's behind its DLPF, and one count's rounding), from a sensor suite with an
+    IMU and an encoder on the motors."""
+    imu, encoder = suite.imu, suite.encoder
+    return (imu.gyro.sigma(imu.bandwidth), imu.accel.sigma(imu.bandwidth),
+            encoder.radians_per_count / math.sqrt(12.0))
 
 
 def balance_log(config: Any, *, robot: Any = None, seed: int = 0,

@@ -276,8 +276,10 @@ def _breakaway(duty: FloatArray, angle: FloatArray, rest: int) -> float | None:
     seconds apart too, so only a growing duty counts: a ramp up, or a step."""
     changed = np.diff(angle) != 0.0
     growing = np.abs(duty[1:]) >= np.abs(duty[:-1])
+    # (a start under no duty is the last duty's, still driving through the loop's latency)
     starts = [k for k in range(rest, changed.size)
-              if changed[k] and not changed[k - rest:k].any() and growing[k - 1]]
+              if changed[k] and not changed[k - rest:k].any() and growing[k - 1]
+              and duty[k] != 0.0]
     if not starts:
         return None
     return float(np.min(np.abs(duty[starts])))
