@@ -243,3 +243,25 @@ def test_the_imu_noise_is_the_parts_filtered_and_read_at_the_loops_rate(rate: in
     else:
         assert ours[0] == pytest.approx(GYRO_DENSITY**2 * ENBW * bandwidth, rel=0.05)
         assert 0.3 < ours[1] / ours[0] < 0.65  # correlated, between 500 Hz's 0.65 and 0
+
+
+def test_the_dlpf_is_scipys_butterworth_without_importing_scipy_signal() -> None:
+    """The part's filter written out (scipy.signal costs a second of every simulation's
+    start-up: test_first_hour's silence check failed by 0.1 s on a cold machine) equals
+    scipy.signal.butter + tf2ss to rounding."""
+    import subprocess
+    import sys
+
+    from scipy.signal import butter, tf2ss
+
+    from upright.sense.dlpf import _butterworth
+
+    for cutoff in (5.0, 21.0, 44.0, 94.0, 184.0, 260.0):
+        for ours, theirs in zip(_butterworth(cutoff, 1000.0),
+                                tf2ss(*butter(2, cutoff, fs=1000.0)), strict=True):
+            np.testing.assert_allclose(ours, np.atleast_2d(theirs), rtol=0, atol=1e-14)
+    code = ("import sys, upright.sense.dlpf as d; d.innovations(94.0, 0.005); "
+            "print('scipy.signal' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == "False"

@@ -227,8 +227,6 @@ def _white_terms(bandwidth: float, rate: float, m: NDArray[np.int_], size: int
     g(m) (:mod:`upright.sense.dlpf`'s autocovariance r, exactly), and the equivalent degrees of
     freedom of the overlapping estimate from ``size`` samples, M c(0)² / Σ_k c(k)² for the
     autocovariance c of the differences of cluster means it averages (Bartlett's)."""
-    from scipy.signal import fftconvolve
-
     from upright.sense.dlpf import autocovariance
 
     r = autocovariance(bandwidth, 1.0 / rate, 4096)
@@ -249,10 +247,18 @@ def _white_terms(bandwidth: float, rate: float, m: NDArray[np.int_], size: int
         kernel[k:3 * k - 1] += 2.0 * tri
         kernel[2 * k:] -= tri
         kernel[: 2 * k - 1] -= tri
-        c = fftconvolve(both, kernel) if kernel.size > 64 else np.convolve(both, kernel)
+        c = _convolve(both, kernel)
         c0 = float(c[last + 2 * k - 1])
         edf[i] = (size - 2 * k + 1) * c0 * c0 / float(np.sum(c * c))
     return g, edf
+
+
+def _convolve(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a * b, by numpy's FFT when long (scipy.signal's would cost its import)."""
+    if min(a.size, b.size) <= 64:
+        return np.convolve(a, b)
+    n = a.size + b.size - 1
+    return np.fft.irfft(np.fft.rfft(a, n) * np.fft.rfft(b, n), n)
 
 
 def _edf(alpha: int, m: int, N: int) -> float:

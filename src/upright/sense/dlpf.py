@@ -60,10 +60,7 @@ def _model(bandwidth: float, dt: float) -> tuple[FloatArray, FloatArray, FloatAr
     positive("bandwidth", bandwidth, "Hz")
     s = steps(dt)
     if s:
-        from scipy.signal import butter, tf2ss
-
-        b, a = butter(2, min(bandwidth, 0.49 * INTERNAL), fs=INTERNAL)
-        A, B, C, D = tf2ss(b, a)
+        A, B, C, D = _butterworth(min(bandwidth, 0.49 * INTERNAL), INTERNAL)
         sigma = math.sqrt(INTERNAL / 2.0)  # ρ = 1 over the 500 Hz the 1 kHz sampling sees
         Gamma = B * sigma
         P = solve_discrete_lyapunov(A, Gamma @ Gamma.T)
@@ -76,6 +73,21 @@ def _model(bandwidth: float, dt: float) -> tuple[FloatArray, FloatArray, FloatAr
     Q = Pc - Phi @ Pc @ Phi.T  # what a period adds: the stationary covariance is kept
     Gamma = np.linalg.cholesky(Q + 1e-300 * np.eye(2))
     return Phi, Gamma, np.array([[1.0, 0.0]]), 0.0, Pc, 0
+
+
+def _butterworth(cutoff: float, rate: float) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                      FloatArray]:
+    """The second-order digital Butterworth low-pass at ``cutoff`` Hz sampled at ``rate`` (the
+    bilinear transform, prewarped: scipy.signal.butter(2, cutoff, fs=rate)'s coefficients,
+    written out so a simulation does not import scipy.signal, a second of start-up) in
+    controllable canonical form (scipy.signal.tf2ss's): A, B, C, D."""
+    k = math.tan(math.pi * cutoff / rate)
+    norm = 1.0 / (1.0 + math.sqrt(2.0) * k + k * k)
+    b0 = k * k * norm
+    b1, b2 = 2.0 * b0, b0
+    a1, a2 = 2.0 * (k * k - 1.0) * norm, (1.0 - math.sqrt(2.0) * k + k * k) * norm
+    return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
+            np.array([[b1 - a1 * b0, b2 - a2 * b0]]), np.array([[b0]]))
 
 
 def _at_read(bandwidth: float, dt: float) -> tuple[FloatArray, FloatArray, FloatArray, float,
