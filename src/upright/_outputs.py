@@ -26,7 +26,7 @@ from typing import Any
 from upright.errors import ConfigError
 
 __all__ = ["Stage", "acknowledge_interrupt", "catching_interrupts", "interrupted",
-           "received_signal", "staged", "staged_file"]
+           "received_signal", "staged", "staged_file", "stopped_line"]
 
 _received = threading.Event()
 _deferred = threading.Event()  # set while files are moved: a Ctrl-C then waits for the end
@@ -49,6 +49,14 @@ def _on_interrupt(number: int, frame: Any) -> None:
     _signal[0] = int(number)
     if not _deferred.is_set():
         raise KeyboardInterrupt
+
+
+def stopped_line(number: int) -> str:
+    """The one line a command interrupted by signal ``number`` ends with."""
+    if number == signal.SIGINT:
+        return "upright: interrupted"
+    return (f"upright: stopped by {signal.Signals(number).name}; nothing half-written was "
+            "left")
 
 
 def _compiling() -> bool:
@@ -104,11 +112,8 @@ def _watch(reader: Any, stop: threading.Event) -> None:
                     shutil.rmtree(path, ignore_errors=True)
                 else:
                     path.unlink(missing_ok=True)
-            name = signal.Signals(number).name
             with contextlib.suppress(OSError, ValueError):
-                sys.stderr.write("upright: interrupted\n" if number == signal.SIGINT else
-                                 f"upright: stopped by {name}; nothing half-written was "
-                                 "left\n")
+                sys.stderr.write(stopped_line(number) + "\n")
                 sys.stderr.flush()
             os._exit(128 + number)
 

@@ -32,6 +32,7 @@ from upright._outputs import (
     received_signal,
     staged,
     staged_file,
+    stopped_line,
 )
 from upright.app.parser import EXIT_FAILED, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.app.report import design_report, metrics_table
@@ -760,19 +761,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as stop:
         number = (stop.args[0] if stop.args and isinstance(stop.args[0], int)
                   else received_signal())
-        name = signal.Signals(number).name
         with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
-            print("upright: interrupted" if number == signal.SIGINT else f"upright: stopped "
-                  f"by {name}; nothing half-written was left", file=sys.stderr)
+            print(stopped_line(number), file=sys.stderr)
         return 128 + number
     except Exception as error:  # a bug: one line, the traceback with -v
         if interrupted():  # a library broken by the interrupt it swallowed (numba's compiler
             # mid-compile: "no compiled object yet"): the interrupt is what ended the command
             number = received_signal()
             with contextlib.suppress(OSError):
-                print("upright: interrupted" if number == signal.SIGINT else
-                      f"upright: stopped by {signal.Signals(number).name}; nothing "
-                      "half-written was left", file=sys.stderr)
+                print(stopped_line(number), file=sys.stderr)
             return 128 + number
         if verbose:
             traceback.print_exc()

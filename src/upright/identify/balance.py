@@ -43,7 +43,7 @@ from scipy.optimize import least_squares
 from upright._checks import FloatArray
 from upright.actuate.motors import DCMotor
 from upright.errors import ParameterError
-from upright.identify.fit import Estimate, covariance
+from upright.identify.fit import Estimate, covariance, jackknife
 from upright.plants.wheeled import WheeledRobot
 
 __all__ = ["EXPERIMENT", "BalanceFit", "balance_log", "channel_sigmas", "fit_balance"]
@@ -175,12 +175,8 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     J, f = result.jac[rows][:, :6], result.fun[rows]
     tick = np.concatenate([np.repeat(keep, 3), np.full(rows.size - white.size, -1)])
     chunk = np.where(tick >= 0, tick // round(JACKKNIFE * rate), -1)
-    pieces = [c for c in np.unique(chunk) if c >= 0]
-    if len(pieces) >= 5:
-        steps = np.array([np.linalg.lstsq(J[chunk != c], f[chunk != c], rcond=None)[0]
-                          for c in pieces])
-        n = len(pieces)
-        spread = np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0))
+    spread = jackknife(J, f, chunk) if np.unique(chunk[chunk >= 0]).size >= 5 else None
+    if spread is not None:
         sd = np.maximum(sd, spread)
     # the accelerometer's scale error is the gravity reference's: the log cannot tell it from
     # the gyro's (the tilt both see), and fitted it took up what else the model misses. It is

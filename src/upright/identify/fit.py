@@ -98,6 +98,22 @@ def covariance(jacobian: FloatArray, residuals: FloatArray, lags: int = 0, *,
     return np.asarray(cov)
 
 
+def jackknife(jacobian: FloatArray, residuals: FloatArray, groups: FloatArray
+              ) -> FloatArray | None:
+    """Each parameter's jackknife standard deviation over the residuals' ``groups`` (one label
+    a residual; negative: never left out, e.g. a prior's row): each group left out in turn,
+    one Gauss–Newton step from the whole fit. What a model leaves out varies along a log, and
+    shows here where the covariance, from the residuals' size alone, does not. None with
+    fewer than 3 groups."""
+    pieces = np.unique(groups[groups >= 0])
+    if pieces.size < 3:
+        return None
+    steps = np.array([np.linalg.lstsq(jacobian[groups != g], residuals[groups != g],
+                                      rcond=None)[0] for g in pieces])
+    n = pieces.size
+    return np.asarray(np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0)))
+
+
 def unseen(jacobian: FloatArray, tolerance: float = 1e-8) -> FloatArray:
     """Which parameters the fit cannot determine on their own: those with a part in a
     direction whose singular value is below ``tolerance`` × the largest (columns scaled to

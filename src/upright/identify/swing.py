@@ -42,7 +42,7 @@ from scipy.optimize import least_squares
 
 from upright._checks import FloatArray, positive
 from upright.errors import ParameterError
-from upright.identify.fit import Estimate, covariance, derived
+from upright.identify.fit import Estimate, covariance, derived, jackknife
 
 __all__ = ["SwingFit", "fit_swing", "identify_swing"]
 
@@ -179,12 +179,9 @@ def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = N
     # and never narrower than a jackknife's over its seconds (what the model leaves out, the
     # bias's walk, varies along the swing): each left out in turn, one Gauss-Newton step
     second = np.append(np.flatnonzero(keep) // max(round(1.0 / dt), 1), -1)
-    pieces = np.unique(second[second >= 0])
-    if pieces.size >= 5:
-        steps = np.array([np.linalg.lstsq(result.jac[second != c], result.fun[second != c],
-                                          rcond=None)[0] for c in pieces])
-        n = pieces.size
-        spread = np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0))
+    spread = (jackknife(result.jac, result.fun, second)
+              if np.unique(second[second >= 0]).size >= 5 else None)
+    if spread is not None:
         sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
         widen = np.maximum(1.0, spread / sd)
         cov = cov * np.outer(widen, widen)

@@ -47,7 +47,7 @@ from scipy.optimize import least_squares
 
 from upright._checks import FloatArray
 from upright.errors import ParameterError
-from upright.identify.fit import Z95, Estimate, covariance, unseen
+from upright.identify.fit import Z95, Estimate, covariance, jackknife, unseen
 
 __all__ = ["WheelFit", "fit_wheels"]
 
@@ -119,15 +119,9 @@ def fit_wheels(t: FloatArray, duty: FloatArray, battery: FloatArray, angle: Floa
     # Quantisation of a slow wheel leaves errors correlated over seconds, which the
     # covariance underrates: the intervals are also never narrower than the jackknife's over
     # the log's segments (each left out in turn: one Gauss-Newton step from the whole fit).
-    moved = [s for s in np.unique(log.segment) if np.any(moving & (log.segment == s))]
-    if len(moved) >= 3:
-        steps = []
-        for s in moved:
-            keep = log.segment != s
-            steps.append(p - np.linalg.lstsq(jac[keep], fun[keep], rcond=None)[0])
-        jack = np.array(steps)
-        n = len(moved)
-        spread = np.sqrt((n - 1) / n * np.sum((jack - jack.mean(axis=0)) ** 2, axis=0))
+    moved = np.isin(log.segment, np.unique(log.segment[moving]))  # segments that moved
+    spread = jackknife(jac, fun, np.where(moved, log.segment, -1))
+    if spread is not None:
         sigma = np.maximum(sigma, spread)
     # the deadband's uncertainty moves the others: refitted at its interval's ends, each
     # parameter's interval reaches what it is there

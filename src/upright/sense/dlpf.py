@@ -111,9 +111,15 @@ def _at_read(bandwidth: float, dt: float) -> tuple[FloatArray, FloatArray, Float
 
 def autocovariance(bandwidth: float, dt: float, lags: int) -> FloatArray:
     """r[0 .. lags−1] of the read-out noise for a unit density (multiply by ρ²): exact, and 0
-    once it has decayed below 1e-18 of r[0]."""
-    Phi_s, _, S, R, C = _at_read(float(bandwidth), float(dt))
-    _, _, _, _, P, _ = _model(float(bandwidth), float(dt))
+    once it has decayed below 1e-18 of r[0]. Computed once for each filter and period (the
+    Allan fit asks for it twice an axis); read-only."""
+    return _autocovariance(float(bandwidth), float(dt), int(lags))
+
+
+@functools.lru_cache(maxsize=64)
+def _autocovariance(bandwidth: float, dt: float, lags: int) -> FloatArray:
+    Phi_s, _, S, R, C = _at_read(bandwidth, dt)
+    _, _, _, _, P, _ = _model(bandwidth, dt)
     r = np.zeros(int(lags))
     if r.size == 0:
         return r
@@ -127,6 +133,7 @@ def autocovariance(bandwidth: float, dt: float, lags: int) -> FloatArray:
             r[k] = 0.0
             break
         state = Phi_s @ state
+    r.flags.writeable = False
     return r
 
 
