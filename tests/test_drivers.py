@@ -242,13 +242,24 @@ def test_encoders_and_h_bridge_on_mock_gpio() -> None:
     try:
         encoder = QuadratureEncoder([17, 27], counts_per_rev=100)
         a, b = factory.pin(17), factory.pin(27)
+        a.drive_low()  # the pull-ups start the pins high: from both low, counted from here
+        b.drive_low()
+        start = encoder.steps
         for _ in range(26):  # 26 quadrature cycles, A leading B
             for va, vb in ((1, 0), (1, 1), (0, 1), (0, 0)):
                 (a.drive_high if va else a.drive_low)()
                 (b.drive_high if vb else b.drive_low)()
-        steps = encoder._encoder.steps
-        assert abs(steps) >= 25
-        assert encoder.angle() == pytest.approx(steps * 2 * math.pi / 100)
+        assert encoder.steps - start == 104  # every edge of both channels: 4 a cycle
+        assert encoder.angle() == pytest.approx((start + 104) * 2 * math.pi / 100)
+        for _ in range(3):  # three cycles back, B leading A
+            for va, vb in ((0, 1), (1, 1), (1, 0), (0, 0)):
+                (a.drive_high if va else a.drive_low)()
+                (b.drive_high if vb else b.drive_low)()
+        assert encoder.steps - start == 104 - 12
+        mirrored = QuadratureEncoder([19, 26], counts_per_rev=100, sign=-1.0)
+        factory.pin(19).drive_low()  # A's edge with B high (the pull-up): one step
+        assert abs(mirrored.steps) == 1 and mirrored.angle() == pytest.approx(
+            -mirrored.steps * 2 * math.pi / 100)
         bridge = HBridge([[5, 6, 12], [20, 21, 13]], frequency=20000)
         bridge.write(0.4)
         assert (factory.pin(5).state, factory.pin(6).state) == (True, False)

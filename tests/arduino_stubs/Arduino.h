@@ -10,7 +10,13 @@
 #define INPUT_PULLUP 2
 #define OUTPUT 1
 #define RISING 3
+#define CHANGE 1
 #define A0 14
+#define A1 15
+#define A2 16
+#define A3 17
+#define A6 20
+#define A7 21
 unsigned long micros(void);
 void delay(unsigned long ms);
 void pinMode(uint8_t pin, uint8_t mode);

@@ -315,11 +315,25 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
     if args.estimator is None and config.tables.estimator.kind == "ekf":
         print("upright: note: the EKF is not exported; the Kalman filter on its linearisation "
               "about upright is (--estimator kalman|tilt_kalman to choose)", file=sys.stderr)
+    if args.board is not None and args.target != "arduino":
+        raise ConfigError(f"--board {args.board}: the Arduino's pins; add --target arduino")
+    notes: list[str] = []
+    if args.target == "arduino":
+        from upright.export import sketch_notes, sketch_wiring
+
+        notes = sketch_notes(config, args.board)
+        pins = sketch_wiring(config, args.board)
+        log.detail(f"{pins.board.title}: encoders {list(pins.left_encoder)} and "
+                   f"{list(pins.right_encoder)}, motors {list(pins.left_motor)} and "
+                   f"{list(pins.right_motor)}")
     files = export(config, args.target, args.out, controller=args.controller,
                    estimator=args.estimator, precision=args.precision,
-                   telemetry_rate=args.telemetry_rate, baud=args.baud)
+                   telemetry_rate=args.telemetry_rate, baud=args.baud, board=args.board)
+    for note in notes:
+        print(f"upright: note: {note}", file=sys.stderr)
     if args.json:
-        print(strict_json({"target": args.target, "files": [str(f) for f in files]}))
+        print(strict_json({"target": args.target, "files": [str(f) for f in files],
+                           **({"notes": notes} if args.target == "arduino" else {})}))
     else:
         for f in files:
             print(f"  wrote {f}")

@@ -350,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--baud", type=int, default=115200,
                         help="arduino: the serial port's rate (default 115200; a row a tick "
                              "at 200 Hz needs 500000)")
+    export.add_argument("--board", default=None, metavar="{uno,nano,mega}",
+                        help="arduino: the board whose pins the sketch uses (default "
+                        "[arduino] board, else uno; [arduino] names the pins)")
     export.add_argument("--json", action="store_true", help="print the files as JSON")
     plot_cmd = sub(
         "plot", help="plot saved runs or telemetry logs",

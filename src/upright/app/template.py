@@ -6,6 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel
 
+from upright.config.boards import BOARDS
 from upright.config.real import (
     BatteryTable,
     DriveTable,
@@ -48,7 +49,10 @@ UNITS = {
     "accel_range": "g full scale: 2 | 4 | 8 | 16 (AFS_SEL)",
     "gyro_noise_density": "rad/s/√Hz (default: the datasheet's)",
     "accel_noise_density": "m/s²/√Hz (default: the datasheet's)",
-    "counts_per_rev": "counts per motor revolution", "gear_ratio": "motor turns per wheel turn",
+    "counts_per_rev": "counts per motor revolution, every edge of both channels (the "
+    "vendor's figure)", "gear_ratio": "motor turns per wheel turn",
+    "decoding": "edges a cycle the reader counts: 4 (the Pi's driver, the Mega's sketch) | "
+    "2 (the Uno's and Nano's sketch) | 1",
     "wheel_radius": "m", "mount": '"motor" | "rail"',
     "kind": '"ekf" | "kalman" | "steady_kalman" | "complementary" | "tilt_kalman" | '
             '"raw"', "tau": "s (complementary)",
@@ -81,7 +85,8 @@ UNITS = {
     "up_axis": "the IMU axis along the body's up", "pitch_axis": "the IMU axis a lean to −x "
     "turns positively about", "calibration_samples": "gyro samples averaged at start-up",
     "left_encoder": "GPIO [A, B]", "right_encoder": "GPIO [A, B]",
-    "wheel_counts_per_rev": "encoder counts per wheel turn", "left_motor":
+    "wheel_counts_per_rev": "counts a wheel turn, every edge (default [sensors.encoder]'s "
+    "counts_per_rev × gear_ratio)", "left_motor":
     "GPIO [forward, backward, pwm]", "right_motor": "GPIO [forward, backward, pwm]",
     "pwm_frequency": "Hz", "battery_monitor": '"fixed" | "ina219"',
     "battery_voltage": "V (fixed)", "battery_address": "the INA219's I²C address",
@@ -148,8 +153,25 @@ def config_template(robot: Literal["seed", "hobby", "turning"] = "seed") -> str:
             + _table("runtime", RuntimeTable())
             + ["# [hardware]: `upright run` on the robot (not --sim) reads it"]
             + _table("hardware", HardwareTable())
+            + _arduino()
             + _robust(robot))
     return "\n".join(head + body)
+
+
+def _arduino() -> list[str]:
+    """The [arduino] table: the Uno's default pins written out (the sketch's wiring)."""
+    uno = BOARDS["uno"]
+    (le, re_, lm, rm) = uno.defaults
+    interrupts, pwm = ", ".join(map(str, uno.interrupts)), ", ".join(map(str, uno.pwm))
+    return ["# [arduino]: the sketch `upright export --target arduino` writes (board, pins)",
+            "[arduino]", 'board = "uno"   # "uno" | "nano" | "mega" (pins left out: its own)',
+            f"left_encoder = {list(le)}   # [A, B]: A on an interrupt pin ({interrupts})",
+            f"right_encoder = {list(re_)}   # [A, B]",
+            f"left_motor = {list(lm)}   # [forward, backward, pwm]: pwm on a PWM pin ({pwm})",
+            f"right_motor = {list(rm)}   # [forward, backward, pwm]",
+            "battery_pin = 0   # the divider's analog input (A0)",
+            "battery_divider = 0.0   # (R1 + R2) / R2; 0: not measured (the loop believes "
+            "[battery] voltage)", ""]
 
 
 def _robust(robot: str) -> list[str]:

@@ -54,6 +54,7 @@ from pydantic import ValidationError
 from upright._checks import FloatArray, nonnegative, positive
 from upright.actuate.motors import BatteryMonitor, MotorDrive
 from upright.actuate.saturation import Saturation
+from upright.config.boards import arduino_wiring
 from upright.config.real import (
     DriveTable,
     real_robot,
@@ -341,7 +342,8 @@ class DesignConfig:
                 part = replace(part, accel=replace(part.accel, noise_density=density))
             try:
                 encoder = None if enc is None else WheelEncoder(
-                    enc.counts_per_rev, enc.gear_ratio, enc.wheel_radius, enc.mount)
+                    enc.counts_per_rev, enc.gear_ratio, enc.wheel_radius, enc.mount,
+                    enc.decoding)
             except ParameterError as error:
                 raise error.within("encoder") from None
             if self.turning:
@@ -571,6 +573,10 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
     if parsed.hardware is not None:
         hardware = parsed.hardware
         attempt(lambda: check_hardware(hardware), "hardware")
+    if parsed.arduino is not None:
+        board = parsed.arduino
+        full = parsed.battery.voltage if parsed.battery is not None else None
+        attempt(lambda: arduino_wiring(board, full))
     force = parsed.actuator.max_force
     if force < 0:
         found.append(f"actuator.max_force = {force}: expected a number >= 0 (N; 0 means no "
@@ -673,20 +679,32 @@ def _implausible(tables: ConfigFile) -> list[str]:
 
 
 def _disagreeing(tables: ConfigFile) -> list[str]:
-    """The wheel's radius written in [wheeled_robot] and again in [sensors.encoder] with two
-    values: on hardware the odometry is off by their ratio, and the simulator, which reads the
-    encoder's, cannot show it. (The gear ratios may differ rightly: an encoder on the wheel's
-    axle counts through none of the motor's gearbox.)"""
+    """A quantity written twice with two values: the wheel's radius in [wheeled_robot] and
+    again in [sensors.encoder] (on hardware the odometry is off by their ratio, and the
+    simulator, which reads the encoder's, cannot show it; the gear ratios may differ rightly:
+    an encoder on the wheel's axle counts through none of the motor's gearbox), and the
+    counts a wheel turn in [hardware] against [sensors.encoder]'s counts × gear ratio."""
+    found = []
     robot = tables.wheeled_robot
     encoder = tables.sensors.encoder if tables.sensors is not None else None
-    if robot is None or encoder is None or encoder.mount != "motor":
-        return []
-    mine, theirs = robot.wheel_radius, encoder.wheel_radius
-    if math.isclose(mine, theirs, rel_tol=1e-9):
-        return []
-    return [f"sensors.encoder.wheel_radius = {theirs:g} and wheeled_robot.wheel_radius = "
-            f"{mine:g}: one robot, two values; on the robot its distance is off by "
-            f"{theirs / mine:.4g}× (the simulator reads the encoder's): make them equal"]
+    if robot is not None and encoder is not None and encoder.mount == "motor":
+        mine, theirs = robot.wheel_radius, encoder.wheel_radius
+        if not math.isclose(mine, theirs, rel_tol=1e-9):
+            found.append(f"sensors.encoder.wheel_radius = {theirs:g} and "
+                         f"wheeled_robot.wheel_radius = {mine:g}: one robot, two values; on "
+                         f"the robot its distance is off by {theirs / mine:.4g}× (the "
+                         "simulator reads the encoder's): make them equal")
+    hardware = tables.hardware
+    if (hardware is not None and hardware.wheel_counts_per_rev is not None
+            and encoder is not None and encoder.mount == "motor"):
+        counts = encoder.counts_per_rev * encoder.gear_ratio
+        if not math.isclose(hardware.wheel_counts_per_rev, counts, rel_tol=1e-9):
+            found.append(f"hardware.wheel_counts_per_rev = {hardware.wheel_counts_per_rev:g} "
+                         f"and sensors.encoder's counts_per_rev × gear_ratio = {counts:g}: "
+                         f"on the robot x is off by {counts / hardware.wheel_counts_per_rev:.4g}"
+                         "× what the simulator shows; leave wheel_counts_per_rev out (it is "
+                         "then the encoder's)")
+    return found
 
 
 def _fastest_fall(config: DesignConfig) -> float:

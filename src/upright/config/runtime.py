@@ -9,10 +9,11 @@
 - ``[hardware]`` (``upright run`` without ``--sim``): the MPU-6050's ``i2c_bus``,
   ``imu_address`` and mounting (``forward_axis``, ``up_axis``, ``pitch_axis``: "+x", "-z", ...;
   the pitch axis's positive rotation must lean the body towards −x), ``calibration_samples``;
-  the quadrature encoders' GPIO pins ``left_encoder`` and ``right_encoder`` ([A, B]) and
-  ``wheel_counts_per_rev`` (motor counts × gear ratio); the H-bridge's pins ``left_motor`` and
-  ``right_motor`` ([forward, backward, pwm]) and ``pwm_frequency`` (Hz); ``battery_monitor``
-  ("fixed", reading ``battery_voltage`` V, or "ina219" at ``battery_address``).
+  the quadrature encoders' GPIO pins ``left_encoder`` and ``right_encoder`` ([A, B]; decoded
+  on every edge) and ``wheel_counts_per_rev`` (counts a wheel turn on every edge; default
+  ``[sensors.encoder]``'s counts_per_rev × gear_ratio, its one source); the H-bridge's pins
+  ``left_motor`` and ``right_motor`` ([forward, backward, pwm]) and ``pwm_frequency`` (Hz);
+  ``battery_monitor`` ("fixed", reading ``battery_voltage`` V, or "ina219" at ``battery_address``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from upright._checks import nonnegative, positive
 from upright.config.base import Table
 from upright.errors import ParameterError
 
-__all__ = ["HardwareTable", "RuntimeTable", "check_hardware", "check_runtime"]
+__all__ = ["ArduinoTable", "HardwareTable", "RuntimeTable", "check_hardware", "check_runtime"]
 
 
 class RuntimeTable(Table):
@@ -49,13 +50,26 @@ class HardwareTable(Table):
     calibration_samples: int = 200
     left_encoder: list[int] = [17, 27]
     right_encoder: list[int] = [22, 23]
-    wheel_counts_per_rev: float = 48 * 46.85
+    wheel_counts_per_rev: float | None = None
     left_motor: list[int] = [5, 6, 12]
     right_motor: list[int] = [20, 21, 13]
     pwm_frequency: float = 20000.0
     battery_monitor: Literal["fixed", "ina219"] = "fixed"
     battery_voltage: float = 11.1
     battery_address: int = 0x40
+
+
+class ArduinoTable(Table):
+    """``[arduino]``: the exported sketch's board and wiring (``export --target arduino``,
+    ``pil``); pins left out are the board's defaults (:mod:`upright.export.boards`)."""
+
+    board: Literal["uno", "nano", "mega"] = "uno"
+    left_encoder: list[int] | None = None
+    right_encoder: list[int] | None = None
+    left_motor: list[int] | None = None
+    right_motor: list[int] | None = None
+    battery_pin: int = 0
+    battery_divider: float = 0.0
 
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -132,6 +146,8 @@ def check_hardware(table: HardwareTable) -> None:
                              "an integer from 1 to 100000")
     for key, unit, top in (("wheel_counts_per_rev", "counts", 1e7),
                            ("pwm_frequency", "Hz", 1e6), ("battery_voltage", "V", 100.0)):
+        if getattr(table, key) is None:
+            continue
         value = positive(key, getattr(table, key), unit)
         if value > top:
             raise ParameterError(key, value, f"at most {top:g} {unit}")

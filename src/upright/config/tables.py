@@ -16,7 +16,7 @@ from upright.config.real import (
     SafetyTable,
     WheeledRobotTable,
 )
-from upright.config.runtime import HardwareTable, RuntimeTable
+from upright.config.runtime import ArduinoTable, HardwareTable, RuntimeTable
 
 __all__ = [
     "ESTIMATORS",
@@ -166,6 +166,7 @@ class EncoderTable(Table):
     gear_ratio: float = 1.0
     wheel_radius: float = 0.04
     mount: Literal["motor", "rail"] = "motor"
+    decoding: Literal[1, 2, 4] = 4
 
 
 class SensorsTable(Table):
@@ -285,7 +286,25 @@ class ConfigFile(Table):
         default_factory=lambda: [DisturbanceTable(kind="push", time=5.0, impulse=0.5)])
     runtime: RuntimeTable = Field(default_factory=RuntimeTable)
     hardware: HardwareTable | None = None
+    arduino: ArduinoTable | None = None
     drive: DriveTable | None = None
     command: list[CommandTable] = Field(default_factory=list)
     waypoint: list[WaypointTable] = Field(default_factory=list)
     robust: RobustTable | None = None
+
+
+POLOLU_WHEEL_COUNTS = 48 * 46.85
+"""Counts a wheel turn (every edge) with no encoder table: Pololu's 12-line encoder, 47:1."""
+
+
+def wheel_counts(tables: ConfigFile) -> float:
+    """Counts a wheel turn on every edge of both channels: ``[hardware]
+    wheel_counts_per_rev`` where written, else ``[sensors.encoder]``'s counts_per_rev ×
+    gear_ratio (the one source the simulator reads too)."""
+    hardware = tables.hardware
+    if hardware is not None and hardware.wheel_counts_per_rev is not None:
+        return float(hardware.wheel_counts_per_rev)
+    encoder = tables.sensors.encoder if tables.sensors is not None else None
+    if encoder is not None:
+        return float(encoder.counts_per_rev * encoder.gear_ratio)
+    return POLOLU_WHEEL_COUNTS

@@ -16,10 +16,11 @@ __all__ = ["build_backend"]
 
 
 def build_backend(table: HardwareTable, *, turning: bool = False,
-                  imu: ImuTable | None = None) -> HardwareBackend:
+                  imu: ImuTable | None = None, counts: float | None = None) -> HardwareBackend:
     """The robot as ``[hardware]`` wires it (``turning``: a duty a wheel, each encoder and the
     yaw gyro read); the MPU-6050 at ``[sensors.imu]``'s ranges and the DLPF bandwidth nearest
-    its ``bandwidth``: the part the design simulated."""
+    its ``bandwidth``: the part the design simulated; ``counts`` a wheel turn on every edge
+    (default ``wheel_counts_per_rev``, else Pololu's 48 × 46.85)."""
     from upright.config.tables import ImuTable
     from upright.drivers.battery import INA219, FixedBattery
     from upright.drivers.gpio import HBridge, QuadratureEncoder
@@ -33,8 +34,11 @@ def build_backend(table: HardwareTable, *, turning: bool = False,
                                calibration_samples=table.calibration_samples,
                                gyro_range=part.gyro_range, accel_range=part.accel_range,
                                bandwidth=nearest_dlpf(part.bandwidth))
-    encoders = [QuadratureEncoder(table.left_encoder, table.wheel_counts_per_rev),
-                QuadratureEncoder(table.right_encoder, table.wheel_counts_per_rev, sign=-1.0)]
+    from upright.config.tables import POLOLU_WHEEL_COUNTS
+
+    per_turn = counts or table.wheel_counts_per_rev or POLOLU_WHEEL_COUNTS
+    encoders = [QuadratureEncoder(table.left_encoder, per_turn),
+                QuadratureEncoder(table.right_encoder, per_turn, sign=-1.0)]
     motors = HBridge([table.left_motor, table.right_motor], table.pwm_frequency)
     battery = (FixedBattery(table.battery_voltage) if table.battery_monitor == "fixed"
                else INA219(bus, table.battery_address))

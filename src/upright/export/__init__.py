@@ -8,8 +8,10 @@ from pathlib import Path
 
 from upright._json import dumps as strict_json
 from upright._outputs import staged
+from upright.config.boards import BOARDS, Wiring, arduino_wiring
 from upright.config.build import DesignConfig
-from upright.errors import ConfigError
+from upright.config.tables import wheel_counts
+from upright.errors import ConfigError, ParameterError
 from upright.export.arduino import (
     BAUD,
     COMMAND_C,
@@ -32,8 +34,10 @@ TARGETS = ("c", "arduino", "json")
 
 def export(config: DesignConfig, target: str, out: str | Path, *, controller: str = "lqr",
            estimator: str | None = None, precision: str | None = None,
-           telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD) -> list[Path]:
-    """Write the export for ``target`` into folder ``out``; the files written."""
+           telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD,
+           board: str | None = None) -> list[Path]:
+    """Write the export for ``target`` into folder ``out``; the files written. ``board``
+    (the Arduino's, default ``[arduino] board``, else the Uno) sets the sketch's pins."""
     if target not in TARGETS:
         raise ConfigError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
     if precision not in (None, "float", "double"):
@@ -59,7 +63,8 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         sensors = config.tables.sensors
         files["upright_robot/upright_robot.ino"] = arduino_sketch(
             record, config.tables.hardware, telemetry_rate=telemetry_rate, baud=baud,
-            imu=None if sensors is None else sensors.imu)
+            imu=None if sensors is None else sensors.imu, wiring=sketch_wiring(config, board),
+            counts=wheel_counts(config.tables))
     folder = Path(out)
     manifest = folder / MANIFEST
     earlier = _manifest(manifest)
@@ -92,6 +97,42 @@ def _inside(folder: Path, name: str) -> Path | None:
     except (OSError, ValueError):  # a name too long for the system, a NUL in it: not ours
         return None
     return path if inside and path.is_file() else None
+
+
+def sketch_wiring(config: DesignConfig, board: str | None = None) -> Wiring:
+    """The sketch's wiring: ``[arduino]``'s, on ``board`` if given (``--board``)."""
+    tables = config.tables
+    table = tables.arduino if tables is not None else None
+    full = tables.battery.voltage if tables is not None and tables.battery is not None else None
+    try:
+        return arduino_wiring(table, full, board_name=board)
+    except ParameterError as error:
+        if board is not None and "arduino.board" in str(error):
+            raise ConfigError(f"--board {board!r}: expected one of {', '.join(BOARDS)}"
+                              ) from None
+        raise ConfigError(str(error)) from None
+
+
+def sketch_notes(config: DesignConfig, board: str | None = None) -> list[str]:
+    """What the exported sketch does other than the design assumed, one line each: an
+    encoder decoded on fewer edges than ``[sensors.encoder] decoding`` (the simulator's
+    resolution), a battery not measured."""
+    pins = sketch_wiring(config, board)
+    tables = config.tables
+    notes = []
+    encoder = tables.sensors.encoder if tables is not None and tables.sensors else None
+    if encoder is not None and encoder.decoding > pins.decoding:
+        notes.append(f"the {pins.board.title}'s sketch counts {pins.decoding} edges a quadrature "
+                     f"cycle (channel A on an interrupt pin, B not), the design simulated "
+                     f"{encoder.decoding} ([sensors.encoder] decoding): set decoding = "
+                     f"{pins.decoding} to check the design at the coarser step")
+    if pins.battery_divider == 0:
+        volts = tables.battery.voltage if tables is not None and tables.battery else None
+        notes.append("the battery is not measured ([arduino] battery_divider = 0): the loop "
+                     + (f"believes {volts:g} V throughout; as the battery drains the duty "
+                        "gives less torque than designed" if volts is not None else
+                        "assumes the design's supply throughout"))
+    return notes
 
 
 MANIFEST = ".upright-export.json"

@@ -21,8 +21,9 @@ import math
 from typing import Any
 
 from upright._version import __version__
+from upright.config.boards import Wiring, arduino_wiring
 from upright.config.runtime import HardwareTable
-from upright.config.tables import ImuTable
+from upright.config.tables import POLOLU_WHEEL_COUNTS, ImuTable
 from upright.errors import ConfigError
 from upright.sense.sensors import ACCEL_RANGES, DLPF_HZ, GYRO_RANGES, nearest_dlpf
 
@@ -247,10 +248,16 @@ BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 250000, 460800, 500000, 1000
 
 def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
                    telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD,
-                   imu: ImuTable | None = None) -> str:
+                   imu: ImuTable | None = None, wiring: Wiring | None = None,
+                   counts: float = POLOLU_WHEEL_COUNTS) -> str:
     """The text of ``upright_robot.ino``; the MPU-6050 set up as ``[sensors.imu]`` says (its
-    ranges, the nearest DLPF bandwidth), the part the design simulated."""
+    ranges, the nearest DLPF bandwidth), the part the design simulated; its pins as
+    ``wiring`` says (default: the Uno's); ``counts`` a wheel turn on every edge of both
+    channels, scaled to the edges the sketch decodes. ``[hardware]`` gives the IMU's address,
+    mounting and calibration (its GPIO pins are the Pi's, not the board's)."""
     hw = hardware or HardwareTable()
+    pins = wiring or arduino_wiring(None)
+    decoded = counts * pins.decoding / 4
     part = imu or ImuTable()
     fs_sel, gyro_lsb = GYRO_RANGES[part.gyro_range]
     afs_sel, accel_lsb = ACCEL_RANGES[part.accel_range]
@@ -285,6 +292,29 @@ def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
         raise ConfigError(f"--baud {baud}: expected one of {', '.join(map(str, BAUDS))}")
     begin = (f"\n    Serial.begin({baud}UL);")
     duties = 2 if turning else 1
+    b_handlers = b_attach = ""
+    board_line = f"{pins.board.title} ({pins.board.mcu}, {pins.board.f_cpu // 1_000_000} MHz)"
+    edges = ("every edge of both channels" if pins.decoding == 4
+             else "channel A's rising and falling")
+    if pins.decoding == 4:
+        b_handlers = """
+static void on_left_b(void) {
+    counts_left += digitalRead(ENC_L_A) == digitalRead(ENC_L_B) ? 1 : -1;
+}
+static void on_right_b(void) {
+    counts_right += digitalRead(ENC_R_A) == digitalRead(ENC_R_B) ? -1 : 1;
+}"""
+        b_attach = """
+    attachInterrupt(digitalPinToInterrupt(ENC_L_B), on_left_b, CHANGE);
+    attachInterrupt(digitalPinToInterrupt(ENC_R_B), on_right_b, CHANGE);"""
+    if pins.battery_divider > 0:
+        battery_scale = f"{pins.board.adc_reference * pins.battery_divider / 1023.0!r}f"
+        battery_words = (f"a divider of {pins.battery_divider:g}:1 on A{pins.battery_pin}, "
+                         f"the ADC's {pins.board.adc_reference:g} V over 1023 counts")
+    else:
+        battery_scale = "0.0f"
+        battery_words = ("not measured ([arduino] battery_divider = 0): the loop believes "
+                         "its design voltage throughout")
     telemetry = f"""
 static const unsigned int TELEMETRY_EVERY = {every}U;  /* ticks between lines; 0: none */
 static unsigned int telemetry_tick;
@@ -383,14 +413,19 @@ static const float FWD_SIGN = {s_fwd}, UP_SIGN = {s_up}, PITCH_SIGN = {s_pitch};
 static const float ACCEL_SCALE = 9.80665f / {accel_lsb:.1f}f;
 static const float GYRO_SCALE = (float)(M_PI / 180.0) / {gyro_lsb:.1f}f;
 static const int CALIBRATION_SAMPLES = {hw.calibration_samples};
-static const uint8_t ENC_L_A = {hw.left_encoder[0]}, ENC_L_B = {hw.left_encoder[1]};
-static const uint8_t ENC_R_A = {hw.right_encoder[0]}, ENC_R_B = {hw.right_encoder[1]};
-static const float RAD_PER_COUNT = {2 * math.pi / hw.wheel_counts_per_rev!r}f;
-static const uint8_t MOTOR_PINS[2][3] = {{{{{', '.join(map(str, hw.left_motor))}}}, \
-{{{', '.join(map(str, hw.right_motor))}}}}};  /* forward, backward, pwm */
+/* {board_line}: encoders [A, B], motors [forward, backward, pwm];
+   channel A on an interrupt pin, each pwm on a PWM pin */
+static const uint8_t ENC_L_A = {pins.left_encoder[0]}, ENC_L_B = {pins.left_encoder[1]};
+static const uint8_t ENC_R_A = {pins.right_encoder[0]}, ENC_R_B = {pins.right_encoder[1]};
+/* {pins.decoding} edges a quadrature cycle counted ({edges}):
+   {decoded:g} counts a wheel turn ({counts:g} on every edge x {pins.decoding}/4) */
+static const float RAD_PER_COUNT = {2 * math.pi / decoded!r}f;
+static const uint8_t MOTOR_PINS[2][3] = {{{{{', '.join(map(str, pins.left_motor))}}}, \
+{{{', '.join(map(str, pins.right_motor))}}}}};  /* forward, backward, pwm */
 static const float MOTOR_SIGN[2] = {{1.0f, -1.0f}};  /* the right motor is mirrored */
-static const uint8_t BATTERY_PIN = A0;
-static const float BATTERY_VOLTS_PER_COUNT = 0.0f;  /* set for your divider; 0: not measured */
+static const uint8_t BATTERY_PIN = A{pins.battery_pin};
+/* {battery_words} */
+static const float BATTERY_VOLTS_PER_COUNT = {battery_scale};
 static const unsigned long PERIOD_US = {period_us}UL;
 static const unsigned long MAX_LATE_US = 2UL * PERIOD_US;  /* the watchdog's limit */
 
@@ -425,8 +460,13 @@ static void write_register(uint8_t reg, uint8_t value) {{
     Wire.endTransmission();
 }}
 
-static void on_left(void) {{ counts_left += digitalRead(ENC_L_B) ? -1 : 1; }}
-static void on_right(void) {{ counts_right += digitalRead(ENC_R_B) ? 1 : -1; }}
+/* an edge of channel A: forward when A and B differ after it; of B: when they agree */
+static void on_left(void) {{
+    counts_left += digitalRead(ENC_L_A) == digitalRead(ENC_L_B) ? -1 : 1;
+}}
+static void on_right(void) {{
+    counts_right += digitalRead(ENC_R_A) == digitalRead(ENC_R_B) ? 1 : -1;
+}}{b_handlers}
 
 /* the duties to the H-bridges (left, right), and in duty what the PWM applies: analogWrite's
    8 bits, 1/255 steps (what the telemetry logs, so that a fit sees the duty that drove) */
@@ -475,8 +515,8 @@ void setup() {{
     pinMode(ENC_L_B, INPUT_PULLUP);
     pinMode(ENC_R_A, INPUT_PULLUP);
     pinMode(ENC_R_B, INPUT_PULLUP);
-    attachInterrupt(digitalPinToInterrupt(ENC_L_A), on_left, RISING);
-    attachInterrupt(digitalPinToInterrupt(ENC_R_A), on_right, RISING);
+    attachInterrupt(digitalPinToInterrupt(ENC_L_A), on_left, CHANGE);
+    attachInterrupt(digitalPinToInterrupt(ENC_R_A), on_right, CHANGE);{b_attach}
     up_reset(&loop_state, 0);
     if (TELEMETRY_EVERY != 0U) Serial.println("{header}");
     stopped = false;

@@ -9,6 +9,7 @@ from typing import Any
 
 from upright.config.build import DesignConfig
 from upright.config.real import wrap
+from upright.config.tables import wheel_counts
 from upright.errors import ConfigError
 from upright.interfaces import Estimator
 from upright.plants.disturbances import describe
@@ -92,7 +93,8 @@ def _robot(config: DesignConfig, why: str) -> tuple[HardwareBackend, Any, float]
     suite = config.sensors(default=True)
     assert suite is not None
     imu = tables.sensors.imu if tables.sensors is not None else None
-    return (build_backend(tables.hardware, turning=config.turning, imu=imu), suite,
+    return (build_backend(tables.hardware, turning=config.turning, imu=imu,
+                          counts=wheel_counts(tables)), suite,
             runtime_rate(config))
 
 

@@ -147,14 +147,19 @@ def MPU6050(*, height: float = 0.1, bandwidth: float = 94.0, calibrated: bool = 
 
 @dataclass(frozen=True)
 class WheelEncoder:
-    """A quadrature encoder: ``counts_per_rev`` counts per motor revolution, through
-    ``gear_ratio`` to a wheel of ``wheel_radius`` (m). ``mount="motor"`` reads x/r + θ (the
-    wheel relative to the body), ``"rail"`` reads x. Counts are whole numbers (quantised)."""
+    """A quadrature encoder: ``counts_per_rev`` counts per motor revolution on all four edges
+    of both channels (the vendors' figure: Pololu's 48 for a 12-line encoder), through
+    ``gear_ratio`` to a wheel of ``wheel_radius`` (m), read by a decoder that counts
+    ``decoding`` edges a cycle (4: every edge, as upright's Pi driver does; 2: channel A's,
+    as the Uno's sketch does with two interrupt pins; 1: A's rising edges): the reading's
+    step is the decoder's. ``mount="motor"`` reads x/r + θ (the wheel relative to the body),
+    ``"rail"`` reads x. Counts are whole numbers (quantised)."""
 
     counts_per_rev: float = 1000.0
     gear_ratio: float = 1.0
     wheel_radius: float = 0.04
     mount: Literal["motor", "rail"] = "motor"
+    decoding: int = 4
 
     def __post_init__(self) -> None:
         positive("counts_per_rev", self.counts_per_rev)
@@ -162,11 +167,18 @@ class WheelEncoder:
         positive("wheel_radius", self.wheel_radius, "m")
         if self.mount not in ("motor", "rail"):
             raise ParameterError("mount", self.mount, "'motor' or 'rail'")
+        if self.decoding not in (1, 2, 4):
+            raise ParameterError("decoding", self.decoding, "1, 2 or 4 edges a quadrature cycle")
+
+    @property
+    def counts_per_wheel_rev(self) -> float:
+        """Counts the decoder makes a wheel turn."""
+        return self.counts_per_rev * self.gear_ratio * self.decoding / 4
 
     @property
     def radians_per_count(self) -> float:
         """The wheel angle of one count (rad)."""
-        return 2.0 * math.pi / (self.counts_per_rev * self.gear_ratio)
+        return 2.0 * math.pi / self.counts_per_wheel_rev
 
     def angle(self, x: FloatArray) -> float:
         """The ideal reading in wheel radians (motor) or metres (rail)."""
