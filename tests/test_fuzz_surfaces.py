@@ -173,9 +173,9 @@ def serial_lines(draw: st.DrawFn) -> str:
 @FUZZ
 @given(line=st.one_of(serial_lines(), st.text(max_size=200)), count=st.integers(1, 9))
 def test_a_serial_line_is_a_row_of_finite_numbers_or_left_out(line: str, count: int) -> None:
-    from upright.app.record import _row
+    from upright.export.arduino import telemetry_row
 
-    row = _row(line, count)
+    row = telemetry_row(line, count)
     assert row is None or (len(row) == count and all(math.isfinite(v) for v in row))
 
 

@@ -340,6 +340,17 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
     return EXIT_OK
 
 
+def _pil(args: argparse.Namespace, log: _Log) -> int:
+    from upright.app.pil import pil
+
+    config = _config(args, log)
+    if args.duration is not None and not (math.isfinite(args.duration)
+                                          and 0 < args.duration <= 600):
+        raise ConfigError(f"--duration {args.duration}: expected simulated seconds in "
+                          "(0, 600]")
+    return pil(args, config, log)
+
+
 def _run(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.report import timing_table
     from upright.runtime.commands import KeyboardCommands, UdpCommands
@@ -752,7 +763,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
-                "plot": _plot, "export": _export, "identify": _identify,
+                "plot": _plot, "export": _export, "identify": _identify, "pil": _pil,
                 "record": _record, "robust": _robust}
     verbose = 0
     try:

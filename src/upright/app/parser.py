@@ -354,6 +354,32 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arduino: the board whose pins the sketch uses (default "
                         "[arduino] board, else uno; [arduino] names the pins)")
     export.add_argument("--json", action="store_true", help="print the files as JSON")
+    pil_cmd = sub(
+        "pil", help="the Arduino sketch on a simulated microcontroller, in closed loop",
+        description="Processor-in-the-loop: export the sketch, build it with avr-gcc against "
+                    "the Arduino core as the IDE does, run it on simavr at the board's clock "
+                    "with an MPU-6050 on its I²C bus, the encoders on its interrupt pins and "
+                    "the H-bridge read from its timers, in lock-step with the nonlinear "
+                    "robot; report flash, SRAM and stack, the cycles of each step and loop "
+                    "iteration, late ticks, and the closed loop against the design. Needs "
+                    "the Debian packages gcc-avr avr-libc arduino-core-avr simavr "
+                    "libsimavr-dev. Exit 1 when it does not fit or the robot does not stay "
+                    "up.",
+        epilog="examples:\n  upright pil hobby.toml\n"
+               "  upright pil hobby.toml --board nano --estimator kalman --duration 3",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    pil_cmd.add_argument("config", nargs="?", help="TOML config of a robot with motors")
+    pil_cmd.add_argument("--board", default=None, metavar="{uno,nano,mega}",
+                         help="the board (default [arduino] board, else uno)")
+    pil_cmd.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    pil_cmd.add_argument("--estimator", default="steady_kalman",
+                         metavar="{kalman,steady_kalman,tilt_kalman}",
+                         help="the exported estimator (default steady_kalman, float's)")
+    pil_cmd.add_argument("--duration", type=float, default=None, metavar="S",
+                         help="simulated seconds of the loop after its start-up (default "
+                              "the scenario's)")
+    pil_cmd.add_argument("--out", default="upright-pil", help="output folder")
+    pil_cmd.add_argument("--json", action="store_true", help="print the figures as JSON")
     plot_cmd = sub(
         "plot", help="plot saved runs or telemetry logs",
         description="Tilt, position and command over time of runs saved by simulate, "

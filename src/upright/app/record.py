@@ -37,6 +37,7 @@ from upright._json import dumps as strict_json
 from upright._outputs import acknowledge_interrupt
 from upright.app.parser import EXIT_FAILED, EXIT_OK
 from upright.errors import ConfigError
+from upright.export.arduino import telemetry_row
 
 __all__ = ["record"]
 
@@ -127,7 +128,7 @@ def record(args: argparse.Namespace, detail: Any) -> int:
                             names = [name.strip() for name in text.split(",")]
                             last_row = time.monotonic()
                         continue
-                    values = _row(text, len(names))
+                    values = telemetry_row(text, len(names))
                     if values is None:
                         malformed += 1
                     else:
@@ -181,23 +182,3 @@ def _line(script: tuple[Any, Any], t: float) -> str:
     if t > times[-1]:
         return "balance 0 0\n"
     return f"balance {EXPERIMENT['speed']:g} {EXPERIMENT['amplitude']:g}\n"
-
-
-def _row(text: str, count: int) -> list[float] | None:
-    """The row's numbers, or None when its check (``*HH``: the XOR of the bytes before the
-    ``*``) is missing or wrong, or a cell is not a number."""
-    body, star, check = text.rpartition("*")
-    if not star or len(check) != 2:
-        return None
-    xor = 0
-    for byte in body.encode("ascii", errors="replace"):
-        xor ^= byte
-    if f"{xor:02X}" != check:
-        return None
-    cells = body.split(",")
-    if len(cells) != count:
-        return None
-    try:
-        return [float(cell) for cell in cells]
-    except ValueError:
-        return None

@@ -64,7 +64,8 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         files["upright_robot/upright_robot.ino"] = arduino_sketch(
             record, config.tables.hardware, telemetry_rate=telemetry_rate, baud=baud,
             imu=None if sensors is None else sensors.imu, wiring=sketch_wiring(config, board),
-            counts=wheel_counts(config.tables))
+            counts=wheel_counts(config.tables),
+            sensor_timeout=config.tables.runtime.sensor_timeout)
     folder = Path(out)
     manifest = folder / MANIFEST
     earlier = _manifest(manifest)

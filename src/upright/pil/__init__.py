@@ -1,0 +1,1 @@
+"""Processor-in-the-loop: the exported sketch on a simulated microcontroller (simavr)."""

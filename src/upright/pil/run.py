@@ -1,0 +1,491 @@
+"""The closed loop with the microcontroller in it: the exported sketch, built as the IDE builds
+it, on simavr at the board's clock, in lock-step with upright's nonlinear plant.
+
+Every slice (:data:`SLICE` s of the AVR's cycles) the host
+
+1. sets the MPU-6050's sample registers from the simulated robot through upright's sensor
+   model (noise, bias, LSB, the registers' int16 range), as raw counts on the axes the
+   ``[hardware]`` mounting names (the part's registers refresh at its 1 kHz);
+2. turns each wheel's true angle into the encoder's channels, edge by edge, on the pins the
+   sketch reads (their interrupts count them; the right wheel mirrored);
+3. puts the battery's terminal voltage through the divider on the analog pin;
+4. runs the AVR for the slice, then reads the duty from the H-bridge's pins as the sketch left
+   them (the direction pins' levels, the PWM timer's compare register or the pin's level
+   where analogWrite switched the timer off), and holds it over the next slice on the plant.
+
+The firmware is the user's sketch with ``-DUP_PIL``: four writes to GPIOR0 (a register the
+Arduino core never uses) mark the loop's phases for the cycle count, and the step's inputs
+and outputs are kept in globals the host reads; nothing else differs. The stack is painted
+before the first instruction and read back at the end. Simulated time is the AVR's cycle
+count, so ``micros()`` and the sketch's deadlines are exact.
+
+The same step, compiled for the host in double precision (``export --target c``), is fed the
+very inputs the AVR's step read, tick by tick: the float-on-AVR against double difference in
+duty and estimated tilt is measured on identical inputs. The closed loop's true tilt is also
+compared with ``upright simulate``'s run of the design (its own noise draws and timing)."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import struct
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from upright.config.build import DesignConfig
+from upright.errors import ConfigError
+from upright.pil.build import Firmware, Pin, build_sketch, pin_map, toolchain
+
+__all__ = ["SLICE", "PilRun", "run_pil"]
+
+SLICE = 0.0005
+"""s of AVR cycles between two exchanges with the plant (the duty's extra hold: at most
+this, half of it on average)."""
+EDGE_CYCLES = 400
+"""AVR cycles between two encoder edges the host makes in one slice (an edge's interrupt
+takes about 200)."""
+TIMER_REGISTERS = {"0A": (0x44, 7, 0x47), "0B": (0x44, 5, 0x48), "1A": (0x80, 7, 0x88),
+                   "1B": (0x80, 5, 0x8A), "2A": (0xB0, 7, 0xB3), "2B": (0xB0, 5, 0xB4)}
+"""Timer → (TCCRnA's data address, its COMnx1 bit, OCRnx's address; the low byte of Timer 1's
+16-bit register, which the core runs 8-bit): the same on the ATmega328P and the 2560."""
+QUADRATURE = ((0, 0), (1, 0), (1, 1), (0, 1))
+"""The channels (A, B) at count mod 4: forward, A leads B."""
+ACCEL_G = 9.80665
+
+
+@dataclass
+class PilRun:
+    """One processor-in-the-loop run (see the module docstring): the firmware's size, the
+    stack, the cycles of each tick's step and whole loop iteration, the ticks, the plant's
+    true trajectory and the applied duty every slice, the telemetry parsed, and the replay's
+    difference against double precision."""
+
+    firmware: Firmware
+    period_cycles: int
+    step_cycles: np.ndarray
+    loop_cycles: np.ndarray
+    late: int
+    missed: int
+    stack_used: int
+    stack_headroom: int
+    t: np.ndarray
+    theta: np.ndarray
+    duty: np.ndarray
+    telemetry: list[list[float]]
+    telemetry_columns: list[str]
+    register_writes: list[tuple[int, int]]
+    duty_error: float = math.nan
+    tilt_error: float = math.nan
+    stopped_at: float | None = None
+    fell_at: float | None = None
+    timeline: Any = None
+    lines: list[str] = field(default_factory=list)
+    twin_theta: np.ndarray | None = None
+    twin_duty: np.ndarray | None = None
+    twin_tilt_gap: float = math.nan
+    twin_duty_gap: float = math.nan
+    twin_flips: int = 0
+
+    def cycles(self, which: str = "step") -> dict[str, float]:
+        """min, median, max of the step's (or the loop's) cycles, and the max as % of the
+        period."""
+        values = self.step_cycles if which == "step" else self.loop_cycles
+        if values.size == 0:
+            return {"min": math.nan, "median": math.nan, "max": math.nan, "percent": math.nan}
+        return {"min": float(values.min()), "median": float(np.median(values)),
+                "max": float(values.max()),
+                "percent": float(100.0 * values.max() / self.period_cycles)}
+
+    @property
+    def fits(self) -> bool:
+        """The firmware fits the board and the loop its period, with stack to spare."""
+        return (self.firmware.fits and self.late == 0 and self.missed == 0
+                and self.stack_headroom > 0 and self.loop_cycles.size > 0)
+
+
+def _duty(mcu: Any, pins: dict[int, Pin], motor: tuple[int, int, int]) -> float:
+    forward, backward, pwm = (pins[p] for p in motor)
+    ahead = mcu.level(forward.port, forward.bit)
+    back = mcu.level(backward.port, backward.bit)
+    timer = pwm.timer
+    if timer not in TIMER_REGISTERS:
+        raise ConfigError(f"pil: the PWM pin's timer {timer} is not read (timers 0–2 are)")
+    control, bit, compare = TIMER_REGISTERS[timer]
+    if mcu.data(control) & (1 << bit):  # the timer drives the pin
+        level = mcu.data(compare) / 255.0
+    else:  # analogWrite(0) or (255): a plain output
+        level = float(mcu.level(pwm.port, pwm.bit))
+    direction = (1.0 if ahead and not back else -1.0 if back and not ahead else 0.0)
+    return float(direction * level)
+
+
+def _raw(value: float, lsb: float) -> int:
+    return int(min(max(round(value / lsb), -32768), 32767))
+
+
+def _floats(mcu: Any, address: int, count: int) -> list[float]:
+    data = bytes(mcu.data(address + i) for i in range(4 * count))
+    return list(struct.unpack(f"<{count}f", data))
+
+
+def _symbols(elf: Path) -> dict[str, int]:
+    tools = toolchain()
+    out = subprocess.run([tools["avr-nm"], str(elf)], capture_output=True, text=True,
+                         check=True).stdout
+    found = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            found[parts[2]] = int(parts[0], 16) & 0xFFFF
+    return found
+
+
+class _HostStep:
+    """The design's step compiled for the host in double precision (``export --target c``)."""
+
+    def __init__(self, config: DesignConfig, controller: str, estimator: str,
+                 folder: Path) -> None:
+        from upright.export import export
+
+        export(config, "c", folder, controller=controller, estimator=estimator,
+               precision="double")
+        library = folder / "libloop.so"
+        subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", str(library),
+                        str(folder / "upright_loop.c"), "-lm"], check=True, capture_output=True)
+        self.lib = ctypes.CDLL(str(library))
+        self.lib.up_state_size.restype = ctypes.c_ulong
+        self.state = ctypes.create_string_buffer(int(self.lib.up_state_size()))
+        self.lib.up_step.restype = ctypes.c_double
+        self.lib.up_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double),
+                                     ctypes.c_double, ctypes.POINTER(ctypes.c_double)]
+        self.lib.up_reset.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.up_reset(self.state, None)
+        self.x_hat = (ctypes.c_double * 4)()
+
+    def step(self, y: list[float], battery: float) -> tuple[float, float]:
+        values = (ctypes.c_double * len(y))(*y)
+        duty = float(self.lib.up_step(self.state, values, battery, self.x_hat))
+        return duty, float(self.x_hat[2])
+
+
+@dataclass
+class _Timeline:
+    """When the AVR did what, in slices from the loop's start: each tick's burst read of the
+    sample registers, its step's inputs read (mark 2) and its duty on the pins (mark 5)."""
+
+    setup_slices: int = 0
+    bias_raw: list[bytes] = field(default_factory=list)
+    reads: list[tuple[int, bytes]] = field(default_factory=list)
+    inputs: list[int] = field(default_factory=list)
+    outputs: list[int] = field(default_factory=list)
+    seen: list[list[float]] = field(default_factory=list)
+    steps: list[float] = field(default_factory=list)
+    twin_seen: list[list[float]] = field(default_factory=list)
+    twin_steps: list[float] = field(default_factory=list)
+
+
+class _Rig:
+    """What the AVR is wired to in the simulation: the robot (a SimulatedBackend stepped at
+    :data:`SLICE`), the MPU-6050's registers and the encoders' counts from it."""
+
+    def __init__(self, config: DesignConfig, length: float) -> None:
+        from upright.config.runtime import HardwareTable
+        from upright.runtime.simulated import SimulatedBackend
+
+        tables, scenario = config.tables, config.scenario
+        assert tables is not None and scenario is not None
+        mounting = tables.hardware or HardwareTable()
+        self.axes = {name: ("xyz".index(getattr(mounting, name)[1]),
+                            1.0 if getattr(mounting, name)[0] == "+" else -1.0)
+                     for name in ("forward_axis", "up_axis", "pitch_axis")}
+        self.address = mounting.imu_address
+        suite = config.sensors(default=True)
+        if suite is None or suite.encoder is None or suite.imu is None:
+            raise ConfigError("pil: the sketch reads an MPU-6050 and wheel encoders: "
+                              "[sensors.imu] and [sensors.encoder]")
+        self.suite, self.encoder = suite, suite.encoder
+        self.accel_lsb, self.gyro_lsb = suite.imu.accel.lsb, suite.imu.gyro.lsb
+        self.per_turn = self.encoder.counts_per_rev * self.encoder.gear_ratio  # every edge
+        self.backend = SimulatedBackend(config.robot, suite, x0=scenario.x0, rate=1.0 / SLICE,
+                                        duration=length, substeps=1, actuator=config.actuator,
+                                        disturbances=[d for d in scenario.disturbances
+                                                      if d.start < length],
+                                        seed=config.seed,
+                                        tilt_limit=config.tilt_limit)
+
+    def words(self, y: np.ndarray) -> list[int]:
+        """The seven sample registers (accel x y z, temperature, gyro x y z) as counts."""
+        accel, gyro = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        axis, sign = self.axes["forward_axis"]
+        accel[axis] = y[0] * sign
+        axis, sign = self.axes["up_axis"]
+        accel[axis] = y[1] * sign
+        axis, sign = self.axes["pitch_axis"]
+        gyro[axis] = y[2] * sign
+        return ([_raw(v, self.accel_lsb) for v in accel] + [0]
+                + [_raw(v, self.gyro_lsb) for v in gyro])
+
+    def count(self) -> int:
+        """The wheel's count on every edge now (the true angle, floored)."""
+        state = self.backend.state
+        angle = state[0] / self.encoder.wheel_radius + state[2]
+        return math.floor(float(angle) * self.per_turn / (2 * math.pi))
+
+
+def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
+            controller: str = "lqr", estimator: str = "steady_kalman",
+            duration: float | None = None, imu_gone_at: float | None = None,
+            compare: bool = True) -> PilRun:
+    """Export, build and run the sketch on the simulated board in closed loop with the plant
+    for ``duration`` s of its loop (default the scenario's), after its start-up (the gyro's
+    calibration, the robot held still); ``imu_gone_at`` (s into the loop): the MPU-6050
+    stops answering on the bus then. With ``compare``, the double-precision twin (below)
+    runs too. Files go under ``folder``."""
+    from upright.export import export, sketch_wiring
+    from upright.pil.harness import Mcu
+
+    if config.turning:
+        raise ConfigError("pil: the robot that turns is not run in the loop yet (the "
+                          "balancing two-wheeler is)")
+    tables, scenario = config.tables, config.scenario
+    assert tables is not None and scenario is not None
+    if config.drive is None:
+        raise ConfigError("pil: a robot with motors ([motor], [battery]): the sketch drives "
+                          "an H-bridge")
+    wiring = sketch_wiring(config, board)
+    export(config, "arduino", folder / "export", controller=controller, estimator=estimator,
+           board=wiring.board.name)
+    firmware = build_sketch(folder / "export" / "upright_robot", wiring.board,
+                            folder / "build", pil=True)
+    symbols = _symbols(firmware.elf)
+    pins = pin_map(wiring.board)
+    length = scenario.duration if duration is None else duration
+    rig = _Rig(config, length)
+    backend = rig.backend
+    f_cpu = wiring.board.f_cpu
+    per_slice = round(SLICE * f_cpu)
+    period = round(f_cpu / scenario.rate)
+    encoders = [(pins[wiring.left_encoder[0]], pins[wiring.left_encoder[1]], 1),
+                (pins[wiring.right_encoder[0]], pins[wiring.right_encoder[1]], -1)]
+    zero = rig.count()  # the wheel where it is at power-on: the sketch's counters start at 0
+    counts = [zero, -zero]
+    replay = (_HostStep(config, controller, estimator, folder / "host") if compare else None)
+    ts, thetas, duties = [], [], []
+    step_cycles, loop_cycles = [], []
+    duty_errors: list[float] = []
+    tilt_errors: list[float] = []
+    late = missed = 0
+    stopped_at = fell_at = None
+    timeline = _Timeline()
+    with Mcu(firmware.elf, wiring.board.mcu, f_cpu, rig.address, firmware.data_end) as mcu:
+        for (a, b, _), count in zip(encoders, counts, strict=True):
+            mcu.pin(a.port, a.bit, QUADRATURE[count % 4][0])
+            mcu.pin(b.port, b.bit, QUADRATURE[count % 4][1])
+
+        def battery(volts: float | None) -> None:
+            if wiring.battery_divider > 0 and volts is not None:
+                mcu.adc(wiring.battery_pin, min(volts / wiring.battery_divider, 5.0))
+
+        # start-up: the robot held still at x0 while the sketch resets the part and
+        # calibrates its gyro; the loop's first tick (its first mark) starts the plant
+        marks: list[tuple[int, int]] = []
+        slices = 0
+        while not any(v == 1 for v, _ in marks):
+            y = backend.sense(0)
+            if slices % 2 == 0:
+                mcu.set_registers(0x3B, struct.pack(">7h", *rig.words(y)))
+            battery(backend.battery_terminal())
+            slices += 1
+            if mcu.run_until(slices * per_slice) >= 5:
+                raise ConfigError("pil: the firmware stopped during its start-up")
+            marks += mcu.marks()
+            began = next((c for v, c in marks if v == 1), None)
+            for cycle, data in mcu.reads():  # the calibration's, then the first tick's
+                if began is None or cycle < began:
+                    timeline.bias_raw.append(data)
+                else:
+                    timeline.reads.append((-1, data))
+            if slices * SLICE > 10.0:
+                raise ConfigError("pil: the sketch's loop did not start within 10 s of "
+                                  "simulated time")
+        start = next(c for v, c in marks if v == 1)
+        origin = slices * per_slice
+        timeline.setup_slices = slices
+        ticks = round(length / SLICE)
+        tick_marks: dict[int, int] = {v: c for v, c in marks if c >= start}
+        duty = 0.0
+        last_one: int | None = start
+        for k in range(ticks):
+            if backend.health() is not None:
+                fell_at = k * SLICE
+                break
+            y = backend.sense(k)
+            if k % 2 == 0:  # the part's registers refresh at its 1 kHz
+                mcu.set_registers(0x3B, struct.pack(">7h", *rig.words(y)))
+            battery(backend.battery_terminal())
+            target = rig.count()
+            cycle = origin + k * per_slice
+            for index, (a, b, sign) in enumerate(encoders):
+                want = sign * target
+                while counts[index] != want:
+                    counts[index] += 1 if want > counts[index] else -1
+                    level_a, level_b = QUADRATURE[counts[index] % 4]
+                    mcu.pin(a.port, a.bit, level_a)
+                    mcu.pin(b.port, b.bit, level_b)
+                    cycle += EDGE_CYCLES
+                    mcu.run_until(min(cycle, origin + (k + 1) * per_slice - 1))
+            if mcu.run_until(origin + (k + 1) * per_slice) >= 5:
+                raise ConfigError("pil: the firmware crashed on the simulated board")
+            if imu_gone_at is not None and k * SLICE >= imu_gone_at:
+                mcu.imu_absent(True)
+            timeline.reads += [((c - origin) // per_slice, d) for c, d in mcu.reads()]
+            for value, at in mcu.marks():
+                here = (at - origin) // per_slice
+                if value == 1:
+                    if last_one is not None and last_one != at:
+                        if at - last_one > 1.5 * period:
+                            missed += round((at - last_one) / period) - 1
+                        if 4 not in tick_marks and stopped_at is None:
+                            # the tick returned before its step: the sketch stopped
+                            stopped_at = max(0.0, (last_one - origin) / f_cpu)
+                    last_one = at
+                    tick_marks = {}
+                tick_marks[value] = at
+                if value == 2:
+                    timeline.inputs.append(here)
+                elif value == 5:
+                    timeline.outputs.append(here)
+                elif value == 3 and 2 in tick_marks:
+                    step_cycles.append(at - tick_marks[2])
+                    if replay is not None:
+                        seen = _floats(mcu, symbols["up_pil_y"], len(rig.suite.channels))
+                        volts = _floats(mcu, symbols["up_pil_battery"], 1)[0]
+                        out = _floats(mcu, symbols["up_pil_out"], 2)
+                        timeline.seen.append(seen)
+                        timeline.steps.append(out[0])
+                        double = replay.step([float(v) for v in seen], float(volts))
+                        duty_errors.append(abs(double[0] - out[0]))
+                        tilt_errors.append(abs(double[1] - out[1]))
+                elif value == 4 and 1 in tick_marks:
+                    work = at - tick_marks[1]
+                    loop_cycles.append(work)
+                    if work > period:
+                        late += 1
+            backend.actuate(k, np.array([[duty]]))  # what the pins said at the slice's start
+            ts.append(k * SLICE)
+            thetas.append(float(backend.state[2]))
+            duties.append(duty)
+            left = _duty(mcu, pins, wiring.left_motor)
+            right = -_duty(mcu, pins, wiring.right_motor)
+            duty = 0.5 * (left + right)
+        low = mcu.stack_low()
+        ramend = mcu.ramend
+        writes = mcu.register_writes()
+        text = mcu.uart().decode("ascii", errors="replace")
+    from upright.export.arduino import telemetry_row
+
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    header = next((i for i, line in enumerate(lines) if line.startswith("t,")), None)
+    columns = lines[header].split(",") if header is not None else []
+    rows = ([row for row in (telemetry_row(line, len(columns)) for line in lines[header + 1:])
+             if row is not None] if header is not None else [])
+    used = ramend - low + 1 if low > 0 else 0
+    run = PilRun(firmware=firmware, period_cycles=period,
+                 step_cycles=np.asarray(step_cycles, dtype=np.float64),
+                 loop_cycles=np.asarray(loop_cycles, dtype=np.float64), late=late,
+                 missed=missed, stack_used=used,
+                 stack_headroom=(low - firmware.data_end) if low > 0 else 0,
+                 t=np.asarray(ts), theta=np.asarray(thetas), duty=np.asarray(duties),
+                 telemetry=rows, telemetry_columns=columns, register_writes=writes,
+                 duty_error=max(duty_errors, default=math.nan),
+                 tilt_error=max(tilt_errors, default=math.nan),
+                 stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines)
+    if compare and fell_at is None and stopped_at is None:
+        twin = _twin(config, controller, estimator, folder / "twin", rig_length=length,
+                     timeline=timeline, wiring=wiring, slices=len(ts))
+        run.twin_theta, run.twin_duty = twin
+        run.twin_tilt_gap = float(np.abs(twin[0] - run.theta).max())
+        n = min(len(timeline.steps), len(timeline.twin_steps))
+        avr, host = np.asarray(timeline.steps[:n]), np.asarray(timeline.twin_steps[:n])
+        same = np.sign(avr) == np.sign(host)
+        # where the two commands fall either side of zero, the PWM mapper's friction step
+        # (its ±τ_c duty) puts them a whole step apart: counted, not measured as a gap
+        run.twin_flips = int(np.count_nonzero(~same))
+        run.twin_duty_gap = float(np.abs(avr - host)[same].max(initial=0.0))
+    return run
+
+
+def _twin(config: DesignConfig, controller: str, estimator: str, folder: Path, *,
+          rig_length: float, timeline: _Timeline, wiring: Any,
+          slices: int) -> tuple[np.ndarray, np.ndarray]:
+    """The same closed loop with the step in double precision on the host in the AVR's place:
+    the same robot and noise draws (the same seed, sensed at the same slices), each tick's
+    inputs taken when the AVR took them (the sample registers at its burst read, the counts
+    and the battery at its mark 2), its duty quantised as the sketch's PWM does and put on
+    the plant when the AVR's was (the slice after its mark 5). What differs from the AVR's
+    run is float against double, nothing else: the true tilt and the applied duty, a slice
+    each."""
+    rig = _Rig(config, rig_length)
+    backend = rig.backend
+    host = _HostStep(config, controller, estimator, folder)
+    registers: list[int] = []
+    for s in range(timeline.setup_slices):  # the start-up's draws, as the AVR's run made them
+        y = backend.sense(0)
+        if s % 2 == 0:
+            registers = rig.words(y)
+    from upright.config.tables import ImuTable
+    from upright.sense.sensors import ACCEL_RANGES, GYRO_RANGES
+
+    tables = config.tables
+    part = tables.sensors.imu if tables is not None and tables.sensors else ImuTable()
+    accel_scale = ACCEL_G / ACCEL_RANGES[part.accel_range][1]  # the sketch's, in double
+    gyro_scale = (math.pi / 180.0) / GYRO_RANGES[part.gyro_range][1]
+    raw = [struct.unpack(">7h", d) for d in timeline.bias_raw]
+    bias = [sum(r[4 + i] * gyro_scale for r in raw) / max(len(raw), 1) for i in range(3)]
+    axes = rig.axes
+    decoded = rig.per_turn * wiring.decoding / 4
+    reads = dict(timeline.reads)  # slice → the words the AVR read in it (one a tick)
+    by_input = {s: j for j, s in enumerate(timeline.inputs)}
+    applies = {s + 1: j for j, s in enumerate(timeline.outputs)}
+    pending: dict[int, float] = {}
+    words: tuple[int, ...] | None = tuple(registers) if -1 in reads else None
+    zero = rig.count()
+    duty = 0.0
+    thetas, duties = [], []
+    for k in range(slices):
+        y = backend.sense(k)
+        if k % 2 == 0:
+            registers = rig.words(y)
+        if k in reads:
+            words = tuple(registers)
+        if k in by_input and words is not None:
+            count = rig.count()
+            if wiring.decoding == 2:  # A's edges: each wheel's, the right one mirrored
+                left = math.floor((count + 1) / 2) - math.floor((zero + 1) / 2)
+                right = -(math.floor((1 - count) / 2) - math.floor((1 - zero) / 2))
+                edges = 0.5 * (left + right)
+            else:
+                edges = count - zero
+            accel = [w * accel_scale for w in words[:3]]
+            gyro = [words[4 + i] * gyro_scale - bias[i] for i in range(3)]
+            a_fwd, s_fwd = axes["forward_axis"]
+            a_up, s_up = axes["up_axis"]
+            a_pitch, s_pitch = axes["pitch_axis"]
+            values = [s_fwd * accel[a_fwd], s_up * accel[a_up], s_pitch * gyro[a_pitch],
+                      edges * 2 * math.pi / decoded]
+            volts = backend.battery_terminal() if wiring.battery_divider > 0 else 0.0
+            timeline.twin_seen.append(values)
+            out, _ = host.step(values, float(volts or 0.0))
+            timeline.twin_steps.append(out)
+            level = int(min(abs(out), 1.0) * 255.0 + 0.5)
+            pending[by_input[k]] = math.copysign(level / 255.0, out) if level else 0.0
+        if k in applies and applies[k] in pending:
+            duty = pending.pop(applies[k])
+        backend.actuate(k, np.array([[duty]]))
+        thetas.append(float(backend.state[2]))
+        duties.append(duty)
+    return np.asarray(thetas), np.asarray(duties)
