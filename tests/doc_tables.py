@@ -4,6 +4,7 @@ as computed): each preset's loops, as `upright design` reports them."""
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from typing import Any
 
@@ -138,4 +139,40 @@ def study_table(result: dict[str, Any]) -> str:
     rows.append("")
     rows.append(f"{result['robots']} robots; the swing clipped the gyro's register on "
                 f"{result['swings_that_clipped']} of them.")
+    return "\n".join(rows)
+
+
+PIL_NAMES = {"kalman": "Kalman (full covariance)", "steady_kalman": "steady-state Kalman",
+             "tilt_kalman": "TiltKalman"}
+
+
+def pil_cost_table(result: dict[str, Any]) -> str:
+    """docs/robot.md's estimator-cost table of benchmarks/results/pil_costs.json (what
+    benchmarks/pil_costs.py measured with ``upright pil`` on the simulated Uno): the step's and
+    the whole loop iteration's cycles, as % of the period, and whether it fits."""
+    rows = ["| estimator | rate | `up_step()` cycles (median / max) | loop, worst (% of the "
+            "period) | flash / static SRAM (bytes) | on the Uno |", "|---|---|---|---|---|---|"]
+    for row in result["rows"]:
+        if row["step_percent"] > 100:
+            verdict = (f"does not fit: a step takes up to {row['step_percent'] / 100:.1f} "
+                       "periods" + ("; the CPU crashed, its painted stack down to the static "
+                                    "data" if row["crashed"] and row["stack_headroom"] <= 0
+                                    else "; the CPU crashed" if row["crashed"] else ""))
+        elif row["crashed"]:
+            verdict = "the CPU crashed"
+        elif not row["fits"]:
+            verdict = (f"does not fit: {row['late']} late ticks in {result['seconds']:g} s"
+                       if row["late"] else "does not fit")
+        else:
+            verdict = "fits"
+        step = (f"{row['step_median']:,.0f} / {row['step_max']:,.0f}"
+                if math.isfinite(row["step_median"]) else "—")
+        loop = (f"{row['loop_max']:,.0f} ({row['loop_percent']:.0f}%)"
+                if math.isfinite(row["loop_max"]) and row["step_percent"] <= 100 else "—")
+        rows.append(f"| {PIL_NAMES[row['estimator']]} | {row['rate_hz']:g} Hz | {step} | "
+                    f"{loop} | {row['flash']:,} / {row['sram']:,} | {verdict} |")
+    rows.append("")
+    rows.append("The EKF and the complementary filter are not exported (`export` has kalman, "
+                "steady_kalman and tilt_kalman; for the EKF it writes the Kalman filter on its "
+                "linearisation about upright).")
     return "\n".join(rows)

@@ -23,6 +23,13 @@ GYRO_DENSITY = 0.005 * DEG  # rad/s/√Hz
 ACCEL_DENSITY = 400e-6 * G  # m/s²/√Hz
 GYRO_LSB = DEG / 131.0
 ACCEL_LSB = G / 16384.0
+DLPF_CFG = {260: 0, 184: 1, 94: 2, 44: 3, 21: 4, 10: 5, 5: 6}
+"""Register 26 (CONFIG), DLPF_CFG by the accelerometer's bandwidth (Hz): the Register Map's
+table (rev 4.2, p. 13)."""
+GYRO_FS_SEL = {250: 0, 500: 1, 1000: 2, 2000: 3}
+"""Register 27 (GYRO_CONFIG) bits 4:3 by the full scale (°/s), p. 14."""
+ACCEL_FS_SEL = {2: 0, 4: 1, 8: 2, 16: 3}
+"""Register 28 (ACCEL_CONFIG) bits 4:3 by the full scale (g), p. 15."""
 
 
 def filtered_noise(rng: np.random.Generator, seconds: float, rate: float, bandwidth: float,

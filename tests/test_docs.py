@@ -56,6 +56,12 @@ def run_sh(block: str, capsys: pytest.CaptureFixture[str]) -> None:
         command, _, comment = line.partition("  # ")
         expected = 2 if comment.strip() == "exits 2" else 0
         words = shlex.split(command)
+        if words[:2] == ["upright", "pil"]:
+            from .test_pil import MISSING
+
+            if MISSING:  # test_pil raises at import when UPRIGHT_REQUIRE_PIL says they must be
+                pytest.skip(f"`upright pil` needs {', '.join(MISSING)} (apt install gcc-avr "
+                            "avr-libc arduino-core-avr simavr libsimavr-dev)")
         if words[0] == "upright":
             code = main(words[1:])
         else:  # a helper line (printf ... > file): run by the shell

@@ -69,7 +69,7 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes, list[s
                  "--estimator", "kalman", "--telemetry-rate", "200", "--baud", "500000"]) == 0
     sketch = folder / "x" / "upright_robot"
     assert "Serial.begin(500000UL);" in (sketch / "upright_robot.ino").read_text()
-    header = re.search(r'Serial\.println\("([^"]+)"\)', (sketch / "upright_robot.ino")
+    header = re.search(r'Serial\.println\("(t,[^"]+)"\)', (sketch / "upright_robot.ino")
                        .read_text())
     assert header is not None
     names = header.group(1).split(",")

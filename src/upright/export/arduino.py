@@ -365,6 +365,8 @@ def arduino_sketch(record: dict[str, Any], hardware: HardwareTable | None, *,
         raise ConfigError(f"--baud {baud}: expected one of {', '.join(map(str, BAUDS))}")
     begin = (f"\n    Serial.begin({baud}UL);")
     duties = 2 if turning else 1
+    parts = len(record["channels"]) + duties + 3  # the time, the values, battery, the check
+    fields = -(-parts // max(every - 1, 1)) if every else parts
     b_handlers = b_attach = ""
     board_line = f"{pins.board.title} ({pins.board.mcu}, {pins.board.f_cpu // 1_000_000} MHz)"
     edges = ("every edge of both channels" if pins.decoding == 4
@@ -409,8 +411,10 @@ static void telemetry_drain(void) {{
 }}
 
 /* every TELEMETRY_EVERY ticks, one CSV line ({header}) of that tick's values, unless the
-   last is still being written or going out; TELEMETRY_FIELDS of its fields formatted a tick */
-static const int TELEMETRY_FIELDS = 3;
+   last is still being written or going out; TELEMETRY_FIELDS of its fields formatted a tick
+   (a field costs an AVR some 5,000 cycles: spread over the ticks between two lines, one left
+   for the line to go out) */
+static const int TELEMETRY_FIELDS = {fields};
 static float telemetry_values[UP_NY + {duties}], telemetry_battery;
 static unsigned long telemetry_time;
 static int telemetry_field = -1;  /* the next field to format; -1: none */

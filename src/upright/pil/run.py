@@ -89,6 +89,7 @@ class PilRun:
     twin_tilt_gap: float = math.nan
     twin_duty_gap: float = math.nan
     twin_flips: int = 0
+    crashed_at: float | None = None
 
     def cycles(self, which: str = "step") -> dict[str, float]:
         """min, median, max of the step's (or the loop's) cycles, and the max as % of the
@@ -104,7 +105,8 @@ class PilRun:
     def fits(self) -> bool:
         """The firmware fits the board and the loop its period, with stack to spare."""
         return (self.firmware.fits and self.late == 0 and self.missed == 0
-                and self.stack_headroom > 0 and self.loop_cycles.size > 0)
+                and self.stack_headroom > 0 and self.loop_cycles.size > 0
+                and self.crashed_at is None)
 
 
 def _duty(mcu: Any, pins: dict[int, Pin], motor: tuple[int, int, int]) -> float:
@@ -242,8 +244,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             compare: bool = True) -> PilRun:
     """Export, build and run the sketch on the simulated board in closed loop with the plant
     for ``duration`` s of its loop (default the scenario's), after its start-up (the gyro's
-    calibration, the robot held still); ``imu_gone_at`` (s into the loop): the MPU-6050
-    stops answering on the bus then. With ``compare``, the double-precision twin (below)
+    calibration, the robot held still); ``imu_gone_at`` (s into the loop; < 0: from
+    power-on): the MPU-6050 stops answering on the bus then. With ``compare``, the double-precision twin (below)
     runs too. Files go under ``folder``."""
     from upright.export import export, sketch_wiring
     from upright.pil.harness import Mcu
@@ -279,9 +281,11 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     duty_errors: list[float] = []
     tilt_errors: list[float] = []
     late = missed = 0
-    stopped_at = fell_at = None
+    stopped_at = fell_at = crashed_at = None
     timeline = _Timeline()
     with Mcu(firmware.elf, wiring.board.mcu, f_cpu, rig.address, firmware.data_end) as mcu:
+        if imu_gone_at is not None and imu_gone_at < 0:
+            mcu.imu_absent(True)  # no part on the bus from power-on
         for (a, b, _), count in zip(encoders, counts, strict=True):
             mcu.pin(a.port, a.bit, QUADRATURE[count % 4][0])
             mcu.pin(b.port, b.bit, QUADRATURE[count % 4][1])
@@ -301,7 +305,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             battery(backend.battery_terminal())
             slices += 1
             if mcu.run_until(slices * per_slice) >= 5:
-                raise ConfigError("pil: the firmware stopped during its start-up")
+                crashed_at = -slices * SLICE  # in its start-up
+                break
             marks += mcu.marks()
             began = next((c for v, c in marks if v == 1), None)
             for cycle, data in mcu.reads():  # the calibration's, then the first tick's
@@ -312,10 +317,10 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             if slices * SLICE > 10.0:
                 raise ConfigError("pil: the sketch's loop did not start within 10 s of "
                                   "simulated time")
-        start = next(c for v, c in marks if v == 1)
+        start = next((c for v, c in marks if v == 1), 0)
         origin = slices * per_slice
         timeline.setup_slices = slices
-        ticks = round(length / SLICE)
+        ticks = round(length / SLICE) if crashed_at is None else 0
         tick_marks: dict[int, int] = {v: c for v, c in marks if c >= start}
         duty = 0.0
         last_one: int | None = start
@@ -339,7 +344,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                     cycle += EDGE_CYCLES
                     mcu.run_until(min(cycle, origin + (k + 1) * per_slice - 1))
             if mcu.run_until(origin + (k + 1) * per_slice) >= 5:
-                raise ConfigError("pil: the firmware crashed on the simulated board")
+                crashed_at = k * SLICE  # the CPU stopped: a wild jump, a stack overflow
+                break
             if imu_gone_at is not None and k * SLICE >= imu_gone_at:
                 mcu.imu_absent(True)
             timeline.reads += [((c - origin) // per_slice, d) for c, d in mcu.reads()]
@@ -361,6 +367,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                     timeline.outputs.append(here)
                 elif value == 3 and 2 in tick_marks:
                     step_cycles.append(at - tick_marks[2])
+                    if at - tick_marks[2] > period:
+                        late += 1  # the step alone outlasts the period
                     if replay is not None:
                         seen = _floats(mcu, symbols["up_pil_y"], len(rig.suite.channels))
                         volts = _floats(mcu, symbols["up_pil_battery"], 1)[0]
@@ -403,8 +411,9 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                  telemetry=rows, telemetry_columns=columns, register_writes=writes,
                  duty_error=max(duty_errors, default=math.nan),
                  tilt_error=max(tilt_errors, default=math.nan),
-                 stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines)
-    if compare and fell_at is None and stopped_at is None:
+                 stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines,
+                 crashed_at=crashed_at)
+    if compare and fell_at is None and stopped_at is None and crashed_at is None:
         twin = _twin(config, controller, estimator, folder / "twin", rig_length=length,
                      timeline=timeline, wiring=wiring, slices=len(ts))
         run.twin_theta, run.twin_duty = twin
