@@ -58,7 +58,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Any:
 
 
 def test_the_hobby_sketch_keeps_the_robot_up_on_the_uno(run: Any) -> None:
-    config, pil = run
+    _, pil = run
     assert pil.fell_at is None and pil.stopped_at is None and pil.crashed_at is None
     assert pil.t[-1] == pytest.approx(10.0, abs=0.001)
     push = np.abs(np.degrees(pil.theta[(pil.t > 5.0) & (pil.t < 7.0)])).max()
@@ -73,7 +73,7 @@ def test_the_hobby_sketch_keeps_the_robot_up_on_the_uno(run: Any) -> None:
 
 
 def test_it_fits_and_its_cycles_are_counted(run: Any) -> None:
-    config, pil = run
+    _, pil = run
     fw = pil.firmware
     assert fw.board.name == "uno" and fw.board.flash == 32256 and fw.board.sram == 2048
     assert 4000 < fw.flash < fw.board.flash and 500 < fw.sram < fw.board.sram

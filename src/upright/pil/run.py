@@ -245,8 +245,9 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     """Export, build and run the sketch on the simulated board in closed loop with the plant
     for ``duration`` s of its loop (default the scenario's), after its start-up (the gyro's
     calibration, the robot held still); ``imu_gone_at`` (s into the loop; < 0: from
-    power-on): the MPU-6050 stops answering on the bus then. With ``compare``, the double-precision twin (below)
-    runs too. Files go under ``folder``."""
+    power-on): the MPU-6050 stops answering on the bus then. With ``compare``, the replay on
+    identical inputs and the double-precision twin (:func:`_twin`) run too. Files go under
+    ``folder``."""
     from upright.export import export, sketch_wiring
     from upright.pil.harness import Mcu
 
