@@ -5,7 +5,8 @@ for the Uno and run on the simulated ATmega328P for 2 s of its loop; the cycles 
 
     python benchmarks/pil_costs.py [--out benchmarks/results/pil_costs.json]
 
-docs/robot.md's estimator-cost table is generated from the JSON it writes
+docs/robot.md's estimator-cost table is generated from the JSON it writes (and the copy in
+the package, src/upright/pil/costs.json, is what ``export`` warns from)
 (``tests/doc_tables.py: pil_cost_table``; ``tests/test_pil.py`` checks it is the page's)."""
 
 from __future__ import annotations
@@ -56,7 +57,10 @@ def main() -> None:
             print(json.dumps(rows[-1]), flush=True)
     result = {"board": "uno", "seconds": SECONDS, "rows": rows,
               "measured": time.strftime("%Y-%m-%d")}
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    text = json.dumps(result, indent=2) + "\n"
+    args.out.write_text(text)
+    # the copy `upright export --target arduino` reads to say whether the loop will fit
+    (ROOT / "src" / "upright" / "pil" / "costs.json").write_text(text)
 
 
 if __name__ == "__main__":

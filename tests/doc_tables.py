@@ -176,3 +176,24 @@ def pil_cost_table(result: dict[str, Any]) -> str:
                 "steady_kalman and tilt_kalman; for the EKF it writes the Kalman filter on its "
                 "linearisation about upright).")
     return "\n".join(rows)
+
+
+def dlpf_numbers() -> dict[str, str]:
+    """docs/robust.md's figures of what the MPU-6050's DLPF does to the hobby loop's margins
+    (:func:`upright.robust.loops.sampled_loop` with and without ``dlpf``)."""
+    base = tomllib.loads(config_template("hobby"))
+    out: dict[str, str] = {}
+    for delay, suffix in ((0, ""), (1, "_late")):
+        data = copy.deepcopy(base)
+        data["estimator"]["kind"] = "complementary"
+        data["scenario"]["delay_ticks"] = delay
+        config = parse_config(data)
+        for dlpf, tag in ((True, "cf"), (False, "cf_raw")):
+            m = margins(sampled_loop(config, "complementary", dlpf=dlpf))
+            out[tag + suffix] = f"{m.gain_up:.3g}"
+            if delay == 0:
+                out[tag + "_delay"] = f"{m.delay_periods:.3g}"
+    ekf = parse_config(base)
+    for dlpf, tag in ((True, "ekf"), (False, "ekf_raw")):
+        out[tag] = f"{1e3 * margins(sampled_loop(ekf, 'ekf', dlpf=dlpf)).delay:.3g}"
+    return out

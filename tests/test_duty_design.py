@@ -240,14 +240,17 @@ def test_the_monte_carlo_of_the_hobby_preset_survives_with_99_percent_confidence
 
 def test_check_warns_where_a_fixed_battery_belief_leaves_thin_margins(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The preset: no warning. The complementary filter with a tick of delay: its upper gain
-    margin (measured 1.22) is within 1.25× of the full pack against the fixed 11.1 V belief,
-    and check says so, naming the key; an INA219 makes the belief follow the pack."""
+    """The preset: no warning. The complementary filter with a tick of delay on a pack run
+    down to 7 V: its lower gain margin (through the IMU's DLPF, 0.464) is within 1.25× of the
+    empty pack against the fixed 11.1 V belief, and check says so, naming the key; an INA219
+    makes the belief follow the pack."""
     import json
 
     import tomli_w
 
     from upright.app.cli import main
+    from upright.robust.loops import sampled_loop
+    from upright.robust.margins import margins
 
     def check(data: dict[str, Any]) -> list[str]:
         path = tmp_path / "robot.toml"
@@ -265,8 +268,12 @@ def test_check_warns_where_a_fixed_battery_belief_leaves_thin_margins(
     late = copy.deepcopy(hobby)
     late["scenario"]["delay_ticks"] = 1
     late["estimator"]["kind"] = "complementary"
+    late["battery"]["empty_voltage"] = 7.0
     (warning,) = check(late)
-    assert warning.startswith('hardware.battery_monitor = "fixed"') and "1.22×" in warning
+    m = margins(sampled_loop(parse_config(late), "complementary"))
+    factor = (7.0 / 12.6) / m.gain_down  # the empty pack's duty gain against the margin
+    assert factor < 1.25
+    assert warning.startswith('hardware.battery_monitor = "fixed"') and f"{factor:.2f}×" in warning
     late["hardware"]["battery_monitor"] = "ina219"
     assert check(late) == []
 
@@ -354,8 +361,9 @@ def test_design_require_finds_weights_that_meet_the_margins(
 
 def test_design_require_says_which_requirement_cannot_be_met(
         capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    """The complementary filter cannot reach 2× up on this robot at 200 Hz (an independent
-    search found 1.6–1.7×; upright's, 1.9× at best): exit 1, and why, naming the loop and the
+    """The complementary filter cannot reach 4× up on this robot at 200 Hz (through the IMU's
+    DLPF, which takes the accelerometer's high-frequency path out of the loop; without it an
+    independent search found 1.6–1.7× at best): exit 1, and why, naming the loop and the
     margin."""
     import json
 
@@ -363,7 +371,7 @@ def test_design_require_says_which_requirement_cannot_be_met(
 
     data = _preset("hobby")
     data["estimator"]["kind"] = "complementary"
-    tuned = meet(parse_config(data), requirement=Requirement(gain=2.0), max_evaluations=40)
+    tuned = meet(parse_config(data), requirement=Requirement(gain=4.0), max_evaluations=40)
     assert not tuned.met
     assert tuned.binding.startswith("complementary: gain up") and "gain up" in tuned.why
     path = tmp_path / "cf.toml"
@@ -452,3 +460,16 @@ def test_the_benchmark_numbers_in_the_docs_are_its_results() -> None:
                                            "robust.json").read_text()))
     assert table in (root / "docs" / "robust.md").read_text()
     assert readme in (root / "README.md").read_text()
+
+
+def test_the_robust_pages_dlpf_figures_are_what_the_code_computes() -> None:
+    from .doc_tables import dlpf_numbers
+
+    page = (Path(__file__).parent.parent / "docs" / "robust.md").read_text()
+    n = dlpf_numbers()
+    assert (f"upper gain margin is {n['cf_raw']}× and its delay {n['cf_raw_delay']} periods"
+            in page)
+    assert f"filtered out: {n['cf']}× and\n  {n['cf_delay']} periods" in page
+    assert f"the EKF {n['ekf_raw']} → {n['ekf']} ms of delay" in page
+    assert f"falls from {n['cf']} to {n['cf_late']} ({n['cf_raw']} to {n['cf_raw_late']}" in page
+    assert float(n["cf"]) > float(n["cf_raw"]) and float(n["ekf"]) < float(n["ekf_raw"])

@@ -229,3 +229,63 @@ def test_the_seeds_slow_filter_grows_and_the_hobby_filters_hold(configs):
         assert run.fell is falls, (robot, estimator, duration)
     # the same filters' linearisation is right where the loop is stable: the EKF's
     assert sampled_loop(seed, "ekf").stable()
+
+
+def test_the_dlpf_on_the_readings_is_the_parts_filter_on_the_continuous_measurement(configs):
+    """The loop's readings through the IMU's DLPF (issue 26): the augmented plant's samples
+    equal the plant's continuous measurement filtered by scipy's analogue Butterworth and
+    sampled (lsim at 1/200 of a period), an independent route to the same readings."""
+    from scipy import signal
+
+    from upright.actuate.pwm import duty_model
+    from upright.estimate.kalman import LinearFilterModel
+    from upright.robust.loops import _dlpf, _held
+
+    config = configs[HOBBY]
+    suite = config.sensors(default=True)
+    dt = 1.0 / config.scenario.rate
+    d = config.drive
+    plant = duty_model(config.robot, d.motor, d.battery.open_circuit, d.motors)
+    true = LinearFilterModel.from_robot(config.robot, suite, dt)
+    n = plant.A.shape[0]
+    C_y, D_y = true.C[:, :n], true.D * 1.0
+    (A_aug, B_aug), C_aug, D_aug = _dlpf(plant, C_y, D_y, tuple(suite.channels),
+                                         suite.imu.bandwidth)
+    Phi, late = _held((A_aug, B_aug), dt)
+    _, Gamma, _ = late(0.0)
+    rng = np.random.default_rng(3)
+    u = rng.normal(0.0, 0.05, 60)  # a held duty each period
+    x = np.zeros(A_aug.shape[0])
+    x[2] = 0.01
+    sampled = []
+    for k in range(60):
+        sampled.append(C_aug @ x + D_aug[:, 0] * u[k])
+        x = Phi @ x + Gamma[:, 0] * u[k]
+    sampled = np.asarray(sampled)
+    # the independent route: the plant alone, finely, then each IMU channel through the filter
+    fine = 200
+    t = np.arange(60 * fine + 1) * dt / fine
+    u_fine = np.repeat(u, fine)
+    u_fine = np.append(u_fine, u[-1])
+    x0 = np.zeros(n)
+    x0[2] = 0.01
+    plant_ss = signal.StateSpace(plant.A, plant.B, C_y, D_y)
+    _, y, _ = signal.lsim(plant_ss, u_fine, t, X0=x0, interp=False)
+    b, a = signal.butter(2, 2 * np.pi * suite.imu.bandwidth, analog=True)
+    for row, name in enumerate(suite.channels):
+        if name in ("accel_fwd", "accel_up", "gyro"):
+            _, filtered, _ = signal.lsim((b, a), y[:, row], t)  # linear between samples
+        else:
+            filtered = y[:, row]
+        assert np.allclose(sampled[:, row], filtered[::fine][:60], atol=2e-3 * np.abs(
+            filtered).max(), rtol=0), name
+
+
+def test_the_dlpf_takes_delay_margin_from_the_model_based_filters(configs):
+    config = configs[HOBBY]
+    for estimator in ("ekf", "steady_kalman"):
+        without = margins(sampled_loop(config, estimator, dlpf=False))
+        with_it = margins(sampled_loop(config, estimator))
+        group = math.sqrt(2.0) / (2 * math.pi * config.sensors(default=True).imu.bandwidth)
+        assert with_it.delay < without.delay - group  # at least the filter's own lag
+        assert with_it.stable

@@ -84,6 +84,10 @@ def test_it_fits_and_its_cycles_are_counted(run: Any) -> None:
     assert 5000 < step["median"] < loop["median"] < loop["max"] < pil.period_cycles
     assert pil.late == 0 and pil.missed == 0 and pil.fits
     assert loop["percent"] == pytest.approx(100 * loop["max"] / 80000)
+    # from the sample the tick read to its duty on the pins: the sample's age (under the
+    # part's 1 ms), the I²C read and the step, within the tick's period
+    assert pil.latency.size >= 1990
+    assert step["median"] / 16e6 < np.median(pil.latency) < np.max(pil.latency) < 0.005
 
 
 def test_the_telemetry_the_uart_carried(run: Any) -> None:

@@ -313,15 +313,21 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
     config = _config(args, log)
     assert config.tables is not None
     if args.estimator is None and config.tables.estimator.kind == "ekf":
-        print("upright: note: the EKF is not exported; the Kalman filter on its linearisation "
-              "about upright is (--estimator kalman|tilt_kalman to choose)", file=sys.stderr)
+        what = ("the steady-state Kalman filter on its linearisation about upright is (the full "
+                "filter does not fit an Uno's period or memory: docs/robot.md)"
+                if args.target == "arduino" else "the Kalman filter on its linearisation about "
+                "upright is")
+        print(f"upright: note: the EKF is not exported; {what} (--estimator "
+              "kalman|steady_kalman|tilt_kalman to choose)", file=sys.stderr)
     if args.board is not None and args.target != "arduino":
         raise ConfigError(f"--board {args.board}: the Arduino's pins; add --target arduino")
     notes: list[str] = []
     if args.target == "arduino":
-        from upright.export import sketch_notes, sketch_wiring
+        from upright.export import exported_estimator, sketch_notes, sketch_wiring
 
-        notes = sketch_notes(config, args.board)
+        kind = (exported_estimator(config, "arduino", args.estimator)
+                or config.tables.estimator.kind)
+        notes = sketch_notes(config, args.board, "kalman" if kind == "ekf" else kind)
         pins = sketch_wiring(config, args.board)
         log.detail(f"{pins.board.title}: encoders {list(pins.left_encoder)} and "
                    f"{list(pins.right_encoder)}, motors {list(pins.left_motor)} and "

@@ -18,7 +18,8 @@ from upright.app.parser import EXIT_FAILED, EXIT_OK
 __all__ = ["pil", "pil_numbers"]
 
 
-def pil_numbers(run: Any, rate: float, reference: Any = None) -> dict[str, Any]:
+def pil_numbers(run: Any, rate: float, reference: Any = None,
+                margin: float | None = None, dlpf: float | None = None) -> dict[str, Any]:
     """The run's figures: memory, stack, cycles, deadlines, telemetry, the closed loop and
     the float-against-double differences."""
     fw = run.firmware
@@ -40,6 +41,9 @@ def pil_numbers(run: Any, rate: float, reference: Any = None) -> dict[str, Any]:
         "double_twin": {"tilt_gap_deg": math.degrees(run.twin_tilt_gap),
                         "duty_gap": run.twin_duty_gap, "mapper_flips": run.twin_flips},
         "fits": run.fits,
+        "latency_s": ({"median": float(np.median(run.latency)), "max": float(run.latency.max())}
+                      if run.latency.size else None),
+        "delay_margin_s": margin, "dlpf_delay_s": dlpf,
     }
     if reference is not None and run.t.size:
         theta = np.interp(run.t, reference.t, reference.x[:, 2])
@@ -69,6 +73,16 @@ def _lines(n: dict[str, Any], estimator: str) -> list[str]:
         f"of {n['ticks']} ticks, {n['missed']} missed",
         f"  telemetry: {n['telemetry_lines']} lines on the UART",
     ]
+    lat = n["latency_s"]
+    if lat is not None:
+        text = (f"  from the IMU's sample to the duty on the pins: {1e3 * lat['median']:.2f} ms "
+                f"median, {1e3 * lat['max']:.2f} ms at most")
+        if n["delay_margin_s"] is not None:
+            dlpf = n["dlpf_delay_s"] or 0.0
+            share = 100 * (lat["max"] + dlpf) / n["delay_margin_s"]
+            text += (f"; with the DLPF's {1e3 * dlpf:.1f} ms (not simulated), {share:.0f}% of "
+                     f"the design's {1e3 * n['delay_margin_s']:.1f} ms delay margin")
+        lines.append(text)
     if n["fell_at"] is not None:
         lines.append(f"  the robot fell at t = {n['fell_at']:.3f} s")
     elif n["stopped_at"] is not None:
@@ -135,6 +149,22 @@ def _figure(run: Any, reference: Any, path: Path) -> Path:
     return path
 
 
+def _margin(config: Any, estimator: str) -> tuple[float | None, float | None]:
+    """The design's delay margin through ``estimator`` (s) and the DLPF's group delay at DC
+    (a 2nd-order Butterworth's √2/ω_c: what the readings lag the motion by)."""
+    from upright.robust.loops import loop_margins
+
+    margin = None
+    for row in loop_margins(config, (estimator,)):
+        if row["loop"] == estimator and row.get("delay_s") is not None:
+            margin = float(row["delay_s"])
+    suite = config.sensors(default=True)
+    bandwidth = getattr(getattr(suite, "imu", None), "bandwidth", None)
+    dlpf = (math.sqrt(2.0) / (2 * math.pi * bandwidth)
+            if bandwidth is not None and math.isfinite(bandwidth) else None)
+    return margin, dlpf
+
+
 def pil(args: argparse.Namespace, config: Any, log: Any) -> int:
     """The command: build, run, report; exit 1 when the robot does not stay up or the sketch
     does not fit."""
@@ -148,7 +178,7 @@ def pil(args: argparse.Namespace, config: Any, log: Any) -> int:
         run = run_pil(config, stage.path, board=args.board, controller=args.controller,
                       estimator=estimator, duration=args.duration)
         reference = config.run(args.controller, estimator=estimator)
-        numbers = pil_numbers(run, scenario.rate, reference)
+        numbers = pil_numbers(run, scenario.rate, reference, *_margin(config, estimator))
         (stage.path / "pil.json").write_text(strict_json(numbers, indent=2) + "\n")
         _figure(run, reference, stage.path / "pil.png")
     if args.json:

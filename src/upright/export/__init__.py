@@ -8,7 +8,7 @@ from pathlib import Path
 
 from upright._json import dumps as strict_json
 from upright._outputs import staged
-from upright.config.boards import BOARDS, Wiring, arduino_wiring
+from upright.config.boards import BOARDS, Board, Wiring, arduino_wiring
 from upright.config.build import DesignConfig
 from upright.config.tables import wheel_counts
 from upright.errors import ConfigError, ParameterError
@@ -42,6 +42,7 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         raise ConfigError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
     if precision not in (None, "float", "double"):
         raise ConfigError(f"--precision {precision!r}: expected 'float' or 'double'")
+    estimator = exported_estimator(config, target, estimator)
     record = design_record(config, controller, estimator)
     if target == "json":
         files = {"design.json": strict_json(record, indent=2, sort_keys=True) + "\n"}
@@ -100,6 +101,18 @@ def _inside(folder: Path, name: str) -> Path | None:
     return path if inside and path.is_file() else None
 
 
+def exported_estimator(config: DesignConfig, target: str, estimator: str | None) -> str | None:
+    """The estimator an export writes: ``estimator``, else the config's; for the EKF the
+    Kalman filter on its linearisation, and on an Arduino its steady-state form (the full
+    filter's covariance takes 3.7 periods at 100 Hz on an Uno and fills its SRAM:
+    ``upright pil``'s table in docs/robot.md)."""
+    if estimator is not None or config.tables is None:
+        return estimator
+    if config.tables.estimator.kind == "ekf" and target == "arduino":
+        return "steady_kalman"
+    return None
+
+
 def sketch_wiring(config: DesignConfig, board: str | None = None) -> Wiring:
     """The sketch's wiring: ``[arduino]``'s, on ``board`` if given (``--board``)."""
     tables = config.tables
@@ -114,10 +127,12 @@ def sketch_wiring(config: DesignConfig, board: str | None = None) -> Wiring:
         raise ConfigError(str(error)) from None
 
 
-def sketch_notes(config: DesignConfig, board: str | None = None) -> list[str]:
+def sketch_notes(config: DesignConfig, board: str | None = None,
+                 estimator_kind: str | None = None) -> list[str]:
     """What the exported sketch does other than the design assumed, one line each: an
     encoder decoded on fewer edges than ``[sensors.encoder] decoding`` (the simulator's
-    resolution), a battery not measured."""
+    resolution), a loop that ``upright pil`` measured too slow for the rate on this board
+    (``estimator_kind``: the exported estimator), a battery not measured."""
     pins = sketch_wiring(config, board)
     tables = config.tables
     notes = []
@@ -127,6 +142,13 @@ def sketch_notes(config: DesignConfig, board: str | None = None) -> list[str]:
                      f"cycle (channel A on an interrupt pin, B not), the design simulated "
                      f"{encoder.decoding} ([sensors.encoder] decoding): set decoding = "
                      f"{pins.decoding} to check the design at the coarser step")
+    if tables is not None and config.scenario is not None and estimator_kind is not None:
+        estimator = estimator_kind
+        fit = measured_fit(pins.board, config.scenario.rate,
+                           "steady_kalman" if estimator in ("ekf", "complementary", "raw")
+                           else estimator)
+        if fit is not None:
+            notes.append(fit)
     if pins.battery_divider == 0:
         volts = tables.battery.voltage if tables is not None and tables.battery else None
         notes.append("the battery is not measured ([arduino] battery_divider = 0): the loop "
@@ -134,6 +156,32 @@ def sketch_notes(config: DesignConfig, board: str | None = None) -> list[str]:
                         "gives less torque than designed" if volts is not None else
                         "assumes the design's supply throughout"))
     return notes
+
+
+def measured_fit(board: Board, rate: float, estimator: str) -> str | None:
+    """What ``upright pil`` measured for ``estimator`` on an AVR at 16 MHz (the package's
+    copy of benchmarks/results/pil_costs.json): a note when the measured loop at the nearest
+    rate would not fit this rate's period (None when it fits with a fifth to spare, or
+    nothing was measured)."""
+    path = Path(__file__).resolve().parents[1] / "pil" / "costs.json"
+    try:
+        rows = [r for r in json.loads(path.read_text())["rows"] if r["estimator"] == estimator]
+    except (OSError, ValueError, KeyError):
+        return None
+    if not rows or board.f_cpu != 16_000_000:
+        return None
+    nearest = min(rows, key=lambda r: abs(r["rate_hz"] - rate))
+    period = board.f_cpu / rate
+    worst = max(nearest["loop_max"], nearest["step_max"])
+    if worst <= 0.8 * period and nearest["fits"]:
+        return None
+    share = 100 * worst / period
+    return (f"the {estimator} loop measured {worst:,.0f} cycles at worst on a simulated "
+            f"ATmega at {nearest['rate_hz']:g} Hz (docs/robot.md): {share:.0f}% of this "
+            f"rate's {rate:g} Hz period" + (" — it will not keep time; a lighter estimator or "
+                                            "a lower rate" if share > 100 else
+                                            ", little to spare") +
+            f"; `upright pil` measures yours")
 
 
 MANIFEST = ".upright-export.json"

@@ -90,6 +90,7 @@ class PilRun:
     twin_duty_gap: float = math.nan
     twin_flips: int = 0
     crashed_at: float | None = None
+    latency: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def cycles(self, which: str = "step") -> dict[str, float]:
         """min, median, max of the step's (or the loop's) cycles, and the max as % of the
@@ -284,6 +285,9 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     late = missed = 0
     stopped_at = fell_at = crashed_at = None
     timeline = _Timeline()
+    updates: list[int] = []  # the cycles at which the part's sample registers refreshed
+    read_cycles: list[int] = []  # each tick's burst read
+    out_cycles: list[int] = []  # each tick's duty on the pins (mark 5)
     with Mcu(firmware.elf, wiring.board.mcu, f_cpu, rig.address, firmware.data_end) as mcu:
         if imu_gone_at is not None and imu_gone_at < 0:
             mcu.imu_absent(True)  # no part on the bus from power-on
@@ -303,6 +307,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             y = backend.sense(0)
             if slices % 2 == 0:
                 mcu.set_registers(0x3B, struct.pack(">7h", *rig.words(y)))
+                updates.append(slices * per_slice)
             battery(backend.battery_terminal())
             slices += 1
             if mcu.run_until(slices * per_slice) >= 5:
@@ -315,6 +320,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                     timeline.bias_raw.append(data)
                 else:
                     timeline.reads.append((-1, data))
+                    read_cycles.append(cycle)
             if slices * SLICE > 10.0:
                 raise ConfigError("pil: the sketch's loop did not start within 10 s of "
                                   "simulated time")
@@ -332,6 +338,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             y = backend.sense(k)
             if k % 2 == 0:  # the part's registers refresh at its 1 kHz
                 mcu.set_registers(0x3B, struct.pack(">7h", *rig.words(y)))
+                updates.append(origin + k * per_slice)
             battery(backend.battery_terminal())
             target = rig.count()
             cycle = origin + k * per_slice
@@ -349,7 +356,9 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                 break
             if imu_gone_at is not None and k * SLICE >= imu_gone_at:
                 mcu.imu_absent(True)
-            timeline.reads += [((c - origin) // per_slice, d) for c, d in mcu.reads()]
+            for c, d in mcu.reads():
+                timeline.reads.append(((c - origin) // per_slice, d))
+                read_cycles.append(c)
             for value, at in mcu.marks():
                 here = (at - origin) // per_slice
                 if value == 1:
@@ -366,6 +375,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                     timeline.inputs.append(here)
                 elif value == 5:
                     timeline.outputs.append(here)
+                    out_cycles.append(at)
                 elif value == 3 and 2 in tick_marks:
                     step_cycles.append(at - tick_marks[2])
                     if at - tick_marks[2] > period:
@@ -403,6 +413,13 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     rows = ([row for row in (telemetry_row(line, len(columns)) for line in lines[header + 1:])
              if row is not None] if header is not None else [])
     used = ramend - low + 1 if low > 0 else 0
+    import bisect
+
+    latency = []  # from the sample the tick read (its registers' refresh) to its duty out
+    for read, out in zip(read_cycles, out_cycles, strict=False):
+        at = bisect.bisect_right(updates, read) - 1
+        if at >= 0 and out > read:
+            latency.append((out - updates[at]) / f_cpu)
     run = PilRun(firmware=firmware, period_cycles=period,
                  step_cycles=np.asarray(step_cycles, dtype=np.float64),
                  loop_cycles=np.asarray(loop_cycles, dtype=np.float64), late=late,
@@ -413,7 +430,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                  duty_error=max(duty_errors, default=math.nan),
                  tilt_error=max(tilt_errors, default=math.nan),
                  stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines,
-                 crashed_at=crashed_at)
+                 crashed_at=crashed_at, latency=np.asarray(latency))
     if compare and fell_at is None and stopped_at is None and crashed_at is None:
         twin = _twin(config, controller, estimator, folder / "twin", rig_length=length,
                      timeline=timeline, wiring=wiring, slices=len(ts))

@@ -26,11 +26,12 @@ import math
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-from upright.control.design import discretize
+
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
 
@@ -178,12 +179,20 @@ def _linear_filter(config: DesignConfig, estimator: str, est: Any, y0: FloatArra
 def _held(plant: Any, dt: float) -> tuple[FloatArray, Any]:
     """Φ of the plant's zero-order hold over dt, and what a latency τ makes of its input:
     (whole periods, Γ_late, Γ_early) — within a period the plant sees the previous command for
-    the fraction of τ beyond whole periods (Γ_early), then the new one (Γ_late)."""
+    the fraction of τ beyond whole periods (Γ_early), then the new one (Γ_late). ``plant``:
+    a model with A and B (or the pair itself)."""
+    A_c, B_c = ((np.asarray(plant[0], float), np.asarray(plant[1], float))
+                if isinstance(plant, tuple) else
+                (np.asarray(plant.A, float), np.asarray(plant.B, float)))
+    n, m = B_c.shape
 
     def hold(t: float) -> tuple[FloatArray, FloatArray]:
         """(e^{At}, ∫₀ᵗ e^{As} ds B) of the plant: its zero-order hold over t."""
-        held = discretize(plant, t)
-        return np.asarray(held.A, float), np.asarray(held.B, float)
+        block = np.zeros((n + m, n + m))
+        block[:n, :n] = A_c * t
+        block[:n, n:] = B_c * t
+        E = scipy.linalg.expm(block)
+        return E[:n, :n], E[:n, n:]
 
     Phi, Gamma = hold(dt)
 
@@ -201,9 +210,47 @@ def _held(plant: Any, dt: float) -> tuple[FloatArray, Any]:
     return Phi, late
 
 
-def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
+DLPF_CHANNELS = ("accel_fwd", "accel_up", "gyro", "yaw")
+"""The channels the MPU-6050's DLPF filters (the encoders' are not)."""
+
+
+def _dlpf(plant: Any, C_y: FloatArray, D_y: FloatArray, channels: tuple[str, ...],
+          bandwidth: float) -> tuple[tuple[FloatArray, FloatArray], FloatArray, FloatArray]:
+    """The plant with the IMU's DLPF on its readings: each filtered channel through a
+    2nd-order Butterworth low-pass at ``bandwidth`` Hz (ω_c² / (s² + √2 ω_c s + ω_c²), the
+    analogue of the part's 1 kHz digital filter: a group delay of √2/ω_c at low
+    frequencies, 2.4 ms at 94 Hz) driven by the continuous measurement C x + D u, so the
+    hold discretises it exactly with the plant. Returns the augmented (A, B) and the
+    readings' C and D on the augmented state (filtered rows read the filter, and lose D: the
+    filter has no feedthrough)."""
+    A, B = np.asarray(plant.A, float), np.asarray(plant.B, float)
+    n = A.shape[0]
+    rows = [i for i, name in enumerate(channels) if name in DLPF_CHANNELS]
+    w = 2 * math.pi * bandwidth
+    Af = np.array([[0.0, 1.0], [-w * w, -math.sqrt(2.0) * w]])
+    Bf = np.array([[0.0], [w * w]])
+    nf = 2 * len(rows)
+    A_aug = np.zeros((n + nf, n + nf))
+    B_aug = np.zeros((n + nf, B.shape[1]))
+    A_aug[:n, :n], B_aug[:n] = A, B
+    C_aug = np.hstack([C_y, np.zeros((C_y.shape[0], nf))])
+    D_aug = D_y.copy()
+    for j, row in enumerate(rows):
+        f = n + 2 * j
+        A_aug[f:f + 2, f:f + 2] = Af
+        A_aug[f:f + 2, :n] = Bf @ C_y[row:row + 1]
+        B_aug[f:f + 2] = Bf @ D_y[row:row + 1]
+        C_aug[row] = 0.0
+        C_aug[row, f] = 1.0
+        D_aug[row] = 0.0
+    return (A_aug, B_aug), C_aug, D_aug
+
+
+def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
+                 dlpf: bool = True) -> Loop:
     """The loop at the config's rate and delay, through ``estimator`` (None: the controller
-    reads the true state each tick)."""
+    reads the true state each tick), the IMU's readings through its DLPF (``dlpf``: the delay
+    the part's filter adds, which the design does not know; :func:`_dlpf`)."""
     from upright.estimate.kalman import LinearFilterModel
 
     assert config.scenario is not None
@@ -247,7 +294,14 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
         # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
         F_z, F_y, F_b = _linear_filter(config, estimator, est, true.y0, dt)
     delay = config.delay_ticks
-    Phi, late = _held(plant, dt)
+    n_plant = n
+    held_plant: Any = plant
+    bandwidth = getattr(getattr(suite, "imu", None), "bandwidth", None)
+    if (suite is not None and dlpf and bandwidth is not None and math.isfinite(bandwidth)
+            and any(c in DLPF_CHANNELS for c in suite.channels)):
+        held_plant, C_y, D_y = _dlpf(plant, C_y, D_y, tuple(suite.channels), bandwidth)
+        n = held_plant[0].shape[0]  # the plant and the filter's states
+    Phi, late = _held(held_plant, dt)
 
     def build(latency: float) -> Loop:
         whole, G_late, G_early = late(latency)
@@ -270,11 +324,11 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None) -> Loop:
             else:
                 y = C_y @ x + D_y @ hist[whole:whole + 1]
                 z_next = F_z @ z + F_y @ y + F_b @ b
-                x_hat = z_next[:n]
-            command = -(K_d @ x_hat)  # (1, M)
+                x_hat = z_next[:n_plant]
+            command = -(K_d @ x_hat[:n_plant])  # (1, M)
             held = queue[delay - 1:delay] if delay >= 1 else command
             queue_next = np.vstack([command, queue[:-1]]) if delay >= 1 else queue
-            b_next = told_held * held + told_x @ x_hat if nb else b
+            b_next = told_held * held + told_x @ x_hat[:n_plant] if nb else b
             applied_now = w[None, :] if whole == 0 else hist[whole - 1:whole]  # held now
             x_next = Phi @ x + G_late @ applied_now + G_early @ hist[whole:whole + 1]
             hist_next = np.vstack([w[None, :], hist[:-1]])
