@@ -181,7 +181,7 @@ def measured_fit(board: Board, rate: float, estimator: str) -> str | None:
             f"rate's {rate:g} Hz period" + (" — it will not keep time; a lighter estimator or "
                                             "a lower rate" if share > 100 else
                                             ", little to spare") +
-            f"; `upright pil` measures yours")
+            "; `upright pil` measures yours")
 
 
 MANIFEST = ".upright-export.json"

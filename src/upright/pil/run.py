@@ -26,6 +26,7 @@ compared with ``upright simulate``'s run of the design (its own noise draws and 
 
 from __future__ import annotations
 
+import bisect
 import ctypes
 import math
 import struct
@@ -413,13 +414,11 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     rows = ([row for row in (telemetry_row(line, len(columns)) for line in lines[header + 1:])
              if row is not None] if header is not None else [])
     used = ramend - low + 1 if low > 0 else 0
-    import bisect
-
     latency = []  # from the sample the tick read (its registers' refresh) to its duty out
-    for read, out in zip(read_cycles, out_cycles, strict=False):
+    for read, sent in zip(read_cycles, out_cycles, strict=False):
         at = bisect.bisect_right(updates, read) - 1
-        if at >= 0 and out > read:
-            latency.append((out - updates[at]) / f_cpu)
+        if at >= 0 and sent > read:
+            latency.append((sent - updates[at]) / f_cpu)
     run = PilRun(firmware=firmware, period_cycles=period,
                  step_cycles=np.asarray(step_cycles, dtype=np.float64),
                  loop_cycles=np.asarray(loop_cycles, dtype=np.float64), late=late,

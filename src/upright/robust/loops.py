@@ -31,7 +31,6 @@ from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
 
