@@ -121,11 +121,18 @@ def test_the_sketch_sets_the_part_up_as_the_datasheet_says(run: Any) -> None:
     assert registers[0x1C] == ACCEL_FS_SEL[imu.accel_range] << 3
 
 
-def test_a_part_gone_from_the_bus_stops_the_motors(tmp_path: Path) -> None:
+@pytest.mark.parametrize("wedged", [False, True], ids=["no ACK", "bus held: bytes stuck"])
+def test_a_part_gone_from_the_bus_stops_the_motors(tmp_path: Path, wedged: bool) -> None:
+    """The part stops answering (NACK), or answers its address and then returns one stuck
+    byte for every register (simavr's TWI reads its data register again: a bus held at one
+    level): the sketch takes neither as a reading, and stops the motors within the sensor
+    timeout; the robot does not fall."""
     from upright.pil.run import SLICE, run_pil
 
     config = parse_config(_hobby())
-    pil = run_pil(config, tmp_path, duration=1.5, imu_gone_at=1.0, compare=False)
+    pil = run_pil(config, tmp_path, duration=1.5, imu_gone_at=1.0, wedged=wedged,
+                  compare=False)
+    assert pil.fell_at is None
     timeout = config.tables.runtime.sensor_timeout
     assert pil.stopped_at is not None
     assert 1.0 < pil.stopped_at <= 1.0 + timeout + 2 * 0.005  # the timeout and a tick or two

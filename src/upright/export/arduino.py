@@ -564,17 +564,29 @@ static volatile long counts_left, counts_right;
 static unsigned long next_deadline, last_reading;
 static bool stopped;
 {serial}{telemetry}
+static uint8_t last_block[14];  /* the last burst, to tell a frozen part from a live one */
+
+/* the part's accelerometer and gyro now; false when the bus or the part fails, and when the
+   14 bytes are all one value (a bus held at one level reads so) or the last read's again (a
+   live part's noise never repeats all six axes): the loop then predicts, and stops the
+   motors when that lasts SENSOR_TIMEOUT_US */
 static bool read_imu(float accel[3], float gyro[3]) {{
     int16_t words[7];
+    uint8_t block[14];
+    bool flat = true, same = true;
     int i;
     Wire.beginTransmission(IMU_ADDRESS);
     Wire.write((uint8_t)0x3B);  /* ACCEL_XOUT_H: a 14-byte burst */
     if (Wire.endTransmission(false) != 0) return false;
     if (Wire.requestFrom(IMU_ADDRESS, (uint8_t)14) != 14) return false;
-    for (i = 0; i < 7; ++i) {{
-        uint8_t high = (uint8_t)Wire.read(), low = (uint8_t)Wire.read();
-        words[i] = (int16_t)(((uint16_t)high << 8) | low);
+    for (i = 0; i < 14; ++i) {{
+        block[i] = (uint8_t)Wire.read();
+        flat = flat && block[i] == block[0];
+        same = same && block[i] == last_block[i];
+        last_block[i] = block[i];
     }}
+    if (flat || same) return false;
+    for (i = 0; i < 7; ++i) words[i] = (int16_t)(((uint16_t)block[2 * i] << 8) | block[2 * i + 1]);
     for (i = 0; i < 3; ++i) {{
         accel[i] = words[i] * ACCEL_SCALE;
         gyro[i] = words[4 + i] * GYRO_SCALE - gyro_bias[i];

@@ -39,7 +39,8 @@ typedef struct {
     uint8_t regs[128];
     int selected, index;
     uint8_t pointer;
-    int absent;                /* 1: the part answers nothing */
+    int absent;                /* 1: the part answers nothing; 2: it answers its address, then
+                                  holds the bus (no byte comes back: a wedged part) */
     uint16_t writes[WRITES];   /* (register << 8) | value, in order */
     int nwrites;
     uint8_t *uart;
@@ -68,7 +69,7 @@ static void twi_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
     if (v.u.twi.msg & TWI_COND_START) {
         p->selected = 0;
         p->index = 0;
-        if (!p->absent && (v.u.twi.addr & 0xFE) == p->address) {
+        if (p->absent != 1 && (v.u.twi.addr & 0xFE) == p->address) {
             p->selected = v.u.twi.addr;
             if ((v.u.twi.addr & 1) && p->pointer == 0x3B) {
                 /* a burst read of the sample registers: the part serves one sampling
@@ -104,6 +105,7 @@ static void twi_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
         }
         p->index++;
     }
+    if ((v.u.twi.msg & TWI_COND_READ) && p->absent == 2) return;  /* wedged: nothing back */
     if (v.u.twi.msg & TWI_COND_READ) {
         uint8_t data = p->pointer >= 0x3B && p->pointer < 0x3B + 14
                        ? p->latched[p->pointer - 0x3B] : p->regs[p->pointer];

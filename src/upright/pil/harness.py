@@ -114,9 +114,10 @@ class Mcu:
         n = self._lib.pil_writes(self._p, out, 256)
         return [(w >> 8, w & 0xFF) for w in out[:n]]
 
-    def imu_absent(self, absent: bool) -> None:
-        """The part stops (or starts again) answering on the bus."""
-        self._lib.pil_absent(self._p, int(absent))
+    def imu_absent(self, absent: bool, *, wedged: bool = False) -> None:
+        """The part stops (or starts again) answering on the bus; ``wedged``: it still
+        answers its address, then holds the bus and sends no byte."""
+        self._lib.pil_absent(self._p, (2 if wedged else 1) if absent else 0)
 
     def pin(self, port: str, bit: int, level: int) -> None:
         self._lib.pil_pin(self._p, port.encode(), bit, level)

@@ -243,11 +243,12 @@ class _Rig:
 def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             controller: str = "lqr", estimator: str = "steady_kalman",
             duration: float | None = None, imu_gone_at: float | None = None,
-            compare: bool = True) -> PilRun:
+            wedged: bool = False, compare: bool = True) -> PilRun:
     """Export, build and run the sketch on the simulated board in closed loop with the plant
     for ``duration`` s of its loop (default the scenario's), after its start-up (the gyro's
     calibration, the robot held still); ``imu_gone_at`` (s into the loop; < 0: from
-    power-on): the MPU-6050 stops answering on the bus then. With ``compare``, the replay on
+    power-on): the MPU-6050 stops answering on the bus then (``wedged``: it answers its
+    address and then holds the bus, sending nothing). With ``compare``, the replay on
     identical inputs and the double-precision twin (:func:`_twin`) run too. Files go under
     ``folder``."""
     from upright.export import export, sketch_wiring
@@ -291,7 +292,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     out_cycles: list[int] = []  # each tick's duty on the pins (mark 5)
     with Mcu(firmware.elf, wiring.board.mcu, f_cpu, rig.address, firmware.data_end) as mcu:
         if imu_gone_at is not None and imu_gone_at < 0:
-            mcu.imu_absent(True)  # no part on the bus from power-on
+            mcu.imu_absent(True, wedged=wedged)  # no part on the bus from power-on
         for (a, b, _), count in zip(encoders, counts, strict=True):
             mcu.pin(a.port, a.bit, QUADRATURE[count % 4][0])
             mcu.pin(b.port, b.bit, QUADRATURE[count % 4][1])
@@ -356,7 +357,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                 crashed_at = k * SLICE  # the CPU stopped: a wild jump, a stack overflow
                 break
             if imu_gone_at is not None and k * SLICE >= imu_gone_at:
-                mcu.imu_absent(True)
+                mcu.imu_absent(True, wedged=wedged)
             for c, d in mcu.reads():
                 timeline.reads.append(((c - origin) // per_slice, d))
                 read_cycles.append(c)
