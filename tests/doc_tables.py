@@ -159,7 +159,8 @@ def pil_cost_table(result: dict[str, Any]) -> str:
                                     "data" if row["crashed"] and row["stack_headroom"] <= 0
                                     else "; the CPU crashed" if row["crashed"] else ""))
         elif row["crashed"]:
-            verdict = "the CPU crashed"
+            verdict = ("the CPU crashed before its first step, its painted stack down to the "
+                       "static data" if row["stack_headroom"] <= 0 else "the CPU crashed")
         elif not row["fits"]:
             verdict = (f"does not fit: {row['late']} late ticks in {result['seconds']:g} s"
                        if row["late"] else "does not fit")

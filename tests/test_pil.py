@@ -58,7 +58,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Any:
 
 
 def test_the_hobby_sketch_keeps_the_robot_up_on_the_uno(run: Any) -> None:
-    _, pil = run
+    config, pil = run
     assert pil.fell_at is None and pil.stopped_at is None and pil.crashed_at is None
     assert pil.t[-1] == pytest.approx(10.0, abs=0.001)
     push = np.abs(np.degrees(pil.theta[(pil.t > 5.0) & (pil.t < 7.0)])).max()
@@ -70,6 +70,16 @@ def test_the_hobby_sketch_keeps_the_robot_up_on_the_uno(run: Any) -> None:
     # the same inputs each tick: float on the AVR against double
     assert pil.duty_error < 1e-4 and pil.tilt_error < math.radians(1e-3)
     assert len(pil.timeline.seen) == len(pil.timeline.steps) >= 1999
+    # upright simulate's metrics, of the loop on the chip and of the design's own run
+    from upright.sim.metrics import metrics
+
+    reference = config.run("lqr", estimator="steady_kalman")
+    on_chip = pil.result()
+    on_chip.meta["disturbances"] = reference.meta["disturbances"]
+    chip, design = metrics(on_chip), metrics(reference)
+    assert chip.verdict == design.verdict == "up"
+    assert chip.peak_tilt == pytest.approx(design.peak_tilt, rel=0.15)
+    assert chip.settling_time == pytest.approx(design.settling_time, abs=0.5)
 
 
 def test_it_fits_and_its_cycles_are_counted(run: Any) -> None:
@@ -171,8 +181,11 @@ def test_the_full_kalman_filter_overflows_the_unos_memory(tmp_path: Path) -> Non
 
     config = parse_config(_hobby())
     pil = run_pil(config, tmp_path, estimator="kalman", duration=0.5, compare=False)
-    assert pil.crashed_at is not None or pil.stack_headroom <= 0
-    assert pil.step_cycles.max() > pil.period_cycles and not pil.fits
+    assert not pil.fits and pil.firmware.sram > 0.9 * pil.firmware.board.sram
+    # the CPU crashes (in the gyro's calibration, its stack run into the static data), or
+    # a step outlasts the period
+    assert ((pil.crashed_at is not None and pil.stack_headroom <= 0)
+            or pil.step_cycles.max() > pil.period_cycles)
 
 
 def test_the_cost_table_in_the_docs_is_the_measured_one() -> None:

@@ -36,7 +36,7 @@ def pil_numbers(run: Any, rate: float, reference: Any = None,
         "telemetry_lines": len(run.telemetry),
         "max_tilt_deg": float(np.degrees(np.abs(run.theta).max())) if run.theta.size else None,
         "max_duty": float(np.abs(run.duty).max()) if run.duty.size else None,
-        "fell_at": run.fell_at, "stopped_at": run.stopped_at,
+        "fell_at": run.fell_at, "stopped_at": run.stopped_at, "crashed_at": run.crashed_at,
         "float_vs_double": {"duty": run.duty_error, "tilt_deg": math.degrees(run.tilt_error)},
         "double_twin": {"tilt_gap_deg": math.degrees(run.twin_tilt_gap),
                         "duty_gap": run.twin_duty_gap, "mapper_flips": run.twin_flips},
@@ -83,7 +83,12 @@ def _lines(n: dict[str, Any], estimator: str) -> list[str]:
             text += (f"; with the DLPF's {1e3 * dlpf:.1f} ms (not simulated), {share:.0f}% of "
                      f"the design's {1e3 * n['delay_margin_s']:.1f} ms delay margin")
         lines.append(text)
-    if n["fell_at"] is not None:
+    if n["crashed_at"] is not None:
+        when = (f"{-n['crashed_at']:.3f} s before its loop began (in its start-up)"
+                if n["crashed_at"] < 0 else f"at t = {n['crashed_at']:.3f} s")
+        lines.append(f"  the firmware CRASHED {when}; the painted stack left "
+                     f"{n['sram']['headroom']} bytes")
+    elif n["fell_at"] is not None:
         lines.append(f"  the robot fell at t = {n['fell_at']:.3f} s")
     elif n["stopped_at"] is not None:
         lines.append(f"  the sketch stopped the motors at t = {n['stopped_at']:.3f} s")
@@ -121,7 +126,10 @@ def _why(n: dict[str, Any]) -> str:
         reasons.append(f"the loop overran its period on {n['late']} ticks "
                        f"({n['loop_cycles']['percent']:.0f}% at worst) and missed "
                        f"{n['missed']}: a slower rate or a lighter estimator")
-    if not n["ticks"]:
+    if n.get("crashed_at") is not None:
+        reasons.append("the CPU crashed" + (" (its stack ran into the static data)"
+                                            if n["sram"]["headroom"] <= 0 else ""))
+    elif not n["ticks"]:
         reasons.append("the loop never ran a whole tick")
     return "; ".join(reasons) or "?"
 
@@ -181,11 +189,27 @@ def pil(args: argparse.Namespace, config: Any, log: Any) -> int:
         numbers = pil_numbers(run, scenario.rate, reference, *_margin(config, estimator))
         (stage.path / "pil.json").write_text(strict_json(numbers, indent=2) + "\n")
         _figure(run, reference, stage.path / "pil.png")
+    from upright.sim.metrics import metrics
+
+    ran = run.t.size > 1
+    on_chip = run.result()
+    on_chip.meta["disturbances"] = reference.meta.get("disturbances", [])  # the same pushes
+    rows = {"on the chip (float, simulated AVR)": metrics(on_chip).as_dict(),
+            "upright simulate (double)": metrics(reference).as_dict()} if ran else {}
+    numbers["metrics"] = rows
     if args.json:
         print(strict_json(numbers))
     else:
         for line in _lines(numbers, estimator):
             print(line)
+        if rows:
+            from rich.console import Console
+
+            from upright.app.report import metrics_table
+
+            Console().print(metrics_table(rows, "upright pil — the closed loop, on the chip "
+                                                "and in the design's simulation",
+                                          command="duty"))
         print(f"  wrote {Path(args.out) / 'pil.json'} and {Path(args.out) / 'pil.png'}")
     ok = numbers["fits"] and run.fell_at is None and run.stopped_at is None
     if not ok:

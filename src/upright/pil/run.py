@@ -92,6 +92,26 @@ class PilRun:
     twin_flips: int = 0
     crashed_at: float | None = None
     latency: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+    def result(self) -> Any:
+        """The closed loop as a :class:`~upright.sim.SimResult` (the true state and the applied
+        duty every slice; the ticks' commands from the AVR's step), for upright's metrics."""
+        from upright.sim.results import SimResult
+
+        n = self.t.size
+        steps = np.asarray(self.timeline.steps if self.timeline is not None else [])
+        ticks = np.arange(steps.size) * self.period_cycles / self.firmware.board.f_cpu
+        keep = ticks <= (self.t[-1] if n else 0.0)
+        steps, ticks = steps[keep], ticks[keep]
+        fell = self.fell_at is not None
+        return SimResult(
+            t=self.t, x=self.x, u=self.duty.reshape(-1, 1), tk=ticks,
+            x_hat=np.full((ticks.size, 4), np.nan), u_cmd=steps.reshape(-1, 1),
+            u_held=np.clip(steps, -1.0, 1.0).reshape(-1, 1), fell=fell,
+            fell_at=self.fell_at, status="fell" if fell else "ok",
+            reason=(f"fell at t = {self.fell_at:.3f} s" if fell else "ran to the end"),
+            meta={"force_limit": 1.0, "engine": "pil", "input": "duty"})
 
     def cycles(self, which: str = "step") -> dict[str, float]:
         """min, median, max of the step's (or the loop's) cycles, and the max as % of the
@@ -281,6 +301,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     counts = [zero, -zero]
     replay = (_HostStep(config, controller, estimator, folder / "host") if compare else None)
     ts, thetas, duties = [], [], []
+    states: list[np.ndarray] = []
     step_cycles, loop_cycles = [], []
     duty_errors: list[float] = []
     tilt_errors: list[float] = []
@@ -330,9 +351,50 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
         origin = slices * per_slice
         timeline.setup_slices = slices
         ticks = round(length / SLICE) if crashed_at is None else 0
-        tick_marks: dict[int, int] = {v: c for v, c in marks if c >= start}
+        tick_marks: dict[int, int] = {}
         duty = 0.0
-        last_one: int | None = start
+        last_one: int | None = None
+        def handle(value: int, at: int) -> None:
+            """One of the firmware's marks (its phase, its cycle)."""
+            nonlocal last_one, tick_marks, late, missed, stopped_at
+            here = (at - origin) // per_slice
+            if value == 1:
+                if last_one is not None and last_one != at:
+                    if at - last_one > 1.5 * period:
+                        missed += round((at - last_one) / period) - 1
+                    if 4 not in tick_marks and stopped_at is None:
+                        # the tick returned before its step: the sketch stopped
+                        stopped_at = max(0.0, (last_one - origin) / f_cpu)
+                last_one = at
+                tick_marks = {}
+            tick_marks[value] = at
+            if value == 2:
+                timeline.inputs.append(here)
+            elif value == 5:
+                timeline.outputs.append(here)
+                out_cycles.append(at)
+            elif value == 3 and 2 in tick_marks:
+                step_cycles.append(at - tick_marks[2])
+                if at - tick_marks[2] > period:
+                    late += 1  # the step alone outlasts the period
+                if replay is not None:
+                    seen = _floats(mcu, symbols["up_pil_y"], len(rig.suite.channels))
+                    volts = _floats(mcu, symbols["up_pil_battery"], 1)[0]
+                    out = _floats(mcu, symbols["up_pil_out"], 2)
+                    timeline.seen.append(seen)
+                    timeline.steps.append(out[0])
+                    double = replay.step([float(v) for v in seen], float(volts))
+                    duty_errors.append(abs(double[0] - out[0]))
+                    tilt_errors.append(abs(double[1] - out[1]))
+            elif value == 4 and 1 in tick_marks:
+                work = at - tick_marks[1]
+                loop_cycles.append(work)
+                if work > period:
+                    late += 1
+
+        for value, at in marks:  # the first tick's marks in the start-up's last slice
+            if at >= start:
+                handle(value, at)
         for k in range(ticks):
             if backend.health() is not None:
                 fell_at = k * SLICE
@@ -362,43 +424,11 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                 timeline.reads.append(((c - origin) // per_slice, d))
                 read_cycles.append(c)
             for value, at in mcu.marks():
-                here = (at - origin) // per_slice
-                if value == 1:
-                    if last_one is not None and last_one != at:
-                        if at - last_one > 1.5 * period:
-                            missed += round((at - last_one) / period) - 1
-                        if 4 not in tick_marks and stopped_at is None:
-                            # the tick returned before its step: the sketch stopped
-                            stopped_at = max(0.0, (last_one - origin) / f_cpu)
-                    last_one = at
-                    tick_marks = {}
-                tick_marks[value] = at
-                if value == 2:
-                    timeline.inputs.append(here)
-                elif value == 5:
-                    timeline.outputs.append(here)
-                    out_cycles.append(at)
-                elif value == 3 and 2 in tick_marks:
-                    step_cycles.append(at - tick_marks[2])
-                    if at - tick_marks[2] > period:
-                        late += 1  # the step alone outlasts the period
-                    if replay is not None:
-                        seen = _floats(mcu, symbols["up_pil_y"], len(rig.suite.channels))
-                        volts = _floats(mcu, symbols["up_pil_battery"], 1)[0]
-                        out = _floats(mcu, symbols["up_pil_out"], 2)
-                        timeline.seen.append(seen)
-                        timeline.steps.append(out[0])
-                        double = replay.step([float(v) for v in seen], float(volts))
-                        duty_errors.append(abs(double[0] - out[0]))
-                        tilt_errors.append(abs(double[1] - out[1]))
-                elif value == 4 and 1 in tick_marks:
-                    work = at - tick_marks[1]
-                    loop_cycles.append(work)
-                    if work > period:
-                        late += 1
+                handle(value, at)
             backend.actuate(k, np.array([[duty]]))  # what the pins said at the slice's start
             ts.append(k * SLICE)
             thetas.append(float(backend.state[2]))
+            states.append(backend.state)
             duties.append(duty)
             left = _duty(mcu, pins, wiring.left_motor)
             right = -_duty(mcu, pins, wiring.right_motor)
@@ -430,7 +460,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                  duty_error=max(duty_errors, default=math.nan),
                  tilt_error=max(tilt_errors, default=math.nan),
                  stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines,
-                 crashed_at=crashed_at, latency=np.asarray(latency))
+                 crashed_at=crashed_at, latency=np.asarray(latency),
+                 x=np.asarray(states).reshape(-1, 4))
     if compare and fell_at is None and stopped_at is None and crashed_at is None:
         twin = _twin(config, controller, estimator, folder / "twin", rig_length=length,
                      timeline=timeline, wiring=wiring, slices=len(ts))
@@ -483,33 +514,40 @@ def _twin(config: DesignConfig, controller: str, estimator: str, folder: Path, *
     zero = rig.count()
     duty = 0.0
     thetas, duties = [], []
+
+    def step(k: int) -> None:
+        """The tick whose inputs the AVR took in slice k, if one did."""
+        if k not in by_input or words is None:
+            return
+        count = rig.count()
+        if wiring.decoding == 2:  # A's edges: each wheel's, the right one mirrored
+            left = math.floor((count + 1) / 2) - math.floor((zero + 1) / 2)
+            right = -(math.floor((1 - count) / 2) - math.floor((1 - zero) / 2))
+            edges = 0.5 * (left + right)
+        else:
+            edges = count - zero
+        accel = [w * accel_scale for w in words[:3]]
+        gyro = [words[4 + i] * gyro_scale - bias[i] for i in range(3)]
+        a_fwd, s_fwd = axes["forward_axis"]
+        a_up, s_up = axes["up_axis"]
+        a_pitch, s_pitch = axes["pitch_axis"]
+        values = [s_fwd * accel[a_fwd], s_up * accel[a_up], s_pitch * gyro[a_pitch],
+                  edges * 2 * math.pi / decoded]
+        volts = backend.battery_terminal() if wiring.battery_divider > 0 else 0.0
+        timeline.twin_seen.append(values)
+        out, _ = host.step(values, float(volts or 0.0))
+        timeline.twin_steps.append(out)
+        level = int(min(abs(out), 1.0) * 255.0 + 0.5)
+        pending[by_input[k]] = math.copysign(level / 255.0, out) if level else 0.0
+
+    step(-1)  # a first tick whose inputs the AVR took in the start-up's last slice
     for k in range(slices):
         y = backend.sense(k)
         if k % 2 == 0:
             registers = rig.words(y)
         if k in reads:
             words = tuple(registers)
-        if k in by_input and words is not None:
-            count = rig.count()
-            if wiring.decoding == 2:  # A's edges: each wheel's, the right one mirrored
-                left = math.floor((count + 1) / 2) - math.floor((zero + 1) / 2)
-                right = -(math.floor((1 - count) / 2) - math.floor((1 - zero) / 2))
-                edges = 0.5 * (left + right)
-            else:
-                edges = count - zero
-            accel = [w * accel_scale for w in words[:3]]
-            gyro = [words[4 + i] * gyro_scale - bias[i] for i in range(3)]
-            a_fwd, s_fwd = axes["forward_axis"]
-            a_up, s_up = axes["up_axis"]
-            a_pitch, s_pitch = axes["pitch_axis"]
-            values = [s_fwd * accel[a_fwd], s_up * accel[a_up], s_pitch * gyro[a_pitch],
-                      edges * 2 * math.pi / decoded]
-            volts = backend.battery_terminal() if wiring.battery_divider > 0 else 0.0
-            timeline.twin_seen.append(values)
-            out, _ = host.step(values, float(volts or 0.0))
-            timeline.twin_steps.append(out)
-            level = int(min(abs(out), 1.0) * 255.0 + 0.5)
-            pending[by_input[k]] = math.copysign(level / 255.0, out) if level else 0.0
+        step(k)
         if k in applies and applies[k] in pending:
             duty = pending.pop(applies[k])
         backend.actuate(k, np.array([[duty]]))

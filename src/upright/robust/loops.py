@@ -219,12 +219,14 @@ def _dlpf(plant: Any, C_y: FloatArray, D_y: FloatArray, channels: tuple[str, ...
     2nd-order Butterworth low-pass at ``bandwidth`` Hz (ω_c² / (s² + √2 ω_c s + ω_c²), the
     analogue of the part's 1 kHz digital filter: a group delay of √2/ω_c at low
     frequencies, 2.4 ms at 94 Hz) driven by the continuous measurement C x + D u, so the
-    hold discretises it exactly with the plant. Returns the augmented (A, B) and the
+    hold discretises it exactly with the plant (a reading whose linearisation is zero, the
+    upright robot's a_up, has nothing to filter). Returns the augmented (A, B) and the
     readings' C and D on the augmented state (filtered rows read the filter, and lose D: the
     filter has no feedthrough)."""
     A, B = np.asarray(plant.A, float), np.asarray(plant.B, float)
     n = A.shape[0]
-    rows = [i for i, name in enumerate(channels) if name in DLPF_CHANNELS]
+    rows = [i for i, name in enumerate(channels) if name in DLPF_CHANNELS
+            and (np.any(C_y[i] != 0.0) or np.any(D_y[i] != 0.0))]  # a row the loop reads
     w = 2 * math.pi * bandwidth
     Af = np.array([[0.0, 1.0], [-w * w, -math.sqrt(2.0) * w]])
     Bf = np.array([[0.0], [w * w]])
