@@ -64,11 +64,16 @@ def test_the_hobby_sketch_keeps_the_robot_up_on_the_uno(run: Any) -> None:
     push = np.abs(np.degrees(pil.theta[(pil.t > 5.0) & (pil.t < 7.0)])).max()
     assert 5.0 < push < 35.0  # the push moved it, and it came back
     assert np.abs(np.degrees(pil.theta[pil.t > 9.0])).max() < 2.0
-    # the double-precision twin: the same robot, noise and timing, the step on the host
-    assert math.degrees(pil.twin_tilt_gap) < 0.5
-    assert pil.twin_duty_gap < 0.02
-    # the same inputs each tick: float on the AVR against double
+    # the same inputs each tick: float on the AVR against double (the precision bound)
     assert pil.duty_error < 1e-4 and pil.tilt_error < math.radians(1e-3)
+    # the double-precision twin: the same robot, noise and timing, the step on the host. At
+    # rest the two commands fall either side of the mapper's friction step hundreds of times
+    # (a ±0.066 duty apart for a tick): that, not the arithmetic, parts them, and how far
+    # depends on every rounding in the run (measured here 0.39° and 0.016 on the duty where
+    # the two agree in sign); bounded, not pinned
+    assert pil.twin_flips > 0
+    assert math.degrees(pil.twin_tilt_gap) < 1.0
+    assert pil.twin_duty_gap < 0.05
     assert len(pil.timeline.seen) == len(pil.timeline.steps) >= 1999
     # upright simulate's metrics, of the loop on the chip and of the design's own run
     from upright.sim.metrics import metrics
