@@ -180,6 +180,8 @@ def pil(args: argparse.Namespace, config: Any, log: Any) -> int:
 
     scenario = config.scenario
     estimator = args.estimator
+    from upright.sim.metrics import metrics
+
     with staged(args.out) as stage:
         log.detail(f"building the sketch for the {args.board or 'configured'} board and "
                    "running it on simavr")
@@ -187,16 +189,15 @@ def pil(args: argparse.Namespace, config: Any, log: Any) -> int:
                       estimator=estimator, duration=args.duration)
         reference = config.run(args.controller, estimator=estimator)
         numbers = pil_numbers(run, scenario.rate, reference, *_margin(config, estimator))
+        rows = {}
+        if run.t.size > 1:
+            on_chip = run.result()
+            on_chip.meta["disturbances"] = reference.meta.get("disturbances", [])  # its pushes
+            rows = {"on the chip (float, simulated AVR)": metrics(on_chip).as_dict(),
+                    "upright simulate (double)": metrics(reference).as_dict()}
+        numbers["metrics"] = rows
         (stage.path / "pil.json").write_text(strict_json(numbers, indent=2) + "\n")
         _figure(run, reference, stage.path / "pil.png")
-    from upright.sim.metrics import metrics
-
-    ran = run.t.size > 1
-    on_chip = run.result()
-    on_chip.meta["disturbances"] = reference.meta.get("disturbances", [])  # the same pushes
-    rows = {"on the chip (float, simulated AVR)": metrics(on_chip).as_dict(),
-            "upright simulate (double)": metrics(reference).as_dict()} if ran else {}
-    numbers["metrics"] = rows
     if args.json:
         print(strict_json(numbers))
     else:
