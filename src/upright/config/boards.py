@@ -131,20 +131,17 @@ def wiring(name: str, *, left_encoder: list[int] | None = None,
                                      f"pins nothing else uses (pin {chosen.pin_name(pin)} is "
                                      f"{taken[pin]})")
             taken[pin] = f"arduino.{key}'s"
-    for key in ("left_encoder", "right_encoder"):
-        a = pins[key][0]
-        if a not in chosen.interrupts:
-            raise ParameterError(f"arduino.{key}", list(pins[key]), "channel A on an interrupt "
-                                 f"pin of the {chosen.title} "
-                                 f"({', '.join(map(str, chosen.interrupts))}): on pin {a} the "
-                                 "encoder would never count")
-    for key in ("left_motor", "right_motor"):
-        pwm = pins[key][2]
-        if pwm not in chosen.pwm:
-            raise ParameterError(f"arduino.{key}", list(pins[key]), "its pwm (the third) on a "
-                                 f"PWM pin of the {chosen.title} "
-                                 f"({', '.join(map(str, chosen.pwm))}): on pin {pwm} "
-                                 "analogWrite drives the motor only fully on or off")
+    for keys, index, able, what, otherwise in (
+            (("left_encoder", "right_encoder"), 0, chosen.interrupts,
+             "channel A on an interrupt pin", "the encoder would never count"),
+            (("left_motor", "right_motor"), 2, chosen.pwm, "its pwm (the third) on a PWM pin",
+             "analogWrite drives the motor only fully on or off")):
+        for key in keys:
+            pin = pins[key][index]
+            if pin not in able:
+                raise ParameterError(f"arduino.{key}", list(pins[key]), f"{what} of the "
+                                     f"{chosen.title} ({', '.join(map(str, able))}): on pin "
+                                     f"{pin} {otherwise}")
     if isinstance(battery_pin, bool) or not 0 <= battery_pin < chosen.analog:
         raise ParameterError("arduino.battery_pin", battery_pin, f"an analog input 0–"
                              f"{chosen.analog - 1} (A0–A{chosen.analog - 1}) of the "
