@@ -17,6 +17,7 @@ from typing import Any
 import numba
 import numpy as np
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._codes import CARTPOLE, ENC_MOTOR, ENC_NONE, ENC_RAIL, LINEAR_MODEL, ROBOT_MODEL
 from upright.estimate._kf import solve_in_place
 from upright.plants.integrate import _cartpole_pass, _wheeled_pass, plant_accel, plant_jacobian

@@ -10,6 +10,8 @@ from typing import Any
 import numba
 import numpy as np
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
+
 __all__ = ["gate", "kf_step", "solve_in_place", "steady_step"]
 
 

@@ -9,6 +9,7 @@ import math
 import numpy as np
 from numba import njit
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._checks import FloatArray
 
 __all__ = ["swing_rates", "wheel_angles"]

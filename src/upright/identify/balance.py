@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import least_squares
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._checks import FloatArray
 from upright.actuate.motors import DCMotor
 from upright.errors import ParameterError

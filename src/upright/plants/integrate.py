@@ -28,6 +28,7 @@ from typing import Any
 import numba
 import numpy as np
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._codes import CARTPOLE, DIFFDRIVE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
 from upright._specialise import specialised
 from upright.actuate.motors import motor_torque, motor_torques

@@ -17,6 +17,7 @@ from typing import Any
 import numba
 import numpy as np
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._codes import ENC_NONE, ENC_RAIL
 
 __all__ = ["sample_imu_encoder"]

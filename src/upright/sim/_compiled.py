@@ -23,6 +23,7 @@ from typing import Any
 import numba
 import numpy as np
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._codes import (
     CARTPOLE,
     CASCADE_LAW,

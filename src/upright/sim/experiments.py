@@ -29,6 +29,7 @@ import math
 import numba
 import numpy as np
 
+import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._checks import FloatArray
 from upright.actuate.motors import Battery, DCMotor, motor_torque
 from upright.plants.integrate import _motor_torque
