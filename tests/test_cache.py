@@ -17,7 +17,7 @@ def test_upright_kernels_are_stamped_with_the_core() -> None:
     for kernel in (integrate._cartpole_pass, compiled._duty):
         locator = kernel._cache._impl.locator
         assert getattr(type(locator), "upright", False)
-        own, core = locator.get_source_stamp()
+        _, core = locator.get_source_stamp()
         assert core == core_digest()
 
 

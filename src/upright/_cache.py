@@ -66,7 +66,7 @@ def install() -> None:
         return
 
     def stamped(base: Any) -> Any:
-        class Locator(base):  # type: ignore[misc, valid-type]
+        class Locator(base):  # type: ignore[misc]
             upright = True
 
             @classmethod
