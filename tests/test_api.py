@@ -66,8 +66,8 @@ def test_the_package_is_laid_out_by_loop_stage() -> None:
     assert {"plants", "sense", "estimate", "control", "actuate", "sim", "runtime", "drivers",
             "export", "config", "app"} <= packages
     flat = {p.stem for p in root.glob("*.py")}
-    assert flat <= {"__init__", "__main__", "_checks", "_codes", "_json", "_lines", "_moved",
-                    "_outputs", "_specialise",
+    assert flat <= {"__init__", "__main__", "_cache", "_checks", "_codes", "_json", "_lines",
+                    "_moved", "_outputs", "_specialise",
                     "_version", "errors", "interfaces", "presets"}
 
 
