@@ -27,7 +27,6 @@ compared with ``upright simulate``'s run of the design (its own noise draws and 
 from __future__ import annotations
 
 import bisect
-import ctypes
 import math
 import struct
 import subprocess
@@ -40,12 +39,11 @@ import numpy as np
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
 from upright.pil.build import Firmware, Pin, build_sketch, pin_map, toolchain
+from upright.pil.twin import SLICE, HostStep, Rig, Timeline
+from upright.pil.twin import twin as twin_run
 
 __all__ = ["SLICE", "PilRun", "run_pil"]
 
-SLICE = 0.0005
-"""s of AVR cycles between two exchanges with the plant (the duty's extra hold: at most
-this, half of it on average)."""
 EDGE_CYCLES = 400
 """AVR cycles between two encoder edges the host makes in one slice (an edge's interrupt
 takes about 200)."""
@@ -55,7 +53,6 @@ TIMER_REGISTERS = {"0A": (0x44, 7, 0x47), "0B": (0x44, 5, 0x48), "1A": (0x80, 7,
 16-bit register, which the core runs 8-bit): the same on the ATmega328P and the 2560."""
 QUADRATURE = ((0, 0), (1, 0), (1, 1), (0, 1))
 """The channels (A, B) at count mod 4: forward, A leads B."""
-ACCEL_G = 9.80665
 
 
 @dataclass
@@ -147,10 +144,6 @@ def _duty(mcu: Any, pins: dict[int, Pin], motor: tuple[int, int, int]) -> float:
     return float(direction * level)
 
 
-def _raw(value: float, lsb: float) -> int:
-    return int(min(max(round(value / lsb), -32768), 32767))
-
-
 def _floats(mcu: Any, address: int, count: int) -> list[float]:
     data = bytes(mcu.data(address + i) for i in range(4 * count))
     return list(struct.unpack(f"<{count}f", data))
@@ -168,98 +161,6 @@ def _symbols(elf: Path) -> dict[str, int]:
     return found
 
 
-class _HostStep:
-    """The design's step compiled for the host in double precision (``export --target c``)."""
-
-    def __init__(self, config: DesignConfig, controller: str, estimator: str,
-                 folder: Path) -> None:
-        from upright.export import export
-
-        export(config, "c", folder, controller=controller, estimator=estimator,
-               precision="double")
-        library = folder / "libloop.so"
-        subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", str(library),
-                        str(folder / "upright_loop.c"), "-lm"], check=True, capture_output=True)
-        self.lib = ctypes.CDLL(str(library))
-        self.lib.up_state_size.restype = ctypes.c_ulong
-        self.state = ctypes.create_string_buffer(int(self.lib.up_state_size()))
-        self.lib.up_step.restype = ctypes.c_double
-        self.lib.up_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double),
-                                     ctypes.c_double, ctypes.POINTER(ctypes.c_double)]
-        self.lib.up_reset.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-        self.lib.up_reset(self.state, None)
-        self.x_hat = (ctypes.c_double * 4)()
-
-    def step(self, y: list[float], battery: float) -> tuple[float, float]:
-        values = (ctypes.c_double * len(y))(*y)
-        duty = float(self.lib.up_step(self.state, values, battery, self.x_hat))
-        return duty, float(self.x_hat[2])
-
-
-@dataclass
-class _Timeline:
-    """When the AVR did what, in slices from the loop's start: each tick's burst read of the
-    sample registers, its step's inputs read (mark 2) and its duty on the pins (mark 5)."""
-
-    setup_slices: int = 0
-    bias_raw: list[bytes] = field(default_factory=list)
-    reads: list[tuple[int, bytes]] = field(default_factory=list)
-    inputs: list[int] = field(default_factory=list)
-    outputs: list[int] = field(default_factory=list)
-    seen: list[list[float]] = field(default_factory=list)
-    steps: list[float] = field(default_factory=list)
-    twin_seen: list[list[float]] = field(default_factory=list)
-    twin_steps: list[float] = field(default_factory=list)
-
-
-class _Rig:
-    """What the AVR is wired to in the simulation: the robot (a SimulatedBackend stepped at
-    :data:`SLICE`), the MPU-6050's registers and the encoders' counts from it."""
-
-    def __init__(self, config: DesignConfig, length: float) -> None:
-        from upright.config.runtime import HardwareTable
-        from upright.runtime.simulated import SimulatedBackend
-
-        tables, scenario = config.tables, config.scenario
-        assert tables is not None and scenario is not None
-        mounting = tables.hardware or HardwareTable()
-        self.axes = {name: ("xyz".index(getattr(mounting, name)[1]),
-                            1.0 if getattr(mounting, name)[0] == "+" else -1.0)
-                     for name in ("forward_axis", "up_axis", "pitch_axis")}
-        self.address = mounting.imu_address
-        suite = config.sensors(default=True)
-        if suite is None or suite.encoder is None or suite.imu is None:
-            raise ConfigError("pil: the sketch reads an MPU-6050 and wheel encoders: "
-                              "[sensors.imu] and [sensors.encoder]")
-        self.suite, self.encoder = suite, suite.encoder
-        self.accel_lsb, self.gyro_lsb = suite.imu.accel.lsb, suite.imu.gyro.lsb
-        self.per_turn = self.encoder.counts_per_rev * self.encoder.gear_ratio  # every edge
-        self.backend = SimulatedBackend(config.robot, suite, x0=scenario.x0, rate=1.0 / SLICE,
-                                        duration=length, substeps=1, actuator=config.actuator,
-                                        disturbances=[d for d in scenario.disturbances
-                                                      if d.start < length],
-                                        seed=config.seed,
-                                        tilt_limit=config.tilt_limit)
-
-    def words(self, y: np.ndarray) -> list[int]:
-        """The seven sample registers (accel x y z, temperature, gyro x y z) as counts."""
-        accel, gyro = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-        axis, sign = self.axes["forward_axis"]
-        accel[axis] = y[0] * sign
-        axis, sign = self.axes["up_axis"]
-        accel[axis] = y[1] * sign
-        axis, sign = self.axes["pitch_axis"]
-        gyro[axis] = y[2] * sign
-        return ([_raw(v, self.accel_lsb) for v in accel] + [0]
-                + [_raw(v, self.gyro_lsb) for v in gyro])
-
-    def count(self) -> int:
-        """The wheel's count on every edge now (the true angle, floored)."""
-        state = self.backend.state
-        angle = state[0] / self.encoder.wheel_radius + state[2]
-        return math.floor(float(angle) * self.per_turn / (2 * math.pi))
-
-
 def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             controller: str = "lqr", estimator: str = "steady_kalman",
             duration: float | None = None, imu_gone_at: float | None = None,
@@ -269,8 +170,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     calibration, the robot held still); ``imu_gone_at`` (s into the loop; < 0: from
     power-on): the MPU-6050 stops answering on the bus then (``wedged``: it answers its
     address and then holds the bus, sending nothing). With ``compare``, the replay on
-    identical inputs and the double-precision twin (:func:`_twin`) run too. Files go under
-    ``folder``."""
+    identical inputs and the double-precision twin (:func:`upright.pil.twin.twin`) run too.
+    Files go under ``folder``."""
     from upright.export import export, sketch_wiring
     from upright.pil.harness import Mcu
 
@@ -290,7 +191,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     symbols = _symbols(firmware.elf)
     pins = pin_map(wiring.board)
     length = scenario.duration if duration is None else duration
-    rig = _Rig(config, length)
+    rig = Rig(config, length)
     backend = rig.backend
     f_cpu = wiring.board.f_cpu
     per_slice = round(SLICE * f_cpu)
@@ -299,7 +200,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                 (pins[wiring.right_encoder[0]], pins[wiring.right_encoder[1]], -1)]
     zero = rig.count()  # the wheel where it is at power-on: the sketch's counters start at 0
     counts = [zero, -zero]
-    replay = (_HostStep(config, controller, estimator, folder / "host") if compare else None)
+    replay = (HostStep(config, controller, estimator, folder / "host") if compare else None)
     ts, thetas, duties = [], [], []
     states: list[np.ndarray] = []
     step_cycles, loop_cycles = [], []
@@ -307,7 +208,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     tilt_errors: list[float] = []
     late = missed = 0
     stopped_at = fell_at = crashed_at = None
-    timeline = _Timeline()
+    timeline = Timeline()
     updates: list[int] = []  # the cycles at which the part's sample registers refreshed
     read_cycles: list[int] = []  # each tick's burst read
     out_cycles: list[int] = []  # each tick's duty on the pins (mark 5)
@@ -463,7 +364,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                  crashed_at=crashed_at, latency=np.asarray(latency),
                  x=np.asarray(states).reshape(-1, 4))
     if compare and fell_at is None and stopped_at is None and crashed_at is None:
-        twin = _twin(config, controller, estimator, folder / "twin", rig_length=length,
+        twin = twin_run(config, controller, estimator, folder / "twin", rig_length=length,
                      timeline=timeline, wiring=wiring, slices=len(ts))
         run.twin_theta, run.twin_duty = twin
         run.twin_tilt_gap = float(np.abs(twin[0] - run.theta).max())
@@ -475,82 +376,3 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
         run.twin_flips = int(np.count_nonzero(~same))
         run.twin_duty_gap = float(np.abs(avr - host)[same].max(initial=0.0))
     return run
-
-
-def _twin(config: DesignConfig, controller: str, estimator: str, folder: Path, *,
-          rig_length: float, timeline: _Timeline, wiring: Any,
-          slices: int) -> tuple[np.ndarray, np.ndarray]:
-    """The same closed loop with the step in double precision on the host in the AVR's place:
-    the same robot and noise draws (the same seed, sensed at the same slices), each tick's
-    inputs taken when the AVR took them (the sample registers at its burst read, the counts
-    and the battery at its mark 2), its duty quantised as the sketch's PWM does and put on
-    the plant when the AVR's was (the slice after its mark 5). What differs from the AVR's
-    run is float against double, nothing else: the true tilt and the applied duty, a slice
-    each."""
-    rig = _Rig(config, rig_length)
-    backend = rig.backend
-    host = _HostStep(config, controller, estimator, folder)
-    registers: list[int] = []
-    for s in range(timeline.setup_slices):  # the start-up's draws, as the AVR's run made them
-        y = backend.sense(0)
-        if s % 2 == 0:
-            registers = rig.words(y)
-    from upright.config.tables import ImuTable
-    from upright.sense.sensors import ACCEL_RANGES, GYRO_RANGES
-
-    tables = config.tables
-    part = tables.sensors.imu if tables is not None and tables.sensors else ImuTable()
-    accel_scale = ACCEL_G / ACCEL_RANGES[part.accel_range][1]  # the sketch's, in double
-    gyro_scale = (math.pi / 180.0) / GYRO_RANGES[part.gyro_range][1]
-    raw = [struct.unpack(">7h", d) for d in timeline.bias_raw]
-    bias = [sum(r[4 + i] * gyro_scale for r in raw) / max(len(raw), 1) for i in range(3)]
-    axes = rig.axes
-    decoded = rig.per_turn * wiring.decoding / 4
-    reads = dict(timeline.reads)  # slice → the words the AVR read in it (one a tick)
-    by_input = {s: j for j, s in enumerate(timeline.inputs)}
-    applies = {s + 1: j for j, s in enumerate(timeline.outputs)}
-    pending: dict[int, float] = {}
-    words: tuple[int, ...] | None = tuple(registers) if -1 in reads else None
-    zero = rig.count()
-    duty = 0.0
-    thetas, duties = [], []
-
-    def step(k: int) -> None:
-        """The tick whose inputs the AVR took in slice k, if one did."""
-        if k not in by_input or words is None:
-            return
-        count = rig.count()
-        if wiring.decoding == 2:  # A's edges: each wheel's, the right one mirrored
-            left = math.floor((count + 1) / 2) - math.floor((zero + 1) / 2)
-            right = -(math.floor((1 - count) / 2) - math.floor((1 - zero) / 2))
-            edges = 0.5 * (left + right)
-        else:
-            edges = count - zero
-        accel = [w * accel_scale for w in words[:3]]
-        gyro = [words[4 + i] * gyro_scale - bias[i] for i in range(3)]
-        a_fwd, s_fwd = axes["forward_axis"]
-        a_up, s_up = axes["up_axis"]
-        a_pitch, s_pitch = axes["pitch_axis"]
-        values = [s_fwd * accel[a_fwd], s_up * accel[a_up], s_pitch * gyro[a_pitch],
-                  edges * 2 * math.pi / decoded]
-        volts = backend.battery_terminal() if wiring.battery_divider > 0 else 0.0
-        timeline.twin_seen.append(values)
-        out, _ = host.step(values, float(volts or 0.0))
-        timeline.twin_steps.append(out)
-        level = int(min(abs(out), 1.0) * 255.0 + 0.5)
-        pending[by_input[k]] = math.copysign(level / 255.0, out) if level else 0.0
-
-    step(-1)  # a first tick whose inputs the AVR took in the start-up's last slice
-    for k in range(slices):
-        y = backend.sense(k)
-        if k % 2 == 0:
-            registers = rig.words(y)
-        if k in reads:
-            words = tuple(registers)
-        step(k)
-        if k in applies and applies[k] in pending:
-            duty = pending.pop(applies[k])
-        backend.actuate(k, np.array([[duty]]))
-        thetas.append(float(backend.state[2]))
-        duties.append(duty)
-    return np.asarray(thetas), np.asarray(duties)
