@@ -190,3 +190,36 @@ def test_identify_out_edits_the_users_config_in_place(bench: Path, tmp_path: Pat
     assert f"{height['value']:.4g} [{low:.4g}, {high:.4g}] m (95%)" in line
     value = tomllib.loads(out.read_text())["wheeled_robot"]["com_height"]
     assert value == pytest.approx(height["value"], rel=1e-5) and len(repr(value)) <= 10
+
+
+def test_a_log_without_a_measured_battery_takes_the_configured_pack(
+        bench: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The Arduino sketch without a divider logs 0.000 V (issue 27): the fits multiply the
+    duty by the battery, so the configured pack's voltage stands in, said on stderr, and the
+    motor comes out as from the log's own (sagging) battery to within the sag; a column that
+    is zero only in part is refused."""
+    from upright.identify.logs import read_samples, write_samples
+
+    columns, _ = read_samples(bench / "wheels.csv")
+    sag = 1.0 - float(np.min(columns["battery"])) / 12.6
+    flat = dict(columns)
+    flat["battery"] = np.zeros_like(columns["battery"])
+    write_samples(bench / "wheels-nobattery.csv", flat)
+    capsys.readouterr()
+    assert main(["identify", "wheels", str(bench / "wheels-nobattery.csv"), "--config",
+                 str(bench / "hobby.toml"), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert "the battery column is 0 V" in err and "12.6 V throughout" in err
+    fit = json.loads(out)["wheels"]["encoder"]["parameters"]
+    assert main(["identify", "wheels", str(bench / "wheels.csv"), "--config",
+                 str(bench / "hobby.toml"), "--json"]) == 0
+    measured = json.loads(capsys.readouterr().out)["wheels"]["encoder"]["parameters"]
+    for key in ("kS", "kV", "kA"):  # SysId's constants, in volts: as the pack's, within its sag
+        assert fit[key]["value"] == pytest.approx(measured[key]["value"], rel=sag + 0.02), key
+    partial = dict(columns)
+    partial["battery"] = np.where(np.arange(columns["battery"].size) % 2 == 0,
+                                  columns["battery"], 0.0)
+    write_samples(bench / "wheels-partial.csv", partial)
+    assert main(["identify", "wheels", str(bench / "wheels-partial.csv"), "--config",
+                 str(bench / "hobby.toml")]) == 2
+    assert "rows at or below 0 V among measured ones" in capsys.readouterr().err

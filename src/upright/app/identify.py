@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -156,6 +157,27 @@ def _columns(path: str, needed: tuple[str, ...]) -> tuple[dict[str, Any], float]
     return columns, rate
 
 
+def _battery(columns: dict[str, Any], config: DesignConfig, path: str) -> None:
+    """The log's battery column, or where the robot measured none (the Arduino sketch without
+    a divider writes 0.000 V) the configured pack's voltage, said on stderr: the fits multiply
+    the duty by it, and 0 V would make every torque zero."""
+    battery = np.asarray(columns["battery"], dtype=np.float64)
+    if np.all(battery > 0.0):
+        return
+    if np.any(battery > 0.0):
+        raise ConfigError(f"{path}: battery column: {int(np.sum(battery <= 0.0))} rows at or "
+                          "below 0 V among measured ones: expected a battery read every row "
+                          "(or none: a column of zeros)")
+    drive = config.drive
+    assert drive is not None
+    volts = float(drive.battery.open_circuit)
+    print(f"upright: note: {path}: the battery column is 0 V (not measured: [arduino] "
+          f"battery_divider = 0): taking the configured pack's {volts:.3g} V throughout; the "
+          "fit's k_V, k_A and torque scale with the battery the robot really had (a divider "
+          "makes it follow the pack's sag)", file=sys.stderr)
+    columns["battery"] = np.full(battery.shape, volts)
+
+
 def _imu(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any],
          detail: Any) -> tuple[dict[str, Any], dict[str, dict[str, Any]], Any]:
     from upright.identify.imu import identify_imu
@@ -241,6 +263,7 @@ def _wheels(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any]
     if len(args.logs) != 1:
         raise ConfigError(f"wheels: {len(args.logs)} logs: expected one wheels-off log")
     columns, rate = _columns(args.logs[0], ("t", "battery"))
+    _battery(columns, config, args.logs[0])
     pairs = [(d, e) for d, e in (("duty", "encoder"), ("duty_left", "encoder_left"),
                                  ("duty_right", "encoder_right"))
              if d in columns and e in columns]
@@ -312,6 +335,7 @@ def _balance(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any
         raise ConfigError(f"balance: {len(args.logs)} logs: expected one balancing log")
     columns, rate = _columns(args.logs[0], ("t", "gyro", "accel_fwd", "encoder", "duty",
                                             "battery"))
+    _battery(columns, config, args.logs[0])
     assert config.scenario is not None
     if abs(rate / config.scenario.rate - 1.0) > 0.01:
         raise ConfigError(f"{args.logs[0]}: {rate:g} Hz: expected the loop's rate, "
