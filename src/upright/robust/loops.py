@@ -297,11 +297,13 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     delay = config.delay_ticks
     n_plant = n
     held_plant: Any = plant
+    filtered = False
     bandwidth = getattr(getattr(suite, "imu", None), "bandwidth", None)
     if (suite is not None and dlpf and bandwidth is not None and math.isfinite(bandwidth)
             and any(c in DLPF_CHANNELS for c in suite.channels)):
         held_plant, C_y, D_y = _dlpf(plant, C_y, D_y, tuple(suite.channels), bandwidth)
         n = held_plant[0].shape[0]  # the plant and the filter's states
+        filtered = True
     Phi, late = _held(held_plant, dt)
 
     def build(latency: float) -> Loop:
@@ -340,6 +342,8 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
         B = step(np.zeros((N, 1)), np.ones(1))[0]
         C = C.reshape(1, -1)
         name = f"LQR at {rate:g} Hz" if suite is None else f"LQR + {estimator} at {rate:g} Hz"
+        if filtered:
+            name += f", the IMU through its {bandwidth:g} Hz DLPF"
         return Loop(A, B, C, dt, name, latency=build)
 
     return build(0.0)
