@@ -103,9 +103,12 @@ def test_a_wheels_log_without_drive_or_battery_is_refused_and_writes_nothing(
     err = _error(capsys, ["identify", "wheels", str(idle), "--config", str(config), "--out",
                           str(out)])
     assert "duty = '0 throughout'" in err and not out.exists()  # --out was written before
+    # a battery column of zeros is the Arduino sketch's without a divider: the configured
+    # pack stands in, said (tests/test_identify_cli.py measures the fit); zeros among
+    # measured volts are refused
     dead = _with(wheels, tmp_path / "dead.csv", "battery", "0.0")
-    err = _error(capsys, ["identify", "wheels", str(dead), "--config", str(config)])
-    assert "battery = '0 V at sample 1'" in err
+    assert main(["identify", "wheels", str(dead), "--config", str(config)]) == 0
+    assert "the battery column is 0 V" in capsys.readouterr().err
 
 
 def test_the_same_swing_as_bare_and_loaded_is_refused(
