@@ -40,6 +40,7 @@ __all__ = [
     "lqr",
     "place",
     "pole_sensitivity",
+    "zero_order_hold",
 ]
 
 
@@ -183,12 +184,20 @@ def discretize(model: LinearModel, dt: float) -> LinearModel:
     """
     _continuous(model, "discretize")
     dt = positive("dt", dt, "s")
-    n, m = model.n_states, model.n_inputs
+    A_d, B_d = zero_order_hold(model.A, model.B, dt)
+    return model.replace(A=A_d, B=B_d, dt=dt)
+
+
+def zero_order_hold(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, FloatArray]:
+    """(e^{A dt}, ∫₀^dt e^{A s} ds B) of a continuous pair, from one matrix exponential: what
+    :func:`discretize` makes of a model, for a pair that is not one (a plant with filters)."""
+    A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
+    n, m = B.shape
     block = np.zeros((n + m, n + m))
-    block[:n, :n] = model.A * dt
-    block[:n, n:] = model.B * dt
+    block[:n, :n] = A * dt
+    block[:n, n:] = B * dt
     E = scipy.linalg.expm(block)
-    return model.replace(A=E[:n, :n], B=E[:n, n:], dt=dt)
+    return E[:n, :n], E[:n, n:]
 
 
 # -- LQR --------------------------------------------------------------------------------------

@@ -59,14 +59,15 @@ def toolchain() -> dict[str, str]:
 @dataclass(frozen=True)
 class Firmware:
     """A built sketch: its ELF, flash (.text + .data) and static SRAM (.data + .bss) in
-    bytes, the board's limits, and the address where the static data ends (the stack and
-    the heap share what is above it)."""
+    bytes, the board's limits, the address where the static data ends (the stack and the
+    heap share what is above it), and every symbol's address."""
 
     elf: Path
     board: Board
     flash: int
     sram: int
     data_end: int
+    symbols: dict[str, int]
 
     @property
     def fits(self) -> bool:
@@ -145,14 +146,16 @@ def _sections(tools: dict[str, str], elf: Path) -> dict[str, int]:
     return sizes
 
 
-def _symbol(tools: dict[str, str], elf: Path, name: str) -> int | None:
+def _symbols(tools: dict[str, str], elf: Path) -> dict[str, int]:
+    """The ELF's symbols and their addresses (data addresses: the offset in SRAM)."""
     out = subprocess.run([tools["avr-nm"], str(elf)], capture_output=True, text=True,
                          check=True).stdout
+    found = {}
     for line in out.splitlines():
         parts = line.split()
-        if len(parts) == 3 and parts[2] == name:
-            return int(parts[0], 16) & 0xFFFF  # data addresses are 0x800000 + offset
-    return None
+        if len(parts) == 3:
+            found[parts[2]] = int(parts[0], 16) & 0xFFFF  # data addresses are 0x800000 + it
+    return found
 
 
 @dataclass(frozen=True)
@@ -215,5 +218,6 @@ def build_sketch(sketch: Path, board: Board, out: Path, *, pil: bool = False) ->
                           f"{(done.stderr.strip().splitlines() or ['?'])[-1]}")
     sizes = _sections(tools, elf)
     data, bss = sizes.get(".data", 0), sizes.get(".bss", 0)
-    end = _symbol(tools, elf, "_end") or _symbol(tools, elf, "__bss_end") or 0
-    return Firmware(elf, board, sizes.get(".text", 0) + data, data + bss, end)
+    symbols = _symbols(tools, elf)
+    end = symbols.get("_end") or symbols.get("__bss_end") or 0
+    return Firmware(elf, board, sizes.get(".text", 0) + data, data + bss, end, symbols)

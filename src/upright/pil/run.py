@@ -29,7 +29,6 @@ from __future__ import annotations
 import bisect
 import math
 import struct
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +37,7 @@ import numpy as np
 
 from upright.config.build import DesignConfig
 from upright.errors import ConfigError
-from upright.pil.build import Firmware, Pin, build_sketch, pin_map, toolchain
+from upright.pil.build import Firmware, Pin, build_sketch, pin_map
 from upright.pil.twin import SLICE, HostStep, Rig, Timeline
 from upright.pil.twin import twin as twin_run
 
@@ -149,18 +148,6 @@ def _floats(mcu: Any, address: int, count: int) -> list[float]:
     return list(struct.unpack(f"<{count}f", data))
 
 
-def _symbols(elf: Path) -> dict[str, int]:
-    tools = toolchain()
-    out = subprocess.run([tools["avr-nm"], str(elf)], capture_output=True, text=True,
-                         check=True).stdout
-    found = {}
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) == 3:
-            found[parts[2]] = int(parts[0], 16) & 0xFFFF
-    return found
-
-
 def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             controller: str = "lqr", estimator: str = "steady_kalman",
             duration: float | None = None, imu_gone_at: float | None = None,
@@ -188,7 +175,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
            board=wiring.board.name)
     firmware = build_sketch(folder / "export" / "upright_robot", wiring.board,
                             folder / "build", pil=True)
-    symbols = _symbols(firmware.elf)
+    symbols = firmware.symbols
     pins = pin_map(wiring.board)
     length = scenario.duration if duration is None else duration
     rig = Rig(config, length)

@@ -26,11 +26,11 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
+from upright.control.design import zero_order_hold
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
 
@@ -183,15 +183,10 @@ def _held(plant: Any, dt: float) -> tuple[FloatArray, Any]:
     A_c, B_c = ((np.asarray(plant[0], float), np.asarray(plant[1], float))
                 if isinstance(plant, tuple) else
                 (np.asarray(plant.A, float), np.asarray(plant.B, float)))
-    n, m = B_c.shape
 
     def hold(t: float) -> tuple[FloatArray, FloatArray]:
         """(e^{At}, ∫₀ᵗ e^{As} ds B) of the plant: its zero-order hold over t."""
-        block = np.zeros((n + m, n + m))
-        block[:n, :n] = A_c * t
-        block[:n, n:] = B_c * t
-        E = scipy.linalg.expm(block)
-        return E[:n, :n], E[:n, n:]
+        return zero_order_hold(A_c, B_c, t)
 
     Phi, Gamma = hold(dt)
 
