@@ -188,7 +188,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     zero = rig.count()  # the wheel where it is at power-on: the sketch's counters start at 0
     counts = [zero, -zero]
     replay = (HostStep(config, controller, estimator, folder / "host") if compare else None)
-    ts, thetas, duties = [], [], []
+    ts, duties = [], []
     states: list[np.ndarray] = []
     step_cycles, loop_cycles = [], []
     duty_errors: list[float] = []
@@ -315,7 +315,6 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                 handle(value, at)
             backend.actuate(k, np.array([[duty]]))  # what the pins said at the slice's start
             ts.append(k * SLICE)
-            thetas.append(float(backend.state[2]))
             states.append(backend.state)
             duties.append(duty)
             left = _duty(mcu, pins, wiring.left_motor)
@@ -338,18 +337,20 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
         at = bisect.bisect_right(updates, read) - 1
         if at >= 0 and sent > read:
             latency.append((sent - updates[at]) / f_cpu)
+    x = np.asarray(states).reshape(-1, 4)  # the true state every slice
     run = PilRun(firmware=firmware, period_cycles=period,
                  step_cycles=np.asarray(step_cycles, dtype=np.float64),
                  loop_cycles=np.asarray(loop_cycles, dtype=np.float64), late=late,
                  missed=missed, stack_used=used,
                  stack_headroom=(low - firmware.data_end) if low > 0 else 0,
-                 t=np.asarray(ts), theta=np.asarray(thetas), duty=np.asarray(duties),
+                 t=np.asarray(ts), theta=x[:, 2],
+                 duty=np.asarray(duties),
                  telemetry=rows, telemetry_columns=columns, register_writes=writes,
                  duty_error=max(duty_errors, default=math.nan),
                  tilt_error=max(tilt_errors, default=math.nan),
                  stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines,
                  crashed_at=crashed_at, latency=np.asarray(latency),
-                 x=np.asarray(states).reshape(-1, 4))
+                 x=x)
     if compare and fell_at is None and stopped_at is None and crashed_at is None:
         twin = twin_run(config, controller, estimator, folder / "twin", rig_length=length,
                      timeline=timeline, wiring=wiring, slices=len(ts))
