@@ -68,9 +68,10 @@ def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no
     _fresh(code)  # the first process may compile (a cold cache), and writes the cache
     stats = json.loads(_fresh(code))
     used = {name for name, (hits, misses) in stats.items() if hits or misses}
-    assert {"upright.sim._compiled.stack_run_cartpole_pass", "upright.estimate._ekf.ekf_step",
-            "upright.plants.integrate.advance", "upright.sense._kernels.sample_imu_encoder"
-            } <= used
+    assert {"upright.sim._compiled.stack_run_cartpole_pass_ekf0_w0_c0",
+            "upright.estimate._ekf.ekf_step_cartpole",
+            "upright.plants.integrate.advance_cartpole_pass",
+            "upright.sense._kernels.sample_imu_encoder"} <= used
     compiled = {name: misses for name, (hits, misses) in stats.items() if misses}
     assert compiled == {}
 

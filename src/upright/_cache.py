@@ -20,7 +20,7 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CORE", "core_digest", "install"]
+__all__ = ["CORE", "cached", "core_digest", "install"]
 
 ROOT = Path(__file__).resolve().parent
 CORE = ("sim", "plants", "actuate", "control", "estimate", "sense", "identify")
@@ -48,6 +48,15 @@ def _core() -> str:
     if _digest is None:
         _digest = core_digest()
     return _digest
+
+
+def cached(dispatcher: Any) -> bool:
+    """Whether the on-disk cache holds a current compile of ``dispatcher`` (any signature),
+    without compiling it; True when that cannot be told (numba's layout is its own)."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:
+        return True
 
 
 def install() -> None:

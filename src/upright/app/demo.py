@@ -126,19 +126,41 @@ def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
         document = tomllib.loads(Path(config).read_text(encoding="utf-8"))
     else:
         document = SEED_DEMO if robot == "seed" else HOBBY_DEMO
-        setup = parse_config(document, source=f"{robot} demo")
+        setup = demo_config(robot)
         name = robot
     say = progress or (lambda message: None)
     course = (parse_config(_course_config(), source="hobby course")
               if config is None and robot == "hobby" else None)
-    with staged(out) as stage:
-        result = _demo(setup, name, stage.path, say, course, document)
+    ahead = None
+    if config is None and not setup.turning:
+        from upright.sim._compiled import stack_cached
+
+        if not stack_cached(setup.robot, setup.controller("lqr"), setup.actuator):
+            from upright.app.ahead import Ahead  # a cold cache: the kernel compiled beside
+
+            ahead = Ahead.start(robot)
+            if ahead is not None:  # the EKF's model, compiled here while the helper compiles
+                from upright.estimate._ekf import kernels  # the step's other parts
+
+                kernels(int(setup.robot.kernel_kind))
+                ahead.tell("models")
+    try:
+        with staged(out) as stage:
+            result = _demo(setup, name, stage.path, say, course, document, ahead)
+    finally:
+        if ahead is not None:
+            ahead.stop()
     return replace(result, files=[stage.final(f) for f in result.files])
+
+
+def demo_config(robot: str) -> DesignConfig:
+    """The built-in demo's config of ``robot`` ("seed" or "hobby")."""
+    return parse_config(SEED_DEMO if robot == "seed" else HOBBY_DEMO, source=f"{robot} demo")
 
 
 def _demo(config: DesignConfig, robot: str, folder: Path, say: Any,
           course_config: DesignConfig | None = None,
-          document: dict[str, Any] | None = None) -> DemoResult:
+          document: dict[str, Any] | None = None, ahead: Any = None) -> DemoResult:
     if config.turning:  # a config of the robot that turns: its course is the demo
         course_config = config
     course = None
@@ -149,23 +171,28 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any,
             return _course_only(config, robot, folder, course, course_files)
     say("designing the LQR")
     report = design_report(config.robot, config.Q, config.R, drive=config.drive)
-    say("simulating the full stack (IMU + encoder + EKF + LQR + actuator)")
-    full = config.run("lqr", estimator="ekf")
     say("simulating the alternatives (PID, cascade PID, pole placement)")
-    alternatives = [config.run(name, sensed=False) for name in CONTROLLERS]
+    # ideal sensing on the Python engine (the same bits; 8 runs in 0.6 s): the demo compiles
+    # no batch loop it would run for 0.1 s
+    alternatives = [config.run(name, sensed=False, engine="python") for name in CONTROLLERS]
     say("measuring the Q/R trade-off")
     tradeoff = _tradeoff(config)
     say("drawing the figures")
     from upright.app.viz import plot
 
-    files = [full.to_csv(folder / "run.csv"), full.save(folder / "run.npz")]
-    files.append(plot(full, folder / "response.png",
-                      title=f"The full stack on the {robot} robot: what the robot did"))
-    files.append(plot(alternatives, folder / "alternatives.png",
-                      title="LQR and its alternatives (ideal sensing, the same limits)"))
-    files.append(_estimate_figure(full, folder / "estimate.png"))
-    files.append(_pole_figure(config, folder / "poles.png"))
-    files.append(_tradeoff_figure(tradeoff, folder / "tradeoff.png"))
+    # the figures of the ideal runs first: on a cold cache, while the helper compiles the EKF
+    ideal = [plot(alternatives, folder / "alternatives.png",
+                  title="LQR and its alternatives (ideal sensing, the same limits)"),
+             _pole_figure(config, folder / "poles.png"),
+             _tradeoff_figure(tradeoff, folder / "tradeoff.png")]
+    say("simulating the full stack (IMU + encoder + EKF + LQR + actuator)")
+    if ahead is not None:  # a cold cache: the run on the Python engine (the same bits) with
+        ahead.wait("python")  # the EKF's step the helper compiled
+    full = config.run("lqr", estimator="ekf", engine="auto" if ahead is None else "python")
+    files = [full.to_csv(folder / "run.csv"), full.save(folder / "run.npz"),
+             plot(full, folder / "response.png",
+                  title=f"The full stack on the {robot} robot: what the robot did"),
+             ideal[0], _estimate_figure(full, folder / "estimate.png"), *ideal[1:]]
     say("animating the robot")
     from upright.app.animation import animate, mp4_available
 
@@ -184,6 +211,10 @@ def _demo(config: DesignConfig, robot: str, folder: Path, say: Any,
     extra: list[str] = []
     if document is not None:
         from upright.app.robustness import robustness_section
+
+        if ahead is not None:
+            say("compiling the full-stack loop for the Monte Carlo (once, in a second process)")
+            ahead.wait("compiled")
 
         extra, figures, numbers = robustness_section(document, config, folder, say)
         robust_path = folder / "robustness.json"
@@ -219,7 +250,7 @@ def _tradeoff(config: DesignConfig) -> list[tuple[float, float | None, float]]:
         # simulated without motors (no actuator): designed on the same plant, the robot's own
         gain = StateFeedback.from_design(lqr(config.robot.linearize(), config.Q * scale,
                                              config.R))
-        run = simulate(config.robot, gain, x0=[0, 0, 0.1, 0], duration=10.0)
+        run = simulate(config.robot, gain, x0=[0, 0, 0.1, 0], duration=10.0, engine="python")
         m = metrics(run)
         rows.append((scale, m.position_settling_time, m.peak_force))
     return rows

@@ -11,21 +11,41 @@ process after the first compiles them. ``prm`` is one tuple type for both kinds
 
 from __future__ import annotations
 
+import functools
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
 
 import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
-from upright._codes import CARTPOLE, ENC_MOTOR, ENC_NONE, ENC_RAIL, LINEAR_MODEL, ROBOT_MODEL
+from upright._codes import (
+    CARTPOLE,
+    ENC_MOTOR,
+    ENC_NONE,
+    ENC_RAIL,
+    LINEAR_MODEL,
+    ROBOT_MODEL,
+    WHEELED,
+)
+from upright._specialise import specialised
 from upright.estimate._kf import solve_in_place
-from upright.plants.integrate import _cartpole_pass, _wheeled_pass, plant_accel, plant_jacobian
+from upright.plants.integrate import (
+    _cartpole_pass,
+    _wheeled_pass,
+    for_kind,
+    plant_accel,
+    plant_jacobian,
+)
 
-__all__ = ["ekf_step", "linear_prm", "model_F", "model_H",
-           "model_f", "model_h", "model_impulse", "robot_prm"]
+__all__ = ["Kernels", "compile_step_parts", "ekf_step", "kernels", "kernels_for", "linear_prm",
+           "model_F", "model_H", "model_f", "model_h", "model_impulse", "robot_prm"]
 
 NZ = 6
+MADE: dict[str, Any] = {}  # the copies kernels() compiled, by name
+KIND = -1
+"""The plant kind of the copies :func:`kernels` makes for one (a constant there: numba compiles
+that kind's physics alone); −1 in the functions below, where ``prm[1]`` chooses at run time."""
 
 # Small dense algebra written as loops: numba compiles these in a fraction of the time its
 # numpy.linalg and @ support takes (seconds each), and at n = 6 they are as fast.
@@ -158,7 +178,7 @@ def model_f(z: Any, u: float, dt: float, prm: Any) -> Any:
     pk, p, n = prm[1], prm[2], prm[4]
     s = z[:4].copy()
     zero: Any = np.int64(0)  # typed as every kernel passes it (a literal compiles anew)
-    if pk == CARTPOLE:  # the plant's own compiled physics, under the force itself
+    if KIND == CARTPOLE or (KIND < 0 and pk == CARTPOLE):  # the plant's own physics
         _cartpole_pass(p, s, u, zero, n, dt / n, math.inf, zero, prm[10], prm[11], prm[12])
     else:
         _wheeled_pass(p, s, u, zero, n, dt / n, math.inf, zero, prm[10], prm[11], prm[12])
@@ -437,20 +457,80 @@ def ekf_step(prm: Any, z: Any, P: Any, y: Any, u: float, dt: float, Q: Any, Rd: 
     return nis
 
 
-def _load_for_python() -> None:
-    """Dispatch the model's functions once from Python, at import: numba (0.68) keeps the
-    environment a function needs to return an array to Python only when that function is
-    first loaded from its cache by a Python call; loaded first as the callee of a compiled
-    engine (a Monte Carlo, a run), a later Python call fails ("NRT_adapt_ndarray_to_python:
-    'descr' is NULL": building a Kalman filter after ``upright robust`` in the same process).
-    One call each on a zero linear model: a few milliseconds from the cache."""
+class Kernels(NamedTuple):
+    """A model's five functions and the filter's step, compiled for one model kind."""
+
+    f: Any
+    F: Any
+    h: Any
+    H: Any
+    impulse: Any
+    step: Any
+
+
+def kernels_for(prm: tuple[Any, ...]) -> Kernels:
+    """The compiled functions of the model ``prm``: its plant kind's own copies."""
+    return kernels(int(prm[1]) if prm[0] == ROBOT_MODEL else -1)
+
+
+@functools.cache
+def kernels(kind: int) -> Kernels:
+    """The model functions and :func:`ekf_step` compiled for plant ``kind`` alone (−1: the
+    linear model, or any kind chosen at run time): the hobby robot's EKF does not compile the
+    cart-pole's physics, nor the seed's the wheeled robot's."""
+    if kind < 0:
+        made = Kernels(model_f, model_F, model_h, model_H, model_impulse, ekf_step)
+    else:
+        name = "wheeled" if kind == WHEELED else "cartpole"
+        accel, jacobian = for_kind(kind)
+
+        def copy(function: Any, **calls: Any) -> Any:
+            made = numba.njit(cache=True)(specialised(
+                function.py_func, f"{function.py_func.__name__}_{name}", KIND=kind, **calls))
+            MADE[made.py_func.__name__] = made
+            return made
+
+        deriv = copy(_deriv, plant_accel=accel)
+        f = copy(model_f)
+        F = copy(model_F, plant_jacobian=jacobian)
+        h = copy(model_h, _deriv=deriv)
+        H = copy(model_H, _deriv=deriv, plant_jacobian=jacobian)
+        impulse = copy(model_impulse, plant_accel=accel)
+        made = Kernels(f, F, h, H, impulse, copy(ekf_step, model_f=f, model_F=F, model_h=h,
+                                                  model_H=H, model_impulse=impulse))
+    _load_for_python(made)
+    return made
+
+
+def compile_step_parts(arguments: tuple[Any, ...]) -> None:
+    """Compile (and cache) every function :func:`ekf_step` calls but the model's five, for
+    these arguments (:meth:`~upright.estimate.kalman.ExtendedKalmanFilter.step_arguments`),
+    without running anything: a copy of the step whose model functions are stand-ins of the
+    same types. A second process does this while the first compiles the model
+    (:mod:`upright.app.ahead`); the step itself, compiled after, then finds its parts on
+    disk."""
+    stand_ins = {
+        "model_f": numba.njit(lambda z, u, dt, prm: np.zeros(NZ)),
+        "model_F": numba.njit(lambda z, u, dt, prm: np.zeros((NZ, NZ))),
+        "model_h": numba.njit(lambda z, u, prm: np.zeros(NZ)),
+        "model_H": numba.njit(lambda z, u, prm: np.zeros((NZ, NZ))),
+        "model_impulse": numba.njit(lambda z, prm: np.zeros(NZ))}
+    copy = numba.njit(specialised(ekf_step.py_func, "ekf_step_parts", **stand_ins))
+    copy.compile(tuple(numba.typeof(a) for a in arguments))  # type: ignore[no-untyped-call]
+
+
+def _load_for_python(made: Kernels) -> None:
+    """Dispatch the model's functions once from Python, before any compiled engine calls them:
+    numba (0.68) keeps the environment a function needs to return an array to Python only when
+    that function is first loaded from its cache by a Python call; loaded first as the callee
+    of a compiled engine (a Monte Carlo, a run), a later Python call fails
+    ("NRT_adapt_ndarray_to_python: 'descr' is NULL": building a Kalman filter after ``upright
+    robust`` in the same process). One call each on a zero linear model: a few milliseconds
+    from the cache."""
     z = np.zeros(6)
     prm = linear_prm(np.eye(6), np.zeros((6, 1)), np.zeros((1, 6)), np.zeros((1, 1)), np.zeros(1))
-    model_f(z, 0.0, 0.005, prm)
-    model_F(z, 0.0, 0.005, prm)
-    model_h(z, 0.0, prm)
-    model_H(z, 0.0, prm)
-    model_impulse(z, prm)
-
-
-_load_for_python()
+    made.f(z, 0.0, 0.005, prm)
+    made.F(z, 0.0, 0.005, prm)
+    made.h(z, 0.0, prm)
+    made.H(z, 0.0, prm)
+    made.impulse(z, prm)

@@ -81,33 +81,33 @@ class RobotFilterModel:
 
     def f(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """z one period later."""
-        from upright.estimate._ekf import model_f
+        from upright.estimate._ekf import kernels_for
 
-        return model_f(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
+        return kernels_for(self.prm).f(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def F(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """∂f/∂z."""
-        from upright.estimate._ekf import model_F
+        from upright.estimate._ekf import kernels_for
 
-        return model_F(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
+        return kernels_for(self.prm).F(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def h(self, z: FloatArray, u: float) -> FloatArray:
         """The measurement the sensors would give at z (no noise, no bias but the gyro's)."""
-        from upright.estimate._ekf import model_h
+        from upright.estimate._ekf import kernels_for
 
-        return model_h(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
+        return kernels_for(self.prm).h(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def H(self, z: FloatArray, u: float) -> FloatArray:
         """∂h/∂z."""
-        from upright.estimate._ekf import model_H
+        from upright.estimate._ekf import kernels_for
 
-        return model_H(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
+        return kernels_for(self.prm).H(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def impulse(self, z: FloatArray) -> FloatArray:
         """dz per N·s of a horizontal impulse at the centre of mass: M(θ)⁻¹(1, −l cos θ)."""
-        from upright.estimate._ekf import model_impulse
+        from upright.estimate._ekf import kernels_for
 
-        return model_impulse(np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
+        return kernels_for(self.prm).impulse(np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
 
 @dataclass(frozen=True, eq=False)
@@ -383,9 +383,6 @@ class ExtendedKalmanFilter:
         self._stuck_mask = np.array([c in stuck_channels for c in channels])
         self._Rd = np.ascontiguousarray(np.diag(self.R))
         self._prm = model.prm
-        from upright.estimate._ekf import ekf_step  # numba: imported when first used
-
-        self._ekf_step = ekf_step
         self.reset(np.zeros(4))
 
     def reset(self, x0: FloatArray) -> None:
@@ -400,16 +397,22 @@ class ExtendedKalmanFilter:
         self.innovation = np.full(ny, np.nan)
         self.nis = math.nan
 
+    def step_arguments(self, y: FloatArray, u: float, dt: float) -> tuple[Any, ...]:
+        """The compiled step's arguments (:func:`upright.estimate._ekf.ekf_step`): this
+        filter's arrays, y, u and dt."""
+        return (self._prm, self.z, self.P, y, float(u), float(dt), self.Q, self._Rd,
+                self.threshold, self.max_rejections, self.push_sigma**2, self._rejections,
+                self._repeats, self._previous, self._stuck_mask, self.stuck_samples,
+                self.innovation, self._counts)
+
     def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
         """Predict with u over dt, update with the usable channels of y; returns [x, ẋ, θ, θ̇]."""
         if y.shape != self._y_shape or y.dtype != np.float64:
             raise ParameterError("y", getattr(y, "shape", y),
                                  f"float64 values, one per channel {self.channels}")
-        self.nis = self._ekf_step(self._prm, self.z, self.P, y, float(u), float(dt), self.Q,
-                              self._Rd, self.threshold, self.max_rejections,
-                              self.push_sigma**2, self._rejections, self._repeats,
-                              self._previous, self._stuck_mask, self.stuck_samples,
-                              self.innovation, self._counts)
+        from upright.estimate._ekf import kernels_for  # compiled when first stepped
+
+        self.nis = kernels_for(self._prm).step(*self.step_arguments(y, u, dt))
         return self.z[:4].copy()
 
     @property

@@ -21,6 +21,7 @@ Disturbances are passed as small tables (DESIGN.md's generalised forces):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -59,11 +60,18 @@ def _diffdrive_accel(p: Any, yp: Any, v: float, th: float, om: float, r_: float,
     return xdd, thdd, _yaw_accel(p, yp, v, th, om, r_, tl, tr, Qpsi)
 
 
+MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
+KIND = -1
+"""The plant kind of a copy of :func:`plant_accel` and :func:`plant_jacobian` made for one
+(:func:`for_kind`): a constant there, so numba compiles only that kind's physics; −1 here,
+where ``kind`` chooses at run time."""
+
+
 @numba.njit(cache=True, inline="always")
 def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
                 Qth: float) -> tuple[float, float]:
     """(ẍ, θ̈) of plant ``kind`` with parameters p under input u and generalised forces."""
-    if kind == WHEELED:
+    if KIND == WHEELED or (KIND < 0 and kind == WHEELED):
         return _wheeled_accel(p, v, th, om, u, Qx, Qth)
     return _cartpole_accel(p, v, th, om, u, Qx, Qth)
 
@@ -72,10 +80,28 @@ def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx:
 def plant_jacobian(kind: int, p: Any, v: float, th: float, om: float, u: float, A: Any,
                    B: Any) -> None:
     """∂f/∂x into A (4 × 4), ∂f/∂u into B (4 × 1), in closed form."""
-    if kind == WHEELED:
+    if KIND == WHEELED or (KIND < 0 and kind == WHEELED):
         _wheeled_jacobian(p, v, th, om, u, A, B)
     else:
         _cartpole_jacobian(p, v, th, om, u, A, B)
+
+
+@functools.cache
+def for_kind(kind: int) -> tuple[Any, Any]:
+    """(plant_accel, plant_jacobian) compiled for plant ``kind`` alone (−1: both, chosen at run
+    time): a kernel that runs one kind compiles one kind's physics."""
+    if kind < 0:
+        return plant_accel, plant_jacobian
+    name = "wheeled" if kind == WHEELED else "cartpole"
+
+    def copy(f: Any) -> Any:
+        options = {k: v for k, v in f.targetoptions.items() if k != "nopython"}
+        made = numba.njit(**options)(specialised(f.py_func, f"{f.py_func.__name__}_{name}",
+                                                 KIND=kind))
+        MADE[made.py_func.__name__] = made
+        return made
+
+    return copy(plant_accel), copy(plant_jacobian)
 
 
 @numba.njit(cache=True, inline="always")
@@ -234,6 +260,56 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
     """:func:`advance` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
         _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
+
+
+one: Any = None  # each copy of the two below has its plant kind's physics (advance_for)
+
+
+def _advance_kinded(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, h: float,
+                    floor: float, alive: Any, status: Any, event: Any, dist: Any, rec: Any,
+                    q: Any) -> None:
+    """:func:`advance` for the plant kind and drive law of its copy (their physics, ``one``:
+    pk and dk are the copy's, and only its own kinds are compiled)."""
+    for i in range(X.shape[0]):
+        if alive[i]:
+            code, g = one(P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
+            if code != OK:
+                alive[i] = False
+                status[i] = code
+                event[i] = g
+
+
+def _advance_kinded_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int,
+                             h: float, floor: float, alive: Any, status: Any, event: Any,
+                             dist: Any, rec: Any, q: Any) -> None:
+    """:func:`_advance_kinded` with the robots spread over the cores."""
+    for i in numba.prange(X.shape[0]):
+        if alive[i]:
+            code, g = one(P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
+            if code != OK:
+                alive[i] = False
+                status[i] = code
+                event[i] = g
+
+
+_KIND_WORDS = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
+_DRIVE_WORDS = {PASS: "pass", MOTOR: "motor"}
+
+
+@functools.cache
+def advance_for(pk: int, dk: int, parallel: bool) -> Any:
+    """:func:`advance` (or :func:`advance_parallel`) compiled for plant kind pk and drive law
+    dk alone, on first use: the Python engine's tick compiles one kind's physics, not four
+    (15 s of a machine's first run)."""
+    physics = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
+               (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}[pk, dk]
+    body = _advance_kinded_parallel if parallel else _advance_kinded
+    name = (f"advance{'_parallel' if parallel else ''}_{_KIND_WORDS[pk]}_"
+            f"{_DRIVE_WORDS[dk]}")
+    made = numba.njit(cache=True, nogil=True, parallel=parallel)(
+        specialised(body, name, one=physics))
+    MADE[name] = made
+    return made
 
 
 @numba.njit(cache=True, inline="always")

@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
+from upright._cache import cached
 from upright._codes import (
     CARTPOLE,
     CASCADE_LAW,
@@ -32,6 +33,7 @@ from upright._codes import (
     OK,
     PASS,
     PID_LAW,
+    ROBOT_MODEL,
     STATE_FEEDBACK,
     WHEELED,
 )
@@ -43,7 +45,7 @@ from upright.control import controllers
 from upright.control.controllers import PID, CascadePID, StateFeedback
 from upright.errors import ParameterError
 from upright.estimate import filters
-from upright.estimate._ekf import ekf_step
+from upright.estimate._ekf import ekf_step, kernels
 from upright.estimate._kf import kf_step, steady_step
 from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
 from upright.plants.integrate import (
@@ -65,6 +67,7 @@ __all__ = [
     "controller_arrays",
     "run_feedback",
     "run_fused_stack",
+    "stack_cached",
     "stack_run",
 ]
 
@@ -82,6 +85,12 @@ _cascade = _jit_with(controllers.cascade_update, pid_update=_pid)
 NP, NS = controllers.PID_PARAMS, controllers.PID_STATE
 
 
+# The controller kind (CK) and the wrappers (SAFE, MAPPED: 1 with, 0 without) of the copies
+# _tick_kernels makes for one controller: constants there, so numba compiles only the branches
+# that controller runs; -1 here, where the arguments choose at run time (the batch kernels).
+CK, SAFE, MAPPED = -1, -1, -1
+
+
 @numba.njit(cache=True)
 def control_step(ck: int, cp: Any, cs: Any, x: Any, r: Any, dt: float, lo: float,
                  hi: float) -> float:
@@ -90,11 +99,11 @@ def control_step(ck: int, cp: Any, cs: Any, x: Any, r: Any, dt: float, lo: float
     order; offset = u_eq + Σ r_n K_n with a reference), or the PID's or the cascade's own
     :func:`~upright.control.controllers.pid_update` arithmetic."""
     has_r = r.shape[0] > 0
-    if ck == PID_LAW:
+    if CK == PID_LAW or (CK < 0 and ck == PID_LAW):
         setpoint = r[int(cp[4])] if has_r else cp[3]
         u: float = _pid(cp, cs, x[int(cp[4])], x[int(cp[5])], setpoint, dt, lo, hi)
         return u
-    if ck == CASCADE_LAW:
+    if CK == CASCADE_LAW or (CK < 0 and ck == CASCADE_LAW):
         r_outer = r[int(cp[NP + 4])] if has_r else cp[NP + 3]
         r_inner = r[int(cp[4])] if has_r else cp[3]
         v: float = _cascade(cp[:NP], cs[:NS], cp[NP:2 * NP], cs[NS:2 * NS], cs[2 * NS:], x,
@@ -129,7 +138,7 @@ def _mapped(wk: int, wp: Any, ws: Any, ck: int, cp: Any, cs: Any, x: Any, r: Any
     """The law's command, through the PWM mapper when there is one (the range of commands it
     does not clip at the wheels' speed given to the law as its bounds, the command turned into
     a duty)."""
-    if wk & MAPPER_ON:
+    if MAPPED == 1 or (MAPPED < 0 and wk & MAPPER_ON):
         mp = wp[NSP:]
         speed = x[1] / mp[9] + x[3]
         low, high = _range(mp, speed)
@@ -150,7 +159,7 @@ def control_tick(wk: int, wp: Any, ws: Any, cs0: Any, ev: Any, nev: Any, ck: int
     (:func:`~upright.actuate.safety.safety_gate`; its trips and re-arms recorded in ev as
     [code, time, tilt, time over, battery]), the mapper, the law; the law's state back to cs0
     while the motors are held off."""
-    if not wk & SAFETY_ON:
+    if SAFE == 0 or (SAFE < 0 and not wk & SAFETY_ON):
         return _mapped(wk, wp, ws, ck, cp, cs, x, r, dt, lo, hi)
     ss = ws[:NSS]
     gate = _gate(wp[:NSP], ss, abs(x[2]), dt)
@@ -173,14 +182,33 @@ def control_tick(wk: int, wp: Any, ws: Any, cs0: Any, ev: Any, nev: Any, ck: int
 @numba.njit(cache=True)
 def believed_input(wk: int, wp: Any, ws: Any, u: float, lo: float, hi: float) -> float:
     """What the estimator is told the held command u gives (the reference tick's ``told``)."""
-    if wk & SAFETY_ON and ws[3] != 0.0:
+    if (SAFE == 1 or (SAFE < 0 and wk & SAFETY_ON)) and ws[3] != 0.0:
         return 0.0
-    if wk & MAPPER_ON:
+    if MAPPED == 1 or (MAPPED < 0 and wk & MAPPER_ON):
         t: float = _believed(wp[NSP:], u, ws[NSS])
         return t
-    if wk & SAFETY_ON:
+    if SAFE == 1 or (SAFE < 0 and wk & SAFETY_ON):
         return u
     return min(max(u, lo), hi)
+
+
+@functools.cache
+def _tick_kernels(wk: int, ck: int) -> tuple[Any, Any]:
+    """(control_tick, believed_input) compiled for the wrapper flags wk and the controller kind
+    ck alone (-1, -1: any, chosen at run time)."""
+    if wk < 0:
+        return control_tick, believed_input
+    safe, mapped = int(bool(wk & SAFETY_ON)), int(bool(wk & MAPPER_ON))
+    name = f"w{wk}_c{ck}"
+
+    def copy(function: Any, suffix: str, **globals_: Any) -> Any:
+        return _made(numba.njit(cache=True)(specialised(
+            function.py_func, f"{function.py_func.__name__}_{suffix}", **globals_)))
+
+    step = copy(control_step, f"c{ck}", CK=ck)
+    mapped_ = copy(_mapped, name, MAPPED=mapped, control_step=step)
+    tick = copy(control_tick, name, SAFE=safe, _mapped=mapped_)
+    return tick, copy(believed_input, f"w{wk}", SAFE=safe, MAPPED=mapped)
 
 
 def wrapper_arrays(controller: Any, voltage: float | None, N: int) -> tuple[Any, ...]:
@@ -240,7 +268,7 @@ def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
 
 # Each compiled copy of the full-stack and the batch kernels has its own plant kind, drive law
 # and physics (_stack_kernel, _by_kinds); these are the names the templates use.
-PK, DK = CARTPOLE, PASS
+PK, DK, EK = CARTPOLE, PASS, EST_EKF
 physics: Any = None
 one: Any = None
 
@@ -258,7 +286,7 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
     of ticks run; status/event as in the physics kernels; flags[0] = 1 when the estimator's
     output was non-finite; ref the reference r_k per tick, (0, 4) for none."""
     ck, cp, cs, cs0, wk, wp, ws, ev, nev = ctl
-    ek, lin, fp, fs = est
+    _, lin, fp, fs = est  # its kind: EK, the copy's constant
     height, g, root_dt = imu[0], imu[1], imu[2]
     scale, bias, walk = imu_state[0], imu_state[1], imu_state[2]
     dlpf, full_scale, lsb = imu_state[3:12], imu_state[12], imu_state[13]
@@ -291,25 +319,25 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
             for n in range(4):
                 x_hat[n] = X[n]
             nis = math.nan
-        elif ek == EST_EKF:
+        elif EK == EST_EKF:
             nis = ekf_step(prm, z, Pz, y, believed, dt, Q, Rd, threshold, max_rejections,
                            push_var, rejections, repeats, previous, stuck_mask,
                            stuck_samples, innovation, counts)
             for n in range(4):
                 x_hat[n] = z[n]
-        elif ek == EST_TILT:
+        elif EK == EST_TILT:
             _tilt(fp, fs, y[0], y[1], y[2], y[3] if y.shape[0] > 3 else math.nan, dt)
             for n in range(4):
                 x_hat[n] = fs[n]
         else:  # the linear Kalman filters: prm is the linear model's (Ad, Bd, C, D, y0)
-            if ek == EST_KF:
+            if EK == EST_KF:
                 kf_step(z, Pz, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], Q, lin[2],
                         threshold, max_rejections, rejections)
             else:
                 steady_step(z, y, believed, prm[5], lin[0], prm[7], lin[1], prm[9], lin[2])
             for n in range(4):
                 x_hat[n] = z[n]
-        if ek == EST_EKF:  # the EKF's diagnostics (the others keep none)
+        if EK == EST_EKF:  # the EKF's diagnostics (the others keep none)
             nis_rec[k] = nis
             for n in range(z.shape[0]):
                 z_rec[k, n] = z[n]
@@ -383,6 +411,11 @@ def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
             *book)
 
 
+def _model_kind(prm: Any, ek: int) -> int:
+    """The EKF's model kind (its plant's, -1 for a linear model); -1 for other estimators."""
+    return int(prm[1]) if ek == EST_EKF and prm[0] == ROBOT_MODEL else -1
+
+
 def _no_model_prm() -> tuple[Any, ...]:
     from upright.estimate._ekf import linear_prm
 
@@ -425,7 +458,8 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     wk, wp, ws, ev, nev, law = wrapper_arrays(controller, plant.battery_voltage(), N)
     ck, cp, cs = controller_arrays(law, 1)
     ctl = (ck, cp, cs[0], cs[0].copy(), wk, wp, ws, ev, nev)
-    k_done = _stack_kernel(plant.pk, plant.dk)(plant.q, plant.P[0], plant.X[0], ctl, est,
+    kernel = _stack_kernel(plant.pk, plant.dk, est[0], _model_kind(prm, est[0]), wk, ck)
+    k_done = kernel(plant.q, plant.P[0], plant.X[0], ctl, est,
                        float(bounds.lower[0]), float(bounds.upper[0]), N, S, plant.dt,
                        plant.floor, delay, plant.dist, plant.rec, u_rec, xhat_rec, ucmd_rec,
                        uheld_rec, imu, imu_state, normals, encoder, sensed.y, sensed.x_true,
@@ -538,13 +572,37 @@ _PHYSICS = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor
 
 
 @functools.cache
-def _stack_kernel(pk: int, dk: int) -> Any:
-    """:func:`stack_run` compiled for plant kind pk and drive law dk, on first use: its
-    physics the plant's own compiled substeps for those kinds, which the EKF's model shares
-    (the four kinds in one kernel were 10 s of a cold ``upright demo``)."""
-    name = f"stack_run_{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}"
-    copy = specialised(stack_run, name, PK=pk, DK=dk, physics=_PHYSICS[pk, dk])
+def _stack_kernel(pk: int, dk: int, ek: int, mk: int, wk: int, ck: int) -> Any:
+    """:func:`stack_run` compiled for one robot's blocks, on first use: plant kind pk, drive
+    law dk, estimator kind ek (the EKF's model kind mk: its plant's, or -1 for a linear model),
+    wrapper flags wk and controller kind ck, all constants in its copy, so numba compiles only
+    the branches that robot runs; its physics the plant's own compiled substeps, which the
+    EKF's model shares. (Every estimator, controller and wrapper in one kernel was 28 s of a
+    cold ``upright demo``.)"""
+    tick, believed = _tick_kernels(wk, ck)
+    calls: dict[str, Any] = {"control_tick": tick, "believed_input": believed}
+    if ek == EST_EKF:
+        calls["ekf_step"] = kernels(mk).step
+    copy = specialised(stack_run, _stack_name(pk, dk, ek, mk, wk, ck), PK=pk, DK=dk, EK=ek,
+                       physics=_PHYSICS[pk, dk], **calls)
     return _made(numba.njit(cache=True, nogil=True)(copy))
+
+
+def _stack_name(pk: int, dk: int, ek: int, mk: int, wk: int, ck: int) -> str:
+    ests = {EST_EKF: "ekf", EST_KF: "kf", EST_STEADY: "steady", EST_TILT: "tilt"}
+    return (f"stack_run_{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}_{ests[ek]}"
+            f"{'' if mk < 0 else mk}_w{wk}_c{ck}")
+
+
+def stack_cached(robot: Any, controller: Any, actuator: Any) -> bool:
+    """Whether the full-stack kernel of this robot, controller and actuator under the EKF
+    (of the robot's own model) is on disk, compiled; told without compiling anything."""
+    pk, dk = int(robot.kernel_kind), int(actuator.drive_law().kind)
+    wk, *_, law = wrapper_arrays(controller, None, 1)
+    ck = controller_arrays(law, 1)[0]
+    probe = numba.njit(cache=True)(specialised(  # the kernel's name, line and file: its index
+        stack_run, _stack_name(pk, dk, EST_EKF, pk, wk, ck)))
+    return cached(probe)
 
 
 @functools.cache

@@ -76,8 +76,7 @@ class SimulatedPlant:
         from upright.plants import integrate  # numba: imported when first used
 
         self._kernels = integrate
-        self._advance = (integrate.advance_parallel if self.B >= PARALLEL_FROM
-                         else integrate.advance)
+        self._advance: Any = None  # the kinds' own compiled tick (start: the drive law's)
         self.start()
 
     def start(self) -> None:
@@ -93,6 +92,8 @@ class SimulatedPlant:
         self._stopped = False
         law = self.actuator.drive_law()  # read before the reset, as it always was
         self.dk, self.q = int(law.kind), np.ascontiguousarray(law.q, dtype=np.float64)
+        if not self.turning:
+            self._advance = self._kernels.advance_for(self.pk, self.dk, self.B >= PARALLEL_FROM)
         self.actuator.reset(self.rng)
         self.sampler = None
         self._turning_state = SensorState(bias=np.zeros(0), scale=np.zeros(0))
