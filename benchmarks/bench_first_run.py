@@ -5,7 +5,9 @@ pip's own download cache may hold the wheels); then ``upright demo`` runs in it 
 the first (nothing compiled, nothing byte-compiled: numba's kernels and Python's ``.pyc`` of
 every package are made then) and two warm ones. Each is a whole command in a fresh process.
 A second cold run follows with only numba's cache emptied (``NUMBA_CACHE_DIR`` pointed at a
-new folder), to separate the kernels' share from the byte-compiling's.
+new folder), to separate the kernels' share from the byte-compiling's; then a user's first
+command on their own robot, ``upright simulate`` of the ``upright init`` config, on an empty
+numba cache and again warm.
 
     python benchmarks/bench_first_run.py [--out benchmarks/results/first_run.json]
 
@@ -53,12 +55,23 @@ def main() -> None:
                              {**env, "NUMBA_CACHE_DIR": str(work / "numba-cache")})
         print(f"demo with only numba's cache cold: {kernels_only:.1f} s", flush=True)
         warm = timed([upright, "demo", "--out", "demo-warm"], work, env)
+        # a user's first command on their own robot: simulate the init config, cold and warm
+        timed([upright, "init", "robot.toml"], work, env)
+        cold_env = {**env, "NUMBA_CACHE_DIR": str(work / "numba-simulate")}
+        simulate_cold = timed([upright, "simulate", "robot.toml", "--out", "sim0"], work,
+                              cold_env)
+        simulate_warm = timed([upright, "simulate", "robot.toml", "--out", "sim1"], work,
+                              cold_env)
+        print(f"simulate, cold cache: {simulate_cold:.1f} s; warm {simulate_warm:.1f} s",
+              flush=True)
     result = {
         "cpus": os.cpu_count(),
         "pip_install_s": round(install, 1),
         "first_s": round(runs[0], 1),
         "warm_s": [round(runs[1], 1), round(runs[2], 1), round(warm, 1)],
         "kernels_cold_s": round(kernels_only, 1),
+        "simulate_cold_s": round(simulate_cold, 1),
+        "simulate_warm_s": round(simulate_warm, 1),
         "ratio": round(runs[0] / statistics.median([runs[1], runs[2], warm]), 2),
         "measured": time.strftime("%Y-%m-%d"),
     }

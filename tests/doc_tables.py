@@ -108,10 +108,24 @@ def first_run_sentence(result: dict[str, Any]) -> str:
     median = warm[len(warm) // 2]
     return (f"in about {median:.0f} s on a {result['cpus']}-core machine (warm runs measured "
             f"{', '.join(f'{w:.1f}' for w in warm[:-1])} and {warm[-1]:.1f} s). The very "
-            "first run in a fresh environment also compiles upright's kernels and "
-            f"byte-compiles its packages: {result['first_s']:.0f} s here in all, "
+            "first run in a fresh environment also compiles upright's kernels (the Monte "
+            "Carlo's full-stack loop in a second process while the demo designs, simulates "
+            "and animates) and byte-compiles its packages: "
+            f"{result['first_s']:.0f} s here in all, "
             f"{result['ratio']:.1f}× a warm run ({result['kernels_cold_s']:.0f} s with only "
             "the kernels to compile); numba keeps them on disk, so this happens once")
+
+
+def first_run_rows(result: dict[str, Any]) -> list[str]:
+    """The README's performance table's rows of a fresh process's demo and a machine's first
+    run, from benchmarks/results/first_run.json."""
+    warm = sorted(result["warm_s"])
+    return [f"| `upright demo`, a fresh process (`bench_first_run.py`) | {warm[0]:.1f}–"
+            f"{warm[-1]:.1f} s warm; the first in a fresh environment {result['first_s']:.0f} s "
+            f"| {result['ratio']:.2f}× a warm one (target 2×) |",
+            "| first run on a new machine (a cold cache), `upright simulate` of the `upright "
+            f"init` config | {result['simulate_cold_s']:.1f} s, once | warm "
+            f"{result['simulate_warm_s']:.1f} s |"]
 
 
 STUDY_TARGETS = {"imu density": 0.05, "swing l": 0.01, "swing I": 0.01, "balance l": 0.03,

@@ -50,9 +50,12 @@ def test_the_quick_starts_timing_is_the_benchmarks_result() -> None:
     measured (benchmarks/results/first_run.json), not typed."""
     import json
 
-    from .doc_tables import first_run_sentence
+    from .doc_tables import first_run_rows, first_run_sentence
 
     root = Path(__file__).parent.parent
     result = json.loads((root / "benchmarks" / "results" / "first_run.json").read_text())
-    assert " ".join(first_run_sentence(result).split()) in " ".join(
-        (root / "README.md").read_text().split())
+    readme = (root / "README.md").read_text()
+    assert " ".join(first_run_sentence(result).split()) in " ".join(readme.split())
+    lines = readme.splitlines()
+    for row in first_run_rows(result):
+        assert row in lines, row
