@@ -162,10 +162,10 @@ def test_the_balancing_experiment_on_the_robot_adds_the_excitation(tmp_path: Pat
     """On the robot (a fake MPU-6050, encoders and H-bridge): the balancing runtime's
     controller adds the excitation's ±0.01 sequence, a new sign with probability 0.1 a tick,
     to what the mapper asks (the first tick, from the same state, differs by exactly it)."""
+    from upright.app.runtime_setup import _runtime
     from upright.drivers.battery import FixedBattery
     from upright.drivers.mpu6050 import MPU6050Driver
     from upright.runtime import HardwareBackend, VirtualClock
-    from upright.runtime.setup import _runtime
 
     from .test_drivers import Encoder, FakeMPU6050Bus, Motors
 

@@ -106,12 +106,12 @@ def test_the_wheels_script_runs_on_the_robot_through_the_runtime(
         bench: Path, tmp_path: Path) -> None:
     """On the robot (a fake MPU-6050 on I²C, fake encoders and H-bridge): the runtime plays
     the wheels-off script open loop through the safety layer and logs what identify reads."""
+    from upright.app.runtime_setup import experiment_loop
     from upright.config.build import load_config
     from upright.control.script import DutyScript
     from upright.drivers.battery import FixedBattery
     from upright.drivers.mpu6050 import MPU6050Driver
     from upright.runtime import HardwareBackend, VirtualClock
-    from upright.runtime.setup import experiment_loop
     from upright.sim.experiments import quasistatic_and_dynamic
 
     from .test_drivers import Encoder, FakeMPU6050Bus, Motors

@@ -114,8 +114,8 @@ def test_through_mapper_safety_and_motors_and_in_the_runtime_the_reference_is_th
         controller: str, tmp_path: Path) -> None:
     """The hobby robot (PWM mapper, safety, DC motors, EKF): compiled = Python = the runtime
     on a virtual clock, with a reference that moves the base 0.2 m forward."""
+    from upright.app.runtime_setup import simulated_runtime
     from upright.config import parse_config
-    from upright.runtime.setup import simulated_runtime
 
     config = parse_config({**HOBBY, "safety": {}, "disturbance": []})
     reference = step_to(0.2, 1.0)

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 from upright.app.cli import main
+from upright.app.runtime_setup import simulated_runtime
 from upright.config import parse_config
 from upright.runtime import Runtime, SimulatedBackend, VirtualClock, read_log
-from upright.runtime.setup import simulated_runtime
 
 SEED = {"sensors": {"imu": {}, "encoder": {}}}
 LONG = ("[sensors.imu]\n[sensors.encoder]\n[scenario]\nduration = 60.0\n"

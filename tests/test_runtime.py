@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from upright.app.cli import main
+from upright.app.runtime_setup import simulated_runtime
 from upright.config import parse_config
 from upright.errors import ConfigError, ParameterError
 from upright.runtime import (
@@ -29,7 +30,6 @@ from upright.runtime import (
     read_log,
 )
 from upright.runtime.loop import _Guard
-from upright.runtime.setup import simulated_runtime
 
 SEED = {"sensors": {"imu": {}, "encoder": {}}}
 HOBBY = {"wheeled_robot": {}, "battery": {"charge": 0.8}, "safety": {},
@@ -337,9 +337,9 @@ def test_the_first_tick_costs_what_the_others_do(robot: str) -> None:
     run's ticks (measured 1.2-3× the later ticks' median, against 900× before)."""
     import tomllib
 
+    from upright.app.runtime_setup import simulated_runtime
     from upright.app.template import config_template
     from upright.config import parse_config
-    from upright.runtime.setup import simulated_runtime
 
     config = parse_config(tomllib.loads(config_template(robot)))  # type: ignore[arg-type]
     result = simulated_runtime(config, virtual=True).run(1.0)

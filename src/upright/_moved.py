@@ -37,6 +37,7 @@ MOVED = {
     "upright.results": "upright.sim.results",
     "upright.sensing": "upright.sim.sensing",
     "upright.sensors": "upright.sense.sensors",
+    "upright.runtime.setup": "upright.app.runtime_setup",
     "upright.template": "upright.app.template",
     "upright.viz": "upright.app.viz",
 }

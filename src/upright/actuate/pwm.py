@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
+from upright.actuate.kinematics import wheel_speeds
 from upright.actuate.motors import DCMotor
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, Controller, LinearModel
-from upright.plants.diffdrive import wheel_speeds
 
 __all__ = ["FRICTION_SPEED", "PwmMapper", "believed_command", "command_range", "damped_model",
            "damping", "design_model", "duty_model", "pwm_duty"]

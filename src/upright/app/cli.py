@@ -359,8 +359,8 @@ def _pil(args: argparse.Namespace, log: _Log) -> int:
 
 def _run(args: argparse.Namespace, log: _Log) -> int:
     from upright.app.report import timing_table
+    from upright.app.runtime_setup import hardware_runtime, simulated_runtime
     from upright.runtime.commands import KeyboardCommands, UdpCommands
-    from upright.runtime.setup import hardware_runtime, simulated_runtime
 
     config = _config(args, log)
     assert config.scenario is not None
@@ -535,9 +535,9 @@ def _experiment_on_the_robot(args: argparse.Namespace, config: DesignConfig, pat
                              log: _Log) -> int:
     """``run --experiment`` on the robot: the open-loop duty script through the runtime, its
     telemetry logged (``upright identify`` reads it)."""
+    from upright.app.runtime_setup import experiment_runtime, hardware_runtime
     from upright.control.script import DutyScript
     from upright.identify.balance import EXPERIMENT
-    from upright.runtime.setup import experiment_runtime, hardware_runtime
     from upright.sim.experiments import quasistatic_and_dynamic
 
     duration = (None if args.duration is None else float(args.duration))

@@ -31,7 +31,7 @@ Tables (every key optional; the defaults are the seed's worked example and a pus
   ``[[command]]`` rows (``time`` s, ``speed`` m/s, ``yaw_rate`` rad/s, each held until the
   next) are what it is told to do, within ``[drive]``'s limits; or ``[[waypoint]]`` points
   (``x``, ``y`` m; ``speed``, ``yaw_rate``) to drive to in turn
-  (:meth:`~upright.runtime.commands.ScriptCommands.waypoints`).
+  (:meth:`~upright.control.reference.ScriptCommands.waypoints`).
 
 Unknown keys, wrong types, inf and nan are errors; every error names its path in the file
 (``robot.base_mass``, ``disturbance[1].time``) and the value it had.
@@ -154,10 +154,18 @@ class DesignConfig:
         return TURNING_CONTROLLERS if self.turning else CONTROLLERS
 
     @property
+    def rate(self) -> float:
+        """The loop's rate (Hz): the scenario's, the rate the gains and filters were designed
+        for and the runtime runs at (a ``[runtime] rate`` that differs is refused when the
+        config is read)."""
+        assert self.scenario is not None
+        return float(self.scenario.rate)
+
+    @property
     def commands(self) -> Any:
-        """The ``[[command]]`` rows as a :class:`~upright.runtime.commands.ScriptCommands`
+        """The ``[[command]]`` rows as a :class:`~upright.control.reference.ScriptCommands`
         (none: the turning robot holds still)."""
-        from upright.runtime.commands import ScriptCommands
+        from upright.control.reference import ScriptCommands
 
         tables = self.tables or ConfigFile()
         if tables.waypoint:

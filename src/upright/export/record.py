@@ -13,7 +13,6 @@ from upright.control.controllers import PID, StateFeedback
 from upright.errors import ConfigError
 from upright.estimate.filters import TiltKalman
 from upright.estimate.kalman import KalmanFilter, SteadyStateKalman
-from upright.runtime.setup import runtime_rate
 
 __all__ = ["ESTIMATORS", "design_record"]
 
@@ -24,7 +23,7 @@ def design_record(config: DesignConfig, controller: str = "lqr",
                   estimator: str | None = None) -> dict[str, Any]:
     """The record of ``controller`` and ``estimator`` of this config, at its rate."""
     assert config.tables is not None and config.scenario is not None
-    rate = runtime_rate(config)
+    rate = config.rate
     dt = 1.0 / rate
     kind = estimator or config.tables.estimator.kind
     if estimator is None and kind == "ekf":

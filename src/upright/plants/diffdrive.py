@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
+from upright.actuate.kinematics import wheel_speeds
 from upright.errors import ParameterError
 from upright.interfaces import LinearModel
 from upright.plants.wheeled import WheeledRobot, wheeled_accel
@@ -55,14 +56,6 @@ __all__ = ["DIFFDRIVE_STATE_NAMES", "DiffDriveRobot", "diffdrive_accel", "turn_f
            "wheel_speeds", "yaw_accel"]
 
 DIFFDRIVE_STATE_NAMES = ("x", "x_dot", "theta", "theta_dot", "psi", "psi_dot")
-
-
-def wheel_speeds(x: Any, wheel_radius: float, half_track: float) -> tuple[float, float]:
-    """Each wheel's rotation rate relative to the body (rad/s; what its motor turns at):
-    (v ∓ bψ̇)/r + θ̇, left then right (the compiled integrator's drive law writes the same)."""
-    spin = x[1] / wheel_radius + x[3]
-    turn = half_track / wheel_radius * x[5]
-    return float(spin - turn), float(spin + turn)
 
 
 def turn_forces(p: Any, yp: Any, theta: Any, r_: Any) -> tuple[Any, Any]:

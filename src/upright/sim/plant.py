@@ -23,9 +23,10 @@ import numpy as np
 
 from upright._checks import FloatArray
 from upright._codes import DIFFDRIVE, FELL, MOTOR, NONFINITE
+from upright.actuate.kinematics import wheel_speeds
 from upright.errors import ParameterError
 from upright.interfaces import SEED_STATE_NAMES, Actuator, Bounds, HasBattery, Plant
-from upright.plants.diffdrive import DiffDriveRobot, wheel_speeds
+from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import Disturbance, tables
 from upright.sense.sampler import SensorSampler
 from upright.sense.sensors import SensorState, SensorSuite
@@ -180,7 +181,6 @@ class SimulatedPlant:
         terminal = getattr(self.actuator, "terminal_voltage", None)
         if terminal is None:
             return self.battery_voltage()
-        from upright.plants.diffdrive import wheel_speeds
 
         r = float(self.actuator.wheel_radius)  # type: ignore[attr-defined]
         X, F = self.X[0], np.atleast_1d(self.F[0])

@@ -19,15 +19,7 @@ from upright.runtime.loop import Runtime, Watchdog
 from upright.runtime.simulated import SimulatedBackend
 from upright.sim.tick import Reference
 
-__all__ = ["experiment_loop", "experiment_runtime", "hardware_runtime", "runtime_rate",
-           "simulated_runtime"]
-
-
-def runtime_rate(config: DesignConfig) -> float:
-    """The runtime's rate: the scenario's, the rate the gains and filters were designed for
-    (a ``[runtime] rate`` that differs is refused when the config is read)."""
-    assert config.scenario is not None
-    return config.scenario.rate
+__all__ = ["experiment_loop", "experiment_runtime", "hardware_runtime", "simulated_runtime"]
 
 
 def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual: bool = False,
@@ -38,7 +30,7 @@ def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual:
     ``reference`` as :class:`~upright.runtime.loop.Runtime`'s."""
     scenario, tables = config.scenario, config.tables
     assert scenario is not None and tables is not None
-    rate = runtime_rate(config)
+    rate = config.rate
     suite = config.sensors()  # none: the true state is measured, as by `upright simulate`
     backend = SimulatedBackend(config.robot, suite, x0=scenario.x0, rate=rate,
                                duration=scenario.duration, substeps=scenario.substeps,
@@ -95,7 +87,7 @@ def _robot(config: DesignConfig, why: str) -> tuple[HardwareBackend, Any, float]
     imu = tables.sensors.imu if tables.sensors is not None else None
     return (build_backend(tables.hardware, turning=config.turning, imu=imu,
                           counts=wheel_counts(tables)), suite,
-            runtime_rate(config))
+            config.rate)
 
 
 def experiment_loop(config: DesignConfig, backend: Backend, script: Any, *,
@@ -108,7 +100,7 @@ def experiment_loop(config: DesignConfig, backend: Backend, script: Any, *,
     meta = {"label": "identification experiment", "robot": config.robot.parameters,
             "plant": type(config.robot).__name__, "input": "duty", "force_limit": None,
             "disturbances": []}
-    return Runtime(backend, estimator, controller, rate=runtime_rate(config),
+    return Runtime(backend, estimator, controller, rate=config.rate,
                    x0=[0.0] * len(config.robot.state_names), clock=clock,
                    watchdog=Watchdog(t.max_late, t.sensor_timeout), log=log,
                    block_rows=t.block_rows, meta=meta, window=t.window,
