@@ -67,3 +67,37 @@ def test_friction_makes_the_drift_mode_decay(seed_robot: Robot) -> None:
 def test_analyze_refuses_a_discrete_model(seed_robot: Robot) -> None:
     with pytest.raises(ParameterError, match=r"^model\.dt = 0\.01"):
         analyze(discretize(seed_robot.linearize(), 0.01))
+
+
+def test_observability_is_python_controls_and_names_what_a_tilt_sensor_cannot_see() -> None:
+    """The observability matrix is python-control's ``obsv``; its rank agrees with the PBH
+    test (rank [A − λI; C] = n at every eigenvalue λ); a tilt sensor alone cannot see the
+    base (x, ẋ: the linearised tilt does not depend on them), the base's position with the
+    tilt makes the state observable, and the base's speed with the tilt does not (x itself
+    is then never seen)."""
+    import control as ct
+
+    from upright import Robot
+    from upright.control.analysis import observability, observability_matrix
+    from upright.errors import ParameterError
+
+    model = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15).linearize()
+    for C in ([[0, 0, 1, 0]], [[1, 0, 0, 0], [0, 0, 1, 0]], [[0, 1, 0, 0], [0, 0, 1, 0]],
+              [[0, 0, 0, 1]]):
+        Cm = np.asarray(C, dtype=float)
+        got = observability(model, Cm)
+        np.testing.assert_allclose(got.matrix, ct.obsv(model.A, Cm), rtol=1e-12, atol=1e-12)
+        n = model.A.shape[0]
+        pbh = all(np.linalg.matrix_rank(np.vstack([model.A - lam * np.eye(n), Cm])) == n
+                  for lam in np.linalg.eigvals(model.A))
+        assert got.observable == pbh
+        assert got.unobservable.shape == (n, n - got.rank)
+        np.testing.assert_allclose(got.matrix @ got.unobservable, 0.0, atol=1e-9)
+    tilt = observability(model, [[0, 0, 1, 0]])
+    assert tilt.rank == 2 and not tilt.observable
+    hidden = np.abs(tilt.unobservable)  # the two directions: x and ẋ
+    np.testing.assert_allclose(hidden[[0, 1]].sum(axis=0), 1.0, atol=1e-12)
+    assert observability(model, [[1, 0, 0, 0], [0, 0, 1, 0]]).observable
+    assert not observability(model, [[0, 1, 0, 0], [0, 0, 1, 0]]).observable
+    with pytest.raises(ParameterError, match="C"):
+        observability_matrix(model.A, [[1, 0, 0]])

@@ -75,7 +75,7 @@ def install() -> None:
         return
 
     def stamped(base: Any) -> Any:
-        class Locator(base):  # type: ignore[misc]
+        class Locator(base):  # type: ignore[misc]  # a base chosen at run time
             upright = True
 
             @classmethod

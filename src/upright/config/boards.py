@@ -161,8 +161,8 @@ def wiring(name: str, *, left_encoder: list[int] | None = None,
                              f"{battery_full / chosen.adc_reference:.3g}")
     both = all(p in chosen.interrupts for key in ("left_encoder", "right_encoder")
                for p in pins[key])
-    return Wiring(chosen, pins["left_encoder"], pins["right_encoder"],  # type: ignore[arg-type]
-                  pins["left_motor"], pins["right_motor"],  # type: ignore[arg-type]
+    return Wiring(chosen, pins["left_encoder"], pins["right_encoder"],  # type: ignore[arg-type]  # pairs, checked
+                  pins["left_motor"], pins["right_motor"],  # type: ignore[arg-type]  # triples, checked
                   battery_pin, float(battery_divider), 4 if both else 2)
 
 

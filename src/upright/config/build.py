@@ -362,7 +362,7 @@ class DesignConfig:
                                          None if enc is None else enc.mount,
                                          "an encoder on each wheel's motor (mount = 'motor'): "
                                          "the robot that turns knows its heading from them")
-                return TurningSensors(imu=part, encoder=encoder,  # type: ignore[return-value]
+                return TurningSensors(imu=part, encoder=encoder,  # type: ignore[return-value]  # the turning robot's suite
                                       half_track=self.robot.half_track)
             return SensorSuite(imu=part, encoder=encoder)
 
@@ -376,7 +376,7 @@ class DesignConfig:
             from upright.estimate.odometry import Odometry
 
             planar = suite.planar  # type: ignore[attr-defined]  # TurningSensors
-            return Odometry(suite, self.robot, rate,  # type: ignore[arg-type]
+            return Odometry(suite, self.robot, rate,  # type: ignore[arg-type]  # TurningSensors, DiffDriveRobot
                             pitch=_estimator(kind, planar, self.filter_robot, rate, t))
         return _estimator(kind, suite, self.filter_robot, rate, t)
 

@@ -25,6 +25,8 @@ __all__ = [
     "controllability",
     "controllability_matrix",
     "modes",
+    "observability",
+    "observability_matrix",
     "sort_eigenvalues",
 ]
 
@@ -176,6 +178,59 @@ def controllability(model: LinearModel) -> Controllability:
     smallest = float(sigma[n - 1]) if sigma.size >= n else 0.0
     condition = math.inf if smallest == 0.0 or rank < n else float(sigma[0]) / smallest
     return Controllability(matrix=C, rank=rank, condition_number=condition)
+
+
+@dataclass(frozen=True, eq=False)
+class Observability:
+    """The observability matrix [C; CA; ...; CA^{n−1}] of a set of measurements and what it
+    says: whether the state can be told from those measurements (and the input) alone."""
+
+    matrix: FloatArray
+    rank: int
+    condition_number: float
+    unobservable: FloatArray
+    """Orthonormal directions of the state space the measurements cannot see (n × (n − rank))."""
+
+    @property
+    def observable(self) -> bool:
+        """True when the rank is the number of states."""
+        return self.rank == int(self.matrix.shape[1])
+
+
+def observability_matrix(A: ArrayLike, C: ArrayLike) -> FloatArray:
+    """[C; CA; CA²; ...; CA^{n−1}], shape (n·p, n): the dual of the controllability matrix
+    (its transpose is :func:`controllability_matrix` of (Aᵀ, Cᵀ))."""
+    A = np.asarray(A, dtype=np.float64)
+    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
+    if C.shape[1] != A.shape[0]:
+        raise ParameterError("C", C.shape, f"{A.shape[0]} columns, one per state")
+    return readonly(controllability_matrix(A.T, C.T).T.copy())
+
+
+def observability(model: LinearModel, C: ArrayLike) -> Observability:
+    """Rank, condition number and unobservable directions of the observability matrix of the
+    measurements y = C x of ``model``'s state: e.g. the seed's cart-pole seen by a tilt sensor
+    alone (C = [0, 0, 1, 0]) cannot tell where the base is, nor how fast it rolls; with the
+    base's position as well it is observable.
+
+    Examples
+    --------
+    >>> from upright import Robot
+    >>> model = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15).linearize()
+    >>> observability(model, [[0, 0, 1, 0]]).rank
+    2
+    >>> observability(model, [[1, 0, 0, 0], [0, 0, 1, 0]]).observable
+    True
+    """
+    O = observability_matrix(model.A, C)
+    n = O.shape[1]
+    _, sigma, Vt = np.linalg.svd(O)
+    tolerance = max(O.shape) * np.finfo(np.float64).eps * (float(sigma[0]) if sigma.size else 0.0)
+    rank = int(np.sum(sigma > tolerance))
+    smallest = float(sigma[n - 1]) if sigma.size >= n else 0.0
+    condition = math.inf if smallest == 0.0 or rank < n else float(sigma[0]) / smallest
+    return Observability(matrix=O, rank=rank, condition_number=condition,
+                         unobservable=readonly(Vt[rank:].T.copy()))
 
 
 def analyze(model: LinearModel) -> Analysis:

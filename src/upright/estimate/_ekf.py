@@ -516,7 +516,7 @@ def compile_step_parts(arguments: tuple[Any, ...]) -> None:
         "model_H": numba.njit(lambda z, u, prm: np.zeros((NZ, NZ))),
         "model_impulse": numba.njit(lambda z, prm: np.zeros(NZ))}
     copy = numba.njit(specialised(ekf_step.py_func, "ekf_step_parts", **stand_ins))
-    copy.compile(tuple(numba.typeof(a) for a in arguments))  # type: ignore[no-untyped-call]
+    copy.compile(tuple(numba.typeof(a) for a in arguments))  # type: ignore[no-untyped-call]  # numba untyped
 
 
 def _load_for_python(made: Kernels) -> None:

@@ -9,9 +9,13 @@ and u the force applied over the last period. The output is always ``[x, ẋ, θ
 - :class:`RawTilt`: θ = atan2(a_fwd, a_up) and θ̇ = the gyro, unfiltered.
 - :class:`ComplementaryFilter`: θ = α(θ + ω dt) + (1 − α) atan2(a_fwd, a_up), α = τ/(τ + dt).
 - :class:`TiltKalman`: the two-state angle + gyro-bias filter of balancing-robot firmware.
-- :class:`KalmanFilter`: linear, on the zero-order-hold model, state [x, ẋ, θ, θ̇, b_g].
-- :class:`ExtendedKalmanFilter`: the same state, the robot's nonlinear dynamics with the applied
-  force as process model, the nonlinear accelerometer, gyro and encoder as measurement model.
+
+The model-based filters are in :mod:`upright.estimate.kalman`: the
+:class:`~upright.estimate.kalman.KalmanFilter` (linear, on the zero-order-hold model), its
+:class:`~upright.estimate.kalman.SteadyStateKalman` and the
+:class:`~upright.estimate.kalman.ExtendedKalmanFilter` (the robot's nonlinear dynamics under
+the applied force, the nonlinear accelerometer, gyro and encoder), all on the six states
+[x, ẋ, θ, θ̇, b_g, d] (the gyro's bias and a disturbance).
 
 The three hobby filters take x from the encoder (x = r·(φ − θ̂) on a motor, x itself on a rail)
 and ẋ from differencing it, low-passed with ``velocity_filter`` seconds, as firmware does.

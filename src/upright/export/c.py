@@ -6,7 +6,7 @@ operations in the same order, so that double agrees to rounding): the estimator
 :class:`~upright.estimate.filters.TiltKalman`), the controller
 (:class:`~upright.control.controllers.StateFeedback` or :class:`~upright.control.controllers.PID`
 with its anti-windup and derivative filter), the :class:`~upright.actuate.pwm.PwmMapper` and the
-:class:`~upright.actuate.pwm.Safety` layer. ``up_step`` is one tick of the runtime's loop.
+:class:`~upright.actuate.safety.Safety` layer. ``up_step`` is one tick of the runtime's loop.
 """
 
 from __future__ import annotations

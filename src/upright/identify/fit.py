@@ -104,14 +104,23 @@ def jackknife(jacobian: FloatArray, residuals: FloatArray, groups: FloatArray
     a residual; negative: never left out, e.g. a prior's row): each group left out in turn,
     one Gauss–Newton step from the whole fit. What a model leaves out varies along a log, and
     shows here where the covariance, from the residuals' size alone, does not. None with
-    fewer than 3 groups."""
+    fewer than 3 groups.
+
+    The spread of n pieces is known to n − 1 degrees of freedom: the σ returned is scaled by
+    t₀.₉₇₅(n − 1) / z₀.₉₇₅, so that ± :data:`Z95` σ is the jackknife's Student-t interval
+    (7 one-second pieces of a swing: 1.25× the normal one; 15 of a balancing log: 1.09×). With
+    the normal quantile the swing's I held the truth on 42 of 50 random robots, the balance's
+    I on 43 (``benchmarks/study_identify.py``)."""
+    from scipy.special import stdtrit
+
     pieces = np.unique(groups[groups >= 0])
     if pieces.size < 3:
         return None
     steps = np.array([np.linalg.lstsq(jacobian[groups != g], residuals[groups != g],
                                       rcond=None)[0] for g in pieces])
     n = pieces.size
-    return np.asarray(np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0)))
+    spread = np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0))
+    return np.asarray(spread * float(stdtrit(n - 1, 0.975)) / Z95)
 
 
 def unseen(jacobian: FloatArray, tolerance: float = 1e-8) -> FloatArray:

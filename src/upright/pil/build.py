@@ -87,7 +87,7 @@ def _includes(board: Board) -> list[str]:
 
 
 def _compile(tools: dict[str, str], board: Board, source: Path, out: Path,
-             extra: list[str] = ()) -> Path:  # type: ignore[assignment]
+             extra: list[str] = ()) -> Path:  # type: ignore[assignment]  # an immutable default
     suffix = source.suffix
     if suffix == ".c":
         command = [tools["avr-gcc"], *C_FLAGS]

@@ -32,7 +32,7 @@ def _seed(study: Study, *parts: int) -> int:
 
 def push_key(study: Study) -> str:
     """The key of the config's first push's impulse (``disturbance[i].impulse``)."""
-    pushes = [i for i, d in enumerate(study.nominal().design.tables.disturbance  # type: ignore[union-attr]
+    pushes = [i for i, d in enumerate(study.nominal().design.tables.disturbance  # type: ignore[union-attr]  # a study's config has its tables
                                       ) if d.kind == "push"]
     if not pushes:
         raise ConfigError("the largest push: the config has no [[disturbance]] of kind "
@@ -127,7 +127,7 @@ def region_of_attraction(study: Study, *, theta_deg: float = 40.0, rate_deg: flo
                          points: int = 21, progress: Any = None) -> Grid:
     """Which initial tilts and tilt rates (degrees, from rest elsewhere) the design recovers
     from, without the config's pushes; ``progress(1)`` after each cell."""
-    n = study.nominal().design.tables.disturbance  # type: ignore[union-attr]
+    n = study.nominal().design.tables.disturbance  # type: ignore[union-attr]  # a study's config has its tables
     fixed = {f"disturbance[{i}].{field}": 0.0 for i, d in enumerate(n)
              for field in (("impulse",) if d.kind == "push" else
                            ("force",) if d.kind == "force" else ("torque",))}

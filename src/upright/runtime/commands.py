@@ -105,7 +105,7 @@ def parse_command(data: bytes) -> tuple[float, float] | None:
         values = (message.get("speed"), message.get("yaw_rate"))
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
             return None
-        speed, yaw_rate = float(values[0]), float(values[1])  # type: ignore[arg-type]
+        speed, yaw_rate = float(values[0]), float(values[1])  # type: ignore[arg-type]  # numbers, checked above
     except Exception:  # a sender controls this: nothing it sends may escape into the tick
         return None
     if not (math.isfinite(speed) and math.isfinite(yaw_rate)):

@@ -103,7 +103,7 @@ class TurningSensors:
             object.__setattr__(self, "_dlpf_rows", cached)
         return cached[1]
 
-    def _axes(self) -> tuple:  # type: ignore[type-arg]
+    def _axes(self) -> tuple:  # type: ignore[type-arg]  # numba-typed tuple of arrays
         imu = self.imu
         return (imu.accel, imu.accel, imu.gyro, imu.gyro)
 

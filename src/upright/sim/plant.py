@@ -182,9 +182,9 @@ class SimulatedPlant:
         if terminal is None:
             return self.battery_voltage()
 
-        r = float(self.actuator.wheel_radius)  # type: ignore[attr-defined]
+        r = float(self.actuator.wheel_radius)  # type: ignore[attr-defined]  # a drive with a battery has wheels
         X, F = self.X[0], np.atleast_1d(self.F[0])
-        speeds = (wheel_speeds(X, r, float(self.plants[0].half_track))  # type: ignore[attr-defined]
+        speeds = (wheel_speeds(X, r, float(self.plants[0].half_track))  # type: ignore[attr-defined]  # the turning robot's
                   if self.turning else [X[1] / r + X[3]])
         return float(terminal(F, speeds))
 
