@@ -21,6 +21,7 @@ __all__ = [
     "Bounds",
     "Controller",
     "Estimator",
+    "Kernel",
     "LinearModel",
     "Plant",
     "Sensor",
@@ -217,6 +218,20 @@ class Controller(Protocol):
 
 
 # -- what some blocks can do besides their step: declared capabilities, checked once per run --
+@runtime_checkable
+class Kernel(Protocol):
+    """A block the compiled engines run (a law, a wrapper, a tilt filter): its code, its
+    parameters frozen for a run, and its run state at the start, as flat float arrays. The
+    engine owns the state while it runs; the block gives these and takes its state back
+    (``restore``, where it keeps one between runs)."""
+
+    kind: int
+
+    def params(self) -> Any: ...
+
+    def initial_state(self) -> Any: ...
+
+
 @runtime_checkable
 class BelievesInput(Protocol):
     """A controller that knows what its command gives (a PWM mapper: the torque of a duty at

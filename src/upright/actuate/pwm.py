@@ -151,6 +151,15 @@ class PwmMapper:
         self._mp = self.params()
         self._wheel = [self.motors / 2.0, *self._mp[1:]]  # one wheel's motors
 
+    @property
+    def speed(self) -> float:
+        """The output speed (rad/s) the last command was mapped at."""
+        return self._speed
+
+    def restore(self, speed: float, saturated: bool) -> None:
+        """Take up where a compiled engine left the mapper: its last speed and saturation."""
+        self._speed, self.saturated = float(speed), bool(saturated)
+
     def params(self) -> list[float]:
         """mp of :func:`pwm_duty` at the present battery reading."""
         m = self.motor

@@ -128,6 +128,14 @@ class Safety:
         self._sp = self.params()
         self._ss = initial_safety_state()
 
+    def state(self) -> list[float]:
+        """The layer's run state (what :func:`safety_gate` reads and writes), a copy."""
+        return list(self._ss)
+
+    def restore(self, state: Any) -> None:
+        """Take up a run state a compiled engine advanced (:meth:`state`'s layout)."""
+        self._ss = [float(v) for v in state]
+
     @property
     def tripped(self) -> bool:
         """The motors are held off now."""

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, finite_array, nonnegative, positive, readonly
+from upright._codes import CASCADE_LAW, PID_LAW, STATE_FEEDBACK
 from upright.errors import ParameterError
 from upright.interfaces import Bounds
 
@@ -60,6 +61,20 @@ class StateFeedback:
     def offset(self) -> FloatArray:
         """u_eq + K x_ref, so that u = offset − K x̂ (what the compiled loops are given)."""
         return self._offset
+
+    kind = STATE_FEEDBACK
+    """The compiled engines' code for this law (:mod:`upright._codes`)."""
+
+    def params(self) -> FloatArray:
+        """The single-input law's parameters as the compiled engines read them:
+        [offset, K₁ … K₄, u_eq] (u = offset − Σ K_n x̂_n)."""
+        if self.K.shape != (1, 4):
+            raise ParameterError("K", self.K.shape, "(1, 4): one input, the four states")
+        return np.concatenate([[float(self.offset[0])], self.K[0], [float(self.u_eq[0])]])
+
+    def initial_state(self) -> FloatArray:
+        """No run state (one placeholder, as the engines' arrays have a column)."""
+        return np.zeros(1)
 
     @classmethod
     def from_design(cls, design: Any, x_ref: ArrayLike | None = None) -> StateFeedback:
@@ -209,6 +224,9 @@ class PID:
         Which entries of x̂ are y and ẏ (default tilt 2 and tilt rate 3).
     """
 
+    kind = PID_LAW
+    """The compiled engines' code for this law (:mod:`upright._codes`)."""
+
     def __init__(self, kp: float, ki: float = 0.0, kd: float = 0.0, *, setpoint: float = 0.0,
                  state_index: int = 2, rate_index: int = 3, derivative: Derivative = "filtered",
                  derivative_filter: float | None = None,
@@ -241,7 +259,7 @@ class PID:
         T_t = self.tracking_time if self.tracking_time is not None else 1.0
         return [self.kp, self.ki, self.kd, self.setpoint, float(self.state_index),
                 float(self.rate_index), 1.0 if self.derivative == "measured" else 0.0,
-                self._filter_time(),
+                self.filter_time,
                 {"clamping": 0.0, "back-calculation": 1.0, "none": 2.0}[self.anti_windup],
                 T_t, *self.output_limits, *self.integral_limits]
 
@@ -338,7 +356,10 @@ class PID:
                               float(lower[b]), float(upper[b]))
         return u.reshape(*X.shape[:-1], 1)
 
-    def _filter_time(self) -> float:
+    @property
+    def filter_time(self) -> float:
+        """The derivative filter's time constant (s): ``derivative_filter``, or
+        (kd / kp) / 10 when it is not given (0 without a proportional gain)."""
         if self.derivative_filter is not None:
             return self.derivative_filter
         return (self.kd / self.kp) / 10.0 if self.kp > 0 else 0.0
@@ -361,6 +382,9 @@ class CascadePID:
     the Elegoo Tumbller). The tilt reference is the inner PID's reference input r, not an
     attribute written into it (:func:`cascade_update`).
     """
+
+    kind = CASCADE_LAW
+    """The compiled engines' code for this law (:mod:`upright._codes`)."""
 
     def __init__(self, inner: PID, outer: PID, *, max_tilt: float = 0.2,
                  outer_every: int = 1) -> None:
@@ -397,9 +421,20 @@ class CascadePID:
         self.outer.reset()
         self._ticks: list[list[float]] = []
 
-    def initial_state(self) -> list[float]:
+    def _own_state(self) -> list[float]:
         """cs of :func:`cascade_update` at the start of a run: [ticks, tilt reference]."""
         return [0.0, 0.0]
+
+    def params(self) -> list[float]:
+        """The compiled engines' parameters: the inner PID's, the outer's, the tilt limit and
+        the outer loop's period in ticks."""
+        return [*self.inner.params(), *self.outer.params(), self.max_tilt,
+                float(self.outer_every)]
+
+    def initial_state(self) -> list[float]:
+        """The compiled engines' run state at the start: the inner PID's, the outer's, then
+        the cascade's own [ticks, tilt reference]."""
+        return [*self.inner.initial_state(), *self.outer.initial_state(), *self._own_state()]
 
     @property
     def tilt_reference(self) -> Any:
@@ -421,7 +456,7 @@ class CascadePID:
         B = rows.shape[0]
         inner_states, outer_states = self.inner._state(B), self.outer._state(B)
         if len(self._ticks) != B:
-            self._ticks = [self.initial_state() for _ in range(B)]
+            self._ticks = [self._own_state() for _ in range(B)]
         lower = np.broadcast_to(np.asarray(bounds.lower, dtype=np.float64)[..., 0], (B,))
         upper = np.broadcast_to(np.asarray(bounds.upper, dtype=np.float64)[..., 0], (B,))
         i, o = self.inner.state_index, self.outer.state_index

@@ -156,8 +156,10 @@ class CommandShaper:
         self.model = robot.linearize() if model is None else model
         self.terms = feed_forward_terms(self.model)
         self.half_track = robot.half_track
-        self._per_speed = float(feed_forward(self.model, 1.0, 0.0, 0.0, 0.0)[1].sum())
-        self._per_accel = float(feed_forward(self.model, 0.0, 0.0, 1.0, 0.0)[1].sum())
+        self.per_speed = float(feed_forward(self.model, 1.0, 0.0, 0.0, 0.0)[1].sum())
+        """The wheels' summed feed-forward torque per m/s of speed (N·m·s/m)."""
+        self.per_accel = float(feed_forward(self.model, 0.0, 0.0, 1.0, 0.0)[1].sum())
+        """The wheels' summed feed-forward torque per m/s² of acceleration (N·m·s²/m)."""
         self.limits = limits or DriveLimits()
         self.max_lateral = (self.limits.max_lateral if self.limits.max_lateral is not None
                             else 0.5 * robot.lateral_limit())
@@ -174,8 +176,8 @@ class CommandShaper:
         left to balance (the feed-forward's torque is linear in the speed and the
         acceleration; designed on the duty it includes the back-EMF at the speed, so the same
         reserve as :meth:`DriveLimits.for_motors` lets the reference reach that top speed)."""
-        spare = share * torque - abs(self._per_speed * self.v)
-        return max(spare, 0.0) / abs(self._per_accel)
+        spare = share * torque - abs(self.per_speed * self.v)
+        return max(spare, 0.0) / abs(self.per_accel)
 
     def step(self, v_cmd: float, w_cmd: float, dt: float, torque: float = math.inf
              ) -> tuple[FloatArray, FloatArray]:

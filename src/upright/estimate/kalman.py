@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from statistics import NormalDist
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -38,6 +38,7 @@ from upright.plants.wheeled import WheeledRobot
 from upright.sense.sensors import SensorSuite
 
 __all__ = [
+    "EkfArrays",
     "ExtendedKalmanFilter",
     "KalmanFilter",
     "LinearFilterModel",
@@ -108,6 +109,22 @@ class RobotFilterModel:
         from upright.estimate._ekf import kernels_for
 
         return kernels_for(self.prm).impulse(np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
+
+
+class EkfArrays(NamedTuple):
+    """:meth:`ExtendedKalmanFilter.kernel_arrays`: what the compiled step reads and writes."""
+
+    prm: tuple[Any, ...]
+    z: FloatArray
+    P: FloatArray
+    Q: FloatArray
+    Rd: FloatArray
+    rejections: Any
+    repeats: Any
+    previous: FloatArray
+    stuck_mask: Any
+    innovation: FloatArray
+    counts: Any
 
 
 @dataclass(frozen=True, eq=False)
@@ -397,13 +414,27 @@ class ExtendedKalmanFilter:
         self.innovation = np.full(ny, np.nan)
         self.nis = math.nan
 
+    def kernel_arrays(self) -> EkfArrays:
+        """The filter's model parameters, run state and bookkeeping as the compiled step
+        reads and writes them (the arrays themselves, not copies: an engine that steps them
+        leaves the filter where it left them)."""
+        return EkfArrays(self._prm, self.z, self.P, self.Q, self._Rd, self._rejections,
+                         self._repeats, self._previous, self._stuck_mask, self.innovation,
+                         self._counts)
+
+    def gate(self) -> FloatArray:
+        """[χ² threshold, push variance, rejections before the model is doubted, samples
+        before an axis is called stuck], as the compiled engines read them."""
+        return np.array([self.threshold, self.push_sigma**2, self.max_rejections,
+                         self.stuck_samples], dtype=np.float64)
+
     def step_arguments(self, y: FloatArray, u: float, dt: float) -> tuple[Any, ...]:
         """The compiled step's arguments (:func:`upright.estimate._ekf.ekf_step`): this
         filter's arrays, y, u and dt."""
-        return (self._prm, self.z, self.P, y, float(u), float(dt), self.Q, self._Rd,
-                self.threshold, self.max_rejections, self.push_sigma**2, self._rejections,
-                self._repeats, self._previous, self._stuck_mask, self.stuck_samples,
-                self.innovation, self._counts)
+        a = self.kernel_arrays()
+        return (a.prm, a.z, a.P, y, float(u), float(dt), a.Q, a.Rd, self.threshold,
+                self.max_rejections, self.push_sigma**2, a.rejections, a.repeats, a.previous,
+                a.stuck_mask, self.stuck_samples, a.innovation, a.counts)
 
     def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
         """Predict with u over dt, update with the usable channels of y; returns [x, ẋ, θ, θ̇]."""

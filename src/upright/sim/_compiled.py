@@ -48,6 +48,7 @@ from upright.estimate import filters
 from upright.estimate._ekf import ekf_step, kernels
 from upright.estimate._kf import kf_step, steady_step
 from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
+from upright.interfaces import Kernel
 from upright.plants.integrate import (
     _cartpole_motor,
     _cartpole_pass,
@@ -242,28 +243,19 @@ def keep_wrapper_state(controller: Any, voltage: float | None, ws: Any, ev: Any,
         for code, t, tilt, over, volts in ev[:int(nev[0])]:
             record = [0.0, 0.0, 0.0, 0.0, volts, t, tilt, over]
             law.events.append(safety.safety_event(law, int(code), record))
-        law._ss = [float(v) for v in ws[:NSS]]
+        law.restore(ws[:NSS])
         law = law.inner
     if isinstance(law, pwm.PwmMapper):
         if voltage is not None:
             law.measure(voltage)
-        law._speed, law.saturated = float(ws[NSS]), bool(ws[NSS + 1])
+        law.restore(ws[NSS], bool(ws[NSS + 1]))
 
 
-def controller_arrays(controller: Any, B: int) -> tuple[int, Any, Any]:
-    """(kind, cp, cs (B, …)) of a controller the compiled engine covers, in its reset state."""
-    if isinstance(controller, controllers.PID):
-        return (PID_LAW, np.array(controller.params()),
-                np.array([controller.initial_state() for _ in range(B)]))
-    if isinstance(controller, controllers.CascadePID):
-        inner, outer = controller.inner, controller.outer
-        cp = np.array([*inner.params(), *outer.params(), controller.max_tilt,
-                       float(controller.outer_every)])
-        one = [*inner.initial_state(), *outer.initial_state(), *controller.initial_state()]
-        return CASCADE_LAW, cp, np.array([one for _ in range(B)])
-    K = np.ascontiguousarray(controller._KT[:, 0])
-    return (STATE_FEEDBACK, np.concatenate([[float(controller.offset[0])], K,
-                                            [float(controller.u_eq[0])]]), np.zeros((B, 1)))
+def controller_arrays(controller: Kernel, B: int) -> tuple[int, Any, Any]:
+    """(kind, cp, cs (B, …)) of a law the compiled engine covers, in its reset state: what
+    its kernel interface hands over (:class:`~upright.interfaces.Kernel`)."""
+    return (int(controller.kind), np.asarray(controller.params(), dtype=np.float64),
+            np.tile(np.asarray(controller.initial_state(), dtype=np.float64), (B, 1)))
 
 
 # Each compiled copy of the full-stack and the batch kernels has its own plant kind, drive law
@@ -386,11 +378,10 @@ def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
     EKF has arrays they do not use (one compiled signature for every estimator)."""
     none = np.zeros(1)
     if isinstance(ekf, ExtendedKalmanFilter):
-        gate = np.array([ekf.threshold, ekf.push_sigma**2, ekf.max_rejections,
-                         ekf.stuck_samples], dtype=np.float64)
+        a = ekf.kernel_arrays()
         return ((EST_EKF, (none, none, np.zeros((1, 1))), none, np.zeros(filters.TILT_STATE)),
-                ekf._prm, ekf.z, ekf.P, ekf.Q, ekf._Rd, gate, ekf._rejections, ekf._repeats,
-                ekf._previous, ekf._stuck_mask, ekf.innovation, ekf._counts)
+                a.prm, a.z, a.P, a.Q, a.Rd, ekf.gate(), a.rejections, a.repeats, a.previous,
+                a.stuck_mask, a.innovation, a.counts)
     ints = np.zeros(ny, dtype=np.int64)
     book = (np.zeros(4), ints, ints.copy(), np.zeros(ny), np.zeros(ny, dtype=np.bool_),
             np.zeros(ny), np.zeros((4, ny), dtype=np.int64))
@@ -406,7 +397,7 @@ def _estimator_arrays(ekf: Any, ny: int) -> tuple[Any, ...]:
         return ((kind, lin, none, np.zeros(filters.TILT_STATE)), m.prm, ekf.z, P,
                 np.ascontiguousarray(ekf.Q), np.zeros(ny), *book)
     fs = np.array(ekf.fs)
-    est = (EST_TILT, (none, none, np.zeros((1, 1))), np.array(ekf._fp), fs)
+    est = (EST_TILT, (none, none, np.zeros((1, 1))), np.array(ekf.params()), fs)
     return (est, _no_model_prm(), np.zeros(6), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(ny),
             *book)
 
