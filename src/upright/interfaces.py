@@ -24,6 +24,7 @@ __all__ = [
     "Kernel",
     "LinearModel",
     "Plant",
+    "ReadsChannels",
     "Sensor",
 ]
 
@@ -155,6 +156,12 @@ class Plant(Protocol):
 
     kernel_kind: int
     """Which compiled ``accel`` the integrator calls (:mod:`upright._codes`)."""
+    state_names: tuple[str, ...]
+    """The state's entries, in order (the seed's four, or the turning robot's six)."""
+    input_names: tuple[str, ...]
+    """The inputs' entries: ("F",), ("tau",), ("tau_left", "tau_right")."""
+    reference_names: tuple[str, ...]
+    """What a run's reference r_k holds (the state's, or speed and yaw rate)."""
 
     @property
     def kernel_params(self) -> FloatArray: ...
@@ -188,6 +195,14 @@ class Sensor(Protocol):
 
     def sample(self, t: float, x: FloatArray, xdot: FloatArray, g: float, dt: float,
                rng: Any, state: Any) -> FloatArray: ...
+
+
+@runtime_checkable
+class ReadsChannels(Protocol):
+    """An estimator that says which measurement channels it reads, in order."""
+
+    @property
+    def channels(self) -> tuple[str, ...]: ...
 
 
 @runtime_checkable
@@ -346,6 +361,12 @@ class Backend(Protocol):
     (:class:`~upright.runtime.hal.HardwareBackend`)."""
 
     channels: tuple[str, ...]
+    names: tuple[str, ...]
+    """The state's entries the runtime sizes its loop by (the robot's ``state_names``)."""
+    m: int
+    """The commands a tick: 1, or 2 for the robot that turns."""
+    reference_names: tuple[str, ...]
+    """What the reference r_k holds."""
 
     def start(self) -> None:
         """Power up: configure and calibrate the sensors, motors off."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from upright._checks import FloatArray
 from upright.errors import ParameterError, UprightError
-from upright.interfaces import Backend, Bounds
+from upright.interfaces import SEED_STATE_NAMES, Backend, Bounds
 
 __all__ = ["Backend", "BatteryMonitor", "EncoderDevice", "HardwareBackend", "ImuDevice",
            "MotorDriver", "SensorTimeoutError"]
@@ -98,11 +98,14 @@ class HardwareBackend:
             from upright.plants.diffdrive import DiffDriveRobot
 
             self.channels: tuple[str, ...] = TURNING_CHANNELS
-            self.names = DiffDriveRobot.state_names  # what the runtime sizes its loop by
-            self.reference_names = DiffDriveRobot.reference_names
+            self.names: tuple[str, ...] = DiffDriveRobot.state_names  # the runtime's loop size
+            self.reference_names: tuple[str, ...] = DiffDriveRobot.reference_names
         else:
             self.channels = ("accel_fwd", "accel_up", "gyro") + (("encoder",) if encoders
                                                                  else ())
+            self.names = SEED_STATE_NAMES
+            self.reference_names = SEED_STATE_NAMES
+        self.m = 2 if self.turning else 1
         self._stopped = False
 
     def start(self) -> None:

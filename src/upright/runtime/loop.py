@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
-from upright.interfaces import SEED_STATE_NAMES, Guarded, design_dt
+from upright.interfaces import Guarded, design_dt
 from upright.runtime.clock import Clock, RealClock
 from upright.runtime.commands import KeyboardCommands, ScriptCommands, UdpCommands
 from upright.runtime.hal import Backend
@@ -221,11 +221,9 @@ class Runtime:
         if designed is not None and abs(designed - self.dt) > 1e-12 * self.dt:
             raise ParameterError("rate", rate, f"the rate the controller was designed for, "
                                  f"{1.0 / designed:g} Hz")
-        self.names: tuple[str, ...] = tuple(getattr(backend, "names", SEED_STATE_NAMES))
-        self.m = 2 if getattr(backend, "turning", False) else 1
-        robot = getattr(backend, "plants", [None])[0]
-        self.reference_names = tuple(getattr(backend, "reference_names",
-                                             getattr(robot, "reference_names", self.names)))
+        self.names: tuple[str, ...] = tuple(backend.names)
+        self.m = int(backend.m)
+        self.reference_names = tuple(backend.reference_names)
         n = len(self.names)
         self.x0 = (np.zeros(n) if x0 is None
                    else np.asarray(x0, dtype=np.float64).reshape(n))

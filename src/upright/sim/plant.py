@@ -25,7 +25,7 @@ from upright._checks import FloatArray
 from upright._codes import DIFFDRIVE, FELL, MOTOR, NONFINITE
 from upright.actuate.kinematics import wheel_speeds
 from upright.errors import ParameterError
-from upright.interfaces import SEED_STATE_NAMES, Actuator, Bounds, HasBattery, Plant
+from upright.interfaces import Actuator, Bounds, HasBattery, Plant
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import Disturbance, tables
 from upright.sense.sampler import SensorSampler
@@ -50,8 +50,8 @@ class SimulatedPlant:
                  sensors: Sensors | None, seed: int | None,
                  rec: FloatArray | None = None, pose_rec: FloatArray | None = None) -> None:
         self.plants = list(plants)
-        self.names: tuple[str, ...] = tuple(getattr(self.plants[0], "state_names",
-                                                    SEED_STATE_NAMES))
+        self.names: tuple[str, ...] = tuple(self.plants[0].state_names)
+        self.reference_names: tuple[str, ...] = tuple(self.plants[0].reference_names)
         self.n = len(self.names)
         self.X0 = np.array(X0, dtype=np.float64).reshape(-1, self.n)
         self.B = self.X0.shape[0]
@@ -60,6 +60,7 @@ class SimulatedPlant:
         self.disturbances = tuple(disturbances)
         self.pk = int(self.plants[0].kernel_kind)
         self.turning = self.pk == DIFFDRIVE
+        self.m = 2 if self.turning else 1
         if self.turning and sensors is not None and not isinstance(sensors, TurningSensors):
             raise ParameterError("sensors", type(sensors).__name__, "TurningSensors for the "
                                  "turning robot (an IMU and an encoder on each wheel)")

@@ -205,7 +205,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     B = X0.shape[0]
     plants = _plants(robots, B)
     n = len(names)
-    m = len(getattr(plants[0], "input_names", ("F",)))
+    m = len(plants[0].input_names)
     turning = int(plants[0].kernel_kind) == DIFFDRIVE
     duration = positive("duration", duration, "s")
     rate = positive("rate", rate, "Hz")
@@ -228,7 +228,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     if not isinstance(controller, Controller):
         raise ParameterError("controller", controller, "a Controller (reset() and step())")
     check_gain(controller, names, m)
-    r_names = tuple(getattr(plants[0], "reference_names", names))
+    r_names = tuple(plants[0].reference_names)
     r_ticks = None
     if reference is not None:
         check_takes_reference(controller)
@@ -340,7 +340,7 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
                     "disturbances": [describe(d) for d in disturbances],
                     "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
                     **({"states": list(names),
-                        "inputs": list(getattr(plants[0], "input_names", ()))}
+                        "inputs": list(plants[0].input_names)}
                        if turning else {}),
                     "input": law.input,
                     "ticks_run": k_done,
@@ -512,7 +512,8 @@ def _single(batch: SimResult) -> SimResult:
 
 
 def _state_names(robot: Any) -> tuple[str, ...]:
-    return tuple(getattr(robot, "state_names", SEED_STATE_NAMES))
+    """The robot's state names (the seed's for what is not a Plant: refused later, by name)."""
+    return tuple(robot.state_names) if isinstance(robot, Plant) else SEED_STATE_NAMES
 
 
 def _x0(x0: ArrayLike, *, batch: bool, names: tuple[str, ...] = SEED_STATE_NAMES

@@ -39,6 +39,7 @@ from upright.interfaces import (
     Bounds,
     Controller,
     ReadsBattery,
+    ReadsChannels,
     innermost,
 )
 
@@ -198,10 +199,12 @@ def check_channels(estimator: Any, channels: tuple[str, ...]) -> None:
     """An estimator that reads other channels than the sensors give — an EKF, a Kalman
     filter's model or a tilt filter made for another sensor suite — is refused before the
     run, naming ``estimator``: it would read the wrong number as the gyro, or past the end."""
-    wanted = getattr(estimator, "channels", None)
-    if not isinstance(wanted, tuple):
+    if not isinstance(estimator, ReadsChannels) or not isinstance(estimator.channels, tuple):
         return  # a user's estimator, or the pass-through: it says nothing of its channels
-    C = getattr(getattr(estimator, "model", None), "C", None)
+    wanted = estimator.channels
+    from upright.estimate.kalman import KalmanFilter, SteadyStateKalman
+
+    C = estimator.model.C if isinstance(estimator, KalmanFilter | SteadyStateKalman) else None
     count = len(wanted) if wanted or C is None else C.shape[0]
     if (wanted and wanted != tuple(channels)) or count != len(channels):
         raise ParameterError("estimator", type(estimator).__name__,
