@@ -26,6 +26,7 @@ from upright import (
     noise_covariances,
     simulate,
 )
+from upright.config.estimators import KINDS
 
 ROBOT = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15)
 K = lqr(ROBOT.linearize(), [1, 1, 10, 1], 1).K
@@ -169,8 +170,7 @@ def test_the_hobby_robot_through_mapper_safety_and_motors_compiled_is_the_refere
         assert events and events[0]["kind"] == "trip" and "tilt" in events[0]["reason"]
 
 
-@pytest.mark.parametrize("estimator", ["ekf", "kalman", "steady_kalman", "complementary",
-                                       "tilt_kalman", "raw"])
+@pytest.mark.parametrize("estimator", list(KINDS))  # the registry's every kind
 @pytest.mark.parametrize("controller", ["lqr", "pid", "cascade"])
 def test_every_estimator_the_config_offers_compiled_is_the_reference(estimator: str,
                                                                     controller: str) -> None:

@@ -55,6 +55,8 @@ from upright._checks import FloatArray, nonnegative, positive
 from upright.actuate.motors import BatteryMonitor, MotorDrive
 from upright.actuate.saturation import Saturation
 from upright.config.boards import arduino_wiring
+from upright.config.estimators import build_estimator
+from upright.config.estimators import section as _section
 from upright.config.real import (
     DriveTable,
     real_robot,
@@ -64,15 +66,6 @@ from upright.config.runtime import HardwareTable, check_hardware, check_runtime
 from upright.control.controllers import PID, CascadePID, StateFeedback
 from upright.control.design import LqrDesign, lqr, place, weight_Q, weight_R
 from upright.errors import ConfigError, DesignError, ParameterError, UprightError
-from upright.estimate.filters import ComplementaryFilter, RawTilt, TiltKalman
-from upright.estimate.kalman import (
-    ExtendedKalmanFilter,
-    KalmanFilter,
-    LinearFilterModel,
-    RobotFilterModel,
-    SteadyStateKalman,
-    noise_covariances,
-)
 from upright.interfaces import Actuator, Controller, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import ConstantForce, ConstantTorque, Disturbance, Push
@@ -383,33 +376,9 @@ class DesignConfig:
 
 def _estimator(kind: str, suite: SensorSuite, robot: Any, rate: float, t: EstimatorTable
                ) -> Any:
-    """The estimator ``kind`` of the seed's or the two-wheeler's 4 states."""
-    tau, force_sigma = t.tau, t.force_sigma
-    if kind in ("ekf", "kalman"):
-        Q, R = noise_covariances(suite, robot, rate, force_sigma=force_sigma)
-        if kind == "ekf":
-            return ExtendedKalmanFilter(RobotFilterModel(robot, suite), Q, R,
-                                        channels=suite.channels)
-        return KalmanFilter(LinearFilterModel.from_robot(robot, suite, 1.0 / rate), Q, R)
-    if kind == "steady_kalman":
-        Q, R = noise_covariances(suite, robot, rate, force_sigma=force_sigma)
-        return SteadyStateKalman(LinearFilterModel.from_robot(robot, suite, 1.0 / rate), Q, R)
-    lag = t.velocity_filter
-    if kind == "complementary":
-        return _section("estimator", lambda: ComplementaryFilter(suite, tau=tau,
-                                                                 velocity_filter=lag))
-    if kind == "tilt_kalman":
-        degree = (math.pi / 180.0) ** 2  # the TKJ library's angles are in degrees
-        return _section("estimator", lambda: TiltKalman(
-            suite, q_angle=t.q_angle * degree, q_bias=t.q_bias * degree,
-            r_measure=t.r_measure * degree, velocity_filter=lag), {
-                name: (name, getattr(t, name),
-                       f"a number {'> 0' if name == 'r_measure' else '>= 0'} (the TKJ "
-                       "library's units: degrees)")
-                for name in ("q_angle", "q_bias", "r_measure")})
-    if kind == "raw":
-        return _section("estimator", lambda: RawTilt(suite, velocity_filter=lag))
-    raise ConfigError(f"estimator = {kind!r}: expected one of {', '.join(ESTIMATORS)}")
+    """The estimator ``kind`` of the seed's or the two-wheeler's 4 states (the registry's,
+    :data:`upright.config.estimators.KINDS`)."""
+    return build_estimator(kind, suite, robot, rate, t)
 
 
 CONTROLLERS = ("lqr", "pid", "cascade", "place")
@@ -503,20 +472,6 @@ def _computable(model: Any, table: str) -> Any:
                           "values of a real robot (masses of grams to tonnes, lengths of "
                           "millimetres to metres)")
     return model
-
-
-def _section(name: str, build: Callable[[], _T],
-             keys: dict[str, tuple[str, Any, str]] | None = None) -> _T:
-    """``build()``, its errors named as the table ``name`` has them: a library field that
-    the table writes under another key, or in other units, is given by ``keys`` as
-    {field: (the table's key, the value written there, what it expects)}."""
-    try:
-        return build()
-    except ParameterError as error:
-        if keys and error.field in keys:
-            key, value, expected = keys[error.field]
-            error = ParameterError(key, value, expected)
-        raise ConfigError(str(error.within(name))) from None
 
 
 def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfig:

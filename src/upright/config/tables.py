@@ -6,9 +6,11 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 from upright.config.base import Table
+from upright.config.estimators import KINDS
 from upright.config.real import (
     BatteryTable,
     DriveTable,
@@ -176,13 +178,20 @@ class SensorsTable(Table):
     encoder: EncoderTable | None = Field(default_factory=EncoderTable)
 
 
-ESTIMATORS = ("ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw")
+ESTIMATORS = tuple(KINDS)
+"""The estimators a config can name (the registry's, :data:`upright.config.estimators.KINDS`)."""
+
+
+def _one_of(names: tuple[str, ...]) -> str:
+    quoted = [repr(n) for n in names]
+    return ", ".join(quoted[:-1]) + f" or {quoted[-1]}" if len(quoted) > 1 else quoted[0]
 
 
 class EstimatorTable(Table):
     """``[estimator]``."""
 
-    kind: Literal["ekf", "kalman", "steady_kalman", "complementary", "tilt_kalman", "raw"] = "ekf"
+    kind: str = "ekf"
+    """One of the registry's names (checked against it, as a Literal of them would be)."""
     tau: float = 1.0
     force_sigma: float = 0.3
     # tilt_kalman's, in the TKJ library's units (its angles in degrees) as firmware writes them;
@@ -195,6 +204,14 @@ class EstimatorTable(Table):
     # s: the tilt filters' low-pass on the differenced encoder speed. Its lag sets their loops'
     # delay margin on the hobby robot (20 ms: 1.8 periods at 200 Hz; 5 ms: 3.0, docs/robust.md)
     velocity_filter: float = 0.005
+
+    @field_validator("kind", mode="before")
+    @classmethod
+    def _a_known_estimator(cls, value: Any) -> Any:
+        if not isinstance(value, str) or value not in KINDS:
+            raise PydanticCustomError("literal_error", "Input should be {expected}",
+                                      {"expected": _one_of(tuple(KINDS))})
+        return value
 
 
 class DistributionTable(Table):

@@ -9,6 +9,7 @@ from typing import Any
 from upright.actuate.pwm import PwmMapper
 from upright.actuate.safety import Safety
 from upright.config.build import DesignConfig
+from upright.config.estimators import names
 from upright.control.controllers import PID, StateFeedback
 from upright.errors import ConfigError
 from upright.estimate.filters import TiltKalman
@@ -16,7 +17,7 @@ from upright.estimate.kalman import KalmanFilter, SteadyStateKalman
 
 __all__ = ["ESTIMATORS", "design_record"]
 
-ESTIMATORS = ("kalman", "steady_kalman", "tilt_kalman")
+ESTIMATORS = names(exported=True)
 
 
 def design_record(config: DesignConfig, controller: str = "lqr",

@@ -30,6 +30,7 @@ from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
+from upright.config.estimators import KINDS, names
 from upright.control.design import zero_order_hold
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
@@ -41,9 +42,9 @@ BELIEF_MARGIN = 1.25
 """How far (a factor, 2 dB) inside its gain margins the loop must stay across the battery's
 range when the robot believes a fixed voltage: less, and ``check`` warns."""
 
-MODEL_ESTIMATORS = ("ekf", "kalman", "steady_kalman")
+MODEL_ESTIMATORS = names(model_based=True)
 """The model-based filters: linearised at upright, at their steady-state gain."""
-LOOP_ESTIMATORS = (*MODEL_ESTIMATORS, "complementary", "tilt_kalman", "raw")
+LOOP_ESTIMATORS = tuple(KINDS)
 """Every estimator's loop is built; the hobby tilt filters (which are not told the input)
 linearised about upright at rest, the tilt Kalman's covariance settled."""
 
@@ -161,7 +162,7 @@ def _linear_filter(config: DesignConfig, estimator: str, est: Any, y0: FloatArra
     key = (estimator, dt, *(id(p) for p in parts))
     if key in _FILTERS:
         return _FILTERS[key][1]  # type: ignore[no-any-return]  # the cached triple
-    if estimator in MODEL_ESTIMATORS:
+    if estimator in names(model_based=True):
         F_e, G_e, H_e, D_e, F_cov = _jacobians(est.model, dt)
         L_e = _steady_gain(est, F_cov, H_e)
         IKH = np.eye(F_e.shape[0]) - L_e @ H_e
@@ -250,9 +251,10 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     from upright.estimate.kalman import LinearFilterModel
 
     assert config.scenario is not None
-    if estimator is not None and estimator not in LOOP_ESTIMATORS:
+    if estimator is not None and estimator not in names(linearised=True):
         raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
-                          f"{', '.join(LOOP_ESTIMATORS)}")
+                          f"{', '.join(names(linearised=True))} (the estimators whose loop "
+                          "the margins can build)")
     rate = config.scenario.rate
     dt = 1.0 / rate
     K = _gain(config)
@@ -354,9 +356,9 @@ def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
     from upright.robust.margins import margins
 
     tables = config.tables or ConfigFile()
-    if estimators is None:
+    if estimators is None:  # the config's own, where the margins can build its loop
         kind = tables.estimator.kind
-        estimators = (kind,)
+        estimators = (kind,) if kind in names(linearised=True) else ()
     if config.turning:  # broken at both wheels at once, and at each alone
         sensed = [None, *estimators] if tables.sensors is not None else [None]
         loops = [(f"{kind or 'sampled'}:{broken}", turning_loop(config, kind, broken))
