@@ -1,8 +1,9 @@
-"""``upright design NEW --compare OLD``: both designs on the robot NEW describes. The sampled
-loop's gain margins are checked by a second route: the loop transfer function evaluated at the
-phase crossings found by brentq on a fine grid of the unit circle (python-control's
-frequency response the oracle of the loop gain there), and at the Nyquist frequency; and the
-loop just inside a margin is stable, just outside not."""
+"""``upright design NEW --compare OLD``: both designs on the robot NEW describes. The sampled loop
+(the margins' own, :func:`upright.robust.loops.sampled_loop` with the compared design) and its
+gain margins (:func:`upright.robust.margins.margins`) are checked by a second route: the loop
+transfer function evaluated at the phase crossings found by brentq on a fine grid of the unit
+circle (python-control's frequency response the oracle of the loop gain there), and at the
+Nyquist frequency; and the loop just inside a margin is stable, just outside not."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ import numpy as np
 import pytest
 
 from upright.app.cli import main
-from upright.app.compare import _radius, gain_margins, sampled_loop
 from upright.config.build import load_config
+from upright.robust.loops import sampled_loop
+from upright.robust.margins import margins
 
 from .conftest import hobby_and_wrong
 
@@ -28,11 +30,15 @@ def configs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_the_gain_margins_are_where_the_loop_gain_crosses_minus_one(
         configs: tuple[Path, Path]) -> None:
     config = load_config(configs[0])
-    Phi, Gamma, K_c, K_f = sampled_loop(config, config)
-    down, up = gain_margins(Phi, Gamma, K_c, K_f)
+    loop = sampled_loop(config, design=config)  # what --compare closes: the design on a robot
+    found = margins(loop, disk=False)
+    down, up = found.gain_down, found.gain_up
     assert down is not None and up is not None and 0.3 < down < 1.0 < up
     dt = 1.0 / 200.0
-    A = Phi - Gamma @ K_f
+    A, Gamma, K_c = loop.A, loop.B, -loop.C  # x⁺ = A x + Γ w, w = −k K_c x
+
+    def _radius(k: float) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(loop.closed(k)))))
 
     def L(z: complex) -> complex:
         return complex((K_c @ np.linalg.solve(z * np.eye(A.shape[0]) - A, Gamma))[0, 0])
@@ -60,10 +66,8 @@ def test_the_gain_margins_are_where_the_loop_gain_crosses_minus_one(
     at_nyquist = L(-1.0)
     assert up == pytest.approx(1.0 / abs(at_nyquist), rel=1e-5) and at_nyquist.real < 0
     for margin in (down, up):
-        assert _radius(Phi, Gamma, K_c, margin * (1 + 1e-4) if margin > 1 else
-                       margin * (1 - 1e-4), K_f) > 1.0
-        assert _radius(Phi, Gamma, K_c, margin * (1 - 1e-4) if margin > 1 else
-                       margin * (1 + 1e-4), K_f) < 1.0
+        assert _radius(margin * (1 + 1e-4) if margin > 1 else margin * (1 - 1e-4)) > 1.0
+        assert _radius(margin * (1 - 1e-4) if margin > 1 else margin * (1 + 1e-4)) < 1.0
 
 
 def test_the_old_design_on_the_identified_robot(configs: tuple[Path, Path],

@@ -244,20 +244,29 @@ def _dlpf(plant: Any, C_y: FloatArray, D_y: FloatArray, channels: tuple[str, ...
 
 
 def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
-                 dlpf: bool = True) -> Loop:
+                 dlpf: bool = True, design: DesignConfig | None = None) -> Loop:
     """The loop at the config's rate and delay, through ``estimator`` (None: the controller
     reads the true state each tick), the IMU's readings through its DLPF (``dlpf``: the delay
-    the part's filter adds, which the design does not know; :func:`_dlpf`)."""
+    the part's filter adds, which the design does not know; :func:`_dlpf`).
+
+    ``design`` (another config of the same robot: ``upright design --compare``) puts its
+    LQR, its PWM mapper's motor numbers and its estimator on ``config``'s robot, motors,
+    battery, rate and delay: the old design on the robot as identified."""
     from upright.estimate.kalman import LinearFilterModel
 
     assert config.scenario is not None
+    design = config if design is None else design
+    if (design.drive is None and config.drive is not None) or (
+            design.drive is not None and config.drive is None):
+        raise ConfigError("--compare: one config has [motor] and the other not: expected "
+                          "the same robot, before and after identification")
     if estimator is not None and estimator not in names(linearised=True):
         raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
                           f"{', '.join(names(linearised=True))} (the estimators whose loop "
                           "the margins can build)")
     rate = config.scenario.rate
     dt = 1.0 / rate
-    K = _gain(config)
+    K = _gain(design)
     robot = config.robot
     base = robot.linearize()  # on the torque (force): the plant without motors
     n = base.n_states
@@ -265,32 +274,34 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     if config.drive is not None:
         from upright.actuate.pwm import damping, duty_model
 
-        d = config.drive
+        d, mapper = config.drive, design.drive
+        assert mapper is not None
         V = d.battery.open_circuit  # what the battery gives the motors
-        believed = d.battery_voltage()  # what the mapper scales by
+        believed = mapper.battery_voltage()  # what the mapper scales by
         plant = duty_model(robot, d.motor, V, d.motors)
-        m = d.motor
-        beta = d.motors * m.efficiency * m.torque_constant / m.resistance
+        m = mapper.motor  # the numbers the mapper (and the estimator) believe
+        beta = mapper.motors * m.efficiency * m.torque_constant / m.resistance
         C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
         K_d = K / (beta * believed)  # duty = −K_d x̂: the mapper scales, no feed-forward
-        emf = -damping(m, d.motors) * C_w  # τ = β V d + emf·x: the torque a duty gives
+        emf = -damping(d.motor, d.motors) * C_w  # τ = β V d + emf·x: what a duty gives
+        true_beta = d.motors * d.motor.efficiency * d.motor.torque_constant / d.motor.resistance
         # the estimator is told the command at standstill (believed_command): its model has
         # the damping
         told_held, told_x = beta * believed, np.zeros((1, n))
-        applied = beta * V  # the torque a held duty gives the plant (its back-EMF: emf·x)
+        applied = true_beta * V  # the torque a held duty gives the plant (back-EMF: emf·x)
     else:
         plant = base
         K_d, told_held, told_x, applied = K, 1.0, np.zeros((1, n)), 1.0
         emf = np.zeros((1, n))
     if suite is not None:
         assert estimator is not None
-        est = config.estimator(estimator, suite, rate)
+        est = design.estimator(estimator, suite, rate)
         true = LinearFilterModel.from_robot(robot, suite, dt)
         # the plant's measurements: C x + D τ, τ the torque the held duty gives at the true x
         C_y = true.C[:, :n] + true.D @ emf
         D_y = true.D * applied
         # the estimator as z⁺ = F_z z + F_y y + F_b b (b: the input it is told)
-        F_z, F_y, F_b = _linear_filter(config, estimator, est, true.y0, dt)
+        F_z, F_y, F_b = _linear_filter(design, estimator, est, true.y0, dt)
     delay = config.delay_ticks
     n_plant = n
     held_plant: Any = plant
