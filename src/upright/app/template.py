@@ -195,7 +195,7 @@ def _robust(robot: str) -> list[str]:
 
 def _controllers(lines: list[str]) -> tuple[PidTable, CascadeTable, PlaceTable]:
     """The [pid], [cascade] and [place] tables a config of this robot gets when it writes none:
-    derived from the robot's LQR (:func:`upright.config.build.derived_tables`), the seed's
+    derived from the robot's LQR (:func:`upright.config.parse.derived_tables`), the seed's
     hand-tuned ones on the seed's robot."""
     import tomllib
 
