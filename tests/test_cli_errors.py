@@ -180,6 +180,7 @@ def test_json_never_holds_nan_or_infinity(tmp_path, monkeypatch, capsys) -> None
     import numpy as np
 
     import upright.app.cli as cli
+    import upright.app.commands.simulate as simulate_command
     from upright._json import dumps
     from upright.sim.metrics import metrics as real
 
@@ -196,7 +197,7 @@ def test_json_never_holds_nan_or_infinity(tmp_path, monkeypatch, capsys) -> None
             raise AssertionError(f"{constant} in JSON")
         return json.loads(text, parse_constant=refuse)
 
-    monkeypatch.setattr(cli, "metrics", Overflowed)
+    monkeypatch.setattr(simulate_command, "metrics", Overflowed)
     assert cli.main(["simulate", "--out", str(tmp_path), "--json"]) == 0
     printed = strict(capsys.readouterr().out)
     written = strict((tmp_path / "metrics.json").read_text())

@@ -238,12 +238,12 @@ def test_a_crash_is_not_a_fall_one_line_and_its_own_exit_code(
         raised: BaseException, code: int, line: str, tmp_path: Path,
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     """Exit 1 means the run failed (``--require-balance``); a bug exits 3, Ctrl-C 130."""
-    import upright.app.cli as cli
+    import upright.app.commands.simulate as simulate_command
 
     def broken(*args: Any, **kwargs: Any) -> Any:
         raise raised
 
-    monkeypatch.setattr(cli, "metrics", broken)
+    monkeypatch.setattr(simulate_command, "metrics", broken)
     argv = ["simulate", "--out", str(tmp_path / "out"), "--require-balance"]
     assert main(argv) == code
     err = capsys.readouterr().err
