@@ -61,17 +61,11 @@ def _diffdrive_accel(p: Any, yp: Any, v: float, th: float, om: float, r_: float,
 
 
 MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
-KIND = -1
-"""The plant kind of a copy of :func:`plant_accel` and :func:`plant_jacobian` made for one
-(:func:`for_kind`): a constant there, so numba compiles only that kind's physics; −1 here,
-where ``kind`` chooses at run time."""
-
-
 @numba.njit(cache=True, inline="always")
 def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
                 Qth: float) -> tuple[float, float]:
     """(ẍ, θ̈) of plant ``kind`` with parameters p under input u and generalised forces."""
-    if KIND == WHEELED or (KIND < 0 and kind == WHEELED):
+    if kind == WHEELED:
         return _wheeled_accel(p, v, th, om, u, Qx, Qth)
     return _cartpole_accel(p, v, th, om, u, Qx, Qth)
 
@@ -80,28 +74,45 @@ def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx:
 def plant_jacobian(kind: int, p: Any, v: float, th: float, om: float, u: float, A: Any,
                    B: Any) -> None:
     """∂f/∂x into A (4 × 4), ∂f/∂u into B (4 × 1), in closed form."""
-    if KIND == WHEELED or (KIND < 0 and kind == WHEELED):
+    if kind == WHEELED:
         _wheeled_jacobian(p, v, th, om, u, A, B)
     else:
         _cartpole_jacobian(p, v, th, om, u, A, B)
 
 
+def _wheeled_only(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
+                  Qth: float) -> tuple[float, float]:
+    return _wheeled_accel(p, v, th, om, u, Qx, Qth)
+
+
+def _cartpole_only(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
+                   Qth: float) -> tuple[float, float]:
+    return _cartpole_accel(p, v, th, om, u, Qx, Qth)
+
+
+def _wheeled_jacobian_only(kind: int, p: Any, v: float, th: float, om: float, u: float,
+                           A: Any, B: Any) -> None:
+    _wheeled_jacobian(p, v, th, om, u, A, B)
+
+
+def _cartpole_jacobian_only(kind: int, p: Any, v: float, th: float, om: float, u: float,
+                            A: Any, B: Any) -> None:
+    _cartpole_jacobian(p, v, th, om, u, A, B)
+
+
 @functools.cache
 def for_kind(kind: int) -> tuple[Any, Any]:
-    """(plant_accel, plant_jacobian) compiled for plant ``kind`` alone (−1: both, chosen at run
-    time): a kernel that runs one kind compiles one kind's physics."""
+    """(plant_accel, plant_jacobian) for plant ``kind`` alone, with their signatures (the kind
+    argument ignored): a kernel that runs one kind compiles one kind's physics (−1: the two,
+    chosen at run time)."""
     if kind < 0:
         return plant_accel, plant_jacobian
-    name = "wheeled" if kind == WHEELED else "cartpole"
-
-    def copy(f: Any) -> Any:
-        options = {k: v for k, v in f.targetoptions.items() if k != "nopython"}
-        made = numba.njit(**options)(specialised(f.py_func, f"{f.py_func.__name__}_{name}",
-                                                 KIND=kind))
-        MADE[made.py_func.__name__] = made
-        return made
-
-    return copy(plant_accel), copy(plant_jacobian)
+    accel, jacobian = ((_wheeled_only, _wheeled_jacobian_only) if kind == WHEELED
+                       else (_cartpole_only, _cartpole_jacobian_only))
+    made = (numba.njit(cache=True, inline="always")(accel), numba.njit(cache=True)(jacobian))
+    for kernel in made:
+        MADE[kernel.py_func.__name__] = kernel
+    return made
 
 
 @numba.njit(cache=True, inline="always")
