@@ -71,6 +71,8 @@ def test_the_adding_a_block_walkthrough_adds_a_filter_that_runs() -> None:
     blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
     assert len(blocks) == 2
     document = {**SEED_DEMO, "estimator": {"kind": "mahony"}}
+    registered = dict(KINDS)
+    KINDS.pop("mahony", None)
     with pytest.raises(ConfigError, match="estimator.kind = 'mahony': expected 'ekf'"):
         parse_config(document)
     namespace: dict[str, object] = {}
@@ -101,3 +103,4 @@ def test_the_adding_a_block_walkthrough_adds_a_filter_that_runs() -> None:
         KINDS.pop("mahony", None)
     with pytest.raises(ConfigError, match="'mahony'"):
         parse_config(document)  # gone with its row
+    KINDS.update(registered)

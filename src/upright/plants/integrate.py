@@ -273,21 +273,29 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
         _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
 
 
-one: Any = None  # each copy of the two below has its plant kind's physics (advance_for)
+one: Any = None  # each copy of the three below has its plant kind's physics (advance_for)
+one_robot: Any = None
+
+
+def _advance_kinded_one(P: Any, X: Any, F: Any, g0: int, S: int, h: float, floor: float,
+                        alive: Any, status: Any, event: Any, dist: Any, rec: Any, q: Any,
+                        i: int) -> None:
+    """Robot i's physics steps g0 … g0+S−1, by its copy's ``one`` (:func:`_advance_one`)."""
+    if alive[i]:
+        code, g = one(P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
+        if code != OK:
+            alive[i] = False
+            status[i] = code
+            event[i] = g
 
 
 def _advance_kinded(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, h: float,
                     floor: float, alive: Any, status: Any, event: Any, dist: Any, rec: Any,
                     q: Any) -> None:
-    """:func:`advance` for the plant kind and drive law of its copy (their physics, ``one``:
-    pk and dk are the copy's, and only its own kinds are compiled)."""
+    """:func:`advance` for the plant kind and drive law of its copy (pk and dk are the
+    copy's, and only its own kinds are compiled)."""
     for i in range(X.shape[0]):
-        if alive[i]:
-            code, g = one(P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
-            if code != OK:
-                alive[i] = False
-                status[i] = code
-                event[i] = g
+        one_robot(P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
 
 
 def _advance_kinded_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int,
@@ -295,12 +303,7 @@ def _advance_kinded_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, 
                              dist: Any, rec: Any, q: Any) -> None:
     """:func:`_advance_kinded` with the robots spread over the cores."""
     for i in numba.prange(X.shape[0]):
-        if alive[i]:
-            code, g = one(P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
-            if code != OK:
-                alive[i] = False
-                status[i] = code
-                event[i] = g
+        one_robot(P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
 
 
 _KIND_WORDS = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
@@ -314,11 +317,13 @@ def advance_for(pk: int, dk: int, parallel: bool) -> Any:
     (15 s of a machine's first run)."""
     physics = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
                (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}[pk, dk]
+    kinds = f"{_KIND_WORDS[pk]}_{_DRIVE_WORDS[dk]}"
+    robot = numba.njit(cache=True)(specialised(_advance_kinded_one,
+                                               f"_advance_kinded_one_{kinds}", one=physics))
     body = _advance_kinded_parallel if parallel else _advance_kinded
-    name = (f"advance{'_parallel' if parallel else ''}_{_KIND_WORDS[pk]}_"
-            f"{_DRIVE_WORDS[dk]}")
+    name = f"advance{'_parallel' if parallel else ''}_{kinds}"
     made = numba.njit(cache=True, nogil=True, parallel=parallel)(
-        specialised(body, name, one=physics))
+        specialised(body, name, one_robot=robot))
     MADE[name] = made
     return made
 
