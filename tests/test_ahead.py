@@ -47,13 +47,13 @@ def test_the_step_parts_compiled_beside_are_the_ones_the_step_loads(tmp_path: Pa
     cache = tmp_path / "cache"
     setup = ("import json, numpy as np\n"
              "from upright.app.demo import demo_config\n"
-             "from upright.estimate import _ekf\n"
+             "from upright.estimate import _ekf, _ekf_kinds\n"
              "c = demo_config('seed')\n"
              "ekf = c.estimator('ekf', c.sensors(default=True), c.scenario.rate)\n"
              "y = np.zeros(len(ekf.channels))\n"
              "PARTS = ('_usable', '_joint_nis', '_gate', '_widen', '_sequential_update',\n"
              "         '_is_positive_definite', '_sandwich', '_add_into', '_copy_into')\n")
-    _fresh(setup + "_ekf.compile_step_parts(ekf.step_arguments(y, 0.0, 0.005))\n", cache)
+    _fresh(setup + "_ekf_kinds.compile_step_parts(ekf.step_arguments(y, 0.0, 0.005))\n", cache)
     stats = json.loads(_fresh(setup + (
         "z = ekf.step(y, 0.0, 0.005)\n"
         "assert np.isfinite(z).all()\n"

@@ -39,7 +39,7 @@ RUN = """
 import json, numba
 from numba.core.registry import CPUDispatcher
 import upright
-from upright.estimate import _ekf, _kf
+from upright.estimate import _ekf, _ekf_kinds, _kf
 from upright.plants import integrate
 from upright.sense import _kernels
 from upright.sim import _compiled
@@ -49,7 +49,7 @@ for name in ("lqr", "pid"):
     config.run(name)  # the compiled engine
 config.run("cascade", engine="python")  # the reference tick's compiled pieces
 stats = {{}}
-for module in (_ekf, _compiled, integrate, _kf, _kernels):
+for module in (_ekf, _ekf_kinds, _compiled, integrate, _kf, _kernels):
     for key, value in {{**vars(module), **getattr(module, "MADE", {{}})}}.items():
         if isinstance(value, CPUDispatcher) and value.signatures:
             stats[module.__name__ + "." + key] = [sum(value.stats.cache_hits.values()),
@@ -69,7 +69,7 @@ def test_a_second_process_compiles_nothing(tmp_path) -> None:  # type: ignore[no
     stats = json.loads(_fresh(code))
     used = {name for name, (hits, misses) in stats.items() if hits or misses}
     assert {"upright.sim._compiled.stack_run_cartpole_pass_ekf0_w0_c0",
-            "upright.estimate._ekf.ekf_step_cartpole",
+            "upright.estimate._ekf_kinds.ekf_step_cartpole",
             "upright.plants.integrate.advance_cartpole_pass",
             "upright.sense._kernels.sample_imu_encoder"} <= used
     compiled = {name: misses for name, (hits, misses) in stats.items() if misses}

@@ -98,7 +98,7 @@ def main(argv: list[str]) -> int:
     import numpy as np
 
     from upright.app.demo import demo_config
-    from upright.estimate._ekf import compile_step_parts
+    from upright.estimate._ekf_kinds import compile_step_parts
 
     config = demo_config(argv[1])
     start = time.perf_counter()

@@ -140,7 +140,7 @@ def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
 
             ahead = Ahead.start(robot)
             if ahead is not None:  # the EKF's model, compiled here while the helper compiles
-                from upright.estimate._ekf import kernels  # the step's other parts
+                from upright.estimate._ekf_kinds import kernels  # the step's other parts
 
                 kernels(int(setup.robot.kernel_kind))
                 ahead.tell("models")

@@ -11,9 +11,8 @@ process after the first compiles them. ``prm`` is one tuple type for both kinds
 
 from __future__ import annotations
 
-import functools
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import numba
 import numpy as np
@@ -26,26 +25,23 @@ from upright._codes import (
     ENC_RAIL,
     LINEAR_MODEL,
     ROBOT_MODEL,
-    WHEELED,
 )
-from upright._specialise import specialised
 from upright.estimate._kf import solve_in_place
 from upright.plants.integrate import (
     _cartpole_pass,
     _wheeled_pass,
-    for_kind,
     plant_accel,
     plant_jacobian,
 )
 
-__all__ = ["Kernels", "compile_step_parts", "ekf_step", "kernels", "kernels_for", "linear_prm",
-           "model_F", "model_H", "model_f", "model_h", "model_impulse", "robot_prm"]
+__all__ = ["KIND", "ekf_step", "linear_prm", "model_F", "model_H", "model_f", "model_h",
+           "model_impulse", "robot_prm"]
 
 NZ = 6
-MADE: dict[str, Any] = {}  # the copies kernels() compiled, by name
 KIND = -1
-"""The plant kind of the copies :func:`kernels` makes for one (a constant there: numba compiles
-that kind's physics alone); −1 in the functions below, where ``prm[1]`` chooses at run time."""
+"""The plant kind of the copies :func:`upright.estimate._ekf_kinds.kernels` makes for one (a
+constant there: numba compiles that kind's physics alone); −1 in the functions below, where
+``prm[1]`` chooses at run time."""
 
 # Small dense algebra written as loops: numba compiles these in a fraction of the time its
 # numpy.linalg and @ support takes (seconds each), and at n = 6 they are as fast.
@@ -455,82 +451,3 @@ def ekf_step(prm: Any, z: Any, P: Any, y: Any, u: float, dt: float, Q: Any, Rd: 
                 P[i, i] += bump
             bump *= 10.0
     return nis
-
-
-class Kernels(NamedTuple):
-    """A model's five functions and the filter's step, compiled for one model kind."""
-
-    f: Any
-    F: Any
-    h: Any
-    H: Any
-    impulse: Any
-    step: Any
-
-
-def kernels_for(prm: tuple[Any, ...]) -> Kernels:
-    """The compiled functions of the model ``prm``: its plant kind's own copies."""
-    return kernels(int(prm[1]) if prm[0] == ROBOT_MODEL else -1)
-
-
-@functools.cache
-def kernels(kind: int) -> Kernels:
-    """The model functions and :func:`ekf_step` compiled for plant ``kind`` alone (−1: the
-    linear model, or any kind chosen at run time): the hobby robot's EKF does not compile the
-    cart-pole's physics, nor the seed's the wheeled robot's."""
-    if kind < 0:
-        made = Kernels(model_f, model_F, model_h, model_H, model_impulse, ekf_step)
-    else:
-        name = "wheeled" if kind == WHEELED else "cartpole"
-        accel, jacobian = for_kind(kind)
-
-        def copy(function: Any, **calls: Any) -> Any:
-            made = numba.njit(cache=True)(specialised(
-                function.py_func, f"{function.py_func.__name__}_{name}", KIND=kind, **calls))
-            MADE[made.py_func.__name__] = made
-            return made
-
-        deriv = copy(_deriv, plant_accel=accel)
-        f = copy(model_f)
-        F = copy(model_F, plant_jacobian=jacobian)
-        h = copy(model_h, _deriv=deriv)
-        H = copy(model_H, _deriv=deriv, plant_jacobian=jacobian)
-        impulse = copy(model_impulse, plant_accel=accel)
-        made = Kernels(f, F, h, H, impulse, copy(ekf_step, model_f=f, model_F=F, model_h=h,
-                                                  model_H=H, model_impulse=impulse))
-    _load_for_python(made)
-    return made
-
-
-def compile_step_parts(arguments: tuple[Any, ...]) -> None:
-    """Compile (and cache) every function :func:`ekf_step` calls but the model's five, for
-    these arguments (:meth:`~upright.estimate.kalman.ExtendedKalmanFilter.step_arguments`),
-    without running anything: a copy of the step whose model functions are stand-ins of the
-    same types. A second process does this while the first compiles the model
-    (:mod:`upright.app.ahead`); the step itself, compiled after, then finds its parts on
-    disk."""
-    stand_ins = {
-        "model_f": numba.njit(lambda z, u, dt, prm: np.zeros(NZ)),
-        "model_F": numba.njit(lambda z, u, dt, prm: np.zeros((NZ, NZ))),
-        "model_h": numba.njit(lambda z, u, prm: np.zeros(NZ)),
-        "model_H": numba.njit(lambda z, u, prm: np.zeros((NZ, NZ))),
-        "model_impulse": numba.njit(lambda z, prm: np.zeros(NZ))}
-    copy = numba.njit(specialised(ekf_step.py_func, "ekf_step_parts", **stand_ins))
-    copy.compile(tuple(numba.typeof(a) for a in arguments))  # type: ignore[no-untyped-call]  # numba untyped
-
-
-def _load_for_python(made: Kernels) -> None:
-    """Dispatch the model's functions once from Python, before any compiled engine calls them:
-    numba (0.68) keeps the environment a function needs to return an array to Python only when
-    that function is first loaded from its cache by a Python call; loaded first as the callee
-    of a compiled engine (a Monte Carlo, a run), a later Python call fails
-    ("NRT_adapt_ndarray_to_python: 'descr' is NULL": building a Kalman filter after ``upright
-    robust`` in the same process). One call each on a zero linear model: a few milliseconds
-    from the cache."""
-    z = np.zeros(6)
-    prm = linear_prm(np.eye(6), np.zeros((6, 1)), np.zeros((1, 6)), np.zeros((1, 1)), np.zeros(1))
-    made.f(z, 0.0, 0.005, prm)
-    made.F(z, 0.0, 0.005, prm)
-    made.h(z, 0.0, prm)
-    made.H(z, 0.0, prm)
-    made.impulse(z, prm)

@@ -82,31 +82,31 @@ class RobotFilterModel:
 
     def f(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """z one period later."""
-        from upright.estimate._ekf import kernels_for
+        from upright.estimate._ekf_kinds import kernels_for
 
         return kernels_for(self.prm).f(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def F(self, z: FloatArray, u: float, dt: float) -> FloatArray:
         """∂f/∂z."""
-        from upright.estimate._ekf import kernels_for
+        from upright.estimate._ekf_kinds import kernels_for
 
         return kernels_for(self.prm).F(np.asarray(z, np.float64), float(u), float(dt), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def h(self, z: FloatArray, u: float) -> FloatArray:
         """The measurement the sensors would give at z (no noise, no bias but the gyro's)."""
-        from upright.estimate._ekf import kernels_for
+        from upright.estimate._ekf_kinds import kernels_for
 
         return kernels_for(self.prm).h(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def H(self, z: FloatArray, u: float) -> FloatArray:
         """∂h/∂z."""
-        from upright.estimate._ekf import kernels_for
+        from upright.estimate._ekf_kinds import kernels_for
 
         return kernels_for(self.prm).H(np.asarray(z, np.float64), float(u), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
     def impulse(self, z: FloatArray) -> FloatArray:
         """dz per N·s of a horizontal impulse at the centre of mass: M(θ)⁻¹(1, −l cos θ)."""
-        from upright.estimate._ekf import kernels_for
+        from upright.estimate._ekf_kinds import kernels_for
 
         return kernels_for(self.prm).impulse(np.asarray(z, np.float64), self.prm)  # type: ignore[no-any-return]  # numba dispatcher
 
@@ -441,7 +441,7 @@ class ExtendedKalmanFilter:
         if y.shape != self._y_shape or y.dtype != np.float64:
             raise ParameterError("y", getattr(y, "shape", y),
                                  f"float64 values, one per channel {self.channels}")
-        from upright.estimate._ekf import kernels_for  # compiled when first stepped
+        from upright.estimate._ekf_kinds import kernels_for  # compiled when first stepped
 
         self.nis = kernels_for(self._prm).step(*self.step_arguments(y, u, dt))
         return self.z[:4].copy()

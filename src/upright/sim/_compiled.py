@@ -45,7 +45,8 @@ from upright.control import controllers
 from upright.control.controllers import PID, CascadePID, StateFeedback
 from upright.errors import ParameterError
 from upright.estimate import filters
-from upright.estimate._ekf import ekf_step, kernels
+from upright.estimate._ekf import ekf_step
+from upright.estimate._ekf_kinds import kernels
 from upright.estimate._kf import kf_step, steady_step
 from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
 from upright.interfaces import Kernel
