@@ -151,11 +151,6 @@ class PwmMapper:
         self._mp = self.params()
         self._wheel = [self.motors / 2.0, *self._mp[1:]]  # one wheel's motors
 
-    @property
-    def speed(self) -> float:
-        """The output speed (rad/s) the last command was mapped at."""
-        return self._speed
-
     def restore(self, speed: float, saturated: bool) -> None:
         """Take up where a compiled engine left the mapper: its last speed and saturation."""
         self._speed, self.saturated = float(speed), bool(saturated)
@@ -247,6 +242,12 @@ def damping(motor: DCMotor, motors: int = 2) -> float:
     return motors * motor.efficiency * motor.torque_constant ** 2 / motor.resistance
 
 
+def torque_per_volt(motor: DCMotor, motors: float = 2) -> float:
+    """β = n η K/R (N·m/V): the wheels' torque per volt across ``motors`` motors at standstill
+    (the torque is β (V d − K ω))."""
+    return motors * motor.efficiency * motor.torque_constant / motor.resistance
+
+
 def damped_model(robot: Any, motor: DCMotor, motors: int = 2) -> LinearModel:
     """The plant the controller drives through :class:`PwmMapper`, its input the wheels'
     torque at standstill u = β V d (N·m): the torque model with the back-EMF's damping
@@ -289,6 +290,6 @@ def duty_model(robot: Any, motor: DCMotor, battery_voltage: float, motors: int =
     """
     V = positive("battery_voltage", battery_voltage, "V")
     damped = damped_model(robot, motor, motors)
-    gain = motors * motor.efficiency * motor.torque_constant / motor.resistance
-    model: LinearModel = damped.replace(B=damped.B * gain * V, input_names=("duty",))
+    model: LinearModel = damped.replace(B=damped.B * torque_per_volt(motor, motors) * V,
+                                        input_names=("duty",))
     return model

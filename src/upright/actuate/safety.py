@@ -128,12 +128,8 @@ class Safety:
         self._sp = self.params()
         self._ss = initial_safety_state()
 
-    def state(self) -> list[float]:
-        """The layer's run state (what :func:`safety_gate` reads and writes), a copy."""
-        return list(self._ss)
-
     def restore(self, state: Any) -> None:
-        """Take up a run state a compiled engine advanced (:meth:`state`'s layout)."""
+        """Take up a run state a compiled engine advanced (:func:`safety_gate`'s layout)."""
         self._ss = [float(v) for v in state]
 
     @property

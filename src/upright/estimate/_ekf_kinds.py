@@ -12,7 +12,7 @@ import numba
 import numpy as np
 
 import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
-from upright._codes import ROBOT_MODEL, WHEELED
+from upright._codes import ROBOT_MODEL
 from upright._specialise import specialised
 from upright.estimate._ekf import (
     NZ,
@@ -25,7 +25,7 @@ from upright.estimate._ekf import (
     model_h,
     model_impulse,
 )
-from upright.plants.integrate import for_kind
+from upright.plants.integrate import KIND_NAMES, for_kind
 
 __all__ = ["MADE", "Kernels", "compile_step_parts", "kernels", "kernels_for"]
 
@@ -56,7 +56,7 @@ def kernels(kind: int) -> Kernels:
     if kind < 0:
         made = Kernels(model_f, model_F, model_h, model_H, model_impulse, ekf_step)
     else:
-        name = "wheeled" if kind == WHEELED else "cartpole"
+        name = KIND_NAMES[kind]
         accel, jacobian = for_kind(kind)
 
         def copy(function: Any, **calls: Any) -> Any:

@@ -60,7 +60,6 @@ def _diffdrive_accel(p: Any, yp: Any, v: float, th: float, om: float, r_: float,
     return xdd, thdd, _yaw_accel(p, yp, v, th, om, r_, tl, tr, Qpsi)
 
 
-MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
 @numba.njit(cache=True, inline="always")
 def plant_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
                 Qth: float) -> tuple[float, float]:
@@ -80,24 +79,25 @@ def plant_jacobian(kind: int, p: Any, v: float, th: float, om: float, u: float, 
         _cartpole_jacobian(p, v, th, om, u, A, B)
 
 
-def _wheeled_only(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
-                  Qth: float) -> tuple[float, float]:
-    return _wheeled_accel(p, v, th, om, u, Qx, Qth)
+MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
+KIND_NAMES = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
+DRIVE_NAMES = {PASS: "pass", MOTOR: "motor"}
+"""The kinds' words in the names of their compiled copies (numba's cache tells copies apart
+by name)."""
+kind_accel: Any = None  # each copy of the two below calls its own kind's (for_kind)
+kind_jacobian: Any = None
 
 
-def _cartpole_only(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
-                   Qth: float) -> tuple[float, float]:
-    return _cartpole_accel(p, v, th, om, u, Qx, Qth)
+def _one_kind_accel(kind: int, p: Any, v: float, th: float, om: float, u: float, Qx: float,
+                    Qth: float) -> tuple[float, float]:
+    """:func:`plant_accel` for the one plant kind of its copy (``kind`` ignored)."""
+    return kind_accel(p, v, th, om, u, Qx, Qth)  # type: ignore[no-any-return]  # a copy's
 
 
-def _wheeled_jacobian_only(kind: int, p: Any, v: float, th: float, om: float, u: float,
-                           A: Any, B: Any) -> None:
-    _wheeled_jacobian(p, v, th, om, u, A, B)
-
-
-def _cartpole_jacobian_only(kind: int, p: Any, v: float, th: float, om: float, u: float,
-                            A: Any, B: Any) -> None:
-    _cartpole_jacobian(p, v, th, om, u, A, B)
+def _one_kind_jacobian(kind: int, p: Any, v: float, th: float, om: float, u: float, A: Any,
+                       B: Any) -> None:
+    """:func:`plant_jacobian` for the one plant kind of its copy (``kind`` ignored)."""
+    kind_jacobian(p, v, th, om, u, A, B)
 
 
 @functools.cache
@@ -107,12 +107,17 @@ def for_kind(kind: int) -> tuple[Any, Any]:
     chosen at run time)."""
     if kind < 0:
         return plant_accel, plant_jacobian
-    accel, jacobian = ((_wheeled_only, _wheeled_jacobian_only) if kind == WHEELED
-                       else (_cartpole_only, _cartpole_jacobian_only))
-    made = (numba.njit(cache=True, inline="always")(accel), numba.njit(cache=True)(jacobian))
-    for kernel in made:
+    name = KIND_NAMES[kind]
+    wheeled = kind == WHEELED
+    accel = numba.njit(cache=True, inline="always")(specialised(
+        _one_kind_accel, f"plant_accel_{name}",
+        kind_accel=_wheeled_accel if wheeled else _cartpole_accel))
+    jacobian = numba.njit(cache=True)(specialised(
+        _one_kind_jacobian, f"plant_jacobian_{name}",
+        kind_jacobian=_wheeled_jacobian if wheeled else _cartpole_jacobian))
+    for kernel in (accel, jacobian):
         MADE[kernel.py_func.__name__] = kernel
-    return made
+    return accel, jacobian
 
 
 @numba.njit(cache=True, inline="always")
@@ -273,57 +278,36 @@ def advance_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, 
         _advance_one(pk, dk, P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
 
 
-one: Any = None  # each copy of the three below has its plant kind's physics (advance_for)
-one_robot: Any = None
+one: Any = None  # each copy of the template below has its kinds' physics (advance_for)
 
 
-def _advance_kinded_one(P: Any, X: Any, F: Any, g0: int, S: int, h: float, floor: float,
-                        alive: Any, status: Any, event: Any, dist: Any, rec: Any, q: Any,
-                        i: int) -> None:
-    """Robot i's physics steps g0 … g0+S−1, by its copy's ``one`` (:func:`_advance_one`)."""
-    if alive[i]:
-        code, g = one(P[i], X[i], F[i], g0, g0 + S, h, floor, i, dist, rec, q)
-        if code != OK:
-            alive[i] = False
-            status[i] = code
-            event[i] = g
+def _one_kind_substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int,
+                       h: float, floor: float, i: int, dist: Any, rec: Any,
+                       q: Any) -> tuple[int, int]:
+    """:func:`substeps` for the one plant kind and drive law of its copy (their physics,
+    ``one``; pk and dk ignored)."""
+    return one(p, s, held, g0, g1, h, floor, i, dist, rec, q)  # type: ignore[no-any-return]
 
 
-def _advance_kinded(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int, h: float,
-                    floor: float, alive: Any, status: Any, event: Any, dist: Any, rec: Any,
-                    q: Any) -> None:
-    """:func:`advance` for the plant kind and drive law of its copy (pk and dk are the
-    copy's, and only its own kinds are compiled)."""
-    for i in range(X.shape[0]):
-        one_robot(P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
-
-
-def _advance_kinded_parallel(pk: int, dk: int, P: Any, X: Any, F: Any, g0: int, S: int,
-                             h: float, floor: float, alive: Any, status: Any, event: Any,
-                             dist: Any, rec: Any, q: Any) -> None:
-    """:func:`_advance_kinded` with the robots spread over the cores."""
-    for i in numba.prange(X.shape[0]):
-        one_robot(P, X, F, g0, S, h, floor, alive, status, event, dist, rec, q, i)
-
-
-_KIND_WORDS = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
-_DRIVE_WORDS = {PASS: "pass", MOTOR: "motor"}
+PHYSICS = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
+           (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}
+"""Each plant kind and drive law's compiled substeps, by (kind, law)."""
 
 
 @functools.cache
 def advance_for(pk: int, dk: int, parallel: bool) -> Any:
     """:func:`advance` (or :func:`advance_parallel`) compiled for plant kind pk and drive law
-    dk alone, on first use: the Python engine's tick compiles one kind's physics, not four
-    (15 s of a machine's first run)."""
-    physics = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
-               (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}[pk, dk]
-    kinds = f"{_KIND_WORDS[pk]}_{_DRIVE_WORDS[dk]}"
-    robot = numba.njit(cache=True)(specialised(_advance_kinded_one,
-                                               f"_advance_kinded_one_{kinds}", one=physics))
-    body = _advance_kinded_parallel if parallel else _advance_kinded
-    name = f"advance{'_parallel' if parallel else ''}_{kinds}"
+    dk alone, on first use: copies whose ``substeps`` is that kind's physics, so the Python
+    engine's tick compiles one kind's physics, not four (15 s of a machine's first run)."""
+    kinds = f"{KIND_NAMES[pk]}_{DRIVE_NAMES[dk]}"
+    steps = numba.njit(cache=True, inline="always")(specialised(
+        _one_kind_substeps, f"substeps_{kinds}", one=PHYSICS[pk, dk]))
+    robot = numba.njit(cache=True)(specialised(_advance_one.py_func, f"_advance_one_{kinds}",
+                                               substeps=steps))
+    body = advance_parallel if parallel else advance
+    name = f"{body.py_func.__name__}_{kinds}"
     made = numba.njit(cache=True, nogil=True, parallel=parallel)(
-        specialised(body, name, one_robot=robot))
+        specialised(body.py_func, name, _advance_one=robot))
     MADE[name] = made
     return made
 

@@ -30,23 +30,18 @@ from scipy.linalg import solve_discrete_are
 
 from upright._checks import FloatArray
 from upright.config.build import DesignConfig
-from upright.config.estimators import KINDS, names
+from upright.config.estimators import names
 from upright.control.design import zero_order_hold
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
 
-__all__ = ["BELIEF_MARGIN", "LOOP_ESTIMATORS", "belief_warnings", "ideal_loop", "loop_margins",
+__all__ = ["BELIEF_MARGIN", "belief_warnings", "ideal_loop", "loop_margins",
            "sampled_loop"]
 
 BELIEF_MARGIN = 1.25
 """How far (a factor, 2 dB) inside its gain margins the loop must stay across the battery's
 range when the robot believes a fixed voltage: less, and ``check`` warns."""
 
-MODEL_ESTIMATORS = names(model_based=True)
-"""The model-based filters: linearised at upright, at their steady-state gain."""
-LOOP_ESTIMATORS = tuple(KINDS)
-"""Every estimator's loop is built; the hobby tilt filters (which are not told the input)
-linearised about upright at rest, the tilt Kalman's covariance settled."""
 
 
 def _gain(config: DesignConfig) -> FloatArray:
@@ -243,6 +238,14 @@ def _dlpf(plant: Any, C_y: FloatArray, D_y: FloatArray, channels: tuple[str, ...
     return (A_aug, B_aug), C_aug, D_aug
 
 
+def _check_linearised(estimator: str | None) -> None:
+    """Refuse an estimator whose loop the margins cannot build (the registry says which)."""
+    if estimator is not None and estimator not in names(linearised=True):
+        raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
+                          f"{', '.join(names(linearised=True))} (the estimators whose loop "
+                          "the margins can build)")
+
+
 def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
                  dlpf: bool = True, design: DesignConfig | None = None) -> Loop:
     """The loop at the config's rate and delay, through ``estimator`` (None: the controller
@@ -260,10 +263,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
             design.drive is not None and config.drive is None):
         raise ConfigError("--compare: one config has [motor] and the other not: expected "
                           "the same robot, before and after identification")
-    if estimator is not None and estimator not in names(linearised=True):
-        raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
-                          f"{', '.join(names(linearised=True))} (the estimators whose loop "
-                          "the margins can build)")
+    _check_linearised(estimator)
     rate = config.scenario.rate
     dt = 1.0 / rate
     K = _gain(design)
@@ -272,23 +272,21 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     n = base.n_states
     suite = config.sensors(default=True) if estimator is not None else None
     if config.drive is not None:
-        from upright.actuate.pwm import damping, duty_model
+        from upright.actuate.pwm import damping, duty_model, torque_per_volt
 
         d, mapper = config.drive, design.drive
         assert mapper is not None
         V = d.battery.open_circuit  # what the battery gives the motors
         believed = mapper.battery_voltage()  # what the mapper scales by
         plant = duty_model(robot, d.motor, V, d.motors)
-        m = mapper.motor  # the numbers the mapper (and the estimator) believe
-        beta = mapper.motors * m.efficiency * m.torque_constant / m.resistance
+        beta = torque_per_volt(mapper.motor, mapper.motors)  # what the mapper believes
         C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
         K_d = K / (beta * believed)  # duty = −K_d x̂: the mapper scales, no feed-forward
         emf = -damping(d.motor, d.motors) * C_w  # τ = β V d + emf·x: what a duty gives
-        true_beta = d.motors * d.motor.efficiency * d.motor.torque_constant / d.motor.resistance
         # the estimator is told the command at standstill (believed_command): its model has
         # the damping
         told_held, told_x = beta * believed, np.zeros((1, n))
-        applied = true_beta * V  # the torque a held duty gives the plant (back-EMF: emf·x)
+        applied = torque_per_volt(d.motor, d.motors) * V  # what a held duty gives the plant
     else:
         plant = base
         K_d, told_held, told_x, applied = K, 1.0, np.zeros((1, n)), 1.0
@@ -482,16 +480,14 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
     ones) or by central differences of its own tick (the tilt filters), the heading's
     complementary update of the gyro and the wheels, the drive's LQR at rest (u = −K x̂ about a
     held reference), the mapper's duty at the believed battery and the configured delay."""
-    from upright.actuate.pwm import damped_model, damping
+    from upright.actuate.pwm import damped_model, damping, torque_per_volt
     from upright.estimate.kalman import LinearFilterModel
 
     assert config.scenario is not None and config.turning
     if broken not in TURNING_LOOPS:
         raise ConfigError(f"margins: broken = {broken!r}: expected one of "
                           f"{', '.join(TURNING_LOOPS)}")
-    if estimator is not None and estimator not in LOOP_ESTIMATORS:
-        raise ConfigError(f"margins: estimator = {estimator!r}: expected one of "
-                          f"{', '.join(LOOP_ESTIMATORS)}")
+    _check_linearised(estimator)
     rate = config.scenario.rate
     dt = 1.0 / rate
     robot = config.robot
@@ -503,7 +499,7 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
                     [0.0, 1.0 / r, 0.0, 1.0, 0.0, b / r]])  # each wheel's speed
     if d is not None:
         m = d.motor
-        beta = (d.motors / 2.0) * m.efficiency * m.torque_constant / m.resistance  # a wheel
+        beta = torque_per_volt(m, d.motors / 2.0)  # a wheel's motors
         V, believed = d.battery.open_circuit, d.battery_voltage()
         plant = damped_model(robot, m, d.motors)
         plant = plant.replace(B=np.asarray(plant.B, float) * beta * V)  # duty in

@@ -28,14 +28,12 @@ from upright._cache import cached
 from upright._codes import (
     CARTPOLE,
     CASCADE_LAW,
-    MOTOR,
     NONFINITE,
     OK,
     PASS,
     PID_LAW,
     ROBOT_MODEL,
     STATE_FEEDBACK,
-    WHEELED,
 )
 from upright._specialise import specialised
 from upright.actuate import pwm, safety
@@ -51,11 +49,10 @@ from upright.estimate._kf import kf_step, steady_step
 from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
 from upright.interfaces import Kernel
 from upright.plants.integrate import (
-    _cartpole_motor,
-    _cartpole_pass,
+    DRIVE_NAMES,
+    KIND_NAMES,
+    PHYSICS,
     _substeps,
-    _wheeled_motor,
-    _wheeled_pass,
     drive_input,
     generalised_forces,
     plant_accel,
@@ -547,20 +544,12 @@ def _feedback_parallel(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S
             xhat_rec, ucmd_rec, uheld_rec, q, ref, i)
 
 
-_KIND_NAMES = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
-_DRIVE_NAMES = {PASS: "pass", MOTOR: "motor"}
-
-
 MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
 
 
 def _made(kernel: Any) -> Any:
     MADE[kernel.py_func.__name__] = kernel
     return kernel
-
-
-_PHYSICS = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
-            (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}
 
 
 @functools.cache
@@ -576,13 +565,13 @@ def _stack_kernel(pk: int, dk: int, ek: int, mk: int, wk: int, ck: int) -> Any:
     if ek == EST_EKF:
         calls["ekf_step"] = kernels(mk).step
     copy = specialised(stack_run, _stack_name(pk, dk, ek, mk, wk, ck), PK=pk, DK=dk, EK=ek,
-                       physics=_PHYSICS[pk, dk], **calls)
+                       physics=PHYSICS[pk, dk], **calls)
     return _made(numba.njit(cache=True, nogil=True)(copy))
 
 
 def _stack_name(pk: int, dk: int, ek: int, mk: int, wk: int, ck: int) -> str:
     ests = {EST_EKF: "ekf", EST_KF: "kf", EST_STEADY: "steady", EST_TILT: "tilt"}
-    return (f"stack_run_{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}_{ests[ek]}"
+    return (f"stack_run_{KIND_NAMES[pk]}_{DRIVE_NAMES[dk]}_{ests[ek]}"
             f"{'' if mk < 0 else mk}_w{wk}_c{ck}")
 
 
@@ -602,7 +591,7 @@ def _by_kinds(pk: int, dk: int, parallel: bool) -> Any:
     """The batch kernel for plant kind pk and drive law dk, compiled on first use: the kinds
     are constants in its copy of the physics, and a process compiles only the copy it runs
     (compiling all four in one kernel was 23 s of a cold ``upright demo``)."""
-    suffix = f"{_KIND_NAMES[pk]}_{_DRIVE_NAMES[dk]}"
+    suffix = f"{KIND_NAMES[pk]}_{DRIVE_NAMES[dk]}"
     one = _made(numba.njit(cache=True)(
         specialised(_feedback_one, f"_feedback_one_{suffix}", PK=pk, DK=dk)))
     body = _feedback_parallel if parallel else _feedback
