@@ -172,12 +172,19 @@ def controllability_matrix(A: ArrayLike, B: ArrayLike) -> FloatArray:
 def controllability(model: LinearModel) -> Controllability:
     """Rank and condition number (σ_max/σ_min, 2-norm) of the controllability matrix."""
     C = controllability_matrix(model.A, model.B)
-    sigma = np.linalg.svd(C, compute_uv=False)
-    rank = int(np.linalg.matrix_rank(C))
-    n = model.n_states
-    smallest = float(sigma[n - 1]) if sigma.size >= n else 0.0
-    condition = math.inf if smallest == 0.0 or rank < n else float(sigma[0]) / smallest
+    rank, condition = _rank_and_condition(np.linalg.svd(C, compute_uv=False), C.shape,
+                                          model.n_states)
     return Controllability(matrix=C, rank=rank, condition_number=condition)
+
+
+def _rank_and_condition(sigma: NDArray[np.floating], shape: tuple[int, ...], n: int
+                        ) -> tuple[int, float]:
+    """A matrix's rank from its singular values (numpy's ``matrix_rank`` tolerance: σ_max ×
+    the larger dimension × ε) and its condition number σ_max/σ_n (∞ below full rank n)."""
+    tolerance = max(shape) * np.finfo(np.float64).eps * (float(sigma[0]) if sigma.size else 0.0)
+    rank = int(np.sum(sigma > tolerance))
+    smallest = float(sigma[n - 1]) if sigma.size >= n else 0.0
+    return rank, (math.inf if smallest == 0.0 or rank < n else float(sigma[0]) / smallest)
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,10 +232,7 @@ def observability(model: LinearModel, C: ArrayLike) -> Observability:
     O = observability_matrix(model.A, C)
     n = O.shape[1]
     _, sigma, Vt = np.linalg.svd(O)
-    tolerance = max(O.shape) * np.finfo(np.float64).eps * (float(sigma[0]) if sigma.size else 0.0)
-    rank = int(np.sum(sigma > tolerance))
-    smallest = float(sigma[n - 1]) if sigma.size >= n else 0.0
-    condition = math.inf if smallest == 0.0 or rank < n else float(sigma[0]) / smallest
+    rank, condition = _rank_and_condition(sigma, O.shape, n)
     return Observability(matrix=O, rank=rank, condition_number=condition,
                          unobservable=readonly(Vt[rank:].T.copy()))
 
