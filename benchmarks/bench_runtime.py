@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
+from upright.app.runtime_setup import simulated_runtime
 from upright.config import parse_config
 from upright.runtime import RealClock, Watchdog
-from upright.runtime.setup import simulated_runtime
 
 RATE, SECONDS = 200.0, 10.0
 
