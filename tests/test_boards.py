@@ -108,27 +108,42 @@ def _sketch(tmp_path: Path, data: dict, board: str | None = None) -> str:
     config = parse_config(data)
     export(config, "arduino", tmp_path / (board or "default"), estimator="steady_kalman",
            board=board)
-    return (tmp_path / (board or "default") / "upright_robot" / "upright_robot.ino").read_text()
+    return (tmp_path / (board or "default") / "upright_robot" / "upright_board.h").read_text()
+
+
+def _preprocessed(folder: Path) -> str:
+    """The sketch as the compiler sees it, upright_board.h's #ifs taken (the host's g++
+    against the Arduino stubs)."""
+    gxx = shutil.which("g++")
+    assert gxx is not None, "needs the system's C++ compiler (g++)"
+    stubs = Path(__file__).parent / "arduino_stubs"
+    return subprocess.run([gxx, "-E", "-P", "-x", "c++", "-I", str(stubs),
+                           str(folder / "upright_robot" / "upright_robot.ino")], check=True,
+                          capture_output=True, text=True).stdout
 
 
 def test_the_sketch_uses_the_boards_pins_and_counts_the_edges_it_decodes(tmp_path: Path) -> None:
     data = _hobby()
     uno = _sketch(tmp_path, data, "uno")
-    assert "ENC_L_A = 2, ENC_L_B = 4" in uno and "ENC_R_A = 3, ENC_R_B = 5" in uno
-    assert "{{7, 8, 9}, {11, 12, 10}}" in uno.replace("\\\n", "")
-    assert "on_left, CHANGE" in uno and "on_left_b" not in uno
+    seen = _preprocessed(tmp_path / "uno")  # channel A's edges only: B has no interrupt
+    assert "on_left, 1)" in seen and "on_left_b" not in seen  # CHANGE is 1
+    assert "MOTOR_PINS[2][3] = {{7, 8, 9}, {11, 12, 10}}" in seen
+    assert "UP_ENC_L_A 2\n#define UP_ENC_L_B 4\n#define UP_ENC_R_A 3\n#define UP_ENC_R_B 5" in uno
+    assert "UP_MOTOR_L 7, 8, 9\n#define UP_MOTOR_R 11, 12, 10" in uno
+    assert "#define UP_DECODING 2" in uno  # channel A's interrupts only
     counts = 48 * 46.85  # the encoder's every-edge count a wheel turn
-    per = float(re.search(r"RAD_PER_COUNT = ([0-9.e-]+)f", uno).group(1))
+    per = float(re.search(r"UP_RAD_PER_COUNT ([0-9.e-]+)f", uno).group(1))
     assert per == pytest.approx(2 * math.pi / (counts / 2), rel=1e-12)  # two edges a cycle
     mega = _sketch(tmp_path, data, "mega")
-    assert "ENC_L_A = 2, ENC_L_B = 3" in mega and "on_left_b, CHANGE" in mega
-    per = float(re.search(r"RAD_PER_COUNT = ([0-9.e-]+)f", mega).group(1))
+    assert "UP_ENC_L_A 2\n#define UP_ENC_L_B 3" in mega and "#define UP_DECODING 4" in mega
+    assert "on_left_b, 1)" in _preprocessed(tmp_path / "mega")
+    per = float(re.search(r"UP_RAD_PER_COUNT ([0-9.e-]+)f", mega).group(1))
     assert per == pytest.approx(2 * math.pi / counts, rel=1e-12)
-    assert "BATTERY_VOLTS_PER_COUNT = 0.0f" in uno
+    assert "UP_BATTERY_VOLTS_PER_COUNT 0.0f" in uno
     measured = _sketch(tmp_path / "b", _hobby(arduino={"battery_divider": 3.0,
                                                      "battery_pin": 1}))
-    scale = float(re.search(r"BATTERY_VOLTS_PER_COUNT = ([0-9.e-]+)f", measured).group(1))
-    assert scale == pytest.approx(5.0 * 3.0 / 1023) and "BATTERY_PIN = A1" in measured
+    scale = float(re.search(r"UP_BATTERY_VOLTS_PER_COUNT ([0-9.e-]+)f", measured).group(1))
+    assert scale == pytest.approx(5.0 * 3.0 / 1023) and "UP_BATTERY_PIN A1" in measured
 
 
 def test_export_says_what_the_sketch_does_other_than_the_design() -> None:

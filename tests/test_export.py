@@ -225,7 +225,8 @@ def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Pat
                                                      "pitch_axis": "+z"}})
     first = export(config, "arduino", tmp_path / "a")
     names = sorted(str(p.relative_to(tmp_path / "a")) for p in first)
-    assert names == ["upright_robot/upright_experiment.c", "upright_robot/upright_experiment.h",
+    assert names == ["upright_robot/upright_board.h", "upright_robot/upright_experiment.c",
+                     "upright_robot/upright_experiment.h",
                      "upright_robot/upright_loop.c", "upright_robot/upright_loop.h",
                      "upright_robot/upright_robot.ino", "upright_robot/upright_telemetry.c",
                      "upright_robot/upright_telemetry.h"]
@@ -256,8 +257,9 @@ def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Pat
         ok = balance(line, ctypes.byref(speed), ctypes.byref(amplitude))
         assert bool(ok) == (pair is not None), line
         assert (speed.value, amplitude.value) == (pair or (7.0, 7.0)), line
-    text = (sketch / "upright_robot.ino").read_text()
-    assert "FWD_AXIS = 1" in text and "FWD_SIGN = -1.0f" in text and "PERIOD_US = 5000UL" in text
+    text = (sketch / "upright_board.h").read_text()
+    assert "UP_FWD_AXIS 1\n" in text and "UP_FWD_SIGN -1.0f\n" in text
+    assert "UP_PERIOD_US 5000UL " in text and "#define UP_TURNING 0 " in text
     assert "#define UP_USE_FLOAT" in (sketch / "upright_loop.h").read_text()
     for target in ("c", "arduino", "json"):
         one = export(config, target, tmp_path / f"{target}1")
@@ -482,16 +484,17 @@ def test_the_turning_robots_sketch_compiles_and_parses_its_serial_commands(
     config = parse_config({**TURNING_KF, "hardware": {}})
     files = export(config, "arduino", tmp_path / "a")
     sketch = tmp_path / "a" / "upright_robot"
-    assert sorted(p.name for p in files) == ["upright_command.c", "upright_command.h",
+    assert sorted(p.name for p in files) == ["upright_board.h", "upright_command.c",
+                                             "upright_command.h",
                                              "upright_experiment.c", "upright_experiment.h",
                                              "upright_loop.c", "upright_loop.h",
                                              "upright_robot.ino", "upright_telemetry.c",
                                              "upright_telemetry.h"]
     compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_command.c",
                                       "upright_telemetry.c", "upright_experiment.c"))
-    text = (sketch / "upright_robot.ino").read_text()
-    assert "up_step(&loop_state, y, battery, cmd, x_hat, duty);" in text
-    assert "Serial.begin(115200UL);" in text and "COMMAND_TIMEOUT_US = 500000UL" in text
+    text = (sketch / "upright_board.h").read_text()
+    assert "#define UP_TURNING 1 " in text  # the sketch's up_step(..., cmd, x_hat, duty)
+    assert "UP_BAUD 115200UL\n" in text and "UP_COMMAND_TIMEOUT_US 500000UL " in text
     # the parser, compiled for the host and fed what a serial terminal or a script sends
     library = tmp_path / "libcommand.so"
     subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
@@ -540,10 +543,14 @@ def test_the_sketch_sets_up_the_mpu6050_the_design_simulated(tmp_path: Path) -> 
     config = parse_config({**HOBBY_KF, "sensors": sensors})
     export(config, "arduino", tmp_path / "a")
     sketch = tmp_path / "a" / "upright_robot"
-    text = (sketch / "upright_robot.ino").read_text()
-    assert "write_register(0x1B, 2 << 3);" in text  # FS_SEL 2: ±1000 °/s
-    assert "write_register(0x1C, 2 << 3);" in text  # AFS_SEL 2: ±8 g
-    assert "write_register(0x1A, 3);" in text  # DLPF_CFG 3: 44 Hz
-    assert "/ 32.8f;" in text and "9.80665f / 4096.0f;" in text  # LSB per °/s and per g
+    text = (sketch / "upright_board.h").read_text()
+    assert "UP_FS_SEL 2\n" in text  # FS_SEL 2: ±1000 °/s
+    assert "UP_AFS_SEL 2\n" in text  # AFS_SEL 2: ±8 g
+    assert "UP_DLPF_CFG 3 " in text  # DLPF_CFG 3: 44 Hz
+    assert "UP_GYRO_LSB 32.8f\n" in text and "UP_ACCEL_LSB 4096.0f\n" in text  # per °/s, g
+    sketch_text = (sketch / "upright_robot.ino").read_text()  # and the sketch writes them
+    assert "write_register(0x1B, UP_FS_SEL << 3);" in sketch_text
+    assert "write_register(0x1C, UP_AFS_SEL << 3);" in sketch_text
+    assert "write_register(0x1A, UP_DLPF_CFG);" in sketch_text
     compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c",
                                       "upright_experiment.c"))

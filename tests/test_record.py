@@ -68,8 +68,8 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes, list[s
     assert main(["export", str(config), "--target", "arduino", "--out", str(folder / "x"),
                  "--estimator", "kalman", "--telemetry-rate", "200", "--baud", "500000"]) == 0
     sketch = folder / "x" / "upright_robot"
-    assert "Serial.begin(500000UL);" in (sketch / "upright_robot.ino").read_text()
-    header = re.search(r'Serial\.println\("(t,[^"]+)"\)', (sketch / "upright_robot.ino")
+    assert "#define UP_BAUD 500000UL" in (sketch / "upright_board.h").read_text()
+    header = re.search(r'UP_TELEMETRY_HEADER "(t,[^"]+)"', (sketch / "upright_board.h")
                        .read_text())
     assert header is not None
     names = header.group(1).split(",")

@@ -60,13 +60,13 @@ def export(config: DesignConfig, target: str, out: str | Path, *, controller: st
         sources = {**sources, "upright_telemetry.h": TELEMETRY_H,  # its telemetry's format
                    "upright_telemetry.c": TELEMETRY_C,  # and the experiments' duty lines
                    "upright_experiment.h": EXPERIMENT_H, "upright_experiment.c": EXPERIMENT_C}
-        files = {f"upright_robot/{name}": text for name, text in sources.items()}
         sensors = config.tables.sensors
-        files["upright_robot/upright_robot.ino"] = arduino_sketch(
+        sources = {**sources, **arduino_sketch(
             record, config.tables.hardware, telemetry_rate=telemetry_rate, baud=baud,
             imu=None if sensors is None else sensors.imu, wiring=sketch_wiring(config, board),
             counts=wheel_counts(config.tables),
-            sensor_timeout=config.tables.runtime.sensor_timeout)
+            sensor_timeout=config.tables.runtime.sensor_timeout)}
+        files = {f"upright_robot/{name}": text for name, text in sources.items()}
     folder = Path(out)
     manifest = folder / MANIFEST
     earlier = _manifest(manifest)
