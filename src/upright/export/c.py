@@ -11,6 +11,7 @@ with its anti-windup and derivative filter), the :class:`~upright.actuate.pwm.Pw
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from upright._version import __version__
@@ -135,7 +136,8 @@ static up_real clip(up_real v, up_real lo, up_real hi) {
     parts.append(_pwm_c(pwm))
     parts.append(_safety_c(safety, pwm is not None))
     parts.append(_loop_c(record, pwm, safety))
-    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
+    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts),
+            "upright_guard.h": GUARD_H}
 
 
 def _controller_c(ctl: dict[str, Any]) -> str:
@@ -301,19 +303,24 @@ static void command_range(up_real V, up_real speed, up_real *low, up_real *high)
 """
 
 
+GUARD_H = (Path(__file__).with_name("csrc") / "upright_guard.h").read_text()
+"""The safety layer's state machine in C, one for both robots (``upright_guard.h``)."""
+
+
 def safety_c(safety: dict[str, Any]) -> str:
-    """The safety layer's constants and its reset in C (:class:`~upright.actuate.safety.Safety`:
-    both robots' exports share them; their trip and step differ by the outputs they cut)."""
+    """The safety layer's constants, its state machine (:data:`GUARD_H`) and its reset in C
+    (:class:`~upright.actuate.safety.Safety`: both robots' exports share them; what they cut
+    on a trip differs by their outputs)."""
     return f"""static const up_real CUTOFF = {c_number(safety['tilt_cutoff'])};  /* rad */
 static const up_real HOLD = {c_number(safety['hold_time'])};  /* s */
 static const up_real REARM_TILT = {c_number(safety['rearm_tilt'])};  /* rad */
 static const up_real REARM_TIME = {c_number(safety['rearm_time'])};  /* s */
 static const up_real LOW_BATTERY = {c_number(safety['low_battery'])};  /* V (0: none) */
+#include "upright_guard.h"
 
 static void guard_reset(up_state *s) {{
     mapper_reset(s);
-    s->tripped = 0; s->trips = 0;
-    s->t = C(0.0); s->over = C(0.0); s->calm = C(0.0);
+    guard_clear(s);
 }}
 """
 
@@ -329,26 +336,18 @@ static up_real guard_expected(const up_state *s, up_real u) { return mapper_expe
     return f"""/* Safety: motors off when |theta| > cut-off for the hold time (latched until held
    near upright for the re-arm time), on a low battery, or on a non-finite command. */
 {safety_c(safety)}
-static up_real trip(up_state *s) {{
-    s->tripped = 1; s->calm = C(0.0); s->trips += 1;
-    mapper_reset(s);
-    return C(0.0);
-}}
-
 static up_real guard_step(up_state *s, const up_real x[4]) {{
-    up_real tilt = UP_FABS(x[2]), u;
-    s->t += C(UP_DT);
-    if (s->tripped) {{
+    up_real u;
+    if (!guard_allows(s, UP_FABS(x[2]))) {{
         mapper_reset(s);  /* no integrator winds up while the motors are off */
-        s->calm = tilt <= REARM_TILT ? s->calm + C(UP_DT) : C(0.0);
-        if (s->calm >= REARM_TIME && s->battery >= LOW_BATTERY) s->tripped = 0;
         return C(0.0);
     }}
-    s->over = tilt > CUTOFF ? s->over + C(UP_DT) : C(0.0);
-    if (s->over > HOLD) return trip(s);
-    if (s->battery < LOW_BATTERY) return trip(s);
     u = mapper_step(s, x);
-    if (!isfinite(u)) return trip(s);
+    if (!isfinite(u)) {{
+        guard_trip(s);
+        mapper_reset(s);
+        return C(0.0);
+    }}
     return u;
 }}
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from upright._version import __version__
-from upright.export.c import motor_c, safety_c
+from upright.export.c import GUARD_H, motor_c, safety_c
 from upright.export.c_estimators import estimator_c
 from upright.export.c_text import c_array, c_number
 
@@ -154,7 +154,8 @@ static up_real wrap(up_real a) {
 }
 """, pitch_c, _odometry_c(odo), _drive_c(drive), _pwm_c(pwm), _safety_c(safety),
              _loop_c(record, safety)]
-    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
+    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts),
+            "upright_guard.h": GUARD_H}
 
 
 def _odometry_c(odo: dict[str, Any]) -> str:
@@ -394,27 +395,19 @@ static void guard_expected(const up_state *s, const up_real duty[2], up_real tor
     return f"""/* Safety: both motors off when |theta| > cut-off for the hold time (latched until
    held near upright for the re-arm time), on a low battery, or on a non-finite duty. */
 {safety_c(safety)}
-static void trip(up_state *s, up_real duty[2]) {{
-    s->tripped = 1; s->calm = C(0.0); s->trips += 1;
-    mapper_reset(s);
-    duty[0] = C(0.0); duty[1] = C(0.0);
-}}
-
 static void guard_step(up_state *s, const up_real x[6], const up_real command[2],
                        up_real duty[2]) {{
-    up_real tilt = UP_FABS(x[2]);
-    s->t += C(UP_DT);
-    if (s->tripped) {{
+    if (!guard_allows(s, UP_FABS(x[2]))) {{
         mapper_reset(s);  /* the reference starts again from the estimate on re-arming */
-        s->calm = tilt <= REARM_TILT ? s->calm + C(UP_DT) : C(0.0);
-        if (s->calm >= REARM_TIME && s->battery >= LOW_BATTERY) s->tripped = 0;
         duty[0] = C(0.0); duty[1] = C(0.0);
         return;
     }}
-    s->over = tilt > CUTOFF ? s->over + C(UP_DT) : C(0.0);
-    if (s->over > HOLD || s->battery < LOW_BATTERY) {{ trip(s, duty); return; }}
     mapper_step(s, x, command, duty);
-    if (!isfinite(duty[0]) || !isfinite(duty[1])) trip(s, duty);
+    if (!isfinite(duty[0]) || !isfinite(duty[1])) {{
+        guard_trip(s);
+        mapper_reset(s);
+        duty[0] = C(0.0); duty[1] = C(0.0);
+    }}
 }}
 
 static void guard_expected(const up_state *s, const up_real duty[2], up_real torque[2]) {{
