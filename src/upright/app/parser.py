@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import Any, NoReturn
 
 from upright._version import __version__
@@ -14,6 +15,8 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 """0 ok; 1 the run failed (fell, diverged, stopped); 2 bad input; 3 an internal error (a bug:
 one line, the traceback with -v). A run stopped by signal N exits 128 + N."""
 ENGINES = ("auto", "python", "compiled")
+Sub = Callable[..., argparse.ArgumentParser]
+"""Adds a sub-command with the options every command shares (``-v``)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -50,6 +53,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     def sub(name: str, **kwargs: Any) -> argparse.ArgumentParser:
         return commands.add_parser(name, parents=[common], **kwargs)
+
+    for add in (_design, _simulate, _init, _check, _animate, _demo, _run, _identify, _robust,
+                _record, _export, _pil, _plot, _compare):  # the order of --help's list
+        add(sub)
+    return parser
+
+
+def _design(sub: Sub) -> None:
     design = sub(
         "design", help="linearise, analyse and design the LQR; print the report",
         description="Linearise the robot about upright, read its eigenvalues and "
@@ -81,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "comments kept)")
     design.add_argument("--force", action="store_true", help="--out: overwrite FILE")
 
+
+def _simulate(sub: Sub) -> None:
     simulate = sub(
         "simulate", help="run the scenario with one controller; write the plot, CSV, metrics",
         description="Simulate the nonlinear robot under a digital controller (zero-order hold, "
@@ -99,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--json", action="store_true", help="print the metrics as JSON")
     simulate.add_argument("--require-balance", action="store_true",
                           help="exit 1 when the robot falls or the run diverges")
+
+
+def _init(sub: Sub) -> None:
     init = sub(
         "init", help="write a complete, commented config file",
         description="Write every table and key, with its unit and default, for the seed's "
@@ -112,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "square of [[command]] rows")
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
     init.add_argument("--json", action="store_true", help="print what was written as JSON")
+
+
+def _check(sub: Sub) -> None:
     check = sub(
         "check", help="validate a config file",
         description="Read and validate a config: exit 0 when it is good, 2 with every "
@@ -122,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("file", help="the TOML file to check")
     check.add_argument("--json", action="store_true",
                        help='print {"file", "ok", "problems"} as JSON (still exit 2 if bad)')
+
+
+def _animate(sub: Sub) -> None:
     animate = sub(
         "animate", help="saved runs (.npz) as an animated GIF or MP4, side by side",
         description="Draw runs saved by `upright simulate`, `compare` or `demo` (.npz): the "
@@ -138,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
                          help="a .gif or .mp4 (default: the first run's name with .gif)")
     animate.add_argument("--fps", type=float, default=25.0, help="frames per second")
     animate.add_argument("--json", action="store_true", help="print what was written as JSON")
+
+
+def _demo(sub: Sub) -> None:
     demo = sub(
         "demo", help="the seed come alive: design, full-stack run, figures, animation, report",
         description="Design the LQR (and its PID and pole-placement alternatives), simulate "
@@ -154,6 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the seed's robot or the hobby two-wheeler (without a config)")
     demo.add_argument("--json", action="store_true",
                       help="print the summary metrics and files as JSON")
+
+
+def _run(sub: Sub) -> None:
     run = sub(
         "run", help="run the loop in real time: the simulated robot (--sim) or the real one",
         description="Run sense → estimate → control → actuate at the config's rate through "
@@ -207,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--command-timeout", type=float, default=None, metavar="S",
                      help="with --teleop or --udp: seconds without a command before the robot "
                           "stops, balancing (default 5 for keys, 0.5 for UDP)")
+
+
+def _identify(sub: Sub) -> None:
     identify = sub(
         "identify", help="a robot's parameters from its own logs",
         description="Identify parameters from logs the robot made, each with its 95% interval, "
@@ -254,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="the data against the model, and the residual (imu: the Allan "
                                "deviation against its fit)")
     identify.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _robust(sub: Sub) -> None:
     robust = sub(
         "robust", help="how close to falling: Monte Carlo, survival maps",
         description="Run the design as written against the robots the config's [robust] table "
@@ -299,6 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
     robust.add_argument("--replay", type=int, default=None, metavar="I",
                         help="run sample I again and save its run (OUT/sample-I.npz)")
     robust.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _record(sub: Sub) -> None:
     record = sub(
         "record", help="the exported sketch's telemetry from a serial port into the CSV",
         description="Read the telemetry the exported Arduino sketch prints on its serial port "
@@ -322,6 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "as 'duty D' lines (the wheels off the ground), or the balancing "
                              "experiment's 'balance V A' (it drives, excited)")
     record.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def _export(sub: Sub) -> None:
     export = sub(
         "export", help="the designed loop as C99, an Arduino sketch, or its JSON record",
         description="Generate the estimator, the controller (with its anti-windup and "
@@ -354,6 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arduino: the board whose pins the sketch uses (default "
                         "[arduino] board, else uno; [arduino] names the pins)")
     export.add_argument("--json", action="store_true", help="print the files as JSON")
+
+
+def _pil(sub: Sub) -> None:
     pil_cmd = sub(
         "pil", help="the Arduino sketch on a simulated microcontroller, in closed loop",
         description="Processor-in-the-loop: export the sketch, build it with avr-gcc against "
@@ -380,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "the scenario's)")
     pil_cmd.add_argument("--out", default="upright-pil", help="output folder")
     pil_cmd.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+
+def _plot(sub: Sub) -> None:
     plot_cmd = sub(
         "plot", help="plot saved runs or telemetry logs",
         description="Tilt, position and command over time of runs saved by simulate, "
@@ -390,6 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
     plot_cmd.add_argument("run", nargs="+", help=".npz runs or .uplog logs")
     plot_cmd.add_argument("--out", default=None, help="the PNG (default: next to the first)")
     plot_cmd.add_argument("--json", action="store_true", help="print what was written as JSON")
+
+
+def _compare(sub: Sub) -> None:
     compare = sub(
         "compare", help="run every controller on the same scenario, side by side",
         description="Run LQR, PID, cascade PID and pole placement through the same scenario; "
@@ -411,4 +460,3 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--animate", action="store_true",
                          help="also write compare.gif: the runs side by side")
     compare.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    return parser
