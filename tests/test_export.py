@@ -226,7 +226,7 @@ def test_the_arduino_sketch_compiles_and_exports_are_deterministic(tmp_path: Pat
     first = export(config, "arduino", tmp_path / "a")
     names = sorted(str(p.relative_to(tmp_path / "a")) for p in first)
     assert names == ["upright_robot/upright_board.h", "upright_robot/upright_experiment.c",
-                     "upright_robot/upright_experiment.h", "upright_robot/upright_guard.h",
+                     "upright_robot/upright_experiment.h",
                      "upright_robot/upright_loop.c", "upright_robot/upright_loop.h",
                      "upright_robot/upright_robot.ino", "upright_robot/upright_telemetry.c",
                      "upright_robot/upright_telemetry.h"]
@@ -487,7 +487,7 @@ def test_the_turning_robots_sketch_compiles_and_parses_its_serial_commands(
     assert sorted(p.name for p in files) == ["upright_board.h", "upright_command.c",
                                              "upright_command.h",
                                              "upright_experiment.c", "upright_experiment.h",
-                                             "upright_guard.h", "upright_loop.c", "upright_loop.h",
+                                             "upright_loop.c", "upright_loop.h",
                                              "upright_robot.ino", "upright_telemetry.c",
                                              "upright_telemetry.h"]
     compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_command.c",

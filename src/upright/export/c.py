@@ -11,12 +11,11 @@ with its anti-windup and derivative filter), the :class:`~upright.actuate.pwm.Pw
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 from upright._version import __version__
 from upright.export.c_estimators import estimator_c
-from upright.export.c_text import c_array, c_number
+from upright.export.c_text import c_array, c_number, fragment
 
 __all__ = ["c_sources", "motor_c", "safety_c"]
 
@@ -136,8 +135,7 @@ static up_real clip(up_real v, up_real lo, up_real hi) {
     parts.append(_pwm_c(pwm))
     parts.append(_safety_c(safety, pwm is not None))
     parts.append(_loop_c(record, pwm, safety))
-    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts),
-            "upright_guard.h": GUARD_H}
+    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
 def _controller_c(ctl: dict[str, Any]) -> str:
@@ -303,12 +301,8 @@ static void command_range(up_real V, up_real speed, up_real *low, up_real *high)
 """
 
 
-GUARD_H = (Path(__file__).with_name("csrc") / "upright_guard.h").read_text()
-"""The safety layer's state machine in C, one for both robots (``upright_guard.h``)."""
-
-
 def safety_c(safety: dict[str, Any]) -> str:
-    """The safety layer's constants, its state machine (:data:`GUARD_H`) and its reset in C
+    """The safety layer's constants, its state machine (``csrc/loop/guard.c``) and its reset in C
     (:class:`~upright.actuate.safety.Safety`: both robots' exports share them; what they cut
     on a trip differs by their outputs)."""
     return f"""static const up_real CUTOFF = {c_number(safety['tilt_cutoff'])};  /* rad */
@@ -316,8 +310,7 @@ static const up_real HOLD = {c_number(safety['hold_time'])};  /* s */
 static const up_real REARM_TILT = {c_number(safety['rearm_tilt'])};  /* rad */
 static const up_real REARM_TIME = {c_number(safety['rearm_time'])};  /* s */
 static const up_real LOW_BATTERY = {c_number(safety['low_battery'])};  /* V (0: none) */
-#include "upright_guard.h"
-
+{fragment("guard.c")}
 static void guard_reset(up_state *s) {{
     mapper_reset(s);
     guard_clear(s);

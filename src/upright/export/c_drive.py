@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from upright._version import __version__
-from upright.export.c import GUARD_H, motor_c, safety_c
+from upright.export.c import motor_c, safety_c
 from upright.export.c_estimators import estimator_c
 from upright.export.c_text import c_array, c_number
 
@@ -154,8 +154,7 @@ static up_real wrap(up_real a) {
 }
 """, pitch_c, _odometry_c(odo), _drive_c(drive), _pwm_c(pwm), _safety_c(safety),
              _loop_c(record, safety)]
-    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts),
-            "upright_guard.h": GUARD_H}
+    return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
 def _odometry_c(odo: dict[str, Any]) -> str:

@@ -3,9 +3,20 @@
 from __future__ import annotations
 
 import math
+from functools import cache
+from pathlib import Path
 from typing import Any
 
-__all__ = ["c_array", "c_number"]
+__all__ = ["c_array", "c_number", "fragment"]
+
+LOOP_C = Path(__file__).with_name("csrc") / "loop"
+"""The loop's C that is the same in every export it appears in, pasted into upright_loop.c."""
+
+
+@cache
+def fragment(name: str) -> str:
+    """The checked-in C ``csrc/loop/name``, as pasted into an exported upright_loop.c."""
+    return (LOOP_C / name).read_text()
 
 
 def c_number(value: float) -> str:
