@@ -58,74 +58,9 @@ typedef double up_real;
 #define UP_DT {c_number(record['dt'])} /* s */
 #define UP_NY {ny} /* measurements: {', '.join(record['channels'])} */
 
-typedef struct {{
-    up_real z[6];        /* Kalman filter: [x, x_dot, theta, theta_dot, gyro bias, force] */
-    up_real P[36];       /* its covariance, row-major */
-    int rejections[UP_NY];  /* the gate: how many times in a row each channel was left out */
-    up_real angle, bias, rate, P2[4], px, pv;  /* TiltKalman and its encoder position */
-    up_real integral, y_prev, d_rate;          /* PID */
-    int has_prev;
-    up_real voltage, speed;                    /* PWM mapper: battery (V), wheel speed (rad/s) */
-    up_real t, over, calm, battery;            /* safety layer (s, s, s, V) */
-    int tripped, trips;
-    up_real x0[4], believed;                   /* the loop */
-    int started;
-    up_real ref[4];                            /* the reference state (up_reference) */
-    int has_ref;
-}} up_state;
-
-/* Start: the estimate at x0, the controller, PWM mapper and safety layer reset. */
-void up_reset(up_state *s, const up_real x0[4]);
-/* One estimator step: predict with the input u believed applied over the last period, update
-   with y; x_hat = the estimate. */
-void up_estimator_step(up_state *s, const up_real y[UP_NY], up_real u, up_real x_hat[4]);
-/* A battery-voltage reading (V) for the PWM mapper and the safety layer. */
-void up_measure(up_state *s, up_real battery_voltage);
-/* The command for x_hat (the safety layer, the PWM mapper and the control law). */
-up_real up_controller_step(up_state *s, const up_real x_hat[4]);
-/* What the estimator is told the command gave (the motors' torque at the speed mapped, or the
-   command within the actuator's bounds). */
-up_real up_expected_input(const up_state *s, up_real command);
-/* The reference state r the state feedback regulates to from now on (u = u_eq - K (x - r));
-   NULL: the design's own. A PID keeps its setpoint. */
-void up_reference(up_state *s, const up_real r[4]);
-/* One tick of the loop: estimate (x_hat = x0 on the first), measure, control. */
-up_real up_step(up_state *s, const up_real y[UP_NY], up_real battery_voltage, up_real x_hat[4]);
-/* Safety: 1 while the motors are cut; how many trips so far. */
-int up_tripped(const up_state *s);
-int up_trips(const up_state *s);
-/* sizeof(up_state), for hosts that allocate it. */
-unsigned long up_state_size(void);
-
-#ifdef __cplusplus
-}}
-#endif
-
-#endif /* UPRIGHT_LOOP_H */
-"""
+""" + fragment("balancing.h")
     lo, hi = record["bounds"]
-    parts = [head, """
-#include <math.h>
-#include "upright_loop.h"
-
-#ifdef UP_USE_FLOAT
-#define UP_FABS fabsf
-#define UP_ATAN2 atan2f
-#define UP_COPYSIGN copysignf
-#define UP_INF ((up_real)INFINITY)
-#else
-#define UP_FABS fabs
-#define UP_ATAN2 atan2
-#define UP_COPYSIGN copysign
-#define UP_INF ((up_real)INFINITY)
-#endif
-#define UP_NAN ((up_real)NAN)
-#define C(v) ((up_real)(v))
-
-static up_real clip(up_real v, up_real lo, up_real hi) {
-    return v < lo ? lo : (v > hi ? hi : v);
-}
-"""]
+    parts = [head, fragment("balancing.c")]
     if pwm is None:
         parts.append(f"/* the actuator's bounds on the command */\n"
                      f"static const up_real BOUND_LO = {c_number(lo)};\n"

@@ -18,7 +18,7 @@ from typing import Any
 from upright._version import __version__
 from upright.export.c import motor_c, safety_c
 from upright.export.c_estimators import estimator_c
-from upright.export.c_text import c_array, c_number
+from upright.export.c_text import c_array, c_number, fragment
 
 __all__ = ["drive_sources"]
 
@@ -66,53 +66,7 @@ typedef double up_real;
 #define UP_NY {ny} /* measurements: {', '.join(record['channels'])} */
 #define UP_NP {npitch} /* the pitch filter's: {', '.join(record['pitch_channels'])} */
 
-typedef struct {{
-    up_real z[6];        /* the pitch Kalman filter: [x, x_dot, theta, theta_dot, bias, force] */
-    up_real P[36];       /* its covariance, row-major */
-    int rejections[UP_NP];  /* its gate */
-    up_real xe[6], gyro_z_bias, pose[2];       /* odometry: the estimate, X and Y (m) */
-    up_real origin, enc_origin;                /* float: where x and the encoders count from */
-    up_real wheels;                            /* the heading the wheels gave last */
-    int heading_rejections;
-    up_real rx, rv, rpsi, rw;                  /* the command shaper's reference */
-    up_real last_x, last_psi;                  /* float: the estimate rx, rpsi are kept from */
-    int law_started;
-    up_real voltage, speeds[2];                /* PWM mapper: battery (V), wheel speeds */
-    up_real t, over, calm, battery;            /* safety layer (s, s, s, V) */
-    int tripped, trips;
-    up_real x0[6], believed[2];                /* the loop */
-    int started;
-}} up_state;
-
-/* Start: the estimate at x0 (the pose at the origin), the controller, mapper and safety reset. */
-void up_reset(up_state *s, const up_real x0[6]);
-/* One estimator step, told the wheel torques u (N*m) believed applied over the last period. */
-void up_estimator_step(up_state *s, const up_real y[UP_NY], const up_real u[2],
-                       up_real x_hat[6]);
-/* A battery-voltage reading (V) for the PWM mapper and the safety layer. */
-void up_measure(up_state *s, up_real battery_voltage);
-/* The duties for x_hat and the command [speed, yaw_rate]. */
-void up_controller_step(up_state *s, const up_real x_hat[6], const up_real command[2],
-                        up_real duty[2]);
-/* The torques the estimator is told the duties gave (each wheel's, at its speed). */
-void up_expected_input(const up_state *s, const up_real duty[2], up_real torque[2]);
-/* One tick of the loop: estimate (x_hat = x0 on the first), measure, control. */
-void up_step(up_state *s, const up_real y[UP_NY], up_real battery_voltage,
-             const up_real command[2], up_real x_hat[6], up_real duty[2]);
-/* The dead-reckoned position on the floor (m). */
-void up_pose(const up_state *s, up_real pose[2]);
-/* Safety: 1 while the motors are cut; how many trips so far. */
-int up_tripped(const up_state *s);
-int up_trips(const up_state *s);
-/* sizeof(up_state), for hosts that allocate it. */
-unsigned long up_state_size(void);
-
-#ifdef __cplusplus
-}}
-#endif
-
-#endif /* UPRIGHT_LOOP_H */
-"""
+""" + fragment("turning.h")
     pitch_c = estimator_c(pitch, record, npitch)
     pitch_c = (pitch_c.replace("void up_estimator_step(up_state *s, const up_real y[UP_NY], "
                                "up_real u, up_real x_hat[4])",
@@ -120,40 +74,8 @@ unsigned long up_state_size(void);
                                "up_real u, up_real x_hat[4])")
                .replace("static void estimator_reset(", "static void pitch_reset(")
                .replace("i < UP_NY; ++i) s->rejections", "i < UP_NP; ++i) s->rejections"))
-    parts = [head, """
-#include <math.h>
-#include "upright_loop.h"
-
-#ifdef UP_USE_FLOAT
-#define UP_FABS fabsf
-#define UP_COPYSIGN copysignf
-#define UP_COS cosf
-#define UP_SIN sinf
-#define UP_FMOD fmodf
-#else
-#define UP_FABS fabs
-#define UP_COPYSIGN copysign
-#define UP_COS cos
-#define UP_SIN sin
-#define UP_FMOD fmod
-#endif
-#define UP_INF ((up_real)INFINITY)
-#define UP_NAN ((up_real)NAN)
-#define UP_PI C(3.141592653589793)
-#define C(v) ((up_real)(v))
-
-static up_real clip(up_real v, up_real lo, up_real hi) {
-    return v < lo ? lo : (v > hi ? hi : v);
-}
-
-/* the angle in [-pi, pi), as Python's (a + pi) % (2 pi) - pi */
-static up_real wrap(up_real a) {
-    up_real r = UP_FMOD(a + UP_PI, C(2.0) * UP_PI);
-    if (r < C(0.0)) r += C(2.0) * UP_PI;
-    return r - UP_PI;
-}
-""", pitch_c, _odometry_c(odo), _drive_c(drive), _pwm_c(pwm), _safety_c(safety),
-             _loop_c(record, safety)]
+    parts = [head, fragment("turning.c"), pitch_c, _odometry_c(odo), _drive_c(drive),
+             _pwm_c(pwm), _safety_c(safety), _loop_c(record, safety)]
     return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
@@ -256,91 +178,7 @@ static const up_real MI10 = {c_number(Minv[1][0])}, MI11 = {c_number(Minv[1][1])
 static const up_real A11 = {c_number(drive['A11'])}, A31 = {c_number(drive['A31'])};
 static const up_real A55 = {c_number(drive['A55'])}, B51 = {c_number(drive['B51'])};
 #define USE_FEED_FORWARD {ff}
-
-static void law_reset(up_state *s) {{
-    s->law_started = 0;
-    s->rx = C(0.0); s->rv = C(0.0); s->rpsi = C(0.0); s->rw = C(0.0);
-}}
-
-/* balance first: the mean torque within the limit, the turn in what it leaves */
-static void mix(const up_real u[2], up_real limit, up_real out[2]) {{
-    up_real mean = clip((u[0] + u[1]) / C(2.0), -limit, limit);
-    up_real room = limit - UP_FABS(mean);
-    up_real half = clip((u[1] - u[0]) / C(2.0), -room, room);
-    out[0] = mean - half;
-    out[1] = mean + half;
-}}
-
-static void law_step(up_state *s, const up_real x[6], const up_real command[2],
-                     up_real limit, up_real u[2]) {{
-    up_real v_goal, top, w_goal, fastest, a, alpha, spare, theta, tau, delta, ahead, rim, scale;
-    up_real ref[6], e[6], uff[2], v[2];
-    int speeding_up, i, j;
-    if (!s->law_started) {{  /* the reference starts at rest where the first estimate is */
-        s->rx = x[0]; s->rv = C(0.0); s->rpsi = x[4]; s->rw = C(0.0);
-#ifdef UP_USE_FLOAT
-        s->rx = C(0.0); s->rpsi = C(0.0); s->last_x = x[0]; s->last_psi = x[4];
-#endif
-        s->law_started = 1;
-    }}
-#ifdef UP_USE_FLOAT
-    /* In float the reference's position and heading are kept as how far they are ahead of
-       the estimate (rx - x, rpsi - psi: never beyond the leash), not from where the robot
-       started: a float's step at 24 m is 2e-6 m, and the reference integrated there drifted
-       from the double design's by 5e-3 of the duty over a 60 s circle. The estimate's own
-       change since the last tick is exact (two floats this close subtract exactly). */
-    s->rx -= x[0] - s->last_x;
-    s->rpsi -= x[4] - s->last_psi;
-    s->last_x = x[0]; s->last_psi = x[4];
-    s->rx = clip(s->rx, -LEASH, LEASH);  /* the leash */
-    ahead = wrap(s->rpsi);
-    if (UP_FABS(ahead) > LEASH) s->rpsi = UP_COPYSIGN(LEASH, ahead);
-#else
-    s->rx = clip(s->rx, x[0] - LEASH, x[0] + LEASH);  /* the leash */
-    ahead = wrap(s->rpsi - x[4]);
-    if (UP_FABS(ahead) > LEASH) s->rpsi = x[4] + UP_COPYSIGN(LEASH, ahead);
-#endif
-    v_goal = clip(command[0], -MAX_SPEED, MAX_SPEED);  /* the command shaper */
-    w_goal = clip(command[1], -MAX_YAW_RATE, MAX_YAW_RATE);
-    rim = UP_FABS(v_goal) + SHAPER_B * UP_FABS(w_goal);  /* the outer wheel's speed */
-    if (rim > MAX_SPEED) {{  /* both give way, the arc kept */
-        scale = MAX_SPEED / rim;
-        v_goal = v_goal * scale;
-        w_goal = w_goal * scale;
-    }}
-    speeding_up = UP_FABS(v_goal) > UP_FABS(s->rv) && v_goal * s->rv >= C(0.0);
-    spare = SHARE * (C(2.0) * limit) - UP_FABS(PER_SPEED * s->rv);
-    spare = (spare > C(0.0) ? spare : C(0.0)) / UP_FABS(PER_ACCEL);
-    top = speeding_up ? (MAX_ACCEL < spare ? MAX_ACCEL : spare) : MAX_ACCEL;
-    fastest = UP_FABS(v_goal) > UP_FABS(s->rv) ? UP_FABS(v_goal) : UP_FABS(s->rv);
-    if (fastest * UP_FABS(w_goal) > MAX_LATERAL)
-        w_goal = UP_COPYSIGN(MAX_LATERAL / fastest, w_goal);
-    a = clip((v_goal - s->rv) / C(UP_DT), -top, top);
-    alpha = clip((w_goal - s->rw) / C(UP_DT), -MAX_YAW_ACCEL, MAX_YAW_ACCEL);
-    s->rx += (s->rv + C(0.5) * a * C(UP_DT)) * C(UP_DT);
-    s->rpsi += (s->rw + C(0.5) * alpha * C(UP_DT)) * C(UP_DT);
-    s->rv += a * C(UP_DT);
-    s->rw += alpha * C(UP_DT);
-    theta = MI00 * (a - A11 * s->rv) + MI01 * (-A31 * s->rv);  /* the feed-forward */
-    tau = MI10 * (a - A11 * s->rv) + MI11 * (-A31 * s->rv);
-    delta = (alpha - A55 * s->rw) / B51;
-    uff[0] = (tau - delta) / C(2.0);
-    uff[1] = (tau + delta) / C(2.0);
-    if (!USE_FEED_FORWARD) {{ theta = C(0.0); uff[0] = C(0.0); uff[1] = C(0.0); }}
-    ref[0] = s->rx; ref[1] = s->rv; ref[2] = theta; ref[3] = C(0.0);
-    ref[4] = s->rpsi; ref[5] = s->rw;
-    for (i = 0; i < 6; ++i) e[i] = x[i] - ref[i];
-#ifdef UP_USE_FLOAT
-    e[0] = -s->rx;  /* the reference is kept relative to the estimate */
-    e[4] = -s->rpsi;
-#endif
-    e[4] = wrap(e[4]);
-    for (j = 0; j < 2; ++j)
-        v[j] = uff[j] - (K[j * 6] * e[0] + K[j * 6 + 1] * e[1] + K[j * 6 + 2] * e[2]
-                         + K[j * 6 + 3] * e[3] + K[j * 6 + 4] * e[4] + K[j * 6 + 5] * e[5]);
-    mix(v, limit, u);
-}}
-""")
+""" + fragment("drive_law.c"))
 
 def _pwm_c(pwm: dict[str, Any]) -> str:
     return """/* PWM mapper: the inverse of the DC motor model, a wheel at a time (its motors at
