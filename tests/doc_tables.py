@@ -10,8 +10,9 @@ from typing import Any
 
 from upright.app.template import config_template
 from upright.config import parse_config
-from upright.robust.loops import ideal_loop, sampled_loop, turning_loop
+from upright.robust.loops import ideal_loop, sampled_loop
 from upright.robust.margins import margins
+from upright.robust.turning import turning_loop
 
 
 def _cells(m: Any, dt: float | None) -> list[str]:

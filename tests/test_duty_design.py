@@ -290,7 +290,7 @@ def test_the_turning_loop_closes_as_the_state_feedback_it_is(turning: Any) -> No
     from scipy.linalg import expm
 
     from upright.actuate.pwm import damped_model
-    from upright.robust.loops import turning_loop
+    from upright.robust.turning import turning_loop
 
     d = turning.drive
     m = d.motor
@@ -315,7 +315,7 @@ def test_the_turning_robots_margins_meet_the_first_set(turning: Any,
                                                        estimator: str | None) -> None:
     """Its margins were refused ("two inputs"); now both wheels' duties together (the
     battery, the motor constant) and each wheel's alone: ≤ 0.5 and ≥ 2, ≥ 30°, ≥ 2 periods."""
-    from upright.robust.loops import turning_loop
+    from upright.robust.turning import turning_loop
 
     for broken in ("both", "left", "right"):
         m = margins(turning_loop(turning, estimator, broken))

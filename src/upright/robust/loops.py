@@ -11,8 +11,8 @@
   is told the command the motors hold), and the input the estimator is told. With motors the
   plant's input is the duty, at the battery the robot has: a gain there is the battery's
   voltage (or the motor constant) off by that factor.
-- :func:`turning_loop`: the robot that turns, broken at both wheels' duties at once or at
-  each alone.
+- :func:`~upright.robust.turning.turning_loop` (its own module): the robot that turns,
+  broken at both wheels' duties at once or at each alone.
 
 The perturbation f multiplies what reaches the plant, not what the estimator is told — that
 is Doyle's LQG loop, whose margins no theorem guarantees. ``latency(τ)`` rebuilds the loop
@@ -35,13 +35,7 @@ from upright.control.design import zero_order_hold
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
 
-__all__ = ["BELIEF_MARGIN", "belief_warnings", "ideal_loop", "loop_margins",
-           "sampled_loop"]
-
-BELIEF_MARGIN = 1.25
-"""How far (a factor, 2 dB) inside its gain margins the loop must stay across the battery's
-range when the robot believes a fixed voltage: less, and ``check`` warns."""
-
+__all__ = ["ideal_loop", "loop_margins", "sampled_loop"]
 
 
 def _gain(config: DesignConfig) -> FloatArray:
@@ -363,6 +357,7 @@ def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
     each wheel's alone, with the true state and through the estimator."""
     from upright.config.tables import ConfigFile
     from upright.robust.margins import margins
+    from upright.robust.turning import TURNING_LOOPS, turning_loop
 
     tables = config.tables or ConfigFile()
     if estimators is None:  # the config's own, where the margins can build its loop
@@ -383,224 +378,3 @@ def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None
         row["growth_per_s"] = None if row["stable"] else rate  # its e-fold rate, unstable
         rows.append(row)
     return rows
-
-
-def belief_warnings(config: DesignConfig) -> list[str]:
-    """With motors and a fixed battery belief ([hardware] ``battery_monitor = "fixed"``): a
-    warning when the battery's range, empty to full, takes the duty reaching the motors to
-    within :data:`BELIEF_MARGIN` of the gain margins of the loop the robot runs (the config's
-    estimator when it has sensors; the mapper scales by the believed voltage, so the duty's gain
-    follows the true one); and, for the EKF, when the belief is far from the pack
-    (:func:`_estimate_belief`), the turning robot too."""
-    d = config.drive
-    if d is None or d.monitor is None or d.monitor.kind != "fixed":
-        return []
-    found = _estimate_belief(config)
-    if config.turning:
-        return found
-    return found + _margin_belief(config)
-
-
-BELIEF_TORQUE = 0.05
-"""How far (a fraction of the torque) the fixed battery belief may be from the pack's full
-voltage before ``check`` says what it does to the EKF."""
-
-
-def _estimate_belief(config: DesignConfig) -> list[str]:
-    """The EKF told the torques a believed battery gives, the motors giving what the pack
-    gives: its tilt and speed estimates drift while the robot drives (measured on the init
-    turning robot, 13.5% off: 4.8° and 0.076 m/s at 0.4 m/s; the linear filters 0.03° and
-    0.01°; with a measured battery all within 0.01°)."""
-    from upright.config.tables import ConfigFile
-
-    d = config.drive
-    assert d is not None and d.monitor is not None
-    tables = config.tables or ConfigFile()
-    if tables.sensors is None or tables.estimator.kind != "ekf":
-        return []
-    full, believed = d.battery.open_circuit, d.monitor.voltage
-    off = full / believed - 1.0
-    if abs(off) <= BELIEF_TORQUE:
-        return []
-    return [f'hardware.battery_monitor = "fixed" (battery_voltage = {believed:g} V believed): '
-            f"the configured pack gives {full:.3g} V, so the motors give {abs(100 * off):.1f}% "
-            f"{'more' if off > 0 else 'less'} torque than the EKF is told, and its tilt and "
-            "speed estimates drift from the "
-            'truth as the robot drives, more the faster: measure the battery (battery_monitor '
-            '= "ina219"), set battery_voltage to the pack\'s, or use estimator.kind = '
-            '"steady_kalman"']
-
-
-def _margin_belief(config: DesignConfig) -> list[str]:
-    from upright.config.tables import ConfigFile
-    from upright.robust.margins import margins
-
-    d = config.drive
-    assert d is not None and d.monitor is not None
-    battery = d.battery
-    V = battery.open_circuit
-    empty = battery.voltage if battery.empty_voltage is None else battery.empty_voltage
-    tables = config.tables or ConfigFile()
-    kind = tables.estimator.kind if tables.sensors is not None else None
-    m = margins(sampled_loop(config, kind))
-    believed = d.monitor.voltage
-    where = (f'hardware.battery_monitor = "fixed" (battery_voltage = {believed:g} V believed)')
-    if not m.stable:
-        return [f"{where}: the sampled loop is unstable at the configured battery ({V:.3g} V): "
-                f'measure the battery (battery_monitor = "ina219") or set battery_voltage '
-                "near the pack's"]
-    down = empty / V / (m.gain_down or 0.0) if m.gain_down else math.inf
-    up = (m.gain_up / (battery.voltage / V)) if m.gain_up is not None else math.inf
-    if min(down, up) >= BELIEF_MARGIN:
-        return []
-    return [f"{where}: over the battery's range ({empty:.3g}–{battery.voltage:.3g} V) the duty "
-            f"reaching the motors comes within {min(down, up):.2f}× of the loop's gain margins "
-            f"({m.gain_down:.3g}–{_shown(m.gain_up)} at {V:.3g} V): a part-charged pack can "
-            'make it fall; measure the battery (battery_monitor = "ina219") or redesign']
-
-
-def _shown(value: float | None) -> str:
-    return "∞" if value is None else f"{value:.3g}"
-
-
-TURNING_LOOPS = ("both", "left", "right")
-"""The turning robot's loops, broken at its duties: both wheels' together (one factor on both:
-the battery, the motor constant), and each wheel's alone with the other closed
-(loop-at-a-time)."""
-
-
-def turning_loop(config: DesignConfig, estimator: str | None = None,
-                 broken: str = "both") -> Loop:
-    """The turning robot's loop at the config's rate and delay, broken at the duties of
-    ``broken`` ("both": a 2-input loop, closed by w = f u on both; "left" or "right": that
-    wheel's, the other's closed), through ``estimator`` on the pitch and the odometry's heading
-    (None: the true state). Built as :func:`sampled_loop` is: the plant's exact ZOH with its
-    motors' back-EMF damping, the measurements each tick (the accelerometer sees the torque the
-    held duties give), the pitch estimator linearised at its steady-state gain (the model-based
-    ones) or by central differences of its own tick (the tilt filters), the heading's
-    complementary update of the gyro and the wheels, the drive's LQR at rest (u = −K x̂ about a
-    held reference), the mapper's duty at the believed battery and the configured delay."""
-    from upright.actuate.pwm import damped_model, damping, torque_per_volt
-    from upright.estimate.kalman import LinearFilterModel
-
-    assert config.scenario is not None and config.turning
-    if broken not in TURNING_LOOPS:
-        raise ConfigError(f"margins: broken = {broken!r}: expected one of "
-                          f"{', '.join(TURNING_LOOPS)}")
-    _check_linearised(estimator)
-    rate = config.scenario.rate
-    dt = 1.0 / rate
-    robot = config.robot
-    r, b = robot.wheel_radius, robot.half_track
-    K = np.asarray(config.lqr().K, dtype=np.float64)  # (2, 6) on the damped model
-    d = config.drive
-    n = 6
-    C_w = np.array([[0.0, 1.0 / r, 0.0, 1.0, 0.0, -b / r],
-                    [0.0, 1.0 / r, 0.0, 1.0, 0.0, b / r]])  # each wheel's speed
-    if d is not None:
-        m = d.motor
-        beta = torque_per_volt(m, d.motors / 2.0)  # a wheel's motors
-        V, believed = d.battery.open_circuit, d.battery_voltage()
-        plant = damped_model(robot, m, d.motors)
-        plant = plant.replace(B=np.asarray(plant.B, float) * beta * V)  # duty in
-        K_d = K / (beta * believed)
-        emf = -damping(m, d.motors) / 2.0 * C_w  # each wheel's back-EMF torque, per state
-        applied, told = beta * V, beta * believed
-    else:
-        plant = robot.linearize()
-        K_d, emf, applied, told = K, np.zeros((2, n)), 1.0, 1.0
-    which = [0, 1] if broken == "both" else [TURNING_LOOPS.index(broken) - 1]
-    mb = len(which)
-    suite = config.sensors(default=True) if estimator is not None else None
-    if suite is not None:
-        assert estimator is not None
-        odometry = config.estimator(estimator, suite, rate)
-        pitch = odometry.tilt
-        planar = suite.planar  # type: ignore[attr-defined]  # TurningSensors
-        true = LinearFilterModel.from_robot(robot.planar, planar, dt)
-        Cp, Dp = true.C[:, :4], true.D  # the pitch channels on the planar state, total torque
-        F_z, F_y, F_b = _linear_filter(config, estimator, pitch, true.y0, dt)
-        nz = F_z.shape[0]
-        tau_h, tau_b = odometry.tau_heading, odometry.tau_bias
-    else:
-        nz = 0
-    delay = config.delay_ticks
-    Phi, late = _held(plant, dt)
-
-    def build(latency: float) -> Loop:
-        whole, G_late, G_early = late(latency)
-        nh = whole + 1  # the broken inputs' history: w_{k−1} … w_{k−whole−1}
-        nhead = 3 if suite is not None else 0  # ψ̂, ψ̇̂, the gyro's z bias
-        nb = 1 if suite is not None else 0  # the pitch filter's told total torque
-        nl = 2 if suite is not None else 0  # the duties applied over the last period
-        sizes = [n, nh * mb, nz, nhead, nb, 2 * delay, nl]
-        offsets = np.cumsum([0, *sizes])
-        N = int(offsets[-1])
-
-        def parts(s: FloatArray) -> list[FloatArray]:
-            return [s[offsets[i]:offsets[i + 1]] for i in range(len(sizes))]
-
-        def rows(hist: FloatArray, slot: int) -> FloatArray:
-            return hist[slot * mb:(slot + 1) * mb]
-
-        def full(inputs: FloatArray, closed: FloatArray) -> FloatArray:
-            """The two wheels' duties: the broken ones' ``inputs``, the others' ``closed``."""
-            out = closed.copy()
-            for i, j in enumerate(which):
-                out[j] = inputs[i]
-            return out
-
-        def step(s: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-            x, hist, z, head, told_b, queue, last = parts(s)
-            M = s.shape[1]
-            # the duties held now and over the last period (the measurements see the last)
-            held = queue[2 * (delay - 1):2 * delay] if delay >= 1 else None
-            if suite is None:
-                x_hat = x
-                z_next, head_next = z, head
-            else:
-                torque = applied * last + emf @ x  # each wheel's, over the last period
-                total = torque.sum(axis=0, keepdims=True)
-                accel = Cp[:2] @ x[:4] + Dp[:2] @ total
-                gyro_y = x[3:4]
-                gyro_z = x[5:6]
-                enc_l = (x[0:1] - b * x[4:5]) / r + x[2:3]
-                enc_r = (x[0:1] + b * x[4:5]) / r + x[2:3]
-                y_p = np.vstack([accel, gyro_y, 0.5 * (enc_l + enc_r)])
-                z_next = F_z @ z + F_y @ y_p + F_b @ told_b
-                wheels = r * (enc_r - enc_l) / (2.0 * b)
-                psi, _, bias = head[0:1], head[1:2], head[2:3]
-                rate_ = gyro_z - bias
-                prior = psi + rate_ * dt
-                error = wheels - prior
-                head_next = np.vstack([prior + dt / tau_h * error, rate_,
-                                       bias - dt / (tau_h * tau_b) * error])
-                x_hat = np.vstack([z_next[:4], head_next[0:1], head_next[1:2]])
-            command = -(K_d @ x_hat)  # (2, M) duties
-            if held is None:
-                held = command
-            queue_next = (np.vstack([command, queue[:-2]]) if delay >= 1 else queue)
-            told_next = (told * held.sum(axis=0, keepdims=True) if nb else told_b)
-            now = w.reshape(mb, -1) if whole == 0 else rows(hist, whole - 1)
-            if now.shape[1] != M:
-                now = np.broadcast_to(now, (mb, M))
-            applied_now = full(now, held)
-            applied_before = full(rows(hist, whole), held)
-            x_next = Phi @ x + G_late @ applied_now + G_early @ applied_before
-            w_col = np.broadcast_to(w.reshape(mb, -1), (mb, M))
-            hist_next = np.vstack([w_col, hist[:-mb]]) if nh * mb else hist
-            last_next = applied_now if nl else last
-            out = np.vstack([x_next, hist_next, z_next, head_next, told_next, queue_next,
-                             last_next])
-            return out, held[which]
-
-        A, C = step(np.eye(N), np.zeros((mb, N)))
-        B = np.column_stack([step(np.zeros((N, 1)), e.reshape(mb, 1))[0][:, 0]
-                             for e in np.eye(mb)])
-        C = C.reshape(mb, -1)
-        label = "both wheels" if broken == "both" else f"the {broken} wheel"
-        name = (f"LQR at {rate:g} Hz, {label}" if suite is None
-                else f"LQR + {estimator} at {rate:g} Hz, {label}")
-        return Loop(A, B, C, dt, name, latency=build)
-
-    return build(0.0)

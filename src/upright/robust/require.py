@@ -76,7 +76,8 @@ def slacks(m: Margins, requirement: Requirement) -> dict[str, float]:
 def loops_of(config: DesignConfig, estimators: tuple[str | None, ...]) -> list[tuple[str, Any]]:
     """The sampled loops the requirement holds on: each estimator's (None: the true state),
     and for the robot that turns both wheels' at once and each wheel's alone."""
-    from upright.robust.loops import TURNING_LOOPS, sampled_loop, turning_loop
+    from upright.robust.loops import sampled_loop
+    from upright.robust.turning import TURNING_LOOPS, turning_loop
 
     if config.turning:
         return [(f"{kind or 'state feedback'}, {broken}", turning_loop(config, kind, broken))

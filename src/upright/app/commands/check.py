@@ -35,7 +35,7 @@ def _check(args: argparse.Namespace, log: _Log) -> int:
                         "the robot that turns: `upright robust` refuses this config; every "
                         "other command leaves its [robust] table alone")
     if config.drive is not None and config.drive.monitor is not None:
-        from upright.robust.loops import belief_warnings  # a margin computation: motors only
+        from upright.robust.belief import belief_warnings  # a margin computation: motors only
 
         warnings += belief_warnings(config)
     for warning in warnings if not args.json else []:
