@@ -68,8 +68,8 @@ def test_the_adding_a_block_walkthrough_adds_a_filter_that_runs() -> None:
     from upright.robust.loops import loop_margins
 
     page = (ROOT.parent.parent / "docs" / "adding-a-block.md").read_text(encoding="utf-8")
-    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
-    assert len(blocks) == 2
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)[:2]  # the filter's two
+    assert "class MahonyTilt" in blocks[0] and 'KINDS["mahony"]' in blocks[1]
     document = {**SEED_DEMO, "estimator": {"kind": "mahony"}}
     registered = dict(KINDS)
     KINDS.pop("mahony", None)
@@ -104,3 +104,52 @@ def test_the_adding_a_block_walkthrough_adds_a_filter_that_runs() -> None:
     with pytest.raises(ConfigError, match="'mahony'"):
         parse_config(document)  # gone with its row
     KINDS.update(registered)
+
+
+def test_the_adding_a_block_walkthrough_adds_a_control_law_the_cli_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """docs/adding-a-block.md's control law and its one registry row: the config runs it
+    through the seed's push (on the Python engine, said) as the LQR whose gains it rounds
+    does, ``upright simulate --controller pd_pd`` offers and runs it, the export refuses it
+    naming what it has; without the row every one of them refuses it."""
+    import json
+    import re
+
+    import numpy as np
+
+    from upright.app.cli import main
+    from upright.app.demo import SEED_DEMO
+    from upright.config import parse_config
+    from upright.config.controllers import KINDS
+    from upright.errors import ConfigError
+    from upright.export.record import design_record
+
+    page = (ROOT.parent.parent / "docs" / "adding-a-block.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)[2:4]
+    assert "class TwoPD" in blocks[0] and 'KINDS["pd_pd"]' in blocks[1]
+    config = parse_config(SEED_DEMO)
+    with pytest.raises(ConfigError, match="controller = 'pd_pd': expected one of lqr, pid, "
+                                          "cascade, place"):
+        config.run("pd_pd")
+    namespace: dict[str, object] = {}
+    try:
+        for block in blocks:
+            exec(compile(block, "docs/adding-a-block.md", "exec"), namespace)
+        run, lqr = config.run("pd_pd"), config.run("lqr")
+        assert run.status == lqr.status == "completed"
+        assert run.meta["engine"] == "python" and "TwoPD" in run.meta["engine_reason"]
+        # the LQR's gains rounded: the same push held, the tilt's peak within 10%
+        peak, lqr_peak = (float(np.abs(r.x[:, 2]).max()) for r in (run, lqr))
+        assert abs(peak / lqr_peak - 1.0) < 0.1
+        assert main(["simulate", "--controller", "pd_pd", "--out", str(tmp_path / "pd"),
+                     "--json"]) == 0
+        shown = json.loads(capsys.readouterr().out)
+        assert shown["status"] == "completed"
+        with pytest.raises(ConfigError, match="controller = 'pd_pd': the export has lqr, "
+                                              "pid, place"):
+            design_record(config, "pd_pd")
+    finally:
+        KINDS.pop("pd_pd", None)
+    with pytest.raises(SystemExit) as refused:
+        main(["simulate", "--controller", "pd_pd", "--out", str(tmp_path / "gone")])
+    assert refused.value.code == 2 and "invalid choice: 'pd_pd'" in capsys.readouterr().err

@@ -7,7 +7,8 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 from upright._version import __version__
-from upright.config.build import CONTROLLERS, ESTIMATORS
+from upright.config.build import ESTIMATORS
+from upright.config.controllers import names as controller_names
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERNAL", "EXIT_OK", "EXIT_USAGE", "build_parser"]
 
@@ -103,7 +104,7 @@ def _simulate(sub: Sub) -> None:
                "--out runs/pid",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     simulate.add_argument("config", nargs="?", help="TOML config (default: the seed's robot)")
-    simulate.add_argument("--controller", default="lqr", choices=CONTROLLERS,
+    simulate.add_argument("--controller", default="lqr", choices=controller_names(),
                           help="which controller (default lqr)")
     simulate.add_argument("--out", default="upright-run", help="output folder")
     simulate.add_argument("--engine", default="auto", choices=ENGINES,
@@ -202,7 +203,7 @@ def _run(sub: Sub) -> None:
                      help="with --sim: a virtual clock, as fast as possible")
     run.add_argument("--duration", type=float, default=None,
                      help="seconds (default: the scenario's duration)")
-    run.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    run.add_argument("--controller", default="lqr", choices=controller_names())
     run.add_argument("--log", default=None,
                      help="the telemetry log to write (default: CONFIG-YYYYMMDD-HHMMSS.uplog, "
                           "a new one each run)")
@@ -377,7 +378,7 @@ def _export(sub: Sub) -> None:
     export.add_argument("--target", required=True, metavar="{c,arduino,json}",
                         help="what to write")
     export.add_argument("--out", default="upright-export", help="output folder")
-    export.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    export.add_argument("--controller", default="lqr", choices=controller_names())
     export.add_argument("--estimator", default=None,
                         metavar="{kalman,steady_kalman,tilt_kalman}",
                         help="the estimator to export (default: the config's; steady_kalman "
@@ -414,7 +415,7 @@ def _pil(sub: Sub) -> None:
     pil_cmd.add_argument("config", nargs="?", help="TOML config of a robot with motors")
     pil_cmd.add_argument("--board", default=None, metavar="{uno,nano,mega}",
                          help="the board (default [arduino] board, else uno)")
-    pil_cmd.add_argument("--controller", default="lqr", choices=CONTROLLERS)
+    pil_cmd.add_argument("--controller", default="lqr", choices=controller_names())
     pil_cmd.add_argument("--estimator", default="steady_kalman",
                          metavar="{kalman,steady_kalman,tilt_kalman}",
                          help="the exported estimator (default steady_kalman, float's)")
@@ -455,7 +456,7 @@ def _compare(sub: Sub) -> None:
                          help="compare estimators instead (comma-separated from "
                               f"{', '.join(ESTIMATORS)}) on one controller's loop, with the "
                               "config's sensors (an MPU-6050 and encoder if it has none)")
-    compare.add_argument("--controller", default="lqr", choices=CONTROLLERS,
+    compare.add_argument("--controller", default="lqr", choices=controller_names(),
                          help="the controller for --estimators (default lqr)")
     compare.add_argument("--animate", action="store_true",
                          help="also write compare.gif: the runs side by side")

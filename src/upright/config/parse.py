@@ -53,6 +53,7 @@ from upright._checks import FloatArray, positive
 from upright.actuate.motors import BatteryMonitor, MotorDrive
 from upright.actuate.saturation import Saturation
 from upright.config.boards import arduino_wiring
+from upright.config.controllers import cascade_law, pid_law
 from upright.config.estimators import section as _section
 from upright.config.limits import (
     MAX_ROWS,
@@ -72,8 +73,6 @@ from upright.config.runtime import HardwareTable, check_hardware, check_runtime
 from upright.config.setup import (
     MAX_FORCE_SIGMA,
     DesignConfig,
-    _cascade,
-    _pid,
 )
 from upright.config.tables import (
     ConfigFile,
@@ -231,8 +230,8 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
                      "limit)")
     if (built is None or Q is None or R is None or scenario is None or tilt is None
             or model is None):
-        attempt(lambda: _pid(parsed.pid))  # the tables that need no robot are checked still
-        attempt(lambda: _cascade(parsed.cascade))
+        attempt(lambda: pid_law(parsed.pid))  # the tables that need no robot are checked still
+        attempt(lambda: cascade_law(parsed.cascade))
         raise _failed(source, found)
     robot, drive = built
     if not turning:  # the controllers' tables: what the file leaves out, from the robot

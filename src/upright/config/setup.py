@@ -10,6 +10,7 @@ from typing import Any
 
 from upright._checks import FloatArray, nonnegative
 from upright.actuate.motors import MotorDrive
+from upright.config.controllers import build_law, names
 from upright.config.estimators import build_estimator
 from upright.config.estimators import section as _section
 from upright.config.limits import (
@@ -22,15 +23,12 @@ from upright.config.real import (
     wrap,
 )
 from upright.config.tables import (
-    CascadeTable,
     ConfigFile,
     EstimatorTable,
-    PidTable,
     SensorsTable,
 )
-from upright.control.controllers import PID, CascadePID, StateFeedback
-from upright.control.design import LqrDesign, lqr, place
-from upright.errors import ConfigError, DesignError, ParameterError
+from upright.control.design import LqrDesign, lqr
+from upright.errors import ConfigError, ParameterError
 from upright.interfaces import Actuator, Controller, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.presets import TURNING_Q
@@ -94,7 +92,7 @@ class DesignConfig:
     @property
     def controllers(self) -> tuple[str, ...]:
         """The controllers this robot has: :data:`CONTROLLERS`, or the turning robot's two."""
-        return TURNING_CONTROLLERS if self.turning else CONTROLLERS
+        return names(turning=self.turning)
 
     @property
     def rate(self) -> float:
@@ -159,46 +157,7 @@ class DesignConfig:
             raise ConfigError(str(error)) from None
 
     def _law(self, name: str) -> Controller:
-        tables = self.tables or ConfigFile()
-        if self.turning:
-            return self._drive_law(name)
-        if name == "lqr":
-            return StateFeedback.from_design(self.lqr())
-        if name == "place":
-            poles = [complex(p[0], p[1]) if isinstance(p, list) else complex(p)
-                     for p in tables.place.poles]
-            unstable = [p for p in poles if not p.real < 0.0]
-            if unstable:
-                shown = unstable[0].real if unstable[0].imag == 0 else unstable[0]
-                raise ConfigError(str(ParameterError(
-                    "place.poles", tables.place.poles, f"poles in the left half-plane (real "
-                    f"part < 0): a pole at {shown:g} makes the loop unstable")))
-            try:
-                return StateFeedback.from_design(place(self.model, poles))
-            except ParameterError as error:
-                raise ConfigError(str(ParameterError("place.poles", tables.place.poles,
-                                                     error.expected))) from None
-            except DesignError as error:
-                raise ConfigError(f"place: {error}") from None
-        if name == "pid":
-            return _pid(tables.pid)
-        if name == "cascade":
-            return _cascade(tables.cascade)
-        raise ConfigError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
-
-
-    def _drive_law(self, name: str) -> Controller:
-        from upright.control.drive import DriveCascade, DriveController
-
-        if name not in TURNING_CONTROLLERS:
-            raise ConfigError(f"controller = {name!r}: the robot that turns (a track_width) "
-                              f"has {' and '.join(TURNING_CONTROLLERS)}; {name} is the "
-                              "two-wheeler's (no track_width)")
-        table = (self.tables or ConfigFile()).drive or DriveTable()
-        lqr_ = _section("drive", lambda: DriveController(
-            self.robot, self.Q, self.R, limits=self.drive_limits(), leash=table.leash,
-            model=self.model))
-        return lqr_ if name == "lqr" else DriveCascade.from_lqr(lqr_)
+        return build_law(name, self)
 
     def warnings(self) -> list[str]:
         """What the config asks that the robot will not do as written: a value no balancing
@@ -331,31 +290,14 @@ def _estimator(kind: str, suite: SensorSuite, robot: Any, rate: float, t: Estima
     return build_estimator(kind, suite, robot, rate, t)
 
 
-CONTROLLERS = ("lqr", "pid", "cascade", "place")
+CONTROLLERS = names()
+"""The balancing robot's controllers (the registry's, :data:`upright.config.controllers.KINDS`)."""
 
 
-TURNING_CONTROLLERS = ("lqr", "cascade")
+TURNING_CONTROLLERS = names(turning=True)
 """The robot that turns: its LQR, and the hobby firmware's loops with the LQR's gains (its
 default weights: :data:`upright.presets.TURNING_Q` and ``TURNING_R``)."""
 
 
 MAX_FORCE_SIGMA = 1e6
 """N: the largest unmodelled force the filters take (its square is their process noise)."""
-
-
-def _pid(t: PidTable) -> PID:
-    limit = math.inf if t.output_limit is None else t.output_limit
-    return _section("pid", lambda: PID(
-        t.kp, t.ki, t.kd, derivative=t.derivative, derivative_filter=t.derivative_filter,
-        anti_windup=t.anti_windup, output_limits=(-limit, limit)),
-        {"output_limits": ("output_limit", t.output_limit, "a number > 0 (N; the command "
-                                                           "is limited to ± it)")})
-
-
-def _cascade(c: CascadeTable) -> CascadePID:
-    return _section("cascade", lambda: CascadePID(
-        PID(c.inner_kp, c.inner_ki, c.inner_kd, derivative="measured"),
-        PID(c.outer_kp, c.outer_ki, c.outer_kd, state_index=0, rate_index=1,
-            derivative="measured"),
-        max_tilt=math.radians(c.max_tilt_deg), outer_every=c.outer_every),
-        {"max_tilt": ("max_tilt_deg", c.max_tilt_deg, "a finite number of degrees > 0")})

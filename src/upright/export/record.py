@@ -9,6 +9,7 @@ from typing import Any
 from upright.actuate.pwm import PwmMapper
 from upright.actuate.safety import Safety
 from upright.config.build import DesignConfig
+from upright.config.controllers import names as controller_names
 from upright.config.estimators import names
 from upright.control.controllers import PID, StateFeedback
 from upright.errors import ConfigError
@@ -80,8 +81,9 @@ def _controller(name: str, law: Any) -> dict[str, Any]:
                 "tracking_time": law.tracking_time or 0.0,
                 "output_limits": [float(v) for v in law.output_limits],
                 "integral_limits": [float(v) for v in law.integral_limits]}
-    raise ConfigError(f"controller = {name!r}: the export has lqr, place and pid (a cascade "
-                      "runs two PIDs at two rates; export its loops separately)")
+    raise ConfigError(f"controller = {name!r}: the export has "
+                      f"{', '.join(controller_names(exported=True))} (a cascade runs two PIDs "
+                      "at two rates; export its loops separately)")
 
 
 def _estimator(kind: str, filt: Any) -> dict[str, Any]:
@@ -109,9 +111,10 @@ def _drive_record(config: DesignConfig, controller: str, kind: str, rate: float
     from upright.control.drive import RESERVE, DriveController
     from upright.estimate.odometry import MAX_REJECTIONS, Odometry
 
-    if controller != "lqr":
+    if controller not in controller_names(turning=True, exported=True):
         raise ConfigError(f"controller = {controller!r}: the export of the robot that turns "
-                          "has lqr (its cascade runs three loops; export the LQR)")
+                          f"has {', '.join(controller_names(turning=True, exported=True))} "
+                          "(its cascade runs three loops; export the LQR)")
     assert config.scenario is not None
     suite = config.sensors(default=True)
     assert suite is not None

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from upright.config.build import DesignConfig, parse_config, plant_config
+from upright.config.controllers import KINDS as CONTROLLER_KINDS
 from upright.config.tables import DistributionTable, RobustTable
 from upright.errors import ConfigError, ParameterError, UprightError
 from upright.robust.summary import ran, summarize, wilson
@@ -181,8 +182,8 @@ MAX_SAMPLES = 100_000_000
 MAX_WORKERS = 1024
 """The most workers a local cluster starts."""
 
-DESIGN_TABLES = ("lqr", "pid", "cascade", "place", "estimator", "safety", "runtime", "drive",
-                 "command", "waypoint")
+DESIGN_TABLES = (*(kind.table for kind in CONTROLLER_KINDS.values() if kind.table),
+                 "estimator", "safety", "runtime", "drive", "command", "waypoint")
 """The tables of the design (and of the runtime): every sample runs the nominal design, so a
 distribution on their keys would change nothing; they are refused."""
 SCENARIO_KEYS = ("x0", "duration", "substeps", "delay_ticks")
