@@ -289,3 +289,22 @@ def test_the_dlpf_takes_delay_margin_from_the_model_based_filters(configs):
         group = math.sqrt(2.0) / (2 * math.pi * config.sensors(default=True).imu.bandwidth)
         assert with_it.delay < without.delay - group  # at least the filter's own lag
         assert with_it.stable
+
+
+def test_the_searchs_coarse_scan_finds_the_default_scans_margins(configs):
+    """The design search's margins (a quarter of the scan, bisected to 1e-4: SCAN,
+    SEARCH_TOL) are the default's to 1e-3 on the seed's and the hobby robot's loops, each
+    estimator's, where the boundaries are no band narrower than the coarse step."""
+    from upright.robust.require import SCAN, SEARCH_TOL
+
+    for name, config in configs.items():
+        for kind in (None, "kalman", "steady_kalman", "ekf"):
+            loop = sampled_loop(config, kind)
+            fine, coarse = margins(loop, disk=False), margins(loop, disk=False, scan=SCAN,
+                                                               tol=SEARCH_TOL)
+            assert fine.stable and coarse.stable, (name, kind)
+            for key in ("gain_down", "gain_up", "phase", "delay"):
+                a, b = getattr(fine, key), getattr(coarse, key)
+                assert (a is None) == (b is None), (name, kind, key)
+                if a is not None:
+                    assert b == pytest.approx(a, rel=1e-3), (name, kind, key)

@@ -158,23 +158,30 @@ def _first_unstable(stable: Callable[[float], bool], points: FloatArray, tol: fl
 
 
 def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
-            max_delay_periods: float = 200.0, disk: bool = True) -> Margins:
+            max_delay_periods: float = 200.0, disk: bool = True, scan: float = 1.0
+            ) -> Margins:
     """The loop's margins (see the module's docstring); an unstable loop has none; ``disk``
-    False leaves the disk margin out (a third of the time: a search over designs)."""
+    False leaves the disk margin out (a third of the time: a search over designs). ``scan``
+    is the density of the scans the boundaries are bisected from, relative to the default
+    (241 gains a direction, 3.9% apart; the phase every 0.5°; the delay every period): a
+    search over designs scans coarser (:func:`upright.robust.require.meet`: a quarter), and
+    a band of instability narrower than a step, which a finer scan finds, is missed."""
     if not loop.stable():
         return Margins(False, None, None, None, None, None, None, None, None, dt=loop.dt)
-    up = _first_unstable(lambda f: loop.stable(f), np.geomspace(1.0, gain_range, 241), tol,
+    gains, phases = max(round(240 * scan), 8) + 1, max(round(360 * scan), 12) + 1
+    up = _first_unstable(lambda f: loop.stable(f), np.geomspace(1.0, gain_range, gains), tol,
                          log=True)
-    down = _first_unstable(lambda f: loop.stable(f), np.geomspace(1.0, 1.0 / gain_range, 241),
+    down = _first_unstable(lambda f: loop.stable(f), np.geomspace(1.0, 1.0 / gain_range, gains),
                            tol, log=True)
     phase = _first_unstable(lambda p: loop.stable(np.exp(-1j * math.radians(p))),
-                            np.linspace(0.0, 180.0, 361), tol, log=False)
+                            np.linspace(0.0, 180.0, phases), tol, log=False)
     if loop.dt is not None and loop.latency is not None:
         rebuilt = loop.latency
         dt = loop.dt
         delay = _first_unstable(lambda tau: rebuilt(tau).stable(),
                                 np.linspace(0.0, max_delay_periods * dt,
-                                            int(max_delay_periods) + 1), tol, log=False)
+                                            max(int(max_delay_periods * scan), 8) + 1), tol,
+                                log=False)
         route = "eigenvalues"
     else:
         lags = [t for t in crossings(loop).lag_delay if math.isfinite(t)]

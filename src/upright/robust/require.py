@@ -13,8 +13,9 @@ config's, or the search would buy margins with a robot that drifts. A design tha
 requirement is kept as it is; else the search aims :data:`ENOUGH` inside every limit and,
 that reached, prefers weights near the config's. The search is Nelder–Mead from the config's
 weights, then from the weights with the position's and speed's weights scaled down and up
-(the usual levers): a few hundred designs, each loop's margins about 50 ms (measured: 16 s for
-the hobby robot's R = 0.1, unstable at 200 Hz, to weights that meet the requirement).
+(the usual levers): a few hundred designs, each loop's margins about 10 ms at the search's
+scan (:data:`SCAN`; measured: 8.5 s for the hobby robot's R = 0.1, unstable at 200 Hz, to
+weights that meet the requirement).
 
 The PID and cascade tables are not searched: their loops are not built yet (a PD on the tilt
 plus a PI on the speed, written as the LQR's gains, is :meth:`DriveCascade.from_lqr`).
@@ -128,9 +129,18 @@ def _slowest(config: DesignConfig) -> float:
     return float(np.min(np.abs(np.real(config.lqr().poles))))
 
 
+SCAN, SEARCH_TOL = 0.25, 1e-4
+"""The search's margins: scanned at a quarter of the default density and bisected to 1e-4
+(the slacks it compares need a percent; measured on the hobby robot at R = 0.1, the search
+took 8.5 s where the default's took 19.1 s, to weights as far inside). The design it keeps
+is judged at the default's, and said unmet when the finer scan finds what the coarse one
+missed."""
+
+
 def _evaluate(config: DesignConfig, Q: FloatArray, R: FloatArray,
               estimators: tuple[str | None, ...], requirement: Requirement, *,
-              disk: bool = False, pace: float = 0.0) -> dict[str, dict[str, Any]]:
+              disk: bool = False, pace: float = 0.0, coarse: bool = False
+              ) -> dict[str, dict[str, Any]]:
     trial = replace(config, Q=Q, R=R)
     out: dict[str, dict[str, Any]] = {}
     if pace > 0.0:  # the design's pace: its slowest pole at least half the config's
@@ -139,7 +149,8 @@ def _evaluate(config: DesignConfig, Q: FloatArray, R: FloatArray,
                        "slack": {"slowest pole": math.log(rate / pace) if rate > 0
                                  else -math.inf}}
     for name, loop in loops_of(trial, estimators):
-        m = margins(loop, disk=disk)
+        m = (margins(loop, disk=disk, scan=SCAN, tol=SEARCH_TOL) if coarse
+             else margins(loop, disk=disk))
         out[name] = {"margins": m.as_dict(), "slack": slacks(m, requirement)}
     return out
 
@@ -178,7 +189,7 @@ def meet(config: DesignConfig, estimators: tuple[str | None, ...] | None = None,
         Q, R = weights(v)
         count[0] += 1
         try:
-            found = _evaluate(config, Q, R, estimators, requirement, pace=pace)
+            found = _evaluate(config, Q, R, estimators, requirement, pace=pace, coarse=True)
         except Exception:  # weights the LQR or a filter cannot be built with: not a candidate
             cache[key] = (1e6, {})
             return 1e6
