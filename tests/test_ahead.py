@@ -40,27 +40,34 @@ def test_a_cold_cache_is_told_by_the_full_stack_kernel_itself(tmp_path: Path) ->
 
 
 @pytest.mark.slow
-def test_the_step_parts_compiled_beside_are_the_ones_the_step_loads(tmp_path: Path) -> None:
+def test_the_step_parts_compiled_beside_are_the_ones_a_run_loads_with_its_own_kinds(
+        tmp_path: Path) -> None:
     """compile_step_parts caches every part of the EKF's step for the filter's own argument
-    types: a second process compiling the step then loads each part from the cache
-    (a hit, no compile) and compiles only the model and the step's own body."""
+    types: a second process's run then loads each part from the cache (a hit, no compile),
+    and compiles the cart-pole's physics only, none of the two-wheeler's (the four kinds in
+    one kernel were 15 s of a cold start)."""
     cache = tmp_path / "cache"
     setup = ("import json, numpy as np\n"
              "from upright.app.demo import demo_config\n"
              "from upright.estimate import _ekf, _ekf_kinds\n"
+             "from upright.plants import integrate\n"
              "c = demo_config('seed')\n"
              "ekf = c.estimator('ekf', c.sensors(default=True), c.scenario.rate)\n"
              "y = np.zeros(len(ekf.channels))\n"
              "PARTS = ('_usable', '_joint_nis', '_gate', '_widen', '_sequential_update',\n"
              "         '_is_positive_definite', '_sandwich', '_add_into', '_copy_into')\n")
     _fresh(setup + "_ekf_kinds.compile_step_parts(ekf.step_arguments(y, 0.0, 0.005))\n", cache)
-    stats = json.loads(_fresh(setup + (
-        "z = ekf.step(y, 0.0, 0.005)\n"
-        "assert np.isfinite(z).all()\n"
-        "print(json.dumps({p: [sum(getattr(_ekf, p).stats.cache_hits.values()),\n"
-        "                      sum(getattr(_ekf, p).stats.cache_misses.values())]\n"
-        "                  for p in PARTS}))\n"), cache))
-    assert stats == {part: [1, 0] for part in stats}, stats
+    found = json.loads(_fresh(setup + (
+        "run = c.run('lqr', estimator='ekf', engine='python')\n"
+        "assert run.status == 'completed'\n"
+        "print(json.dumps({'parts': {p: [sum(getattr(_ekf, p).stats.cache_hits.values()),\n"
+        "                                sum(getattr(_ekf, p).stats.cache_misses.values())]\n"
+        "                            for p in PARTS},\n"
+        "                  'kinds': sorted(n for n in ('_cartpole_pass', '_wheeled_pass',\n"
+        "                      '_cartpole_motor', '_wheeled_motor')\n"
+        "                      if getattr(integrate, n).signatures)}))\n"), cache))
+    assert found["parts"] == {part: [1, 0] for part in found["parts"]}, found
+    assert found["kinds"] == ["_cartpole_pass"]
 
 
 def test_a_cold_demo_gives_the_warm_demos_files_bit_for_bit(
@@ -97,17 +104,3 @@ def test_the_helper_refuses_what_it_does_not_know() -> None:
     done = subprocess.run([sys.executable, "-m", "upright.app.ahead", "demo", "mine"],
                           capture_output=True, text=True, check=False)
     assert done.returncode == 2 and "usage" in done.stderr
-
-
-def test_a_run_compiles_its_own_kinds_only(tmp_path: Path) -> None:
-    """The seed's (cart-pole) EKF run on the Python engine compiles the cart-pole's model and
-    physics, none of the two-wheeler's (the four kinds in one kernel were 15 s of a cold
-    start)."""
-    code = ("import json\n"
-            "from upright.app.demo import demo_config\n"
-            "from upright.plants import integrate\n"
-            "c = demo_config('seed')\n"
-            "c.run('lqr', estimator='ekf', engine='python')\n"
-            "print(json.dumps(sorted(n for n in ('_cartpole_pass', '_wheeled_pass',\n"
-            "    '_cartpole_motor', '_wheeled_motor') if getattr(integrate, n).signatures)))\n")
-    assert json.loads(_fresh(code, tmp_path / "cache")) == ["_cartpole_pass"]
