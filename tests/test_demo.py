@@ -55,7 +55,7 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
     computed from it, and one that fell says when and why."""
     import json
 
-    from upright.app.demo import table_cells
+    from upright.app.demo_report import table_cells
 
     folder, _ = demo
     lines = (folder / "report.md").read_text().splitlines()
@@ -94,7 +94,7 @@ def test_the_report_tables_keep_their_columns_and_say_why_a_run_fell(
             assert "stayed up" not in said and "did not fall but" in said
             assert {"drifted": "drifted", "chatter": "chattered",
                     "limit cycle": "rocking"}[values["verdict"]] in said
-    from upright.app.demo import FIGURES
+    from upright.app.demo_report import FIGURES
 
     captions = {caption for _, caption in FIGURES}
     figures = [i for i, line in enumerate(lines) if line[3:] in captions]
@@ -299,7 +299,8 @@ def test_the_docs_name_the_figures_the_demo_writes(demo: tuple[Path, str]) -> No
 def test_the_tradeoff_sentence_gives_the_robots_own_command_unit() -> None:
     """Issue 25: the hobby robot's trade-off sentence gave its wheel torque in newtons. The
     rows are the demo's own measurement of each robot."""
-    from upright.app.demo import _tradeoff, tradeoff_sentence
+    from upright.app.demo import _tradeoff
+    from upright.app.demo_report import tradeoff_sentence
     from upright.config import parse_config
 
     for data, what, unit in (({}, "force", " N from"), ({"wheeled_robot": {}}, "torque",

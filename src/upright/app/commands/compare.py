@@ -35,7 +35,7 @@ def _compare(args: argparse.Namespace, log: _Log) -> int:
         console = Console()
         console.print(metrics_table(rows, "upright compare — the same scenario, side by side",
                                     command=next(iter(runs.values())).meta["input"]))
-        from upright.app.demo import run_sentences
+        from upright.app.demo_report import run_sentences
 
         for (name, run), sentence in zip(runs.items(), run_sentences(runs, rows),
                                          strict=True):
