@@ -31,7 +31,6 @@ Timing (DESIGN.md), exactly:
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
@@ -40,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, positive
-from upright._codes import DIFFDRIVE, FELL, NONFINITE, OK
+from upright._codes import DIFFDRIVE, OK
 from upright.actuate.saturation import Ideal
 from upright.errors import ParameterError
 from upright.interfaces import SEED_STATE_NAMES, Actuator, Controller, Guarded, Plant
@@ -54,6 +53,18 @@ from upright.plants.disturbances import (
 from upright.sense.sensors import SensorSuite
 from upright.sense.turning import Sensors, TurningSensors
 from upright.sim.plant import SimulatedPlant
+from upright.sim.records import (
+    Record,
+    Records,
+    _check_memory,
+    _finish,
+    _frozen_pose,
+    _tick_record_after_fused,
+    default_memory_limit,
+    python_loop,
+    record_bytes,
+    t_grid,
+)
 from upright.sim.results import SimResult
 from upright.sim.sensing import SensedRecord, resolve_estimator
 from upright.sim.tick import (
@@ -62,12 +73,10 @@ from upright.sim.tick import (
     check_gain,
     check_takes_reference,
     reference_ticks,
-    run_tick,
 )
 
-__all__ = ["Scenario", "simulate", "simulate_batch"]
+__all__ = ["Scenario", "default_memory_limit", "record_bytes", "simulate", "simulate_batch"]
 
-Record = Literal["substeps", "ticks", "none"]
 Engine = Literal["auto", "python", "compiled"]
 
 
@@ -207,6 +216,163 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
     n = len(names)
     m = len(plants[0].input_names)
     turning = int(plants[0].kernel_kind) == DIFFDRIVE
+    duration, rate, floor = _checked(duration, rate, substeps, delay_ticks, seed, record, engine,
+                                     tilt_limit)
+    N = tick_count(duration, rate)
+    channels = len(sensors.channels) if isinstance(sensors, SensorSuite | TurningSensors) else 0
+    _check_memory(record_bytes(record, B, N, int(substeps), channels),
+                   memory_limit, record, B, N, int(substeps))
+    r_ticks = _checked_blocks(controller, names, m, plants[0], reference, N, rate)
+    disturbances = tuple(disturbances)
+    for d in disturbances:
+        _check_disturbance(d, duration, B)
+    actuator = Ideal() if actuator is None else actuator
+    S = int(substeps)
+    dt = 1.0 / rate
+    h = dt / S
+    if sensors is not None or estimator is not None:
+        if B != 1:
+            raise ParameterError("x0", f"{B} robots", "one robot when sensors and an estimator "
+                                 "are simulated")
+        estimator = resolve_estimator(sensors, estimator, rate)
+    rec = Records.empty(record, B, N, S, n, m, X0, turning)
+    plant = SimulatedPlant(plants, X0, dt=dt, substeps=S, floor=floor, actuator=actuator,
+                           disturbances=disturbances, sensors=sensors, seed=seed, rec=rec.kernel_x,
+                           pose_rec=rec.kernel_pose)
+    X, status, event = plant.X, plant.status, plant.event
+    law = actuator.drive_law()
+    bounds = plant.bounds()
+    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks, n=n, m=m)  # resets both
+    sensed = None if sensors is None else SensedRecord(sensors.channels, N, n)
+    use_compiled, why_not = _engine(engine, turning, controller, actuator, sensors, estimator,
+                                    B, dt)
+    ref = np.zeros((0, 4)) if r_ticks is None else r_ticks  # (0, 4): the controller's own
+
+    k_done, stop_reason, stop_tick = _engine_run(
+        use_compiled, plant, controller, bounds, N, delay_ticks, rec, sensors, estimator,
+        sensed, ref, tick, r_ticks, stop_when_all_stopped)
+    result = _finish(t_grid(record, N, S, h, dt, k_done), rec.x, rec.u, rec.xhat, rec.ucmd,
+                     rec.uheld, X, status, event, stop_tick, k_done, record, S, h, floor,
+                     {"rate": rate, "substeps": S, "duration": duration,
+                      "delay_ticks": delay_ticks, "seed": seed,
+                      "label": label or type(controller).__name__,
+                      "force_limit": (float(bounds.upper[0]) if np.isfinite(bounds.upper[0])
+                                      else None),
+                      "tilt_limit": None if tilt_limit is None else floor,
+                      "disturbances": [describe(d) for d in disturbances],
+                      **_plant_meta(plants[0], names, turning), "input": law.input,
+                      "ticks_run": k_done, "engine": "compiled" if use_compiled else "python",
+                      "engine_reason": (None if use_compiled or engine == "python"
+                                        else why_not)})
+    result = _extras(result, r_ticks, rec, plant, controller)
+    if sensed is None:
+        return result
+    return _sensed(result, sensed, sensors, estimator, int(stop_tick[0]), stop_reason)
+
+
+def _checked_blocks(controller: Controller, names: tuple[str, ...], m: int, plant: Plant,
+                    reference: Reference, N: int, rate: float) -> FloatArray | None:
+    """The controller checked against the plant's states and inputs; the reference, if
+    given, at each of the N ticks."""
+    if not isinstance(controller, Controller):
+        raise ParameterError("controller", controller, "a Controller (reset() and step())")
+    check_gain(controller, names, m)
+    if reference is None:
+        return None
+    check_takes_reference(controller)
+    return reference_ticks(reference, N, 1.0 / rate, tuple(plant.reference_names))
+
+
+def _engine(engine: Engine, turning: bool, controller: Controller, actuator: Actuator,
+            sensors: Any, estimator: Any, B: int, dt: float) -> tuple[bool, str | None]:
+    """Whether the compiled engine runs it, and why not where it does not."""
+    # numba's kernels, imported when the first run starts (compiled once, cached on disk)
+    from upright.sim._compiled import compiled_why_not
+
+    why_not = ("the turning robot (DiffDriveRobot) runs on the Python engine" if turning
+               else compiled_why_not(controller, actuator, sensors, estimator, B, dt))
+    if engine == "compiled" and why_not is not None:
+        raise ParameterError("engine", engine, f"a run the compiled engine covers ({why_not}); "
+                             "engine='python' or 'auto' runs any block")
+    return engine != "python" and why_not is None, why_not
+
+
+def _extras(result: SimResult, r_ticks: FloatArray | None, rec: Records,
+            plant: SimulatedPlant, controller: Controller) -> SimResult:
+    """The result with its reference, the turning robot's pose and the safety layer's trips
+    and re-arms."""
+    if r_ticks is not None:
+        result = replace(result, r=r_ticks)
+    if rec.turning:
+        result = replace(result, pose=_frozen_pose(rec.pose, plant.pose, rec.record,
+                                                   result.meta["last_index"]))
+    if isinstance(controller, Guarded):  # a safety layer's trips and re-arms
+        result.meta["safety_events"] = [
+            {"time": e.time, "kind": e.kind, "reason": e.reason} for e in controller.events]
+    return result
+
+
+def _engine_run(use_compiled: bool, plant: SimulatedPlant, controller: Controller, bounds: Any,
+                N: int, delay_ticks: int, rec: Records, sensors: Any, estimator: Any,
+                sensed: SensedRecord | None, ref: FloatArray, tick: Tick,
+                r_ticks: FloatArray | None, stop_when_all_stopped: bool
+                ) -> tuple[int, str | None, Any]:
+    """The run on its engine: the ticks run, why it stopped (None: its end, or a fall) and
+    each robot's last tick."""
+    from upright.sim._compiled import run_feedback, run_fused_stack
+
+    X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
+    S, record = rec.S, rec.record
+    stop_reason: str | None = None
+    if use_compiled and sensed is not None:
+        assert sensors is not None
+        k_done, stop_reason = run_fused_stack(plant, controller, bounds, N, delay_ticks,
+                                              rec.kernel_u, rec.xhat, rec.ucmd, rec.uheld,
+                                              sensors, estimator, sensed, ref)
+        alive[0] = status[0] == OK
+        stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
+        if record == "ticks":
+            _tick_record_after_fused(rec.x, rec.u, sensed.x_true[np.newaxis], rec.uheld, X,
+                                     alive, stop_tick)
+    elif use_compiled:
+        run_feedback(plant, controller, bounds, N, delay_ticks, rec.kernel_u, rec.xhat,
+                     rec.ucmd, rec.uheld, ref)
+        stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
+        k_done = int(stop_tick.max())
+        if record == "ticks":
+            _tick_record_after_fused(rec.x, rec.u, rec.xhat, rec.uheld, X, alive,
+                                     stop_tick)  # without sensors x̂_k is the state
+    else:
+        k_done, stop_reason = python_loop(N, tick, plant, sensed, estimator, r_ticks, rec,
+                                          stop_when_all_stopped)
+        stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
+
+    return k_done, stop_reason, stop_tick
+
+
+def _sensed(result: SimResult, sensed: SensedRecord, sensors: Any, estimator: Any, stop: int,
+            stop_reason: str | None) -> SimResult:
+    """The result with what the sensors read (``y``), the estimator's diagnostics and where
+    each IMU axis clips."""
+    y, diagnostics = sensed.records(stop, estimator)
+    reason = (stop_reason,) if stop_reason is not None else result.reason
+    result.meta["channels"] = list(sensed.channels)
+    if isinstance(sensors, SensorSuite) and sensors.imu is not None:  # where each IMU axis clips
+        full = sensors.imu_params[2]
+        result.meta["full_scale"] = {name: float(fs) for name, fs in
+                                     zip(("accel_fwd", "accel_up", "gyro"), full, strict=True)}
+    return replace(result, y=y[np.newaxis], diagnostics=diagnostics, reason=reason)
+
+
+def _plant_meta(plant: Plant, names: tuple[str, ...], turning: bool) -> dict[str, Any]:
+    return {"robot": plant.parameters, "plant": type(plant).__name__,
+            **({"states": list(names), "inputs": list(plant.input_names)} if turning else {})}
+
+
+def _checked(duration: float, rate: float, substeps: int, delay_ticks: int, seed: int | None,
+             record: Record, engine: Engine, tilt_limit: float | None
+             ) -> tuple[float, float, float]:
+    """The run's options checked: the duration and rate, and the floor (rad)."""
     duration = positive("duration", duration, "s")
     rate = positive("rate", rate, "Hz")
     if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
@@ -220,277 +386,8 @@ def simulate_batch(robots: Plant | Sequence[Plant], controller: Controller, *, x
         raise ParameterError("record", record, "'substeps', 'ticks' or 'none'")
     if engine not in ("auto", "python", "compiled"):
         raise ParameterError("engine", engine, "'auto', 'python' or 'compiled'")
-    floor = math.inf if tilt_limit is None else positive("tilt_limit", tilt_limit, "rad")
-    N = tick_count(duration, rate)
-    channels = len(sensors.channels) if isinstance(sensors, SensorSuite | TurningSensors) else 0
-    _check_memory(record_bytes(record, B, N, int(substeps), channels),
-                   memory_limit, record, B, N, int(substeps))
-    if not isinstance(controller, Controller):
-        raise ParameterError("controller", controller, "a Controller (reset() and step())")
-    check_gain(controller, names, m)
-    r_names = tuple(plants[0].reference_names)
-    r_ticks = None
-    if reference is not None:
-        check_takes_reference(controller)
-        r_ticks = reference_ticks(reference, N, 1.0 / rate, r_names)
-    disturbances = tuple(disturbances)
-    for d in disturbances:
-        _check_disturbance(d, duration, B)
-    actuator = Ideal() if actuator is None else actuator
-    S = int(substeps)
-    dt = 1.0 / rate
-    h = dt / S
-    # numba's kernels, imported when the first run starts (compiled once, cached on disk)
-    from upright.sim._compiled import compiled_why_not, run_feedback, run_fused_stack
-
-    if sensors is not None or estimator is not None:
-        if B != 1:
-            raise ParameterError("x0", f"{B} robots", "one robot when sensors and an estimator "
-                                 "are simulated")
-        estimator = resolve_estimator(sensors, estimator, rate)
-    # -- records ------------------------------------------------------------------------------
-    Np = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
-    x_rec = np.empty((B, Np, n))
-    u_rec = np.zeros((B, Np, m))
-    x_rec[:, 0] = X0
-    kernel_rec = x_rec if record == "substeps" else np.empty((B, 1, n))
-    pose_rec = np.zeros((B, Np, 2) if turning else (B, 0, 2))
-    kernel_pose = pose_rec if record == "substeps" else np.empty((B, 1, 2))
-    kernel_u = u_rec if record == "substeps" else np.empty((B, 1, m))
-    ticks_kept = N if record != "none" else 0
-    xhat_rec = np.empty((B, ticks_kept, n))
-    ucmd_rec = np.empty((B, ticks_kept, m))
-    uheld_rec = np.empty((B, ticks_kept, m))
-    plant = SimulatedPlant(plants, X0, dt=dt, substeps=S, floor=floor, actuator=actuator,
-                           disturbances=disturbances, sensors=sensors, seed=seed, rec=kernel_rec,
-                           pose_rec=kernel_pose)
-    X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
-    law = actuator.drive_law()
-    bounds = plant.bounds()
-    tick = Tick(controller, estimator, bounds, dt, X0, delay_ticks, n=n, m=m)  # resets both
-    sensed = None if sensors is None else SensedRecord(sensors.channels, N, n)
-    why_not = ("the turning robot (DiffDriveRobot) runs on the Python engine" if turning
-               else compiled_why_not(controller, actuator, sensors, estimator, B, dt))
-    if engine == "compiled" and why_not is not None:
-        raise ParameterError("engine", engine, f"a run the compiled engine covers ({why_not}); "
-                             "engine='python' or 'auto' runs any block")
-    use_compiled = engine != "python" and why_not is None
-    ref = np.zeros((0, 4)) if r_ticks is None else r_ticks  # (0, 4): the controller's own
-    stop_reason: str | None = None
-
-    if use_compiled and sensed is not None:
-        assert sensors is not None
-        k_done, stop_reason = run_fused_stack(plant, controller, bounds, N, delay_ticks,
-                                              kernel_u, xhat_rec, ucmd_rec, uheld_rec, sensors,
-                                              estimator, sensed, ref)
-        alive[0] = status[0] == OK
-        stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
-        if record == "ticks":
-            _tick_record_after_fused(x_rec, u_rec, sensed.x_true[np.newaxis], uheld_rec, X,
-                                     alive, stop_tick)
-    elif use_compiled:
-        run_feedback(plant, controller, bounds, N, delay_ticks, kernel_u, xhat_rec, ucmd_rec,
-                     uheld_rec, ref)
-        stop_tick = np.where(alive, N, np.where(event < 0, -1 - event, event // S + 1))
-        k_done = int(stop_tick.max())
-        if record == "ticks":
-            _tick_record_after_fused(x_rec, u_rec, xhat_rec, uheld_rec, X, alive,
-                                     stop_tick)  # without sensors x̂_k is the state
-    else:
-        k_done = 0
-        for k in range(N):
-            truth = plant.state if sensed is not None else None
-            decided = run_tick(k, tick, plant, r=None if r_ticks is None else r_ticks[k])
-            if sensed is not None:
-                assert truth is not None
-                sensed.keep(k, decided.y, truth, plant.gyro_bias, estimator)
-            if decided.stop is not None:
-                stop_reason = decided.stop
-                status[0], event[0], alive[0] = NONFINITE, -1 - k, False
-                break
-            if decided.bad is not None:  # robots of a batch whose command was not finite
-                newly = decided.bad & alive
-                event[newly] = -1 - k
-                status[newly] = NONFINITE
-                alive &= ~newly
-            if ticks_kept:
-                xhat_rec[:, k] = decided.x_hat
-                ucmd_rec[:, k] = decided.u_cmd
-                uheld_rec[:, k] = decided.applied
-            if record == "substeps":
-                u_rec[:, k * S:(k + 1) * S] = decided.applied[:, np.newaxis, :]
-            elif record == "ticks":
-                x_rec[:, k + 1] = X
-                u_rec[:, k] = decided.applied
-                if turning:
-                    pose_rec[:, k + 1] = plant.pose
-            k_done = k + 1
-            if stop_when_all_stopped and not (alive[0] if B == 1 else alive.any()):
-                break
-        stop_tick = np.where(alive, k_done, np.where(event < 0, -1 - event, event // S + 1))
-
-    result = _finish(t_grid(record, N, S, h, dt, k_done), x_rec, u_rec, xhat_rec, ucmd_rec,
-                     uheld_rec, X, status, event, stop_tick, k_done, record, S, h, floor,
-                     {"rate": rate, "substeps": S, "duration": duration,
-                    "delay_ticks": delay_ticks, "seed": seed,
-                    "label": label or type(controller).__name__,
-                    "force_limit": (float(bounds.upper[0]) if np.isfinite(bounds.upper[0])
-                                    else None),
-                    "tilt_limit": None if tilt_limit is None else floor,
-                    "disturbances": [describe(d) for d in disturbances],
-                    "robot": plants[0].parameters, "plant": type(plants[0]).__name__,
-                    **({"states": list(names),
-                        "inputs": list(plants[0].input_names)}
-                       if turning else {}),
-                    "input": law.input,
-                    "ticks_run": k_done,
-                    "engine": "compiled" if use_compiled else "python",
-                    "engine_reason": (None if use_compiled or engine == "python"
-                                      else why_not)})
-    if r_ticks is not None:
-        result = replace(result, r=r_ticks)
-    if turning:
-        result = replace(result, pose=_frozen_pose(pose_rec, plant.pose, record,
-                                                   result.meta["last_index"]))
-    if isinstance(controller, Guarded):  # a safety layer's trips and re-arms
-        result.meta["safety_events"] = [
-            {"time": e.time, "kind": e.kind, "reason": e.reason} for e in controller.events]
-    if sensed is None:
-        return result
-    y, diagnostics = sensed.records(int(stop_tick[0]), estimator)
-    reason = (stop_reason,) if stop_reason is not None else result.reason
-    result.meta["channels"] = list(sensed.channels)
-    if isinstance(sensors, SensorSuite) and sensors.imu is not None:  # where each IMU axis clips
-        full = sensors.imu_params[2]
-        result.meta["full_scale"] = {name: float(fs) for name, fs in
-                                     zip(("accel_fwd", "accel_up", "gyro"), full, strict=True)}
-    return replace(result, y=y[np.newaxis], diagnostics=diagnostics, reason=reason)
-
-
-def record_bytes(record: Record, B: int, N: int, S: int, channels: int = 0) -> int:
-    """What a run's records take (bytes): states and force on the recorded grid; x̂, command
-    and held command per tick; with sensors (``channels`` > 0) the measurements, the true
-    state and bias, and an EKF's diagnostics per tick (6-state z and P, innovation, NIS)."""
-    points = {"substeps": N * S + 1, "ticks": N + 1, "none": 1}[record]
-    ticks = 0 if record == "none" else N
-    per_tick = 4 + 1 + 1
-    if channels:
-        per_tick += channels + 4 + 1 + 6 + 36 + channels + 1 + channels  # y, x, b, z, P, ν, NIS, y
-        ticks = N  # the sensing records are kept whatever ``record`` says
-    return 8 * B * (points * 5 + ticks * per_tick)
-
-
-def default_memory_limit() -> float:
-    """A quarter of the machine's physical memory (bytes)."""
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 4.0
-    except (ValueError, OSError, AttributeError):  # not a POSIX system: assume 16 GiB
-        return 4.0 * 2**30
-
-
-def _check_memory(need: int, limit: float | None, record: Record, B: int, N: int,
-                  S: int) -> None:
-    cap = default_memory_limit() if limit is None else positive("memory_limit", limit, "bytes")
-    if need <= cap:
-        return
-    gib = need / 2**30
-    shape = f"{B} robot{'s' if B > 1 else ''} × {N} ticks" + (
-        f" × {S} substeps" if record == "substeps" else "")
-    field = "x0" if B > 1 else ("substeps" if record == "substeps" and S > 1 else "duration")
-    what = (f"a batch whose records fit in {cap / 2**30:.3g} GiB" if B > 1
-            else f"a run whose records fit in {cap / 2**30:.3g} GiB")
-    raise ParameterError(field, f"{shape} with record={record!r} ({gib:.3g} GiB)",
-                         f"{what} (memory_limit): record='ticks' or 'none', fewer robots, "
-                         "a shorter duration, a lower rate or fewer substeps")
-
-
-def t_grid(record: Record, N: int, S: int, h: float, dt: float, k_done: int) -> FloatArray:
-    """The instants of the recorded states."""
-    if record == "substeps":
-        return np.arange(N * S + 1, dtype=np.float64) * h
-    if record == "ticks":
-        return np.arange(N + 1, dtype=np.float64) * dt
-    return np.array([k_done * dt])
-
-
-def _finish(t: FloatArray, x_rec: FloatArray, u_rec: FloatArray, xhat_rec: FloatArray,
-            ucmd_rec: FloatArray, uheld_rec: FloatArray, X: FloatArray, status: Any,
-            event: Any, stop_tick: Any, k_done: int, record: Record, S: int, h: float,
-            floor: float, meta: dict[str, Any]) -> SimResult:
-    """Reasons and fall times; a stopped robot's record is frozen after its last valid state
-    (with zero force), so every robot of a batch has arrays of the same length.
-
-    ``event`` is the physics step during which a robot stopped (−1 − k for a non-finite
-    command at tick k); ``stop_tick`` the number of control ticks it completed."""
-    B = X.shape[0]
-    fell_at = np.full(B, np.nan)
-    reasons, last_index = [], []
-    for i in range(B):
-        code, g, kept = int(status[i]), int(event[i]), int(stop_tick[i])
-        if code == OK:
-            reasons.append(f"ran the full {meta['duration']:.6g} s")
-            last_index.append(-1)
-            continue
-        if code == FELL:
-            fell_at[i] = (g + 1) * h
-            reasons.append(f"the body reached the floor (|θ| ≥ {math.degrees(floor):.4g}°) at "
-                           f"t = {fell_at[i]:.6g} s")
-            last = g + 1 if record == "substeps" else kept
-        elif g < 0:
-            reasons.append(f"the controller commanded a non-finite force at t = "
-                           f"{kept * S * h:.6g} s; it was not applied, and the run stopped there")
-            last = kept * S if record == "substeps" else kept
-        else:
-            reasons.append(f"the state became non-finite at t = {(g + 1) * h:.6g} s; the run "
-                           "stopped at the last finite state")
-            last = g if record == "substeps" else kept - 1
-        last_index.append(last if record != "none" else 0)
-        if record != "none":
-            x_rec[i, last + 1:] = x_rec[i, last]
-            u_rec[i, last:] = 0.0
-            if kept > 0:
-                xhat_rec[i, kept:] = xhat_rec[i, kept - 1]
-            ucmd_rec[i, kept:] = 0.0
-            uheld_rec[i, kept:] = 0.0
-    if record == "none":
-        x_rec[:, 0] = X
-    elif u_rec.shape[1] > 1:
-        u_rec[:, -1] = u_rec[:, -2]  # the last instant repeats the force that led to it
-    meta["last_index"] = last_index
-    meta["ticks_kept"] = [int(k) for k in stop_tick]
-    names = {OK: "completed", FELL: "fell", NONFINITE: "diverged"}
-    tk = np.arange(xhat_rec.shape[1], dtype=np.float64) * (S * h)
-    return SimResult(t=t, x=x_rec, u=u_rec, tk=tk,
-                     x_hat=xhat_rec, u_cmd=ucmd_rec, u_held=uheld_rec, fell=status == FELL,
-                     fell_at=fell_at, status=tuple(names[int(s)] for s in status),
-                     reason=tuple(reasons), meta=meta)
-
-
-def _tick_record_after_fused(x_rec: FloatArray, u_rec: FloatArray, states: FloatArray,
-                             uheld_rec: FloatArray, X: FloatArray, alive: Any,
-                             stop_tick: Any) -> None:
-    """The compiled loops keep the true state at each t_k (``states``, (B, N, 4)): the tick
-    record is that, then the end."""
-    N = states.shape[1]
-    x_rec[:, 1:N] = states[:, 1:]
-    x_rec[:, N] = X
-    u_rec[:, :N] = uheld_rec
-    for i in np.flatnonzero(~alive):
-        x_rec[i, int(stop_tick[i])] = X[i]
-
-
-# -- helpers ----------------------------------------------------------------------------------
-def _frozen_pose(pose_rec: FloatArray, pose: FloatArray, record: Record,
-                 last_index: list[int]) -> FloatArray:
-    """The pose record as the state's: the end only for ``record="none"``, and a stopped
-    robot's frozen after its last valid instant."""
-    if record == "none":
-        pose_rec[:, 0] = pose
-        return pose_rec
-    for i, last in enumerate(last_index):
-        if last >= 0:
-            pose_rec[i, last + 1:] = pose_rec[i, last]
-    return pose_rec
+    return duration, rate, math.inf if tilt_limit is None else positive("tilt_limit",
+                                                                          tilt_limit, "rad")
 
 
 def _single(batch: SimResult) -> SimResult:
