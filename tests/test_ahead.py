@@ -28,11 +28,12 @@ def test_a_cold_cache_is_told_by_the_full_stack_kernel_itself(tmp_path: Path) ->
     an empty cache; True for the kernel a run has compiled (the warm shared cache), False
     for kinds it has not (another controller)."""
     code = ("from upright.app.demo import demo_config\n"
-            "from upright.sim._compiled import stack_cached, MADE\n"
+            "from upright.sim._compiled import MADE\n"
+            "from upright.sim._stack import stack_cached\n"
             "c = demo_config('seed')\n"
             "print(stack_cached(c.robot, c.controller('lqr'), c.actuator), len(MADE))\n")
     assert _fresh(code, tmp_path / "cache").split() == ["False", "0"]
-    from upright.sim._compiled import stack_cached
+    from upright.sim._stack import stack_cached
 
     config = demo_config("seed")
     config.run("lqr", estimator="ekf", engine="compiled")
@@ -75,7 +76,7 @@ def test_a_cold_demo_gives_the_warm_demos_files_bit_for_bit(
     """The demo told its cache is cold starts the helper, runs its single runs on the Python
     engine with the helper's EKF step, waits for the full-stack kernel before the Monte
     Carlo, and stops the helper: its numbers are the warm (compiled) demo's, bit for bit."""
-    from upright.sim import _compiled
+    from upright.sim import _stack
 
     said: list[list[str]] = []
     stop = ahead_module.Ahead.stop
@@ -86,7 +87,7 @@ def test_a_cold_demo_gives_the_warm_demos_files_bit_for_bit(
         assert self.process.returncode == 0
 
     run_demo(tmp_path / "warm", "seed")  # the shared cache: compiled where covered
-    monkeypatch.setattr(_compiled, "stack_cached", lambda *args: False)
+    monkeypatch.setattr(_stack, "stack_cached", lambda *args: False)
     monkeypatch.setattr(ahead_module.Ahead, "stop", stopped)
     cold = run_demo(tmp_path / "cold", "seed")
     assert said == [list(ahead_module.STAGES)]

@@ -13,7 +13,8 @@ import upright
 ROOT = Path(upright.__file__).parent
 
 
-@pytest.mark.parametrize("module", ["sim/_compiled.py", "sim/_feedback.py", "sim/records.py",
+@pytest.mark.parametrize("module", ["sim/_compiled.py", "sim/_feedback.py", "sim/_stack.py",
+                                    "sim/records.py",
                                     "export/record.py"])
 def test_the_engine_and_the_export_read_no_private_attribute_of_another_object(
         module: str) -> None:

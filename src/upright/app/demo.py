@@ -128,7 +128,7 @@ def run_demo(out: str | Path, robot: Literal["seed", "hobby"] = "seed",
               if config is None and robot == "hobby" else None)
     ahead = None
     if config is None and not setup.turning:
-        from upright.sim._compiled import stack_cached
+        from upright.sim._stack import stack_cached
 
         if not stack_cached(setup.robot, setup.controller("lqr"), setup.actuator):
             from upright.app.ahead import Ahead  # a cold cache: the kernel compiled beside

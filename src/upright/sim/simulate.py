@@ -319,8 +319,8 @@ def _engine_run(use_compiled: bool, plant: SimulatedPlant, controller: Controlle
                 ) -> tuple[int, str | None, Any]:
     """The run on its engine: the ticks run, why it stopped (None: its end, or a fall) and
     each robot's last tick."""
-    from upright.sim._compiled import run_fused_stack
     from upright.sim._feedback import run_feedback
+    from upright.sim._stack import run_fused_stack
 
     X, alive, status, event = plant.X, plant.alive, plant.status, plant.event
     S, record = rec.S, rec.record
