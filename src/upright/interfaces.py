@@ -271,6 +271,33 @@ class HasBattery(Protocol):
 
 
 @runtime_checkable
+class SagsUnderLoad(Protocol):
+    """A drive whose battery sags under the motors' current: what its monitor reads at the
+    terminals while the motors run at ``duties`` and output ``speeds`` (rad/s), on wheels of
+    ``wheel_radius`` (m)."""
+
+    wheel_radius: float
+
+    def terminal_voltage(self, duties: Any, speeds: Any) -> float: ...
+
+
+@runtime_checkable
+class ReadsTerminal(Protocol):
+    """A backend that reads its battery at the terminals (the sag in it: what a log's
+    ``battery`` column holds); None without a battery."""
+
+    def battery_terminal(self) -> float | None: ...
+
+
+@runtime_checkable
+class TimesOut(Protocol):
+    """A live command source that goes quiet: ``timed_out`` once no command came within its
+    timeout (the robot is then told to stop)."""
+
+    timed_out: bool
+
+
+@runtime_checkable
 class Guarded(Protocol):
     """A safety layer: its trips and re-arms (time, kind, reason), and whether the motors are
     held off now."""

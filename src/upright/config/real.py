@@ -194,9 +194,9 @@ def wrap(inner: Any, drive: MotorDrive | None, safety: SafetyTable | None, *,
         controller = PwmMapper(inner, drive.motor, drive.battery_voltage(),
                                drive.wheel_radius, drive.motors, half_track=half_track)
     if excitation is not None:
-        from upright.control.excitation import Excited
+        from upright.control.excitation import excited
 
-        controller = Excited(controller, **excitation)
+        controller = excited(controller, **excitation)
     if safety is not None:
         try:
             positive("tilt_cutoff_deg", safety.tilt_cutoff_deg, "deg")

@@ -10,20 +10,27 @@ drawn from its own seed when the run starts, so the same seed gives the same seq
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from upright._checks import FloatArray, positive
 from upright.errors import ParameterError
-from upright.interfaces import Bounds, Controller
+from upright.interfaces import BelievesInput, Bounds, Controller, ReadsBattery
 
-__all__ = ["Excited"]
+__all__ = ["Excited", "excited"]
+
+
+def excited(inner: Controller, *, amplitude: float, switch: float = 0.2, seed: int = 0
+            ) -> Excited:
+    """``inner`` with the excitation added to its command: an :class:`Excited` that also
+    says what the command gives and reads the battery where ``inner`` does (a PWM mapper),
+    so the estimator is told the whole command and the mapper its battery."""
+    kind = _KINDS[isinstance(inner, BelievesInput), isinstance(inner, ReadsBattery)]
+    return kind(inner, amplitude=amplitude, switch=switch, seed=seed)
 
 
 class Excited:
-    """``inner``'s command plus the excitation; every other member (what the command gives,
-    the battery it reads) is the inner's, so the estimator is told the whole command."""
+    """``inner``'s command plus the excitation (:func:`excited` makes the one that keeps
+    ``inner``'s capabilities)."""
 
     def __init__(self, inner: Controller, *, amplitude: float, switch: float = 0.2,
                  seed: int = 0) -> None:
@@ -33,11 +40,6 @@ class Excited:
             raise ParameterError("switch", switch, "a probability in (0, 1]")
         self.switch, self.seed = float(switch), int(seed)
         self.reset()
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "inner":  # not yet set: no recursion while constructing
-            raise AttributeError(name)
-        return getattr(self.inner, name)
 
     def reset(self) -> None:
         """The sequence from its start."""
@@ -56,3 +58,24 @@ class Excited:
         e = self._sign * self.amplitude
         self.excitation.append(e)
         return np.asarray(np.clip(u + e, bounds.lower, bounds.upper))
+
+
+class _Believing(Excited):
+    def expected_input(self, u: float) -> float:
+        """What ``inner`` says the command gives (its own and the excitation's together)."""
+        return float(self.inner.expected_input(u))  # type: ignore[attr-defined]  # BelievesInput
+
+
+class _Reading(Excited):
+    def measure(self, battery_voltage: float) -> None:
+        """The battery's reading, to ``inner``."""
+        self.inner.measure(battery_voltage)  # type: ignore[attr-defined]  # ReadsBattery
+
+
+class _Mapped(_Believing, _Reading):
+    """Around a PWM mapper: what the duty gives, and the battery it reads."""
+
+
+_KINDS: dict[tuple[bool, bool], type[Excited]] = {
+    (False, False): Excited, (True, False): _Believing, (False, True): _Reading,
+    (True, True): _Mapped}

@@ -439,7 +439,7 @@ class ExtendedKalmanFilter:
     def step(self, y: FloatArray, u: float, dt: float) -> FloatArray:
         """Predict with u over dt, update with the usable channels of y; returns [x, ẋ, θ, θ̇]."""
         if y.shape != self._y_shape or y.dtype != np.float64:
-            raise ParameterError("y", getattr(y, "shape", y),
+            raise ParameterError("y", y.shape,
                                  f"float64 values, one per channel {self.channels}")
         from upright.estimate._ekf_kinds import kernels_for  # compiled when first stepped
 

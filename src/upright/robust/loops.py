@@ -34,6 +34,7 @@ from upright.config.estimators import names
 from upright.control.design import zero_order_hold
 from upright.errors import ConfigError, DesignError
 from upright.robust.margins import Loop
+from upright.sense.sensors import SensorSuite
 
 __all__ = ["ideal_loop", "loop_margins", "sampled_loop"]
 
@@ -75,7 +76,9 @@ def _jacobians(model: Any, dt: float) -> tuple[FloatArray, ...]:
 def _steady_gain(estimator: Any, F_cov: FloatArray, H: FloatArray) -> FloatArray:
     """The Kalman gain the filter settles to at upright: the steady-state filter's own, or
     P⁻ H' (H P⁻ H' + R)⁻¹ with P⁻ the filtering Riccati equation's solution."""
-    if hasattr(estimator, "K"):
+    from upright.estimate.kalman import SteadyStateKalman
+
+    if isinstance(estimator, SteadyStateKalman):
         return np.asarray(estimator.K, dtype=np.float64)
     Q = np.asarray(estimator.Q, dtype=np.float64)
     R = np.asarray(estimator.R, dtype=np.float64)
@@ -298,7 +301,8 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     n_plant = n
     held_plant: Any = plant
     filtered = False
-    bandwidth = getattr(getattr(suite, "imu", None), "bandwidth", None)
+    imu = suite.imu if isinstance(suite, SensorSuite) else None
+    bandwidth = None if imu is None else imu.bandwidth
     if (suite is not None and dlpf and bandwidth is not None and math.isfinite(bandwidth)
             and any(c in DLPF_CHANNELS for c in suite.channels)):
         held_plant, C_y, D_y = _dlpf(plant, C_y, D_y, tuple(suite.channels), bandwidth)

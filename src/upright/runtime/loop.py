@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
 from upright.errors import ParameterError
-from upright.interfaces import Guarded, design_dt
+from upright.interfaces import Guarded, ReadsTerminal, TimesOut, design_dt
 from upright.runtime.clock import Clock, RealClock
 from upright.runtime.hal import Backend
 from upright.runtime.record import RuntimeRun, _Record, command_source
@@ -279,7 +279,7 @@ class Runtime:
                            stages=rec.stages, r=r, at=i)
         if rec.r is not None and r is not None:  # the command this tick ran on, logged
             rec.r[i] = r
-            if getattr(self.reference, "timed_out", False):
+            if isinstance(self.reference, TimesOut) and self.reference.timed_out:
                 rec.flags[i] = int(rec.flags[i]) | FLAG_COMMAND_TIMEOUT
         rec.y[i] = decided.y
         if decided.stop is not None:
@@ -296,8 +296,9 @@ class Runtime:
         loop.safety(k)
         if loop.log is not None:
             s4 = time.perf_counter()
-            terminal = getattr(self.backend, "battery_terminal", None)  # with the sag
-            loop.log.row(rec.row(k, dt, decided.voltage if terminal is None else terminal()))
+            terminal = (self.backend.battery_terminal()  # with the sag
+                        if isinstance(self.backend, ReadsTerminal) else decided.voltage)
+            loop.log.row(rec.row(k, dt, terminal))
             rec.stages["log"][i] = time.perf_counter() - s4
             if loop.log.error is not None and loop.log_lost is None:
                 loop.log_lost = loop.log.error

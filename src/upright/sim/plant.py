@@ -25,7 +25,7 @@ from upright._checks import FloatArray
 from upright._codes import DIFFDRIVE, FELL, MOTOR, NONFINITE
 from upright.actuate.kinematics import wheel_speeds
 from upright.errors import ParameterError
-from upright.interfaces import Actuator, Bounds, HasBattery, Plant
+from upright.interfaces import Actuator, Bounds, HasBattery, Plant, SagsUnderLoad
 from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import Disturbance, tables
 from upright.sense.sampler import SensorSampler
@@ -179,11 +179,11 @@ class SimulatedPlant:
         """The battery's reading at its terminals now, under the duty of the last period (the
         sag of the motors' current in it: what a log's ``battery`` column holds); None without
         a battery."""
-        terminal = getattr(self.actuator, "terminal_voltage", None)
-        if terminal is None:
+        drive = self.actuator
+        if not isinstance(drive, SagsUnderLoad):
             return self.battery_voltage()
-
-        r = float(self.actuator.wheel_radius)  # type: ignore[attr-defined]  # a drive with a battery has wheels
+        terminal = drive.terminal_voltage
+        r = float(drive.wheel_radius)
         X, F = self.X[0], np.atleast_1d(self.F[0])
         speeds = (wheel_speeds(X, r, float(self.plants[0].half_track))  # type: ignore[attr-defined]  # the turning robot's
                   if self.turning else [X[1] / r + X[3]])
