@@ -155,3 +155,25 @@ def test_the_adding_a_block_walkthrough_adds_a_control_law_the_cli_runs(
     with pytest.raises(SystemExit) as refused:
         main(["simulate", "--controller", "pd_pd", "--out", str(tmp_path / "gone")])
     assert refused.value.code == 2 and "invalid choice: 'pd_pd'" in capsys.readouterr().err
+
+
+def test_a_drive_law_row_makes_the_integrators_tables() -> None:
+    """docs/adding-a-block.md's stepper, step 1: a row in upright._codes.DRIVE_LAWS, before the
+    integrator is imported, gives its compiled copies for every plant kind (named by the row's
+    word), its name and what its command is; nothing else was edited."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, upright._codes as codes\n"
+            "codes.DRIVE_LAWS[7] = ('stepper', 'speed', 'a wheel speed held by steppers')\n"
+            "from upright.plants import integrate\n"
+            "from upright.interfaces import DriveLaw\n"
+            "print(json.dumps({'physics': sorted(integrate.PHYSICS[k].py_func.__name__\n"
+            "                      for k in integrate.PHYSICS if k[1] == 7),\n"
+            "                  'name': integrate.DRIVE_NAMES[7], 'input': DriveLaw(kind=7).input,\n"
+            "                  'motor': DriveLaw(kind=codes.MOTOR).input}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert json.loads(done.stdout) == {"physics": ["_cartpole_stepper", "_wheeled_stepper"],
+                                       "name": "stepper", "input": "speed", "motor": "duty"}

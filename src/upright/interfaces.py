@@ -13,6 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from upright._checks import FloatArray, finite_array, positive
+from upright._codes import DRIVE_LAWS
 from upright.errors import ParameterError
 
 __all__ = [
@@ -358,8 +359,9 @@ class DriveLaw:
 
     @property
     def input(self) -> str:
-        """What the command is: ``"force"`` or ``"duty"``."""
-        return "duty" if self.kind == 1 else "force"
+        """What the command is: ``"force"`` or ``"duty"`` (the law's row of
+        :data:`upright._codes.DRIVE_LAWS`)."""
+        return DRIVE_LAWS[self.kind][1]
 
 
 PASS_THROUGH = DriveLaw()

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from upright._checks import FloatArray, nonnegative, positive
+from upright._codes import MOTOR
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, DriveLaw
 
@@ -270,7 +271,7 @@ class MotorDrive:
 
     def drive_law(self) -> DriveLaw:
         """DC motors on the battery (:class:`~upright.interfaces.DriveLaw` kind 1)."""
-        return DriveLaw(kind=1, q=self.drive_params())
+        return DriveLaw(kind=MOTOR, q=self.drive_params())
 
     def drive_params(self) -> FloatArray:
         """q of :func:`motor_torque`, and the wheel radius."""

@@ -30,7 +30,17 @@ import numba
 import numpy as np
 
 import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
-from upright._codes import CARTPOLE, DIFFDRIVE, FELL, MOTOR, NONFINITE, OK, PASS, WHEELED
+from upright._codes import (
+    CARTPOLE,
+    DIFFDRIVE,
+    DRIVE_LAWS,
+    FELL,
+    MOTOR,
+    NONFINITE,
+    OK,
+    PASS,
+    WHEELED,
+)
 from upright._specialise import specialised
 from upright.actuate.motors import motor_torque, motor_torques
 from upright.plants.diffdrive import turn_forces, yaw_accel
@@ -81,7 +91,7 @@ def plant_jacobian(kind: int, p: Any, v: float, th: float, om: float, u: float, 
 
 MADE: dict[str, Any] = {}  # the kernels the factories below compiled, by name
 KIND_NAMES = {CARTPOLE: "cartpole", WHEELED: "wheeled"}
-DRIVE_NAMES = {PASS: "pass", MOTOR: "motor"}
+DRIVE_NAMES = {kind: row[0] for kind, row in DRIVE_LAWS.items()}
 """The kinds' words in the names of their compiled copies (numba's cache tells copies apart
 by name)."""
 kind_accel: Any = None  # each copy of the two below calls its own kind's (for_kind)
@@ -242,10 +252,11 @@ def _physics(pk: int, dk: int, name: str) -> Callable[..., tuple[int, int]]:
     return kernel
 
 
-_cartpole_pass = _physics(CARTPOLE, PASS, "_cartpole_pass")
-_cartpole_motor = _physics(CARTPOLE, MOTOR, "_cartpole_motor")
-_wheeled_pass = _physics(WHEELED, PASS, "_wheeled_pass")
-_wheeled_motor = _physics(WHEELED, MOTOR, "_wheeled_motor")
+PHYSICS = {(pk, dk): _physics(pk, dk, f"_{KIND_NAMES[pk]}_{DRIVE_NAMES[dk]}")
+           for pk in KIND_NAMES for dk in DRIVE_NAMES}
+"""Each plant kind and drive law's compiled substeps, by (kind, law)."""
+_cartpole_pass, _cartpole_motor = PHYSICS[CARTPOLE, PASS], PHYSICS[CARTPOLE, MOTOR]
+_wheeled_pass, _wheeled_motor = PHYSICS[WHEELED, PASS], PHYSICS[WHEELED, MOTOR]
 
 
 @numba.njit(cache=True)
@@ -286,12 +297,7 @@ def _one_kind_substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g
                        q: Any) -> tuple[int, int]:
     """:func:`substeps` for the one plant kind and drive law of its copy (their physics,
     ``one``; pk and dk ignored)."""
-    return one(p, s, held, g0, g1, h, floor, i, dist, rec, q)  # type: ignore[no-any-return]
-
-
-PHYSICS = {(CARTPOLE, PASS): _cartpole_pass, (CARTPOLE, MOTOR): _cartpole_motor,
-           (WHEELED, PASS): _wheeled_pass, (WHEELED, MOTOR): _wheeled_motor}
-"""Each plant kind and drive law's compiled substeps, by (kind, law)."""
+    return one(p, s, held, g0, g1, h, floor, i, dist, rec, q)  # type: ignore[no-any-return]  # the copy's physics, set per kind
 
 
 @functools.cache
