@@ -52,7 +52,7 @@ from pydantic import ValidationError
 from upright._checks import FloatArray, positive
 from upright.actuate.motors import BatteryMonitor, MotorDrive
 from upright.actuate.saturation import Saturation
-from upright.config.boards import arduino_wiring
+from upright.config.checks import Problems, check_parts, check_sensing, script_problems
 from upright.config.controllers import cascade_law, pid_law
 from upright.config.estimators import section as _section
 from upright.config.limits import (
@@ -69,9 +69,8 @@ from upright.config.messages import (
 from upright.config.real import (
     real_robot,
 )
-from upright.config.runtime import HardwareTable, check_hardware, check_runtime
+from upright.config.runtime import HardwareTable
 from upright.config.setup import (
-    MAX_FORCE_SIGMA,
     DesignConfig,
 )
 from upright.config.tables import (
@@ -85,7 +84,6 @@ from upright.plants.diffdrive import DiffDriveRobot
 from upright.plants.disturbances import ConstantForce, ConstantTorque, Disturbance, Push
 from upright.plants.robot import Robot
 from upright.presets import TURNING_Q, TURNING_R
-from upright.sense.sensors import SensorSuite
 from upright.sim.simulate import Scenario, tick_count
 
 
@@ -173,26 +171,9 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
         parsed = ConfigFile.model_validate(data)
     except ValidationError as error:
         raise _failed(source, _problems(error) + _beyond(data, error, source)) from None
-    found: list[str] = []
     robot_table = "wheeled_robot" if "wheeled_robot" in data else "robot"
-
-    def attempt(build: Callable[[], _T], where: str = "") -> _T | None:
-        try:
-            with np.errstate(over="raise", invalid="raise"):  # an overflow is an error here
-                return build()
-        except ParameterError as error:
-            found.append(str(error.within(where) if where else error))
-        except ConfigError as error:
-            found.extend(error.problems)
-        except DesignError as error:
-            found.append(f"{where}: {error}" if where else str(error))
-        except (ArithmeticError, np.linalg.LinAlgError) as error:  # finite but absurd values
-            found.append(f"{where or robot_table}: the values give a model that cannot be "
-                         f"computed in double precision ({type(error).__name__}: {error}); "
-                         "expected the SI values of a real robot (masses of grams to tonnes, "
-                         "lengths of millimetres to metres)")
-        return None
-
+    problems = Problems(robot_table)
+    found, attempt = problems.found, problems.attempt
     built = attempt(lambda: _robot(parsed, data))
     turning = parsed.wheeled_robot is not None and parsed.wheeled_robot.track_width is not None
     n, m = (6, 2) if turning else (4, 1)
@@ -215,19 +196,7 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
                                          n=n, wrote_x0="x0" in data.get("scenario", {})))
     tilt = attempt(lambda: math.radians(positive("tilt_limit_deg", sc.tilt_limit_deg, "deg")),
                    "scenario")
-    attempt(lambda: check_runtime(parsed.runtime, None if scenario is None else scenario.rate),
-            "runtime")
-    if parsed.hardware is not None:
-        hardware = parsed.hardware
-        attempt(lambda: check_hardware(hardware), "hardware")
-    if parsed.arduino is not None:
-        board = parsed.arduino
-        full = parsed.battery.voltage if parsed.battery is not None else None
-        attempt(lambda: arduino_wiring(board, full))
-    force = parsed.actuator.max_force
-    if force < 0:
-        found.append(f"actuator.max_force = {force}: expected a number >= 0 (N; 0 means no "
-                     "limit)")
+    check_parts(parsed, scenario, problems)
     if (built is None or Q is None or R is None or scenario is None or tilt is None
             or model is None):
         attempt(lambda: pid_law(parsed.pid))  # the tables that need no robot are checked still
@@ -238,6 +207,7 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
         derived = attempt(lambda: derived_tables(robot, drive, Q, R))
         if derived is not None:
             parsed = _with_derived(parsed, data, derived)
+    force = parsed.actuator.max_force
     actuator: Actuator | None = Saturation(force) if force > 0 else None
     if drive is not None:
         actuator = drive
@@ -246,46 +216,17 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> DesignConfi
                           tilt_limit=tilt, drive=drive)
     fastest = _fastest_fall(config)
     if fastest > scenario.rate:  # it falls e-fold within one period: nothing sampled catches it
-        table = "wheeled_robot" if "wheeled_robot" in data else "robot"
         found.append(str(ParameterError(
-            f"{table}.com_height", robot.com_height,
+            f"{robot_table}.com_height", robot.com_height,
             f"a robot a loop at scenario.rate = {scenario.rate:g} Hz can catch: this one falls "
             f"e-fold every {1e3 / fastest:.3g} ms, within one period ({1e3 / scenario.rate:.3g} "
             f"ms); a higher centre of mass, or a rate of at least {fastest:.0f} Hz")))
         raise _failed(source, found)
     for name in config.controllers:  # every table is checked, not only the one a command uses
         attempt(partial(config.controller, name))
-    if turning and parsed.command:
-        last = parsed.command[-1].time
-        if last >= scenario.duration:
-            found.append(str(ParameterError(
-                f"command[{len(parsed.command) - 1}].time", last,
-                f"a time before the end of the scenario ({scenario.duration} s)")))
-    if turning and parsed.waypoint and not found:
-        plan = config.commands
-        if plan.duration >= scenario.duration:
-            found.append(str(ParameterError(
-                "scenario.duration", scenario.duration,
-                f"time to reach the last waypoint: its plan ends at {plan.duration:.3g} s")))
-
-    def sensing(default: bool) -> SensorSuite | None:
-        suite = config.sensors(default=default)
-        if suite is not None:
-            suite.check_rate(scenario.rate)
-        return suite
-
-    def estimating(suite: SensorSuite) -> None:
-        t = parsed.estimator
-        if not 0.0 < t.force_sigma <= MAX_FORCE_SIGMA:
-            raise ParameterError("force_sigma", t.force_sigma, f"a standard deviation in (0, "
-                                 f"{MAX_FORCE_SIGMA:g}] (N, or N·m on a two-wheeler)")
-        config.estimator(t.kind, suite, scenario.rate)
-
-    # the scenario's sensors (simulate, run --sim) and, with [hardware], the robot's (run)
-    for default in (False, True) if parsed.hardware is not None else (False,):
-        suite = attempt(partial(sensing, default), "sensors")
-        if suite is not None:
-            attempt(partial(estimating, suite), "estimator")
+    if turning:
+        found.extend(script_problems(config, parsed, scenario, bool(found)))
+    check_sensing(config, parsed, scenario, problems)
     if found:
         raise _failed(source, found)
     return config
