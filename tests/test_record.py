@@ -254,7 +254,7 @@ def test_record_drives_the_wheels_experiment_with_duty_lines_the_sketch_parses(
     import upright.app.record as record
 
     corners = [(0.0, 0.0), (0.2, 0.3), (0.4, 0.3), (0.6, -0.3), (0.8, 0.0)]
-    monkeypatch.setattr(record, "_script", lambda: corners)
+    monkeypatch.setattr(record, "_corners", lambda: corners)
     config, data, _ = robot
     parse = parser(config.parent, "up_parse_duty", 1)
     duties = []

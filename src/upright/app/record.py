@@ -46,10 +46,98 @@ SEND_EVERY = 0.02  # s between the experiment's duty lines (the sketch stops aft
 ROW_WAIT = 2.0  # s of the host's clock without a row that end an experiment: the robot is gone
 
 
-def _script() -> Any:
+def _corners() -> Any:
+    """The wheels experiment's script: (time, duty) corners."""
     from upright.sim.experiments import quasistatic_and_dynamic
 
     return quasistatic_and_dynamic()
+
+
+class _Stream:
+    """What the port has sent so far: the header's names, the rows that passed their check,
+    how many did not, and the robot's clock (its first row's t is the script's 0)."""
+
+    def __init__(self) -> None:
+        self.names: list[str] | None = None
+        self.rows: list[list[float]] = []
+        self.malformed = 0
+        self.pending = b""
+        self.first: float | None = None
+        self.latest = 0.0  # the robot's time, from its first row (s)
+        self.last_row = time.monotonic()  # the host's time a row (or the header) last came
+
+    def feed(self, chunk: bytes) -> None:
+        """The bytes read: complete lines parsed, the rest kept for the next chunk."""
+        self.pending += chunk
+        *lines, self.pending = self.pending.split(b"\n")
+        for raw in lines:
+            text = raw.decode("ascii", errors="replace").strip()
+            if self.names is None:
+                if text.startswith("t,"):
+                    self.names = [name.strip() for name in text.split(",")]
+                    self.last_row = time.monotonic()
+                continue
+            values = telemetry_row(text, len(self.names))
+            if values is None:
+                self.malformed += 1
+                continue
+            self.rows.append(values)
+            self.last_row = time.monotonic()
+            if self.first is None:
+                self.first = values[0]
+            self.latest = max(self.latest, values[0] - self.first)
+
+
+def _script(args: argparse.Namespace) -> tuple[Any, Any] | None:
+    """The experiment's script (its times and duties; the balancing one's times), or None."""
+    import numpy as np
+
+    experiment = getattr(args, "experiment", None)
+    if experiment == "wheels":
+        corners = np.array(_corners())
+        return corners[:, 0], corners[:, 1]
+    if experiment == "balance":
+        from upright.identify.balance import EXPERIMENT
+
+        return np.array([0.0, EXPERIMENT["seconds"]]), None
+    return None
+
+
+def _read(args: argparse.Namespace, port: Any, serial: Any, stream: _Stream,
+          script: tuple[Any, Any] | None) -> tuple[str, int]:
+    """Read the port into ``stream`` (sending the script's lines on the robot's clock) until
+    it ends; how it ended and the exit code that makes."""
+    start = time.monotonic()
+    sent = -math.inf  # the robot's time the last line was sent at
+    while True:
+        now = time.monotonic() - start
+        if args.duration is not None and now >= args.duration:
+            return f"--duration {args.duration:g} s", EXIT_OK
+        if script is not None and stream.names is not None:
+            if stream.latest > script[0][-1] + 0.5:  # the script is done, and its rest
+                return "the experiment's script ended", EXIT_OK
+            if time.monotonic() - stream.last_row > ROW_WAIT:
+                return (f"no row from the robot for {ROW_WAIT:g} s during the experiment",
+                        EXIT_FAILED)
+            if stream.latest - sent >= SEND_EVERY:  # on the robot's clock
+                port.write(_line(script, stream.latest).encode())
+                sent = stream.latest
+        if stream.names is None and now >= HEADER_WAIT:
+            raise ConfigError(f"--port {args.port}: no telemetry header in {HEADER_WAIT:g} s: "
+                              "expected a line 't,...' (is the sketch exported with "
+                              "--telemetry-rate > 0, and the baud rate its?)")
+        try:
+            # what has come, at once (or one byte, waiting up to the timeout): pyserial's
+            # read(n) would wait for n, holding rows back a tenth of a second
+            chunk = port.read(max(1, min(port.in_waiting, 65536)))
+        except (serial.SerialException, OSError) as error:  # a cable pulled
+            if stream.names is None or not stream.rows:
+                raise ConfigError(f"--port {args.port}: {error}") from None
+            return f"the port went away ({error})", EXIT_FAILED
+        stream.feed(chunk)
+        if args.lines is not None and len(stream.rows) >= args.lines:
+            del stream.rows[args.lines:]
+            return f"--lines {args.lines}", EXIT_OK
 
 
 def record(args: argparse.Namespace, detail: Any) -> int:
@@ -64,90 +152,23 @@ def record(args: argparse.Namespace, detail: Any) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError(f"--duration {args.duration}: expected a number of seconds > 0")
     serial = require("serial", "serial link", extra="serial", package="pyserial")
-    script: tuple[Any, Any] | None = None
-    if getattr(args, "experiment", None) == "wheels":
-        corners = np.array(_script())
-        script = (corners[:, 0], corners[:, 1])
-    elif getattr(args, "experiment", None) == "balance":
-        from upright.identify.balance import EXPERIMENT
-
-        script = (np.array([0.0, EXPERIMENT["seconds"]]), None)
+    script = _script(args)
     try:
         port = serial.Serial(args.port, args.baud, timeout=0.01 if script else 0.1)
     except (serial.SerialException, OSError, ValueError) as error:
         raise ConfigError(f"--port {args.port}: cannot open it: {error}") from None
-    names: list[str] | None = None
-    ended = "done"  # how the recording ended: done, interrupted, stopped, the port gone
-    code = EXIT_OK  # and what that makes the exit code
-    rows: list[list[float]] = []
-    malformed = 0
-    pending = b""
-    start = time.monotonic()
-    first: float | None = None  # the robot's t of its first row: the script's t = 0
-    latest = 0.0  # the robot's time, from its first row (s)
-    last_row = start  # the host's time a row last came
-    sent = -math.inf  # the robot's time the last line was sent at
+    stream = _Stream()
     try:
         with port:
-            while True:
-                now = time.monotonic() - start
-                if args.duration is not None and now >= args.duration:
-                    ended = f"--duration {args.duration:g} s"
-                    break
-                if script is not None and names is not None:
-                    if latest > script[0][-1] + 0.5:  # the script is done, and its rest
-                        ended = "the experiment's script ended"
-                        break
-                    if time.monotonic() - last_row > ROW_WAIT:
-                        ended, code = (f"no row from the robot for {ROW_WAIT:g} s during the "
-                                       "experiment"), EXIT_FAILED
-                        break
-                    if latest - sent >= SEND_EVERY:  # on the robot's clock
-                        port.write(_line(script, latest).encode())
-                        sent = latest
-                if names is None and now >= HEADER_WAIT:
-                    raise ConfigError(f"--port {args.port}: no telemetry header in "
-                                      f"{HEADER_WAIT:g} s: expected a line 't,...' (is the "
-                                      "sketch exported with --telemetry-rate > 0, and the "
-                                      "baud rate its?)")
-                try:
-                    # what has come, at once (or one byte, waiting up to the timeout):
-                    # pyserial's read(n) would wait for n, holding rows back a tenth of a second
-                    chunk = port.read(max(1, min(port.in_waiting, 65536)))
-                except (serial.SerialException, OSError) as error:  # a cable pulled
-                    if names is None or not rows:
-                        raise ConfigError(f"--port {args.port}: {error}") from None
-                    ended, code = f"the port went away ({error})", EXIT_FAILED
-                    break
-                pending += chunk
-                *lines, pending = pending.split(b"\n")
-                for raw in lines:
-                    text = raw.decode("ascii", errors="replace").strip()
-                    if names is None:
-                        if text.startswith("t,"):
-                            names = [name.strip() for name in text.split(",")]
-                            last_row = time.monotonic()
-                        continue
-                    values = telemetry_row(text, len(names))
-                    if values is None:
-                        malformed += 1
-                    else:
-                        rows.append(values)
-                        last_row = time.monotonic()
-                        if first is None:
-                            first = values[0]
-                        latest = max(latest, values[0] - first)
-                if args.lines is not None and len(rows) >= args.lines:
-                    rows = rows[:args.lines]
-                    ended = f"--lines {args.lines}"
-                    break
+            ended, code = _read(args, port, serial, stream, script)
     except KeyboardInterrupt:  # Ctrl-C (the documented stop), SIGTERM or SIGHUP
         number = acknowledge_interrupt()  # handled here: what was read is written
         if number == signal.SIGINT:  # the documented stop
-            ended = "interrupted (Ctrl-C)"
+            ended, code = "interrupted (Ctrl-C)", EXIT_OK
         else:
             ended, code = f"stopped by {signal.Signals(number).name}", 128 + number
         detail(f"{ended}: writing what was read")
+    names, rows, malformed = stream.names, stream.rows, stream.malformed
     if names is None or not rows:
         raise ConfigError(f"--port {args.port}: " + ("no telemetry header" if names is None
                                                      else "a header but no rows") +
