@@ -178,12 +178,7 @@ class Runtime:
         record = _Record(N, round(self.window * self.rate), tuple(backend.channels),
                          truth=isinstance(backend, SimulatedPlant), n=len(self.names), m=self.m,
                          reference=self.reference_names if ref is not None else ())
-        log = (TelemetryLog(self.log_path, record.columns,
-                            {"rate": self.rate, "channels": list(record.channels),
-                             "command_source": command_source(ref), **self.meta},
-                            block_rows=self.block_rows,
-                            backlog=None if isinstance(self.clock, RealClock) else VIRTUAL_BACKLOG)
-               if self.log_path is not None else None)
+        log = self._open_log(record)
         bounds = backend.bounds()
         self._warm_up(bounds, len(record.channels))
         backend.start()
@@ -228,16 +223,7 @@ class Runtime:
                     failure = failure or error
                     status, reason = "error", (f"stopping the motors failed: "
                                                f"{type(error).__name__}: {error}")
-        if signals.received is not None and status != "error":
-            name = signal.Signals(signals.received).name
-            status, reason = "signal", (f"stopped by {name} (signal {signals.received}) at "
-                                        f"t = {loop.done * self.dt:.3f} s; motors stopped")
-        elif (status == "completed" and isinstance(self.controller, Guarded)
-              and self.controller.tripped):
-            trips = [e for e in self.controller.events if e.kind == "trip"]
-            cause = f" ({trips[-1].reason})" if trips else ""
-            status, reason = "cut-off", (f"the safety layer held the motors off at the end"
-                                         f"{cause}; ran the full {duration:g} s")
+        status, reason = self._ending(status, reason, signals.received, loop.done, duration)
         log_error = loop.log_lost
         if log is not None:
             log.event({"kind": "end", "ticks": loop.done, "status": status, "reason": reason,
@@ -253,6 +239,32 @@ class Runtime:
         if failure is not None:
             raise failure
         return result
+
+    def _open_log(self, record: _Record) -> TelemetryLog | None:
+        """The telemetry log the run writes, if it writes one."""
+        if self.log_path is None:
+            return None
+        return TelemetryLog(self.log_path, record.columns,
+                            {"rate": self.rate, "channels": list(record.channels),
+                             "command_source": command_source(self.reference), **self.meta},
+                            block_rows=self.block_rows,
+                            backlog=None if isinstance(self.clock, RealClock) else VIRTUAL_BACKLOG)
+
+    def _ending(self, status: str, reason: str, received: int | None, done: int,
+                duration: float) -> tuple[str, str]:
+        """How the run ended, said: a signal that stopped it, a safety layer that held the
+        motors off at the end of a completed run, or as it was."""
+        if received is not None and status != "error":
+            name = signal.Signals(received).name
+            return "signal", (f"stopped by {name} (signal {received}) at t = "
+                              f"{done * self.dt:.3f} s; motors stopped")
+        if (status == "completed" and isinstance(self.controller, Guarded)
+                and self.controller.tripped):
+            trips = [e for e in self.controller.events if e.kind == "trip"]
+            cause = f" ({trips[-1].reason})" if trips else ""
+            return "cut-off", (f"the safety layer held the motors off at the end{cause}; ran "
+                               f"the full {duration:g} s")
+        return status, reason
 
     def _tick(self, k: int, deadline: float, loop: _Loop, guard: _Guard | None) -> str | None:
         """Tick k, as the simulator's: None, or why the motors must stop."""
