@@ -268,26 +268,7 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     base = robot.linearize()  # on the torque (force): the plant without motors
     n = base.n_states
     suite = config.sensors(default=True) if estimator is not None else None
-    if config.drive is not None:
-        from upright.actuate.pwm import damping, duty_model, torque_per_volt
-
-        d, mapper = config.drive, design.drive
-        assert mapper is not None
-        V = d.battery.open_circuit  # what the battery gives the motors
-        believed = mapper.battery_voltage()  # what the mapper scales by
-        plant = duty_model(robot, d.motor, V, d.motors)
-        beta = torque_per_volt(mapper.motor, mapper.motors)  # what the mapper believes
-        C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
-        K_d = K / (beta * believed)  # duty = −K_d x̂: the mapper scales, no feed-forward
-        emf = -damping(d.motor, d.motors) * C_w  # τ = β V d + emf·x: what a duty gives
-        # the estimator is told the command at standstill (believed_command): its model has
-        # the damping
-        told_held, told_x = beta * believed, np.zeros((1, n))
-        applied = torque_per_volt(d.motor, d.motors) * V  # what a held duty gives the plant
-    else:
-        plant = base
-        K_d, told_held, told_x, applied = K, 1.0, np.zeros((1, n)), 1.0
-        emf = np.zeros((1, n))
+    plant, K_d, told_held, told_x, applied, emf = _duty_plant(config, design, K, base)
     if suite is not None:
         assert estimator is not None
         est = design.estimator(estimator, suite, rate)
@@ -300,14 +281,11 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
     delay = config.delay_ticks
     n_plant = n
     held_plant: Any = plant
-    filtered = False
-    imu = suite.imu if isinstance(suite, SensorSuite) else None
-    bandwidth = None if imu is None else imu.bandwidth
-    if (suite is not None and dlpf and bandwidth is not None and math.isfinite(bandwidth)
-            and any(c in DLPF_CHANNELS for c in suite.channels)):
+    bandwidth = _filtered_at(suite) if dlpf else None
+    if bandwidth is not None:
+        assert suite is not None
         held_plant, C_y, D_y = _dlpf(plant, C_y, D_y, tuple(suite.channels), bandwidth)
         n = held_plant[0].shape[0]  # the plant and the filter's states
-        filtered = True
     Phi, late = _held(held_plant, dt)
 
     def build(latency: float) -> Loop:
@@ -346,11 +324,46 @@ def sampled_loop(config: DesignConfig, estimator: str | None = None, *,
         B = step(np.zeros((N, 1)), np.ones(1))[0]
         C = C.reshape(1, -1)
         name = f"LQR at {rate:g} Hz" if suite is None else f"LQR + {estimator} at {rate:g} Hz"
-        if filtered:
+        if bandwidth is not None:
             name += f", the IMU through its {bandwidth:g} Hz DLPF"
         return Loop(A, B, C, dt, name, latency=build)
 
     return build(0.0)
+
+
+def _filtered_at(suite: Any) -> float | None:
+    """The bandwidth (Hz) of the DLPF the suite's IMU readings pass through, where the loop
+    reads one of its channels; None where it reads none, or the part has no filter."""
+    imu = suite.imu if isinstance(suite, SensorSuite) else None
+    if imu is None or not math.isfinite(imu.bandwidth):
+        return None
+    return float(imu.bandwidth) if any(c in DLPF_CHANNELS for c in suite.channels) else None
+
+
+def _duty_plant(config: DesignConfig, design: DesignConfig, K: FloatArray, base: Any
+                ) -> tuple[Any, FloatArray, float, FloatArray, float, FloatArray]:
+    """With motors, the plant with the duty in at the battery the motors have; the LQR's
+    gain on the duty at the battery ``design``'s mapper believes; what the estimator is told
+    a held duty and the state give; the torque a held duty gives the plant; the back-EMF's
+    torque per state. Without, the plant on the force, and ones and zeros."""
+    n = base.n_states
+    if config.drive is None:
+        return base, K, 1.0, np.zeros((1, n)), 1.0, np.zeros((1, n))
+    from upright.actuate.pwm import damping, duty_model, torque_per_volt
+
+    d, mapper = config.drive, design.drive
+    assert mapper is not None
+    V = d.battery.open_circuit  # what the battery gives the motors
+    believed = mapper.battery_voltage()  # what the mapper scales by
+    plant = duty_model(config.robot, d.motor, V, d.motors)
+    beta = torque_per_volt(mapper.motor, mapper.motors)  # what the mapper believes
+    C_w = np.array([[0.0, 1.0 / d.wheel_radius, 0.0, 1.0]])
+    K_d = K / (beta * believed)  # duty = −K_d x̂: the mapper scales, no feed-forward
+    emf = -damping(d.motor, d.motors) * C_w  # τ = β V d + emf·x: what a duty gives
+    # the estimator is told the command at standstill (believed_command): its model has the
+    # damping
+    applied = torque_per_volt(d.motor, d.motors) * V  # what a held duty gives the plant
+    return plant, K_d, beta * believed, np.zeros((1, n)), applied, emf
 
 
 def loop_margins(config: DesignConfig, estimators: tuple[str, ...] | None = None

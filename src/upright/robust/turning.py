@@ -4,7 +4,7 @@ alone), as a :class:`~upright.robust.margins.Loop`: built as
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -39,29 +39,24 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
         raise ConfigError(f"margins: broken = {broken!r}: expected one of "
                           f"{', '.join(TURNING_LOOPS)}")
     _check_linearised(estimator)
-    rate = config.scenario.rate
+    rate, n = config.scenario.rate, 6
     dt = 1.0 / rate
-    r, b = config.robot.wheel_radius, config.robot.half_track
-    n = 6
     plant, K_d, emf, applied, told = _turning_plant(config)
     which = [0, 1] if broken == "both" else [TURNING_LOOPS.index(broken) - 1]
     mb = len(which)
-    suite = config.sensors(default=True) if estimator is not None else None
-    if suite is not None:
-        assert estimator is not None
-        Cp, Dp, F_z, F_y, F_b, tau_h, tau_b = _turning_filter(config, estimator, suite, dt)
-        nz = F_z.shape[0]
-    else:
-        nz = 0
+    filt = (None if estimator is None
+            else _turning_filter(config, estimator, config.sensors(default=True), dt, applied,
+                                 emf))
+    nz = 0 if filt is None else filt.F_z.shape[0]
     delay = config.delay_ticks
     Phi, late = _held(plant, dt)
 
     def build(latency: float) -> Loop:
         whole, G_late, G_early = late(latency)
         nh = whole + 1  # the broken inputs' history: w_{k−1} … w_{k−whole−1}
-        nhead = 3 if suite is not None else 0  # ψ̂, ψ̇̂, the gyro's z bias
-        nb = 1 if suite is not None else 0  # the pitch filter's told total torque
-        nl = 2 if suite is not None else 0  # the duties applied over the last period
+        # ψ̂, ψ̇̂ and the gyro's z bias; the pitch filter's told total torque; the duties
+        # applied over the last period
+        nhead, nb, nl = (3, 1, 2) if filt is not None else (0, 0, 0)
         sizes = [n, nh * mb, nz, nhead, nb, 2 * delay, nl]
         offsets = np.cumsum([0, *sizes])
         N = int(offsets[-1])
@@ -84,27 +79,11 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
             M = s.shape[1]
             # the duties held now and over the last period (the measurements see the last)
             held = queue[2 * (delay - 1):2 * delay] if delay >= 1 else None
-            if suite is None:
+            if filt is None:
                 x_hat = x
                 z_next, head_next = z, head
             else:
-                torque = applied * last + emf @ x  # each wheel's, over the last period
-                total = torque.sum(axis=0, keepdims=True)
-                accel = Cp[:2] @ x[:4] + Dp[:2] @ total
-                gyro_y = x[3:4]
-                gyro_z = x[5:6]
-                enc_l = (x[0:1] - b * x[4:5]) / r + x[2:3]
-                enc_r = (x[0:1] + b * x[4:5]) / r + x[2:3]
-                y_p = np.vstack([accel, gyro_y, 0.5 * (enc_l + enc_r)])
-                z_next = F_z @ z + F_y @ y_p + F_b @ told_b
-                wheels = r * (enc_r - enc_l) / (2.0 * b)
-                psi, _, bias = head[0:1], head[1:2], head[2:3]
-                rate_ = gyro_z - bias
-                prior = psi + rate_ * dt
-                error = wheels - prior
-                head_next = np.vstack([prior + dt / tau_h * error, rate_,
-                                       bias - dt / (tau_h * tau_b) * error])
-                x_hat = np.vstack([z_next[:4], head_next[0:1], head_next[1:2]])
+                x_hat, z_next, head_next = _estimate(filt, x, z, head, told_b, last)
             command = -(K_d @ x_hat)  # (2, M) duties
             if held is None:
                 held = command
@@ -128,11 +107,53 @@ def turning_loop(config: DesignConfig, estimator: str | None = None,
                              for e in np.eye(mb)])
         C = C.reshape(mb, -1)
         label = "both wheels" if broken == "both" else f"the {broken} wheel"
-        name = (f"LQR at {rate:g} Hz, {label}" if suite is None
+        name = (f"LQR at {rate:g} Hz, {label}" if filt is None
                 else f"LQR + {estimator} at {rate:g} Hz, {label}")
         return Loop(A, B, C, dt, name, latency=build)
 
     return build(0.0)
+
+
+class _Filter(NamedTuple):
+    """What the turning loop's estimate is made of: the torque a duty applies and the
+    back-EMF's per state, the pitch channels' model, the pitch filter linearised, the wheel
+    radius, half the track, the period and the heading's time constants."""
+
+    applied: float
+    emf: FloatArray
+    Cp: FloatArray
+    Dp: FloatArray
+    F_z: FloatArray
+    F_y: FloatArray
+    F_b: FloatArray
+    r: float
+    b: float
+    dt: float
+    tau_h: float
+    tau_b: float
+
+
+def _estimate(f: _Filter, x: FloatArray, z: FloatArray, head: FloatArray, told_b: FloatArray,
+              last: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One tick of the turning robot's estimate on many states at once: the pitch filter on
+    the accelerometer, the gyro and the wheels' mean angle, the heading's complementary update
+    of the yaw gyro and the wheels; x̂ and the filters' next states."""
+    r, b, dt = f.r, f.b, f.dt
+    torque = f.applied * last + f.emf @ x  # each wheel's, over the last period
+    total = torque.sum(axis=0, keepdims=True)
+    accel = f.Cp[:2] @ x[:4] + f.Dp[:2] @ total
+    enc_l = (x[0:1] - b * x[4:5]) / r + x[2:3]
+    enc_r = (x[0:1] + b * x[4:5]) / r + x[2:3]
+    y_p = np.vstack([accel, x[3:4], 0.5 * (enc_l + enc_r)])  # the pitch gyro is θ̇
+    z_next = f.F_z @ z + f.F_y @ y_p + f.F_b @ told_b
+    wheels = r * (enc_r - enc_l) / (2.0 * b)
+    psi, bias = head[0:1], head[2:3]
+    rate = x[5:6] - bias  # the yaw gyro less its bias
+    prior = psi + rate * dt
+    error = wheels - prior
+    head_next = np.vstack([prior + dt / f.tau_h * error, rate,
+                           bias - dt / (f.tau_h * f.tau_b) * error])
+    return np.vstack([z_next[:4], head_next[0:1], head_next[1:2]]), z_next, head_next
 
 
 def _turning_plant(config: DesignConfig) -> tuple[Any, FloatArray, FloatArray, float, float]:
@@ -158,10 +179,11 @@ def _turning_plant(config: DesignConfig) -> tuple[Any, FloatArray, FloatArray, f
     return plant, K / (beta * believed), emf, beta * V, beta * believed
 
 
-def _turning_filter(config: DesignConfig, estimator: str, suite: Any, dt: float
-                    ) -> tuple[Any, ...]:
-    """The pitch channels' model (C, D on the planar state and the total torque), the pitch
-    filter linearised (z' = F_z z + F_y y + F_b u), and the heading's time constants."""
+def _turning_filter(config: DesignConfig, estimator: str, suite: Any, dt: float,
+                    applied: float, emf: FloatArray) -> _Filter:
+    """The turning loop's estimate (:class:`_Filter`): the pitch channels' model (C, D on the
+    planar state and the total torque), the pitch filter linearised (z' = F_z z + F_y y +
+    F_b u), and the heading's time constants; ``applied`` and ``emf`` the plant's."""
     from upright.estimate.kalman import LinearFilterModel
 
     assert config.scenario is not None
@@ -169,4 +191,6 @@ def _turning_filter(config: DesignConfig, estimator: str, suite: Any, dt: float
     planar = suite.planar  # TurningSensors
     true = LinearFilterModel.from_robot(config.robot.planar, planar, dt)
     F_z, F_y, F_b = _linear_filter(config, estimator, odometry.tilt, true.y0, dt)
-    return (true.C[:, :4], true.D, F_z, F_y, F_b, odometry.tau_heading, odometry.tau_bias)
+    robot = config.robot
+    return _Filter(applied, emf, true.C[:, :4], true.D, F_z, F_y, F_b, robot.wheel_radius,
+                   robot.half_track, dt, odometry.tau_heading, odometry.tau_bias)
