@@ -148,6 +148,72 @@ def _floats(mcu: Any, address: int, count: int) -> list[float]:
     return list(struct.unpack(f"<{count}f", data))
 
 
+class _Marks:
+    """The firmware's marks as they come (its phase, its cycle): each tick's step's and
+    loop's cycles, the ticks late and missed, where it stopped returning before its step,
+    the slices of its inputs and outputs; with a ``replay``, the host's double step on the
+    inputs the chip read, and how far the chip's float outputs are from it."""
+
+    def __init__(self, mcu: Any, symbols: dict[str, int], rig: Rig, replay: Any,
+                 timeline: Timeline, period: int, f_cpu: int, per_slice: int) -> None:
+        self.mcu, self.symbols, self.rig, self.replay = mcu, symbols, rig, replay
+        self.timeline, self.period, self.f_cpu, self.per_slice = (timeline, period, f_cpu,
+                                                                  per_slice)
+        self.origin = 0
+        self.last_one: int | None = None
+        self.tick: dict[int, int] = {}
+        self.late = self.missed = 0
+        self.stopped_at: float | None = None
+        self.step_cycles: list[int] = []
+        self.loop_cycles: list[int] = []
+        self.out_cycles: list[int] = []  # each tick's duty on the pins (mark 5)
+        self.duty_errors: list[float] = []
+        self.tilt_errors: list[float] = []
+
+    def handle(self, value: int, at: int) -> None:
+        """One mark: ``value`` the phase (1 the tick's start … 5 its duty out), ``at`` its
+        cycle."""
+        here = (at - self.origin) // self.per_slice
+        if value == 1:
+            if self.last_one is not None and self.last_one != at:
+                if at - self.last_one > 1.5 * self.period:
+                    self.missed += round((at - self.last_one) / self.period) - 1
+                if 4 not in self.tick and self.stopped_at is None:
+                    # the tick returned before its step: the sketch stopped
+                    self.stopped_at = max(0.0, (self.last_one - self.origin) / self.f_cpu)
+            self.last_one = at
+            self.tick = {}
+        self.tick[value] = at
+        if value == 2:
+            self.timeline.inputs.append(here)
+        elif value == 5:
+            self.timeline.outputs.append(here)
+            self.out_cycles.append(at)
+        elif value == 3 and 2 in self.tick:
+            self._stepped(at - self.tick[2])
+        elif value == 4 and 1 in self.tick:
+            work = at - self.tick[1]
+            self.loop_cycles.append(work)
+            if work > self.period:
+                self.late += 1
+
+    def _stepped(self, cycles: int) -> None:
+        self.step_cycles.append(cycles)
+        if cycles > self.period:
+            self.late += 1  # the step alone outlasts the period
+        if self.replay is None:
+            return
+        mcu, symbols = self.mcu, self.symbols
+        seen = _floats(mcu, symbols["up_pil_y"], len(self.rig.suite.channels))
+        volts = _floats(mcu, symbols["up_pil_battery"], 1)[0]
+        out = _floats(mcu, symbols["up_pil_out"], 2)
+        self.timeline.seen.append(seen)
+        self.timeline.steps.append(out[0])
+        double = self.replay.step([float(v) for v in seen], float(volts))
+        self.duty_errors.append(abs(double[0] - out[0]))
+        self.tilt_errors.append(abs(double[1] - out[1]))
+
+
 def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             controller: str = "lqr", estimator: str = "steady_kalman",
             duration: float | None = None, imu_gone_at: float | None = None,
@@ -165,8 +231,8 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     if config.turning:
         raise ConfigError("pil: the robot that turns is not run in the loop yet (the "
                           "balancing two-wheeler is)")
-    tables, scenario = config.tables, config.scenario
-    assert tables is not None and scenario is not None
+    scenario = config.scenario
+    assert config.tables is not None and scenario is not None
     if config.drive is None:
         raise ConfigError("pil: a robot with motors ([motor], [battery]): the sketch drives "
                           "an H-bridge")
@@ -175,51 +241,76 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
            board=wiring.board.name)
     firmware = build_sketch(folder / "export" / "upright_robot", wiring.board,
                             folder / "build", pil=True)
-    symbols = firmware.symbols
-    pins = pin_map(wiring.board)
     length = scenario.duration if duration is None else duration
     rig = Rig(config, length)
-    backend = rig.backend
     f_cpu = wiring.board.f_cpu
-    per_slice = round(SLICE * f_cpu)
-    period = round(f_cpu / scenario.rate)
-    encoders = [(pins[wiring.left_encoder[0]], pins[wiring.left_encoder[1]], 1),
-                (pins[wiring.right_encoder[0]], pins[wiring.right_encoder[1]], -1)]
-    zero = rig.count()  # the wheel where it is at power-on: the sketch's counters start at 0
-    counts = [zero, -zero]
     replay = (HostStep(config, controller, estimator, folder / "host") if compare else None)
-    ts, duties = [], []
-    states: list[np.ndarray] = []
-    step_cycles, loop_cycles = [], []
-    duty_errors: list[float] = []
-    tilt_errors: list[float] = []
-    late = missed = 0
-    stopped_at = fell_at = crashed_at = None
     timeline = Timeline()
-    updates: list[int] = []  # the cycles at which the part's sample registers refreshed
-    read_cycles: list[int] = []  # each tick's burst read
-    out_cycles: list[int] = []  # each tick's duty on the pins (mark 5)
     with Mcu(firmware.elf, wiring.board.mcu, f_cpu, rig.address, firmware.data_end) as mcu:
+        marks = _Marks(mcu, firmware.symbols, rig, replay, timeline,
+                       round(f_cpu / scenario.rate), f_cpu, round(SLICE * f_cpu))
+        loop = _Closed(mcu, rig, wiring, marks, timeline)
+        crashed_at = loop.start_up(imu_gone_at, wedged)
+        ticks = round(length / SLICE) if crashed_at is None else 0
+        fell_at, crashed = loop.run(ticks, imu_gone_at, wedged)
+        crashed_at = crashed if crashed_at is None else crashed_at
+        low, ramend = mcu.stack_low(), mcu.ramend
+        writes = mcu.register_writes()
+        text = mcu.uart().decode("ascii", errors="replace")
+    run = _result(firmware, marks, loop, text, low, ramend, writes, fell_at, crashed_at)
+    if compare and fell_at is None and marks.stopped_at is None and crashed_at is None:
+        _compare_twin(run, config, controller, estimator, folder, length, timeline, wiring,
+                      len(loop.ts))
+    return run
+
+
+class _Closed:
+    """The chip in the loop with the plant: the part's registers refreshed at its 1 kHz, the
+    encoders' edges on the pins, the battery on the ADC, the duty read off the pins."""
+
+    def __init__(self, mcu: Any, rig: Rig, wiring: Any, marks: _Marks,
+                 timeline: Timeline) -> None:
+        self.mcu, self.rig, self.wiring, self.marks, self.timeline = (mcu, rig, wiring, marks,
+                                                                       timeline)
+        self.backend = rig.backend
+        self.pins = pin_map(wiring.board)
+        self.per_slice = marks.per_slice
+        self.encoders = [(self.pins[wiring.left_encoder[0]], self.pins[wiring.left_encoder[1]],
+                          1),
+                         (self.pins[wiring.right_encoder[0]],
+                          self.pins[wiring.right_encoder[1]], -1)]
+        zero = rig.count()  # the wheel where it is at power-on: the sketch's counters start at 0
+        self.counts = [zero, -zero]
+        self.updates: list[int] = []  # the cycles at which the part's sample registers refreshed
+        self.read_cycles: list[int] = []  # each tick's burst read
+        self.ts: list[float] = []
+        self.states: list[np.ndarray] = []
+        self.duties: list[float] = []
+
+    def battery(self, volts: float | None) -> None:
+        wiring = self.wiring
+        if wiring.battery_divider > 0 and volts is not None:
+            self.mcu.adc(wiring.battery_pin, min(volts / wiring.battery_divider, 5.0))
+
+    def start_up(self, imu_gone_at: float | None, wedged: bool) -> float | None:
+        """Power-on to the loop's first tick: the robot held still at x0 while the sketch
+        resets the part and calibrates its gyro (the first tick's mark starts the plant);
+        where its CPU stopped (s before the loop), or None."""
+        mcu, backend, timeline, per_slice = self.mcu, self.backend, self.timeline, self.per_slice
         if imu_gone_at is not None and imu_gone_at < 0:
             mcu.imu_absent(True, wedged=wedged)  # no part on the bus from power-on
-        for (a, b, _), count in zip(encoders, counts, strict=True):
+        for (a, b, _), count in zip(self.encoders, self.counts, strict=True):
             mcu.pin(a.port, a.bit, QUADRATURE[count % 4][0])
             mcu.pin(b.port, b.bit, QUADRATURE[count % 4][1])
-
-        def battery(volts: float | None) -> None:
-            if wiring.battery_divider > 0 and volts is not None:
-                mcu.adc(wiring.battery_pin, min(volts / wiring.battery_divider, 5.0))
-
-        # start-up: the robot held still at x0 while the sketch resets the part and
-        # calibrates its gyro; the loop's first tick (its first mark) starts the plant
         marks: list[tuple[int, int]] = []
         slices = 0
+        crashed_at = None
         while not any(v == 1 for v, _ in marks):
             y = backend.sense(0)
             if slices % 2 == 0:
-                mcu.set_registers(0x3B, struct.pack(">7h", *rig.words(y)))
-                updates.append(slices * per_slice)
-            battery(backend.battery_terminal())
+                mcu.set_registers(0x3B, struct.pack(">7h", *self.rig.words(y)))
+                self.updates.append(slices * per_slice)
+            self.battery(backend.battery_terminal())
             slices += 1
             if mcu.run_until(slices * per_slice) >= 5:
                 crashed_at = -slices * SLICE  # in its start-up
@@ -231,99 +322,76 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                     timeline.bias_raw.append(data)
                 else:
                     timeline.reads.append((-1, data))
-                    read_cycles.append(cycle)
+                    self.read_cycles.append(cycle)
             if slices * SLICE > 10.0:
                 raise ConfigError("pil: the sketch's loop did not start within 10 s of "
                                   "simulated time")
         start = next((c for v, c in marks if v == 1), 0)
-        origin = slices * per_slice
+        self.origin = self.marks.origin = slices * per_slice
         timeline.setup_slices = slices
-        ticks = round(length / SLICE) if crashed_at is None else 0
-        tick_marks: dict[int, int] = {}
-        duty = 0.0
-        last_one: int | None = None
-        def handle(value: int, at: int) -> None:
-            """One of the firmware's marks (its phase, its cycle)."""
-            nonlocal last_one, tick_marks, late, missed, stopped_at
-            here = (at - origin) // per_slice
-            if value == 1:
-                if last_one is not None and last_one != at:
-                    if at - last_one > 1.5 * period:
-                        missed += round((at - last_one) / period) - 1
-                    if 4 not in tick_marks and stopped_at is None:
-                        # the tick returned before its step: the sketch stopped
-                        stopped_at = max(0.0, (last_one - origin) / f_cpu)
-                last_one = at
-                tick_marks = {}
-            tick_marks[value] = at
-            if value == 2:
-                timeline.inputs.append(here)
-            elif value == 5:
-                timeline.outputs.append(here)
-                out_cycles.append(at)
-            elif value == 3 and 2 in tick_marks:
-                step_cycles.append(at - tick_marks[2])
-                if at - tick_marks[2] > period:
-                    late += 1  # the step alone outlasts the period
-                if replay is not None:
-                    seen = _floats(mcu, symbols["up_pil_y"], len(rig.suite.channels))
-                    volts = _floats(mcu, symbols["up_pil_battery"], 1)[0]
-                    out = _floats(mcu, symbols["up_pil_out"], 2)
-                    timeline.seen.append(seen)
-                    timeline.steps.append(out[0])
-                    double = replay.step([float(v) for v in seen], float(volts))
-                    duty_errors.append(abs(double[0] - out[0]))
-                    tilt_errors.append(abs(double[1] - out[1]))
-            elif value == 4 and 1 in tick_marks:
-                work = at - tick_marks[1]
-                loop_cycles.append(work)
-                if work > period:
-                    late += 1
-
         for value, at in marks:  # the first tick's marks in the start-up's last slice
             if at >= start:
-                handle(value, at)
+                self.marks.handle(value, at)
+        return crashed_at
+
+    def run(self, ticks: int, imu_gone_at: float | None, wedged: bool
+            ) -> tuple[float | None, float | None]:
+        """The loop's ticks, a slice each; where the robot fell and where the CPU stopped."""
+        mcu, backend, origin, per_slice = self.mcu, self.backend, self.origin, self.per_slice
+        duty = 0.0
         for k in range(ticks):
             if backend.health() is not None:
-                fell_at = k * SLICE
-                break
+                return k * SLICE, None
             y = backend.sense(k)
             if k % 2 == 0:  # the part's registers refresh at its 1 kHz
-                mcu.set_registers(0x3B, struct.pack(">7h", *rig.words(y)))
-                updates.append(origin + k * per_slice)
-            battery(backend.battery_terminal())
-            target = rig.count()
-            cycle = origin + k * per_slice
-            for index, (a, b, sign) in enumerate(encoders):
-                want = sign * target
-                while counts[index] != want:
-                    counts[index] += 1 if want > counts[index] else -1
-                    level_a, level_b = QUADRATURE[counts[index] % 4]
-                    mcu.pin(a.port, a.bit, level_a)
-                    mcu.pin(b.port, b.bit, level_b)
-                    cycle += EDGE_CYCLES
-                    mcu.run_until(min(cycle, origin + (k + 1) * per_slice - 1))
+                mcu.set_registers(0x3B, struct.pack(">7h", *self.rig.words(y)))
+                self.updates.append(origin + k * per_slice)
+            self.battery(backend.battery_terminal())
+            self._encoders(origin + k * per_slice, origin + (k + 1) * per_slice - 1)
             if mcu.run_until(origin + (k + 1) * per_slice) >= 5:
-                crashed_at = k * SLICE  # the CPU stopped: a wild jump, a stack overflow
-                break
+                return None, k * SLICE  # the CPU stopped: a wild jump, a stack overflow
             if imu_gone_at is not None and k * SLICE >= imu_gone_at:
                 mcu.imu_absent(True, wedged=wedged)
             for c, d in mcu.reads():
-                timeline.reads.append(((c - origin) // per_slice, d))
-                read_cycles.append(c)
+                self.timeline.reads.append(((c - origin) // per_slice, d))
+                self.read_cycles.append(c)
             for value, at in mcu.marks():
-                handle(value, at)
+                self.marks.handle(value, at)
             backend.actuate(k, np.array([[duty]]))  # what the pins said at the slice's start
-            ts.append(k * SLICE)
-            states.append(backend.state)
-            duties.append(duty)
-            left = _duty(mcu, pins, wiring.left_motor)
-            right = -_duty(mcu, pins, wiring.right_motor)
-            duty = 0.5 * (left + right)
-        low = mcu.stack_low()
-        ramend = mcu.ramend
-        writes = mcu.register_writes()
-        text = mcu.uart().decode("ascii", errors="replace")
+            self.ts.append(k * SLICE)
+            self.states.append(backend.state)
+            self.duties.append(duty)
+            wiring = self.wiring
+            duty = 0.5 * (_duty(mcu, self.pins, wiring.left_motor)
+                          - _duty(mcu, self.pins, wiring.right_motor))
+        return None, None
+
+    def _encoders(self, cycle: int, limit: int) -> None:
+        """The wheels' counts to where the plant has them, an edge at a time on the pins."""
+        target = self.rig.count()
+        for index, (a, b, sign) in enumerate(self.encoders):
+            want = sign * target
+            while self.counts[index] != want:
+                self.counts[index] += 1 if want > self.counts[index] else -1
+                level_a, level_b = QUADRATURE[self.counts[index] % 4]
+                self.mcu.pin(a.port, a.bit, level_a)
+                self.mcu.pin(b.port, b.bit, level_b)
+                cycle += EDGE_CYCLES
+                self.mcu.run_until(min(cycle, limit))
+
+    def latency(self, f_cpu: int) -> np.ndarray:
+        """From the sample each tick read (its registers' refresh) to its duty out (s)."""
+        found = []
+        for read, sent in zip(self.read_cycles, self.marks.out_cycles, strict=False):
+            at = bisect.bisect_right(self.updates, read) - 1
+            if at >= 0 and sent > read:
+                found.append((sent - self.updates[at]) / f_cpu)
+        return np.asarray(found)
+
+
+def _result(firmware: Firmware, marks: _Marks, loop: _Closed, text: str, low: int,
+            ramend: int, writes: list[tuple[int, int]], fell_at: float | None,
+            crashed_at: float | None) -> PilRun:
     from upright.export.arduino import telemetry_row
 
     lines = [line.strip() for line in text.splitlines() if line.strip()]
@@ -331,36 +399,34 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
     columns = lines[header].split(",") if header is not None else []
     rows = ([row for row in (telemetry_row(line, len(columns)) for line in lines[header + 1:])
              if row is not None] if header is not None else [])
-    used = ramend - low + 1 if low > 0 else 0
-    latency = []  # from the sample the tick read (its registers' refresh) to its duty out
-    for read, sent in zip(read_cycles, out_cycles, strict=False):
-        at = bisect.bisect_right(updates, read) - 1
-        if at >= 0 and sent > read:
-            latency.append((sent - updates[at]) / f_cpu)
-    x = np.asarray(states).reshape(-1, 4)  # the true state every slice
-    run = PilRun(firmware=firmware, period_cycles=period,
-                 step_cycles=np.asarray(step_cycles, dtype=np.float64),
-                 loop_cycles=np.asarray(loop_cycles, dtype=np.float64), late=late,
-                 missed=missed, stack_used=used,
-                 stack_headroom=(low - firmware.data_end) if low > 0 else 0,
-                 t=np.asarray(ts), theta=x[:, 2],
-                 duty=np.asarray(duties),
-                 telemetry=rows, telemetry_columns=columns, register_writes=writes,
-                 duty_error=max(duty_errors, default=math.nan),
-                 tilt_error=max(tilt_errors, default=math.nan),
-                 stopped_at=stopped_at, fell_at=fell_at, timeline=timeline, lines=lines,
-                 crashed_at=crashed_at, latency=np.asarray(latency),
-                 x=x)
-    if compare and fell_at is None and stopped_at is None and crashed_at is None:
-        twin = twin_run(config, controller, estimator, folder / "twin", rig_length=length,
-                     timeline=timeline, wiring=wiring, slices=len(ts))
-        run.twin_theta, run.twin_duty = twin
-        run.twin_tilt_gap = float(np.abs(twin[0] - run.theta).max())
-        n = min(len(timeline.steps), len(timeline.twin_steps))
-        avr, host = np.asarray(timeline.steps[:n]), np.asarray(timeline.twin_steps[:n])
-        same = np.sign(avr) == np.sign(host)
-        # where the two commands fall either side of zero, the PWM mapper's friction step
-        # (its ±τ_c duty) puts them a whole step apart: counted, not measured as a gap
-        run.twin_flips = int(np.count_nonzero(~same))
-        run.twin_duty_gap = float(np.abs(avr - host)[same].max(initial=0.0))
-    return run
+    x = np.asarray(loop.states).reshape(-1, 4)  # the true state every slice
+    return PilRun(firmware=firmware, period_cycles=marks.period,
+                  step_cycles=np.asarray(marks.step_cycles, dtype=np.float64),
+                  loop_cycles=np.asarray(marks.loop_cycles, dtype=np.float64),
+                  late=marks.late, missed=marks.missed,
+                  stack_used=ramend - low + 1 if low > 0 else 0,
+                  stack_headroom=(low - firmware.data_end) if low > 0 else 0,
+                  t=np.asarray(loop.ts), theta=x[:, 2], duty=np.asarray(loop.duties),
+                  telemetry=rows, telemetry_columns=columns, register_writes=writes,
+                  duty_error=max(marks.duty_errors, default=math.nan),
+                  tilt_error=max(marks.tilt_errors, default=math.nan),
+                  stopped_at=marks.stopped_at, fell_at=fell_at, timeline=loop.timeline,
+                  lines=lines, crashed_at=crashed_at, latency=loop.latency(marks.f_cpu), x=x)
+
+
+def _compare_twin(run: PilRun, config: DesignConfig, controller: str, estimator: str,
+                  folder: Path, length: float, timeline: Timeline, wiring: Any,
+                  slices: int) -> None:
+    """The double-precision twin on the chip's timeline (:func:`upright.pil.twin.twin`),
+    and how far the chip's run is from it."""
+    twin = twin_run(config, controller, estimator, folder / "twin", rig_length=length,
+                    timeline=timeline, wiring=wiring, slices=slices)
+    run.twin_theta, run.twin_duty = twin
+    run.twin_tilt_gap = float(np.abs(twin[0] - run.theta).max())
+    n = min(len(timeline.steps), len(timeline.twin_steps))
+    avr, host = np.asarray(timeline.steps[:n]), np.asarray(timeline.twin_steps[:n])
+    same = np.sign(avr) == np.sign(host)
+    # where the two commands fall either side of zero, the PWM mapper's friction step (its
+    # ±τ_c duty) puts them a whole step apart: counted, not measured as a gap
+    run.twin_flips = int(np.count_nonzero(~same))
+    run.twin_duty_gap = float(np.abs(avr - host)[same].max(initial=0.0))
