@@ -114,21 +114,7 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
                              f"({10 * rate:g} ticks at this rate)")
     dt = 1.0 / rate
     volts = np.where(np.abs(duty) < motor.deadband, 0.0, duty) * battery
-    # the wheels' speed relative to the body over each tick, from the encoder (it reads that
-    # very rotation) by a centred difference: the sign the friction takes
-    m = SPAN
-    padded = np.concatenate([np.full(m, enc[0]), enc, np.full(m + 1, enc[-1])])
-    w = (padded[2 * m + 1:2 * m + 1 + n] - padded[:n]) / ((2 * m + 1) * dt)
-    sign = np.tanh(w / SMOOTH)
-    warnings: list[str] = []
-    reversing = float(np.mean(np.abs(w) < 2 * SMOOTH))
-    if reversing > REVERSALS:
-        warnings.append(f"the wheels stood or reversed in {100 * reversing:.0f}% of the ticks: "
-                        "the friction's sign is uncertain there (drive faster during the "
-                        "experiment)")
-    if np.max(np.abs(duty)) >= 1.0:
-        warnings.append("the duty reached full scale: the linear model does not see the "
-                        "saturation (a smaller excitation, or a gentler design)")
+    w, sign, warnings = _wheels(enc, duty, dt)
     y = np.column_stack([gyro, accel, enc])
     start = np.array([robot.com_height, robot.I, 1.0])
     burn = round(BURN_IN * rate)
@@ -164,29 +150,7 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
                                    [2.0, 1.0, 10.0, 1.0, 5.0, 0.2, 7.0]))
     p = result.x
     white = result.fun[:-5]
-    # the intervals at the fitted noise level (a nuisance: its row and column left out), the
-    # priors as priors
-    rows = np.r_[np.arange(white.size), np.arange(white.size + 1, result.fun.size)]
-    cov = covariance(result.jac[rows][:, :6], result.fun[rows],
-                     lags=3 * round(LAG_SECONDS * rate), priors=4)
-    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    # what the model leaves out (the accelerometer's scale, the gearbox's stiction, the DLPF)
-    # varies along the log: the intervals are never narrower than a jackknife's over its
-    # seconds (each left out in turn, one Gauss-Newton step from the whole fit)
-    J, f = result.jac[rows][:, :6], result.fun[rows]
-    tick = np.concatenate([np.repeat(keep, 3), np.full(rows.size - white.size, -1)])
-    chunk = np.where(tick >= 0, tick // round(JACKKNIFE * rate), -1)
-    spread = jackknife(J, f, chunk) if np.unique(chunk[chunk >= 0]).size >= 5 else None
-    if spread is not None:
-        sd = np.maximum(sd, spread)
-    # the accelerometer's scale error is the gravity reference's: the log cannot tell it from
-    # the gyro's (the tilt both see), and fitted it took up what else the model misses. It is
-    # considered instead (Schmidt): each estimate's shift per unit of it, by one Gauss-Newton
-    # step, times the part's uncertainty, added to the variances
-    eps = 1e-4
-    moved = (residual(p, eps)[rows] - result.fun[rows]) / eps
-    shift = -np.linalg.lstsq(J, moved, rcond=None)[0]
-    sd = np.sqrt(sd**2 + (ACCEL_SCALE_SIGMA * shift) ** 2)
+    sd = _intervals(result, residual, keep, white.size, rate)
     estimates = (
         Estimate.normal("com_height", p[0], sd[0], "m", positive=True,
                         config="wheeled_robot.com_height"),
@@ -205,6 +169,57 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     return BalanceFit(estimates=estimates, whitened_rms=float(np.sqrt(np.mean(white**2))),
                       samples=n, warnings=tuple(warnings), measured=measured,
                       predicted=measured - errors)
+
+
+def _wheels(enc: FloatArray, duty: FloatArray, dt: float
+            ) -> tuple[FloatArray, FloatArray, list[str]]:
+    """The wheels' speed relative to the body over each tick, from the encoder (it reads that
+    very rotation) by a centred difference; the sign the friction takes (smoothed); and what
+    the log does that the fit cannot see well (standing wheels, a saturated duty)."""
+    n, m = enc.size, SPAN
+    padded = np.concatenate([np.full(m, enc[0]), enc, np.full(m + 1, enc[-1])])
+    w = (padded[2 * m + 1:2 * m + 1 + n] - padded[:n]) / ((2 * m + 1) * dt)
+    warnings: list[str] = []
+    reversing = float(np.mean(np.abs(w) < 2 * SMOOTH))
+    if reversing > REVERSALS:
+        warnings.append(f"the wheels stood or reversed in {100 * reversing:.0f}% of the ticks: "
+                        "the friction's sign is uncertain there (drive faster during the "
+                        "experiment)")
+    if np.max(np.abs(duty)) >= 1.0:
+        warnings.append("the duty reached full scale: the linear model does not see the "
+                        "saturation (a smaller excitation, or a gentler design)")
+    return w, np.tanh(w / SMOOTH), warnings
+
+
+def _intervals(result: Any, residual: Any, keep: Any, n_white: int, rate: float
+               ) -> FloatArray:
+    """Each parameter's σ from the fit ``result`` (its ``n_white`` whitened innovations first,
+    then the noise's row and the priors'): the covariance at the fitted noise level, never
+    narrower than the jackknife's over the log's seconds (the ticks ``keep``), and the
+    accelerometer's scale error considered."""
+    # the intervals at the fitted noise level (a nuisance: its row and column left out), the
+    # priors as priors
+    rows = np.r_[np.arange(n_white), np.arange(n_white + 1, result.fun.size)]
+    cov = covariance(result.jac[rows][:, :6], result.fun[rows],
+                     lags=3 * round(LAG_SECONDS * rate), priors=4)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    # what the model leaves out (the accelerometer's scale, the gearbox's stiction, the DLPF)
+    # varies along the log: the intervals are never narrower than a jackknife's over its
+    # seconds (each left out in turn, one Gauss-Newton step from the whole fit)
+    J, f = result.jac[rows][:, :6], result.fun[rows]
+    tick = np.concatenate([np.repeat(keep, 3), np.full(rows.size - n_white, -1)])
+    chunk = np.where(tick >= 0, tick // round(JACKKNIFE * rate), -1)
+    spread = jackknife(J, f, chunk) if np.unique(chunk[chunk >= 0]).size >= 5 else None
+    if spread is not None:
+        sd = np.maximum(sd, spread)
+    # the accelerometer's scale error is the gravity reference's: the log cannot tell it from
+    # the gyro's (the tilt both see), and fitted it took up what else the model misses. It is
+    # considered instead (Schmidt): each estimate's shift per unit of it, by one Gauss-Newton
+    # step, times the part's uncertainty, added to the variances
+    eps = 1e-4
+    moved = (residual(result.x, eps)[rows] - result.fun[rows]) / eps
+    shift = -np.linalg.lstsq(J, moved, rcond=None)[0]
+    return np.asarray(np.sqrt(sd**2 + (ACCEL_SCALE_SIGMA * shift) ** 2))
 
 
 def channel_sigmas(suite: Any) -> tuple[float, float, float]:

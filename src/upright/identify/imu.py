@@ -122,36 +122,7 @@ def fit_allan(samples: ArrayLike, rate: float, bandwidth: float, *, truth: float
     # the register's rounding is white noise of its own, step² / 12 a sample (1 / m of it
     # left in a cluster's mean): behind a narrow DLPF it is most of the short clusters'
     # variance (gyro at ±250 °/s behind 5 Hz: a count is 65% of the noise's σ)
-    step = quantum(y)
-    avar = adev**2 - step * step / 12.0 / m
-    unit, white = _white_terms(bw, fs, m, y.size)
-    walk = np.array([_edf(-2, int(k), y.size) for k in m])
-    dominant = np.zeros(len(taus), dtype=bool)  # where the walk dominates: its own edf
-    expected = avar  # the σ² each point's spread is taken from: the fit's, after the first
-    for _ in range(4):  # iteratively reweighted: weights from the measured σ² would favour
-        # the points that came out low (a long cluster's few samples scatter by ±100%)
-        weight_sd = expected * np.sqrt(2.0 / np.where(dominant, walk, white))
-        # σ² = a g(τ) + b τ,  a = ρ², b = K² / 3: weighted least squares
-        X = np.column_stack([unit, taus]) / weight_sd[:, None]
-        target = avar / weight_sd
-        coef, *_ = np.linalg.lstsq(X, target, rcond=None)
-        model = coef[0] * unit + coef[1] * taus
-        expected = np.where(model > 0, model, avar)
-        dominant = coef[1] * taus > coef[0] * unit
-    cov = np.linalg.inv(X.T @ X)
-    dof = max(len(taus) - 2, 1)
-    chi2 = float(np.sum((X @ coef - target) ** 2)) / dof
-    cov = cov * max(chi2, 1.0)  # correlated points: widen by the residuals, never narrow
-    a, b = float(coef[0]), float(coef[1])
-    sa, sb = (float(math.sqrt(cov[i, i])) for i in range(2))
-    # the points are not independent (overlapping clusters share samples), so the fit is no
-    # surer of a term than its best single point is: the best-measured white-dominated τ for
-    # the white noise, the best-measured τ where the walk dominates for the walk
-    spread = expected * np.sqrt(2.0 / np.where(dominant, walk, white))
-    if (~dominant).any():
-        sa = max(sa, float(np.min(spread[~dominant] / unit[~dominant])))
-    if dominant.any():
-        sb = max(sb, float(np.min(spread[dominant] / taus[dominant])))
+    a, b, sa, sb = _white_and_walk(y, adev, taus, m, fs, bw)
     why: list[str] = []
     if not a > 0:
         raise ParameterError(name, "no white noise in the Allan curve", "a log whose short "
@@ -193,6 +164,49 @@ def fit_allan(samples: ArrayLike, rate: float, bandwidth: float, *, truth: float
         instability=float(adev[lowest] / 0.664) if turned else None,
         instability_tau=float(taus[lowest]) if turned else None,
         taus=taus, adev=adev, why=tuple(why))
+
+
+def _white_and_walk(y: FloatArray, adev: FloatArray, taus: FloatArray, m: Any, fs: float,
+                    bw: float) -> tuple[float, float, float, float]:
+    """The Allan variance's white term a (ρ²) and random walk's b (K²/3), and their σ: a
+    weighted least-squares fit of σ² = a g(τ) + b τ behind the DLPF, iteratively reweighted,
+    the register's rounding taken off."""
+    # the white term of each point for a unit density, and its equivalent degrees of freedom
+    # behind the DLPF; Greenhall's edf for a random walk (α = −2) where that dominates
+    # the register's rounding is white noise of its own, step² / 12 a sample (1 / m of it
+    # left in a cluster's mean): behind a narrow DLPF it is most of the short clusters'
+    # variance (gyro at ±250 °/s behind 5 Hz: a count is 65% of the noise's σ)
+    step = quantum(y)
+    avar = adev**2 - step * step / 12.0 / m
+    unit, white = _white_terms(bw, fs, m, y.size)
+    walk = np.array([_edf(-2, int(k), y.size) for k in m])
+    dominant = np.zeros(len(taus), dtype=bool)  # where the walk dominates: its own edf
+    expected = avar  # the σ² each point's spread is taken from: the fit's, after the first
+    for _ in range(4):  # iteratively reweighted: weights from the measured σ² would favour
+        # the points that came out low (a long cluster's few samples scatter by ±100%)
+        weight_sd = expected * np.sqrt(2.0 / np.where(dominant, walk, white))
+        # σ² = a g(τ) + b τ,  a = ρ², b = K² / 3: weighted least squares
+        X = np.column_stack([unit, taus]) / weight_sd[:, None]
+        target = avar / weight_sd
+        coef, *_ = np.linalg.lstsq(X, target, rcond=None)
+        model = coef[0] * unit + coef[1] * taus
+        expected = np.where(model > 0, model, avar)
+        dominant = coef[1] * taus > coef[0] * unit
+    cov = np.linalg.inv(X.T @ X)
+    dof = max(len(taus) - 2, 1)
+    chi2 = float(np.sum((X @ coef - target) ** 2)) / dof
+    cov = cov * max(chi2, 1.0)  # correlated points: widen by the residuals, never narrow
+    a, b = float(coef[0]), float(coef[1])
+    sa, sb = (float(math.sqrt(cov[i, i])) for i in range(2))
+    # the points are not independent (overlapping clusters share samples), so the fit is no
+    # surer of a term than its best single point is: the best-measured white-dominated τ for
+    # the white noise, the best-measured τ where the walk dominates for the walk
+    spread = expected * np.sqrt(2.0 / np.where(dominant, walk, white))
+    if (~dominant).any():
+        sa = max(sa, float(np.min(spread[~dominant] / unit[~dominant])))
+    if dominant.any():
+        sb = max(sb, float(np.min(spread[dominant] / taus[dominant])))
+    return a, b, sa, sb
 
 
 @functools.lru_cache(maxsize=4096)

@@ -127,28 +127,7 @@ def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = N
     if np.any(clipped):
         warnings.append(f"{np.count_nonzero(clipped)} samples at the gyro's full scale "
                         f"({rails}) are left out: let it go from a smaller angle")
-    bias = float(np.median(gyro))
-    for _ in range(2):  # the bias as the mean over whole swings, then its zero crossings again
-        rate = gyro - bias
-        crossings = np.flatnonzero(np.diff(np.sign(rate)) != 0)
-        if crossings.size < 2 * MIN_SWINGS:
-            raise ParameterError(f"{name}.gyro", f"{crossings.size // 2} swings",
-                                 f"at least {MIN_SWINGS} full swings before it stops: let it "
-                                 "go from further out, or log longer")
-        whole = crossings[0] + 1, crossings[-1 - (crossings.size - 1) % 2] + 1
-        bias = float(np.mean(gyro[whole[0]:whole[1]]))
-    # the crossings between samples, linearly; the half period is their slope in their index
-    a, b = rate[crossings], rate[crossings + 1]
-    times = t[crossings] + dt * a / (a - b)
-    period = 2.0 * float(np.polyfit(np.arange(times.size), times, 1)[0])
-    W = 2.0 * math.pi / period
-    peak = float(np.max(np.abs(rate[: crossings[2]])))
-    last = float(np.max(np.abs(rate[crossings[-3]:])))
-    span = float(t[crossings[-3]] - t[crossings[0]])
-    gamma = 2.0 * math.log(max(peak, 1e-9) / max(last, 1e-9)) / max(span, dt)
-    direction = math.copysign(1.0, rate[moved[0] - start])
-    x0 = np.array([W * W, max(gamma, 1e-3), 1e-3, -direction * min(peak / W, 3.0),
-                   rate[0], bias])
+    x0, W = _start(t, gyro, dt, int(moved[0]) - start, name)
     keep = ~clipped
 
     def model(p: FloatArray) -> FloatArray:
@@ -189,6 +168,36 @@ def fit_swing(t: FloatArray, gyro: FloatArray, *, encoder: FloatArray | None = N
     return SwingFit(p=result.x, cov=cov, t=t, gyro=gyro, model=model(result.x),
                     r2=1.0 - float(residuals @ residuals) / total,
                     rms=float(np.sqrt(np.mean(residuals**2))), warnings=tuple(warnings))
+
+
+def _start(t: FloatArray, gyro: FloatArray, dt: float, first: int, name: str
+           ) -> tuple[FloatArray, float]:
+    """Where the swing's fit starts: Ω² from the zero crossings' period, the damping from the
+    peaks' decay, the amplitude from the first peak (``first``: the sample it first moved),
+    and the bias as the mean over whole swings; and the swing's Ω (rad/s)."""
+    bias = float(np.median(gyro))
+    for _ in range(2):  # the bias as the mean over whole swings, then its zero crossings again
+        rate = gyro - bias
+        crossings = np.flatnonzero(np.diff(np.sign(rate)) != 0)
+        if crossings.size < 2 * MIN_SWINGS:
+            raise ParameterError(f"{name}.gyro", f"{crossings.size // 2} swings",
+                                 f"at least {MIN_SWINGS} full swings before it stops: let it "
+                                 "go from further out, or log longer")
+        whole = crossings[0] + 1, crossings[-1 - (crossings.size - 1) % 2] + 1
+        bias = float(np.mean(gyro[whole[0]:whole[1]]))
+    # the crossings between samples, linearly; the half period is their slope in their index
+    a, b = rate[crossings], rate[crossings + 1]
+    times = t[crossings] + dt * a / (a - b)
+    period = 2.0 * float(np.polyfit(np.arange(times.size), times, 1)[0])
+    W = 2.0 * math.pi / period
+    peak = float(np.max(np.abs(rate[: crossings[2]])))
+    last = float(np.max(np.abs(rate[crossings[-3]:])))
+    span = float(t[crossings[-3]] - t[crossings[0]])
+    gamma = 2.0 * math.log(max(peak, 1e-9) / max(last, 1e-9)) / max(span, dt)
+    direction = math.copysign(1.0, rate[first])
+    x0 = np.array([W * W, max(gamma, 1e-3), 1e-3, -direction * min(peak / W, 3.0),
+                   rate[0], bias])
+    return x0, W
 
 
 def identify_swing(bare: SwingFit, *, body_mass: float, turning_with: float,
