@@ -157,6 +157,25 @@ def study_table(result: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def study_shortfalls(result: dict[str, Any]) -> str:
+    """docs/identify.md's sentence on what the study found below issue 26's targets: each
+    interval held less than 90% of the time, and each error beyond its target (how many)."""
+    below = []
+    for name, row in result["quantities"].items():
+        shown = name.replace(" (absolute)", "")
+        if row["held_fraction"] < 0.9:
+            below.append(f"the {shown}'s interval held {row['held']} of {row['estimates']} "
+                         f"({100 * row['held_fraction']:.0f}%)")
+        target = STUDY_TARGETS.get(name)
+        errors = [abs(e) for e, _ in result["each"][name] if math.isfinite(e)]
+        beyond = sum(e > target for e in errors) if target else 0
+        if beyond:
+            below.append(f"{beyond} {shown} of {row['estimates']} beyond {100 * target:.0f}% "
+                         f"(worst {100 * row['worst_error']:.2f}%)")
+    return ("Below the targets: " + "; ".join(below) + "." if below
+            else "Every row meets its target.")
+
+
 PIL_NAMES = {"kalman": "Kalman (full covariance)", "steady_kalman": "steady-state Kalman",
              "tilt_kalman": "TiltKalman"}
 

@@ -35,17 +35,20 @@ def test_the_docs_have_a_tutorial_a_how_to_and_the_conventions() -> None:
 
 @pytest.mark.parametrize("page", [p for p in PAGES if blocks(p, "python")], ids=lambda p: p.name)
 def test_python_blocks_run(page: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from upright.config.estimators import KINDS
+    from upright.config.controllers import KINDS as CONTROLLERS
+    from upright.config.estimators import KINDS as ESTIMATORS
 
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
-    registered = dict(KINDS)  # a page that adds a block (adding-a-block.md) adds it for itself
+    # a page that adds a block (adding-a-block.md) adds it for itself
+    registered = [(kinds, dict(kinds)) for kinds in (ESTIMATORS, CONTROLLERS)]
     try:
         for i, block in enumerate(blocks(page, "python")):
             exec(compile(block, f"{page.name}[{i}]", "exec"), namespace)
     finally:
-        KINDS.clear()
-        KINDS.update(registered)
+        for kinds, rows in registered:
+            kinds.clear()
+            kinds.update(rows)
 
 
 @pytest.mark.parametrize("page", [p for p in PAGES if blocks(p, "sh")], ids=lambda p: p.name)

@@ -293,8 +293,8 @@ def test_bad_export_requests(tmp_path: Path, capsys: pytest.CaptureFixture[str])
         (["export", "--target", "c", "--estimator", "ekf"], "the EKF is not exported"),
         (["export", "--target", "arduino", "--estimator", "complementary"], "the export has "
          "kalman, steady_kalman, tilt_kalman"),
-        (["export", "--target", "c", "--controller", "cascade"], "the export has lqr, place "
-                                                                 "and pid"),
+        (["export", "--target", "c", "--controller", "cascade"], "the export has lqr, pid "
+                                                                 "and place"),
         (["export", "--target", "c", "--precision", "half"], "--precision 'half'"),
         (["export", "--target", "c", "--out", str(config / "x")],
          f"cannot create the folder: {config} is a file"),

@@ -148,7 +148,7 @@ def test_the_adding_a_block_walkthrough_adds_a_control_law_the_cli_runs(
         shown = json.loads(capsys.readouterr().out)
         assert shown["status"] == "completed"
         with pytest.raises(ConfigError, match="controller = 'pd_pd': the export has lqr, "
-                                              "pid, place"):
+                                              "pid and place"):
             design_record(config, "pd_pd")
     finally:
         KINDS.pop("pd_pd", None)

@@ -147,16 +147,18 @@ def test_the_documented_arduino_flow_records_at_a_rate_identify_takes(tmp_path: 
 def test_the_identify_page_holds_the_study_as_measured() -> None:
     """docs/identify.md's table is benchmarks/results/identify_study.json as
     benchmarks/study_identify.py wrote it (numbers in the docs are made by code), and the
-    study covered what issue 26 asks: 50 robots, half of whose swings clipped."""
+    study covered what issue 26 asks: at least 50 robots, a fifth of whose swings clipped;
+    and the page's sentence on what fell short is made from it too."""
     import json
     from pathlib import Path
 
-    from .doc_tables import study_table
+    from .doc_tables import study_shortfalls, study_table
 
     root = Path(__file__).parents[1]
     result = json.loads((root / "benchmarks" / "results" / "identify_study.json").read_text())
     page = (root / "docs" / "identify.md").read_text()
     assert study_table(result) in page
-    assert result["robots"] == 50 and result["swings_that_clipped"] >= 10
+    assert study_shortfalls(result) in " ".join(page.split())
+    assert result["robots"] >= 50 and result["swings_that_clipped"] >= result["robots"] // 5
     assert set(result["quantities"]) >= {"imu density", "swing l", "swing I", "balance l",
                                          "wheels kA"}

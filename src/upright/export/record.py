@@ -81,9 +81,9 @@ def _controller(name: str, law: Any) -> dict[str, Any]:
                 "tracking_time": law.tracking_time or 0.0,
                 "output_limits": [float(v) for v in law.output_limits],
                 "integral_limits": [float(v) for v in law.integral_limits]}
-    raise ConfigError(f"controller = {name!r}: the export has "
-                      f"{', '.join(controller_names(exported=True))} (a cascade runs two PIDs "
-                      "at two rates; export its loops separately)")
+    *first, last = controller_names(exported=True)
+    raise ConfigError(f"controller = {name!r}: the export has {', '.join(first)} and {last} "
+                      "(a cascade runs two PIDs at two rates; export its loops separately)")
 
 
 def _estimator(kind: str, filt: Any) -> dict[str, Any]:
