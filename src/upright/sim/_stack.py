@@ -61,6 +61,53 @@ PK, DK, EK = CARTPOLE, PASS, EST_EKF
 physics: Any = None
 
 
+@numba.njit(cache=True, inline="always")
+def _stopped(status: Any, event: Any, code: int, at: int) -> int:
+    """The run stopped with ``code`` at ``at`` (a substep, or −1 − the tick); 1."""
+    status[0] = code
+    event[0] = at
+    return 1
+
+
+@numba.njit(cache=True, inline="always")
+def _keep_sensed(k: int, y: Any, X: Any, gyro_bias: float, y_rec: Any, xtrue_rec: Any,
+                 bias_rec: Any) -> None:
+    """Tick k's measurements, true state and gyro bias, kept."""
+    for n in range(y.shape[0]):
+        y_rec[k, n] = y[n]
+    for n in range(4):
+        xtrue_rec[k, n] = X[n]
+    bias_rec[k] = gyro_bias
+
+
+@numba.njit(cache=True, inline="always")
+def _keep_ekf(k: int, nis: float, z: Any, Pz: Any, innovation: Any, nis_rec: Any, z_rec: Any,
+              P_rec: Any, innov_rec: Any) -> None:
+    """Tick k's EKF diagnostics kept: its NIS, state, covariance and innovation."""
+    nis_rec[k] = nis
+    for n in range(z.shape[0]):
+        z_rec[k, n] = z[n]
+        for c in range(z.shape[0]):
+            P_rec[k, n, c] = Pz[n, c]
+    for n in range(innovation.shape[0]):
+        innov_rec[k, n] = innovation[n]
+
+
+@numba.njit(cache=True, inline="always")
+def _keep_tick(k: int, S: int, x_hat: Any, u: float, F: float, xhat_rec: Any, ucmd_rec: Any,
+               uheld_rec: Any, u_rec: Any) -> None:
+    """Tick k's estimate, command and held input in the tick record (record="none" keeps
+    none: (1, 0, 4)), and the held input on its substeps in the substep record."""
+    if xhat_rec.shape[1] > 0:
+        for n in range(4):
+            xhat_rec[0, k, n] = x_hat[n]
+        ucmd_rec[0, k, 0] = u
+        uheld_rec[0, k, 0] = F
+    if u_rec.shape[1] > 1:
+        for j in range(k * S, (k + 1) * S):
+            u_rec[0, j, 0] = F
+
+
 def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
               hi: float, N: int, S: int, dt: float, floor: float, delay: int, dist: Any,
               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, imu: Any,
@@ -83,8 +130,7 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
     max_rejections, stuck_samples = int(gate[2]), int(gate[3])
     h = dt / S
     queue = np.zeros(delay + 1)
-    F = 0.0
-    believed = 0.0
+    F = believed = 0.0
     x_hat = np.zeros(4)
     y = np.empty(y_rec.shape[1])
     no_r = np.zeros(0)
@@ -97,11 +143,7 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
         xdd, thdd = plant_accel(PK, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
         sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, dlpf, full_scale, lsb,
                            normals[k], root_dt, encoder, y, noise)
-        for n in range(y.shape[0]):
-            y_rec[k, n] = y[n]
-        for n in range(4):
-            xtrue_rec[k, n] = X[n]
-        bias_rec[k] = bias[2]
+        _keep_sensed(k, y, X, bias[2], y_rec, xtrue_rec, bias_rec)
         # estimate
         if k == 0:
             for n in range(4):
@@ -126,43 +168,26 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
             for n in range(4):
                 x_hat[n] = z[n]
         if EK == EST_EKF:  # the EKF's diagnostics (the others keep none)
-            nis_rec[k] = nis
-            for n in range(z.shape[0]):
-                z_rec[k, n] = z[n]
-                for c in range(z.shape[0]):
-                    P_rec[k, n, c] = Pz[n, c]
-            for n in range(innovation.shape[0]):
-                innov_rec[k, n] = innovation[n]
+            _keep_ekf(k, nis, z, Pz, innovation, nis_rec, z_rec, P_rec, innov_rec)
         if not (math.isfinite(x_hat[0]) and math.isfinite(x_hat[1])
                 and math.isfinite(x_hat[2]) and math.isfinite(x_hat[3])):
-            status[0] = NONFINITE
-            event[0] = -1 - k
-            flags[0] = 1
+            flags[0] = _stopped(status, event, NONFINITE, -1 - k)
             return k
         # control, hold, limit
         r = ref[k] if ref.shape[0] > 0 else no_r
         u = control_tick(wk, wp, ws, cs0, ev, nev, ck, cp, cs, x_hat, r, dt, lo, hi)
         if not math.isfinite(u):
-            status[0] = NONFINITE
-            event[0] = -1 - k
+            _stopped(status, event, NONFINITE, -1 - k)
             return k
         queue[k % (delay + 1)] = u
         held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0
         F = min(max(held, lo), hi)
         believed = believed_input(wk, wp, ws, held, lo, hi)
-        if xhat_rec.shape[1] > 0:  # the tick record (record="none" keeps none: (1, 0, 4))
-            for n in range(4):
-                xhat_rec[0, k, n] = x_hat[n]
-            ucmd_rec[0, k, 0] = u
-            uheld_rec[0, k, 0] = F
-        if u_rec.shape[1] > 1:  # the substep record
-            for j in range(k * S, (k + 1) * S):
-                u_rec[0, j, 0] = F
+        _keep_tick(k, S, x_hat, u, F, xhat_rec, ucmd_rec, uheld_rec, u_rec)
         # the plant
         code, gstop = physics(P, X, F, k * S, (k + 1) * S, h, floor, robot, dist, rec, q)
         if code != OK:
-            status[0] = code
-            event[0] = gstop
+            _stopped(status, event, code, gstop)
             return k + 1
     return N
 
