@@ -58,7 +58,7 @@ typedef double up_real;
 #define UP_DT {c_number(record['dt'])} /* s */
 #define UP_NY {ny} /* measurements: {', '.join(record['channels'])} */
 
-""" + fragment("balancing.h")
+""" + fragment("balancing.h") + fragment("api_end.h")
     lo, hi = record["bounds"]
     parts = [head, fragment("balancing.c")]
     if pwm is None:

@@ -66,7 +66,7 @@ typedef double up_real;
 #define UP_NY {ny} /* measurements: {', '.join(record['channels'])} */
 #define UP_NP {npitch} /* the pitch filter's: {', '.join(record['pitch_channels'])} */
 
-""" + fragment("turning.h")
+""" + fragment("turning.h") + fragment("api_end.h")
     pitch_c = estimator_c(pitch, record, npitch)
     pitch_c = (pitch_c.replace("void up_estimator_step(up_state *s, const up_real y[UP_NY], "
                                "up_real u, up_real x_hat[4])",

@@ -33,14 +33,3 @@ up_real up_expected_input(const up_state *s, up_real command);
 void up_reference(up_state *s, const up_real r[4]);
 /* One tick of the loop: estimate (x_hat = x0 on the first), measure, control. */
 up_real up_step(up_state *s, const up_real y[UP_NY], up_real battery_voltage, up_real x_hat[4]);
-/* Safety: 1 while the motors are cut; how many trips so far. */
-int up_tripped(const up_state *s);
-int up_trips(const up_state *s);
-/* sizeof(up_state), for hosts that allocate it. */
-unsigned long up_state_size(void);
-
-#ifdef __cplusplus
-}
-#endif
-
-#endif /* UPRIGHT_LOOP_H */

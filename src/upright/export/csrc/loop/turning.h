@@ -35,14 +35,3 @@ void up_step(up_state *s, const up_real y[UP_NY], up_real battery_voltage,
              const up_real command[2], up_real x_hat[6], up_real duty[2]);
 /* The dead-reckoned position on the floor (m). */
 void up_pose(const up_state *s, up_real pose[2]);
-/* Safety: 1 while the motors are cut; how many trips so far. */
-int up_tripped(const up_state *s);
-int up_trips(const up_state *s);
-/* sizeof(up_state), for hosts that allocate it. */
-unsigned long up_state_size(void);
-
-#ifdef __cplusplus
-}
-#endif
-
-#endif /* UPRIGHT_LOOP_H */
