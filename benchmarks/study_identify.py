@@ -128,7 +128,8 @@ def balance(seed: int, rows: dict[str, list[tuple[float, bool]]]) -> str:
     fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],
                       log["encoder"], rate=config.scenario.rate if config.scenario else 200.0,
                       robot=config.robot, motor=config.drive.motor,
-                      imu_height=suite.imu.height, sigma=channel_sigmas(suite))
+                      imu_height=suite.imu.height, sigma=channel_sigmas(suite),
+                      bandwidth=suite.imu.bandwidth)
     record(rows, "balance l", fit["com_height"].value, l, fit["com_height"].ci)
     record(rows, "balance I", fit["body_inertia"].value, config.robot.I, fit["body_inertia"].ci)
     s = fit["gyro_scale_error"]

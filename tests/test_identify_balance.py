@@ -238,3 +238,51 @@ def test_the_simulated_logs_battery_is_its_terminals_with_the_sag(
                  str(log)]) == 0
     columns, _ = read_samples(log)
     assert np.ptp(columns["battery"]) > 0.1 and columns["battery"].min() < Voc - 0.1
+
+
+def test_behind_a_narrow_dlpf_the_noise_is_modelled_coloured_and_the_intervals_hold(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 26: the balance fit read the IMU's noise as white; behind a 21 Hz DLPF (at a
+    200 Hz loop the noise of neighbouring ticks is nearly the same) the closed loop turned
+    that into a bias its intervals did not allow for. With ``bandwidth`` the fit carries the
+    DLPF's noise states (its innovations form, ``sense.dlpf.innovations``). On the hobby robot
+    with its gyro 3% off, six logs: the coloured fit's intervals hold I and the scale on all
+    six and l on five (measured on 12: I and the scale 12, l 10; |z| at most 1.9, 1.7); the
+    white fit's miss the scale on four or more (measured: 10 of 12, |z| 2.5–6)."""
+    import tomllib
+
+    from upright.app.template import config_template
+    from upright.config import parse_config
+    from upright.sense.sensors import SensorSuite
+
+    data = tomllib.loads(config_template("hobby"))
+    data["sensors"]["imu"]["bandwidth"] = 21.0
+    config = parse_config(data)
+    drawn = SensorSuite.reset
+
+    def reset(self: SensorSuite, rng: np.random.Generator) -> object:
+        state = drawn(self, rng)
+        state.scale[2] = 1.03
+        return state
+
+    monkeypatch.setattr(SensorSuite, "reset", reset)
+    suite = config.sensors(default=True)
+    assert suite is not None and suite.imu is not None and config.drive is not None
+    truth = {"com_height": config.robot.com_height, "body_inertia": config.robot.I,
+             "gyro_scale_error": 0.03}
+    held: dict[object, dict[str, int]] = {bw: dict.fromkeys(truth, 0) for bw in (None, 21.0)}
+    for seed in range(6):
+        log = balance_log(config, seed=seed)
+        for bandwidth in (None, 21.0):
+            fit = fit_balance(log["duty"], log["battery"], log["gyro"], log["accel_fwd"],
+                              log["encoder"], rate=200.0, robot=config.robot,
+                              motor=config.drive.motor, imu_height=suite.imu.height,
+                              sigma=channel_sigmas(suite), bandwidth=bandwidth)
+            for name, value in truth.items():
+                ci = fit[name].ci
+                assert ci is not None
+                held[bandwidth][name] += ci[0] <= value <= ci[1]
+    coloured, white = held[21.0], held[None]
+    assert coloured["body_inertia"] == coloured["gyro_scale_error"] == 6, held
+    assert coloured["com_height"] >= 5, held
+    assert white["gyro_scale_error"] <= 2, held

@@ -350,7 +350,8 @@ def _balance(args: argparse.Namespace, config: DesignConfig, data: dict[str, Any
              step / math.sqrt(12.0))
     fit = fit_balance(columns["duty"], columns["battery"], columns["gyro"],
                       columns["accel_fwd"], columns["encoder"], rate=rate, robot=robot,
-                      motor=drive.motor, imu_height=imu.height, sigma=sigma)
+                      motor=drive.motor, imu_height=imu.height, sigma=sigma,
+                      bandwidth=imu.bandwidth)
     detail(f"{fit.samples} ticks, whitened innovations' RMS {fit.whitened_rms:.3f}")
     updates = {"wheeled_robot": {e.config.split(".")[1]: float(e.value)
                                  for e in fit.estimates if e.config and e.value is not None}}

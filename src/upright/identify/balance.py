@@ -95,11 +95,16 @@ class BalanceFit:
 def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_fwd: FloatArray,
                 encoder: FloatArray, *, rate: float, robot: WheeledRobot, motor: DCMotor,
                 imu_height: float, sigma: tuple[float, float, float],
-                prior: float = 0.5) -> BalanceFit:
+                prior: float = 0.5, bandwidth: float | None = None) -> BalanceFit:
     """Fit the balancing log (one row a tick: the duty applied, the battery read, and the
     gyro, forward accelerometer and encoder read at the tick's start). ``robot`` and ``motor``
     are the config's: the start and the priors (l, I and the torque scale each ± ``prior``
-    relative); ``sigma`` the three channels' noise per sample (rad/s, m/s², rad)."""
+    relative); ``sigma`` the three channels' noise per sample (rad/s, m/s², rad);
+    ``bandwidth`` the IMU's DLPF (Hz): its noise is then coloured, the filter's noise states
+    beside the robot's in the model (:func:`_coloured`). Without it the noise is read as
+    white, which behind a narrow filter is wrong: on the hobby robot behind 21 Hz with its gyro
+    3% off, the white model's intervals missed I and the scale on 10 of 12 logs, the coloured
+    one's on none (``tests/test_identify_balance.py``)."""
     columns = [np.asarray(a, dtype=np.float64) for a in (duty, battery, gyro, accel_fwd,
                                                          encoder)]
     n = columns[0].size
@@ -123,6 +128,7 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
     def innovations(q: FloatArray, accel_scale: float = 0.0
                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         Phi, Gamma, C, D, L, W, beta = _model(q[:3], robot, motor, imu_height, sigma, dt,
+                                              noise_model,
                                               float(np.exp(q[6])))
         measured = ((y - np.array([q[3], q[4], 0.0]))
                     / np.array([1.0 + q[5], 1.0 + accel_scale, 1.0]))
@@ -132,7 +138,9 @@ def fit_balance(duty: FloatArray, battery: FloatArray, gyro: FloatArray, accel_f
 
     keep = _trusted(w, burn, round(HOLD * rate))
 
-    floor = float(np.sum(np.log(np.square(sigma))))  # log det R: log det S never below it
+    noise_model = None if bandwidth is None else _coloured(sigma, bandwidth, dt)
+    # log det R: log det S never below it
+    floor = float(np.sum(np.log(np.square(sigma if noise_model is None else noise_model[3]))))
 
     def residual(q: FloatArray, accel_scale: float = 0.0) -> FloatArray:
         _, e, W = innovations(q, accel_scale)
@@ -290,9 +298,24 @@ def _trusted(w: FloatArray, burn: int, hold: int) -> NDArray[np.intp]:
     return np.flatnonzero(keep)
 
 
+def _coloured(sigma: tuple[float, float, float], bandwidth: float, dt: float
+              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The gyro's and the accelerometer's noise behind the part's DLPF (``bandwidth`` Hz) read
+    every ``dt``, in innovations form (:func:`upright.sense.dlpf.innovations`): n = ρ (c ξ + e),
+    ξ' = Φ_s ξ + k e, e ~ N(0, σ_e²), each axis's density ρ from its per-sample σ. Returns Φ_s,
+    k, c (of a unit density) and the three channels' innovations' σ (the encoder's white)."""
+    from upright.sense.dlpf import autocovariance, innovations
+
+    Phi_s, k, c, sigma_e = innovations(bandwidth, dt)
+    per_sample = math.sqrt(float(autocovariance(bandwidth, dt, 1)[0]))  # ρ = 1's σ a read
+    scale = np.array([sigma[0] / per_sample, sigma[1] / per_sample])  # the axes' ρ
+    return (np.asarray(Phi_s, float), np.asarray(k, float), np.asarray(c, float),
+            np.array([scale[0] * sigma_e, scale[1] * sigma_e, sigma[2]]))
+
+
 def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float,
-           sigma: tuple[float, float, float], dt: float, noise: float = 1.0
-           ) -> tuple[Any, ...]:
+           sigma: tuple[float, float, float], dt: float, coloured: Any = None,
+           noise: float = 1.0) -> tuple[Any, ...]:
     """Φ, Γ, C, D, the steady-state gain L, the innovations' whitening W and the torque per
     volt β of θ = (l, I, torque scale)."""
     from upright.actuate.pwm import duty_model
@@ -312,6 +335,13 @@ def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float
                   [1.0 / plant.wheel_radius, 0.0, 1.0, 0.0]])
     D = np.array([0.0, B[1, 0] - h * B[3, 0], 0.0])
     Q = noise * np.diag([0.0, PROCESS[0] ** 2, 0.0, PROCESS[1] ** 2]) * dt + 1e-14 * np.eye(4)
+    if coloured is not None:  # the IMU's noise states beside the robot's
+        Phi, Gamma, C, Q, R, cross = _with_noise_states(Phi, Gamma, C, Q, coloured)
+        P = solve_discrete_are(Phi.T, C.T, Q, R, s=cross)
+        S = C @ P @ C.T + R
+        # the predictor's gain (Φ P C' + S_wv) S⁻¹, as the kernel applies it: Φ (x + L e)
+        L = np.linalg.solve(Phi, (Phi @ P @ C.T + cross) @ np.linalg.inv(S))
+        return Phi, Gamma, C, D, L, np.linalg.inv(np.linalg.cholesky(S)), beta
     R = np.diag(np.square(sigma))
     P = solve_discrete_are(Phi.T, C.T, Q, R)
     S = C @ P @ C.T + R
@@ -320,31 +350,58 @@ def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float
     return Phi, Gamma, C, D, L, W, beta
 
 
+def _with_noise_states(Phi: FloatArray, Gamma: FloatArray, C: FloatArray, Q: FloatArray,
+                       coloured: Any) -> tuple[FloatArray, ...]:
+    """The robot's model with the gyro's and the accelerometer's DLPF noise as states
+    (:func:`_coloured`): Φ, Γ, C, the process noise, the innovations' R and their
+    cross-covariance S_wv (the same e drives a noise state and its reading)."""
+    Phi_s, k, c, sig = coloured
+    m = Phi_s.shape[0]
+    n = Phi.shape[0] + 2 * m
+    Phi_a = np.zeros((n, n))
+    Phi_a[:4, :4] = Phi
+    Phi_a[4:4 + m, 4:4 + m] = Phi_s
+    Phi_a[4 + m:, 4 + m:] = Phi_s
+    C_a = np.zeros((3, n))
+    C_a[:, :4] = C
+    Q_a = np.zeros((n, n))
+    Q_a[:4, :4] = Q
+    cross = np.zeros((n, 3))
+    for axis in range(2):  # n = ρ c ξ + ρ e with ρ e the innovation: ξ scaled by ρ
+        block = slice(4 + axis * m, 4 + (axis + 1) * m)
+        C_a[axis, block] = c
+        Q_a[block, block] = np.outer(k, k) * sig[axis] ** 2
+        cross[block, axis] = k * sig[axis] ** 2
+    Q_a += 1e-14 * np.eye(n)
+    return (Phi_a, np.concatenate([Gamma, np.zeros(2 * m)]), C_a, Q_a,
+            np.diag(np.square(sig)), cross)
+
+
 @njit(cache=True)
 def _innovations(Phi: FloatArray, Gamma: FloatArray, C: FloatArray, D: FloatArray,
                  L: FloatArray, y: FloatArray, torque: FloatArray, r: float) -> FloatArray:
     """The steady-state filter's innovations over the log, driven by each tick's torque; it
     starts at rest, upright, where the encoder's first reading (wheels of radius r) says."""
-    n = y.shape[0]
+    n, nx = y.shape[0], Phi.shape[0]
     e = np.zeros((n, 3))
-    x = np.zeros(4)
+    x = np.zeros(nx)
     x[0] = r * y[0, 2]
     tau_prev = 0.0
     for k in range(n):
         for i in range(3):
             pred = D[i] * tau_prev
-            for j in range(4):
+            for j in range(nx):
                 pred += C[i, j] * x[j]
             e[k, i] = y[k, i] - pred
         post = x.copy()
-        for j in range(4):
+        for j in range(nx):
             for i in range(3):
                 post[j] += L[j, i] * e[k, i]
         tau = torque[k]
-        nxt = np.zeros(4)
-        for i in range(4):
+        nxt = np.zeros(nx)
+        for i in range(nx):
             acc = Gamma[i] * tau
-            for j in range(4):
+            for j in range(nx):
                 acc += Phi[i, j] * post[j]
             nxt[i] = acc
         x = nxt
