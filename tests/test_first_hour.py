@@ -24,12 +24,25 @@ from pathlib import Path
 import pytest
 
 SILENCE = 2.0
-"""The longest a command may leave the terminal without a new character (s)."""
-SLACK = 2.5
-"""What a shared test machine adds to it (s): the suite runs two workers on two cores. A
-command's first word comes after Python's start and its imports: 1.0–1.3 s on an idle
-machine, up to 3.6 s measured under the full suite. A wait the issue means (compare --animate
-was 21 s without a word) is far beyond either."""
+"""The longest a command may leave the terminal without a new character (s), on an idle
+machine."""
+SLACK = 3.0
+"""What a machine adds to it, in units of its own bare start (:func:`_bare_start`: Python,
+numpy, scipy and matplotlib imported, then a word), measured beside each step: a command's
+first word comes after those imports, 1.0–1.3 s on an idle machine where the bare start is
+0.5–0.7 s; the suite's two workers and a shared host stretch both alike (a step measured
+4.5 s silent while the host ran everything 2–3× slower). A wait the issue means (compare
+--animate was 21 s without a word) is far beyond it."""
+
+BARE = "import numpy, scipy.linalg, matplotlib.pyplot; print('ready', flush=True)"
+
+
+def _bare_start(cwd: Path) -> float:
+    """Seconds from a bare Python's start to its first word (the imports every upright
+    command makes before it can speak): this machine's speed now."""
+    start = time.monotonic()
+    subprocess.run([sys.executable, "-c", BARE], cwd=cwd, check=True, capture_output=True)
+    return time.monotonic() - start
 
 
 def _terminal(argv: list[str], cwd: Path, keys: list[tuple[float, bytes]] | None = None,
@@ -125,6 +138,7 @@ def test_the_hobbyists_first_hour_end_to_end(tmp_path: Path) -> None:
     _edit(tmp_path / "robot.toml")
     seen: dict[str, str] = {}
     for name, argv in STEPS:
+        bare = _bare_start(tmp_path)
         code, out, gaps = _terminal(argv, tmp_path)
         shown = _plain(out)
         seen[name] = shown
@@ -132,8 +146,9 @@ def test_the_hobbyists_first_hour_end_to_end(tmp_path: Path) -> None:
         assert "Traceback" not in shown and "internal error" not in shown, f"{name}:\n{shown}"
         assert not re.search(r"\bnan\b|\binf\b", shown, re.IGNORECASE), f"{name}:\n{shown}"
         start, longest = gaps[0]
-        assert longest <= SILENCE + SLACK, (f"{name}: {longest:.1f} s without a word "
-                                            f"(from {start:.1f} s)\n{shown[-1500:]}")
+        assert longest <= SILENCE + SLACK * bare, (
+            f"{name}: {longest:.1f} s without a word (from {start:.1f} s; a bare start took "
+            f"{bare:.1f} s)\n{shown[-1500:]}")
     # the robot is the hobbyist's own, throughout: every step read the edited file
     data = tomllib.loads((tmp_path / "robot.toml").read_text())
     assert data["wheeled_robot"]["body_mass"] == 0.6 and data["motor"]["deadband"] == 0.05
