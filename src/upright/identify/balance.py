@@ -335,17 +335,17 @@ def _model(p: FloatArray, robot: WheeledRobot, motor: DCMotor, imu_height: float
                   [1.0 / plant.wheel_radius, 0.0, 1.0, 0.0]])
     D = np.array([0.0, B[1, 0] - h * B[3, 0], 0.0])
     Q = noise * np.diag([0.0, PROCESS[0] ** 2, 0.0, PROCESS[1] ** 2]) * dt + 1e-14 * np.eye(4)
+    cross = None
     if coloured is not None:  # the IMU's noise states beside the robot's
         Phi, Gamma, C, Q, R, cross = _with_noise_states(Phi, Gamma, C, Q, coloured)
-        P = solve_discrete_are(Phi.T, C.T, Q, R, s=cross)
-        S = C @ P @ C.T + R
-        # the predictor's gain (Φ P C' + S_wv) S⁻¹, as the kernel applies it: Φ (x + L e)
-        L = np.linalg.solve(Phi, (Phi @ P @ C.T + cross) @ np.linalg.inv(S))
-        return Phi, Gamma, C, D, L, np.linalg.inv(np.linalg.cholesky(S)), beta
-    R = np.diag(np.square(sigma))
-    P = solve_discrete_are(Phi.T, C.T, Q, R)
+    else:
+        R = np.diag(np.square(sigma))
+    P = solve_discrete_are(Phi.T, C.T, Q, R, s=cross)
     S = C @ P @ C.T + R
-    L = P @ C.T @ np.linalg.inv(S)
+    if cross is None:
+        L = P @ C.T @ np.linalg.inv(S)
+    else:  # the predictor's gain (Φ P C' + S_wv) S⁻¹, as the kernel applies it: Φ (x + L e)
+        L = np.linalg.solve(Phi, (Phi @ P @ C.T + cross) @ np.linalg.inv(S))
     W = np.linalg.inv(np.linalg.cholesky(S))
     return Phi, Gamma, C, D, L, W, beta
 

@@ -101,7 +101,7 @@ def python_loop(N: int, tick: Any, plant: Any, sensed: Any, estimator: Any,
             event[newly] = -1 - k
             status[newly] = NONFINITE
             alive &= ~newly
-        rec.keep(k, decided, X, plant.pose if rec.turning else X)
+        rec.keep(k, decided, X, plant.pose)
         k_done = k + 1
         if stop_when_all_stopped and not (alive[0] if B == 1 else alive.any()):
             break
