@@ -186,3 +186,35 @@ def test_every_estimator_the_config_offers_compiled_is_the_reference(estimator: 
         np.testing.assert_array_equal(getattr(runs["auto"], name), getattr(runs["python"], name),
                                       name)
     assert sorted(runs["auto"].diagnostics) == sorted(runs["python"].diagnostics)
+
+
+@pytest.mark.parametrize("plant", ["seed-saturated", "hobby-motors"])
+def test_a_plain_state_feedback_batch_keeping_no_record_is_the_reference(plant: str) -> None:
+    """record="none" under bare state feedback takes the batch's short loop (the state in
+    locals, no table read): the same end states, falls and fall times as the reference tick,
+    through a delay, substeps, saturation or the motors' back-EMF, robots that recover and
+    robots that fall."""
+    from upright import simulate_batch
+    from upright.config import parse_config
+
+    X0 = np.zeros((4, 4))
+    X0[:, 2] = [0.05, 0.3, 0.8, -0.4]
+    X0[:, 1] = [0.0, 0.2, 0.0, -0.3]
+    if plant == "seed-saturated":
+        robot, actuator, gain = ROBOT, Saturation(4.0), K
+    else:
+        config = parse_config(HOBBY)
+        robot, actuator = config.robot, config.actuator
+        gain = config.controller("lqr").inner.K  # type: ignore[attr-defined]
+    runs = {(engine, record): simulate_batch(robot, StateFeedback(gain), x0=X0, actuator=actuator,
+                                             duration=2.0, rate=200.0, substeps=2,
+                                             delay_ticks=1, record=record, engine=engine)
+            for engine, record in (("compiled", "none"), ("python", "none"),
+                                   ("compiled", "ticks"))}
+    plain = runs["compiled", "none"]
+    assert plain.meta["engine"] == "compiled"
+    assert plain.fell.any() and not plain.fell.all()  # both paths out of the loop are taken
+    for other in (runs["python", "none"], runs["compiled", "ticks"]):
+        np.testing.assert_array_equal(plain.x[:, -1], other.x[:, -1])
+        np.testing.assert_array_equal(plain.fell_at, other.fell_at)
+        assert list(plain.status) == list(other.status)
