@@ -15,7 +15,7 @@ from scipy.stats import chi2
 from upright.estimate.kalman import chi2_1_quantile
 
 HEAVY = ("numba", "scipy.signal", "scipy.stats", "matplotlib", "pydantic", "rich",
-         "upright.drivers", "upright.runtime", "upright.config")
+         "upright.drivers", "upright.runtime", "upright.config", "gymnasium", "upright.gym")
 
 
 def _fresh(code: str) -> str:

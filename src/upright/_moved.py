@@ -38,7 +38,8 @@ MOVED = {
     "upright.sensing": "upright.sim.sensing",
     "upright.sensors": "upright.sense.sensors",
     "upright.runtime.setup": "upright.app.runtime_setup",
-    "upright.template": "upright.app.template",
+    "upright.template": "upright.config.template",
+    "upright.app.template": "upright.config.template",
     "upright.viz": "upright.app.viz",
 }
 """Old module path → new module path."""
