@@ -2,10 +2,12 @@
 → PWM mapper → two motors on a sagging battery → the nonlinear plant), 5 s a sample:
 
 1. the single run: one sample in this (warm) process, the median of 30 — what a sample costs;
-2. ``upright robust --samples 100000 --workers 2`` as a whole command in a fresh process (its
-   cluster's start, the workers' numba cache loads and the Parquet writes included);
-3. the same 20,000-sample study serially (one process) and on a 2-worker LocalCluster that is
-   killed (SIGKILL) halfway and then resumed: the two samples files' SHA-256.
+2. ``upright robust --samples 100000`` as a whole command in a fresh process — on this
+   process's threads (the default: one a core) and with ``--workers 2`` (its cluster's start,
+   the workers' numba cache loads and the Parquet writes included);
+3. the same 20,000-sample study on one thread (``--threads 1``), on the default threads, and
+   on a 2-worker LocalCluster that is killed (SIGKILL) halfway and then resumed: the three
+   samples files' SHA-256.
 
 Writes benchmarks/results/robust.json. Usage: python benchmarks/bench_robust.py [--quick]
 (--quick: 2,000 and 1,000 samples, to try the script).
@@ -102,28 +104,35 @@ def main() -> None:
         path = config(folder)
         one = single(path)
         print(f"single sample (warm, median of 30): {1e3 * one:.1f} ms", flush=True)
-        seconds = command(path, folder / "big", big, "--workers", "2")
-        rate = big / seconds
-        print(f"{big} samples, --workers 2, whole command: {seconds:.0f} s = {rate:.1f} "
-              f"samples/s = {rate / 2:.1f} a core (single run: {1 / one:.1f} a second)",
-              flush=True)
-        summary = json.loads((folder / "big" / "summary.json").read_text())
-        serial_s = command(path, folder / "serial", equal)
+        runs = {}
+        for name, extra in (("threads", ()), ("workers", ("--workers", "2"))):
+            seconds = command(path, folder / f"big-{name}", big, *extra)
+            rate = big / seconds
+            print(f"{big} samples, {' '.join(extra) or 'threads (default)'}, whole command: "
+                  f"{seconds:.0f} s = {rate:.1f} samples/s = {rate / 2:.1f} a core (single "
+                  f"run: {1 / one:.1f} a second)", flush=True)
+            summary = json.loads((folder / f"big-{name}" / "summary.json").read_text())
+            runs[name] = {"samples": big, "seconds": seconds, "samples_per_second": rate,
+                          "samples_per_second_per_core": rate / 2,
+                          "survival": summary["survival"],
+                          "survival_ci95": summary["survival_ci95"],
+                          "sha256": digest(folder / f"big-{name}" / "samples.parquet")}
+        serial_s = command(path, folder / "serial", equal, "--threads", "1")
+        threads_s = command(path, folder / "threads", equal)
         resumed = killed_and_resumed(path, folder / "dask", equal)
         a = digest(folder / "serial" / "samples.parquet")
+        t = digest(folder / "threads" / "samples.parquet")
         b = digest(folder / "dask" / "samples.parquet")
-        print(f"{equal} samples: serial {serial_s:.0f} s; LocalCluster killed after "
-              f"{resumed['killed_after_s']:.0f} s with {resumed['parts_found']} of "
-              f"{resumed['parts']} parts, resumed in {resumed['resumed_s']:.0f} s; "
-              f"SHA-256 {a[:16]} vs {b[:16]}: {'equal' if a == b else 'DIFFERENT'}")
+        print(f"{equal} samples: one thread {serial_s:.0f} s, two {threads_s:.0f} s; "
+              f"LocalCluster killed after {resumed['killed_after_s']:.0f} s with "
+              f"{resumed['parts_found']} of {resumed['parts']} parts, resumed in "
+              f"{resumed['resumed_s']:.0f} s; SHA-256 {a[:16]}, {t[:16]}, {b[:16]}: "
+              f"{'equal' if a == b == t else 'DIFFERENT'}")
         result = {
-            "single_sample_s": one, "big": {"samples": big, "seconds": seconds,
-                                            "samples_per_second": rate,
-                                            "samples_per_second_per_core": rate / 2,
-                                            "survival": summary["survival"],
-                                            "survival_ci95": summary["survival_ci95"]},
-            "equal": {"samples": equal, "serial_s": serial_s, **resumed, "serial_sha256": a,
-                      "dask_resumed_sha256": b, "identical": a == b},
+            "single_sample_s": one, "big": runs["workers"], "big_threads": runs["threads"],
+            "equal": {"samples": equal, "serial_s": serial_s, "threads_s": threads_s,
+                      **resumed, "serial_sha256": a, "threads_sha256": t,
+                      "dask_resumed_sha256": b, "identical": a == b == t},
             "cpu_count": os.cpu_count()}
     out = Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)

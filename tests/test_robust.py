@@ -91,6 +91,34 @@ def test_serial_and_a_two_worker_local_cluster_write_the_same_file(cheap: Path,
         assert bool(columns["survived"][i]) is row["survived"]
 
 
+def test_a_chunk_on_threads_is_the_serial_chunk_byte_for_byte(tmp_path: Path) -> None:
+    """The hobby robot's full stack (sensors, EKF, mapper, safety, motors: the design's blocks
+    carry state through a run, and each thread runs its own copies), some robots falling:
+    the same Parquet bytes on 1 and on 3 threads, and each row what the sample gives alone."""
+    import pyarrow.parquet as pq
+
+    from upright.robust.sweep import run_chunk
+
+    path = tmp_path / "hobby.toml"
+    path.write_text(_seed_config(tmp_path, "hobby") + """
+[robust]
+duration = 1.5
+"disturbance[0].impulse" = {dist = "uniform", low = 0.0, high = 1.6}
+com_height = {dist = "normal", rel_sigma = 0.1}
+""")
+    study = Study.from_file(path)
+    assert study.nominal().sensed
+    files = []
+    for threads in (1, 3):
+        files.append(tmp_path / f"{threads}.parquet")
+        pq.write_table(run_chunk(study, 0, 14, threads), files[-1])
+    assert _digest(files[0]) == _digest(files[1])
+    columns = read_samples(files[1])
+    assert 0 < columns["survived"].sum() < 14  # the pushes range from nothing to a fall
+    for i in (0, 7, 13):
+        assert columns["peak_tilt_deg"][i] == run_sample(study, i)[0]["peak_tilt_deg"]
+
+
 def test_a_killed_sweep_resumes_and_ends_with_the_same_file(cheap: Path, tmp_path: Path) -> None:
     command = [sys.executable, "-m", "upright", "robust", str(cheap), "--samples", "240",
                "--chunk", "10", "--json"]
@@ -341,7 +369,10 @@ def test_a_signalled_cluster_sweep_leaves_no_process_behind(cheap: Path, tmp_pat
       "--points", "100000"], r"--points 100000: expected"),
     (["--out", "AFILE"], r"--out .*afile: is a file; expected a folder"),
     (["--scheduler", "bogus::addr"], r"--scheduler bogus::addr: not a scheduler's address"),
-], ids=["points-0", "points-negative", "points-huge", "out-a-file", "scheduler-malformed"])
+    (["--threads", "0"], r"--threads 0: expected an integer from 1 to"),
+    (["--threads", "2", "--workers", "2"], r"--threads 2: runs samples in this process"),
+], ids=["points-0", "points-negative", "points-huge", "out-a-file", "scheduler-malformed",
+        "threads-0", "threads-and-workers"])
 def test_robust_options_a_user_gets_wrong_are_one_line_exit_2(
         cheap: Path, tmp_path: Path, extra: list[str], says: str,
         capsys: pytest.CaptureFixture[str]) -> None:

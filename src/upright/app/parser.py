@@ -318,6 +318,9 @@ def _robust(sub: Sub) -> None:
     robust.add_argument("--workers", type=int, default=None, metavar="N",
                         help="run on a Dask LocalCluster of N worker processes (the 'cluster' "
                              "extra)")
+    robust.add_argument("--threads", type=int, default=None, metavar="N",
+                        help="without --workers: run a chunk's samples on N threads of this "
+                             "process (default: one a core; the rows do not depend on N)")
     robust.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run on the Dask cluster at ADDRESS (tcp://host:8786)")
     robust.add_argument("--out", default="upright-robust", metavar="DIR",

@@ -37,6 +37,12 @@ def robust(args: argparse.Namespace, detail: Any) -> int:
         print(f"upright: warning: --workers {args.workers} on {cores} cores: each worker is a "
               "process with its own memory and compiled kernels; more than the cores is "
               "slower, not faster", file=sys.stderr)
+    if args.threads is not None and not 1 <= args.threads <= MAX_WORKERS:
+        raise ConfigError(f"--threads {args.threads}: expected an integer from 1 to "
+                          f"{MAX_WORKERS}")
+    if args.threads is not None and (args.workers is not None or args.scheduler is not None):
+        raise ConfigError(f"--threads {args.threads}: runs samples in this process; with "
+                          "--workers or --scheduler each worker runs one at a time")
     if args.workers is not None and args.scheduler is not None:
         raise ConfigError("--workers starts a cluster here and --scheduler uses one: give one")
     if args.points is not None:
@@ -65,7 +71,7 @@ def robust(args: argparse.Namespace, detail: Any) -> int:
 
 
 def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any) -> int:
-    from upright.robust.sweep import read_samples, rich_progress, sweep
+    from upright.robust.sweep import cores_here, read_samples, rich_progress, sweep
 
     bar, advance = rich_progress(study.settings.samples,
                                  enabled=False if args.json else None)
@@ -84,14 +90,16 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
               "bar waits for them)", file=sys.stderr)
     with bar:
         path = sweep(study, out, workers=args.workers, scheduler=args.scheduler,
-                     progress=counted)
+                     progress=counted, threads=args.threads)
     seconds = time.perf_counter() - start
     columns = read_samples(path)
     summary = summarize(columns, study)
     ran = sum(found[1:])  # the first call counts the samples a resumed sweep found done
     summary["timing"] = {"seconds": seconds, "samples_run": ran, "resumed_with": found[0],
                          "samples_per_second": ran / seconds if seconds > 0 else None,
-                         "workers": args.workers or (None if args.scheduler else 1)}
+                         "workers": args.workers or (None if args.scheduler else 1),
+                         "threads": (1 if args.workers or args.scheduler
+                                     else args.threads or cores_here())}
     files = [str(path)]
     worst_dir = out / "worst"
     worst_dir.mkdir(parents=True, exist_ok=True)

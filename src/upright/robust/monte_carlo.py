@@ -16,12 +16,13 @@ correlation with survival and with the peak tilt) and the worst samples.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -372,23 +373,30 @@ class _Nominal:
             estimator = design.estimator(kind, suite, design.scenario.rate)
         return cls(design, design.controller(settings.controller), estimator, settings.sensed)
 
+    def copy(self) -> _Nominal:
+        """Its own controller and estimator (a run writes their state): one per thread."""
+        return replace(self, controller=copy.deepcopy(self.controller),
+                       estimator=copy.deepcopy(self.estimator))
+
 
 _NOMINALS: dict[str, _Nominal] = {}
 
 
-def run_sample(study: Study, index: int, *, record: bool = False
-               ) -> tuple[dict[str, Any], SimResult | None]:
-    """Sample ``index``: its row (parameters and outcome) and, with ``record``, its run."""
+def run_sample(study: Study, index: int, *, record: bool = False,
+               nominal: _Nominal | None = None) -> tuple[dict[str, Any], SimResult | None]:
+    """Sample ``index``: its row (parameters and outcome) and, with ``record``, its run
+    (``nominal``: the design's blocks to run it with, the study's own by default)."""
     data, values, run_seed = study.document(index)
     row: dict[str, Any] = {"index": index, **values, "run_seed": run_seed}
-    return run_document(study, data, run_seed, row, record=record, source=f"sample {index}")
+    return run_document(study, data, run_seed, row, record=record, source=f"sample {index}",
+                        nominal=nominal)
 
 
 def run_document(study: Study, data: dict[str, Any], run_seed: int, row: dict[str, Any], *,
-                 record: bool = False, source: str = "sample", catch: bool = True
-                 ) -> tuple[dict[str, Any], SimResult | None]:
+                 record: bool = False, source: str = "sample", catch: bool = True,
+                 nominal: _Nominal | None = None) -> tuple[dict[str, Any], SimResult | None]:
     """The design driving the robot ``data`` describes: ``row`` with the run's outcome."""
-    nominal = study.nominal()
+    nominal = study.nominal() if nominal is None else nominal
     try:
         truth = plant_config(data, nominal.design, source=source)
         assert truth.scenario is not None

@@ -27,7 +27,7 @@ from typing import Any
 from upright.errors import ConfigError
 from upright.robust.monte_carlo import COLUMNS, Study, run_sample
 
-__all__ = ["chunks", "read_samples", "run_chunk", "sweep"]
+__all__ = ["chunks", "cores_here", "read_samples", "run_chunk", "sweep"]
 
 Progress = Callable[[int], None]
 
@@ -42,11 +42,14 @@ def _columns(study: Study) -> list[str]:
     return ["index", *(p.key for p in study.parameters), *COLUMNS[1:]]
 
 
-def run_chunk(study: Study, start: int, stop: int) -> Any:
-    """Samples start … stop − 1 as a pyarrow Table (what a Dask worker runs)."""
+def run_chunk(study: Study, start: int, stop: int, threads: int = 1) -> Any:
+    """Samples start … stop − 1 as a pyarrow Table (what a Dask worker runs), on ``threads``
+    threads: each runs every threads-th sample with its own copy of the design's blocks (the
+    compiled run holds no lock, so they run on as many cores), and the rows are the same in
+    the same order whatever the number."""
     import pyarrow as pa
 
-    rows = [run_sample(study, i)[0] for i in range(start, stop)]
+    rows = _rows(study, start, stop, threads)
     names = _columns(study)
     arrays = {name: [row[name] for row in rows] for name in names}
     types = {"index": pa.int64(), "survived": pa.bool_(), "status": pa.string(),
@@ -54,6 +57,30 @@ def run_chunk(study: Study, start: int, stop: int) -> Any:
     return pa.table({name: pa.array(arrays[name], type=types.get(name, pa.float64()))
                      for name in names},
                     metadata={"upright.study": study.key})
+
+
+def _rows(study: Study, start: int, stop: int, threads: int) -> list[dict[str, Any]]:
+    indices = range(start, stop)
+    if threads <= 1 or len(indices) < 2:
+        return [run_sample(study, i)[0] for i in indices]
+    from concurrent.futures import ThreadPoolExecutor
+
+    first = run_sample(study, start)[0]  # compiles or loads the kernels before the threads start
+    rest = indices[1:]
+    lanes = [rest[n::threads] for n in range(threads)]
+    nominal = study.nominal()
+
+    def lane(part: range) -> list[dict[str, Any]]:
+        own = nominal.copy()
+        return [run_sample(study, i, nominal=own)[0] for i in part]
+
+    with ThreadPoolExecutor(threads, thread_name_prefix="upright-robust") as pool:
+        done = list(pool.map(lane, lanes))
+    rows = [first, *([None] * len(rest))]
+    for n, part in enumerate(done):
+        for j, row in enumerate(part):
+            rows[1 + n + j * threads] = row
+    return rows  # type: ignore[return-value]  # every slot filled
 
 
 def _parquet() -> Any:
@@ -171,10 +198,21 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         cluster.close()
 
 
+def cores_here() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def sweep(study: Study, out: str | Path, *, workers: int | None = None,
-          scheduler: str | None = None, progress: Progress | None = None) -> Path:
+          scheduler: str | None = None, progress: Progress | None = None,
+          threads: int | None = None) -> Path:
     """Run every chunk not yet in ``out`` and write ``out/samples.parquet``; returns its path.
-    ``progress(n)`` is called with the samples each chunk adds (those found done included)."""
+    ``progress(n)`` is called with the samples each chunk adds (those found done included);
+    without workers or a scheduler, a chunk runs on ``threads`` threads (default: one a core
+    of this process, :func:`run_chunk`)."""
     out = Path(out)
     _parquet()  # a missing extra is named before anything is made (it left a half-made folder)
     if workers is not None or scheduler is not None:
@@ -186,7 +224,8 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
         progress(study.settings.samples - sum(stop - start for start, stop in todo))
     if todo and workers is None and scheduler is None:
         for start, stop in todo:
-            _write(run_chunk(study, start, stop), _part(out, start, stop))
+            _write(run_chunk(study, start, stop, threads or cores_here()),
+                   _part(out, start, stop))
             if progress is not None:
                 progress(stop - start)
     elif todo:
