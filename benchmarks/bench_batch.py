@@ -10,8 +10,11 @@
 
 from __future__ import annotations
 
+import json
+import os
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -53,6 +56,7 @@ def main(repeats: int = 5) -> None:
     for B in SIZES:  # compile, and warm
         upright_batch(B)
         gymnasium_vector(B, steps=50)
+    result: dict[str, object] = {"cpu_count": os.cpu_count(), "repeats": repeats}
     for B in SIZES:
         ours, theirs = [], []
         for _ in range(repeats):
@@ -63,7 +67,11 @@ def main(repeats: int = 5) -> None:
               f"[{min(ours):.3g}, {max(ours):.3g}]; gymnasium CartPoleVectorEnv (Euler) "
               f"{t:.3g} env-steps/s [{min(theirs):.3g}, {max(theirs):.3g}]; "
               f"ratio {o / t:.2f}× (median of {repeats}, interleaved)")
-
+        result[str(B)] = {"upright": o, "upright_range": [min(ours), max(ours)],
+                          "cartpole": t, "cartpole_range": [min(theirs), max(theirs)]}
+    out = Path(__file__).parent / "results"
+    out.mkdir(exist_ok=True)
+    (out / "batch.json").write_text(json.dumps(result, indent=1) + "\n")
 
 if __name__ == "__main__":
     main()

@@ -10,9 +10,12 @@ interleaved, and the single environment against CartPole-v1.
 
 from __future__ import annotations
 
+import json
+import os
 import statistics
 import time
 import tomllib
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -96,6 +99,7 @@ def main(repeats: int = 5) -> None:
         runs.setdefault("CartPole-v1 single", []).append(cartpole_single(pole))
     vector, single = (statistics.median(runs[name]) for name in ("CartPoleVectorEnv",
                                                                  "CartPole-v1 single"))
+    result: dict[str, object] = {"cpu_count": os.cpu_count(), "repeats": repeats, "N": N}
     for name, values in runs.items():
         m = statistics.median(values)
         alone = name.endswith("single")
@@ -103,6 +107,10 @@ def main(repeats: int = 5) -> None:
         print(f"{name}: {m:.3g} env-steps/s [{min(values):.3g}, {max(values):.3g}]; "
               f"{m / base:.3f}× {what} (N = {1 if alone else N}, median of {repeats}, "
               "interleaved)")
+        result[name] = {"median": m, "range": [min(values), max(values)]}
+    out = Path(__file__).parent / "results"
+    out.mkdir(exist_ok=True)
+    (out / "gym.json").write_text(json.dumps(result, indent=1) + "\n")
 
 if __name__ == "__main__":
     main()

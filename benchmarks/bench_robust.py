@@ -44,7 +44,9 @@ def config(folder: Path) -> Path:
     path = folder / "hobby.toml"
     subprocess.run([sys.executable, "-m", "upright", "init", str(path), "--robot", "hobby"],
                    check=True, capture_output=True)
-    path.write_text(path.read_text().replace("time = 5.0 ", "time = 2.0 ") + ROBUST)
+    text = path.read_text()
+    text = text[:text.index("\n# [robust]")] + "\n"  # init's own study, replaced by this one
+    path.write_text(text.replace("time = 5.0 ", "time = 2.0 ") + ROBUST)
     return path
 
 

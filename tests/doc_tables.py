@@ -67,39 +67,71 @@ def bench_rows(result: dict[str, Any]) -> tuple[str, str]:
     """docs/robust.md's cost table and the README's Monte Carlo row, from
     benchmarks/results/robust.json (what bench_robust.py measured)."""
     one = result["single_sample_s"]
-    big, equal = result["big"], result["equal"]
-    per_core = big["samples_per_second_per_core"]
-    keeps = per_core * one
-    million = 1e6 / big["samples_per_second"] / 3600
-    low, high = big["survival_ci95"]
+    dask, threads, equal = result["big"], result["big_threads"], result["equal"]
+    best = max(dask["samples_per_second"], threads["samples_per_second"])
+    million = 1e6 / best / 3600
+    low, high = threads["survival_ci95"]
+    same = "the same SHA-256" if equal["identical"] else "DIFFERENT SHA-256s"
+
+    def big(run: dict[str, Any], how: str, after: str = "") -> str:
+        per_core = run["samples_per_second_per_core"]
+        return (f"| `upright robust --samples {run['samples']:,}{how}`{after}, the whole command "
+                f"in a fresh process | {run['seconds']:,.0f} s: {run['samples_per_second']:.1f} "
+                f"samples a second, {per_core:.1f} per core ({100 * per_core * one:.0f}% of the "
+                "single run's rate) |")
+
     table = "\n".join([
         "| what | measured |",
         "|---|---|",
         f"| one sample, in a warm process | {1e3 * one:.1f} ms: {1 / one:.1f} samples a second |",
-        f"| `upright robust --samples {big['samples']:,} --workers 2`, the whole command in a "
-        f"fresh process | {big['seconds']:,.0f} s: {big['samples_per_second']:.1f} samples a "
-        f"second, {per_core:.1f} per core ({100 * keeps:.0f}% of the single run's rate) |",
-        f"| a million samples at that rate | {million:.1f} h on these 2 cores; a cluster's "
-        "cores divide it |",
-        f"| the study's {equal['samples']:,} samples serially, and on a 2-worker `LocalCluster` "
-        f"killed (SIGKILL, the command and its workers) at {equal['parts_found']} of "
-        f"{equal['parts']} parts, then resumed | {equal['serial_s']:.0f} s serially; "
-        f"{equal['killed_after_s']:.0f} s to the kill and {equal['resumed_s']:.0f} s to finish; "
-        "the two `samples.parquet` files have "
-        + ("the same SHA-256" if equal["identical"] else "DIFFERENT SHA-256s") + " |",
-        f"| the {big['samples']:,} samples' survival | {100 * big['survival']:.1f}% (95% "
-        f"interval {100 * low:.1f}–{100 * high:.1f}%) |"])
+        big(threads, "", " on this process's two threads (the default; `--threads N` to "
+            "choose)"),
+        big(dask, " --workers 2"),
+        f"| a million samples at the faster rate | {million:.1f} h on these 2 cores; a "
+        "cluster's cores divide it |",
+        f"| the study's {equal['samples']:,} samples on one thread (`--threads 1`), on two, "
+        "and on a 2-worker `LocalCluster` killed (SIGKILL, the command and its workers) at "
+        f"{equal['parts_found']} of {equal['parts']} parts, then resumed | "
+        f"{equal['serial_s']:.0f} s on one thread, {equal['threads_s']:.0f} s on two "
+        f"({equal['serial_s'] / equal['threads_s']:.2f}×); {equal['killed_after_s']:.0f} s "
+        f"to the kill and {equal['resumed_s']:.0f} s to finish; the three `samples.parquet` "
+        f"files have {same} |",
+        f"| the {threads['samples']:,} samples' survival | {100 * threads['survival']:.1f}% "
+        f"(95% interval {100 * low:.1f}–{100 * high:.1f}%) |"])
     readme = (
-        f"{big['samples']:,} samples in {big['seconds']:,.0f} s: "
-        f"{big['samples_per_second']:.1f} samples/s, {per_core:.1f} a second per core | one "
-        f"sample in a warm process: {1e3 * one:.1f} ms, {1 / one:.1f} a second — the sweep keeps "
-        f"{100 * keeps:.0f}% of it per core; a million samples at this rate take {million:.1f} h "
-        f"on these 2 cores. The same study's {equal['samples']:,} samples serially "
-        f"({equal['serial_s']:.0f} s) and on a 2-worker `LocalCluster` killed (SIGKILL) at "
-        f"{equal['parts_found']} of {equal['parts']} parts and resumed: the same "
-        "`samples.parquet`, SHA-256 for SHA-256; "
-        f"{100 * big['survival']:.1f}% of the robots survive")
+        f"{threads['samples']:,} samples in {threads['seconds']:,.0f} s on the default two "
+        f"threads ({threads['samples_per_second']:.1f} samples/s), {dask['seconds']:,.0f} s on "
+        f"two Dask workers | one sample in a warm process: {1e3 * one:.1f} ms, "
+        f"{1 / one:.1f} a second; a million samples take {million:.1f} h on these 2 cores. "
+        f"The same study's {equal['samples']:,} samples on one thread "
+        f"({equal['serial_s']:.0f} s), two ({equal['threads_s']:.0f} s) and on a 2-worker "
+        f"`LocalCluster` killed (SIGKILL) at {equal['parts_found']} of {equal['parts']} parts "
+        f"and resumed: {same}; {100 * threads['survival']:.1f}% of the robots survive")
     return table, readme
+
+
+def batch_row(result: dict[str, Any]) -> str:
+    """The README's performance table's state-feedback batch row, from
+    benchmarks/results/batch.json (what benchmarks/bench_batch.py measured)."""
+    a, b = result["1024"], result["10000"]
+    return ("| batch, 10 s at 100 Hz, 1 RK4 substep, no record (`bench_batch.py`) | N = 1,024: "
+            f"{a['upright']:.2g} robot-steps/s; N = 10,000: {b['upright']:.2g} | Gymnasium "
+            f"`CartPoleVectorEnv` (Euler) at the same N: {a['cartpole']:.2g} and "
+            f"{b['cartpole']:.2g} env-steps/s ({a['upright'] / a['cartpole']:.2f}× and "
+            f"{b['upright'] / b['cartpole']:.2f}×; target 2×) |")
+
+
+def gym_row(result: dict[str, Any]) -> str:
+    """The README's performance table's Gymnasium row, from benchmarks/results/gym.json (what
+    benchmarks/bench_gym.py measured)."""
+    ten, one = (result[f"upright/Balance-v0 vector, {s} substeps"]["median"] for s in (10, 1))
+    single = result["upright/Balance-v0 single"]["median"]
+    vec, pole = result["CartPoleVectorEnv"]["median"], result["CartPole-v1 single"]["median"]
+    return (f"| `upright/Balance-v0`, the hobby robot's motors and sensors at 200 Hz "
+            f"(`bench_gym.py`) | vector env, N = {result['N']:,}: {ten:.2g} env-steps/s with "
+            f"the config's 10 RK4 substeps, {one:.2g} with 1; one env {single:.2g} | "
+            f"`CartPoleVectorEnv` {vec:.2g} ({ten / vec:.2f}× and {one / vec:.2f}×; target "
+            f"1×); `CartPole-v1` {pole:.2g} ({single / pole:.2f}×) |")
 
 
 def first_run_sentence(result: dict[str, Any]) -> str:

@@ -59,3 +59,16 @@ def test_the_quick_starts_timing_is_the_benchmarks_result() -> None:
     lines = readme.splitlines()
     for row in first_run_rows(result):
         assert row in lines, row
+
+
+@pytest.mark.parametrize(("name", "row"), [("batch", "batch_row"), ("gym", "gym_row")])
+def test_the_batch_and_gym_rows_are_the_benchmarks_results(name: str, row: str) -> None:
+    """The README's batch and Gymnasium speeds are what bench_batch.py and bench_gym.py wrote
+    to benchmarks/results/, not typed."""
+    import json
+
+    from . import doc_tables
+
+    root = Path(__file__).parent.parent
+    result = json.loads((root / "benchmarks" / "results" / f"{name}.json").read_text())
+    assert getattr(doc_tables, row)(result) in (root / "README.md").read_text().splitlines()
