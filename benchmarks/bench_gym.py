@@ -24,7 +24,7 @@ from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 import upright.gym  # noqa: F401  (registers the environments)
 from upright import lqr
 from upright.actuate.pwm import duty_model
-from upright.config.template import config_template
+from upright.app.template import config_template
 from upright.gym.envs import BalanceEnv
 from upright.gym.vector import BalanceVectorEnv
 

@@ -25,8 +25,8 @@ SECONDS = 2.0
 
 
 def main() -> None:
+    from upright.app.template import config_template
     from upright.config import parse_config
-    from upright.config.template import config_template
     from upright.pil.run import run_pil
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -33,8 +33,8 @@ sys.path.insert(0, str(ROOT))
 
 from tests.mpu6050_part import still_log  # noqa: E402
 
+from upright.app.template import config_template  # noqa: E402
 from upright.config import parse_config  # noqa: E402
-from upright.config.template import config_template  # noqa: E402
 from upright.identify.balance import balance_log, channel_sigmas, fit_balance  # noqa: E402
 from upright.identify.imu import identify_imu  # noqa: E402
 from upright.identify.swing import fit_swing, identify_swing  # noqa: E402

@@ -21,7 +21,7 @@ import numpy as np
 import upright.gym  # noqa: F401  (registers the environments)
 from upright import lqr
 from upright.actuate.pwm import duty_model
-from upright.config.template import config_template
+from upright.app.template import config_template
 from upright.gym.vector import BalanceVectorEnv
 
 CONFIG = tomllib.loads(config_template("hobby"))

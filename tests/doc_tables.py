@@ -8,8 +8,8 @@ import math
 import tomllib
 from typing import Any
 
+from upright.app.template import config_template
 from upright.config import parse_config
-from upright.config.template import config_template
 from upright.robust.loops import ideal_loop, sampled_loop
 from upright.robust.margins import margins
 from upright.robust.turning import turning_loop

@@ -23,7 +23,7 @@ CORE = Path("/usr/share/arduino/hardware/arduino/avr/variants")
 def _hobby(**tables: object) -> dict:
     import tomllib
 
-    from upright.config.template import config_template
+    from upright.app.template import config_template
 
     data = tomllib.loads(config_template("hobby"))
     data.pop("arduino", None)

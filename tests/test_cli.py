@@ -305,7 +305,7 @@ def test_check_warns_of_a_unit_slip_and_of_one_quantity_with_two_values(
     radius written in [wheeled_robot] and again in [sensors.encoder] could differ, and on the
     robot x was then off by their ratio, which the simulator (reading the encoder's) cannot
     show. check says so; the init configs get neither warning."""
-    from upright.config.template import config_template
+    from upright.app.template import config_template
 
     text = config_template("hobby")
     assert change[0] in text

@@ -82,7 +82,7 @@ def run_sh(block: str, capsys: pytest.CaptureFixture[str]) -> None:
 
 @pytest.mark.parametrize("robot", ["seed", "hobby", "turning"])
 def test_every_key_of_the_init_config_says_what_it_is(robot: str) -> None:
-    from upright.config.template import config_template
+    from upright.app.template import config_template
 
     keys = [line for line in config_template(robot).splitlines()  # type: ignore[arg-type]
             if re.match(r"^(# )?\w+ = ", line)]

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from upright.actuate.motors import POLOLU_25D_HP_12V_47
+from upright.app.template import config_template
 from upright.config import parse_config
-from upright.config.template import config_template
 from upright.robust.loops import sampled_loop
 from upright.robust.margins import margins
 

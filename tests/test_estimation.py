@@ -285,8 +285,8 @@ def test_the_init_turning_robots_ekf_while_it_drives_and_what_check_says(
     import tomllib
 
     from upright.app.cli import main
+    from upright.app.template import config_template
     from upright.config import parse_config
-    from upright.config.template import config_template
 
     data = tomllib.loads(config_template("turning"))
     data.update(disturbance=[], command=[{"time": 0.3, "speed": 0.4}],

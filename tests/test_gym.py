@@ -16,7 +16,7 @@ from gymnasium.utils.env_checker import check_env
 import upright.gym  # registers the environments (and names them)
 from upright import ConfigError, ParameterError, lqr
 from upright.actuate.pwm import duty_model
-from upright.config.template import config_template
+from upright.app.template import config_template
 from upright.gym.envs import BalanceEnv, DriveEnv
 from upright.gym.vector import BalanceVectorEnv
 

@@ -251,8 +251,8 @@ def test_behind_a_narrow_dlpf_the_noise_is_modelled_coloured_and_the_intervals_h
     white fit's miss the scale on four or more (measured: 10 of 12, |z| 2.5–6)."""
     import tomllib
 
+    from upright.app.template import config_template
     from upright.config import parse_config
-    from upright.config.template import config_template
     from upright.sense.sensors import SensorSuite
 
     data = tomllib.loads(config_template("hobby"))

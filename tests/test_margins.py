@@ -21,7 +21,7 @@ SEED, HOBBY = "seed", "hobby"
 
 @pytest.fixture(scope="module")
 def configs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    from upright.config.template import config_template
+    from upright.app.template import config_template
 
     found = {}
     for robot in (SEED, HOBBY):

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from upright.app.cli import main
+from upright.app.template import config_template
 from upright.config import parse_config
-from upright.config.template import config_template
 
 from .mpu6050_part import ACCEL_FS_SEL, DLPF_CFG, GYRO_FS_SEL
 

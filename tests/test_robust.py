@@ -41,7 +41,7 @@ _TEXTS: dict[str, str] = {}
 def _seed_config(tmp: Path, robot: str = "seed") -> str:
     """``upright init --robot ROBOT``'s file (made once), its push at 0.5 s."""
     if robot not in _TEXTS:
-        from upright.config.template import config_template
+        from upright.app.template import config_template
 
         text = config_template(robot)  # type: ignore[arg-type]
         _TEXTS[robot] = text[:text.index("\n# [robust]")] + "\n"  # the tests write their own

@@ -338,8 +338,8 @@ def test_the_first_tick_costs_what_the_others_do(robot: str) -> None:
     import tomllib
 
     from upright.app.runtime_setup import simulated_runtime
+    from upright.app.template import config_template
     from upright.config import parse_config
-    from upright.config.template import config_template
 
     config = parse_config(tomllib.loads(config_template(robot)))  # type: ignore[arg-type]
     result = simulated_runtime(config, virtual=True).run(1.0)

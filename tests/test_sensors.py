@@ -185,8 +185,8 @@ def test_a_run_whose_gyro_clipped_says_so(tmp_path) -> None:  # type: ignore[no-
     how long; at ±500 °/s it does not clip."""
     import tomllib
 
+    from upright.app.template import config_template
     from upright.config import parse_config
-    from upright.config.template import config_template
     from upright.sim.metrics import clipping_sentence, sensor_clipping
 
     data = tomllib.loads(config_template("hobby"))

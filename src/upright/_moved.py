@@ -38,8 +38,7 @@ MOVED = {
     "upright.sensing": "upright.sim.sensing",
     "upright.sensors": "upright.sense.sensors",
     "upright.runtime.setup": "upright.app.runtime_setup",
-    "upright.template": "upright.config.template",
-    "upright.app.template": "upright.config.template",
+    "upright.template": "upright.app.template",
     "upright.viz": "upright.app.viz",
 }
 """Old module path → new module path."""

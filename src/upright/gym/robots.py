@@ -23,7 +23,7 @@ Source = str | Path | dict[str, Any] | None
 
 def _document(config: Source, robot: str) -> tuple[dict[str, Any], str]:
     if config is None:
-        from upright.config.template import config_template
+        from upright.app.template import config_template
 
         return tomllib.loads(config_template(robot)), f"upright init --robot {robot}"  # type: ignore[arg-type]  # checked by the caller
     if isinstance(config, dict):

@@ -12,7 +12,7 @@ from upright.errors import ConfigError
 
 
 def _init(args: argparse.Namespace, log: _Log) -> int:
-    from upright.config.template import config_template
+    from upright.app.template import config_template
 
     path = Path(args.file)
     if path.exists() and not args.force:
