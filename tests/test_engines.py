@@ -218,3 +218,29 @@ def test_a_plain_state_feedback_batch_keeping_no_record_is_the_reference(plant: 
         np.testing.assert_array_equal(plain.x[:, -1], other.x[:, -1])
         np.testing.assert_array_equal(plain.fell_at, other.fell_at)
         assert list(plain.status) == list(other.status)
+
+
+@pytest.mark.parametrize("on_disk", [True, False])
+def test_simulate_on_auto_runs_python_until_the_full_stack_loop_is_on_disk(
+        on_disk: bool, tmp_path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A machine's first `upright simulate` is mostly the full-stack loop's compile: on auto
+    the command runs the Python engine (the same bits) until that loop is on disk, and -v
+    says why."""
+    import json
+
+    import upright.sim._stack as stack
+    from upright.app.cli import main
+
+    path = tmp_path / "robot.toml"
+    assert main(["init", str(path)]) == 0
+    monkeypatch.setattr(stack, "stack_cached", lambda *args: on_disk)
+    capsys.readouterr()
+    assert main(["simulate", str(path), "--json", "-v", "--out", str(tmp_path / "a")]) == 0
+    out, err = capsys.readouterr()
+    got = json.loads(out)
+    assert got["engine"] == ("compiled" if on_disk else "python")
+    assert ("not on this machine's disk yet" in err) is not on_disk
+    monkeypatch.undo()
+    assert main(["simulate", str(path), "--json", "--engine", "compiled", "--out",
+                 str(tmp_path / "c")]) == 0
+    assert json.loads(capsys.readouterr().out)["metrics"] == got["metrics"]
