@@ -32,7 +32,7 @@ from upright.sim._compiled import (
 )
 from upright.sim.plant import PARALLEL_FROM
 
-__all__ = ["run_feedback"]
+__all__ = ["plain", "run_feedback"]
 
 PK, DK = CARTPOLE, PASS  # the kinds: constants in each copy _by_kinds makes
 one: Any = None  # the copies' own _feedback_one
@@ -52,14 +52,6 @@ def _feedback_one(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int
     queue = np.zeros(delay + 1)
     s = X[i]
     has_r = ref.shape[0] > 0
-    if (wk == 0 and ck == STATE_FEEDBACK and not has_r and not keep_ticks and not record
-            and dist[0].shape[0] == 0 and dist[3].shape[0] == 0 and dist[5].shape[0] == 0):
-        code, at = _plain(PK, DK, P[i], s, cp, lo, hi, N, S, h, floor, delay, queue, q)
-        if code != OK:
-            alive[i] = False
-            status[i] = code
-            event[i] = at
-        return
     no_r = np.zeros(0)
     for k in range(N):
         if wk == 0 and ck == STATE_FEEDBACK and not has_r:  # the batch's common case
@@ -157,6 +149,29 @@ def _plain(pk: int, dk: int, p: Any, s: Any, cp: Any, lo: float, hi: float, N: i
     return code, at
 
 
+def _plain_one(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int, dt: float,
+               floor: float, delay: int, alive: Any, status: Any, event: Any, dist: Any,
+               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any,
+               ref: Any, i: int) -> None:
+    """Robot i's whole run in the batch's common case (:func:`plain`), with the signature
+    of :func:`_feedback_one`."""
+    cp = ctl[1]
+    code, at = _plain(PK, DK, P[i], X[i], cp, lo, hi, N, S, dt / S, floor, delay,
+                      np.zeros(delay + 1), q)
+    if code != OK:
+        alive[i] = False
+        status[i] = code
+        event[i] = at
+
+
+def plain(wk: int, ck: int, dist: Any, rec: Any, xhat_rec: Any, ref: Any) -> bool:
+    """Whether a batch is the common case :func:`_plain` runs: bare state feedback, no
+    reference, no disturbance and no record."""
+    return bool(wk == 0 and ck == STATE_FEEDBACK and ref.shape[0] == 0
+                and xhat_rec.shape[1] == 0 and rec.shape[1] <= 1 and dist[0].shape[0] == 0
+                and dist[3].shape[0] == 0 and dist[5].shape[0] == 0)
+
+
 def _feedback(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int, dt: float,
               floor: float, delay: int, alive: Any, status: Any, event: Any, dist: Any,
               rec: Any, u_rec: Any, xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, q: Any,
@@ -180,13 +195,16 @@ def _feedback_parallel(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S
 
 
 @functools.cache
-def _by_kinds(pk: int, dk: int, parallel: bool) -> Any:
-    """The batch kernel for plant kind pk and drive law dk, compiled on first use: the kinds
-    are constants in its copy of the physics, and a process compiles only the copy it runs
-    (compiling all four in one kernel was 23 s of a cold ``upright demo``)."""
-    suffix = f"{KIND_NAMES[pk]}_{DRIVE_NAMES[dk]}"
+def _by_kinds(pk: int, dk: int, parallel: bool, common: bool = False) -> Any:
+    """The batch kernel for plant kind pk and drive law dk (``common``: of the common case,
+    :func:`plain`), compiled on first use: the kinds are constants in its copy of the physics,
+    and a process compiles only the copy it runs (compiling all four in one kernel was 23 s of
+    a cold ``upright demo``; the common case in the general kernel, 1.0-1.3 s more of its
+    compile)."""
+    suffix = f"{KIND_NAMES[pk]}_{DRIVE_NAMES[dk]}" + ("_plain" if common else "")
+    body_one = _plain_one if common else _feedback_one
     one = made(numba.njit(cache=True)(
-        specialised(_feedback_one, f"_feedback_one_{suffix}", PK=pk, DK=dk)))
+        specialised(body_one, f"{body_one.__name__}_{suffix}", PK=pk, DK=dk)))
     body = _feedback_parallel if parallel else _feedback
     kernel = specialised(body, f"{body.__name__}_{suffix}", one=one)
     return made(numba.njit(cache=True, nogil=True, parallel=parallel)(kernel))
@@ -196,9 +214,10 @@ def run_feedback(plant: Any, controller: Any, bounds: Any, N: int, delay: int, u
                  xhat_rec: Any, ucmd_rec: Any, uheld_rec: Any, ref: Any) -> None:
     """The compiled loop of B robots on the true state (:func:`_feedback`), through the
     controller's wrappers; their end state handed back to the Python objects."""
-    run = _by_kinds(plant.pk, plant.dk, plant.B >= PARALLEL_FROM)
     wk, wp, ws, ev, nev, inner = wrapper_arrays(controller, plant.battery_voltage(), N)
     ck, cp, CS = controller_arrays(inner, plant.B)
+    run = _by_kinds(plant.pk, plant.dk, plant.B >= PARALLEL_FROM,
+                    plain(wk, ck, plant.dist, plant.rec, xhat_rec, ref))
     run(plant.P, plant.X, (ck, cp, CS, CS.copy(), wk, wp, ws, ev, nev),
         float(bounds.lower[0]), float(bounds.upper[0]), N, plant.S, plant.dt, plant.floor,
         delay, plant.alive, plant.status, plant.event, plant.dist, plant.rec, u_rec, xhat_rec,
