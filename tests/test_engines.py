@@ -244,3 +244,16 @@ def test_simulate_on_auto_runs_python_until_the_full_stack_loop_is_on_disk(
     assert main(["simulate", str(path), "--json", "--engine", "compiled", "--out",
                  str(tmp_path / "c")]) == 0
     assert json.loads(capsys.readouterr().out)["metrics"] == got["metrics"]
+
+
+def test_simulate_on_auto_without_an_actuator_runs(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """The fuzzer's find: [actuator] max_force = 0 (no limit: no actuator) with sensors made
+    the first-run check ask a missing actuator for its drive law (exit 3)."""
+    from upright.app.cli import main
+
+    path = tmp_path / "robot.toml"
+    path.write_text("[actuator]\nmax_force = 0\n[scenario]\nduration = 1.0\n"
+                    "[sensors.imu]\n[sensors.encoder]\n[[disturbance]]\nkind = \"push\"\n"
+                    "time = 0.5\nimpulse = 0.2\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 0, \
+        capsys.readouterr().err

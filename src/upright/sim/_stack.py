@@ -317,7 +317,11 @@ def _stack_name(pk: int, dk: int, ek: int, mk: int, wk: int, ck: int) -> str:
 
 def stack_cached(robot: Any, controller: Any, actuator: Any) -> bool:
     """Whether the full-stack kernel of this robot, controller and actuator under the EKF
-    (of the robot's own model) is on disk, compiled; told without compiling anything."""
+    (of the robot's own model) is on disk, compiled; told without compiling anything (no
+    actuator: the ideal one, as a run takes it)."""
+    from upright.actuate.saturation import Ideal
+
+    actuator = Ideal() if actuator is None else actuator
     pk, dk = int(robot.kernel_kind), int(actuator.drive_law().kind)
     wk, *_, law = wrapper_arrays(controller, None, 1)
     ck = controller_arrays(law, 1)[0]
