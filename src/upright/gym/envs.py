@@ -51,11 +51,12 @@ __all__ = ["BalanceEnv", "DriveEnv", "balance_reward", "sensor_ranges"]
 FLOOR = math.pi / 2  # the body on the floor: the physics stops there
 
 
-def balance_reward(X: np.ndarray, duty: np.ndarray, lim: float) -> np.ndarray:
-    """Each robot's reward after a step (the module docstring): X (B, 4) its true states,
-    duty (B, m) the duties it held, lim the termination tilt (rad)."""
-    return np.asarray(1.0 - (X[:, 2] / lim) ** 2 - 0.1 * X[:, 0] ** 2
-                      - 0.01 * np.sum(duty * duty, axis=1))
+def balance_reward(theta: Any, x: Any, duty_squared: Any, lim: float) -> Any:
+    """The reward after a step (the module docstring), on floats (one robot) or arrays (a
+    batch) alike, in the same operations: tilt θ and distance x of the true state, the held
+    duties' sum of squares, lim the termination tilt (rad)."""
+    t = theta / lim
+    return 1.0 - t * t - 0.1 * (x * x) - 0.01 * duty_squared
 
 
 def sensor_ranges(sensors: Any, channels: tuple[str, ...]) -> np.ndarray:
@@ -134,7 +135,8 @@ class _UprightEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return self._observe(), reward, terminated, truncated, self._info()
 
     def _reward(self, x: np.ndarray, duty: np.ndarray) -> float:
-        return float(balance_reward(x[None], duty[None], self.source.tilt_limit)[0])
+        d = float(duty[0])
+        return float(balance_reward(float(x[2]), float(x[0]), d * d, self.source.tilt_limit))
 
     def _observe(self) -> np.ndarray:
         return np.asarray(self._y, dtype=np.float64).copy()

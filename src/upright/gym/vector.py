@@ -201,7 +201,7 @@ class BalanceVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         X, lim = self.X, self.source.tilt_limit
         stopped = (self.status != OK) & ~np.all(np.isfinite(X), axis=1)
         terminated = (stopped | (np.abs(X[:, 2]) >= lim)) & ~restart
-        reward = balance_reward(X, self.F[:, None], lim)
+        reward = balance_reward(X[:, 2], X[:, 0], self.F * self.F, lim)
         reward = np.where(restart | stopped, 0.0, reward)
         truncated = (self.steps <= self.K) & ~terminated & ~restart
         self._ended = terminated | truncated
