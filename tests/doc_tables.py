@@ -110,14 +110,19 @@ def bench_rows(result: dict[str, Any]) -> tuple[str, str]:
     return table, readme
 
 
+def _g(value: float) -> str:
+    """A rate in two significant figures, as 9.8e6."""
+    return f"{value:.2g}".replace("e+0", "e").replace("e+", "e")
+
+
 def batch_row(result: dict[str, Any]) -> str:
     """The README's performance table's state-feedback batch row, from
     benchmarks/results/batch.json (what benchmarks/bench_batch.py measured)."""
     a, b = result["1024"], result["10000"]
     return ("| batch, 10 s at 100 Hz, 1 RK4 substep, no record (`bench_batch.py`) | N = 1,024: "
-            f"{a['upright']:.2g} robot-steps/s; N = 10,000: {b['upright']:.2g} | Gymnasium "
-            f"`CartPoleVectorEnv` (Euler) at the same N: {a['cartpole']:.2g} and "
-            f"{b['cartpole']:.2g} env-steps/s ({a['upright'] / a['cartpole']:.2f}× and "
+            f"{_g(a['upright'])} robot-steps/s; N = 10,000: {_g(b['upright'])} | Gymnasium "
+            f"`CartPoleVectorEnv` (Euler) at the same N: {_g(a['cartpole'])} and "
+            f"{_g(b['cartpole'])} env-steps/s ({a['upright'] / a['cartpole']:.2f}× and "
             f"{b['upright'] / b['cartpole']:.2f}×; target 2×) |")
 
 
@@ -128,10 +133,10 @@ def gym_row(result: dict[str, Any]) -> str:
     single = result["upright/Balance-v0 single"]["median"]
     vec, pole = result["CartPoleVectorEnv"]["median"], result["CartPole-v1 single"]["median"]
     return (f"| `upright/Balance-v0`, the hobby robot's motors and sensors at 200 Hz "
-            f"(`bench_gym.py`) | vector env, N = {result['N']:,}: {ten:.2g} env-steps/s with "
-            f"the config's 10 RK4 substeps, {one:.2g} with 1; one env {single:.2g} | "
-            f"`CartPoleVectorEnv` {vec:.2g} ({ten / vec:.2f}× and {one / vec:.2f}×; target "
-            f"1×); `CartPole-v1` {pole:.2g} ({single / pole:.2f}×) |")
+            f"(`bench_gym.py`) | vector env, N = {result['N']:,}: {_g(ten)} env-steps/s with "
+            f"the config's 10 RK4 substeps, {_g(one)} with 1; one env {_g(single)} | "
+            f"`CartPoleVectorEnv` {_g(vec)} ({ten / vec:.2f}× and {one / vec:.2f}×; target "
+            f"1×); `CartPole-v1` {_g(pole)} ({single / pole:.2f}×) |")
 
 
 def first_run_sentence(result: dict[str, Any]) -> str:
