@@ -116,20 +116,24 @@ class BalanceVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _first_readings(self, which: np.ndarray) -> None:
         """y_0 of the robots in ``which``: their sensors at t = 0 under no duty (the kernel's
-        sensing, on a zero-length period)."""
+        sensing after a period of no substeps, from tick −1 to 0)."""
         self._dist = tables(self.source.scenario.disturbances, self.heights, self.h)
-        if not which.any():
-            return
         idx = np.flatnonzero(which)
+        if idx.size:
+            self._run(idx, np.full(idx.size, -1, dtype=np.int64), 0)
+
+    def _run(self, idx: np.ndarray, K: np.ndarray, S: int) -> None:
+        """The kernel on the robots ``idx`` only, from their ticks K over S substeps; what it
+        changes written back."""
         sub = {name: np.ascontiguousarray(getattr(self, name)[idx]) for name in
                ("P", "Q", "X", "F", "imu", "imu_state", "normals", "cursor", "encoder", "Y",
                 "status")}
-        K = np.full(idx.size, -1, dtype=np.int64)  # a tick −1 → 0 of zero substeps
         dist = tables(self.source.scenario.disturbances, self.heights[idx], self.h)
-        self._kernel(sub["P"], sub["Q"], sub["X"], sub["F"], K, 0, self.h, self.dt, FLOOR,
+        self._kernel(sub["P"], sub["Q"], sub["X"], sub["F"], K, S, self.h, self.dt, FLOOR,
                      dist, np.empty((idx.size, 1, 4)), sub["imu"], sub["imu_state"],
                      sub["normals"], sub["cursor"], sub["encoder"], sub["Y"], sub["status"])
-        for name in ("imu_state", "cursor", "Y"):
+        self.K[idx] = K
+        for name in ("X", "imu_state", "cursor", "Y", "status"):
             getattr(self, name)[idx] = sub[name]
 
     def reset(self, *, seed: int | list[int | None] | None = None,
@@ -174,27 +178,14 @@ class BalanceVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         go = ~restart
         np.copyto(self.F, np.clip(duty[:, 0], -1.0, 1.0), where=go)
         if restart.any():  # the restarted robots take no step: their reading is y_0
-            self._step_some(go)
+            idx = np.flatnonzero(go)
+            if idx.size:
+                self._run(idx, self.K[idx], self.S)
         else:
             self._kernel(self.P, self.Q, self.X, self.F, self.K, self.S, self.h, self.dt,
                          FLOOR, self._dist, self.rec, self.imu, self.imu_state, self.normals,
                          self.cursor, self.encoder, self.Y, self.status)
         return self._after(restart)
-
-    def _step_some(self, go: np.ndarray) -> None:
-        idx = np.flatnonzero(go)
-        if idx.size == 0:
-            return
-        sub = {name: np.ascontiguousarray(getattr(self, name)[idx]) for name in
-               ("P", "Q", "X", "F", "K", "imu", "imu_state", "normals", "cursor", "encoder",
-                "Y", "status")}
-        dist = tables(self.source.scenario.disturbances, self.heights[idx], self.h)
-        self._kernel(sub["P"], sub["Q"], sub["X"], sub["F"], sub["K"], self.S, self.h,
-                     self.dt, FLOOR, dist, np.empty((idx.size, 1, 4)), sub["imu"],
-                     sub["imu_state"], sub["normals"], sub["cursor"], sub["encoder"],
-                     sub["Y"], sub["status"])
-        for name in ("X", "K", "imu_state", "cursor", "Y", "status"):
-            getattr(self, name)[idx] = sub[name]
 
     def _after(self, restart: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                    np.ndarray, dict[str, Any]]:
