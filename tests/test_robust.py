@@ -204,6 +204,33 @@ def test_the_largest_push_survives_and_a_little_more_falls(cheap: Path) -> None:
     assert not maps._survives(study, {key: largest * 1.01}, seed)["survived"]
     # a taller robot (slower to fall) survives a larger push under the same design
     assert maps.largest_push(study, {"com_height": 0.2}) > largest
+    # robots on threads: each one's push is its own bisection's
+    drawn = [{"com_height": h} for h in (0.12, 0.15, 0.2, 0.25)]
+    counted: list[int] = []
+    on_three = maps.largest_pushes(study, drawn, counted.append, threads=3)
+    assert on_three == [maps.largest_push(study, d) for d in drawn] and len(counted) == 4
+
+
+def test_a_map_on_threads_is_the_map_on_one(tmp_path: Path) -> None:
+    """The hobby robot's full stack (its blocks carry state; each thread runs its own): the
+    region of attraction's cells on one thread and on three are the same, bit for bit, and
+    every cell is counted once."""
+    path = tmp_path / "hobby.toml"
+    path.write_text(_seed_config(tmp_path, "hobby") + """
+[robust]
+duration = 1.0
+com_height = {dist = "normal", rel_sigma = 0.1}
+""")
+    study = Study.from_file(path)
+    fixed = {"disturbance[0].impulse": 0.0, "scenario.x0[0]": 0.0, "scenario.x0[1]": 0.0}
+    thetas, rates = np.radians(np.linspace(-30, 30, 4)), np.radians(np.linspace(-150, 150, 3))
+    counted: list[int] = []
+    grids = [maps._grid(study, "scenario.x0[2]", thetas, "scenario.x0[3]", rates, fixed, 7,
+                        progress=counted.append, threads=threads) for threads in (1, 3)]
+    assert len(counted) == 2 * 12
+    np.testing.assert_array_equal(grids[0].peak_tilt_deg, grids[1].peak_tilt_deg)
+    np.testing.assert_array_equal(grids[0].survived, grids[1].survived)
+    assert 0 < grids[0].survived.sum() < 12  # some cells recover, some fall
 
 
 def test_the_region_of_attraction_holds_upright_and_not_its_corners(cheap: Path) -> None:

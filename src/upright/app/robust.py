@@ -227,10 +227,8 @@ def _map(args: argparse.Namespace, study: Study, out: Path) -> int:
                                  label="robots" if args.map == "push" else "cells")
     if args.map == "push":
         with bar:  # each robot a bisection: a minute for 50 on two cores, so a bar
-            pushes = []
-            for i in range(study.settings.samples):
-                pushes.append(maps.largest_push(study, _drawn(study, i)))
-                advance(1)
+            pushes = maps.largest_pushes(
+                study, [_drawn(study, i) for i in range(study.settings.samples)], advance)
             nominal = maps.largest_push(study)
             advance(1)
         values = np.asarray(pushes)

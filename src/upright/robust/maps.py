@@ -21,7 +21,7 @@ import numpy as np
 
 from upright._checks import FloatArray
 from upright.errors import ConfigError, ParameterError
-from upright.robust.monte_carlo import Study, run_document
+from upright.robust.monte_carlo import Study, on_threads, run_document
 
 __all__ = ["Grid", "largest_push", "parameter_map", "push_key", "region_of_attraction"]
 
@@ -40,23 +40,26 @@ def push_key(study: Study) -> str:
     return f"disturbance[{pushes[0]}].impulse"
 
 
-def _survives(study: Study, values: dict[str, float], run_seed: int) -> dict[str, Any]:
-    row, _ = run_document(study, study.with_values(values), run_seed, dict(values))
+def _survives(study: Study, values: dict[str, float], run_seed: int,
+              nominal: Any = None) -> dict[str, Any]:
+    row, _ = run_document(study, study.with_values(values), run_seed, dict(values),
+                          nominal=nominal)
     return row
 
 
 def largest_push(study: Study, values: dict[str, float] | None = None, *,
                  run_seed: int | None = None, rel_tol: float = 0.01,
-                 high: float = 1.0) -> float:
+                 high: float = 1.0, nominal: Any = None) -> float:
     """The largest impulse (N·s) of the first push that the robot ``values`` describes (the
     nominal one by default; other keys as in :meth:`Study.with_values`) survives: doubled from
-    ``high`` until it falls, then bisected to ``rel_tol``. 0 when even no push falls."""
+    ``high`` until it falls, then bisected to ``rel_tol``. 0 when even no push falls.
+    ``nominal``: the design's blocks to run (a thread's own copy; the study's by default)."""
     key = push_key(study)
     given = dict(values or {})
     seed = _seed(study, 2**31) if run_seed is None else run_seed
 
     def up(impulse: float) -> bool:
-        return bool(_survives(study, {**given, key: impulse}, seed)["survived"])
+        return bool(_survives(study, {**given, key: impulse}, seed, nominal)["survived"])
 
     if not up(0.0):
         return 0.0
@@ -95,18 +98,41 @@ class Grid:
                 "fraction_survived": float(np.mean(self.survived))}
 
 
+def largest_pushes(study: Study, drawn: list[dict[str, float]], progress: Any = None,
+                   threads: int | None = None) -> list[float]:
+    """:func:`largest_push` of each robot ``drawn`` describes, on ``threads`` threads
+    (default: one a core; the pushes do not depend on them); ``progress(1)`` after each."""
+    from upright.robust.sweep import cores_here
+
+    def one(values: dict[str, float], nominal: Any) -> float:
+        push = largest_push(study, values, nominal=nominal)
+        if progress is not None:
+            progress(1)
+        return push
+
+    return on_threads(study, drawn, one, cores_here() if threads is None else threads)
+
+
 def _grid(study: Study, x_key: str, xs: FloatArray, y_key: str, ys: FloatArray,
-          fixed: dict[str, float], tag: int, progress: Any = None) -> Grid:
-    up = np.zeros((ys.size, xs.size))
-    tilt = np.zeros((ys.size, xs.size))
-    for j, y in enumerate(ys):
-        for i, x in enumerate(xs):
-            row = _survives(study, {**fixed, x_key: float(x), y_key: float(y)},
-                            _seed(study, tag, j * xs.size + i))
-            up[j, i] = float(row["survived"])
-            tilt[j, i] = row["peak_tilt_deg"]
-            if progress is not None:
-                progress(1)
+          fixed: dict[str, float], tag: int, progress: Any = None,
+          threads: int | None = None) -> Grid:
+    """The cells' runs, on ``threads`` threads (default: one a core; the map does not
+    depend on them, :func:`~upright.robust.monte_carlo.on_threads`)."""
+    from upright.robust.sweep import cores_here
+
+    cells = [(j, i) for j in range(ys.size) for i in range(xs.size)]
+
+    def cell(where: tuple[int, int], nominal: Any) -> dict[str, Any]:
+        j, i = where
+        row = _survives(study, {**fixed, x_key: float(xs[i]), y_key: float(ys[j])},
+                        _seed(study, tag, j * xs.size + i), nominal)
+        if progress is not None:
+            progress(1)
+        return row
+
+    rows = on_threads(study, cells, cell, cores_here() if threads is None else threads)
+    up = np.array([float(r["survived"]) for r in rows]).reshape(ys.size, xs.size)
+    tilt = np.array([r["peak_tilt_deg"] for r in rows]).reshape(ys.size, xs.size)
     return Grid(x_key, y_key, xs, ys, up, tilt)
 
 

@@ -22,10 +22,11 @@ import json
 import math
 import re
 import tomllib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -36,7 +37,8 @@ from upright.errors import ConfigError, ParameterError, UprightError
 from upright.robust.summary import ran, summarize, wilson
 from upright.sim.results import SimResult
 
-__all__ = ["COLUMNS", "Parameter", "Study", "ran", "run_document", "run_sample", "summarize",
+__all__ = ["COLUMNS", "Parameter", "Study", "on_threads", "ran", "run_document", "run_sample",
+           "summarize",
            "wilson"]  # ran, summarize and wilson: upright.robust.summary's, kept here
 
 COLUMNS = ("index", "survived", "status", "peak_tilt_deg", "drift_m", "effort_rms",
@@ -380,6 +382,35 @@ class _Nominal:
 
 
 _NOMINALS: dict[str, _Nominal] = {}
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def on_threads(study: Study, items: Sequence[T], work: Callable[[T, _Nominal], R],
+               threads: int) -> list[R]:
+    """``work(item, nominal)`` for each item, in the items' order, on ``threads`` threads:
+    each thread runs every threads-th item with its own copy of the design's blocks (a run
+    writes their state; the compiled run holds no lock, so the threads run on as many cores).
+    The first item runs before the threads start (it compiles or loads the kernels). What a
+    run gives depends on its item only, so the results do not depend on the threads."""
+    nominal = study.nominal()
+    if threads <= 1 or len(items) < 2:
+        return [work(item, nominal) for item in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    first = work(items[0], nominal)
+    lanes = [list(range(1 + n, len(items), threads)) for n in range(threads)]
+
+    def lane(positions: list[int]) -> list[R]:
+        own = nominal.copy()
+        return [work(items[p], own) for p in positions]
+
+    out: list[Any] = [first, *([None] * (len(items) - 1))]
+    with ThreadPoolExecutor(threads, thread_name_prefix="upright-robust") as pool:
+        for positions, results in zip(lanes, pool.map(lane, lanes), strict=True):
+            for p, result in zip(positions, results, strict=True):
+                out[p] = result
+    return out
 
 
 def run_sample(study: Study, index: int, *, record: bool = False,

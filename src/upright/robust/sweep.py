@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from upright.errors import ConfigError
-from upright.robust.monte_carlo import COLUMNS, Study, run_sample
+from upright.robust.monte_carlo import COLUMNS, Study, on_threads, run_sample
 
 __all__ = ["chunks", "cores_here", "read_samples", "run_chunk", "sweep"]
 
@@ -60,27 +60,8 @@ def run_chunk(study: Study, start: int, stop: int, threads: int = 1) -> Any:
 
 
 def _rows(study: Study, start: int, stop: int, threads: int) -> list[dict[str, Any]]:
-    indices = range(start, stop)
-    if threads <= 1 or len(indices) < 2:
-        return [run_sample(study, i)[0] for i in indices]
-    from concurrent.futures import ThreadPoolExecutor
-
-    first = run_sample(study, start)[0]  # compiles or loads the kernels before the threads start
-    rest = indices[1:]
-    lanes = [rest[n::threads] for n in range(threads)]
-    nominal = study.nominal()
-
-    def lane(part: range) -> list[dict[str, Any]]:
-        own = nominal.copy()
-        return [run_sample(study, i, nominal=own)[0] for i in part]
-
-    with ThreadPoolExecutor(threads, thread_name_prefix="upright-robust") as pool:
-        done = list(pool.map(lane, lanes))
-    rows = [first, *([None] * len(rest))]
-    for n, part in enumerate(done):
-        for j, row in enumerate(part):
-            rows[1 + n + j * threads] = row
-    return rows  # type: ignore[return-value]  # every slot filled
+    return on_threads(study, range(start, stop),
+                      lambda i, nominal: run_sample(study, i, nominal=nominal)[0], threads)
 
 
 def _parquet() -> Any:
