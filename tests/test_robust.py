@@ -565,3 +565,16 @@ def test_commands_close_the_figures_they_make(cheap: Path, tmp_path: Path,
                  ["identify", "imu", str(log), "--plot", str(tmp_path / "allan.png")]):
         assert main(argv) == 0, capsys.readouterr().err
         assert plt.get_fignums() == [], argv
+
+
+def test_the_default_threads_are_the_cores_at_most_four(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A sample's set-up holds Python's lock (a fifth of it), so more threads than about five
+    add nothing: the default takes the cores this process may use, at most 4."""
+    import os
+
+    from upright.robust.sweep import MAX_DEFAULT_THREADS, default_threads
+
+    for cores, expected in ((1, 1), (2, 2), (64, MAX_DEFAULT_THREADS)):
+        monkeypatch.setattr(os, "sched_getaffinity", lambda _pid, n=cores: set(range(n)))
+        assert default_threads() == expected
+    assert MAX_DEFAULT_THREADS == 4

@@ -320,7 +320,8 @@ def _robust(sub: Sub) -> None:
                              "extra)")
     robust.add_argument("--threads", type=int, default=None, metavar="N",
                         help="without --workers: run a chunk's samples on N threads of this "
-                             "process (default: one a core; the rows do not depend on N)")
+                             "process (default: one a core, at most 4; the rows do not depend "
+                             "on N)")
     robust.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run on the Dask cluster at ADDRESS (tcp://host:8786)")
     robust.add_argument("--out", default="upright-robust", metavar="DIR",

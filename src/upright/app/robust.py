@@ -71,7 +71,7 @@ def robust(args: argparse.Namespace, detail: Any) -> int:
 
 
 def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any) -> int:
-    from upright.robust.sweep import cores_here, read_samples, rich_progress, sweep
+    from upright.robust.sweep import default_threads, read_samples, rich_progress, sweep
 
     bar, advance = rich_progress(study.settings.samples,
                                  enabled=False if args.json else None)
@@ -99,7 +99,7 @@ def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any)
                          "samples_per_second": ran / seconds if seconds > 0 else None,
                          "workers": args.workers or (None if args.scheduler else 1),
                          "threads": (1 if args.workers or args.scheduler
-                                     else args.threads or cores_here())}
+                                     else args.threads or default_threads())}
     files = [str(path)]
     worst_dir = out / "worst"
     worst_dir.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ from typing import Any
 from upright.errors import ConfigError
 from upright.robust.monte_carlo import COLUMNS, Study, on_threads, run_sample
 
-__all__ = ["chunks", "cores_here", "read_samples", "run_chunk", "sweep"]
+__all__ = ["chunks", "default_threads", "read_samples", "run_chunk", "sweep"]
 
 Progress = Callable[[int], None]
 
@@ -179,12 +179,20 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         cluster.close()
 
 
-def cores_here() -> int:
-    """The cores this process may run on."""
+MAX_DEFAULT_THREADS = 4
+"""The threads a sweep takes by default, at most: a sample's set-up and outcome (a fifth of
+it, measured on the hobby robot) hold Python's lock, so threads beyond about five add
+nothing; ``--workers`` (processes) scales past that."""
+
+
+def default_threads() -> int:
+    """The threads a sweep takes by default: one a core this process may run on, at most
+    :data:`MAX_DEFAULT_THREADS`."""
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_DEFAULT_THREADS))
 
 
 def sweep(study: Study, out: str | Path, *, workers: int | None = None,
@@ -205,7 +213,7 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
         progress(study.settings.samples - sum(stop - start for start, stop in todo))
     if todo and workers is None and scheduler is None:
         for start, stop in todo:
-            _write(run_chunk(study, start, stop, threads or cores_here()),
+            _write(run_chunk(study, start, stop, threads or default_threads()),
                    _part(out, start, stop))
             if progress is not None:
                 progress(stop - start)
