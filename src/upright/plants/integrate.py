@@ -49,7 +49,7 @@ from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
 
 __all__ = ["CARTPOLE", "DIFFDRIVE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED",
            "advance", "advance_diffdrive", "advance_parallel", "drive_input", "flush_subnormal",
-           "generalised_forces", "plant_accel", "plant_jacobian", "substeps"]
+           "generalised_forces", "plant_accel", "plant_jacobian", "rk4_step", "substeps"]
 
 _motor_torque = numba.njit(cache=True)(motor_torque)
 _motor_torques = numba.njit(cache=True)(motor_torques)
@@ -167,6 +167,35 @@ def _rates(pk: int, dk: int, p: Any, q: Any, held: float, v: float, th: float, o
 
 
 @numba.njit(cache=True, inline="always")
+def _stage(pk: int, dk: int, p: Any, q: Any, held: float, v: float, th: float, om: float,
+           qx: float, tau: float, qh: float, forced: bool) -> tuple[float, float]:
+    """(ẍ, θ̈) at one RK4 stage; without ``forced`` (a constant at each call site) the
+    generalised forces are 0.0, taken as 0.0 rather than computed (no cos θ)."""
+    if forced:
+        return _rates(pk, dk, p, q, held, v, th, om, qx, tau, qh)
+    return plant_accel(pk, p, v, th, om, drive_input(dk, q, held, v, th, om), 0.0, 0.0)
+
+
+@numba.njit(cache=True, inline="always")
+def rk4_step(pk: int, dk: int, p: Any, q: Any, held: float, x: float, v: float, th: float,
+             om: float, h: float, qx: float, tau: float, qh: float,
+             forced: bool) -> tuple[float, float, float, float]:
+    """One RK4 step of h under the held command and the generalised forces (``forced``; else
+    none): the new (x, ẋ, θ, θ̇). The one RK4 of every compiled loop."""
+    a1, b1 = _stage(pk, dk, p, q, held, v, th, om, qx, tau, qh, forced)
+    v2, th2, om2 = v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1
+    a2, b2 = _stage(pk, dk, p, q, held, v2, th2, om2, qx, tau, qh, forced)
+    v3, th3, om3 = v + 0.5 * h * a2, th + 0.5 * h * om2, om + 0.5 * h * b2
+    a3, b3 = _stage(pk, dk, p, q, held, v3, th3, om3, qx, tau, qh, forced)
+    v4, th4, om4 = v + h * a3, th + h * om3, om + h * b3
+    a4, b4 = _stage(pk, dk, p, q, held, v4, th4, om4, qx, tau, qh, forced)
+    return (x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4),
+            v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+            th + h / 6.0 * (om + 2.0 * om2 + 2.0 * om3 + om4),
+            om + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4))
+
+
+@numba.njit(cache=True, inline="always")
 def substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int, h: float,
              floor: float, i: int, dist: Any, rec: Any, q: Any) -> tuple[int, int]:
     """Advance robot i's state s (4,) in place over physics steps g0 … g1−1 under the held
@@ -211,17 +240,7 @@ def _substeps(pk: int, dk: int, p: Any, s: Any, held: float, g0: int, g1: int, h
                     rec[i, g, 1] = v
                     rec[i, g, 3] = om
         qx, tau, qh = generalised_forces(dist, i, g * h)
-        a1, b1 = _rates(pk, dk, p, q, held, v, th, om, qx, tau, qh)
-        v2, th2, om2 = v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1
-        a2, b2 = _rates(pk, dk, p, q, held, v2, th2, om2, qx, tau, qh)
-        v3, th3, om3 = v + 0.5 * h * a2, th + 0.5 * h * om2, om + 0.5 * h * b2
-        a3, b3 = _rates(pk, dk, p, q, held, v3, th3, om3, qx, tau, qh)
-        v4, th4, om4 = v + h * a3, th + h * om3, om + h * b3
-        a4, b4 = _rates(pk, dk, p, q, held, v4, th4, om4, qx, tau, qh)
-        x = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-        th = th + h / 6.0 * (om + 2.0 * om2 + 2.0 * om3 + om4)
-        v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        om = om + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        x, v, th, om = rk4_step(pk, dk, p, q, held, x, v, th, om, h, qx, tau, qh, True)
         if not (math.isfinite(x) and math.isfinite(v) and math.isfinite(th)
                 and math.isfinite(om)):
             return NONFINITE, g

@@ -15,14 +15,7 @@ import numpy as np
 
 from upright._codes import CARTPOLE, NONFINITE, OK, PASS, STATE_FEEDBACK
 from upright._specialise import specialised
-from upright.plants.integrate import (
-    DRIVE_NAMES,
-    FELL,
-    KIND_NAMES,
-    _substeps,
-    drive_input,
-    plant_accel,
-)
+from upright.plants.integrate import DRIVE_NAMES, FELL, KIND_NAMES, _substeps, rk4_step
 from upright.sim._compiled import (
     control_tick,
     controller_arrays,
@@ -95,9 +88,9 @@ def _feedback_one(P: Any, X: Any, ctl: Any, lo: float, hi: float, N: int, S: int
 def _plain(pk: int, dk: int, p: Any, s: Any, cp: Any, lo: float, hi: float, N: int, S: int,
            h: float, floor: float, delay: int, queue: Any, q: Any) -> tuple[int, int]:
     """The batch's common case, u = u0 − Kx on the true state with no wrapper, reference,
-    disturbance or record: :func:`_substeps`' arithmetic step for step (its generalised
-    forces are then 0.0, which it computes as 0.0 too), with the state in locals and no table
-    looked at in the loop; pk and dk the caller's kinds (its copy's constants). Returns
+    disturbance or record: :func:`_substeps`' RK4 step (:func:`rk4_step`, unforced: its
+    generalised forces are then 0.0, which it computes as 0.0 too), with the state in locals
+    and no table looked at in the loop; pk and dk the caller's kinds (its copy's constants). Returns
     (status, the tick or substep it stopped at)."""
     x, v, th, om = s[0], s[1], s[2], s[3]
     u0, k0, k1, k2, k3 = cp[0], cp[1], cp[2], cp[3], cp[4]
@@ -116,20 +109,7 @@ def _plain(pk: int, dk: int, p: Any, s: Any, cp: Any, lo: float, hi: float, N: i
         held = queue[(k + 1) % (delay + 1)] if k >= delay else 0.0  # u_{k−delay}
         f = min(max(held, lo), hi)
         for g in range(k * S, (k + 1) * S):
-            a1, b1 = plant_accel(pk, p, v, th, om, drive_input(dk, q, f, v, th, om), 0.0, 0.0)
-            v2, th2, om2 = v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1
-            a2, b2 = plant_accel(pk, p, v2, th2, om2, drive_input(dk, q, f, v2, th2, om2),
-                                 0.0, 0.0)
-            v3, th3, om3 = v + 0.5 * h * a2, th + 0.5 * h * om2, om + 0.5 * h * b2
-            a3, b3 = plant_accel(pk, p, v3, th3, om3, drive_input(dk, q, f, v3, th3, om3),
-                                 0.0, 0.0)
-            v4, th4, om4 = v + h * a3, th + h * om3, om + h * b3
-            a4, b4 = plant_accel(pk, p, v4, th4, om4, drive_input(dk, q, f, v4, th4, om4),
-                                 0.0, 0.0)
-            nx = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-            nth = th + h / 6.0 * (om + 2.0 * om2 + 2.0 * om3 + om4)
-            nv = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            nom = om + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            nx, nv, nth, nom = rk4_step(pk, dk, p, q, f, x, v, th, om, h, 0.0, 0.0, 0.0, False)
             if not (math.isfinite(nx) and math.isfinite(nv) and math.isfinite(nth)
                     and math.isfinite(nom)):
                 code, at = NONFINITE, g  # the state stays the last finite one
