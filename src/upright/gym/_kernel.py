@@ -6,7 +6,6 @@ robot, each at its own tick (an episode that reset is at its own start)."""
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any
 
 import numba
@@ -14,14 +13,7 @@ import numba
 import upright._cache  # noqa: F401  (numba's stamps: before the kernels below)
 from upright._codes import CARTPOLE, NONFINITE, PASS
 from upright._specialise import specialised
-from upright.plants.integrate import (
-    DRIVE_NAMES,
-    KIND_NAMES,
-    _substeps,
-    drive_input,
-    generalised_forces,
-    plant_accel,
-)
+from upright.plants.integrate import DRIVE_NAMES, KIND_NAMES, _substeps, accel_now
 from upright.sense._kernels import sample_imu_encoder
 from upright.sim._compiled import made
 
@@ -50,9 +42,7 @@ def _step(P: Any, Q: Any, X: Any, F: Any, K: Any, S: int, h: float, dt: float,
         K[i] = k + 1
         if code == NONFINITE:
             continue
-        qx, tau, qh = generalised_forces(dist, i, (k + 1) * dt)
-        u = drive_input(DK, Q[i], F[i], s[1], s[2], s[3])
-        xdd, thdd = plant_accel(PK, P[i], s[1], s[2], s[3], u, qx, tau - qh * math.cos(s[2]))
+        xdd, thdd = accel_now(PK, DK, P[i], Q[i], F[i], s, dist, i, (k + 1) * dt)
         st = imu_state[i]
         sample_imu_encoder(s, xdd, thdd, imu[i, 1], imu[i, 0], st[0], st[1], st[2], st[3:12],
                            st[12], st[13], normals[i, cursor[i]], imu[i, 2], encoder[i], Y[i],

@@ -95,10 +95,7 @@ class BalanceVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         parts.actuator.reset(rng)  # the single plant's order: the actuator, the sensors
         state = parts.sensors.reset(rng)
         self._plant_rngs[i] = rng
-        walk, _, full_scale, lsb = parts.sensors.imu_params
-        self.imu_state[i] = np.concatenate([np.stack([state.scale, state.bias, walk]),
-                                            parts.sensors.noise_rows(self.dt),
-                                            np.stack([full_scale, lsb]), state.noise])
+        self.imu_state[i] = parts.sensors.kernel_rows(state, self.dt)
         self.imu[i] = [parts.sensors.imu.height, float(parts.robot.parameters.get(
             "gravity", 9.81)), math.sqrt(self.dt)]
         self.encoder[i] = parts.sensors.encoder_params

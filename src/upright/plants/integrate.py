@@ -48,8 +48,9 @@ from upright.plants.robot import cartpole_accel, cartpole_jacobian
 from upright.plants.wheeled import wheeled_accel, wheeled_jacobian
 
 __all__ = ["CARTPOLE", "DIFFDRIVE", "FELL", "MOTOR", "NONFINITE", "OK", "PASS", "WHEELED",
-           "advance", "advance_diffdrive", "advance_parallel", "drive_input", "flush_subnormal",
-           "generalised_forces", "plant_accel", "plant_jacobian", "rk4_step", "substeps"]
+           "accel_now", "advance", "advance_diffdrive", "advance_parallel", "drive_input",
+           "flush_subnormal", "generalised_forces", "plant_accel", "plant_jacobian", "rk4_step",
+           "substeps"]
 
 _motor_torque = numba.njit(cache=True)(motor_torque)
 _motor_torques = numba.njit(cache=True)(motor_torques)
@@ -164,6 +165,15 @@ def _rates(pk: int, dk: int, p: Any, q: Any, held: float, v: float, th: float, o
            qx: float, tau: float, qh: float) -> tuple[float, float]:
     f = drive_input(dk, q, held, v, th, om)
     return plant_accel(pk, p, v, th, om, f, qx, tau - qh * math.cos(th))
+
+
+@numba.njit(cache=True, inline="always")
+def accel_now(pk: int, dk: int, p: Any, q: Any, held: float, s: Any, dist: Any, i: int,
+              t: float) -> tuple[float, float]:
+    """(ẍ, θ̈) of robot i at state s and time t under the held command and the constant
+    forces acting then: what its IMU feels at a tick."""
+    qx, tau, qh = generalised_forces(dist, i, t)
+    return _rates(pk, dk, p, q, held, s[1], s[2], s[3], qx, tau, qh)
 
 
 @numba.njit(cache=True, inline="always")

@@ -276,6 +276,15 @@ class SensorSuite:
         return np.array([[a.bias_walk for a in axes], [a.sigma(bandwidth) for a in axes],
                          [a.full_scale for a in axes], [a.lsb for a in axes]])
 
+    def kernel_rows(self, state: SensorState, dt: float) -> FloatArray:
+        """A run's IMU as the compiled engines read it, read every ``dt`` s: (16, 3) rows ×
+        (a_fwd, a_up, gyro) of its scale factors, biases and bias walks, the DLPF noise's
+        innovations form (:meth:`noise_rows`, 9 rows), full scale and LSB, and the DLPF
+        noise's predicted state (2 rows; the engines advance it and the biases)."""
+        walk, _, full_scale, lsb = self.imu_params
+        return np.concatenate([np.stack([state.scale, state.bias, walk]), self.noise_rows(dt),
+                               np.stack([full_scale, lsb]), state.noise])
+
     def noise_rows(self, dt: float) -> FloatArray:
         """:func:`dlpf_rows` × (a_fwd, a_up, gyro): the DLPF noise read every ``dt`` s."""
         return dlpf_rows(self._axes() if self.imu is not None else (), self.imu, dt)

@@ -28,14 +28,7 @@ from upright.estimate._ekf import ekf_step
 from upright.estimate._ekf_kinds import kernels
 from upright.estimate._kf import kf_step, steady_step
 from upright.estimate.kalman import ExtendedKalmanFilter, KalmanFilter, SteadyStateKalman
-from upright.plants.integrate import (
-    DRIVE_NAMES,
-    KIND_NAMES,
-    PHYSICS,
-    drive_input,
-    generalised_forces,
-    plant_accel,
-)
+from upright.plants.integrate import DRIVE_NAMES, KIND_NAMES, PHYSICS, accel_now
 from upright.sense._kernels import sample_imu_encoder
 from upright.sim._compiled import (
     EST_EKF,
@@ -137,10 +130,7 @@ def stack_run(q: Any, P: Any, X: Any, ctl: Any, est: Any, lo: float,
     robot = np.int64(0)  # robot 0, typed as every kernel passes it (a literal 0 compiles anew)
     for k in range(N):
         # sense: the state and its derivative under the force of the last period
-        t = k * dt
-        qx, tau, qh = generalised_forces(dist, 0, t)
-        u_in = drive_input(DK, q, F, X[1], X[2], X[3])
-        xdd, thdd = plant_accel(PK, P, X[1], X[2], X[3], u_in, qx, tau - qh * math.cos(X[2]))
+        xdd, thdd = accel_now(PK, DK, P, q, F, X, dist, 0, k * dt)
         sample_imu_encoder(X, xdd, thdd, g, height, scale, bias, walk, dlpf, full_scale, lsb,
                            normals[k], root_dt, encoder, y, noise)
         _keep_sensed(k, y, X, bias[2], y_rec, xtrue_rec, bias_rec)
@@ -245,10 +235,7 @@ def run_fused_stack(plant: Any, controller: Any, bounds: Any, N: int, delay: int
     normals = plant.rng.standard_normal((N, 6))  # what the per-tick sampler would draw, in order
     imu = np.array([suite.imu.height, plant.sampler.gravity, math.sqrt(h * S)])
     state = plant.sampler.state
-    walk, _, full_scale, lsb = suite.imu_params
-    imu_state = np.concatenate([np.stack([state.scale, state.bias, walk]),
-                                suite.noise_rows(h * S), np.stack([full_scale, lsb]),
-                                state.noise])  # rows as the kernel reads them
+    imu_state = suite.kernel_rows(state, h * S)
     encoder = suite.encoder_params
     ny = len(sensed.channels)
     (est, prm, z, Pz, Q, Rd, gate, rejections, repeats, previous, stuck_mask, innovation,
