@@ -43,10 +43,10 @@ import numpy as np
 from gymnasium import spaces
 
 from upright.errors import ParameterError
-from upright.gym.robots import EpisodeRobot, Source
+from upright.gym.robots import EpisodeRobot, Source, no_render
 from upright.sim.plant import SimulatedPlant
 
-__all__ = ["BalanceEnv", "DriveEnv", "balance_reward", "sensor_ranges"]
+__all__ = ["BalanceEnv", "DriveEnv", "balance_reward"]
 
 FLOOR = math.pi / 2  # the body on the floor: the physics stops there
 
@@ -59,15 +59,6 @@ def balance_reward(theta: Any, x: Any, duty_squared: Any, lim: float) -> Any:
     return 1.0 - t * t - 0.1 * (x * x) - 0.01 * duty_squared
 
 
-def sensor_ranges(sensors: Any, channels: tuple[str, ...]) -> np.ndarray:
-    """Each channel's largest magnitude: the IMU's full scale for its accelerometer's and
-    gyro's channels, unbounded for the encoders' angles."""
-    suite = getattr(sensors, "planar", sensors)  # the turning robot's: its IMU's suite
-    fs = suite.imu_params[2]  # (a_fwd, a_up, gyro)
-    return np.array([fs[0] if name.startswith("accel") else fs[2] if name.startswith("gyro")
-                     else np.inf for name in channels])
-
-
 class _UprightEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     """One robot of a config, one control period a step (see the module docstring)."""
 
@@ -77,17 +68,11 @@ class _UprightEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def __init__(self, config: Source = None, *, randomise: bool = False,
                  tilt_limit_deg: float = 30.0, render_mode: str | None = None) -> None:
-        if render_mode is not None:
-            raise ParameterError("render_mode", render_mode, "None (no rendering yet)")
-        self.source = EpisodeRobot(config, turning=self.turning, randomise=randomise,
-                                   tilt_limit_deg=tilt_limit_deg)
-        sc = self.source.scenario
-        self.rate, self.substeps = float(sc.rate), int(sc.substeps)
-        self.dt = 1.0 / self.rate
-        self.steps = max(1, round(sc.duration * self.rate))
-        self.channels: tuple[str, ...] = tuple(self.source.nominal.sensors.channels)
-        high = np.concatenate([sensor_ranges(self.source.nominal.sensors, self.channels),
-                               self._extra_high()])
+        no_render(render_mode)
+        self.source = src = EpisodeRobot(config, turning=self.turning, randomise=randomise,
+                                         tilt_limit_deg=tilt_limit_deg)
+        self.rate, self.dt, self.steps, self.channels = src.rate, src.dt, src.steps, src.channels
+        high = np.concatenate([src.ranges, self._extra_high()])
         self.observation_space = spaces.Box(-high, high, high.shape, np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, (self.m,), np.float64)
         self.metadata = {**type(self).metadata, "render_fps": self.rate}
@@ -106,7 +91,7 @@ class _UprightEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._begin(self.np_random)
         sc = self.source.scenario
         self.plant = SimulatedPlant([parts.robot], np.asarray(sc.x0, dtype=np.float64)[None],
-                                    dt=self.dt, substeps=self.substeps, floor=FLOOR,
+                                    dt=self.dt, substeps=self.source.substeps, floor=FLOOR,
                                     actuator=parts.actuator, disturbances=sc.disturbances,
                                     sensors=parts.sensors, seed=parts.seed)
         self._k = 0

@@ -15,7 +15,7 @@ import numpy as np
 from upright.config.parse import parse_config, plant_config
 from upright.errors import ConfigError, ParameterError
 
-__all__ = ["EpisodeRobot", "Source"]
+__all__ = ["EpisodeRobot", "Source", "no_render", "sensor_ranges"]
 
 Source = str | Path | dict[str, Any] | None
 """A config: a TOML file's path, its parsed tables, or None for ``upright init --robot``'s."""
@@ -35,6 +35,21 @@ def _document(config: Source, robot: str) -> tuple[dict[str, Any], str]:
         raise ConfigError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
         raise ConfigError(f"{path}: cannot read: {error}") from None
+
+
+def sensor_ranges(sensors: Any, channels: tuple[str, ...]) -> np.ndarray:
+    """Each channel's largest magnitude: the IMU's full scale for its accelerometer's and
+    gyro's channels, unbounded for the encoders' angles."""
+    suite = getattr(sensors, "planar", sensors)  # the turning robot's: its IMU's suite
+    fs = suite.imu_params[2]  # (a_fwd, a_up, gyro)
+    return np.array([fs[0] if name.startswith("accel") else fs[2] if name.startswith("gyro")
+                     else np.inf for name in channels])
+
+
+def no_render(render_mode: str | None) -> None:
+    """The environments draw nothing yet: any render mode but None is refused."""
+    if render_mode is not None:
+        raise ParameterError("render_mode", render_mode, "None (no rendering yet)")
 
 
 @dataclass(frozen=True)
@@ -68,7 +83,10 @@ class EpisodeRobot:
         scenario = self.design.scenario
         assert scenario is not None
         self.scenario = scenario
-        self.data, self.source = data, source
+        self.rate, self.substeps = float(scenario.rate), int(scenario.substeps)
+        self.dt = 1.0 / self.rate
+        self.steps = max(1, round(scenario.duration * self.rate))
+        """An episode's control periods (the scenario's duration)."""
         self.study: Any = None
         if randomise:
             from upright.robust.monte_carlo import Study
@@ -80,6 +98,9 @@ class EpisodeRobot:
         suite = self.design.sensors(default=True)
         assert suite is not None
         self.nominal = _Parts(self.design.robot, self.design.actuator, suite, 0)
+        self.channels: tuple[str, ...] = tuple(suite.channels)
+        self.ranges = sensor_ranges(suite, self.channels)
+        """Each channel's largest magnitude (the observation space's bounds)."""
 
     def draw(self, rng: np.random.Generator) -> tuple[_Parts, int | None]:
         """This episode's robot and the Monte Carlo sample it is (None: the nominal robot);

@@ -19,8 +19,8 @@ from gymnasium.vector.utils import batch_space
 
 from upright._codes import OK
 from upright.errors import ParameterError
-from upright.gym.envs import FLOOR, balance_reward, sensor_ranges
-from upright.gym.robots import EpisodeRobot, Source
+from upright.gym.envs import FLOOR, balance_reward
+from upright.gym.robots import EpisodeRobot, Source, no_render
 from upright.plants.disturbances import tables
 from upright.sim.plant import PARALLEL_FROM
 
@@ -39,19 +39,16 @@ class BalanceVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                  tilt_limit_deg: float = 30.0, render_mode: str | None = None) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ParameterError("num_envs", num_envs, "an integer >= 1")
-        if render_mode is not None:
-            raise ParameterError("render_mode", render_mode, "None (no rendering yet)")
-        self.source = EpisodeRobot(config, turning=False, randomise=randomise,
-                                   tilt_limit_deg=tilt_limit_deg)
-        sc = self.source.scenario
+        no_render(render_mode)
+        self.source = src = EpisodeRobot(config, turning=False, randomise=randomise,
+                                         tilt_limit_deg=tilt_limit_deg)
+        sc = src.scenario
         self.num_envs = B = num_envs
-        self.rate, self.S = float(sc.rate), int(sc.substeps)
-        self.dt = 1.0 / self.rate
+        self.rate, self.dt, self.steps, self.channels = src.rate, src.dt, src.steps, src.channels
+        self.S = src.substeps
         self.h = self.dt / self.S
-        self.steps = max(1, round(sc.duration * self.rate))
-        nominal = self.source.nominal
-        self.channels = tuple(nominal.sensors.channels)
-        high = sensor_ranges(nominal.sensors, self.channels)
+        nominal = src.nominal
+        high = src.ranges
         self.single_observation_space = spaces.Box(-high, high, high.shape, np.float64)
         self.single_action_space = spaces.Box(-1.0, 1.0, (1,), np.float64)
         self.observation_space = batch_space(self.single_observation_space, B)
