@@ -572,7 +572,7 @@ def test_the_default_threads_are_the_cores_at_most_four(monkeypatch: pytest.Monk
     add nothing: the default takes the cores this process may use, at most 4."""
     import os
 
-    from upright.robust.sweep import MAX_DEFAULT_THREADS, default_threads
+    from upright.robust.monte_carlo import MAX_DEFAULT_THREADS, default_threads
 
     for cores, expected in ((1, 1), (2, 2), (64, MAX_DEFAULT_THREADS)):
         monkeypatch.setattr(os, "sched_getaffinity", lambda _pid, n=cores: set(range(n)))

@@ -18,11 +18,12 @@ down) and is stopped when the demo ends, however it ends."""
 from __future__ import annotations
 
 import contextlib
-import os
 import subprocess
 import sys
 import time
 from typing import IO
+
+from upright._cores import usable_cores
 
 __all__ = ["Ahead", "main"]
 
@@ -30,12 +31,6 @@ STAGES = ("python", "compiled")
 """What the helper says, in order: the Python engine's kernels are on disk; the full stack's."""
 
 
-def cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 class Ahead:
@@ -48,7 +43,7 @@ class Ahead:
     @classmethod
     def start(cls, robot: str) -> Ahead | None:
         """The helper for the built-in ``robot``'s demo, or None where it would not help."""
-        if cores() < 2:
+        if usable_cores() < 2:
             return None
         process = subprocess.Popen(
             [sys.executable, "-m", "upright.app.ahead", "demo", robot], text=True,

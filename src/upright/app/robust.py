@@ -71,7 +71,8 @@ def robust(args: argparse.Namespace, detail: Any) -> int:
 
 
 def _monte_carlo(args: argparse.Namespace, study: Study, out: Path, detail: Any) -> int:
-    from upright.robust.sweep import default_threads, read_samples, rich_progress, sweep
+    from upright.robust.monte_carlo import default_threads
+    from upright.robust.sweep import read_samples, rich_progress, sweep
 
     bar, advance = rich_progress(study.settings.samples,
                                  enabled=False if args.json else None)

@@ -101,27 +101,22 @@ class Grid:
 def largest_pushes(study: Study, drawn: list[dict[str, float]], progress: Any = None,
                    threads: int | None = None) -> list[float]:
     """:func:`largest_push` of each robot ``drawn`` describes, on ``threads`` threads
-    (default: :func:`~upright.robust.sweep.default_threads`; the pushes do not depend
-    on them); ``progress(1)`` after each."""
-    from upright.robust.sweep import default_threads
-
+    (None: the default; the pushes do not depend on them,
+    :func:`~upright.robust.monte_carlo.on_threads`); ``progress(1)`` after each."""
     def one(values: dict[str, float], nominal: Any) -> float:
         push = largest_push(study, values, nominal=nominal)
         if progress is not None:
             progress(1)
         return push
 
-    return on_threads(study, drawn, one, default_threads() if threads is None else threads)
+    return on_threads(study, drawn, one, threads)
 
 
 def _grid(study: Study, x_key: str, xs: FloatArray, y_key: str, ys: FloatArray,
           fixed: dict[str, float], tag: int, progress: Any = None,
           threads: int | None = None) -> Grid:
-    """The cells' runs, on ``threads`` threads (default:
-    :func:`~upright.robust.sweep.default_threads`; the map does not depend on them,
-    :func:`~upright.robust.monte_carlo.on_threads`)."""
-    from upright.robust.sweep import default_threads
-
+    """The cells' runs, on ``threads`` threads (None: the default; the map does not depend
+    on them, :func:`~upright.robust.monte_carlo.on_threads`)."""
     cells = [(j, i) for j in range(ys.size) for i in range(xs.size)]
 
     def cell(where: tuple[int, int], nominal: Any) -> dict[str, Any]:
@@ -132,7 +127,7 @@ def _grid(study: Study, x_key: str, xs: FloatArray, y_key: str, ys: FloatArray,
             progress(1)
         return row
 
-    rows = on_threads(study, cells, cell, default_threads() if threads is None else threads)
+    rows = on_threads(study, cells, cell, threads)
     up = np.array([float(r["survived"]) for r in rows]).reshape(ys.size, xs.size)
     tilt = np.array([r["peak_tilt_deg"] for r in rows]).reshape(ys.size, xs.size)
     return Grid(x_key, y_key, xs, ys, up, tilt)

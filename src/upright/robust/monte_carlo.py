@@ -30,6 +30,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from upright._cores import usable_cores
 from upright.config.build import DesignConfig, parse_config, plant_config
 from upright.config.controllers import KINDS as CONTROLLER_KINDS
 from upright.config.tables import DistributionTable, RobustTable
@@ -37,8 +38,8 @@ from upright.errors import ConfigError, ParameterError, UprightError
 from upright.robust.summary import ran, summarize, wilson
 from upright.sim.results import SimResult
 
-__all__ = ["COLUMNS", "Parameter", "Study", "on_threads", "ran", "run_document", "run_sample",
-           "summarize",
+__all__ = ["COLUMNS", "MAX_DEFAULT_THREADS", "Parameter", "Study", "default_threads",
+           "on_threads", "ran", "run_document", "run_sample", "summarize",
            "wilson"]  # ran, summarize and wilson: upright.robust.summary's, kept here
 
 COLUMNS = ("index", "survived", "status", "peak_tilt_deg", "drift_m", "effort_rms",
@@ -386,14 +387,28 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+MAX_DEFAULT_THREADS = 4
+"""The threads a sweep takes by default, at most: a sample's set-up and outcome (a fifth of
+it, measured on the hobby robot) hold Python's lock, so threads beyond about five add
+nothing; ``--workers`` (processes) scales past that."""
+
+
+def default_threads() -> int:
+    """The threads a sweep takes by default: one a core this process may run on, at most
+    :data:`MAX_DEFAULT_THREADS`."""
+    return max(1, min(usable_cores(), MAX_DEFAULT_THREADS))
+
+
 def on_threads(study: Study, items: Sequence[T], work: Callable[[T, _Nominal], R],
-               threads: int) -> list[R]:
-    """``work(item, nominal)`` for each item, in the items' order, on ``threads`` threads:
-    each thread runs every threads-th item with its own copy of the design's blocks (a run
-    writes their state; the compiled run holds no lock, so the threads run on as many cores).
-    The first item runs before the threads start (it compiles or loads the kernels). What a
-    run gives depends on its item only, so the results do not depend on the threads."""
+               threads: int | None = None) -> list[R]:
+    """``work(item, nominal)`` for each item, in the items' order, on ``threads`` threads
+    (None: :func:`default_threads`): each thread runs every threads-th item with its own copy
+    of the design's blocks (a run writes their state; the compiled run holds no lock, so the
+    threads run on as many cores). The first item runs before the threads start (it compiles
+    or loads the kernels). What a run gives depends on its item only, so the results do not
+    depend on the threads."""
     nominal = study.nominal()
+    threads = default_threads() if threads is None else threads
     if threads <= 1 or len(items) < 2:
         return [work(item, nominal) for item in items]
     from concurrent.futures import ThreadPoolExecutor

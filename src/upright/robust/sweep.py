@@ -27,7 +27,7 @@ from typing import Any
 from upright.errors import ConfigError
 from upright.robust.monte_carlo import COLUMNS, Study, on_threads, run_sample
 
-__all__ = ["chunks", "default_threads", "read_samples", "run_chunk", "sweep"]
+__all__ = ["chunks", "read_samples", "run_chunk", "sweep"]
 
 Progress = Callable[[int], None]
 
@@ -42,14 +42,14 @@ def _columns(study: Study) -> list[str]:
     return ["index", *(p.key for p in study.parameters), *COLUMNS[1:]]
 
 
-def run_chunk(study: Study, start: int, stop: int, threads: int = 1) -> Any:
-    """Samples start … stop − 1 as a pyarrow Table (what a Dask worker runs), on ``threads``
-    threads: each runs every threads-th sample with its own copy of the design's blocks (the
-    compiled run holds no lock, so they run on as many cores), and the rows are the same in
-    the same order whatever the number."""
+def run_chunk(study: Study, start: int, stop: int, threads: int | None = 1) -> Any:
+    """Samples start … stop − 1 as a pyarrow Table (what a Dask worker runs, on one thread),
+    on ``threads`` threads (None: the default; :func:`~upright.robust.monte_carlo.on_threads`):
+    the rows are the same in the same order whatever the number."""
     import pyarrow as pa
 
-    rows = _rows(study, start, stop, threads)
+    rows = on_threads(study, range(start, stop),
+                      lambda i, nominal: run_sample(study, i, nominal=nominal)[0], threads)
     names = _columns(study)
     arrays = {name: [row[name] for row in rows] for name in names}
     types = {"index": pa.int64(), "survived": pa.bool_(), "status": pa.string(),
@@ -57,11 +57,6 @@ def run_chunk(study: Study, start: int, stop: int, threads: int = 1) -> Any:
     return pa.table({name: pa.array(arrays[name], type=types.get(name, pa.float64()))
                      for name in names},
                     metadata={"upright.study": study.key})
-
-
-def _rows(study: Study, start: int, stop: int, threads: int) -> list[dict[str, Any]]:
-    return on_threads(study, range(start, stop),
-                      lambda i, nominal: run_sample(study, i, nominal=nominal)[0], threads)
 
 
 def _parquet() -> Any:
@@ -179,29 +174,13 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         cluster.close()
 
 
-MAX_DEFAULT_THREADS = 4
-"""The threads a sweep takes by default, at most: a sample's set-up and outcome (a fifth of
-it, measured on the hobby robot) hold Python's lock, so threads beyond about five add
-nothing; ``--workers`` (processes) scales past that."""
-
-
-def default_threads() -> int:
-    """The threads a sweep takes by default: one a core this process may run on, at most
-    :data:`MAX_DEFAULT_THREADS`."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, MAX_DEFAULT_THREADS))
-
-
 def sweep(study: Study, out: str | Path, *, workers: int | None = None,
           scheduler: str | None = None, progress: Progress | None = None,
           threads: int | None = None) -> Path:
     """Run every chunk not yet in ``out`` and write ``out/samples.parquet``; returns its path.
     ``progress(n)`` is called with the samples each chunk adds (those found done included);
-    without workers or a scheduler, a chunk runs on ``threads`` threads (default: one a core
-    of this process, :func:`run_chunk`)."""
+    without workers or a scheduler, a chunk runs on ``threads`` threads (None: the default,
+    :func:`~upright.robust.monte_carlo.default_threads`; :func:`run_chunk`)."""
     out = Path(out)
     _parquet()  # a missing extra is named before anything is made (it left a half-made folder)
     if workers is not None or scheduler is not None:
@@ -213,8 +192,7 @@ def sweep(study: Study, out: str | Path, *, workers: int | None = None,
         progress(study.settings.samples - sum(stop - start for start, stop in todo))
     if todo and workers is None and scheduler is None:
         for start, stop in todo:
-            _write(run_chunk(study, start, stop, threads or default_threads()),
-                   _part(out, start, stop))
+            _write(run_chunk(study, start, stop, threads), _part(out, start, stop))
             if progress is not None:
                 progress(stop - start)
     elif todo:
