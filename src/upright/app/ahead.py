@@ -23,7 +23,7 @@ import sys
 import time
 from typing import IO
 
-from upright._cores import usable_cores
+from upright._cores import usable_cores as cores  # the name tests stand in for
 
 __all__ = ["Ahead", "main"]
 
@@ -43,7 +43,7 @@ class Ahead:
     @classmethod
     def start(cls, robot: str) -> Ahead | None:
         """The helper for the built-in ``robot``'s demo, or None where it would not help."""
-        if usable_cores() < 2:
+        if cores() < 2:
             return None
         process = subprocess.Popen(
             [sys.executable, "-m", "upright.app.ahead", "demo", robot], text=True,
