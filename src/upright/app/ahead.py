@@ -18,12 +18,11 @@ down) and is stopped when the demo ends, however it ends."""
 from __future__ import annotations
 
 import contextlib
+import os
 import subprocess
 import sys
 import time
 from typing import IO
-
-from upright._cores import usable_cores as cores  # the name tests stand in for
 
 __all__ = ["Ahead", "main"]
 
@@ -31,6 +30,12 @@ STAGES = ("python", "compiled")
 """What the helper says, in order: the Python engine's kernels are on disk; the full stack's."""
 
 
+def cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
 
 class Ahead:

@@ -20,6 +20,7 @@ import copy
 import hashlib
 import json
 import math
+import os
 import re
 import tomllib
 from collections.abc import Callable, Sequence
@@ -30,7 +31,6 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from upright._cores import usable_cores
 from upright.config.build import DesignConfig, parse_config, plant_config
 from upright.config.controllers import KINDS as CONTROLLER_KINDS
 from upright.config.tables import DistributionTable, RobustTable
@@ -396,7 +396,11 @@ nothing; ``--workers`` (processes) scales past that."""
 def default_threads() -> int:
     """The threads a sweep takes by default: one a core this process may run on, at most
     :data:`MAX_DEFAULT_THREADS`."""
-    return max(1, min(usable_cores(), MAX_DEFAULT_THREADS))
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_DEFAULT_THREADS))
 
 
 def on_threads(study: Study, items: Sequence[T], work: Callable[[T, _Nominal], R],
