@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import base64
 import math
-import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tests.browser import launch, sync_playwright_or_skip
 from upright import Push, Robot, StateFeedback, lqr, simulate
 from upright.app.animation import animate, frame_times
 
@@ -204,28 +203,13 @@ def test_runs_side_by_side_each_in_its_own_panel(tmp_path: Path) -> None:
         assert drawn_tilt(panel) == pytest.approx(truth, abs=math.radians(3)), run.label
 
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-REQUIRED = os.environ.get("UPRIGHT_REQUIRE_BROWSER") == "1"  # .ci/run installs Chromium
-
-
 def test_the_html_report_opens_in_headless_chromium_and_every_image_loads(
         demo: tuple[Path, str]) -> None:
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        sync_playwright = None
-    if CHROMIUM is None or sync_playwright is None:
-        if REQUIRED:
-            pytest.fail("UPRIGHT_REQUIRE_BROWSER=1 but Chromium or playwright is missing")
-        pytest.skip("needs the system's Chromium and playwright (apt install chromium)")
+    sync_playwright = sync_playwright_or_skip()
     folder, _ = demo
     errors: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=CHROMIUM, headless=True,
-            args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update",
-                  "--disable-sync"])
+        browser = launch(p)
         page = browser.new_page()
         page.on("pageerror", lambda error: errors.append(str(error)))
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)

@@ -34,6 +34,7 @@ from upright.app.commands.pil import _pil
 from upright.app.commands.plot import _plot
 from upright.app.commands.run import _run
 from upright.app.commands.simulate import _simulate
+from upright.app.commands.studio import _studio
 from upright.app.parser import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, build_parser
 from upright.errors import UprightError
 
@@ -93,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = {"design": _design, "simulate": _simulate, "compare": _compare, "demo": _demo,
                 "animate": _animate, "init": _init, "check": _check, "run": _run,
                 "plot": _plot, "export": _export, "identify": _identify, "pil": _pil,
-                "record": _record, "robust": _robust}
+                "record": _record, "robust": _robust, "studio": _studio}
     verbose = 0
     try:
         args = build_parser().parse_args(argv)  # a Ctrl-C here too is one line

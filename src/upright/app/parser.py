@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
         return commands.add_parser(name, parents=[common], **kwargs)
 
     for add in (_design, _simulate, _init, _check, _animate, _demo, _run, _identify, _robust,
-                _record, _export, _pil, _plot, _compare):  # the order of --help's list
+                _record, _export, _pil, _plot, _compare, _studio):  # the order of --help's list
         add(sub)
     return parser
 
@@ -441,6 +441,28 @@ def _plot(sub: Sub) -> None:
     plot_cmd.add_argument("run", nargs="+", help=".npz runs or .uplog logs")
     plot_cmd.add_argument("--out", default=None, help="the PNG (default: next to the first)")
     plot_cmd.add_argument("--json", action="store_true", help="print what was written as JSON")
+
+
+def _studio(sub: Sub) -> None:
+    studio = sub(
+        "studio", help="design, tune and watch the robot in the browser",
+        description="A local web page (pip install 'upright[studio]'): the config's controls, "
+                    "its poles, response and margins re-computed on every change, a pinned "
+                    "design A compared with B, saving and export, a quick Monte Carlo and the "
+                    "region of attraction, and a live view of `upright run --sim` with a "
+                    "drive pad.",
+        epilog="examples:\n  upright studio\n  upright studio robot.toml --port 8400\n"
+               "  upright studio --robot turning",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    studio.add_argument("config", nargs="?", help="TOML config (default: --robot's, as "
+                                                  "upright init writes it)")
+    studio.add_argument("--robot", default="seed", choices=("seed", "hobby", "turning"),
+                        help="without a config: which robot to start from (default seed)")
+    studio.add_argument("--port", type=int, default=8321, help="the TCP port (default 8321)")
+    studio.add_argument("--host", default="127.0.0.1",
+                        help="the address to listen on (default 127.0.0.1, this machine "
+                             "only); any other needs the token it prints")
+    studio.add_argument("--token", default=None, help=argparse.SUPPRESS)
 
 
 def _compare(sub: Sub) -> None:

@@ -188,7 +188,8 @@ def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
         delay, route = (min(lags) if lags else None), "crossings"
     # a loop broken at several inputs at once (one factor on all: the battery) has its gain,
     # phase and delay margins from the eigenvalues; its disk margin would be a MIMO one
-    alpha = disk_margin(loop) if disk and loop.B.shape[1] == 1 else None
+    alpha = (disk_margin(loop, points=max(round(3000 * scan), 300))
+             if disk and loop.B.shape[1] == 1 else None)
     disk_gain = disk_phase = None
     if alpha is not None:
         disk_gain = ((2 - alpha) / (2 + alpha), (2 + alpha) / (2 - alpha) if alpha < 2
@@ -199,13 +200,14 @@ def margins(loop: Loop, *, tol: float = TOL, gain_range: float = 1e4,
                    route, loop.dt)
 
 
-def disk_margin(loop: Loop) -> float | None:
-    """The balanced disk margin α = 1/max_ω |S − ½| (the peak refined from the grid)."""
+def disk_margin(loop: Loop, points: int = 3000) -> float | None:
+    """The balanced disk margin α = 1/max_ω |S − ½| (the peak refined from a grid of about
+    ``points`` frequencies, :meth:`Loop.grid`)."""
     def peak(w: float) -> float:
         L = loop.L(w)[0]
         return float(abs((1 - L) / (2 * (1 + L))))
 
-    grid = loop.grid()
+    grid = loop.grid(points)
     values = np.abs((1 - (L := loop.L(grid))) / (2 * (1 + L)))
     i = int(np.argmax(values))
     best = float(values[i])

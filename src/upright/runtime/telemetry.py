@@ -27,7 +27,7 @@ from upright._json import dumps as strict_json
 from upright.errors import ConfigError, ParameterError
 from upright.sim.results import SimResult
 
-__all__ = ["END_STATUSES", "MAGIC", "Telemetry", "TelemetryLog", "read_log"]
+__all__ = ["END_STATUSES", "MAGIC", "LogFollower", "Telemetry", "TelemetryLog", "read_log"]
 
 MAGIC = b"UPRIGHT-LOG 1\n"
 _BLOCK = struct.Struct("<cII")  # kind, payload bytes, crc32
@@ -288,3 +288,77 @@ def read_log(path: str | Path) -> Telemetry:
         meta["reason"] = reason
     return Telemetry(meta=meta, data=data, events=[e for e in events if e.get("kind") != "end"],
                      status=status, reason=reason, end=ends[-1] if ends else {})
+
+
+class LogFollower:
+    """Follow a telemetry log while its run writes it: :meth:`poll` reads the whole blocks
+    written since the last call (the header first, once it is there), the same way
+    :func:`read_log` reads the file, and keeps only its place in the file, so following a long
+    run costs constant memory (the studio's live view)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.meta: dict[str, Any] | None = None
+        self.columns: list[str] = []
+        self.ended: dict[str, Any] | None = None
+        self._at = 0
+        self._pending = b""
+
+    def poll(self) -> tuple[FloatArray, list[dict[str, Any]]]:
+        """The rows (``len(columns)`` float64 each) and events of the blocks completed since
+        the last poll; empty arrays while the file or its header is not there yet."""
+        width = max(len(self.columns), 1)
+        try:
+            with open(self.path, "rb") as file:
+                file.seek(self._at)
+                fresh = file.read()
+        except FileNotFoundError:
+            return np.zeros((0, width)), []
+        except OSError as error:
+            raise ConfigError(f"{self.path}: cannot read: {error.strerror or error}") from None
+        self._at += len(fresh)
+        raw = self._pending + fresh
+        at = 0
+        if self.meta is None:
+            if len(raw) < len(MAGIC) + 4:
+                self._pending = raw
+                return np.zeros((0, width)), []
+            if not raw.startswith(MAGIC):
+                raise ConfigError(f"{self.path}: not an upright telemetry log")
+            (size,) = struct.unpack_from("<I", raw, len(MAGIC))
+            if len(raw) < len(MAGIC) + 4 + size:
+                self._pending = raw
+                return np.zeros((0, width)), []
+            try:
+                meta = json.loads(raw[len(MAGIC) + 4:len(MAGIC) + 4 + size].decode())
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+                raise ConfigError(f"{self.path}: the log's header is damaged") from None
+            columns = meta.get("columns") if isinstance(meta, dict) else None
+            if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+                raise ConfigError(f"{self.path}: the log's header is damaged (no columns)")
+            self.meta, self.columns = meta, columns
+            at = len(MAGIC) + 4 + size
+        rows: list[FloatArray] = []
+        events: list[dict[str, Any]] = []
+        while at + _BLOCK.size <= len(raw):
+            kind, length, crc = _BLOCK.unpack_from(raw, at)
+            payload = raw[at + _BLOCK.size:at + _BLOCK.size + length]
+            if len(payload) < length:
+                break  # not all written yet: the next poll reads it whole
+            if zlib.crc32(payload) != crc:
+                raise ConfigError(f"{self.path}: the block at byte {self._at - len(raw) + at} "
+                                  "does not match its CRC")
+            content, damage = _block_content(kind, payload, len(self.columns))
+            if damage is not None:
+                raise ConfigError(f"{self.path}: the block at byte "
+                                  f"{self._at - len(raw) + at} {damage}")
+            at += _BLOCK.size + length
+            if kind == b"D":
+                rows.append(content)
+            elif content.get("kind") == "end":
+                self.ended = content
+            else:
+                events.append(content)
+        self._pending = raw[at:]
+        table = np.vstack(rows) if rows else np.zeros((0, len(self.columns)))
+        return table, events
