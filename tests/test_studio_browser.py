@@ -336,3 +336,92 @@ def test_another_host_needs_the_printed_token(folder: Path) -> None:
             assert page.status == 200 and b"upright studio" in page.read()
     finally:
         served.stop()
+
+
+def test_the_quick_monte_carlo_and_roa_map_are_robusts(browser: Any, seed: Served,
+                                                       folder: Path) -> None:
+    import json
+
+    page = Page(browser, seed)
+    study = page.page.locator('[data-testid="study"]')
+    page.page.click('[data-testid="monte-carlo"]')
+    page.page.wait_for_function("() => /Monte Carlo/.test(document.querySelector("
+                                "'[data-testid=\"study\"]').textContent)", timeout=300_000)
+    cli = subprocess.run([sys.executable, "-m", "upright_cli", "robust", "seed.toml",
+                          "--samples", "200", "--out", "mc", "--json"], cwd=folder,
+                         capture_output=True, text=True, timeout=600)
+    summary = json.loads(cli.stdout)["summary"]
+    assert study.inner_text().startswith(
+        f"Monte Carlo: {summary['survived']} of {summary['valid']} robots stayed up "
+        f"({100 * summary['survival']:.1f}%")
+    page.page.click('[data-testid="roa"]')
+    page.page.wait_for_function("() => /region of attraction/.test(document.querySelector("
+                                "'[data-testid=\"study\"]').textContent)", timeout=300_000)
+    cli = subprocess.run([sys.executable, "-m", "upright_cli", "robust", "seed.toml", "--map",
+                          "roa", "--points", "11", "--out", "roa", "--json"], cwd=folder,
+                         capture_output=True, text=True, timeout=600)
+    share = json.loads(cli.stdout)["fraction_survived"]
+    assert study.inner_text().startswith(f"region of attraction: {100 * share:.0f}% ")
+    page.page.close()
+
+
+def test_identify_a_swing_from_the_page_and_use_it(browser: Any, folder: Path) -> None:
+    """The logs dropped on the page give identify's own numbers; "use these" puts them in
+    the design, and the saved file carries them as identify --out writes them."""
+    import json
+
+    subprocess.run([sys.executable, "-m", "upright_cli", "init", "hobby.toml", "--robot",
+                    "hobby"], cwd=folder, check=True, capture_output=True)
+    for name, extra in (("bare.csv", []), ("loaded.csv", ["--added-mass", "0.2",
+                                                          "--added-distance", "0.1"])):
+        subprocess.run([sys.executable, "-m", "upright_cli", "run", "hobby.toml", "--sim",
+                        "--experiment", "swing", "--log", name, *extra], cwd=folder,
+                       check=True, capture_output=True, timeout=300)
+    options = ["--added-mass", "0.2", "--added-distance", "0.1"]
+    cli = subprocess.run([sys.executable, "-m", "upright_cli", "identify", "swing", "bare.csv",
+                          "loaded.csv", *options, "--config", "hobby.toml", "--json",
+                          "--out", "identified.toml"], cwd=folder, capture_output=True,
+                         text=True, timeout=300)
+    assert cli.returncode == 0, cli.stderr
+    found = json.loads(cli.stdout)["parameters"]
+    served = Served(folder, "hobby.toml")
+    try:
+        page = Page(browser, served)
+        page.page.click('[data-testid="tab-identify"]')
+        page.page.set_input_files('[data-testid="id-upload"] input[type=file]',
+                                  [str(folder / "bare.csv"), str(folder / "loaded.csv")])
+        page.page.wait_for_function("() => /loaded.csv/.test(document.querySelector("
+                                    "'[data-testid=\"id-files\"]').textContent)",
+                                    timeout=60_000)
+        page.page.fill('[data-testid="id-added-mass"]', "0.2")
+        page.page.fill('[data-testid="id-added-distance"]', "0.1")
+        page.page.click('[data-testid="id-run"]')
+        page.page.wait_for_function("() => /^identified/.test(document.querySelector("
+                                    "'[data-testid=\"id-message\"]').textContent)",
+                                    timeout=300_000)
+        rows = page.page.eval_on_selector_all(
+            '[data-testid="id-table"] tbody tr',
+            "rows => rows.map(r => Array.from(r.cells).map(c => c.textContent.trim()))")
+        shown = {r[0]: r for r in rows}
+        for name in ("com_height", "body_inertia"):
+            value, (low, high) = found[name]["value"], found[name]["ci"]
+            assert shown[f"parameters.{name}"][1] == f"{value:.5g}"
+            assert shown[f"parameters.{name}"][2] == f"[{low:.4g}, {high:.4g}]"
+        assert page.page.eval_on_selector('[data-testid="id-figure"] img',
+                                          "i => i.naturalWidth") > 100  # the fit drawn
+        version = page.state("version")
+        page.page.click('[data-testid="id-use"]')
+        page.settled(version)
+        page.page.click('[data-testid="tab-design"]')
+        with page.page.expect_download() as saved:
+            page.page.click('[data-testid="save-b"]')
+        text = Path(saved.value.path()).read_text()
+        ours = tomllib.loads(text)["wheeled_robot"]
+        theirs = tomllib.loads((folder / "identified.toml").read_text())["wheeled_robot"]
+        for name in ("com_height", "body_inertia"):
+            assert ours[name] == theirs[name]
+        assert "# identify swing bare.csv loaded.csv: " in text
+        assert page.errors == []
+        page.page.close()
+    finally:
+        served.stop()

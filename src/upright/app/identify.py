@@ -33,7 +33,7 @@ from upright.app.parser import EXIT_OK
 from upright.config.build import DesignConfig, load_config, parse_config
 from upright.errors import ConfigError
 
-__all__ = ["identify"]
+__all__ = ["EXPERIMENTS", "identified_into", "identify", "identify_logs"]
 
 EXPERIMENTS = ("imu", "swing", "wheels", "balance")
 
@@ -66,6 +66,15 @@ def identify(args: argparse.Namespace, detail: Any) -> int:
 
 def _identified(args: argparse.Namespace, detail: Any) -> dict[str, Any]:
     """The fit's result, its --out and --plot written."""
+    result, updates, data = _fitted(args, detail)
+    result["out"] = _write(args, data, updates, result) if args.out is not None else None
+    return result
+
+
+def _fitted(args: argparse.Namespace, detail: Any
+            ) -> tuple[dict[str, Any], dict[str, dict[str, Any]], dict[str, Any]]:
+    """The fit: its result (the --plot written), the config's updates ({table: {key:
+    value}}) and the config's document."""
     data: dict[str, Any] = {}
     config = load_config(args.config)  # validated first: --out must stay a good config
     if args.config is not None:
@@ -74,7 +83,6 @@ def _identified(args: argparse.Namespace, detail: Any) -> dict[str, Any]:
            "balance": _balance}[args.experiment]
     result, updates, figure = run(args, config, data, detail)
     result["warnings"] = [*result.get("warnings", [])]
-    result["out"] = _write(args, data, updates, result) if args.out is not None else None
     if figure is not None:
         import matplotlib.pyplot as plt
 
@@ -87,7 +95,27 @@ def _identified(args: argparse.Namespace, detail: Any) -> dict[str, Any]:
                 result["plot"] = args.plot
         finally:  # made whether or not it is drawn: closed, or a long process collects them
             plt.close(figure)
-    return result
+    return result, updates, data
+
+
+def identify_logs(experiment: str, logs: list[str], *, config: str | None = None,
+                  bandwidth: float | None = None, added_mass: float | None = None,
+                  added_distance: float | None = None, latency: float = 0.0,
+                  plot: str | None = None) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """What ``upright identify EXPERIMENT LOGS --config CONFIG [--plot PLOT]`` computes,
+    without printing: the result (as ``--json`` prints it) and the config's updates
+    ({table: {key: value}}, what ``--out`` writes). The studio's identify view calls it."""
+    if experiment not in EXPERIMENTS:
+        raise ConfigError(f"experiment {experiment!r}: expected one of "
+                          f"{', '.join(EXPERIMENTS)}")
+    if plot is not None:
+        figure_file("--plot", plot)
+    args = argparse.Namespace(experiment=experiment, logs=list(logs), config=config,
+                              bandwidth=bandwidth, added_mass=added_mass,
+                              added_distance=added_distance, latency=latency, out=None,
+                              force=False, plot=plot, json=True)
+    result, updates, _ = _fitted(args, lambda *_: None)
+    return result, updates
 
 
 def _write(args: argparse.Namespace, data: dict[str, Any],
@@ -101,6 +129,23 @@ def _write(args: argparse.Namespace, data: dict[str, Any],
     text = Path(args.config).read_text(encoding="utf-8") if args.config is not None else ""
     document = tomlkit.parse(text)
     shown = " ".join(_printable(name) for name in args.logs)  # a name is no TOML line
+    identified_into(document, updates, result, f"identify {args.experiment} {shown}")
+    head = (f"# upright identify {args.experiment} " + shown + ": "
+            + ", ".join(f"{t}.{k}" for t, v in updates.items() for k in v) + " identified\n")
+    text = head + tomlkit.dumps(document)
+    parse_config(tomllib.loads(text), source=args.out)  # a config upright takes as it is
+    with staged_file(Path(args.out)) as temporary:
+        temporary.write_text(text, encoding="utf-8")
+    return str(args.out)
+
+
+def identified_into(document: Any, updates: dict[str, dict[str, Any]], result: Any,
+                    source: str) -> None:
+    """Write ``updates`` ({table: {key: value}}) into a tomlkit document in place (its
+    comments, order and layout kept), each changed key commented with ``source`` and its
+    value's interval from ``result``."""
+    import tomlkit
+
     notes = _notes(result)
     for table, values in updates.items():
         node: Any = document
@@ -111,17 +156,9 @@ def _write(args: argparse.Namespace, data: dict[str, Any],
             node = node[part]
         for key, value in values.items():
             item = tomlkit.item(float(f"{value:.6g}") if isinstance(value, float) else value)
-            item.comment(f"identify {args.experiment} {shown}"
-                         + (f": {notes[f'{table}.{key}']}" if f"{table}.{key}" in notes
-                            else ""))
+            item.comment(source + (f": {notes[f'{table}.{key}']}" if f"{table}.{key}" in notes
+                                   else ""))
             node[key] = item
-    head = (f"# upright identify {args.experiment} " + shown + ": "
-            + ", ".join(f"{t}.{k}" for t, v in updates.items() for k in v) + " identified\n")
-    text = head + tomlkit.dumps(document)
-    parse_config(tomllib.loads(text), source=args.out)  # a config upright takes as it is
-    with staged_file(Path(args.out)) as temporary:
-        temporary.write_text(text, encoding="utf-8")
-    return str(args.out)
 
 
 def _notes(result: Any) -> dict[str, str]:

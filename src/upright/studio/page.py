@@ -121,6 +121,8 @@ class DesignPage:
         self.inputs: dict[str, Any] = {}
         self.sliders: dict[str, Any] = {}
         self._slid_to: dict[str, Any] = {}
+        self.controls_box: Any = None  # the column the controls are drawn in
+        self.state: Any = None  # the element whose data-* the view's numbers are
         self._busy = False
         self._pending: tuple[str, Any] | None = None
 
@@ -134,6 +136,15 @@ class DesignPage:
             with ui.expansion(f"[{table}]", value=opened).classes("w-full").props("dense"):
                 for control in controls:
                     self._control(control)
+
+    def rebuild_controls(self) -> None:
+        """The controls again, from the document (an identification may add keys)."""
+        self.controls_box.clear()
+        self.errors.clear()
+        self.inputs.clear()
+        self.sliders.clear()
+        with self.controls_box:
+            self.controls()
 
     def _control(self, c: Control) -> None:
         tid = c.key.replace(".", "-").replace("[", "-").replace("]", "")
@@ -254,7 +265,6 @@ class DesignPage:
                 'dense flat data-testid="margins"')
             ui.html('<canvas id="robot-canvas" width="360" height="220" '
                     'style="border:1px solid #ddd"></canvas>')
-        self.state = ui.element("div").props('data-testid="state" data-version="0"')
 
     def show(self, view: dict[str, Any], parts: tuple[str, ...] = ("response", "loop")
              ) -> None:
@@ -553,6 +563,158 @@ class LivePage:
                           f"height: {height}, r: 0.04}}")
 
 
+class IdentifyPage:
+    """The identify view: an experiment's logs dropped on the page, fitted by
+    ``upright identify``'s own code (:func:`upright.app.identify.identify_logs`), the fit's
+    figure, the parameters with their 95% intervals, and "use these" into the design."""
+
+    def __init__(self, design: DesignPage) -> None:
+        self.design = design
+        self.folder = Path(tempfile.mkdtemp(prefix="upright-studio-identify-"))
+        self.logs: list[Path] = []
+        self.updates: dict[str, dict[str, Any]] = {}
+        self.result: dict[str, Any] = {}
+
+    def build(self) -> None:
+        from upright.app.identify import EXPERIMENTS
+
+        with ui.row().classes("items-end gap-2"):
+            self.experiment = ui.select(list(EXPERIMENTS), value="swing",
+                                        label="experiment").classes("w-32").props(
+                'data-testid="id-experiment"')
+            self.bandwidth = ui.number("imu: --bandwidth (Hz)").classes("w-40").props(
+                'dense data-testid="id-bandwidth"')
+            self.added_mass = ui.number("swing: --added-mass (kg)").classes("w-40").props(
+                'dense data-testid="id-added-mass"')
+            self.added_distance = ui.number("swing: --added-distance (m)").classes(
+                "w-44").props('dense data-testid="id-added-distance"')
+            self.latency = ui.number("wheels: --latency (s)", value=0.0).classes(
+                "w-40").props('dense data-testid="id-latency"')
+        ui.upload(label="drop the logs here (swing: the bare one, then the loaded one)",
+                  multiple=True, auto_upload=True, on_upload=self.uploaded).classes(
+            "w-[36rem]").props('data-testid="id-upload"')
+        self.files = ui.label("no log yet").props('data-testid="id-files"')
+        with ui.row().classes("gap-2"):
+            ui.button("Identify", on_click=self.fit).props('data-testid="id-run"')
+            ui.button("Clear the logs", on_click=self.clear).props('flat')
+            self.use = ui.button("Use these in the design", on_click=self.take).props(
+                'data-testid="id-use"')
+            self.use.set_enabled(False)
+        self.message = ui.label("").classes("text-sm").props('data-testid="id-message"')
+        self.table = ui.table(columns=[
+            {"name": n, "label": n, "field": n, "align": "left"}
+            for n in ("parameter", "value", "95% interval", "unit", "config key")],
+            rows=[]).props('dense flat data-testid="id-table"')
+        self.figure = ui.image().classes("w-[56rem]").props('data-testid="id-figure"')
+
+    async def uploaded(self, event: Any) -> None:
+        name = Path(event.file.name).name or "log.csv"
+        path = self.folder / str(len(self.logs)) / name  # its own name, in the figure too
+        path.parent.mkdir(exist_ok=True)
+        await event.file.save(path)
+        self.logs.append(path)
+        self.files.text = "logs: " + ", ".join(p.name for p in self.logs)
+
+    def clear(self) -> None:
+        import shutil
+
+        for path in self.logs:
+            shutil.rmtree(path.parent, ignore_errors=True)
+        self.logs = []
+        self.files.text = "no log yet"
+
+    def close(self) -> None:
+        import shutil
+
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    async def fit(self) -> None:
+        from upright.app.identify import identify_logs
+
+        if not self.logs:
+            self.message.text = "drop a log on the page first"
+            return
+        config = self.folder / Path(self.design.workspace.source).name
+        config.write_text(self.design.workspace.text(), encoding="utf-8")
+        plot = self.folder / "fit.png"
+        plot.unlink(missing_ok=True)
+        experiment = str(self.experiment.value)
+
+        def number(field: Any) -> float | None:
+            return None if field.value in (None, "") else float(field.value)
+
+        self.message.text = f"identifying: {experiment} …"
+        try:
+            result, updates = await run.io_bound(lambda: identify_logs(
+                experiment, [str(p) for p in self.logs], config=str(config),
+                bandwidth=number(self.bandwidth), added_mass=number(self.added_mass),
+                added_distance=number(self.added_distance),
+                latency=number(self.latency) or 0.0, plot=str(plot)))
+        except UprightError as error:
+            self.message.text = str(error)
+            self.use.set_enabled(False)
+            return
+        self.result, self.updates = result, updates
+        self.table.rows = parameter_rows(result)
+        self.table.update()
+        if plot.exists():
+            import base64
+
+            self.figure.set_source("data:image/png;base64,"
+                                   + base64.b64encode(plot.read_bytes()).decode())
+        keys = [f"{t}.{k}" for t, v in updates.items() for k in v]
+        warnings = result.get("warnings", [])
+        self.message.text = ((f"identified {', '.join(keys)}" if keys else
+                              "nothing the config takes")
+                             + ("; " + "; ".join(warnings) if warnings else ""))
+        self.use.set_enabled(bool(keys))
+
+    async def take(self) -> None:
+        shown = " ".join(p.name for p in self.logs)
+        try:
+            config = self.design.workspace.identified(
+                self.updates, self.result, f"identify {self.experiment.value} {shown}")
+        except UprightError as error:
+            self.message.text = str(error)
+            return
+        self.design.rebuild_controls()
+        view = await run.io_bound(lambda: evaluate(config, "B").as_dict())
+        self.design.show(view)
+        self.message.text = "the design now uses " + ", ".join(
+            f"{t}.{k}" for t, v in self.updates.items() for k in v)
+
+
+def parameter_rows(result: Any) -> list[dict[str, str]]:
+    """The identified parameters with their intervals, wherever the result holds them."""
+    rows: list[dict[str, str]] = []
+
+    def walk(node: Any, name: str) -> None:
+        if isinstance(node, dict):
+            if "ci" in node and "value" in node:
+                value, ci = node.get("value"), node.get("ci") or [None, None]
+                rows.append({"parameter": name, "value": _fmt(value, 5),
+                             "95% interval": f"[{_fmt(ci[0], 4)}, {_fmt(ci[1], 4)}]",
+                             "unit": str(node.get("unit") or ""),
+                             "config key": str(node.get("config") or "")})
+                return
+            for key, value in node.items():
+                walk(value, f"{name}.{key}" if name else str(key))
+        elif isinstance(node, list):
+            for i, value in enumerate(node):
+                walk(value, f"{name}[{i}]")
+
+    walk({k: v for k, v in result.items() if k in ("parameters", "channels", "wheels",
+                                                    "motors")}, "")
+    for channel, values in (result.get("channels") or {}).items():
+        if isinstance(values, dict) and "density" in values:
+            ci = values.get("density_ci") or [None, None]
+            rows.append({"parameter": f"{channel} noise density",
+                         "value": _fmt(values["density"], 5),
+                         "95% interval": f"[{_fmt(ci[0], 4)}, {_fmt(ci[1], 4)}]",
+                         "unit": "per √Hz", "config key": ""})
+    return rows
+
+
 def build(open_workspace: Any, token: str | None = None) -> None:
     """Register the page: ``open_workspace()`` gives each tab its config."""
     if token is not None:
@@ -576,20 +738,29 @@ def build(open_workspace: Any, token: str | None = None) -> None:
         workspace: Workspace = open_workspace()
         design = DesignPage(workspace)
         live = LivePage(design)
+        identify = IdentifyPage(design)
         with ui.header().classes("items-center py-1"):
             ui.label(f"upright studio — {workspace.source}").classes("text-lg")
+            # the view's version and numbers, for tests and the benchmark (in the header: there
+            # whichever tab is shown)
+            design.state = ui.element("div").props('data-testid="state" data-version="0"')
             with ui.tabs() as tabs:
                 design_tab = ui.tab("Design").props('data-testid="tab-design"')
                 live_tab = ui.tab("Live").props('data-testid="tab-live"')
+                identify_tab = ui.tab("Identify").props('data-testid="tab-identify"')
         with ui.tab_panels(tabs, value=design_tab).classes("w-full"):
             with ui.tab_panel(design_tab), ui.row().classes("w-full no-wrap gap-4"):
-                with ui.column().classes("w-96 shrink-0"):
+                design.controls_box = ui.column().classes("w-96 shrink-0")
+                with design.controls_box:
                     design.controls()
                 with ui.column().classes("grow"):
                     design.plots()
             with ui.tab_panel(live_tab):
                 live.build()
+            with ui.tab_panel(identify_tab):
+                identify.build()
         ui.context.client.on_disconnect(live.stop)
+        ui.context.client.on_disconnect(identify.close)
         view = await run.io_bound(lambda: evaluate(workspace.config, "B").as_dict())
         design.show(view)
 

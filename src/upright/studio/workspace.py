@@ -345,6 +345,25 @@ class Workspace:
         self.config = config
         return config
 
+    def identified(self, updates: dict[str, dict[str, Any]], result: Any, source: str
+                   ) -> Any:
+        """Take an identification's values ({table: {key: value}}, as ``identify --out``
+        writes them, each commented with ``source`` and its interval): the new config; the
+        document unchanged if check refuses it."""
+        import tomlkit
+
+        from upright.app.identify import identified_into
+
+        before = self.text()
+        identified_into(self.document, updates, result, source)
+        try:
+            config = self.validate()
+        except UprightError:
+            self.document = tomlkit.parse(before)
+            raise
+        self.config = config
+        return config
+
     def copy(self) -> Workspace:
         twin = Workspace.__new__(Workspace)
         import tomlkit
