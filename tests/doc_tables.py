@@ -139,6 +139,24 @@ def gym_row(result: dict[str, Any]) -> str:
             f"1×); `CartPole-v1` {_g(pole)} ({single / pole:.2f}×) |")
 
 
+def studio_row(result: dict[str, Any]) -> str:
+    """The README's performance table's studio row, from benchmarks/results/studio.json (what
+    benchmarks/bench_studio.py measured in headless Chromium)."""
+    seed, hobby, soak = result["seed"], result["hobby"], result["soak"]
+    return ("| `upright studio`: the R slider stepped, from the key to the redrawn view, in "
+            f"headless Chromium (`bench_studio.py`) | seed {seed['change_ms']['median']:.0f} ms "
+            f"(p90 {seed['change_ms']['p90']:.0f}), hobby {hobby['change_ms']['median']:.0f} ms "
+            f"(p90 {hobby['change_ms']['p90']:.0f}); target 150 ms | the same page redrawn "
+            f"without computing {seed['redraw_only_ms']['median']:.0f} and "
+            f"{hobby['redraw_only_ms']['median']:.0f} ms; the computation alone "
+            f"{seed['compute_ms']['median']:.0f} and {hobby['compute_ms']['median']:.0f} ms. "
+            f"Left open {soak['seconds'] / 60:.0f} min on a 50 Hz telemetry log: "
+            f"{soak['fps']['min']:.0f}–{soak['fps']['max']:.0f} frames/s, the server "
+            f"{soak['server_rss_mb'][0]:.0f} → {soak['server_rss_mb'][1]:.0f} MB, the page's "
+            f"JavaScript heap {min(s['js_heap_mb'] for s in soak['samples']):.0f}–"
+            f"{max(s['js_heap_mb'] for s in soak['samples']):.0f} MB |")
+
+
 def first_run_sentence(result: dict[str, Any]) -> str:
     """The README's quick-start timing, from benchmarks/results/first_run.json (what
     benchmarks/bench_first_run.py measured: a fresh venv's first demo and warm ones)."""

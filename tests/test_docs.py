@@ -89,3 +89,14 @@ def test_every_key_of_the_init_config_says_what_it_is(robot: str) -> None:
     assert len(keys) > 60
     unexplained = [line for line in keys if not re.search(r"   # \S", line)]
     assert unexplained == []
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_image_a_page_shows_is_there(page: Path) -> None:
+    from PIL import Image
+
+    for name in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page.read_text()):
+        path = page.parent / name
+        assert path.is_file(), f"{page.name}: {name}"
+        with Image.open(path) as image:
+            assert min(image.size) >= 200, f"{page.name}: {name} is {image.size}"

@@ -61,7 +61,8 @@ def test_the_quick_starts_timing_is_the_benchmarks_result() -> None:
         assert row in lines, row
 
 
-@pytest.mark.parametrize(("name", "row"), [("batch", "batch_row"), ("gym", "gym_row")])
+@pytest.mark.parametrize(("name", "row"), [("batch", "batch_row"), ("gym", "gym_row"),
+                                           ("studio", "studio_row")])
 def test_the_batch_and_gym_rows_are_the_benchmarks_results(name: str, row: str) -> None:
     """The README's batch and Gymnasium speeds are what bench_batch.py and bench_gym.py wrote
     to benchmarks/results/, not typed."""

@@ -266,40 +266,43 @@ def test_pin_change_the_estimator_compare_save_and_export(browser: Any, seed: Se
     page.page.close()
 
 
-def test_the_live_view_drives_a_simulated_run_from_the_pad(browser: Any,
-                                                           folder: Path) -> None:
-    served = Served(folder, "turning.toml")
-    try:
-        page = Page(browser, served)
-        page.page.click('[data-testid="tab-live"]')
-        duration = _input(page, "live-duration")
-        duration.fill("8")
-        duration.press("Tab")
-        page.page.click('[data-testid="live-start"]')
-        status = page.page.locator('[data-testid="live-status"]')
-        page.page.wait_for_function(
-            "() => /rows [1-9]/.test(document.querySelector('[data-testid=\"live-status\"]')"
-            ".textContent)", timeout=120_000)
-        page.page.click('[data-testid="pad-▲"]')
-        page.page.wait_for_function(
-            "() => /command \\+0\\.[1-9]/.test(document.querySelector("
-            "'[data-testid=\"live-status\"]').textContent)", timeout=30_000)
-        page.page.wait_for_function(
-            "() => /ended/.test(document.querySelector('[data-testid=\"live-status\"]')"
-            ".textContent)", timeout=60_000)
-        assert "ran the full 8 s" in status.inner_text()
-        source = page.page.inner_text('[data-testid="live-source"]')
-        log = read_log(re.search(r"log (\S+\.uplog)", source).group(1))
-        limit = load_config(folder / "turning.toml").drive_limits()
-        commanded = np.asarray(log.data["r[speed]"])
-        assert np.max(commanded) == pytest.approx(limit.max_speed)  # the pad's ▲: full speed
-        assert log.meta["command_source"] == "udp"
-        late = log.data["t"] > log.data["t"][np.argmax(commanded > 0)] + 3.0
-        assert np.mean(log.data["x_hat[1]"][late]) > 0.5 * limit.max_speed  # it drove
-        assert page.errors == []
-        page.page.close()
-    finally:
-        served.stop()
+def test_the_live_view_drives_the_turning_robot_from_the_pad(browser: Any, seed: Served,
+                                                              folder: Path) -> None:
+    """From the seed's page, as a new user would: the live view's turning robot started,
+    driven forward with the pad; its log records the command and shows it drove."""
+    page = Page(browser, seed)
+    page.page.click('[data-testid="tab-live"]')
+    page.page.click('[data-testid="live-robot"]')
+    page.page.get_by_role("option", name="the turning robot (upright init --robot turning)",
+                          exact=True).click()
+    duration = _input(page, "live-duration")
+    duration.fill("8")
+    duration.press("Tab")
+    page.page.click('[data-testid="live-start"]')
+    status = page.page.locator('[data-testid="live-status"]')
+    page.page.wait_for_function(
+        "() => /rows [1-9]/.test(document.querySelector('[data-testid=\"live-status\"]')"
+        ".textContent)", timeout=120_000)
+    page.page.click('[data-testid="pad-▲"]')
+    page.page.wait_for_function(
+        "() => /command \\+0\\.[1-9]/.test(document.querySelector("
+        "'[data-testid=\"live-status\"]').textContent)", timeout=30_000)
+    page.page.wait_for_function(
+        "() => /ended/.test(document.querySelector('[data-testid=\"live-status\"]')"
+        ".textContent)", timeout=60_000)
+    assert "ran the full 8 s" in status.inner_text()
+    source = page.page.inner_text('[data-testid="live-source"]')
+    log = read_log(re.search(r"log (\S+\.uplog)", source).group(1))
+    from upright.app.template import config_template
+
+    limit = parse_config(tomllib.loads(config_template("turning"))).drive_limits()
+    commanded = np.asarray(log.data["r[speed]"])
+    assert np.max(commanded) == pytest.approx(limit.max_speed)  # the pad's ▲: full speed
+    assert log.meta["command_source"] == "udp"
+    late = log.data["t"] > log.data["t"][np.argmax(commanded > 0)] + 3.0
+    assert np.mean(log.data["x_hat[1]"][late]) > 0.5 * limit.max_speed  # it drove
+    assert page.errors == []
+    page.page.close()
 
 
 def test_a_virtual_run_streams_into_the_live_view(browser: Any, folder: Path) -> None:
@@ -422,6 +425,63 @@ def test_identify_a_swing_from_the_page_and_use_it(browser: Any, folder: Path) -
             assert ours[name] == theirs[name]
         assert "# identify swing bare.csv loaded.csv: " in text
         assert page.errors == []
+        page.page.close()
+    finally:
+        served.stop()
+
+
+def test_new_weights_reach_the_running_loop_after_their_margins(browser: Any,
+                                                                 folder: Path) -> None:
+    """Tune the turning robot's R while its run drives; "send" shows the new design's
+    margins first, and only "Send" hands the gains to the loop, which logs taking them."""
+    served = Served(folder, "turning.toml")
+    try:
+        page = Page(browser, served)
+        page.page.click('[data-testid="tab-live"]')
+        duration = _input(page, "live-duration")
+        duration.fill("60")
+        duration.press("Tab")
+        page.page.click('[data-testid="live-start"]')
+        page.page.wait_for_function(
+            "() => /rows [1-9]/.test(document.querySelector('[data-testid=\"live-status\"]')"
+            ".textContent)", timeout=120_000)
+        page.page.click('[data-testid="tab-design"]')
+        version = page.state("version")
+        field = _input(page, "input-lqr-R-0")
+        field.fill("300")
+        field.press("Tab")
+        page.settled(version)
+        page.page.click('[data-testid="tab-live"]')
+        page.page.click('[data-testid="live-gains"]')
+        offered = page.page.locator('[data-testid="gains-margins"]')
+        offered.wait_for(state="visible", timeout=30_000)
+        space = Workspace((folder / "turning.toml").read_text(), "turning.toml")
+        config = space.set("lqr.R[0]", 300.0)
+        view = evaluate(config)
+        assert f"{view.margins['gain_up']:.3g}" in offered.inner_text()  # shown first
+        source = page.page.inner_text('[data-testid="live-source"]')
+        log_path = re.search(r"log (\S+\.uplog)", source).group(1)
+        assert not [e for e in read_log(log_path).events if e["kind"] == "gains"]
+        page.page.click('[data-testid="gains-send"]')
+        try:
+            page.page.wait_for_function(
+                "() => /took the new gains/.test(document.querySelector("
+                "'[data-testid=\"live-retuned\"]').textContent)", timeout=30_000)
+        except Exception as error:
+            raise AssertionError(page.page.inner_text('[data-testid="live-retuned"]') + " | "
+                                 + page.page.inner_text('[data-testid="live-status"]')
+                                 ) from error
+        page.page.click('[data-testid="live-stop"]')  # SIGTERM: the run ends, its log whole
+        page.page.wait_for_function(
+            "() => /ended/.test(document.querySelector('[data-testid=\"live-status\"]')"
+            ".textContent)", timeout=60_000)
+        log = read_log(log_path)
+        taken = [e for e in log.events if e["kind"] == "gains"]
+        block = config.controller("lqr")
+        while not hasattr(block, "retune"):
+            block = block.inner
+        assert len(taken) == 1 and taken[0]["K"] == block.K.tolist()
+        assert log.status == "signal"
         page.page.close()
     finally:
         served.stop()

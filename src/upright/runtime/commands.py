@@ -25,11 +25,13 @@ import os
 import socket
 from typing import Any
 
-from upright._checks import positive
+import numpy as np
+
+from upright._checks import FloatArray, positive
 from upright.control.reference import STOP, ScriptCommands
 from upright.errors import ParameterError
 
-__all__ = ["KeyboardCommands", "ScriptCommands", "UdpCommands"]
+__all__ = ["KeyboardCommands", "ScriptCommands", "UdpCommands", "parse_command", "parse_gains"]
 
 class _Live:
     """What the live sources share: the last command, when it came, the timeout."""
@@ -72,19 +74,29 @@ class UdpCommands(_Live):
                                  f"({error.strerror or error})") from None
         self.socket.setblocking(False)
         self.port: int = self.socket.getsockname()[1]
+        self.gains: tuple[FloatArray, float] | None = None  # (K, ramp s), not yet taken
+
+    def take_gains(self) -> tuple[FloatArray, float] | None:
+        """New gains that came (:func:`parse_gains`), once: None when none came since."""
+        gains, self.gains = self.gains, None
+        return gains
 
     def __call__(self, t: float) -> tuple[float, float]:
         newest, valid = None, 0
         while True:
             try:
-                data = self.socket.recv(4096)
+                data = self.socket.recv(65536)
             except (BlockingIOError, InterruptedError):
                 break
             parsed = parse_command(data)
-            if parsed is None:
+            if parsed is not None:
+                newest, valid = parsed, valid + 1
+                continue
+            gains = parse_gains(data)
+            if gains is None:
                 self.rejected += 1
             else:
-                newest, valid = parsed, valid + 1
+                self.gains = gains  # the newest; the loop takes it at its next tick
         return self._fresh(t, newest, valid)  # every valid datagram counted, not each tick
 
     def close(self) -> None:
@@ -111,6 +123,37 @@ def parse_command(data: bytes) -> tuple[float, float] | None:
     if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
         return None
     return speed, yaw_rate
+
+
+MAX_RAMP = 10.0
+"""s: the longest transfer a datagram may ask for."""
+
+
+def parse_gains(data: bytes) -> tuple[FloatArray, float] | None:
+    """(K, ramp) of a datagram ``{"gains": [[...], ...], "ramp": 0.5}`` — K a rectangular
+    list of finite numbers, ramp the seconds of the bumpless transfer (default 0.5, above 0
+    and at most :data:`MAX_RAMP`) — or None. Like :func:`parse_command`, nothing a sender
+    puts in it escapes as an exception."""
+    try:
+        message = json.loads(data.decode("utf-8"))
+        if not isinstance(message, dict) or "gains" not in message:
+            return None
+        rows, ramp = message["gains"], message.get("ramp", 0.5)
+        if (not isinstance(rows, list) or not rows or not all(isinstance(r, list) for r in rows)
+                or len({len(r) for r in rows}) != 1 or not rows[0]):
+            return None
+        if not all(isinstance(v, int | float) and not isinstance(v, bool)
+                   for r in rows for v in r):
+            return None
+        if isinstance(ramp, bool) or not isinstance(ramp, int | float):
+            return None
+        K = np.array(rows, dtype=np.float64)
+        ramp = float(ramp)
+    except Exception:  # a sender controls this: nothing it sends may escape into the tick
+        return None
+    if not (np.all(np.isfinite(K)) and math.isfinite(ramp) and 0.0 < ramp <= MAX_RAMP):
+        return None
+    return K, ramp
 
 
 ARROWS = {b"\x1b[A": (1, 0), b"\x1b[B": (-1, 0), b"\x1b[D": (0, 1), b"\x1b[C": (0, -1)}

@@ -287,6 +287,10 @@ class Runtime:
             rec.x_true[i] = backend.state
         r = (self._r[k] if self._r is not None else None if self.reference is None
              else reference_at(self.reference, k, dt, self.reference_names))
+        take = getattr(self.reference, "take_gains", None)  # new gains from the live source
+        wanted = take() if take is not None else None
+        if wanted is not None:
+            loop.event(self._retune(k, *wanted))
         decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
                            stages=rec.stages, r=r, at=i)
         if rec.r is not None and r is not None:  # the command this tick ran on, logged
@@ -322,6 +326,25 @@ class Runtime:
                     return f"{loop.log.error} at t = {k * dt:.3f} s; motors stopped"
         loop.done = k + 1
         return backend.health()
+
+    def _retune(self, k: int, K: FloatArray, ramp: float) -> dict[str, Any]:
+        """Hand new gains to the controller that takes them (the first under the safety
+        layer and the PWM mapper with a ``retune``), reached over ``ramp`` s; the event that
+        says so, or why they were refused."""
+        event: dict[str, Any] = {"kind": "gains", "tick": k, "time": k * self.dt,
+                                 "reason": f"new gains, reached over {ramp:g} s",
+                                 "ramp": ramp, "K": K.tolist()}
+        block = self.controller
+        while block is not None and not hasattr(block, "retune"):
+            block = getattr(block, "inner", None)
+        if block is None:
+            return {**event, "kind": "gains refused",
+                    "reason": "this controller takes no new gains while it runs"}
+        try:
+            block.retune(K, max(1, round(ramp / self.dt)))
+        except ParameterError as error:
+            return {**event, "kind": "gains refused", "reason": str(error)}
+        return event
 
     def _warm_up(self, bounds: Any, ny: int) -> None:
         """One step of the estimator and the controller before the clock starts (compiled

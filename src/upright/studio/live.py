@@ -75,6 +75,8 @@ class LiveRun:
         self.pose = np.zeros(3)  # X, Y (m), heading (rad): dead-reckoned from the estimate
         self._last_t: float | None = None
         self.rows = 0
+        self.events: list[dict[str, Any]] = []  # the run's events (the last 50)
+        self.config_text: str | None = None  # the config a started run runs
 
     @classmethod
     def start(cls, config_text: str, *, virtual: bool = False, duration: float | None = None,
@@ -114,11 +116,14 @@ class LiveRun:
         if port is None:
             process.kill()
             raise ConfigError("upright run --sim did not start (no UDP port announced)")
-        return cls(log, process, port)
+        started = cls(log, process, port)
+        started.config_text = config_text
+        return started
 
     def poll(self) -> int:
         """Read what the log gained; the number of rows."""
-        rows, _ = self.follower.poll()
+        rows, events = self.follower.poll()
+        self.events = [*self.events, *events][-50:]
         if self.ring is None and self.follower.meta is not None:
             rate = float(self.follower.meta.get("rate", 100.0))
             self.ring = Ring([c for c in SHOWN if c in self.follower.columns],
@@ -179,6 +184,12 @@ class Pad:
         message = json.dumps({"speed": float(speed), "yaw_rate": float(yaw_rate)})
         self._socket.sendto(message.encode(), self.address)
         self.sent += 1
+
+    def send_gains(self, K: Any, ramp: float = 0.5) -> None:
+        """New gains for the running loop, reached over ``ramp`` s
+        (:func:`upright.runtime.commands.parse_gains`)."""
+        message = json.dumps({"gains": np.asarray(K, float).tolist(), "ramp": float(ramp)})
+        self._socket.sendto(message.encode(), self.address)
 
     def close(self) -> None:
         self._socket.close()

@@ -426,9 +426,16 @@ class LivePage:
         self.command = [0.0, 0.0]
         self.track: list[list[float]] = []
         self.limits = (0.5, 2.0)
+        self.height = float(design.workspace.config.robot.com_height)
+        self.pending: Any = None
 
     def build(self) -> None:
         with ui.row().classes("items-center gap-2"):
+            self.which = ui.select(
+                {"page": "this page's config",
+                 "turning": "the turning robot (upright init --robot turning)"},
+                value="page" if self.design.workspace.config.turning else "turning",
+                label="robot").classes("w-80").props('data-testid="live-robot"')
             ui.button("Start upright run --sim", on_click=self.start).props(
                 'data-testid="live-start"')
             self.virtual = ui.checkbox("--virtual (faster than real time)").props(
@@ -441,6 +448,24 @@ class LivePage:
             self.path = ui.input("or follow a telemetry log (.uplog)").classes("w-96").props(
                 'data-testid="live-path"')
             ui.button("Follow", on_click=self.follow).props('flat data-testid="live-follow"')
+        with ui.row().classes("items-center gap-2"):
+            ui.button("Send the design's gains to the run…", on_click=self.offer).props(
+                'data-testid="live-gains"')
+            self.ramp = ui.number("over (s)", value=0.5, min=0.01, max=10.0,
+                                  format="%.3g").classes("w-24").props(
+                'dense data-testid="live-ramp"')
+            self.retuned = ui.label("").classes("text-sm").props('data-testid="live-retuned"')
+        with ui.dialog() as self.dialog, ui.card().classes("w-[40rem]"):
+            ui.label("Send these gains to the running loop?").classes("text-lg")
+            self.offered = ui.label("").classes("font-mono text-xs").props(
+                'data-testid="gains-offered"')
+            self.offered_margins = ui.table(columns=[
+                {"name": n, "label": n, "field": n, "align": "left"}
+                for n in ("margin", "value", "required", "met")], rows=[]).props(
+                'dense flat data-testid="gains-margins"')
+            with ui.row():
+                ui.button("Send", on_click=self.send_gains).props('data-testid="gains-send"')
+                ui.button("Cancel", on_click=self.dialog.close).props("flat")
         self.status = ui.label("not attached").props('data-testid="live-status"')
         self.source = ui.label("").classes("text-xs font-mono").props(
             'data-testid="live-source"')
@@ -481,13 +506,20 @@ class LivePage:
 
     async def start(self) -> None:
         self.stop()
-        config = self.design.workspace.config
+        if self.which.value == "turning":  # upright init --robot turning's config
+            from upright.app.template import config_template
+
+            text = config_template("turning")
+            config = Workspace(text, "turning.toml").config
+        else:
+            text, config = self.design.workspace.text(), self.design.workspace.config
+        self.height = float(config.robot.com_height)
         limits = config.drive_limits() if config.turning else None
         if limits is not None:
             self.limits = (float(getattr(limits, "max_speed", 0.5)),
                            float(getattr(limits, "max_yaw_rate", 2.0)))
         self.status.text = "starting upright run --sim …"
-        text, virtual = self.design.workspace.text(), bool(self.virtual.value)
+        virtual = bool(self.virtual.value)
         duration = float(self.duration.value) if self.duration.value else None
         try:
             self.live = await run.io_bound(lambda: LiveRun.start(text, virtual=virtual,
@@ -501,6 +533,53 @@ class LivePage:
         self.source.text = (f"upright run --sim{' --virtual' if virtual else ''} · log "
                             f"{self.live.follower.path} · commands udp://127.0.0.1:"
                             f"{self.live.udp_port}")
+
+    def _gains(self) -> tuple[Any, str | None]:
+        """The page's design's gains for the running loop, or why there are none to send."""
+        live = self.live
+        if live is None or not live.running or self.pad is None:
+            return None, "start a run from this page first"
+        if live.config_text is None or self.which.value != "page":
+            return None, ("the run is not this page's design: start it with the robot "
+                          "\"this page's config\"")
+        config = self.design.workspace.config
+        if not config.turning:
+            return None, "a running loop takes new gains over --udp: the turning robot's"
+        running = Workspace(live.config_text, "run").config
+        if running.robot.parameters != config.robot.parameters:
+            return None, ("the robot changed since the run started: a running loop takes "
+                          "new weights' gains, not a new robot")
+        block = config.controller("lqr")
+        while block is not None and not hasattr(block, "retune"):
+            block = getattr(block, "inner", None)
+        if block is None:
+            return None, "this controller takes no new gains while it runs"
+        return block.K, None
+
+    def offer(self) -> None:
+        """Show the design's margins and gains first; they are sent only on "Send"."""
+        K, why = self._gains()
+        if why is not None:
+            self.retuned.text = why
+            return
+        self.pending = K
+        self.offered.text = "K = " + "; ".join(
+            "[" + ", ".join(f"{k:.4g}" for k in row) + "]" for row in K)
+        if self.design.view is not None:
+            self.offered_margins.rows = margin_rows(self.design.view)
+            self.offered_margins.update()
+        self.dialog.open()
+
+    def send_gains(self) -> None:
+        self.dialog.close()
+        if self.pad is None or self.pending is None:
+            return
+        if self.live is None or not self.live.running:
+            self.retuned.text = "the run ended before the gains were sent"
+            return
+        ramp = float(self.ramp.value or 0.5)
+        self.pad.send_gains(self.pending, ramp)
+        self.retuned.text = f"sent; the run takes them over {ramp:g} s …"
 
     def follow(self) -> None:
         self.stop()
@@ -550,6 +629,12 @@ class LivePage:
         self.top.options.update(charts.live_pose(self.track, float(live.pose[2])))
         self.top.update()
         last = {k: v[-1] for k, v in data.items() if v}
+        for event in live.events:
+            if event.get("kind") == "gains":
+                self.retuned.text = (f"the run took the new gains at t = "
+                                     f"{event['time']:.2f} s, over {event['ramp']:g} s")
+            elif event.get("kind") == "gains refused":
+                self.retuned.text = f"the run refused the gains: {event.get('reason')}"
         ended = live.follower.ended
         self.status.text = (
             f"rows {live.rows} · t {last.get('t') or 0:.1f} s · tilt "
@@ -558,9 +643,8 @@ class LivePage:
             f"{last.get('r[speed]') or 0:+.2f} m/s "
             f"{last.get('r[yaw_rate]') or 0:+.2f} rad/s"
             + ("" if ended is None else f" · ended: {ended.get('reason', '')}"))
-        height = self.design.workspace.config.robot.com_height
         ui.run_javascript(f"window.uprightRobot.live = {{tilt: {last.get('x_hat[2]') or 0}, "
-                          f"height: {height}, r: 0.04}}")
+                          f"height: {self.height}, r: 0.04}}")
 
 
 class IdentifyPage:
