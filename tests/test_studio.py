@@ -9,6 +9,7 @@ import math
 import socket
 import subprocess
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -185,3 +186,54 @@ def test_studio_refuses_a_port_in_use_and_a_bad_config_in_one_line(tmp_path: Pat
     assert done.returncode == 2
     assert done.stderr.strip() == ("upright: error: bad.toml: lqr.R = -1.0: expected a "
                                    "positive definite matrix (R > 0)")
+
+
+def _nmea(values: list[float]) -> bytes:
+    body = ",".join(f"{v:.6g}" for v in values)
+    check = 0
+    for byte in body.encode():
+        check ^= byte
+    return f"{body}*{check:02X}\r\n".encode()
+
+
+def test_the_sketchs_serial_telemetry_streams_into_the_live_view() -> None:
+    """A pseudo-terminal as the Arduino: its boot line, the header, rows with their NMEA
+    check (one corrupted); the live view gets each good row once, the accelerometer's tilt,
+    the gyro, the duty and the battery, and the port going away ends it."""
+    import os
+    import tty
+
+    from upright.studio.live import LiveRun
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    live = LiveRun.serial(os.ttyname(slave), 115200)
+    names = ["t", "accel_fwd", "accel_up", "gyro", "encoder", "duty", "battery"]
+    os.write(master, b"upright sketch booting\r\n" + ",".join(names).encode() + b"\r\n")
+    sent = []
+    for k in range(120):
+        theta = 0.05 * math.sin(k / 10)
+        row = [k / 50, 9.81 * math.sin(theta), 9.81 * math.cos(theta), 0.1 * k, float(k),
+               0.01 * k, 11.5]
+        line = _nmea(row)
+        if k == 60:
+            line = line.replace(b",", b";", 1)  # a byte lost on the wire: its check fails
+        else:
+            sent.append((row, theta))
+        os.write(master, line)
+    deadline = time.monotonic() + 10
+    while live.rows < len(sent) and time.monotonic() < deadline:
+        live.poll()
+        time.sleep(0.01)
+    assert live.rows == len(sent) == 119
+    data = live.series(points=1000)
+    assert data["t"] == pytest.approx([r[0] for r, _ in sent])
+    assert data["x_hat[2]"] == pytest.approx([th for _, th in sent], abs=1e-5)
+    assert data["x_hat[3]"] == pytest.approx([r[3] for r, _ in sent])
+    assert data["u_applied[0]"] == pytest.approx([r[5] for r, _ in sent])
+    assert live.follower.stream.malformed == 1
+    os.close(master)  # the cable pulled
+    live.poll()
+    assert "the port went away" in live.follower.ended["reason"]
+    live.stop()
+    os.close(slave)

@@ -485,3 +485,65 @@ def test_new_weights_reach_the_running_loop_after_their_margins(browser: Any,
         page.page.close()
     finally:
         served.stop()
+
+
+def test_the_live_view_attaches_to_the_sketchs_serial_port(browser: Any, seed: Served) -> None:
+    """A pseudo-terminal plays the exported sketch at 50 Hz: the page attached to it shows
+    its rows, their accelerometer tilt, and the end when the port goes away."""
+    import os
+    import threading
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def sketch() -> None:
+        os.write(master, b"t,accel_fwd,accel_up,gyro,encoder,duty,battery\r\n")
+        k = 0
+        while not stop.is_set():
+            theta = math.radians(4.0)
+            body = ",".join(f"{v:.6g}" for v in (k / 50, 9.81 * math.sin(theta),
+                                                 9.81 * math.cos(theta), 0.0, k, 0.2, 11.4))
+            check = 0
+            for byte in body.encode():
+                check ^= byte
+            try:
+                os.write(master, f"{body}*{check:02X}\r\n".encode())
+            except OSError:
+                return
+            k += 1
+            time.sleep(0.02)
+
+    writer = threading.Thread(target=sketch, daemon=True)
+    page = Page(browser, seed)
+    page.page.click('[data-testid="tab-live"]')
+    page.page.fill('[data-testid="live-serial"]', os.ttyname(slave))
+    page.page.click('[data-testid="live-attach"]')
+    # the port open first (opening flushes what came before; a real Arduino resets on it
+    # and prints its header again)
+    page.page.wait_for_function("() => /telemetry on/.test(document.querySelector("
+                                "'[data-testid=\"live-source\"]').textContent)",
+                                timeout=30_000)
+    writer.start()
+    try:
+        try:
+            page.page.wait_for_function(
+                "() => /rows [1-9][0-9]/.test(document.querySelector("
+                "'[data-testid=\"live-status\"]').textContent)", timeout=60_000)
+        except Exception as error:
+            raise AssertionError(page.page.inner_text('[data-testid="live-status"]') + " | "
+                                 + page.page.inner_text('[data-testid="live-source"]')
+                                 ) from error
+        status = page.page.inner_text('[data-testid="live-status"]')
+        assert "tilt +4.0°" in status
+        assert page.errors == []
+    finally:
+        stop.set()
+        writer.join(timeout=5)
+        os.close(master)
+    page.page.wait_for_function(
+        "() => /port went away/.test(document.querySelector("
+        "'[data-testid=\"live-status\"]').textContent)", timeout=30_000)
+    page.page.close()
+    os.close(slave)

@@ -39,7 +39,7 @@ from upright.app.parser import EXIT_FAILED, EXIT_OK
 from upright.errors import ConfigError
 from upright.export.arduino import telemetry_row
 
-__all__ = ["record"]
+__all__ = ["TelemetryStream", "record"]
 
 HEADER_WAIT = 10.0  # s to wait for the header before saying there is none
 SEND_EVERY = 0.02  # s between the experiment's duty lines (the sketch stops after 0.5 s of none)
@@ -53,7 +53,7 @@ def _corners() -> Any:
     return quasistatic_and_dynamic()
 
 
-class _Stream:
+class TelemetryStream:
     """What the port has sent so far: the header's names, the rows that passed their check,
     how many did not, and the robot's clock (its first row's t is the script's 0)."""
 
@@ -103,7 +103,7 @@ def _script(args: argparse.Namespace) -> tuple[Any, Any] | None:
     return None
 
 
-def _read(args: argparse.Namespace, port: Any, serial: Any, stream: _Stream,
+def _read(args: argparse.Namespace, port: Any, serial: Any, stream: TelemetryStream,
           script: tuple[Any, Any] | None) -> tuple[str, int]:
     """Read the port into ``stream`` (sending the script's lines on the robot's clock) until
     it ends; how it ended and the exit code that makes."""
@@ -157,7 +157,7 @@ def record(args: argparse.Namespace, detail: Any) -> int:
         port = serial.Serial(args.port, args.baud, timeout=0.01 if script else 0.1)
     except (serial.SerialException, OSError, ValueError) as error:
         raise ConfigError(f"--port {args.port}: cannot open it: {error}") from None
-    stream = _Stream()
+    stream = TelemetryStream()
     try:
         with port:
             ended, code = _read(args, port, serial, stream, script)

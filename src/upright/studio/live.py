@@ -22,7 +22,7 @@ import numpy as np
 from upright.errors import ConfigError
 from upright.runtime.telemetry import LogFollower
 
-__all__ = ["LiveRun", "Pad", "Ring"]
+__all__ = ["LiveRun", "Pad", "Ring", "SerialFollower"]
 
 WINDOW = 10.0  # s of telemetry the plots show
 SHOWN = ("t", "x_hat[0]", "x_hat[1]", "x_hat[2]", "x_hat[3]", "x_hat[4]", "u_applied[0]",
@@ -62,13 +62,84 @@ class Ring:
         return np.roll(self._data, -self._n, axis=0)
 
 
+SKETCH_NAMES = {"gyro": "x_hat[3]", "duty": "u_applied[0]", "duty_left": "u_applied[0]",
+                "duty_right": "u_applied[1]", "battery": "battery"}
+"""The sketch's telemetry columns as the live view's."""
+
+
+class SerialFollower:
+    """The exported sketch's telemetry, read from its serial port as ``upright record`` reads
+    it (:class:`upright.app.record.TelemetryStream`: the header, then rows whose NMEA check
+    passes), presented as a log being written: the tilt the accelerometer gives
+    (atan2(a_fwd, a_up), what :class:`~upright.estimate.filters.RawTilt` reads), the gyro's
+    rate, the duties and the battery. pyserial: the ``serial`` extra."""
+
+    def __init__(self, port: str, baud: int = 115200) -> None:
+        from upright.app.record import TelemetryStream
+        from upright.drivers._extras import require
+        from upright.export.arduino import BAUDS, TELEMETRY_RATE
+
+        if baud not in BAUDS:
+            raise ConfigError(f"baud {baud}: expected one of {', '.join(map(str, BAUDS))}")
+        serial = require("serial", "serial port", extra="serial", package="pyserial")
+        self._serial = serial
+        try:
+            self._port = serial.Serial(port, baud, timeout=0)
+        except (serial.SerialException, OSError) as error:
+            raise ConfigError(f"port {port}: {error}") from None
+        self.path = port
+        self.stream = TelemetryStream()
+        self.rate = TELEMETRY_RATE  # the sketch's default; the ring holds 10 s of it
+        self.meta: dict[str, Any] | None = None
+        self.columns: list[str] = []
+        self.ended: dict[str, Any] | None = None
+        self._where: dict[str, int] = {}
+
+    def poll(self) -> tuple[Any, list[dict[str, Any]]]:
+        width = max(len(self.columns), 1)
+        if self.ended is None:
+            try:
+                waiting = self._port.in_waiting
+                if waiting:
+                    self.stream.feed(self._port.read(waiting))
+            except (self._serial.SerialException, OSError) as error:  # a cable pulled
+                self.ended = {"kind": "end", "reason": f"the port went away ({error})"}
+        names = self.stream.names
+        if names is None:
+            return np.zeros((0, width)), []
+        if self.meta is None:
+            self._where = {name: i for i, name in enumerate(names)}
+            shown = ["t", *(["x_hat[2]"] if {"accel_fwd", "accel_up"} <= set(names) else []),
+                     *[SKETCH_NAMES[n] for n in names if n in SKETCH_NAMES]]
+            self.columns = list(dict.fromkeys(shown))
+            self.meta = {"rate": self.rate, "columns": self.columns, "port": self.path}
+        rows, self.stream.rows = self.stream.rows, []
+        if not rows:
+            return np.zeros((0, len(self.columns))), []
+        raw = np.asarray(rows, float)
+        out = np.full((len(raw), len(self.columns)), np.nan)
+        where = self._where
+        for j, column in enumerate(self.columns):
+            if column == "t":
+                out[:, j] = raw[:, where["t"]]
+            elif column == "x_hat[2]":
+                out[:, j] = np.arctan2(raw[:, where["accel_fwd"]], raw[:, where["accel_up"]])
+            else:
+                name = next(n for n, c in SKETCH_NAMES.items() if c == column and n in where)
+                out[:, j] = raw[:, where[name]]
+        return out, []
+
+    def close(self) -> None:
+        self._port.close()
+
+
 class LiveRun:
     """Follow ``log`` (a run writing it), or start ``upright run CONFIG --sim --udp 0`` writing
     one: :meth:`poll` takes what arrived, :meth:`series` gives the plots' columns."""
 
     def __init__(self, log: str | Path, process: subprocess.Popen[str] | None = None,
-                 udp_port: int | None = None) -> None:
-        self.follower = LogFollower(log)
+                 udp_port: int | None = None, follower: Any = None) -> None:
+        self.follower = LogFollower(log) if follower is None else follower
         self.process = process
         self.udp_port = udp_port
         self.ring: Ring | None = None
@@ -158,11 +229,19 @@ class LiveRun:
         return {c: [float(v) if math.isfinite(v) else None for v in data[:, i]]
                 for i, c in enumerate(self.ring.columns)}
 
+    @classmethod
+    def serial(cls, port: str, baud: int = 115200) -> LiveRun:
+        """Follow the exported sketch's serial telemetry (:class:`SerialFollower`)."""
+        return cls(port, follower=SerialFollower(port, baud))
+
     @property
     def running(self) -> bool:
         return self.process is not None and self.process.poll() is None
 
     def stop(self) -> None:
+        close = getattr(self.follower, "close", None)
+        if close is not None:
+            close()
         if self.running:
             assert self.process is not None
             self.process.terminate()

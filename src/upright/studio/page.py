@@ -449,6 +449,12 @@ class LivePage:
                 'data-testid="live-path"')
             ui.button("Follow", on_click=self.follow).props('flat data-testid="live-follow"')
         with ui.row().classes("items-center gap-2"):
+            self.serial_port = ui.input("or the sketch's serial port (/dev/ttyACM0, COM3)"
+                                        ).classes("w-96").props('data-testid="live-serial"')
+            self.baud = ui.number("baud", value=115200, format="%d").classes("w-28").props(
+                'dense data-testid="live-baud"')
+            ui.button("Attach", on_click=self.attach).props('flat data-testid="live-attach"')
+        with ui.row().classes("items-center gap-2"):
             ui.button("Send the design's gains to the run…", on_click=self.offer).props(
                 'data-testid="live-gains"')
             self.ramp = ui.number("over (s)", value=0.5, min=0.01, max=10.0,
@@ -580,6 +586,19 @@ class LivePage:
         ramp = float(self.ramp.value or 0.5)
         self.pad.send_gains(self.pending, ramp)
         self.retuned.text = f"sent; the run takes them over {ramp:g} s …"
+
+    def attach(self) -> None:
+        """The exported sketch's serial telemetry, as ``upright record`` reads it."""
+        self.stop()
+        try:
+            self.live = LiveRun.serial(str(self.serial_port.value),
+                                       int(self.baud.value or 115200))
+        except UprightError as error:
+            self.status.text = str(error)
+            self.live = None
+            return
+        self.track = []
+        self.source.text = f"the sketch's telemetry on {self.serial_port.value}"
 
     def follow(self) -> None:
         self.stop()
