@@ -237,3 +237,27 @@ def test_the_sketchs_serial_telemetry_streams_into_the_live_view() -> None:
     assert "the port went away" in live.follower.ended["reason"]
     live.stop()
     os.close(slave)
+
+
+def test_the_runtimes_log_keeps_the_estimators_innovations_as_the_simulator_does(
+        tmp_path: Path) -> None:
+    """What the live view plots: the EKF's innovation a channel, logged each tick by the
+    runtime, bit for bit the simulator's diagnostics of the same run (nan where it skipped)."""
+    from upright.app.runtime_setup import simulated_runtime
+    from upright.studio.live import LiveRun
+
+    config = parse_config(tomllib.loads(config_template("hobby")))
+    simulated_runtime(config, virtual=True, log=tmp_path / "run.uplog").run(3.0)
+    log = read_log(tmp_path / "run.uplog")
+    run = config.run("lqr", engine="python")
+    channels = run.meta["channels"]
+    logged = np.column_stack([log.data[f"innovation[{c}]"] for c in channels])
+    expected = run.diagnostics["innovation"][:len(logged)]
+    assert np.array_equal(logged, expected, equal_nan=True)
+    assert np.isfinite(logged).mean() > 0.9  # not a column of nan
+    live = LiveRun(tmp_path / "run.uplog")
+    live.poll()
+    shown = live.series(points=10_000)
+    assert np.array_equal(np.array(shown["innovation[gyro]"], float),
+                          logged[-len(shown["innovation[gyro]"]):, channels.index("gyro")],
+                          equal_nan=True)

@@ -177,7 +177,8 @@ class Runtime:
         backend = self.backend
         record = _Record(N, round(self.window * self.rate), tuple(backend.channels),
                          truth=isinstance(backend, SimulatedPlant), n=len(self.names), m=self.m,
-                         reference=self.reference_names if ref is not None else ())
+                         reference=self.reference_names if ref is not None else (),
+                         innovations=self._innovations(len(backend.channels)))
         log = self._open_log(record)
         bounds = backend.bounds()
         self._warm_up(bounds, len(record.channels))
@@ -306,6 +307,8 @@ class Runtime:
             return f"{decided.stop}; motors stopped"
         rec.x_hat[i], rec.u_cmd[i], rec.u_applied[i] = (decided.x_hat[0], decided.u_cmd[0],
                                                         decided.applied[0])
+        if rec.innovation is not None:
+            rec.innovation[i] = self.estimator.diagnostics()["innovation"]
         self.latest = (k * dt, decided.x_hat[0], decided.voltage)
         if guard is not None:
             guard.kick(self.clock.now())
@@ -326,6 +329,18 @@ class Runtime:
                     return f"{loop.log.error} at t = {k * dt:.3f} s; motors stopped"
         loop.done = k + 1
         return backend.health()
+
+    def _innovations(self, channels: int) -> bool:
+        """Whether the estimator gives an innovation a channel (the Kalman filters'
+        ``diagnostics()``): then the log keeps it (the studio's live view plots it)."""
+        diagnostics = getattr(self.estimator, "diagnostics", None)
+        if diagnostics is None:
+            return False
+        try:
+            innovation = diagnostics().get("innovation")
+        except Exception:  # an estimator's own diagnostics: none rather than a failed run
+            return False
+        return innovation is not None and np.shape(innovation) == (channels,)
 
     def _retune(self, k: int, K: FloatArray, ramp: float) -> dict[str, Any]:
         """Hand new gains to the controller that takes them (the first under the safety

@@ -129,7 +129,8 @@ class _Record:
     FOLD = 64  # ticks folded into the timing statistics at a time (a few µs, never a pause)
 
     def __init__(self, N: int, window: int, channels: tuple[str, ...], *, truth: bool,
-                 n: int = 4, m: int = 1, reference: tuple[str, ...] = ()) -> None:
+                 n: int = 4, m: int = 1, reference: tuple[str, ...] = (),
+                 innovations: bool = False) -> None:
         self.W = max(1, min(N, max(window, self.FOLD)))
         W = self.W
         self.channels = channels
@@ -143,6 +144,8 @@ class _Record:
         self.stages = {name: np.zeros(W) for name in STAGES}
         self.x_true = np.full((W, n), np.nan) if truth else None
         self.r = np.full((W, len(reference)), np.nan) if reference else None
+        # the estimator's innovation a channel (nan where it skipped one), where it gives one
+        self.innovation = np.full((W, len(channels)), np.nan) if innovations else None
         self.series = {name: _Series() for name in ("lateness", "period", *STAGES)}
         self.folded = 0
         self.columns = (["t", "lateness", "period", *[f"stage_{s}" for s in STAGES], "flags"]
@@ -150,7 +153,8 @@ class _Record:
                         + [f"u_cmd[{j}]" for j in range(m)]
                         + [f"u_applied[{j}]" for j in range(m)] + ["battery"]
                         + ([f"x_true[{i}]" for i in range(n)] if truth else [])
-                        + [f"r[{name}]" for name in reference])
+                        + [f"r[{name}]" for name in reference]
+                        + ([f"innovation[{c}]" for c in channels] if innovations else []))
 
     def start(self, k: int) -> int:
         """Tick k's slot: its values cleared; the statistics brought up to date every FOLD."""
@@ -163,6 +167,8 @@ class _Record:
         self.u_applied[i] = np.nan
         if self.r is not None:
             self.r[i] = np.nan
+        if self.innovation is not None:
+            self.innovation[i] = np.nan
         self.late[i] = self.period[i] = self.flags[i] = 0.0
         for values in self.stages.values():
             values[i] = 0.0
@@ -185,7 +191,8 @@ class _Record:
             [self.flags[i]], self.y[i], self.x_hat[i], self.u_cmd[i], self.u_applied[i],
             [math.nan if voltage is None else voltage],
             self.x_true[i] if self.x_true is not None else [],
-            self.r[i] if self.r is not None else []])
+            self.r[i] if self.r is not None else [],
+            self.innovation[i] if self.innovation is not None else []])
 
     def result(self, rate: float, n: int, events: list[dict[str, Any]], reason: str,
                status: str, signal_number: int | None, log_error: str | None) -> RuntimeRun:

@@ -197,8 +197,9 @@ class LiveRun:
         self.events = [*self.events, *events][-50:]
         if self.ring is None and self.follower.meta is not None:
             rate = float(self.follower.meta.get("rate", 100.0))
-            self.ring = Ring([c for c in SHOWN if c in self.follower.columns],
-                             int(WINDOW * rate))
+            shown = [c for c in SHOWN if c in self.follower.columns]
+            shown += [c for c in self.follower.columns if c.startswith("innovation[")]
+            self.ring = Ring(shown, int(WINDOW * rate))
         if self.ring is None or not len(rows):
             return 0
         index = [self.follower.columns.index(c) for c in self.ring.columns]

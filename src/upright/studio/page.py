@@ -479,6 +479,8 @@ class LivePage:
             self.tilt = ui.echart({}).classes("h-60").props('data-testid="live-tilt"')
             self.duty = ui.echart({}).classes("h-60").props('data-testid="live-duty"')
             self.top = ui.echart({}).classes("h-60").props('data-testid="live-top"')
+            self.innovations = ui.echart({}).classes("h-60").props(
+                'data-testid="live-innovations"')
             with ui.column().classes("items-center"):
                 ui.label("drive pad (or the arrow keys)")
                 ui.joystick(color="#1f77b4", size=60, on_move=self.moved,
@@ -647,6 +649,13 @@ class LivePage:
         self.top.options.clear()
         self.top.options.update(charts.live_pose(self.track, float(live.pose[2])))
         self.top.update()
+        innovations = {c: c.removeprefix("innovation[").rstrip("]") for c in data
+                       if c.startswith("innovation[")}
+        if innovations:  # the estimator's, where the log keeps them (the Kalman filters)
+            self.innovations.options.clear()
+            self.innovations.options.update(charts.live_series(
+                data, innovations, "the estimator's innovations (measured − predicted)"))
+            self.innovations.update()
         last = {k: v[-1] for k, v in data.items() if v}
         for event in live.events:
             if event.get("kind") == "gains":
