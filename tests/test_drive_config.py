@@ -223,7 +223,7 @@ def test_a_bad_command_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--udp", "5005"], "the robot that turns"),  # the seed's robot
+    (["--udp", "5005", "--command-timeout", "1"], "takes gains only"),  # the seed's robot
     (["--teleop"], "stdin"),  # no terminal under pytest
     (["--command-timeout", "1"], "--teleop or --udp"),
     (["--udp", "70000"], "--udp 70000: expected a UDP port"),

@@ -139,3 +139,44 @@ def test_gains_of_the_wrong_shape_are_refused_and_the_run_goes_on(tmp_path) -> N
     refused = [e for e in result.events if e["kind"] == "gains refused"]
     assert len(refused) == 1 and "K" in refused[0]["reason"]
     assert result.status == "completed"
+
+
+def test_the_two_wheelers_run_takes_gains_over_udp_and_steps_to_them(tmp_path) -> None:
+    """The hobby two-wheeler (no commands): --udp takes gains only; the state feedback under
+    its PWM mapper reaches them over the ramp, each tick's K a 1/N step, logged."""
+    from upright.control.controllers import StateFeedback
+    from upright.runtime.telemetry import read_log
+
+    def feedback(controller: object) -> StateFeedback:
+        block = controller
+        while not isinstance(block, StateFeedback):
+            block = block.inner  # type: ignore[attr-defined]
+        return block
+
+    data = tomllib.loads(config_template("hobby"))
+    config = parse_config(data)
+    data["lqr"]["R"] = 400.0
+    new = feedback(parse_config(data).controller("lqr")).K
+    source = UdpCommands(0)
+    runtime = simulated_runtime(config, virtual=True, log=tmp_path / "run.uplog",
+                                tuning=source)
+    old = feedback(runtime.controller).K.copy()
+    assert not np.allclose(old, new)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+        sender.sendto(json.dumps({"gains": new.tolist(), "ramp": 0.1}).encode(),
+                      ("127.0.0.1", source.port))
+        result = runtime.run(1.0)
+    source.close()
+    assert [e["K"] for e in result.events if e["kind"] == "gains"] == [new.tolist()]
+    assert np.array_equal(feedback(runtime.controller).K, new)
+    assert result.status == "completed"
+    log = read_log(tmp_path / "run.uplog")
+    assert [e["kind"] for e in log.events] == ["gains"]
+    # the blend itself: from K_old to K_new in equal steps
+    law = StateFeedback(old)
+    law.retune(new, 4)
+    x = np.array([[0.01, -0.02, 0.03, 0.1]])
+    bounds = runtime.backend.bounds()
+    steps = [law.step(x, runtime.dt, bounds)[0, 0] for _ in range(6)]
+    expected = [-(x @ (old + min(1, (i + 1) / 4) * (new - old)).T)[0, 0] for i in range(6)]
+    assert steps == pytest.approx(expected, rel=1e-12, abs=1e-15)

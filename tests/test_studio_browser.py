@@ -430,14 +430,21 @@ def test_identify_a_swing_from_the_page_and_use_it(browser: Any, folder: Path) -
         served.stop()
 
 
-def test_new_weights_reach_the_running_loop_after_their_margins(browser: Any,
-                                                                 folder: Path) -> None:
-    """Tune the turning robot's R while its run drives; "send" shows the new design's
-    margins first, and only "Send" hands the gains to the loop, which logs taking them."""
-    served = Served(folder, "turning.toml")
+@pytest.mark.parametrize(("robot", "key", "testid", "value"), [
+    ("turning", "lqr.R[0]", "input-lqr-R-0", 300.0), ("hobby", "lqr.R", "input-lqr-R", 400.0)])
+def test_new_weights_reach_the_running_loop_after_their_margins(
+        browser: Any, folder: Path, robot: str, key: str, testid: str, value: float) -> None:
+    """Tune R while the robot's run goes on; "send" shows the new design's margins first,
+    and only "Send" hands the gains to the loop, which logs taking them."""
+    if not (folder / f"{robot}.toml").exists():
+        subprocess.run([sys.executable, "-m", "upright_cli", "init", f"{robot}.toml",
+                        "--robot", robot], cwd=folder, check=True, capture_output=True)
+    served = Served(folder, f"{robot}.toml")
     try:
         page = Page(browser, served)
         page.page.click('[data-testid="tab-live"]')
+        page.page.click('[data-testid="live-robot"]')
+        page.page.get_by_role("option", name="this page's config", exact=True).click()
         duration = _input(page, "live-duration")
         duration.fill("60")
         duration.press("Tab")
@@ -447,16 +454,16 @@ def test_new_weights_reach_the_running_loop_after_their_margins(browser: Any,
             ".textContent)", timeout=120_000)
         page.page.click('[data-testid="tab-design"]')
         version = page.state("version")
-        field = _input(page, "input-lqr-R-0")
-        field.fill("300")
+        field = _input(page, testid)
+        field.fill(f"{value:g}")
         field.press("Tab")
         page.settled(version)
         page.page.click('[data-testid="tab-live"]')
         page.page.click('[data-testid="live-gains"]')
         offered = page.page.locator('[data-testid="gains-margins"]')
         offered.wait_for(state="visible", timeout=30_000)
-        space = Workspace((folder / "turning.toml").read_text(), "turning.toml")
-        config = space.set("lqr.R[0]", 300.0)
+        space = Workspace((folder / f"{robot}.toml").read_text(), f"{robot}.toml")
+        config = space.set(key, value)
         view = evaluate(config)
         assert f"{view.margins['gain_up']:.3g}" in offered.inner_text()  # shown first
         source = page.page.inner_text('[data-testid="live-source"]')

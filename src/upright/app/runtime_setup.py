@@ -24,7 +24,7 @@ __all__ = ["experiment_loop", "experiment_runtime", "hardware_runtime", "simulat
 
 def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual: bool = False,
                       log: str | Path | None = None, estimator: str | None = None,
-                      reference: Reference = None) -> Runtime:
+                      reference: Reference = None, tuning: Any = None) -> Runtime:
     """The config's scenario, through the runtime, on a simulated robot: its ``[sensors]``
     and estimator, or without them the true state (what ``upright simulate`` runs);
     ``reference`` as :class:`~upright.runtime.loop.Runtime`'s."""
@@ -41,12 +41,13 @@ def simulated_runtime(config: DesignConfig, controller: str = "lqr", *, virtual:
     return _runtime(config, backend,
                     None if suite is None else config.estimator(kind, suite, rate), controller,
                     clock, log, rate=rate, x0=list(scenario.x0),
-                    label=f"{controller} (runtime, simulated)", reference=reference)
+                    label=f"{controller} (runtime, simulated)", reference=reference,
+                    tuning=tuning)
 
 
 def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
                      log: str | Path | None = None, reference: Reference = None,
-                     excitation: dict[str, Any] | None = None) -> Runtime:
+                     excitation: dict[str, Any] | None = None, tuning: Any = None) -> Runtime:
     """The robot itself, wired as ``[hardware]`` says (needs the ``hardware`` extra); with
     an identification's ``excitation`` added to the controller's command if given."""
     backend, suite, rate = _robot(config, "to run on the robot")
@@ -55,7 +56,7 @@ def hardware_runtime(config: DesignConfig, controller: str = "lqr", *,
     return _runtime(config, backend, config.estimator(tables.estimator.kind, suite, rate),
                     controller, RealClock(tables.runtime.spin), log, rate=rate,
                     x0=[0.0] * len(config.robot.state_names), label=f"{controller} (robot)",
-                    reference=reference, excitation=excitation)
+                    reference=reference, excitation=excitation, tuning=tuning)
 
 
 def experiment_runtime(config: DesignConfig, script: Any, *, log: str | Path | None = None,
@@ -111,7 +112,7 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None
              controller: str,
              clock: Clock, log: str | Path | None, *, rate: float, x0: list[float],
              label: str, reference: Reference,
-             excitation: dict[str, Any] | None = None) -> Runtime:
+             excitation: dict[str, Any] | None = None, tuning: Any = None) -> Runtime:
     assert config.scenario is not None and config.tables is not None
     t = config.tables.runtime
     if reference is None and config.turning:
@@ -127,5 +128,5 @@ def _runtime(config: DesignConfig, backend: Backend, estimator: Estimator | None
                    rate=rate,
                    x0=x0, clock=clock, watchdog=Watchdog(t.max_late, t.sensor_timeout),
                    log=log, block_rows=t.block_rows, meta=meta, reference=reference,
-                   window=t.window, on_log_failure=t.on_log_failure)
+                   window=t.window, on_log_failure=t.on_log_failure, tuning=tuning)
 

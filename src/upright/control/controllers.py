@@ -57,6 +57,26 @@ class StateFeedback:
         self.dt = None if dt is None else positive("dt", dt, "s")
         self._KT = np.ascontiguousarray(self.K.T)
         self._offset = self.u_eq + self.x_ref @ self._KT  # u = offset − x̂ Kᵀ
+        self._blend: tuple[FloatArray, FloatArray, int, int] | None = None
+
+    def retune(self, K: ArrayLike, ticks: int) -> None:
+        """New gains while the loop runs, reached over the next ``ticks`` steps: each step's
+        K moves a ``1/ticks`` of the way from the gains it had (a bumpless transfer; as
+        :meth:`upright.control.drive.DriveController.retune`)."""
+        target = finite_array("K", K, self.K.shape)
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+            raise ParameterError("ticks", ticks, "an integer >= 1")
+        self._blend = (self.K.copy(), target.copy(), 0, ticks)
+
+    def _blended(self) -> None:
+        assert self._blend is not None
+        start, target, done, ticks = self._blend
+        done += 1
+        gain = target if done >= ticks else start + (done / ticks) * (target - start)
+        self.K = readonly(gain.copy())
+        self._KT = np.ascontiguousarray(self.K.T)
+        self._offset = self.u_eq + self.x_ref @ self._KT
+        self._blend = None if done >= ticks else (start, target, done, ticks)
 
     @property
     def offset(self) -> FloatArray:
@@ -91,6 +111,8 @@ class StateFeedback:
         """u = u_eq − K (x̂ − x_ref); ``r``, when given, is x_ref for this tick."""
         if self.dt is not None and abs(dt - self.dt) > 1e-12 * self.dt:
             raise ParameterError("dt", dt, f"the period the gain was designed for, {self.dt} s")
+        if getattr(self, "_blend", None) is not None:  # a retune under way
+            self._blended()
         # Σ_n x̂_n K_n summed in order n = 0, 1, …: the compiled loops sum the same way, so that
         # a run is the same to the last bit whichever loop runs it
         KT = self._KT

@@ -75,14 +75,25 @@ class UdpCommands(_Live):
         self.socket.setblocking(False)
         self.port: int = self.socket.getsockname()[1]
         self.gains: tuple[FloatArray, float] | None = None  # (K, ramp s), not yet taken
+        self._unread: tuple[tuple[float, float] | None, int] = (None, 0)
 
     def take_gains(self) -> tuple[FloatArray, float] | None:
-        """New gains that came (:func:`parse_gains`), once: None when none came since."""
+        """New gains that came (:func:`parse_gains`), once: None when none came since (the
+        port read here too, for a run whose commands do not come from it)."""
+        self._drain()
         gains, self.gains = self.gains, None
         return gains
 
     def __call__(self, t: float) -> tuple[float, float]:
-        newest, valid = None, 0
+        self._drain()
+        newest, valid = self._unread
+        self._unread = (None, 0)
+        return self._fresh(t, newest, valid)  # every valid datagram counted, not each tick
+
+    def _drain(self) -> None:
+        """Read what has come: the newest command kept for the next call (with how many came),
+        the newest gains for :meth:`take_gains`, the rest counted in :attr:`rejected`."""
+        newest, valid = self._unread
         while True:
             try:
                 data = self.socket.recv(65536)
@@ -97,7 +108,7 @@ class UdpCommands(_Live):
                 self.rejected += 1
             else:
                 self.gains = gains  # the newest; the loop takes it at its next tick
-        return self._fresh(t, newest, valid)  # every valid datagram counted, not each tick
+        self._unread = (newest, valid)
 
     def close(self) -> None:
         """Stop listening."""

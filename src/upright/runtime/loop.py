@@ -112,6 +112,9 @@ class Runtime:
         :func:`upright.simulate`: 4 numbers, a row of 4 per tick, or a function of t (s) —
         called at each tick, so it can follow a person's commands (the turning robot's are
         its [speed, yaw_rate] commands: :mod:`upright.runtime.commands`).
+    tuning : object with ``take_gains()``, optional
+        Where new gains come from while it runs (:class:`~upright.runtime.commands.UdpCommands`:
+        ``{"gains": K, "ramp": s}`` datagrams), when the reference is not it.
     """
 
     def __init__(self, backend: Backend, estimator: Any, controller: Any, *, rate: float,
@@ -119,8 +122,11 @@ class Runtime:
                  watchdog: Watchdog | None = None, log: str | Path | None = None,
                  block_rows: int = 50, meta: dict[str, Any] | None = None,
                  reference: Reference = None, window: float = 60.0,
-                 on_log_failure: str = "stop") -> None:
+                 on_log_failure: str = "stop", tuning: Any = None) -> None:
         self.backend, self.estimator, self.controller = backend, estimator, controller
+        # where new gains come from (its ``take_gains()``): the reference's source when it has
+        # one (the turning robot's UDP), else this (the two-wheeler's UDP, gains only)
+        self.tuning = tuning
         self.rate = positive("rate", rate, "Hz")
         self.dt = 1.0 / self.rate
         if isinstance(backend, SimulatedPlant) and abs(backend.dt - self.dt) > 1e-12 * self.dt:
@@ -288,7 +294,8 @@ class Runtime:
             rec.x_true[i] = backend.state
         r = (self._r[k] if self._r is not None else None if self.reference is None
              else reference_at(self.reference, k, dt, self.reference_names))
-        take = getattr(self.reference, "take_gains", None)  # new gains from the live source
+        take = getattr(self.tuning if self.tuning is not None else self.reference,
+                       "take_gains", None)  # new gains from the live source
         wanted = take() if take is not None else None
         if wanted is not None:
             loop.event(self._retune(k, *wanted))

@@ -551,8 +551,6 @@ class LivePage:
             return None, ("the run is not this page's design: start it with the robot "
                           "\"this page's config\"")
         config = self.design.workspace.config
-        if not config.turning:
-            return None, "a running loop takes new gains over --udp: the turning robot's"
         running = Workspace(live.config_text, "run").config
         if running.robot.parameters != config.robot.parameters:
             return None, ("the robot changed since the run started: a running loop takes "

@@ -48,22 +48,25 @@ def _run(args: argparse.Namespace, log: _Log) -> int:
         raise ConfigError(f"--log {args.log}: exists already (it may be the only record of a "
                           "crash); use --force to overwrite it, or another --log")
     source = _command_source(args, config)
+    # the two-wheeler's --udp takes new gains only ({"gains": K, "ramp": s}): no commands
+    reference, tuning = (source, None) if config.turning else (None, source)
     try:
         if args.sim:
             runtime = simulated_runtime(config, args.controller, virtual=args.virtual,
-                                        log=args.log, reference=source)
+                                        log=args.log, reference=reference, tuning=tuning)
         else:
             runtime = hardware_runtime(config, args.controller, log=args.log,
-                                       reference=source)
+                                       reference=reference, tuning=tuning)
         log.detail(f"{'simulated' if args.sim else 'hardware'} backend, {runtime.rate:g} Hz, "
                    f"{'virtual' if args.virtual else 'real'} clock, log {args.log}")
         if isinstance(source, UdpCommands):
-            print(f"upright: listening for commands on udp://127.0.0.1:{source.port}",
+            what = "commands" if config.turning else "new gains"
+            print(f"upright: listening for {what} on udp://127.0.0.1:{source.port}",
                   file=sys.stderr)
         elif isinstance(source, KeyboardCommands):
             print("upright: arrow keys drive (↑/↓ speed, ←/→ turn), space stops, Ctrl-C "
                   "ends", file=sys.stderr)
-        if isinstance(source, UdpCommands | KeyboardCommands):
+        if isinstance(source, UdpCommands | KeyboardCommands) and config.turning:
             from upright.app.live import StatusLine
 
             key = "key" if isinstance(source, KeyboardCommands) else "datagram"
@@ -250,10 +253,13 @@ def _command_source(args: argparse.Namespace, config: DesignConfig) -> Any:
     from upright.runtime.commands import KeyboardCommands, ScriptCommands, UdpCommands
 
     live = args.teleop or args.udp is not None
-    if not config.turning and (live or args.commands is not None):
-        flag = "--teleop" if args.teleop else "--udp" if args.udp is not None else "--commands"
+    if not config.turning and (args.teleop or args.commands is not None):
+        flag = "--teleop" if args.teleop else "--commands"
         raise ConfigError(f"{flag}: commands drive the robot that turns; give the config's "
                           "[wheeled_robot] a track_width (m)")
+    if not config.turning and args.command_timeout is not None:
+        raise ConfigError(f"--command-timeout {args.command_timeout}: a timeout is for the "
+                          "turning robot's commands (the two-wheeler's --udp takes gains only)")
     timeout = args.command_timeout
     if timeout is not None and not live:
         raise ConfigError(f"--command-timeout {timeout}: a timeout is for --teleop or --udp")
