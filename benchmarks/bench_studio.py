@@ -37,7 +37,7 @@ from upright.app.template import config_template
 from upright.runtime.telemetry import TelemetryLog
 from upright.studio.workspace import Workspace, evaluate
 
-CHANGE = """(sel) => new Promise(resolve => {
+REDRAWN = """([sel, key]) => new Promise(resolve => {
   const s = document.querySelector('[data-testid="state"]');
   const v0 = s.getAttribute('data-version'), t0 = performance.now();
   const obs = new MutationObserver(() => {
@@ -46,20 +46,11 @@ CHANGE = """(sel) => new Promise(resolve => {
   });
   obs.observe(s, {attributes: true});
   const el = document.querySelector(sel);
-  el.focus();
-  el.dispatchEvent(new KeyboardEvent('keydown', {key: 'ArrowRight', code: 'ArrowRight',
-                                                  keyCode: 39, bubbles: true}));
+  if (key) { el.focus(); el.dispatchEvent(new KeyboardEvent('keydown', {key: 'ArrowRight',
+      code: 'ArrowRight', keyCode: 39, bubbles: true})); }
+  else el.click();
 })"""
-REDRAW = """(sel) => new Promise(resolve => {
-  const s = document.querySelector('[data-testid="state"]');
-  const v0 = s.getAttribute('data-version'), t0 = performance.now();
-  const obs = new MutationObserver(() => {
-    if (s.getAttribute('data-version') !== v0) { obs.disconnect();
-      requestAnimationFrame(() => resolve(performance.now() - t0)); }
-  });
-  obs.observe(s, {attributes: true});
-  document.querySelector(sel).click();
-})"""
+"""From a key pressed on ``sel`` (or a click on it) to the view's next version drawn (ms)."""
 FPS = """() => new Promise(resolve => { const f0 = window.uprightFrames, t0 = performance.now();
   setTimeout(() => resolve(1000 * (window.uprightFrames - f0) / (performance.now() - t0)),
              5000); })"""
@@ -108,9 +99,9 @@ def changes(browser: Any, folder: Path, robot: str, steps: int) -> dict[str, Any
         page = _open(browser, url)
         changed, redrawn = [], []
         for _ in range(steps):  # interleaved: a change, then a redraw of the same page
-            changed.append(page.evaluate(CHANGE, '[data-testid="slider-lqr-R"]'))
+            changed.append(page.evaluate(REDRAWN, ['[data-testid="slider-lqr-R"]', True]))
             time.sleep(0.3)
-            redrawn.append(page.evaluate(REDRAW, '[data-testid="unpin"]'))
+            redrawn.append(page.evaluate(REDRAWN, ['[data-testid="unpin"]', False]))
             time.sleep(0.3)
         page.close()
     finally:

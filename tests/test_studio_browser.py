@@ -132,6 +132,18 @@ class Page:
                 last, still = now, time.monotonic()
         return last
 
+    def until(self, testid: str, pattern: str, timeout: float = 60_000,
+              shown: tuple[str, ...] = ()) -> None:
+        """Wait until the element's text matches the regular expression ``pattern``; if it
+        does not in time, fail with its text and ``shown``'s."""
+        check = (f"() => new RegExp({pattern!r}).test(document.querySelector("
+                 f"'[data-testid=\"{testid}\"]').textContent)")
+        try:
+            self.page.wait_for_function(check, timeout=timeout)
+        except Exception as error:
+            texts = [self.page.inner_text(f'[data-testid="{t}"]') for t in (testid, *shown)]
+            raise AssertionError(f"{testid} !~ /{pattern}/: " + " | ".join(texts)) from error
+
     def margin(self, name: str) -> str:
         rows = self.page.eval_on_selector_all(
             '[data-testid="margins"] tbody tr',
@@ -470,14 +482,7 @@ def test_new_weights_reach_the_running_loop_after_their_margins(
         log_path = re.search(r"log (\S+\.uplog)", source).group(1)
         assert not [e for e in read_log(log_path).events if e["kind"] == "gains"]
         page.page.click('[data-testid="gains-send"]')
-        try:
-            page.page.wait_for_function(
-                "() => /took the new gains/.test(document.querySelector("
-                "'[data-testid=\"live-retuned\"]').textContent)", timeout=30_000)
-        except Exception as error:
-            raise AssertionError(page.page.inner_text('[data-testid="live-retuned"]') + " | "
-                                 + page.page.inner_text('[data-testid="live-status"]')
-                                 ) from error
+        page.until("live-retuned", "took the new gains", 30_000, ("live-status",))
         page.page.click('[data-testid="live-stop"]')  # SIGTERM: the run ends, its log whole
         page.page.wait_for_function(
             "() => /ended/.test(document.querySelector('[data-testid=\"live-status\"]')"
@@ -534,14 +539,7 @@ def test_the_live_view_attaches_to_the_sketchs_serial_port(browser: Any, seed: S
                                 timeout=30_000)
     writer.start()
     try:
-        try:
-            page.page.wait_for_function(
-                "() => /rows [1-9][0-9]/.test(document.querySelector("
-                "'[data-testid=\"live-status\"]').textContent)", timeout=60_000)
-        except Exception as error:
-            raise AssertionError(page.page.inner_text('[data-testid="live-status"]') + " | "
-                                 + page.page.inner_text('[data-testid="live-source"]')
-                                 ) from error
+        page.until("live-status", "rows [1-9][0-9]", 60_000, ("live-source",))
         status = page.page.inner_text('[data-testid="live-status"]')
         assert "tilt +4.0°" in status
         assert page.errors == []

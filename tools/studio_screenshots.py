@@ -6,34 +6,18 @@ studio``, so the docs show what the page draws."""
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
+sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+from bench_studio import _serve
+
 IMAGES = Path(__file__).parents[1] / "docs" / "images"
-
-
-def _serve(folder: Path, config: str) -> tuple[subprocess.Popen[bytes], str]:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    process = subprocess.Popen([sys.executable, "-m", "upright_cli", "studio", config,
-                                "--port", str(port)], cwd=folder,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}/"
-    for _ in range(600):
-        try:
-            urllib.request.urlopen(url, timeout=2).close()
-            return process, url
-        except OSError:
-            time.sleep(0.2)
-    raise RuntimeError("the studio did not start")
 
 
 def _ready(page: object, version: str = "1") -> None:

@@ -69,6 +69,18 @@ requestAnimationFrame(() => window.uprightRobot.draw());
 """
 
 
+def _chart(testid: str, height: str = "h-72") -> Any:
+    """An empty ECharts plot, found by tests as ``data-testid``."""
+    return ui.echart({}).classes(height).props(f'data-testid="{testid}"')
+
+
+def _margins_table(testid: str) -> Any:
+    """The table :func:`margin_rows` fills."""
+    return ui.table(columns=[{"name": n, "label": n, "field": n, "align": "left"}
+                             for n in ("margin", "value", "required", "met")],
+                    rows=[]).props(f'dense flat data-testid="{testid}"')
+
+
 class _Slider(ui.slider):
     """A slider whose moves the server does not echo back: an echo of a value already left
     behind snaps the thumb back while it is dragged (or stepped by the keyboard) fast."""
@@ -254,15 +266,10 @@ class DesignPage:
         self.compared = ui.label("").classes("font-mono text-sm").props(
             'data-testid="compared"')
         with ui.grid(columns=2).classes("w-full gap-2"):
-            self.poles = ui.echart({}).classes("h-72").props('data-testid="poles"')
-            self.response = ui.echart({}).classes("h-72").props('data-testid="response"')
-            self.bode = ui.echart({}).classes("h-72").props('data-testid="bode"')
-            self.nyquist = ui.echart({}).classes("h-72").props('data-testid="nyquist"')
+            self.poles, self.response, self.bode, self.nyquist = (
+                _chart(name) for name in ("poles", "response", "bode", "nyquist"))
         with ui.row().classes("w-full gap-2 no-wrap"):
-            self.margins = ui.table(columns=[
-                {"name": n, "label": n, "field": n, "align": "left"}
-                for n in ("margin", "value", "required", "met")], rows=[]).props(
-                'dense flat data-testid="margins"')
+            self.margins = _margins_table("margins")
             ui.html('<canvas id="robot-canvas" width="360" height="220" '
                     'style="border:1px solid #ddd"></canvas>')
 
@@ -465,10 +472,7 @@ class LivePage:
             ui.label("Send these gains to the running loop?").classes("text-lg")
             self.offered = ui.label("").classes("font-mono text-xs").props(
                 'data-testid="gains-offered"')
-            self.offered_margins = ui.table(columns=[
-                {"name": n, "label": n, "field": n, "align": "left"}
-                for n in ("margin", "value", "required", "met")], rows=[]).props(
-                'dense flat data-testid="gains-margins"')
+            self.offered_margins = _margins_table("gains-margins")
             with ui.row():
                 ui.button("Send", on_click=self.send_gains).props('data-testid="gains-send"')
                 ui.button("Cancel", on_click=self.dialog.close).props("flat")
@@ -476,11 +480,9 @@ class LivePage:
         self.source = ui.label("").classes("text-xs font-mono").props(
             'data-testid="live-source"')
         with ui.grid(columns=2).classes("w-full gap-2"):
-            self.tilt = ui.echart({}).classes("h-60").props('data-testid="live-tilt"')
-            self.duty = ui.echart({}).classes("h-60").props('data-testid="live-duty"')
-            self.top = ui.echart({}).classes("h-60").props('data-testid="live-top"')
-            self.innovations = ui.echart({}).classes("h-60").props(
-                'data-testid="live-innovations"')
+            self.tilt, self.duty, self.top, self.innovations = (
+                _chart(f"live-{name}", "h-60") for name in ("tilt", "duty", "top",
+                                                            "innovations"))
             with ui.column().classes("items-center"):
                 ui.label("drive pad (or the arrow keys)")
                 ui.joystick(color="#1f77b4", size=60, on_move=self.moved,

@@ -337,6 +337,13 @@ class Workspace:
             node[name] = new
         else:
             old[index] = value
+        return self._commit(before)
+
+    def _commit(self, before: str) -> Any:
+        """The edited document validated: its config; else the document back to ``before``
+        and check's error raised."""
+        import tomlkit
+
         try:
             config = self.validate()
         except UprightError:
@@ -350,19 +357,11 @@ class Workspace:
         """Take an identification's values ({table: {key: value}}, as ``identify --out``
         writes them, each commented with ``source`` and its interval): the new config; the
         document unchanged if check refuses it."""
-        import tomlkit
-
         from upright.app.identify import identified_into
 
         before = self.text()
         identified_into(self.document, updates, result, source)
-        try:
-            config = self.validate()
-        except UprightError:
-            self.document = tomlkit.parse(before)
-            raise
-        self.config = config
-        return config
+        return self._commit(before)
 
     def copy(self) -> Workspace:
         twin = Workspace.__new__(Workspace)
