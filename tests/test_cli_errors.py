@@ -428,3 +428,20 @@ def test_robust_work_is_bounded_before_it_starts(argv: list[str], says: str, tmp
     err = capsys.readouterr().err
     assert says in err and err.count("\n") == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_simulate_refuses_an_unwritable_folder_before_it_simulates(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The folder is made first: a user is told at once, not after the run (and the compile
+    a first run does, whose notes made the refusal more than one line on a cold machine)."""
+    from upright.config.setup import DesignConfig
+
+    def never(*args: object, **kwargs: object) -> None:
+        raise AssertionError("simulated before the folder was refused")
+
+    monkeypatch.setattr(DesignConfig, "run", never)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    code, out, err = run(capsys, "simulate", "--out", str(blocker / "out"))
+    assert code == 2 and str(blocker / "out") in one_line(err)

@@ -295,3 +295,22 @@ def test_single_input_placement_equals_scipys_and_falls_back_on_open_loop_poles(
     assert _single_input_gain(seed.A, seed.B, wanted.astype(np.complex128)) is None
     achieved = np.sort(np.linalg.eigvals(seed.A - seed.B @ place(seed, wanted).K).real)
     assert np.allclose(achieved, np.sort(wanted), atol=1e-6)
+
+
+@pytest.mark.parametrize("weight", [1e9, 1e13])
+def test_weights_many_decades_apart_are_detectable_and_design(weight: float) -> None:
+    """Q = diag(1, 1, w, 1) weighs every mode; the detectability check scaled Q's rows by
+    the largest weight's tolerance and refused w >= 1e13 as "no weight to the mode λ = 0".
+    The design is scipy's CARE solution and its closed loop is stable."""
+    from scipy.linalg import solve_continuous_are
+
+    from upright import Robot, lqr
+
+    model = Robot(base_mass=0.5, body_mass=0.5, com_height=0.15).linearize()
+    Q = np.diag([1.0, 1.0, weight, 1.0])
+    design = lqr(model, Q, 1.0)
+    P = solve_continuous_are(model.A, model.B, Q, np.eye(1))
+    assert design.K == pytest.approx(model.B.T @ P, rel=1e-6)
+    assert np.max(np.linalg.eigvals(model.A - model.B @ design.K).real) < 0
+    with pytest.raises(DesignError, match="not detectable"):
+        lqr(model, np.diag([0.0, 1.0, weight, 1.0]), 1.0)  # the cart's position unweighted

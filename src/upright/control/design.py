@@ -404,8 +404,13 @@ def _check_detectable(model: LinearModel, Q: FloatArray) -> None:
     n = model.n_states
     if np.linalg.matrix_rank(controllability_matrix(model.A.T, Q)) == n:  # duality
         return
+    # each row of Q scaled to its largest entry (a row scaling keeps the rank): weights
+    # spanning many decades (1 and 1e13) are each seen, not lost under the largest's
+    # tolerance, as a PBH block of the raw Q lost them (the refusal named a mode Q weighs)
+    largest = np.max(np.abs(Q), axis=1, keepdims=True)
+    scaled = np.divide(Q, largest, out=np.zeros_like(Q, dtype=np.float64), where=largest > 0)
     for lam in _unstable_eigenvalues(model):
-        block = np.vstack([model.A - lam * np.eye(n), Q.astype(np.complex128)])
+        block = np.vstack([model.A - lam * np.eye(n), scaled.astype(np.complex128)])
         if _pbh_rank(block) < n:
             raise DesignError(f"(A, Q) is not detectable: Q = {_show_matrix(Q)} gives no weight "
                               f"to the mode λ = {format_complex(lam)}, so the LQR cannot see "

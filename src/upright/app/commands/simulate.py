@@ -56,12 +56,13 @@ def _simulate(args: argparse.Namespace, log: _Log) -> int:
 
     config = _config(args, log)
     engine, why = _first_run_engine(config, args.controller, args.engine)
-    run = config.run(args.controller, engine=engine)  # type: ignore[arg-type]  # the parser's
-    if why is not None:
-        run.meta["engine_reason"] = why
-    _tell(run, log)
-    values = metrics(run, config.Q, config.R).as_dict()
+    # the folder made first: one that cannot be is refused before the run, not after it
     with staged(args.out) as stage:
+        run = config.run(args.controller, engine=engine)  # type: ignore[arg-type]  # the parser's
+        if why is not None:
+            run.meta["engine_reason"] = why
+        _tell(run, log)
+        values = metrics(run, config.Q, config.R).as_dict()
         folder = stage.path
         written = [run.to_csv(folder / "run.csv"), run.save(folder / "run.npz"),
                    plot(run, folder / "plot.png"), _json(folder / "metrics.json", values)]
