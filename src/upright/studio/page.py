@@ -435,6 +435,7 @@ class LivePage:
         self.limits = (0.5, 2.0)
         self.height = float(design.workspace.config.robot.com_height)
         self.pending: Any = None
+        self.shown = False  # whether the Live tab is the one shown (the arrows drive then)
 
     def build(self) -> None:
         with ui.row().classes("items-center gap-2"):
@@ -505,7 +506,7 @@ class LivePage:
         names = {"ArrowUp": (1, 0), "ArrowDown": (-1, 0), "ArrowLeft": (0, 1),
                  "ArrowRight": (0, -1)}
         name = str(event.key)
-        if name in names:
+        if name in names and self.shown:  # not the arrows that step a slider in Design
             v, w = names[name] if event.action.keydown else (0, 0)
             self.set_command(v * self.limits[0], w * self.limits[1])
 
@@ -860,7 +861,10 @@ def build(open_workspace: Any, token: str | None = None) -> None:
                 design_tab = ui.tab("Design").props('data-testid="tab-design"')
                 live_tab = ui.tab("Live").props('data-testid="tab-live"')
                 identify_tab = ui.tab("Identify").props('data-testid="tab-identify"')
-        with ui.tab_panels(tabs, value=design_tab).classes("w-full"):
+        def shown(event: Any) -> None:
+            live.shown = event.value in (live_tab, "Live")
+
+        with ui.tab_panels(tabs, value=design_tab, on_change=shown).classes("w-full"):
             with ui.tab_panel(design_tab), ui.row().classes("w-full no-wrap gap-4"):
                 design.controls_box = ui.column().classes("w-96 shrink-0")
                 with design.controls_box:
@@ -873,6 +877,9 @@ def build(open_workspace: Any, token: str | None = None) -> None:
                 identify.build()
         ui.context.client.on_disconnect(live.stop)
         ui.context.client.on_disconnect(identify.close)
+        design.notice.text = ("computing the design (a machine's first run compiles upright's "
+                              "kernels, once: the terminal counts the seconds) …")
         view = await run.io_bound(lambda: evaluate(workspace.config, "B").as_dict())
+        design.notice.text = ""
         design.show(view)
 
