@@ -385,8 +385,9 @@ def test_identify_a_swing_from_the_page_and_use_it(browser: Any, folder: Path) -
     the design, and the saved file carries them as identify --out writes them."""
     import json
 
-    subprocess.run([sys.executable, "-m", "upright_cli", "init", "hobby.toml", "--robot",
-                    "hobby"], cwd=folder, check=True, capture_output=True)
+    if not (folder / "hobby.toml").exists():  # another test of this worker may have made it
+        subprocess.run([sys.executable, "-m", "upright_cli", "init", "hobby.toml", "--robot",
+                        "hobby"], cwd=folder, check=True, capture_output=True)
     for name, extra in (("bare.csv", []), ("loaded.csv", ["--added-mass", "0.2",
                                                           "--added-distance", "0.1"])):
         subprocess.run([sys.executable, "-m", "upright_cli", "run", "hobby.toml", "--sim",
@@ -405,15 +406,11 @@ def test_identify_a_swing_from_the_page_and_use_it(browser: Any, folder: Path) -
         page.page.click('[data-testid="tab-identify"]')
         page.page.set_input_files('[data-testid="id-upload"] input[type=file]',
                                   [str(folder / "bare.csv"), str(folder / "loaded.csv")])
-        page.page.wait_for_function("() => /loaded.csv/.test(document.querySelector("
-                                    "'[data-testid=\"id-files\"]').textContent)",
-                                    timeout=60_000)
+        page.until("id-files", "loaded.csv", 60_000)
         page.page.fill('[data-testid="id-added-mass"]', "0.2")
         page.page.fill('[data-testid="id-added-distance"]', "0.1")
         page.page.click('[data-testid="id-run"]')
-        page.page.wait_for_function("() => /^identified/.test(document.querySelector("
-                                    "'[data-testid=\"id-message\"]').textContent)",
-                                    timeout=300_000)
+        page.until("id-message", "^identified", 120_000, ("id-files",))
         rows = page.page.eval_on_selector_all(
             '[data-testid="id-table"] tbody tr',
             "rows => rows.map(r => Array.from(r.cells).map(c => c.textContent.trim()))")
