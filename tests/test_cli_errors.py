@@ -444,4 +444,4 @@ def test_simulate_refuses_an_unwritable_folder_before_it_simulates(
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     code, out, err = run(capsys, "simulate", "--out", str(blocker / "out"))
-    assert code == 2 and str(blocker / "out") in one_line(err)
+    assert code == 2 and out == "" and str(blocker / "out") in one_line(err)
