@@ -404,9 +404,12 @@ def test_identify_a_swing_from_the_page_and_use_it(browser: Any, folder: Path) -
     try:
         page = Page(browser, served)
         page.page.click('[data-testid="tab-identify"]')
+        # the loaded log first: the two places keep them apart whatever order they arrive in
+        page.page.set_input_files('[data-testid="id-upload-loaded"] input[type=file]',
+                                  str(folder / "loaded.csv"))
         page.page.set_input_files('[data-testid="id-upload"] input[type=file]',
-                                  [str(folder / "bare.csv"), str(folder / "loaded.csv")])
-        page.until("id-files", "loaded.csv", 60_000)
+                                  str(folder / "bare.csv"))
+        page.until("id-files", "bare.csv, loaded.csv", 60_000)
         page.page.fill('[data-testid="id-added-mass"]', "0.2")
         page.page.fill('[data-testid="id-added-distance"]', "0.1")
         page.page.click('[data-testid="id-run"]')

@@ -84,7 +84,9 @@ def main() -> None:
             _ready(page)
             page.click('[data-testid="tab-identify"]')
             page.set_input_files('[data-testid="id-upload"] input[type=file]',
-                                 [str(folder / "bare.csv"), str(folder / "loaded.csv")])
+                                 str(folder / "bare.csv"))
+            page.set_input_files('[data-testid="id-upload-loaded"] input[type=file]',
+                                 str(folder / "loaded.csv"))
             time.sleep(2)
             page.fill('[data-testid="id-added-mass"]', "0.2")
             page.fill('[data-testid="id-added-distance"]', "0.1")

@@ -685,6 +685,7 @@ class IdentifyPage:
         self.design = design
         self.folder = Path(tempfile.mkdtemp(prefix="upright-studio-identify-"))
         self.logs: list[Path] = []
+        self.placed: dict[int, Path] = {}  # 0: the log (a swing's bare one), 1: the loaded one
         self.updates: dict[str, dict[str, Any]] = {}
         self.result: dict[str, Any] = {}
 
@@ -703,9 +704,15 @@ class IdentifyPage:
                 "w-44").props('dense data-testid="id-added-distance"')
             self.latency = ui.number("wheels: --latency (s)", value=0.0).classes(
                 "w-40").props('dense data-testid="id-latency"')
-        ui.upload(label="drop the logs here (swing: the bare one, then the loaded one)",
-                  multiple=True, auto_upload=True, on_upload=self.uploaded).classes(
-            "w-[36rem]").props('data-testid="id-upload"')
+        # two places, not one list: uploads end in any order, and a swing's two logs are not
+        # interchangeable (the bare one, then the one with the mass)
+        with ui.row().classes("gap-2"):
+            ui.upload(label="drop the log here (swing: the bare one)", auto_upload=True,
+                      on_upload=lambda e: self.uploaded(e, 0)).classes("w-80").props(
+                'data-testid="id-upload"')
+            ui.upload(label="swing: the loaded one", auto_upload=True,
+                      on_upload=lambda e: self.uploaded(e, 1)).classes("w-80").props(
+                'data-testid="id-upload-loaded"')
         self.files = ui.label("no log yet").props('data-testid="id-files"')
         with ui.row().classes("gap-2"):
             ui.button("Identify", on_click=self.fit).props('data-testid="id-run"')
@@ -720,12 +727,13 @@ class IdentifyPage:
             rows=[]).props('dense flat data-testid="id-table"')
         self.figure = ui.image().classes("w-[56rem]").props('data-testid="id-figure"')
 
-    async def uploaded(self, event: Any) -> None:
+    async def uploaded(self, event: Any, place: int) -> None:
         name = Path(event.file.name).name or "log.csv"
-        path = self.folder / str(len(self.logs)) / name  # its own name, in the figure too
+        path = self.folder / str(place) / name  # its own name, in the figure too
         path.parent.mkdir(exist_ok=True)
         await event.file.save(path)
-        self.logs.append(path)
+        self.placed[place] = path
+        self.logs = [self.placed[i] for i in sorted(self.placed)]
         self.files.text = "logs: " + ", ".join(p.name for p in self.logs)
 
     def clear(self) -> None:
@@ -734,6 +742,7 @@ class IdentifyPage:
         for path in self.logs:
             shutil.rmtree(path.parent, ignore_errors=True)
         self.logs = []
+        self.placed.clear()
         self.files.text = "no log yet"
 
     def close(self) -> None:
