@@ -10,6 +10,7 @@ import ctypes
 import json
 import shutil
 import subprocess
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 
 from upright.app.cli import main
+from upright.app.template import config_template
 from upright.config import DesignConfig, parse_config
 from upright.export import export
 
@@ -554,3 +556,104 @@ def test_the_sketch_sets_up_the_mpu6050_the_design_simulated(tmp_path: Path) -> 
     assert "write_register(0x1A, UP_DLPF_CFG);" in sketch_text
     compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c",
                                       "upright_experiment.c"))
+
+
+class _Retuned:
+    """A controller handed new gains at tick ``at`` (what a running loop gets over UDP or
+    the sketch's gains line): the Python one through StateFeedback.retune, the C one through
+    up_retune."""
+
+    def __init__(self, inner: Any, at: int, K: Any, ticks: int, c_loop: Any = None) -> None:
+        self.inner, self.at, self.K, self.ticks, self.c_loop = inner, at, K, ticks, c_loop
+        self.k = 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.k = 0
+
+    def measure(self, voltage: float) -> None:
+        self.inner.measure(voltage)
+
+    def expected_input(self, command: float) -> float:
+        return float(self.inner.expected_input(command))
+
+    def step(self, x_hat: Any, dt: float, bounds: Any, r: Any = None) -> Any:
+        if self.k == self.at:
+            if self.c_loop is not None:
+                taken = self.c_loop.lib.up_retune(self.c_loop.state,
+                                                  self.c_loop.vector(self.K), self.ticks)
+                assert taken == 1
+            else:
+                block = self.inner
+                while not hasattr(block, "retune"):
+                    block = block.inner
+                block.retune([self.K], self.ticks)  # (1, 4): one input
+        self.k += 1
+        return self.inner.step(x_hat, dt, bounds, r)
+
+
+def test_a_retuned_c_loop_steps_to_the_new_gains_as_the_runtime_does(tmp_path: Path) -> None:
+    """--retune: the C loop handed new gains mid-run closes around the simulated robot as the
+    Python loop handed the same gains at the same tick (StateFeedback.retune's steps), and a
+    default export has none of it."""
+    from upright.control.controllers import StateFeedback
+    from upright.errors import ConfigError
+
+    config = parse_config(HOBBY_KF)
+    stiffer = parse_config({**HOBBY_KF, "lqr": {**HOBBY_KF["lqr"], "R": 400.0}})
+    block = stiffer.controller("lqr")
+    while not isinstance(block, StateFeedback):
+        block = block.inner
+    K_new = block.K[0].tolist()
+    at, ticks = 150, 40
+    python = config.scenario.simulate(
+        config.robot, _Retuned(config.controller("lqr"), at, K_new, ticks),
+        actuator=config.actuator, sensors=config.sensors(),
+        estimator=config.estimator("kalman", config.sensors(), config.rate), seed=config.seed,
+        tilt_limit=config.tilt_limit, label="python")
+    export(config, "c", tmp_path, controller="lqr", precision="double", retune=True)
+    library = tmp_path / "libretune.so"
+    subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
+                    str(tmp_path / "upright_loop.c"), "-lm"], check=True, capture_output=True)
+    lib = ctypes.CDLL(str(library))
+    loop = CLoop(lib, "double")
+    lib.up_retune.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    run = config.scenario.simulate(
+        config.robot, _Retuned(CController(loop), at, K_new, ticks, loop),
+        actuator=config.actuator, sensors=config.sensors(), estimator=CEstimator(loop),
+        seed=config.seed, tilt_limit=config.tilt_limit, label="C")
+    assert python.status == run.status == "completed"
+    np.testing.assert_allclose(run.u_cmd, python.u_cmd, rtol=0, atol=1e-9)
+    unchanged = config.run("lqr", engine="python")
+    assert np.max(np.abs(python.u_cmd[at + 5:] - unchanged.u_cmd[at + 5:])) > 1e-3  # it took
+    # refused: a K that is not finite, ticks < 1; the default export has no up_retune at all
+    assert lib.up_retune(loop.state, loop.vector([float("nan"), 0, 0, 0]), 10) == 0
+    assert lib.up_retune(loop.state, loop.vector(K_new), 0) == 0
+    export(config, "c", tmp_path / "plain", controller="lqr", precision="double")
+    assert "up_retune" not in (tmp_path / "plain" / "upright_loop.c").read_text()
+    with pytest.raises(ConfigError, match="--retune"):
+        export(parse_config(tomllib.loads(config_template("turning"))), "arduino",
+               tmp_path / "t", retune=True)
+
+
+def test_the_retuning_sketch_compiles_and_parses_its_gains_line(tmp_path: Path) -> None:
+    config = parse_config(HOBBY_KF)
+    export(config, "arduino", tmp_path / "a", estimator="steady_kalman", retune=True)
+    sketch = tmp_path / "a" / "upright_robot"
+    assert "#define UP_RETUNE 1" in (sketch / "upright_loop.h").read_text()
+    compile_sketch(sketch, tmp_path, ("upright_loop.c", "upright_telemetry.c",
+                                      "upright_experiment.c"))
+    library = tmp_path / "libgains.so"
+    subprocess.run([GCC, *FLAGS, "-shared", "-fPIC", "-o", str(library),
+                    str(sketch / "upright_experiment.c"), "-lm"], check=True)
+    parse = ctypes.CDLL(str(library)).up_parse_gains
+    parse.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
+    cases = {b"gains -1 -2.5 24.6 3.07": [-1.0, -2.5, 24.6, 3.07],
+             b"  gains\t1e-2 0 0 0\r": [0.01, 0.0, 0.0, 0.0],
+             b"gains 1 2 3": None, b"gains 1 2 3 4 5": None, b"gains 1 2 nan 4": None,
+             b"gains 1 2 x 4": None, b"duty 0.1": None, b"": None}
+    for line, expected in cases.items():
+        out = (ctypes.c_double * 4)(7.0, 7.0, 7.0, 7.0)
+        ok = parse(line, out)
+        assert bool(ok) == (expected is not None), line
+        assert list(out) == (expected if expected is not None else [7.0] * 4), line

@@ -202,3 +202,33 @@ def test_the_cost_table_in_the_docs_is_the_measured_one() -> None:
     steady = {row["rate_hz"]: row for row in result["rows"]
               if row["estimator"] == "steady_kalman"}
     assert steady[200.0]["fits"] and not steady[500.0]["fits"]
+
+
+def test_a_gains_line_retunes_the_sketch_on_the_chip(tmp_path: Path) -> None:
+    """export --retune: a host's "gains K1 K2 K3 K4" line on the simulated ATmega328P's serial
+    port retunes the running loop (the duties the same until it arrives, then not); the
+    transfer is bumpless (no larger duty step than the same run's without it); a sketch
+    exported without --retune ignores the line. The option's cost is the chip's to report."""
+    from upright.export.record import design_record
+    from upright.pil.run import run_pil
+
+    data = _hobby()
+    config = parse_config(data)
+    data["lqr"]["R"] = 400.0
+    K = design_record(parse_config(data), "lqr", "steady_kalman")["controller"]["K"]
+    line = ("gains " + " ".join(f"{k:.6g}" for k in K) + "\n").encode()
+    plain = run_pil(config, tmp_path / "a", duration=1.5, compare=False, retune=True)
+    retuned = run_pil(config, tmp_path / "b", duration=1.5, compare=False, retune=True,
+                      serial=(0.5, line))
+    ignored = run_pil(config, tmp_path / "c", duration=1.5, compare=False,
+                      serial=(0.5, line))
+    t = np.asarray(plain.t)
+    a, b = np.asarray(plain.duty), np.asarray(retuned.duty)
+    assert retuned.fits and retuned.crashed_at is None and retuned.fell_at is None
+    assert np.array_equal(a[t < 0.5], b[t < 0.5])
+    assert np.max(np.abs(a[t > 0.6] - b[t > 0.6])) > 0.05  # the new gains drive it now
+    near = (t > 0.4) & (t < 0.7)
+    assert np.max(np.abs(np.diff(b[near]))) <= np.max(np.abs(np.diff(a[near])))
+    reference = run_pil(config, tmp_path / "d", duration=1.5, compare=False)
+    assert np.array_equal(np.asarray(ignored.duty), np.asarray(reference.duty))
+    assert retuned.firmware.sram > reference.firmware.sram  # what the option costs

@@ -499,7 +499,8 @@ def test_new_weights_reach_the_running_loop_after_their_margins(
         served.stop()
 
 
-def test_the_live_view_attaches_to_the_sketchs_serial_port(browser: Any, seed: Served) -> None:
+def test_the_live_view_attaches_to_the_sketchs_serial_port(browser: Any, seed: Served,
+                                                             folder: Path) -> None:
     """A pseudo-terminal plays the exported sketch at 50 Hz: the page attached to it shows
     its rows, their accelerometer tilt, and the end when the port goes away."""
     import os
@@ -542,6 +543,27 @@ def test_the_live_view_attaches_to_the_sketchs_serial_port(browser: Any, seed: S
         page.until("live-status", "rows [1-9][0-9]", 60_000, ("live-source",))
         status = page.page.inner_text('[data-testid="live-status"]')
         assert "tilt +4.0°" in status
+        # the design's gains to the sketch, as its --retune gains line, after their margins
+        page.page.click('[data-testid="live-gains"]')
+        page.page.locator('[data-testid="gains-margins"]').wait_for(state="visible",
+                                                                     timeout=30_000)
+        page.page.click('[data-testid="gains-send"]')
+        page.until("live-retuned", "^sent 'gains ", 30_000)
+        from upright.export import exported_estimator
+        from upright.export.record import design_record
+
+        config = Workspace((folder / "seed.toml").read_text(), "seed.toml").config
+        K = design_record(config, "lqr", exported_estimator(config, "arduino", None))[
+            "controller"]["K"]
+        expected = ("gains " + " ".join(f"{k:.6g}" for k in K) + "\n").encode()
+        received = b""
+        deadline = time.monotonic() + 10
+        while not received.endswith(b"\n") and time.monotonic() < deadline:
+            import select
+
+            if select.select([master], [], [], 0.1)[0]:
+                received += os.read(master, 256)
+        assert received == expected
         assert page.errors == []
     finally:
         stop.set()

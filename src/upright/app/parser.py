@@ -398,6 +398,10 @@ def _export(sub: Sub) -> None:
     export.add_argument("--board", default=None, metavar="{uno,nano,mega}",
                         help="arduino: the board whose pins the sketch uses (default "
                         "[arduino] board, else uno; [arduino] names the pins)")
+    export.add_argument("--retune", action="store_true",
+                        help="the two-wheeler's loop takes new gains while it runs (up_retune; "
+                             "the sketch's serial line 'gains K1 K2 K3 K4', reached over 0.5 s); "
+                             "costs RAM and flash, so off by default")
     export.add_argument("--json", action="store_true", help="print the files as JSON")
 
 
@@ -427,6 +431,9 @@ def _pil(sub: Sub) -> None:
                          help="simulated seconds of the loop after its start-up (default "
                               "the scenario's)")
     pil_cmd.add_argument("--out", default="upright-pil", help="output folder")
+    pil_cmd.add_argument("--retune", action="store_true",
+                         help="the sketch exported with --retune (its gains line): what it "
+                              "costs the chip")
     pil_cmd.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 

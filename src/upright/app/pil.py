@@ -186,7 +186,7 @@ def pil(args: argparse.Namespace, config: Any, log: Any) -> int:
         log.detail(f"building the sketch for the {args.board or 'configured'} board and "
                    "running it on simavr")
         run = run_pil(config, stage.path, board=args.board, controller=args.controller,
-                      estimator=estimator, duration=args.duration)
+                      estimator=estimator, duration=args.duration, retune=args.retune)
         reference = config.run(args.controller, estimator=estimator)
         numbers = pil_numbers(run, scenario.rate, reference, *_margin(config, estimator))
         rows = {}

@@ -35,25 +35,34 @@ TARGETS = ("c", "arduino", "json")
 def export(config: DesignConfig, target: str, out: str | Path, *, controller: str = "lqr",
            estimator: str | None = None, precision: str | None = None,
            telemetry_rate: float = TELEMETRY_RATE, baud: int = BAUD,
-           board: str | None = None) -> list[Path]:
+           board: str | None = None, retune: bool = False) -> list[Path]:
     """Write the export for ``target`` into folder ``out``; the files written. ``board``
-    (the Arduino's, default ``[arduino] board``, else the Uno) sets the sketch's pins."""
+    (the Arduino's, default ``[arduino] board``, else the Uno) sets the sketch's pins.
+    ``retune``: the two-wheeler's loop takes new state-feedback gains while it runs
+    (``up_retune``; the sketch reads them from a ``gains K1 K2 K3 K4`` line)."""
     if target not in TARGETS:
         raise ConfigError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
     if precision not in (None, "float", "double"):
         raise ConfigError(f"--precision {precision!r}: expected 'float' or 'double'")
     estimator = exported_estimator(config, target, estimator)
     record = design_record(config, controller, estimator)
+    if retune and (target == "json" or record["robot"] == "DiffDriveRobot"):
+        raise ConfigError("--retune: the two-wheeler's C and sketch take new gains; "
+                          + ("the JSON record is no loop" if target == "json" else
+                             "the robot that turns has twelve, more than a serial line's "
+                             "buffer holds"))
     if target == "json":
         files = {"design.json": strict_json(record, indent=2, sort_keys=True) + "\n"}
     elif target == "c":
-        make = drive_sources if record["robot"] == "DiffDriveRobot" else c_sources
-        files = make(record, precision or "double")
+        if record["robot"] == "DiffDriveRobot":
+            files = drive_sources(record, precision or "double")
+        else:
+            files = c_sources(record, precision or "double", retune=retune)
     else:
         assert config.tables is not None
         turning = record["robot"] == "DiffDriveRobot"
-        make = drive_sources if turning else c_sources
-        sources = make(record, precision or "float")  # AVR's double is a float anyway
+        sources = (drive_sources(record, precision or "float") if turning  # AVR's double
+                   else c_sources(record, precision or "float", retune=retune))  # is a float
         if turning:  # its serial commands' parser, host-testable C
             sources = {**sources, "upright_command.h": COMMAND_H,
                        "upright_command.c": COMMAND_C}

@@ -20,8 +20,11 @@ from upright.export.c_text import c_array, c_number, fragment
 __all__ = ["c_sources", "motor_c", "safety_c"]
 
 
-def c_sources(record: dict[str, Any], precision: str = "double") -> dict[str, str]:
-    """``{"upright_loop.h": ..., "upright_loop.c": ...}`` for the record."""
+def c_sources(record: dict[str, Any], precision: str = "double", *,
+              retune: bool = False) -> dict[str, str]:
+    """``{"upright_loop.h": ..., "upright_loop.c": ...}`` for the record; ``retune``: the
+    loop takes new state-feedback gains while it runs (``up_retune``; the sketch's ``gains``
+    line), at the cost of its RAM and flash (none without it)."""
     ny = len(record["channels"])
     est, ctl, pwm, safety = (record["estimator"], record["controller"], record["pwm"],
                              record["safety"])
@@ -57,8 +60,8 @@ typedef double up_real;
 #define UP_RATE {c_number(record['rate'])} /* Hz */
 #define UP_DT {c_number(record['dt'])} /* s */
 #define UP_NY {ny} /* measurements: {', '.join(record['channels'])} */
-
-""" + fragment("balancing.h") + fragment("api_end.h")
+""" + ("#define UP_RETUNE 1 /* up_retune: new gains while it runs */\n" if retune else "") \
+        + "\n" + fragment("balancing.h") + fragment("api_end.h")
     lo, hi = record["bounds"]
     parts = [head, fragment("balancing.c")]
     if pwm is None:
@@ -66,32 +69,80 @@ typedef double up_real;
                      f"static const up_real BOUND_LO = {c_number(lo)};\n"
                      f"static const up_real BOUND_HI = {c_number(hi)};\n")
     parts.append(estimator_c(est, record, ny))
-    parts.append(_controller_c(ctl))
+    parts.append(_controller_c(ctl, retune))
+    if retune and ctl["kind"] != "state_feedback":  # PID's gains are not a state feedback's K
+        parts.append("int up_retune(up_state *s, const up_real k[4], int ticks) {\n"
+                     "    (void)s; (void)k; (void)ticks;\n    return 0;\n}\n")
     parts.append(_pwm_c(pwm))
     parts.append(_safety_c(safety, pwm is not None))
-    parts.append(_loop_c(record, pwm, safety))
+    parts.append(_loop_c(record, pwm, safety, retune))
     return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
-def _controller_c(ctl: dict[str, Any]) -> str:
+def _retune_c() -> str:
+    """up_retune and the gains a tick on their way (as the runtime's StateFeedback.retune
+    steps them: from + (done / ticks) (to - from), then to)."""
+    return """
+/* the gains this tick, in k: the design's, or up_retune's on their way */
+static const up_real *gains(up_state *s, up_real k[4]) {
+    int n;
+    if (!s->k_set) return K;
+    if (s->k_done < s->k_ticks) s->k_done += 1;
+    for (n = 0; n < 4; ++n)
+        k[n] = s->k_done >= s->k_ticks ? s->k_to[n]
+            : s->k_from[n] + ((up_real)s->k_done / (up_real)s->k_ticks)
+                             * (s->k_to[n] - s->k_from[n]);
+    return k;
+}
+
+int up_retune(up_state *s, const up_real k[4], int ticks) {
+    int n;
+    up_real now[4];
+    const up_real *was = K;
+    if (ticks < 1 || OFFSET != U_EQ) return 0;  /* a reference state of its own: not here */
+    for (n = 0; n < 4; ++n) if (!isfinite(k[n])) return 0;
+    if (s->k_set) {  /* from where the last retune has got to */
+        for (n = 0; n < 4; ++n)
+            now[n] = s->k_done >= s->k_ticks ? s->k_to[n]
+                : s->k_from[n] + ((up_real)s->k_done / (up_real)s->k_ticks)
+                                 * (s->k_to[n] - s->k_from[n]);
+        was = now;
+    }
+    for (n = 0; n < 4; ++n) {
+        s->k_from[n] = was[n];
+        s->k_to[n] = k[n];
+    }
+    s->k_done = 0;
+    s->k_ticks = ticks;
+    s->k_set = 1;
+    return 1;
+}
+"""
+
+
+def _controller_c(ctl: dict[str, Any], retune: bool = False) -> str:
     if ctl["kind"] == "state_feedback":
         K = ctl["K"]
-        sum_terms = "\n".join(f"    acc = acc + x[{n}] * K[{n}];" for n in range(1, len(K)))
-        ref_terms = "\n".join(f"        ref = ref + s->ref[{n}] * K[{n}];"
+        gain = "k" if retune else "K"
+        sum_terms = "\n".join(f"    acc = acc + x[{n}] * {gain}[{n}];"
+                              for n in range(1, len(K)))
+        ref_terms = "\n".join(f"        ref = ref + s->ref[{n}] * {gain}[{n}];"
                                for n in range(1, len(K)))
+        first = ("    up_real retuned[4];\n    const up_real *k = gains(s, retuned);\n"
+                 if retune else "")
         return (c_array("K", K, "the gain: u = offset - K x (N or N*m per state unit)")
                 + f"""static const up_real OFFSET = {c_number(ctl['offset'])};  /* u_eq + K x_ref */
 static const up_real U_EQ = {c_number(ctl['u_eq'])};  /* the input at the equilibrium */
 
 static void law_reset(up_state *s) {{ (void)s; }}
-
+{_retune_c() if retune else ""}
 static up_real law_step(up_state *s, const up_real x[4], up_real lo, up_real hi) {{
-    up_real acc = x[0] * K[0];  /* summed in this order, as the simulator sums it */
+{first}    up_real acc = x[0] * {gain}[0];  /* summed in this order, as the simulator sums it */
     up_real offset = OFFSET;
     (void)lo; (void)hi;
 {sum_terms}
     if (s->has_ref) {{  /* u_eq + K r, in the same order */
-        up_real ref = s->ref[0] * K[0];
+        up_real ref = s->ref[0] * {gain}[0];
 {ref_terms}
         offset = U_EQ + ref;
     }}
@@ -287,8 +338,10 @@ static up_real guard_expected(const up_state *s, up_real u) {{
 
 
 def _loop_c(record: dict[str, Any], pwm: dict[str, Any] | None,
-            safety: dict[str, Any] | None) -> str:
+            safety: dict[str, Any] | None, retune: bool = False) -> str:
     x0 = ", ".join(c_number(v) for v in record["x0"])
+    retune_reset = ("    s->k_set = s->k_done = s->k_ticks = 0;  /* the design's gains again */\n"
+                    if retune else "")
     voltage = f"s->voltage = {'V_START' if pwm else 'C(0.0)'};"
     return f"""/* the loop */
 static const up_real X0_DEFAULT[4] = {{{x0}}};  /* the config's initial state */
@@ -304,7 +357,7 @@ void up_reset(up_state *s, const up_real x0[4]) {{
     s->believed = C(0.0);
     s->started = 0;
     s->has_ref = 0;
-}}
+{retune_reset}}}
 
 void up_reference(up_state *s, const up_real r[4]) {{
     int i;

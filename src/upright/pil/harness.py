@@ -133,6 +133,11 @@ class Mcu:
         """An output pin's level (its PORT bit)."""
         return int(self._lib.pil_level(self._p, port.encode(), bit))
 
+    def uart_in(self, data: bytes) -> None:
+        """Bytes to the chip's serial port (its UART's input), as a host would send them."""
+        for byte in data:
+            self._lib.pil_uart_in(self._p, byte)
+
     def uart(self) -> bytes:
         n = self._lib.pil_uart(self._p, self._buffer, len(self._buffer))
         return bytes(self._buffer[:n])

@@ -217,13 +217,16 @@ class _Marks:
 def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
             controller: str = "lqr", estimator: str = "steady_kalman",
             duration: float | None = None, imu_gone_at: float | None = None,
-            wedged: bool = False, compare: bool = True) -> PilRun:
+            wedged: bool = False, compare: bool = True, retune: bool = False,
+            serial: tuple[float, bytes] | None = None) -> PilRun:
     """Export, build and run the sketch on the simulated board in closed loop with the plant
     for ``duration`` s of its loop (default the scenario's), after its start-up (the gyro's
     calibration, the robot held still); ``imu_gone_at`` (s into the loop; < 0: from
     power-on): the MPU-6050 stops answering on the bus then (``wedged``: it answers its
     address and then holds the bus, sending nothing). With ``compare``, the replay on
     identical inputs and the double-precision twin (:func:`upright.pil.twin.twin`) run too.
+    ``retune``: the sketch exported with ``--retune`` (what its gains line costs on the chip);
+    ``serial``: (s into the loop, bytes) sent to its serial port then (a gains line).
     Files go under ``folder``."""
     from upright.export import export, sketch_wiring
     from upright.pil.harness import Mcu
@@ -238,7 +241,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
                           "an H-bridge")
     wiring = sketch_wiring(config, board)
     export(config, "arduino", folder / "export", controller=controller, estimator=estimator,
-           board=wiring.board.name)
+           board=wiring.board.name, retune=retune)
     firmware = build_sketch(folder / "export" / "upright_robot", wiring.board,
                             folder / "build", pil=True)
     length = scenario.duration if duration is None else duration
@@ -250,6 +253,7 @@ def run_pil(config: DesignConfig, folder: Path, *, board: str | None = None,
         marks = _Marks(mcu, firmware.symbols, rig, replay, timeline,
                        round(f_cpu / scenario.rate), f_cpu, round(SLICE * f_cpu))
         loop = _Closed(mcu, rig, wiring, marks, timeline)
+        loop.serial = serial
         crashed_at = loop.start_up(imu_gone_at, wedged)
         ticks = round(length / SLICE) if crashed_at is None else 0
         fell_at, crashed = loop.run(ticks, imu_gone_at, wedged)
@@ -281,6 +285,7 @@ class _Closed:
                           self.pins[wiring.right_encoder[1]], -1)]
         zero = rig.count()  # the wheel where it is at power-on: the sketch's counters start at 0
         self.counts = [zero, -zero]
+        self.serial: tuple[float, bytes] | None = None  # a line the host sends, and when
         self.updates: list[int] = []  # the cycles at which the part's sample registers refreshed
         self.read_cycles: list[int] = []  # each tick's burst read
         self.ts: list[float] = []
@@ -340,6 +345,9 @@ class _Closed:
         mcu, backend, origin, per_slice = self.mcu, self.backend, self.origin, self.per_slice
         duty = 0.0
         for k in range(ticks):
+            if self.serial is not None and k * SLICE >= self.serial[0]:
+                mcu.uart_in(self.serial[1])  # the host's line, at its time
+                self.serial = None
             if backend.health() is not None:
                 return k * SLICE, None
             y = backend.sense(k)

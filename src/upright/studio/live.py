@@ -129,6 +129,13 @@ class SerialFollower:
                 out[:, j] = raw[:, where[name]]
         return out, []
 
+    def send(self, line: bytes) -> None:
+        """A line to the sketch (its ``gains`` line)."""
+        try:
+            self._port.write(line)
+        except (self._serial.SerialException, OSError) as error:
+            raise ConfigError(f"port {self.path}: {error}") from None
+
     def close(self) -> None:
         self._port.close()
 

@@ -21,7 +21,7 @@ from nicegui import app, run, ui
 
 from upright.errors import UprightError
 from upright.studio import charts
-from upright.studio.live import LiveRun, Pad
+from upright.studio.live import LiveRun, Pad, SerialFollower
 from upright.studio.workspace import Control, Workspace, evaluate
 
 __all__ = ["build"]
@@ -548,6 +548,8 @@ class LivePage:
     def _gains(self) -> tuple[Any, str | None]:
         """The page's design's gains for the running loop, or why there are none to send."""
         live = self.live
+        if live is not None and isinstance(live.follower, SerialFollower):
+            return self._sketch_gains()
         if live is None or not live.running or self.pad is None:
             return None, "start a run from this page first"
         if live.config_text is None or self.which.value != "page":
@@ -579,8 +581,34 @@ class LivePage:
             self.offered_margins.update()
         self.dialog.open()
 
+    def _sketch_gains(self) -> tuple[Any, str | None]:
+        """The gains the page's design exports (what the sketch's law runs): for its
+        ``gains`` line."""
+        from upright.export import exported_estimator
+        from upright.export.record import design_record
+
+        config = self.design.workspace.config
+        if config.turning:
+            return None, "the turning robot's sketch takes no gains line (it has twelve)"
+        try:
+            record = design_record(config, "lqr", exported_estimator(config, "arduino", None))
+        except UprightError as error:
+            return None, str(error)
+        return [record["controller"]["K"]], None
+
     def send_gains(self) -> None:
         self.dialog.close()
+        live = self.live
+        if live is not None and isinstance(live.follower, SerialFollower) and self.pending:
+            line = "gains " + " ".join(f"{k:.6g}" for k in self.pending[0]) + "\n"
+            try:
+                live.follower.send(line.encode())
+            except UprightError as error:
+                self.retuned.text = str(error)
+                return
+            self.retuned.text = (f"sent '{line.strip()}' (a sketch exported with --retune "
+                                 "takes it over 0.5 s; one without ignores it)")
+            return
         if self.pad is None or self.pending is None:
             return
         if self.live is None or not self.live.running:

@@ -38,7 +38,8 @@ def _export(args: argparse.Namespace, log: _Log) -> int:
                    f"{list(pins.right_motor)}")
     files = export(config, args.target, args.out, controller=args.controller,
                    estimator=args.estimator, precision=args.precision,
-                   telemetry_rate=args.telemetry_rate, baud=args.baud, board=args.board)
+                   telemetry_rate=args.telemetry_rate, baud=args.baud, board=args.board,
+                   retune=args.retune)
     for note in notes:
         print(f"upright: note: {note}", file=sys.stderr)
     if args.json:

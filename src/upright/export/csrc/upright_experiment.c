@@ -40,3 +40,11 @@ int up_parse_balance(const char *line, double *speed, double *amplitude) {
     *amplitude = v[1];
     return 1;
 }
+
+int up_parse_gains(const char *line, double k[4]) {
+    double v[4];
+    int n;
+    if (numbers(line, "gains", v, 4) != 4) return 0;
+    for (n = 0; n < 4; ++n) k[n] = v[n];
+    return 1;
+}

@@ -10,6 +10,9 @@ int up_parse_duty(const char *line, double *duty);
 /* "balance V A" (V m/s, |V| <= 1; A the excitation's duty, in [0, 0.2]): 1 and the two in
    *speed, *amplitude, or 0 (both untouched) for anything else. */
 int up_parse_balance(const char *line, double *speed, double *amplitude);
+/* "gains K1 K2 K3 K4" (the state feedback's new gains, finite): 1 and the four in k, or 0 (k
+   untouched) for anything else (an export with --retune reads it). */
+int up_parse_gains(const char *line, double k[4]);
 #ifdef __cplusplus
 }
 #endif

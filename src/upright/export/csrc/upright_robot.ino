@@ -55,7 +55,12 @@ static unsigned long next_deadline, last_reading;
 static bool stopped;
 
 static const unsigned long COMMAND_TIMEOUT_US = UP_COMMAND_TIMEOUT_US;
+#if defined(UP_RETUNE) && !UP_TURNING
+static char line[64];  /* "gains K1 K2 K3 K4", the longest line, fits */
+static const int RETUNE_TICKS = (int)(0.5 / UP_DT + 0.5);  /* new gains over half a second */
+#else
 static char line[48];
+#endif
 static unsigned int line_length;
 #if UP_TURNING
 static double command[2];  /* [speed m/s, yaw_rate rad/s] */
@@ -83,6 +88,9 @@ static bool experimenting;  /* a "duty" line came: the loop is open, the duty is
    identification experiment; else "speed yaw_rate" is the turning robot's command and
    "balance V A" the balancing robot's experiment */
 static void read_serial(void) {
+#if defined(UP_RETUNE) && !UP_TURNING
+    double gains_line[4];  /* a "gains" line's (on the stack: the Uno's RAM is short) */
+#endif
     while (Serial.available() > 0) {
         int c = Serial.read();
         if (c == '\n') {
@@ -98,6 +106,14 @@ static void read_serial(void) {
                 balance_experiment = true;
                 last_balance = micros();
             }
+#ifdef UP_RETUNE
+            else if (up_parse_gains(line, gains_line)) {  /* refused: PID, or non-finite */
+                up_real k[4];
+                int n;
+                for (n = 0; n < 4; ++n) k[n] = (up_real)gains_line[n];
+                (void)up_retune(&loop_state, k, RETUNE_TICKS);
+            }
+#endif
 #endif
             line_length = 0;
         } else if (line_length + 1 < sizeof line) {

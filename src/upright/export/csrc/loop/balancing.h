@@ -14,6 +14,10 @@ typedef struct {
     int started;
     up_real ref[4];                            /* the reference state (up_reference) */
     int has_ref;
+#ifdef UP_RETUNE
+    up_real k_from[4], k_to[4];                /* new gains (up_retune) and the way to them */
+    int k_done, k_ticks, k_set;
+#endif
 } up_state;
 
 /* Start: the estimate at x0, the controller, PWM mapper and safety layer reset. */
@@ -31,5 +35,11 @@ up_real up_expected_input(const up_state *s, up_real command);
 /* The reference state r the state feedback regulates to from now on (u = u_eq - K (x - r));
    NULL: the design's own. A PID keeps its setpoint. */
 void up_reference(up_state *s, const up_real r[4]);
+#ifdef UP_RETUNE
+/* New state-feedback gains while it runs, reached over `ticks` ticks (each tick's K a
+   1/ticks step from the gains it had: a bumpless transfer), until the next up_reset: 1, or 0
+   where they cannot be taken (not a state feedback to the origin, a non-finite gain, ticks < 1). */
+int up_retune(up_state *s, const up_real k[4], int ticks);
+#endif
 /* One tick of the loop: estimate (x_hat = x0 on the first), measure, control. */
 up_real up_step(up_state *s, const up_real y[UP_NY], up_real battery_voltage, up_real x_hat[4]);
