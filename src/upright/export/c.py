@@ -83,15 +83,20 @@ def _retune_c() -> str:
     """up_retune and the gains a tick on their way (as the runtime's StateFeedback.retune
     steps them: from + (done / ticks) (to - from), then to)."""
     return """
-/* the gains this tick, in k: the design's, or up_retune's on their way */
-static const up_real *gains(up_state *s, up_real k[4]) {
+/* where a retune has got to, in k: from + (done / ticks) (to - from), then to */
+static void blended(const up_state *s, up_real k[4]) {
     int n;
-    if (!s->k_set) return K;
-    if (s->k_done < s->k_ticks) s->k_done += 1;
     for (n = 0; n < 4; ++n)
         k[n] = s->k_done >= s->k_ticks ? s->k_to[n]
             : s->k_from[n] + ((up_real)s->k_done / (up_real)s->k_ticks)
                              * (s->k_to[n] - s->k_from[n]);
+}
+
+/* the gains this tick, in k: the design's, or up_retune's on their way */
+static const up_real *gains(up_state *s, up_real k[4]) {
+    if (!s->k_set) return K;
+    if (s->k_done < s->k_ticks) s->k_done += 1;
+    blended(s, k);
     return k;
 }
 
@@ -102,10 +107,7 @@ int up_retune(up_state *s, const up_real k[4], int ticks) {
     if (ticks < 1 || OFFSET != U_EQ) return 0;  /* a reference state of its own: not here */
     for (n = 0; n < 4; ++n) if (!isfinite(k[n])) return 0;
     if (s->k_set) {  /* from where the last retune has got to */
-        for (n = 0; n < 4; ++n)
-            now[n] = s->k_done >= s->k_ticks ? s->k_to[n]
-                : s->k_from[n] + ((up_real)s->k_done / (up_real)s->k_ticks)
-                                 * (s->k_to[n] - s->k_from[n]);
+        blended(s, now);
         was = now;
     }
     for (n = 0; n < 4; ++n) {
