@@ -54,8 +54,8 @@ def test_the_transfer_moves_the_command_a_step_a_tick_to_the_new_gains() -> None
     old.retune(K_new, 10)
     steps = []
     for _ in range(12):
-        if old._blend is not None:
-            old._blended()
+        if old._ramp is not None:
+            old._retuned()
         steps.append(np.array(old._rows) @ e)
     expected = [K_old @ e + min(1.0, (i + 1) / 10) * (K_new - K_old) @ e for i in range(12)]
     assert np.allclose(steps, expected, rtol=0, atol=1e-12)

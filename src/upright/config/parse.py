@@ -410,23 +410,33 @@ def load_config(path: str | Path | None) -> DesignConfig:
     """Read and validate a TOML config; ``None`` gives the seed's defaults."""
     if path is None:
         return parse_config({}, source="defaults")
+    return config_from_text(read_config_text(path), str(path))
+
+
+def read_config_text(path: str | Path) -> str:
+    """A config file's text (UTF-8); a ConfigError naming the file when it cannot be read."""
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        return path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise ConfigError(f"{path}: is a directory, expected a TOML file") from None
     except (OSError, UnicodeDecodeError) as error:
         raise ConfigError(f"{path}: cannot read: {error}") from None
+
+
+def config_from_text(text: str, source: str) -> DesignConfig:
+    """A config's TOML text, parsed and validated as ``upright check`` does; errors name
+    ``source``."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"{path}: not valid TOML: {error}") from None
+        raise ConfigError(f"{source}: not valid TOML: {error}") from None
     except RecursionError:
-        raise ConfigError(f"{path}: not valid TOML for upright: nested too deeply") from None
+        raise ConfigError(f"{source}: not valid TOML for upright: nested too deeply") from None
     try:
-        return parse_config(data, source=str(path))
+        return parse_config(data, source=source)
     except RecursionError:
-        raise ConfigError(f"{path}: a value is nested too deeply (a config's values are "
+        raise ConfigError(f"{source}: a value is nested too deeply (a config's values are "
                           "numbers, strings and lists of numbers)") from None

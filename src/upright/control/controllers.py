@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 from upright._checks import FloatArray, finite_array, nonnegative, positive, readonly
 from upright._codes import CASCADE_LAW, PID_LAW, STATE_FEEDBACK
 from upright.control._pid import PID_PARAMS, PID_STATE, cascade_update, pid_update
+from upright.control.retune import GainRamp
 from upright.errors import ParameterError
 from upright.interfaces import Bounds
 
@@ -57,26 +58,22 @@ class StateFeedback:
         self.dt = None if dt is None else positive("dt", dt, "s")
         self._KT = np.ascontiguousarray(self.K.T)
         self._offset = self.u_eq + self.x_ref @ self._KT  # u = offset − x̂ Kᵀ
-        self._blend: tuple[FloatArray, FloatArray, int, int] | None = None
+        self._ramp: GainRamp | None = None
 
     def retune(self, K: ArrayLike, ticks: int) -> None:
-        """New gains while the loop runs, reached over the next ``ticks`` steps: each step's
-        K moves a ``1/ticks`` of the way from the gains it had (a bumpless transfer; as
-        :meth:`upright.control.drive.DriveController.retune`)."""
-        target = finite_array("K", K, self.K.shape)
-        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
-            raise ParameterError("ticks", ticks, "an integer >= 1")
-        self._blend = (self.K.copy(), target.copy(), 0, ticks)
+        """New gains while the loop runs, reached over the next ``ticks`` steps
+        (:class:`~upright.control.retune.GainRamp`: a bumpless transfer)."""
+        self._ramp = GainRamp(self.K, finite_array("K", K, self.K.shape), ticks)
 
-    def _blended(self) -> None:
-        assert self._blend is not None
-        start, target, done, ticks = self._blend
-        done += 1
-        gain = target if done >= ticks else start + (done / ticks) * (target - start)
+    def _retuned(self) -> None:
+        """This step's gains while a retune is under way."""
+        assert self._ramp is not None
+        gain, done = self._ramp.step()
         self.K = readonly(gain.copy())
         self._KT = np.ascontiguousarray(self.K.T)
         self._offset = self.u_eq + self.x_ref @ self._KT
-        self._blend = None if done >= ticks else (start, target, done, ticks)
+        if done:
+            self._ramp = None
 
     @property
     def offset(self) -> FloatArray:
@@ -111,8 +108,8 @@ class StateFeedback:
         """u = u_eq − K (x̂ − x_ref); ``r``, when given, is x_ref for this tick."""
         if self.dt is not None and abs(dt - self.dt) > 1e-12 * self.dt:
             raise ParameterError("dt", dt, f"the period the gain was designed for, {self.dt} s")
-        if getattr(self, "_blend", None) is not None:  # a retune under way
-            self._blended()
+        if self._ramp is not None:  # a retune under way
+            self._retuned()
         # Σ_n x̂_n K_n summed in order n = 0, 1, …: the compiled loops sum the same way, so that
         # a run is the same to the last bit whichever loop runs it
         KT = self._KT

@@ -38,6 +38,7 @@ from upright._checks import FloatArray, finite_array, positive
 from upright.actuate.motors import DCMotor
 from upright.control.controllers import PID, CascadePID
 from upright.control.design import lqr
+from upright.control.retune import GainRamp
 from upright.errors import ParameterError
 from upright.interfaces import Bounds, LinearModel
 from upright.plants.diffdrive import DiffDriveRobot
@@ -255,32 +256,26 @@ class DriveController:
         self.design = lqr(robot.linearize() if model is None else model, Q, R)
         self.K: FloatArray = self.design.K
         self._rows = [[float(k) for k in row] for row in self.K]
-        self._blend: tuple[FloatArray, FloatArray, int, int] | None = None
+        self._ramp: GainRamp | None = None
         self.shaper = CommandShaper(robot, limits, model=self.design.model)
         self.leash = positive("leash", leash, "m")
         self.use_feed_forward = bool(use_feed_forward)
         self.reset()
 
     def retune(self, K: ArrayLike, ticks: int) -> None:
-        """New gains, reached over the next ``ticks`` ticks: each tick's K moves a
-        ``1/ticks`` of the way from the gains it had to ``K`` (a bumpless transfer: the
-        command changes by ΔK·e/ticks a tick, not by ΔK·e at once). The feed-forward and the
-        command shaper stay as designed: new weights, not a new robot."""
-        target = finite_array("K", K, self.K.shape)
-        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
-            raise ParameterError("ticks", ticks, "an integer >= 1")
-        self._blend = (np.array(self._rows), target.copy(), 0, ticks)
+        """New gains, reached over the next ``ticks`` ticks
+        (:class:`~upright.control.retune.GainRamp`: the command changes by ΔK·e/ticks a tick,
+        not by ΔK·e at once). The feed-forward and the command shaper stay as designed: new
+        weights, not a new robot."""
+        self._ramp = GainRamp(self._rows, finite_array("K", K, self.K.shape), ticks)
 
-    def _blended(self) -> None:
+    def _retuned(self) -> None:
         """This tick's rows while a retune is under way."""
-        assert self._blend is not None
-        start, target, done, ticks = self._blend
-        done += 1
-        gains = target if done >= ticks else start + (done / ticks) * (target - start)
+        assert self._ramp is not None
+        gains, done = self._ramp.step()
         self._rows = [[float(k) for k in row] for row in gains]
-        self._blend = None if done >= ticks else (start, target, done, ticks)
-        if self._blend is None:
-            self.K = target
+        if done:
+            self.K, self._ramp = gains, None
 
     def reset(self) -> None:
         """Back to rest; the reference starts where the first estimate is."""
@@ -309,8 +304,8 @@ class DriveController:
         e = x_hat - ref
         e[4] = _wrap(e[4])
         e0, e1, e2, e3, e4, e5 = (float(v) for v in e)
-        if self._blend is not None:
-            self._blended()
+        if self._ramp is not None:
+            self._retuned()
         rows = self._rows
         feedback = [k[0] * e0 + k[1] * e1 + k[2] * e2 + k[3] * e3 + k[4] * e4 + k[5] * e5
                     for k in rows]  # summed in this order, as the exported C sums it

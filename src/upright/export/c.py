@@ -79,49 +79,6 @@ typedef double up_real;
     return {"upright_loop.h": header, "upright_loop.c": "\n".join(parts)}
 
 
-def _retune_c() -> str:
-    """up_retune and the gains a tick on their way (as the runtime's StateFeedback.retune
-    steps them: from + (done / ticks) (to - from), then to)."""
-    return """
-/* where a retune has got to, in k: from + (done / ticks) (to - from), then to */
-static void blended(const up_state *s, up_real k[4]) {
-    int n;
-    for (n = 0; n < 4; ++n)
-        k[n] = s->k_done >= s->k_ticks ? s->k_to[n]
-            : s->k_from[n] + ((up_real)s->k_done / (up_real)s->k_ticks)
-                             * (s->k_to[n] - s->k_from[n]);
-}
-
-/* the gains this tick, in k: the design's, or up_retune's on their way */
-static const up_real *gains(up_state *s, up_real k[4]) {
-    if (!s->k_set) return K;
-    if (s->k_done < s->k_ticks) s->k_done += 1;
-    blended(s, k);
-    return k;
-}
-
-int up_retune(up_state *s, const up_real k[4], int ticks) {
-    int n;
-    up_real now[4];
-    const up_real *was = K;
-    if (ticks < 1 || OFFSET != U_EQ) return 0;  /* a reference state of its own: not here */
-    for (n = 0; n < 4; ++n) if (!isfinite(k[n])) return 0;
-    if (s->k_set) {  /* from where the last retune has got to */
-        blended(s, now);
-        was = now;
-    }
-    for (n = 0; n < 4; ++n) {
-        s->k_from[n] = was[n];
-        s->k_to[n] = k[n];
-    }
-    s->k_done = 0;
-    s->k_ticks = ticks;
-    s->k_set = 1;
-    return 1;
-}
-"""
-
-
 def _controller_c(ctl: dict[str, Any], retune: bool = False) -> str:
     if ctl["kind"] == "state_feedback":
         K = ctl["K"]
@@ -137,7 +94,7 @@ def _controller_c(ctl: dict[str, Any], retune: bool = False) -> str:
 static const up_real U_EQ = {c_number(ctl['u_eq'])};  /* the input at the equilibrium */
 
 static void law_reset(up_state *s) {{ (void)s; }}
-{_retune_c() if retune else ""}
+{fragment("retune.c") if retune else ""}
 static up_real law_step(up_state *s, const up_real x[4], up_real lo, up_real hi) {{
 {first}    up_real acc = x[0] * {gain}[0];  /* summed in this order, as the simulator sums it */
     up_real offset = OFFSET;

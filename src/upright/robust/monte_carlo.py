@@ -39,7 +39,7 @@ from upright.robust.summary import ran, summarize, wilson
 from upright.sim.results import SimResult
 
 __all__ = ["COLUMNS", "MAX_DEFAULT_THREADS", "Parameter", "Study", "default_threads",
-           "on_threads", "ran", "run_document", "run_sample", "summarize",
+           "on_threads", "ran", "run_document", "run_sample", "sample_rows", "summarize",
            "wilson"]  # ran, summarize and wilson: upright.robust.summary's, kept here
 
 COLUMNS = ("index", "survived", "status", "peak_tilt_deg", "drift_m", "effort_rms",
@@ -430,6 +430,14 @@ def on_threads(study: Study, items: Sequence[T], work: Callable[[T, _Nominal], R
             for p, result in zip(positions, results, strict=True):
                 out[p] = result
     return out
+
+
+def sample_rows(study: Study, start: int, stop: int, threads: int | None = None
+                ) -> list[dict[str, Any]]:
+    """Samples start … stop − 1's rows (:func:`run_sample`'s), in order, on ``threads``
+    threads (:func:`on_threads`: the same rows whatever the number)."""
+    return on_threads(study, range(start, stop),
+                      lambda i, nominal: run_sample(study, i, nominal=nominal)[0], threads)
 
 
 def run_sample(study: Study, index: int, *, record: bool = False,

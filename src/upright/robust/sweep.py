@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from upright.errors import ConfigError
-from upright.robust.monte_carlo import COLUMNS, Study, on_threads, run_sample
+from upright.robust.monte_carlo import COLUMNS, Study, sample_rows
 
 __all__ = ["chunks", "read_samples", "run_chunk", "sweep"]
 
@@ -48,8 +48,7 @@ def run_chunk(study: Study, start: int, stop: int, threads: int | None = 1) -> A
     the rows are the same in the same order whatever the number."""
     import pyarrow as pa
 
-    rows = on_threads(study, range(start, stop),
-                      lambda i, nominal: run_sample(study, i, nominal=nominal)[0], threads)
+    rows = sample_rows(study, start, stop, threads)
     names = _columns(study)
     arrays = {name: [row[name] for row in rows] for name in names}
     types = {"index": pa.int64(), "survived": pa.bool_(), "status": pa.string(),

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from upright._checks import FloatArray, nonnegative, positive
+from upright.control.retune import retunable
 from upright.errors import ParameterError
 from upright.interfaces import Guarded, ReadsTerminal, TimesOut, design_dt
 from upright.runtime.clock import Clock, RealClock
@@ -124,9 +125,10 @@ class Runtime:
                  reference: Reference = None, window: float = 60.0,
                  on_log_failure: str = "stop", tuning: Any = None) -> None:
         self.backend, self.estimator, self.controller = backend, estimator, controller
-        # where new gains come from (its ``take_gains()``): the reference's source when it has
-        # one (the turning robot's UDP), else this (the two-wheeler's UDP, gains only)
-        self.tuning = tuning
+        # where new gains come from: the tuning source's ``take_gains()``, else the
+        # reference's when it has one (the turning robot's UDP carries both)
+        self._take_gains = getattr(tuning if tuning is not None else reference, "take_gains",
+                                   None)
         self.rate = positive("rate", rate, "Hz")
         self.dt = 1.0 / self.rate
         if isinstance(backend, SimulatedPlant) and abs(backend.dt - self.dt) > 1e-12 * self.dt:
@@ -294,10 +296,8 @@ class Runtime:
             rec.x_true[i] = backend.state
         r = (self._r[k] if self._r is not None else None if self.reference is None
              else reference_at(self.reference, k, dt, self.reference_names))
-        take = getattr(self.tuning if self.tuning is not None else self.reference,
-                       "take_gains", None)  # new gains from the live source
-        wanted = take() if take is not None else None
-        if wanted is not None:
+        wanted = self._take_gains() if self._take_gains is not None else None
+        if wanted is not None:  # new gains from the live source
             loop.event(self._retune(k, *wanted))
         decided = run_tick(k, loop.tick, backend, check_sensors=loop.check_sensors,
                            stages=rec.stages, r=r, at=i)
@@ -356,9 +356,7 @@ class Runtime:
         event: dict[str, Any] = {"kind": "gains", "tick": k, "time": k * self.dt,
                                  "reason": f"new gains, reached over {ramp:g} s",
                                  "ramp": ramp, "K": K.tolist()}
-        block = self.controller
-        while block is not None and not hasattr(block, "retune"):
-            block = getattr(block, "inner", None)
+        block = retunable(self.controller)
         if block is None:
             return {**event, "kind": "gains refused",
                     "reason": "this controller takes no new gains while it runs"}

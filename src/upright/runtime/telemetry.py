@@ -16,6 +16,7 @@ import queue
 import struct
 import threading
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -237,21 +238,21 @@ def _block_content(kind: bytes, payload: bytes, columns: int) -> tuple[Any, str 
     return event, None
 
 
-def read_log(path: str | Path) -> Telemetry:
-    """Read a telemetry log up to its last whole block (a block cut short, not matching its
-    CRC, or matching it but malformed: ``meta["damaged"]`` then says which and where)."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except OSError as error:
-        raise ConfigError(f"{path}: cannot read: {error.strerror or error}") from None
-    if not raw.startswith(MAGIC) or len(raw) < len(MAGIC) + 4:
+NOT_SIGNED = "does not match its CRC"
+"""What a block cut mid-write (or changed since) is: :func:`read_log` stops before it."""
+
+
+def _header(raw: bytes, path: Path) -> tuple[dict[str, Any], int] | None:
+    """The header's meta (its columns, with t, and its rate checked) and where the blocks
+    start; None while ``raw`` is shorter than the header (a log being written)."""
+    if not raw.startswith(MAGIC[:len(raw)]):  # a log's first bytes are its magic's
         raise ConfigError(f"{path}: not an upright telemetry log")
-    at = len(MAGIC)
-    (size,) = struct.unpack_from("<I", raw, at)
-    at += 4
+    if len(raw) < len(MAGIC) + 4:
+        return None
+    (size,) = struct.unpack_from("<I", raw, len(MAGIC))
+    at = len(MAGIC) + 4
+    if len(raw) < at + size:
+        return None
     try:
         meta = json.loads(raw[at:at + size].decode())
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
@@ -262,19 +263,54 @@ def read_log(path: str | Path) -> Telemetry:
             or not all(isinstance(c, str) for c in columns) or "t" not in columns
             or not isinstance(rate, int | float) or not rate > 0):
         raise ConfigError(f"{path}: the log's header is damaged (no columns or rate)")
-    at += size
-    chunks: list[FloatArray] = []
-    events: list[dict[str, Any]] = []
+    return meta, at + size
+
+
+def _blocks(raw: bytes, at: int, columns: int
+            ) -> Iterator[tuple[int, int, bytes, Any, str | None]]:
+    """The blocks from byte ``at``, each as (its first byte, the byte after it, its kind,
+    its content, and None or what is wrong with it: :data:`NOT_SIGNED`, or
+    :func:`_block_content`'s); none past one that is wrong, nor one not all written yet."""
     while at + _BLOCK.size <= len(raw):
         kind, length, crc = _BLOCK.unpack_from(raw, at)
-        payload = raw[at + _BLOCK.size:at + _BLOCK.size + length]
-        if len(payload) < length or zlib.crc32(payload) != crc:
+        end = at + _BLOCK.size + length
+        payload = raw[at + _BLOCK.size:end]
+        if len(payload) < length:
+            return
+        if zlib.crc32(payload) != crc:
+            yield at, end, kind, None, NOT_SIGNED
+            return
+        content, damage = _block_content(kind, payload, columns)
+        yield at, end, kind, content, damage
+        if damage is not None:
+            return
+        at = end
+
+
+def read_log(path: str | Path) -> Telemetry:
+    """Read a telemetry log up to its last whole block (a block cut short, not matching its
+    CRC, or matching it but malformed: ``meta["damaged"]`` then says which and where)."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read: {error.strerror or error}") from None
+    found = _header(raw, path)
+    if found is None:  # shorter than its header says: cut in its first write
+        raise ConfigError(f"{path}: not an upright telemetry log"
+                          if len(raw) < len(MAGIC) + 4 else f"{path}: the log's header is damaged")
+    meta, at = found
+    columns = meta["columns"]
+    chunks: list[FloatArray] = []
+    events: list[dict[str, Any]] = []
+    for start, _, kind, content, damage in _blocks(raw, at, len(columns)):
+        if damage == NOT_SIGNED:
             break  # cut mid-write: everything before it is whole
-        content, damage = _block_content(kind, payload, len(columns))
         if damage is not None:  # whole and signed, but not what a writer writes: stop there
-            meta["damaged"] = f"the block at byte {at} {damage}; the rows before it were read"
+            meta["damaged"] = f"the block at byte {start} {damage}; the rows before it were read"
             break
-        at += _BLOCK.size + length
         (chunks if kind == b"D" else events).append(content)
     table = np.vstack(chunks) if chunks else np.zeros((0, len(columns)))
     data = {name: table[:, i].copy() for i, name in enumerate(columns)}
@@ -320,39 +356,19 @@ class LogFollower:
         raw = self._pending + fresh
         at = 0
         if self.meta is None:
-            if len(raw) < len(MAGIC) + 4:
+            found = _header(raw, self.path)
+            if found is None:
                 self._pending = raw
                 return np.zeros((0, width)), []
-            if not raw.startswith(MAGIC):
-                raise ConfigError(f"{self.path}: not an upright telemetry log")
-            (size,) = struct.unpack_from("<I", raw, len(MAGIC))
-            if len(raw) < len(MAGIC) + 4 + size:
-                self._pending = raw
-                return np.zeros((0, width)), []
-            try:
-                meta = json.loads(raw[len(MAGIC) + 4:len(MAGIC) + 4 + size].decode())
-            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
-                raise ConfigError(f"{self.path}: the log's header is damaged") from None
-            columns = meta.get("columns") if isinstance(meta, dict) else None
-            if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
-                raise ConfigError(f"{self.path}: the log's header is damaged (no columns)")
-            self.meta, self.columns = meta, columns
-            at = len(MAGIC) + 4 + size
+            self.meta, at = found
+            self.columns = self.meta["columns"]
         rows: list[FloatArray] = []
         events: list[dict[str, Any]] = []
-        while at + _BLOCK.size <= len(raw):
-            kind, length, crc = _BLOCK.unpack_from(raw, at)
-            payload = raw[at + _BLOCK.size:at + _BLOCK.size + length]
-            if len(payload) < length:
-                break  # not all written yet: the next poll reads it whole
-            if zlib.crc32(payload) != crc:
-                raise ConfigError(f"{self.path}: the block at byte {self._at - len(raw) + at} "
-                                  "does not match its CRC")
-            content, damage = _block_content(kind, payload, len(self.columns))
-            if damage is not None:
+        for start, end, kind, content, damage in _blocks(raw, at, len(self.columns)):
+            if damage is not None:  # a log being written is cut only at its end
                 raise ConfigError(f"{self.path}: the block at byte "
-                                  f"{self._at - len(raw) + at} {damage}")
-            at += _BLOCK.size + length
+                                  f"{self._at - len(raw) + start} {damage}")
+            at = end
             if kind == b"D":
                 rows.append(content)
             elif content.get("kind") == "end":

@@ -372,7 +372,7 @@ class DesignPage:
     async def _study(self, kind: str) -> None:
         import tomllib
 
-        from upright.robust.monte_carlo import Study, on_threads, run_sample
+        from upright.robust.monte_carlo import Study, sample_rows
         from upright.robust.summary import summarize
 
         self.progress.value = 0
@@ -401,9 +401,7 @@ class DesignPage:
                 def work() -> str:
                     rows: list[dict[str, Any]] = []
                     for start in range(0, total, 20):
-                        rows += on_threads(study, range(start, min(total, start + 20)),
-                                           lambda i, nominal: run_sample(
-                                               study, i, nominal=nominal)[0])
+                        rows += sample_rows(study, start, min(total, start + 20))
                         done[0] = len(rows)
                     columns = {k: [r[k] for r in rows] for k in rows[0]}
                     s = summarize(columns, study)
@@ -560,9 +558,9 @@ class LivePage:
         if running.robot.parameters != config.robot.parameters:
             return None, ("the robot changed since the run started: a running loop takes "
                           "new weights' gains, not a new robot")
-        block = config.controller("lqr")
-        while block is not None and not hasattr(block, "retune"):
-            block = getattr(block, "inner", None)
+        from upright.control.retune import retunable
+
+        block = retunable(config.controller("lqr"))
         if block is None:
             return None, "this controller takes no new gains while it runs"
         return block.K, None

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -276,30 +275,20 @@ class Workspace:
             from upright.app.template import config_template
 
             return cls(config_template(robot), source=f"{robot}.toml")  # type: ignore[arg-type]
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError) as error:
-            raise ConfigError(f"{path}: cannot read: {error}") from None
-        return cls(text, source=str(path))
+        from upright.config.parse import read_config_text
+
+        return cls(read_config_text(path), source=str(path))
 
     def text(self) -> str:
         import tomlkit
 
         return tomlkit.dumps(self.document)
 
-    def validate(self, text: str | None = None) -> Any:
-        """The document (or ``text``) as ``upright check`` reads it; its ConfigError else."""
-        from upright.config.parse import parse_config
+    def validate(self) -> Any:
+        """The document as ``upright check`` reads it; its ConfigError else."""
+        from upright.config.parse import config_from_text
 
-        text = self.text() if text is None else text
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as error:
-            raise ConfigError(f"{self.source}: not valid TOML: {error}") from None
-        return parse_config(data, source=self.source)
+        return config_from_text(self.text(), self.source)
 
     def controls(self) -> list[Control]:
         return controls_of(self.document)
