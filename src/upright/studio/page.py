@@ -130,7 +130,6 @@ class DesignPage:
         self.pinned: tuple[Workspace, dict[str, Any]] | None = None
         self.version = 0
         self.errors: dict[str, Any] = {}
-        self.inputs: dict[str, Any] = {}
         self.sliders: dict[str, Any] = {}
         self._slid_to: dict[str, Any] = {}
         self.controls_box: Any = None  # the column the controls are drawn in
@@ -153,7 +152,6 @@ class DesignPage:
         """The controls again, from the document (an identification may add keys)."""
         self.controls_box.clear()
         self.errors.clear()
-        self.inputs.clear()
         self.sliders.clear()
         with self.controls_box:
             self.controls()
@@ -167,14 +165,12 @@ class DesignPage:
                 select = ui.select(options, value=value, label=f"{c.name}",
                                    on_change=lambda e, c=c: self.change(c, e.value))
                 select.props(f'dense data-testid="input-{tid}"').classes("w-full")
-                self.inputs[c.key] = select
             else:
                 with ui.row().classes("w-full items-center no-wrap gap-1"):
                     number = ui.number(label=f"{c.name} ({c.unit})" if c.unit else c.name,
                                        value=c.value, format="%.6g",
                                        on_change=lambda e, c=c: self.change(c, e.value))
                     number.props(f'dense data-testid="input-{tid}"').classes("w-32")
-                    self.inputs[c.key] = number
                     if c.log:
                         slider = _Slider(min=c.low, max=c.high, step=0.01,
                                            value=math.log10(c.value) if c.value > 0 else 0.0)
